@@ -1,0 +1,95 @@
+"""Expanding-square search: what the leader flies while the gradient carries no direction.
+
+Far from every maximum a sum of Gaussians (Eq. 23) has a gradient of order exp(-d^2 / sigma^2);
+with sensor noise it points nowhere beyond a few sigma (DESIGN.md, "Known slips"). The paper
+assumes the gradient is always usable; this module supplies the behaviour for when it is not.
+
+The pattern lives in the wind frame (the cloud's frame, so that it sweeps the cloud and not the
+ground). Legs have lengths L, L, 2L, 2L, 3L, 3L, ... and after each leg the heading turns by
++90 deg: clockwise seen from above in NED (chi grows from x^w = north towards y^w = east), so
+from a first leg flown north the pattern goes north, east, south, west, north, ...
+
+Each leg is flown as a constant heading; it ends once the leader has made good the leg's length
+along the leg's direction, measured from where the leg began, and the next leg begins where the
+leader is then. The pattern therefore follows the path the leader really flew (its turns have a
+finite radius) instead of corners it cannot reach. Pure functions; time and position are
+arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+TURN_RAD = math.pi / 2.0
+"""Heading change at the end of each leg: +90 deg, clockwise seen from above in NED."""
+
+
+@dataclass(frozen=True)
+class SearchState:
+    origin_w_m: np.ndarray
+    """Where the search started, wind frame, shape (3,)."""
+    heading0_rad: float
+    """Heading of the first leg, wind frame (x^w towards y^w positive)."""
+    leg_index: int
+    """0 for the first leg; leg k has length leg_length_m * (k // 2 + 1)."""
+    leg_start_w_m: np.ndarray
+    """Where the current leg began, wind frame, shape (3,)."""
+    leg_length_m: float
+    """L: the first leg's length, and the growth of the legs every two turns."""
+    t_start_s: float
+    """Sim time at which the search started."""
+
+    @property
+    def heading_rad(self) -> float:
+        """Heading of the current leg, wrapped to (-pi, pi]."""
+        return wrap_pi(self.heading0_rad + self.leg_index * TURN_RAD)
+
+    @property
+    def current_leg_m(self) -> float:
+        """Length of the current leg: L, L, 2L, 2L, 3L, ..."""
+        return self.leg_length_m * (self.leg_index // 2 + 1)
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """The same angle in (-pi, pi]."""
+    a = math.remainder(angle_rad, 2.0 * math.pi)
+    return math.pi if a == -math.pi else a
+
+
+def start_search(pos_w: np.ndarray, heading_rad: float, leg_m: float, t_s: float) -> SearchState:
+    """A search whose first leg starts at `pos_w` (wind frame) and flies `heading_rad`."""
+    if not leg_m > 0.0:
+        raise ValueError(f"search leg length must be > 0 m, got {leg_m!r}")
+    p = np.array(pos_w, dtype=float).reshape(3)
+    p.setflags(write=False)
+    return SearchState(
+        origin_w_m=p,
+        heading0_rad=wrap_pi(float(heading_rad)),
+        leg_index=0,
+        leg_start_w_m=p,
+        leg_length_m=float(leg_m),
+        t_start_s=float(t_s),
+    )
+
+
+def leg_progress_m(state: SearchState, pos_w: np.ndarray) -> float:
+    """Distance made good along the current leg's direction since the leg began."""
+    chi = state.heading_rad
+    d = np.asarray(pos_w, dtype=float)[:2] - state.leg_start_w_m[:2]
+    return float(d[0] * math.cos(chi) + d[1] * math.sin(chi))
+
+
+def search_heading(state: SearchState, pos_w: np.ndarray) -> tuple[SearchState, float]:
+    """Advance the pattern to the leader's position `pos_w` (wind frame); the heading to fly.
+
+    Returns the (possibly next-leg) state and chi_d in rad, wind frame. At most one turn per
+    call: a leg always begins where the leader is when the previous one ended.
+    """
+    if leg_progress_m(state, pos_w) >= state.current_leg_m:
+        p = np.array(pos_w, dtype=float).reshape(3)
+        p.setflags(write=False)
+        state = replace(state, leg_index=state.leg_index + 1, leg_start_w_m=p)
+    return state, state.heading_rad
