@@ -1,0 +1,72 @@
+"""Control allocation, Eq. (32)-(34): a NED acceleration to [Vdot, q, r] of the velocity frame.
+
+The follower's acceleration is a^n = R_v^n B u^v with u^v = [Vdot, q, r] (Eq. 32-33), so
+u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is commanded 0.
+The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
+(the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+def B(V: np.ndarray) -> np.ndarray:
+    """B of Eq. (33), (N,) -> (N, 3, 3)."""
+    V = np.asarray(V, dtype=float)
+    o, i = np.zeros_like(V), np.ones_like(V)
+    return np.stack([np.stack([i, o, o], -1), np.stack([o, o, V], -1), np.stack([o, -V, o], -1)], -2)
+
+
+def B_inv(V: np.ndarray) -> np.ndarray:
+    """B^-1 of Eq. (33) (full rank for V > 0), (N,) -> (N, 3, 3)."""
+    V = np.asarray(V, dtype=float)
+    if np.any(V <= 0):
+        raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {V}")
+    o, i, w = np.zeros_like(V), np.ones_like(V), 1.0 / V
+    return np.stack([np.stack([i, o, o], -1), np.stack([o, o, -w], -1), np.stack([o, w, o], -1)], -2)
+
+
+@dataclass(frozen=True)
+class Limits:
+    v_min_mps: float
+    """Lowest speed commanded, m/s."""
+    v_max_mps: float
+    """Highest speed commanded, m/s."""
+    omega_max_rps: float
+    """Bound on |[p, q, r]|, rad/s (Section 4)."""
+
+    @classmethod
+    def from_config(cls, vehicle: Any) -> "Limits":
+        """From an object with cloudtrack.scenario.VehicleConfig's field names."""
+        return cls(float(vehicle.v_min_mps), float(vehicle.v_max_mps), float(vehicle.omega_max_rps))
+
+
+@dataclass(frozen=True)
+class BodyRateCommand:
+    vdot_mps2: np.ndarray
+    """Commanded dV/dt, (N,), m/s^2 (for the speed loop, not a throttle)."""
+    rates_rps: np.ndarray
+    """[p, q, r] of the velocity frame, (N, 3), rad/s; p = 0."""
+
+
+def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray, limits: Limits,
+                       dt_s: float) -> BodyRateCommand:
+    """u^v = B^-1 R_n^v a (Eq. 34) for all followers, with the limits of Section 4 applied.
+
+    R_vn (N, 3, 3) velocity frame -> NED, speed (N,) m/s, a_ned (N, 3) m/s^2; dt_s is the step
+    over which the command is held (for the speed clip).
+    """
+    R_vn = np.asarray(R_vn, dtype=float)
+    speed = np.asarray(speed, dtype=float)
+    a_v = np.einsum("...ji,...j->...i", R_vn, np.asarray(a_ned, dtype=float))  # R_n^v a
+    u = np.einsum("...ij,...j->...i", B_inv(speed), a_v)
+    qr = u[..., 1:]
+    norm = np.linalg.norm(qr, axis=-1, keepdims=True)
+    qr = qr * np.minimum(1.0, limits.omega_max_rps / np.maximum(norm, 1e-300))
+    vdot = np.clip(u[..., 0], (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s)
+    rates = np.concatenate([np.zeros_like(qr[..., :1]), qr], -1)
+    return BodyRateCommand(vdot_mps2=vdot, rates_rps=rates)

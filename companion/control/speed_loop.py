@@ -1,0 +1,99 @@
+"""Speed loop: the commanded Vdot of Eq. (34) to a normalised throttle.
+
+Throttle is not Vdot. The vehicle's speed obeys the longitudinal model
+
+    Vdot = thrust_accel * throttle - drag_coeff * V^2 - g sin(gamma)
+
+whose parameters the daemon reads from the vehicle. The loop inverts that model (feed-forward)
+and corrects with PI feedback on the measured speed against an internal reference speed v_ref
+that integrates the commanded Vdot; the integral (a Vdot bias) absorbs a wrong drag or thrust
+parameter. The reference is reset to the measurement when the two drift apart by more than
+`reset_mps`; it only integrates the part of the command the throttle range can deliver, and the
+bias stops integrating while the throttle is saturated (anti-windup). Pure and vectorised over
+N vehicles; time is dt_s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from companion.control.frames import GRAVITY_MPS2
+
+
+@dataclass(frozen=True)
+class SpeedLoopParams:
+    thrust_accel_mps2: float
+    """Acceleration along the path at full throttle, m/s^2 (vehicle parameter)."""
+    drag_coeff_per_m: float
+    """Drag deceleration = drag_coeff * V^2, 1/m (vehicle parameter)."""
+    kp_per_s: float = 1.0
+    """Proportional gain, (m/s^2) per (m/s) of speed error."""
+    ki_per_s2: float = 0.25
+    """Integral gain, (m/s^2) per (m s) of integrated speed error; kp^2 / 4 is critically
+    damped."""
+    reset_mps: float = 3.0
+    """|v_ref - V| beyond which v_ref is reset to the measured speed."""
+
+    @classmethod
+    def from_config(cls, vehicle: Any, **gains: float) -> "SpeedLoopParams":
+        """From an object with `.thrust_accel_mps2` and `.drag_coeff_per_m`
+        (cloudtrack.scenario.VehicleConfig, or the parameters read from the vehicle);
+        `gains` overrides kp_per_s, ki_per_s2, reset_mps."""
+        return cls(float(vehicle.thrust_accel_mps2), float(vehicle.drag_coeff_per_m), **gains)
+
+
+@dataclass(frozen=True)
+class SpeedLoopState:
+    v_ref_mps: np.ndarray
+    """Reference speed, (N,), m/s."""
+    bias_mps2: np.ndarray | None = None
+    """Integral term, (N,), m/s^2 added to the commanded Vdot; None means zeros."""
+
+    def __post_init__(self) -> None:
+        v_ref = np.asarray(self.v_ref_mps, dtype=float)
+        object.__setattr__(self, "v_ref_mps", v_ref)
+        if self.bias_mps2 is None:
+            object.__setattr__(self, "bias_mps2", np.zeros_like(v_ref))
+
+    @classmethod
+    def initial(cls, speed_meas_mps: np.ndarray) -> "SpeedLoopState":
+        """Start with the reference at the measured speed and no bias."""
+        return cls(np.array(speed_meas_mps, dtype=float, copy=True))
+
+
+def _drag_and_gravity(params: SpeedLoopParams, speed: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    return params.drag_coeff_per_m * np.asarray(speed, dtype=float) ** 2 + GRAVITY_MPS2 * np.sin(gamma)
+
+
+def throttle_feedforward(params: SpeedLoopParams, vdot: np.ndarray, speed: np.ndarray,
+                         gamma: np.ndarray) -> np.ndarray:
+    """The throttle that gives this Vdot at this speed and flight-path angle, unclipped:
+    (Vdot + c V^2 + g sin gamma) / T."""
+    return (np.asarray(vdot, dtype=float) + _drag_and_gravity(params, speed, gamma)) / params.thrust_accel_mps2
+
+
+def vdot_range(params: SpeedLoopParams, speed: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest, highest) achievable Vdot at this speed and flight-path angle: throttle 0 and 1."""
+    lo = -_drag_and_gravity(params, speed, gamma)
+    return lo, lo + params.thrust_accel_mps2
+
+
+def speed_loop_step(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,
+                    speed_meas: np.ndarray, gamma: np.ndarray,
+                    dt_s: float) -> tuple[SpeedLoopState, np.ndarray]:
+    """One step: returns the next state and the throttle (N,) in [0, 1] to hold for dt_s."""
+    vdot_cmd = np.asarray(vdot_cmd, dtype=float)
+    speed_meas = np.asarray(speed_meas, dtype=float)
+    v_ref = np.where(np.abs(state.v_ref_mps - speed_meas) > params.reset_mps, speed_meas, state.v_ref_mps)
+    err = v_ref - speed_meas
+    vdot_total = vdot_cmd + params.kp_per_s * err + state.bias_mps2
+    throttle_raw = throttle_feedforward(params, vdot_total, speed_meas, gamma)
+    throttle = np.clip(throttle_raw, 0.0, 1.0)
+    saturated = ((throttle_raw > 1.0) & (err > 0)) | ((throttle_raw < 0.0) & (err < 0))
+    bias_next = state.bias_mps2 + np.where(saturated, 0.0, params.ki_per_s2 * err * dt_s)
+    lo, hi = vdot_range(params, speed_meas, gamma)
+    v_ref_next = v_ref + np.clip(vdot_cmd, lo, hi) * dt_s
+    return SpeedLoopState(v_ref_next, bias_next), throttle

@@ -1,0 +1,250 @@
+"""The follower model of Section 4, Eq. (27)-(33), as the SITL flies it: pure, no I/O.
+
+State: NED position, the velocity frame's attitude R_v^n (its x axis along the velocity,
+Eq. 30) and the speed V. Command: body rates [p, q, r] of the velocity frame (Eq. 29) and a
+normalised throttle. Throttle is not Vdot: the speed obeys a longitudinal model
+
+    Vdot = thrust_accel * throttle - drag_coeff * V^2 - g sin(gamma)
+
+which supplies Eq. (31)'s Vdot. Everything is vectorised over N vehicles.
+Quaternions are MAVLink's order (w, x, y, z) and rotate body (velocity-frame) vectors into NED.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+GRAVITY_MPS2 = 9.80665
+STALL_FLOOR_FRACTION = 0.5
+"""V is kept >= this fraction of v_min so that the model stays defined (V > 0); a real plane can
+fly slower than v_min with the throttle closed, so v_min itself is not enforced here."""
+
+
+# --------------------------------------------------------------------------- SO(3)
+
+
+def expm_so3(theta: np.ndarray) -> np.ndarray:
+    """exp(S(theta)) by Rodrigues' formula, (..., 3) -> (..., 3, 3); stable at theta -> 0.
+
+    With a = |theta|, S^2 = theta theta^T - a^2 I gives
+    exp(S) = (1 - h a^2) I + (sin a / a) S + h theta theta^T,  h = (1 - cos a) / a^2.
+    """
+    theta = np.asarray(theta, dtype=float)
+    a2 = np.einsum("...i,...i->...", theta, theta)
+    a = np.sqrt(a2)
+    s = np.sinc(a / np.pi)  # sin(a) / a
+    h = 0.5 * np.sinc(a / (2.0 * np.pi)) ** 2  # (1 - cos a) / a^2, no cancellation near 0
+    E = (h[..., None] * theta)[..., :, None] * theta[..., None, :]
+    c = 1.0 - h * a2
+    st = s[..., None] * theta
+    E[..., 0, 0] += c
+    E[..., 1, 1] += c
+    E[..., 2, 2] += c
+    E[..., 0, 1] -= st[..., 2]
+    E[..., 1, 0] += st[..., 2]
+    E[..., 0, 2] += st[..., 1]
+    E[..., 2, 0] -= st[..., 1]
+    E[..., 1, 2] -= st[..., 0]
+    E[..., 2, 1] += st[..., 0]
+    return E
+
+
+def reorthonormalise(R: np.ndarray) -> np.ndarray:
+    """One Newton step towards the nearest rotation, R (3 I - R^T R) / 2; removes the rounding
+    drift of repeated products so R stays in SO(3) indefinitely."""
+    return 0.5 * R @ (3.0 * np.eye(3) - np.swapaxes(R, -1, -2) @ R)
+
+
+def integrate_attitude(R: np.ndarray, omega_body_rps: np.ndarray, dt_s: float) -> np.ndarray:
+    """R(t + dt) for Rdot = R S(omega) (Eq. 29) with omega constant over dt: the exact
+    exponential map R exp(S(omega dt)), then re-orthonormalised. R (N, 3, 3), omega (N, 3)."""
+    return reorthonormalise(R @ expm_so3(np.asarray(omega_body_rps, dtype=float) * dt_s))
+
+
+def quat_from_R(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w >= 0, of rotations (..., 3, 3) -> (..., 4)
+    (Shepperd's method: the largest of the four candidates is divided by, never a small one)."""
+    R = np.asarray(R, dtype=float)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    cand = np.stack(
+        [
+            np.stack([1 + m00 + m11 + m22, R[..., 2, 1] - R[..., 1, 2],
+                      R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1),
+            np.stack([R[..., 2, 1] - R[..., 1, 2], 1 + m00 - m11 - m22,
+                      R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0]], -1),
+            np.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0],
+                      1 - m00 + m11 - m22, R[..., 1, 2] + R[..., 2, 1]], -1),
+            np.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0],
+                      R[..., 1, 2] + R[..., 2, 1], 1 - m00 - m11 + m22], -1),
+        ],
+        -2,
+    )  # row k is 4 q_k q (up to sign), largest when |q_k| is largest
+    k = np.argmax(np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22,
+                            1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1), axis=-1)
+    q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def R_from_quat(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation (..., 3, 3) of quaternions (..., 4) in (w, x, y, z) order (normalised first)."""
+    q = np.asarray(q_wxyz, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def euler_rpy_from_R(R: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad, aerospace Z-Y-X order, R = Rz(yaw) Ry(pitch) Rx(roll));
+    (..., 3, 3) -> (..., 3)."""
+    R = np.asarray(R, dtype=float)
+    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([roll, pitch, yaw], -1)
+
+
+# --------------------------------------------------------------------------- the model
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    v_min_mps: float
+    """Lowest speed the allocation commands (the stall floor is half of it)."""
+    v_max_mps: float
+    """Highest speed the allocation commands."""
+    omega_max_rps: float
+    """Bound on |[p, q, r]|, rad/s (Section 4)."""
+    thrust_accel_mps2: float
+    """Acceleration along the path at full throttle, m/s^2."""
+    drag_coeff_per_m: float
+    """Drag deceleration = drag_coeff * V^2, 1/m."""
+
+    @classmethod
+    def from_config(cls, vehicle: Any) -> "VehicleParams":
+        """From an object with cloudtrack.scenario.VehicleConfig's field names."""
+        return cls(
+            v_min_mps=float(vehicle.v_min_mps),
+            v_max_mps=float(vehicle.v_max_mps),
+            omega_max_rps=float(vehicle.omega_max_rps),
+            thrust_accel_mps2=float(vehicle.thrust_accel_mps2),
+            drag_coeff_per_m=float(vehicle.drag_coeff_per_m),
+        )
+
+    def speed_accel_mps2(self, speed_mps: np.ndarray, throttle: np.ndarray,
+                         sin_gamma: np.ndarray) -> np.ndarray:
+        """The longitudinal model: Vdot = T throttle - c V^2 - g sin(gamma)."""
+        return (self.thrust_accel_mps2 * throttle - self.drag_coeff_per_m * speed_mps**2
+                - GRAVITY_MPS2 * sin_gamma)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    pos_ned_m: np.ndarray
+    """p_{n,f}^n, (N, 3), m."""
+    R_vn: np.ndarray
+    """R_v^n, (N, 3, 3): velocity frame -> NED; column 0 is the velocity direction."""
+    speed_mps: np.ndarray
+    """V, (N,), m/s, > 0."""
+
+    @property
+    def vel_ned_mps(self) -> np.ndarray:
+        """R_v^n [V, 0, 0] (Eq. 30), (N, 3)."""
+        return self.R_vn[..., :, 0] * self.speed_mps[..., None]
+
+    @property
+    def q_wxyz(self) -> np.ndarray:
+        """Attitude of the velocity frame as quaternions (N, 4), MAVLink order."""
+        return quat_from_R(self.R_vn)
+
+    @property
+    def euler_rpy(self) -> np.ndarray:
+        """Roll, pitch, yaw of the velocity frame (N, 3), rad."""
+        return euler_rpy_from_R(self.R_vn)
+
+    @property
+    def sin_gamma(self) -> np.ndarray:
+        """sin of the flight-path angle (positive climbing), (N,)."""
+        return -self.R_vn[..., 2, 0]
+
+
+@dataclass(frozen=True)
+class VehicleCommand:
+    rates_rps: np.ndarray
+    """[p, q, r] of the velocity frame, (N, 3), rad/s."""
+    throttle: np.ndarray
+    """(N,) in [0, 1]."""
+
+
+def initial_state(pos_ned_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.ndarray,
+                  gamma_rad: np.ndarray | float = 0.0) -> VehicleState:
+    """Vehicles wings level at the given heading, flight-path angle and speed:
+    R_v^n = Rz(heading) Ry(gamma)."""
+    pos = np.atleast_2d(np.asarray(pos_ned_m, dtype=float))
+    n = pos.shape[0]
+    chi = np.broadcast_to(np.asarray(heading_rad, dtype=float), (n,))
+    gam = np.broadcast_to(np.asarray(gamma_rad, dtype=float), (n,))
+    speed = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n,)).copy()
+    if np.any(speed <= 0):
+        raise ValueError(f"initial speeds must be > 0, got {speed}")
+    c, s, cg, sg = np.cos(chi), np.sin(chi), np.cos(gam), np.sin(gam)
+    o = np.zeros(n)
+    R = np.stack(
+        [np.stack([c * cg, -s, c * sg], -1), np.stack([s * cg, c, s * sg], -1),
+         np.stack([-sg, o, cg], -1)], -2
+    )
+    return VehicleState(pos_ned_m=pos.copy(), R_vn=R, speed_mps=speed)
+
+
+def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
+    """Scale each rate vector so that |[p, q, r]| <= omega_max (Section 4), keeping its axis."""
+    rates = np.asarray(rates_rps, dtype=float)
+    norm = np.linalg.norm(rates, axis=-1, keepdims=True)
+    return rates * np.minimum(1.0, omega_max_rps / np.maximum(norm, 1e-300))
+
+
+def step(state: VehicleState, command: VehicleCommand, params: VehicleParams,
+         dt_s: float) -> VehicleState:
+    """Advance all vehicles by dt_s with the command held constant.
+
+    Attitude: exact exponential map of the clipped rates (Eq. 29). Speed: the longitudinal model,
+    midpoint rule (gamma taken at the half-step attitude). Position: Eq. (30) by the midpoint rule
+    with the half-step attitude and speed, second-order accurate.
+    """
+    rates = clip_rates(command.rates_rps, params.omega_max_rps)
+    throttle = np.clip(np.asarray(command.throttle, dtype=float), 0.0, 1.0)
+    V0 = state.speed_mps
+    R_half = state.R_vn @ expm_so3(rates * (0.5 * dt_s))
+    V_half = V0 + 0.5 * dt_s * params.speed_accel_mps2(V0, throttle, state.sin_gamma)
+    vdot_half = params.speed_accel_mps2(V_half, throttle, -R_half[..., 2, 0])
+    floor = STALL_FLOOR_FRACTION * params.v_min_mps
+    V1 = np.maximum(V0 + dt_s * vdot_half, floor)
+    pos = state.pos_ned_m + R_half[..., :, 0] * (np.maximum(V_half, floor) * dt_s)[..., None]
+    return VehicleState(pos_ned_m=pos, R_vn=integrate_attitude(state.R_vn, rates, dt_s),
+                        speed_mps=V1)
+
+
+class VehicleModel(Protocol):
+    """One contract for whatever flies the vehicles (STYLE.md point 4)."""
+
+    def step(self, state: VehicleState, command: VehicleCommand, dt_s: float) -> VehicleState: ...
+
+
+@dataclass(frozen=True)
+class PaperVehicle:
+    """The model of Section 4 with its parameters bound; satisfies `VehicleModel`."""
+
+    params: VehicleParams
+
+    def step(self, state: VehicleState, command: VehicleCommand, dt_s: float) -> VehicleState:
+        return step(state, command, self.params, dt_s)

@@ -1,0 +1,75 @@
+"""Control allocation, Eq. (32)-(34), with the limits of Section 4."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from cloudtrack.scenario import VehicleConfig
+from companion.control.allocation import B, B_inv, Limits, body_rate_commands
+from companion.control.frames import rot_y, rot_z
+
+LIMITS = Limits.from_config(VehicleConfig())
+DT = 0.02
+
+
+def _random_frames(rng, n):
+    R = rot_z(rng.uniform(-np.pi, np.pi, n)) @ rot_y(rng.uniform(-0.5, 0.5, n))
+    roll = rng.uniform(-1, 1, n)  # the velocity frame may be rolled about its x axis
+    c, s = np.cos(roll), np.sin(roll)
+    Rx = np.zeros((n, 3, 3))
+    Rx[:, 0, 0], Rx[:, 1, 1], Rx[:, 1, 2], Rx[:, 2, 1], Rx[:, 2, 2] = 1, c, -s, s, c
+    return R @ Rx
+
+
+@given(st.lists(st.floats(0.5, 40.0), min_size=1, max_size=20))
+def test_eq33_B_inv_inverts_B(V):
+    V = np.array(V)
+    I = np.broadcast_to(np.eye(3), (len(V), 3, 3))
+    np.testing.assert_allclose(B_inv(V) @ B(V), I, atol=1e-12)
+    np.testing.assert_allclose(B(V) @ B_inv(V), I, atol=1e-12)
+
+
+def test_B_is_singular_at_zero_speed():
+    with pytest.raises(ValueError, match="V > 0"):
+        B_inv(np.array([16.0, 0.0]))
+
+
+def test_eq34_reproduces_the_acceleration_within_limits():
+    rng = np.random.default_rng(4)
+    n = 200
+    R = _random_frames(rng, n)
+    V = rng.uniform(12, 23, n)
+    a = rng.normal(size=(n, 3)) * 2.0  # |a| ~ 3.5 m/s^2: |omega| < 0.7 at V >= 12 mostly
+    cmd = body_rate_commands(R, V, a, LIMITS, DT)
+    ok = np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps - 1e-9
+    assert ok.mean() > 0.8
+    u = np.stack([cmd.vdot_mps2, cmd.rates_rps[:, 1], cmd.rates_rps[:, 2]], -1)
+    a_back = np.einsum("nij,njk,nk->ni", R, B(V), u)  # Eq. (32)
+    np.testing.assert_allclose(a_back[ok], a[ok], atol=1e-12)
+    np.testing.assert_array_equal(cmd.rates_rps[:, 0], 0.0)
+
+
+def test_lateral_and_vertical_acceleration_map_to_yaw_and_pitch_rate():
+    R = rot_z(np.array([0.0, 0.0]))
+    V = np.array([16.0, 16.0])
+    a = np.array([[0.0, 3.2, 0.0], [0.0, 0.0, -3.2]])  # turn right (east); climb (up = -z)
+    cmd = body_rate_commands(R, V, a, LIMITS, DT)
+    np.testing.assert_allclose(cmd.rates_rps, [[0.0, 0.0, 0.2], [0.0, 0.2, 0.0]])
+    np.testing.assert_allclose(cmd.vdot_mps2, 0.0)
+
+
+def test_rates_are_scaled_to_omega_max_keeping_their_axis():
+    R = rot_z(np.zeros(1))
+    a = np.array([[0.0, 30.0, -40.0]])  # asks |omega| = 50 / 10 = 5 rad/s
+    cmd = body_rate_commands(R, np.array([10.0]), a, LIMITS, DT)
+    assert np.linalg.norm(cmd.rates_rps) == pytest.approx(LIMITS.omega_max_rps)
+    np.testing.assert_allclose(cmd.rates_rps[0, 1:] / np.linalg.norm(cmd.rates_rps), [0.8, 0.6])
+
+
+def test_vdot_keeps_the_speed_within_v_min_v_max():
+    R = rot_z(np.zeros(3))
+    V = np.array([LIMITS.v_max_mps, LIMITS.v_min_mps + 0.01, 16.0])
+    a = np.array([[5.0, 0, 0], [-5.0, 0, 0], [-5.0, 0, 0]])
+    cmd = body_rate_commands(R, V, a, LIMITS, DT)
+    np.testing.assert_allclose(cmd.vdot_mps2, [0.0, -0.5, -5.0])
