@@ -1,0 +1,224 @@
+"""A MAVLink 2 codec over pymavlink's `MAVLink` class: datagrams in, message objects out.
+
+`MavCodec.decode(datagram)` returns the messages of one datagram and never raises on bad input:
+every frame it cannot deliver is counted under its reason in `codec.counters` (a
+`DropCounters`). A datagram's boundaries are frame boundaries, so after a corrupt or truncated
+frame the rest of that datagram is dropped (nothing after it can be trusted to be aligned);
+frames that are intact but not accepted (unknown message id, signature refused) only skip
+themselves. `mis_targeted` and `flood` are counted by the codec's users (routing and the UDP
+endpoint), in the same object, so one status line shows them all.
+
+`MavCodec.encode(msg)` packs a pymavlink message object as MAVLink 2 from this codec's system
+and component id, with its own sequence counter, signed when `SigningConfig.sign_outgoing`.
+Build messages with the dialect's classes or the `codec.mav.<name>_encode(...)` helpers.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field, fields
+from enum import StrEnum
+from types import ModuleType
+from typing import Iterable
+
+from cloudtrack.mavio.dialect import mavlink as _default_dialect
+
+STX_V1 = 0xFE
+STX_V2 = 0xFD
+_IFLAG_SIGNED = 0x01
+_SIGNATURE_LEN = 13
+_V2_OVERHEAD = 12  # 10 header + 2 CRC
+_V1_OVERHEAD = 8  # 6 header + 2 CRC
+SIGNING_EPOCH_UNIX_S = 1_420_070_400
+"""2015-01-01T00:00:00Z, the zero of MAVLink 2 signing timestamps (units of 10 us)."""
+
+
+class DropReason(StrEnum):
+    BAD_CRC = "bad_crc"
+    TRUNCATED = "truncated"
+    MALFORMED = "malformed"
+    UNKNOWN_MSGID = "unknown_msgid"
+    UNSIGNED = "unsigned"
+    BAD_SIGNATURE = "bad_signature"
+    MIS_TARGETED = "mis_targeted"
+    FLOOD = "flood"
+    ECHO = "echo"
+    """A message that claims to come from the receiver itself (a reflection or a routing loop)."""
+
+
+@dataclass
+class DropCounters:
+    """Frames (or datagrams, for `flood` and `truncated`) dropped, per reason."""
+
+    bad_crc: int = 0
+    truncated: int = 0
+    malformed: int = 0
+    unknown_msgid: int = 0
+    unsigned: int = 0
+    bad_signature: int = 0
+    mis_targeted: int = 0
+    flood: int = 0
+    echo: int = 0
+
+    def add(self, reason: DropReason, n: int = 1) -> None:
+        setattr(self, reason.value, getattr(self, reason.value) + n)
+
+    def total(self) -> int:
+        return sum(getattr(self, f.name) for f in fields(self))
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __str__(self) -> str:
+        """The non-zero reasons, e.g. "bad_crc=3 truncated=1" ("none" when nothing dropped)."""
+        parts = [f"{k}={v}" for k, v in self.as_dict().items() if v]
+        return " ".join(parts) if parts else "none"
+
+
+def signing_timestamp(unix_time_s: float) -> int:
+    """A MAVLink 2 signing timestamp (10 us since 2015-01-01) for a Unix time."""
+    return max(0, int((unix_time_s - SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 message signing of one link."""
+
+    secret_key: bytes
+    """The 32-byte shared secret."""
+    link_id: int = 0
+    """This end's link id (0..255), written into every signature."""
+    initial_timestamp: int = 0
+    """Signing timestamp to start from (see `signing_timestamp`); it only ever increases, by one
+    per signed message and up to the newest accepted incoming timestamp. A fixed value makes
+    signed output reproducible; entry points pass `signing_timestamp(time.time())`."""
+    sign_outgoing: bool = True
+    require_signed: bool = True
+    """Refuse unsigned incoming messages (`unsigned`), except the ids in `allow_unsigned`.
+    A badly signed message is refused (`bad_signature`) either way."""
+    allow_unsigned: frozenset[int] = field(default_factory=frozenset)
+
+    def __post_init__(self) -> None:
+        if len(self.secret_key) != 32:
+            raise ValueError(f"MAVLink 2 signing needs a 32-byte key, got {len(self.secret_key)}")
+        if not 0 <= self.link_id <= 255:
+            raise ValueError(f"signing link id must be 0..255, got {self.link_id}")
+
+
+class MavCodec:
+    """Encode and decode MAVLink 2 for one (system id, component id)."""
+
+    def __init__(self, system_id: int, component_id: int, *, dialect: ModuleType = _default_dialect,
+                 signing: SigningConfig | None = None):
+        self.dialect = dialect
+        self.mav = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        """The pymavlink MAVLink object; its `<name>_encode(...)` methods build messages."""
+        self.counters = DropCounters()
+        self.signing = signing
+        self._frame_signed = False
+        self._known_ids = dialect.mavlink_map
+        self._error = dialect.MAVError
+        self._unknown_type = dialect.MAVLink_unknown
+        if signing is not None:
+            s = self.mav.signing
+            s.secret_key = signing.secret_key
+            s.link_id = signing.link_id
+            s.timestamp = signing.initial_timestamp
+            s.sign_outgoing = signing.sign_outgoing
+            s.allow_unsigned_callback = self._allow_unsigned
+
+    @property
+    def system_id(self) -> int:
+        return self.mav.srcSystem
+
+    @property
+    def component_id(self) -> int:
+        return self.mav.srcComponent
+
+    def _allow_unsigned(self, _mav: object, msg_id: int) -> bool:
+        # pymavlink asks this for unsigned frames and for frames whose signature failed; a bad
+        # signature is never excused.
+        assert self.signing is not None
+        if self._frame_signed:
+            return False
+        return not self.signing.require_signed or msg_id in self.signing.allow_unsigned
+
+    # ----------------------------------------------------------------------------- decode
+
+    def decode(self, datagram: bytes | bytearray | memoryview) -> list:
+        """The messages in one datagram, in order; what cannot be delivered is counted."""
+        data = bytes(datagram)
+        n = len(data)
+        out = []
+        i = 0
+        while i < n:
+            stx = data[i]
+            if stx == STX_V2:
+                if n - i < _V2_OVERHEAD:
+                    self.counters.add(DropReason.TRUNCATED)
+                    break
+                incompat = data[i + 2]
+                if incompat & ~_IFLAG_SIGNED:
+                    self.counters.add(DropReason.MALFORMED)
+                    break
+                signed = bool(incompat & _IFLAG_SIGNED)
+                size = _V2_OVERHEAD + data[i + 1] + (_SIGNATURE_LEN if signed else 0)
+            elif stx == STX_V1:
+                if n - i < _V1_OVERHEAD:
+                    self.counters.add(DropReason.TRUNCATED)
+                    break
+                signed = False
+                size = _V1_OVERHEAD + data[i + 1]
+            else:
+                self.counters.add(DropReason.MALFORMED)
+                break
+            if i + size > n:
+                self.counters.add(DropReason.TRUNCATED)
+                break
+            frame = bytearray(data[i:i + size])
+            i += size
+            reason = self._decode_frame(frame, signed, out)
+            if reason is not None:
+                self.counters.add(reason)
+                if reason in (DropReason.BAD_CRC, DropReason.MALFORMED):
+                    break
+        return out
+
+    def _decode_frame(self, frame: bytearray, signed: bool, out: list) -> DropReason | None:
+        self._frame_signed = signed
+        try:
+            msg = self.mav.decode(frame)
+        except self._error as exc:
+            text = str(exc)
+            if "CRC" in text:
+                return DropReason.BAD_CRC
+            if "signature" in text:
+                return DropReason.BAD_SIGNATURE if signed else DropReason.UNSIGNED
+            return DropReason.MALFORMED
+        except (struct.error, ValueError, IndexError, TypeError, UnicodeDecodeError):
+            return DropReason.MALFORMED
+        if isinstance(msg, self._unknown_type):
+            return DropReason.UNKNOWN_MSGID
+        out.append(msg)
+        return None
+
+    # ----------------------------------------------------------------------------- encode
+
+    def encode(self, msg) -> bytes:
+        """One message as a MAVLink 2 frame from this codec's ids (advances the sequence)."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return buf
+
+    def encode_all(self, msgs: Iterable) -> bytes:
+        """Several messages back to back, to travel in one datagram."""
+        return b"".join(self.encode(m) for m in msgs)
+
+
+def target_of(msg) -> tuple[int, int] | None:
+    """(target_system, target_component) of a message, None when it has no target (broadcast
+    by nature, like HEARTBEAT). A message with only target_system has component 0."""
+    system = getattr(msg, "target_system", None)
+    if system is None:
+        return None
+    return int(system), int(getattr(msg, "target_component", 0))

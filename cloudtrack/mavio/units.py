@@ -1,0 +1,79 @@
+"""MAVLink units at the edge of the program, in one place.
+
+Inside the program: metres, seconds, radians, NED, quaternions (w, x, y, z). On the wire:
+degrees * 1e7 (lat/lon), millimetres (altitude), centimetres per second (GLOBAL_POSITION_INT
+velocities), centidegrees (heading), milliseconds or microseconds of time. Positions on the
+globe come from a NED offset and a home point on a flat earth (a tangent plane at home), which
+is exact to well under a metre over the few kilometres a mission spans.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+EARTH_RADIUS_M = 6_378_137.0
+"""WGS-84 equatorial radius, the radius of the tangent-plane projection."""
+
+
+@dataclass(frozen=True)
+class GeoPoint:
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    """Altitude above mean sea level, metres (MAVLink's `alt`)."""
+
+
+def ned_to_geo(pos_ned_m: np.ndarray, home: GeoPoint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lat_deg, lon_deg, alt_amsl_m) of NED offsets (..., 3) from `home`."""
+    p = np.asarray(pos_ned_m, dtype=float)
+    lat = home.lat_deg + np.degrees(p[..., 0] / EARTH_RADIUS_M)
+    lon = home.lon_deg + np.degrees(p[..., 1] / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
+    return lat, lon, home.alt_amsl_m - p[..., 2]
+
+
+def geo_to_ned(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_amsl_m: np.ndarray,
+               home: GeoPoint) -> np.ndarray:
+    """NED offsets (..., 3) from `home` of points on the globe; the inverse of `ned_to_geo`."""
+    n = np.radians(np.asarray(lat_deg, dtype=float) - home.lat_deg) * EARTH_RADIUS_M
+    e = (np.radians(np.asarray(lon_deg, dtype=float) - home.lon_deg)
+         * EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg)))
+    d = home.alt_amsl_m - np.asarray(alt_amsl_m, dtype=float)
+    return np.stack(np.broadcast_arrays(n, e, d), -1)
+
+
+def deg_e7(deg: float) -> int:
+    """Degrees to MAVLink's int32 degrees * 1e7."""
+    return int(round(deg * 1e7))
+
+
+def from_deg_e7(value: int) -> float:
+    return value * 1e-7
+
+
+def m_to_mm(m: float) -> int:
+    return int(round(m * 1000.0))
+
+
+def mps_to_cmps(mps: float) -> int:
+    return int(round(mps * 100.0))
+
+
+def heading_cdeg(vel_n_mps: float, vel_e_mps: float) -> int:
+    """Course over ground in centidegrees 0..35999 (GLOBAL_POSITION_INT.hdg); 65535 when the
+    velocity is too small to give one."""
+    if math.hypot(vel_n_mps, vel_e_mps) < 1e-6:
+        return 65535
+    return int(round(math.degrees(math.atan2(vel_e_mps, vel_n_mps)) * 100.0)) % 36000
+
+
+def s_to_ms(t_s: float) -> int:
+    """Seconds to integer milliseconds (time_boot_ms), rounding to nearest."""
+    return int(round(t_s * 1000.0))
+
+
+def us_to_ms(t_us: int) -> int:
+    """Integer microseconds to integer milliseconds, rounding down (time_boot_ms)."""
+    return int(t_us) // 1000
