@@ -1,0 +1,250 @@
+"""The virtual leader's guidance: gradient to heading and climb commands, Eq. (11)-(26).
+
+The leader lives in the wind frame, where the particle cloud is static (Section 2.2). From the
+density gradient at the leader, Eq. (25)-(26) give the line-of-sight angle lambda and the
+desired flight-path angle gamma_d; the look-ahead law (13) turns the leader onto the holding
+circle of radius r_d around the maximum, (14) levels it at the maximum's altitude, and the
+filters (16)-(17) with the kinematics (20) move it.
+
+Eq. (13) is used with the sign that (12) gives with chi_d = lambda + pi/2 + phi,
+sin(chi - lambda - pi/2 - phi) = -cos(chi - lambda - phi), so
+    a_chi = +2 V^2 cos(chi - lambda - phi) / L1;
+the printed minus sign makes the leader spiral away (DESIGN.md, tests/control/test_guidance.py).
+On the circle chi = lambda + pi/2 and a_chi = 2 V^2 sin(phi) / L1 = V^2 / r_d: the turn rate
+that flies exactly r_d.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.control.leader import LeaderState
+
+DEFAULT_GAMMA_MAX_RAD = math.radians(20.0)
+
+
+class UndefinedDirectionError(ValueError):
+    """The gradient is zero, so it gives no line of sight (Eq. 25-26)."""
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    holding_radius_m: float
+    """r_d: radius of the holding circle around a maximum."""
+    L1_m: float
+    """Look-ahead of Eq. (12)-(13); L1 <= 2 r_d so that phi = asin(L1 / 2 r_d) exists."""
+    L2_m: float
+    """Look-ahead of Eq. (14)."""
+    T_chi_s: float
+    """Time constant of the heading-rate filter, Eq. (16)."""
+    T_gamma_s: float
+    """Time constant of the flight-path-rate filter, Eq. (17)."""
+    speed_mps: float
+    """V of the virtual leader, constant (Eq. 20-21)."""
+    gamma_max_rad: float = DEFAULT_GAMMA_MAX_RAD
+    """Bound on |gamma| (and on |gamma_d|): the steepest climb or descent the formation flies."""
+
+    def __post_init__(self) -> None:
+        for name in ("holding_radius_m", "L1_m", "L2_m", "T_chi_s", "T_gamma_s", "speed_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if self.L1_m > 2.0 * self.holding_radius_m:
+            raise ValueError(
+                f"L1_m = {self.L1_m:g} exceeds 2 holding_radius_m = {2 * self.holding_radius_m:g}"
+                " (phi = asin(L1 / 2 r_d) needs L1 <= 2 r_d)"
+            )
+        if not 0.0 < self.gamma_max_rad < math.pi / 2:
+            raise ValueError(f"gamma_max_rad must lie in (0, pi/2), got {self.gamma_max_rad!r}")
+
+    @property
+    def phi_rad(self) -> float:
+        """phi = asin(L1 / 2 r_d): angle between the circle's tangent and the look-ahead chord."""
+        return math.asin(self.L1_m / (2.0 * self.holding_radius_m))
+
+    @classmethod
+    def from_config(cls, cfg, gamma_max_rad: float = DEFAULT_GAMMA_MAX_RAD) -> "GuidanceParams":
+        """From anything with GuidanceConfig's field names (cloudtrack.scenario.GuidanceConfig)."""
+        return cls(
+            holding_radius_m=float(cfg.holding_radius_m),
+            L1_m=float(cfg.L1_m),
+            L2_m=float(cfg.L2_m),
+            T_chi_s=float(cfg.T_chi_s),
+            T_gamma_s=float(cfg.T_gamma_s),
+            speed_mps=float(cfg.speed_mps),
+            gamma_max_rad=gamma_max_rad,
+        )
+
+
+def wrap_angle(angle):
+    """Wrap to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+# --------------------------------------------------------------------------- the laws
+
+
+def los_angles(grad_w: np.ndarray) -> tuple:
+    """(lambda, gamma_d) from the gradient, shape (..., 3): Eq. (25) with atan2, Eq. (26).
+
+    lambda = atan2(dP/dy, dP/dx) - pi is the bearing of the leader seen from the maximum;
+    gamma_d = -asin(dP/dz / |grad P|) climbs towards a maximum above (z down).
+    """
+    g = np.asarray(grad_w, dtype=float)
+    norm = np.linalg.norm(g, axis=-1)
+    if np.any(norm == 0.0) or not np.all(np.isfinite(norm)):
+        raise UndefinedDirectionError(f"gradient {g!r} has no direction")
+    u = g / norm[..., None]
+    lam = wrap_angle(np.arctan2(u[..., 1], u[..., 0]) - np.pi)  # Eq. (25)
+    gamma_d = -np.arcsin(np.clip(u[..., 2], -1.0, 1.0))  # Eq. (26)
+    return lam, gamma_d
+
+
+def a_chi_circle(chi, lam, params: GuidanceParams):
+    """Eq. (13), sign corrected: lateral acceleration (m/s^2) onto the holding circle."""
+    V = params.speed_mps
+    return 2.0 * V**2 * np.cos(np.asarray(chi) - lam - params.phi_rad) / params.L1_m
+
+
+def a_chi_heading(chi, chi_d, params: GuidanceParams):
+    """Eq. (12): lateral acceleration (m/s^2) towards the commanded heading chi_d.
+
+    The error is wrapped to [-pi, pi); beyond +-90 deg the command saturates at 2 V^2 / L1
+    (where sin would fall back towards its unstable zero at 180 deg), so that a commanded
+    reversal turns at the full rate instead of resting on the wrong heading.
+    """
+    e = wrap_angle(np.asarray(chi) - chi_d)
+    s = np.where(np.abs(e) > np.pi / 2, np.sign(e), np.sin(e))
+    return -2.0 * params.speed_mps**2 * s / params.L1_m
+
+
+def a_gamma(gamma, gamma_d, params: GuidanceParams):
+    """Eq. (14): acceleration (m/s^2) normal to the path in the vertical plane towards gamma_d."""
+    return -2.0 * params.speed_mps**2 * np.sin(np.asarray(gamma) - gamma_d) / params.L2_m
+
+
+# --------------------------------------------------------------------------- the leader's motion
+
+
+def _filtered_angle(angle0: float, rate0: float, rate_r: float, T_s: float, t_s):
+    """Exact solution of Eq. (16)/(17) with rate_r held: (angle(t), rate(t))."""
+    decay = np.exp(-np.asarray(t_s) / T_s)
+    rate = rate_r + (rate0 - rate_r) * decay
+    angle = angle0 + rate_r * t_s + (rate0 - rate_r) * T_s * (1.0 - decay)
+    return angle, rate
+
+
+def _vel_w(chi, gamma, speed_mps: float) -> np.ndarray:
+    """Eq. (20), vectorised over the arrays chi, gamma: shape (..., 3)."""
+    cg = np.cos(gamma)
+    return speed_mps * np.stack([np.cos(chi) * cg, np.sin(chi) * cg, -np.sin(gamma)], axis=-1)
+
+
+def leader_step(
+    leader: LeaderState, chi_dot_r: float, gamma_dot_r: float, params: GuidanceParams, dt_s: float
+) -> LeaderState:
+    """Advance the leader by dt_s with the reference rates of Eq. (15) held over the step.
+
+    The filters (16)-(17) are integrated exactly; the position integral of (20) over the
+    exact angle trajectories uses Simpson's rule (error O(dt^5) a step, so the holding circle
+    closes). gamma is held within +-gamma_max: at the bound its rate is zeroed while the
+    reference pushes outward. The returned state carries chi_ddot and gamma_ddot of (16)-(17)
+    at the new time, as Eq. (19) needs.
+    """
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+    g_max = params.gamma_max_rad
+    taus = np.array([0.0, 0.5 * dt_s, dt_s])
+    chi, chi_dot = _filtered_angle(leader.chi, leader.chi_dot, chi_dot_r, params.T_chi_s, taus)
+    gamma, gamma_dot = _filtered_angle(
+        leader.gamma, leader.gamma_dot, gamma_dot_r, params.T_gamma_s, taus
+    )
+    gamma = np.clip(gamma, -g_max, g_max)
+    v = _vel_w(chi, gamma, leader.speed_mps)
+    pos = leader.pos_w_m + dt_s / 6.0 * (v[0] + 4.0 * v[1] + v[2])
+
+    gamma_end, gamma_dot_end = float(gamma[2]), float(gamma_dot[2])
+    gamma_ddot_end = -(gamma_dot_end - gamma_dot_r) / params.T_gamma_s  # Eq. (17)
+    if abs(gamma_end) >= g_max and gamma_dot_r * gamma_end > 0.0:
+        gamma_dot_end = gamma_ddot_end = 0.0
+    return LeaderState(
+        t_s=leader.t_s + dt_s,
+        pos_w_m=pos,
+        chi=float(wrap_angle(chi[2])),
+        gamma=gamma_end,
+        chi_dot=float(chi_dot[2]),
+        gamma_dot=gamma_dot_end,
+        chi_ddot=float(-(chi_dot[2] - chi_dot_r) / params.T_chi_s),  # Eq. (16)
+        gamma_ddot=gamma_ddot_end,
+        speed_mps=leader.speed_mps,
+    )
+
+
+def track_gradient(
+    leader: LeaderState, grad_w: np.ndarray, params: GuidanceParams, dt_s: float
+) -> LeaderState:
+    """One step of gradient following into the holding circle: (25)-(26) -> (13), (14) -> (15)."""
+    lam, gamma_d = los_angles(grad_w)
+    gamma_d = np.clip(gamma_d, -params.gamma_max_rad, params.gamma_max_rad)
+    a_chi = a_chi_circle(leader.chi, lam, params)
+    a_gam = a_gamma(leader.gamma, gamma_d, params)
+    V = params.speed_mps
+    return leader_step(leader, float(a_chi) / V, float(a_gam) / V, params, dt_s)  # Eq. (15)
+
+
+def fly_heading(
+    leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceParams, dt_s: float
+) -> LeaderState:
+    """One step towards a commanded heading and flight-path angle: (12), (14) -> (15)."""
+    gamma_d = float(np.clip(gamma_d, -params.gamma_max_rad, params.gamma_max_rad))
+    a_chi = a_chi_heading(leader.chi, chi_d, params)
+    a_gam = a_gamma(leader.gamma, gamma_d, params)
+    V = params.speed_mps
+    return leader_step(leader, float(a_chi) / V, float(a_gam) / V, params, dt_s)  # Eq. (15)
+
+
+def initial_leader(
+    pos_w_m: np.ndarray, chi: float, gamma: float, speed_mps: float, t_s: float
+) -> LeaderState:
+    """A leader at rest in its turn and climb rates (chi_dot = gamma_dot = 0)."""
+    return LeaderState(
+        t_s=float(t_s),
+        pos_w_m=np.array(pos_w_m, dtype=float).reshape(3),
+        chi=float(wrap_angle(chi)),
+        gamma=float(gamma),
+        chi_dot=0.0,
+        gamma_dot=0.0,
+        speed_mps=float(speed_mps),
+    )
+
+
+# --------------------------------------------------------------------------- Section 3.1
+
+
+def maximum_estimate(pos_w: np.ndarray, grad_w: np.ndarray, r_d: float) -> np.ndarray:
+    """Section 3.1: p_m = p_l + r_d grad / |grad|, for a leader on the holding circle.
+
+    Vectorised: pos_w and grad_w of shape (..., 3).
+    """
+    g = np.asarray(grad_w, dtype=float)
+    norm = np.linalg.norm(g, axis=-1, keepdims=True)
+    if np.any(norm == 0.0):
+        raise UndefinedDirectionError("a zero gradient points at no maximum")
+    return np.asarray(pos_w, dtype=float) + r_d * g / norm
+
+
+def patch_estimate(density, grad_w: np.ndarray, r_d: float) -> tuple:
+    """(A, sigma) of the Gaussian patch, Eq. (23)-(24), seen at distance r_d from its centre.
+
+    With P = A/2 exp(-r_d^2 / sigma^2), Eq. (24) gives |grad P| = 2 r_d P / sigma^2, so
+    sigma^2 = 2 r_d P / |grad P| and A = 2 P exp(r_d^2 / sigma^2). Vectorised over (...,) / (..., 3).
+    """
+    P = np.asarray(density, dtype=float)
+    gnorm = np.linalg.norm(np.asarray(grad_w, dtype=float), axis=-1)
+    if np.any(P <= 0.0) or np.any(gnorm <= 0.0):
+        raise ValueError("patch_estimate needs a positive density and a nonzero gradient")
+    sigma2 = 2.0 * r_d * P / gnorm
+    return 2.0 * P * np.exp(r_d**2 / sigma2), np.sqrt(sigma2)
