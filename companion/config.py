@@ -1,0 +1,207 @@
+"""The daemon's configuration: what `companion --scenario FILE --uav K` and a config file say.
+
+A config file is TOML with the long option names as keys (dashes or underscores), e.g.
+
+    scenario = "scripts/scenarios/paper.toml"
+    uav = 2
+    vehicle = "udpin://0.0.0.0:14541"
+    bus_bind = "0.0.0.0:14601"
+    bus_peer = ["10.0.0.1:14600", "10.0.0.3:14602"]
+    arm = true
+
+Options given on the command line override the file. Everything is checked here, once, into a
+frozen `DaemonConfig`; a value the daemon cannot use raises `ConfigError` naming the option.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import ipaddress
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cloudtrack.scenario import Scenario, load_scenario
+from companion.link.address import LinkAddress, parse_address
+
+VEHICLE_PORT_BASE = 14540
+"""UAV k's daemon listens for its vehicle on UDP 14540 + k - 1 (PX4 multi-vehicle SITL)."""
+BUS_PORT_BASE = 14600
+"""UAV k's swarm-bus socket binds 14600 + k - 1 unless configured."""
+
+
+class ConfigError(ValueError):
+    """A configuration the daemon cannot run; `option` names the option at fault."""
+
+    def __init__(self, option: str, why: str):
+        super().__init__(f"{option}: {why}")
+        self.option = option
+        self.why = why
+
+
+@dataclass(frozen=True)
+class HostPort:
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.host}:{self.port}"
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """Where the swarm bus listens and where it sends (DESIGN.md, "Swarm bus")."""
+
+    bind: HostPort
+    """Local address of the bus socket."""
+    peers: tuple[HostPort, ...]
+    """Unicast destinations of every message this daemon puts on the bus."""
+    group: HostPort | None = None
+    """A multicast group to send to (and join) in addition to the peers."""
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    scenario: Scenario
+    uav: int
+    """This UAV's system id k (1..N, scenario order)."""
+    vehicle: LinkAddress
+    """The link to this UAV's autopilot."""
+    bus: BusConfig
+    arm: bool = False
+    """Arm the vehicle before switching to offboard (else wait for someone else to arm it)."""
+    tlog_path: Path | None = None
+    """Record every message of the vehicle link (both ways) as a tlog."""
+    signing_key: bytes | None = None
+    """MAVLink 2 signing key (32 bytes): sign what is sent, require signed commands and bus."""
+    vehicle_wait_s: float = 10.0
+    """Wall time to wait for the vehicle's first heartbeat at start-up before giving up."""
+    link_timeout_s: float = 2.0
+    """Wall time without any message from the vehicle after which its link counts as lost."""
+    neighbour_timeout_s: float = 1.0
+    """Sim time after which a neighbour's state is stale (see companion.swarm.neighbours)."""
+    leader_timeout_s: float = 1.0
+    """Sim time without the group's leader-node broadcast after which the next node takes over."""
+    event_loop: str = "asyncio"
+    """"asyncio" (the standard loop) or "uvloop"."""
+
+    @property
+    def index(self) -> int:
+        """This UAV's 0-based position in the scenario's order (formation index)."""
+        return self.uav - 1
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """A config file's keys, with dashes turned into underscores; raises ConfigError."""
+    try:
+        with Path(path).open("rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError("--config", f"no such file {str(path)!r}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("--config", f"{path} is not valid TOML: {exc}") from None
+    return {k.replace("-", "_"): v for k, v in data.items()}
+
+
+def build_config(options: dict[str, Any]) -> DaemonConfig:
+    """Check the merged options (config file overridden by the command line) into a config.
+
+    Keys are the CLI's long option names with underscores; missing optional keys take the
+    defaults of DaemonConfig. Raises ConfigError, or ScenarioError for a bad scenario.
+    """
+    known = {"scenario", "uav", "vehicle", "bus_bind", "bus_peer", "bus_group", "arm", "tlog",
+             "signing_key", "vehicle_wait", "link_timeout", "neighbour_timeout",
+             "leader_timeout", "event_loop", "log_level"}
+    for key in options:
+        if key not in known:
+            raise ConfigError(key, "unknown option")
+    if options.get("scenario") is None:
+        raise ConfigError("--scenario", "required (the scenario file of the run)")
+    scenario = load_scenario(options["scenario"])
+    uav = options.get("uav")
+    if isinstance(uav, bool) or not isinstance(uav, int) or not 1 <= uav <= scenario.n_uav:
+        raise ConfigError("--uav", f"must be a UAV of the scenario, 1..{scenario.n_uav}; got {uav!r}")
+    vehicle_text = options.get("vehicle") or f"udpin://0.0.0.0:{VEHICLE_PORT_BASE + uav - 1}"
+    try:
+        vehicle = parse_address(vehicle_text)
+    except ValueError as exc:
+        raise ConfigError("--vehicle", str(exc)) from None
+    d = DaemonConfig
+    tlog = options.get("tlog")
+    return DaemonConfig(
+        scenario=scenario,
+        uav=uav,
+        vehicle=vehicle,
+        bus=_bus(options, uav, scenario.n_uav),
+        arm=bool(options.get("arm") or False),
+        tlog_path=Path(tlog) if tlog else None,
+        signing_key=_signing_key(options.get("signing_key")),
+        vehicle_wait_s=_positive(options, "vehicle_wait", d.vehicle_wait_s),
+        link_timeout_s=_positive(options, "link_timeout", d.link_timeout_s),
+        neighbour_timeout_s=_positive(options, "neighbour_timeout", d.neighbour_timeout_s),
+        leader_timeout_s=_positive(options, "leader_timeout", d.leader_timeout_s),
+        event_loop=_choice(options, "event_loop", ("asyncio", "uvloop"), d.event_loop),
+    )
+
+
+def parse_host_port(option: str, text: str) -> HostPort:
+    """"host:port" (IPv4 or a name) into a HostPort; raises ConfigError."""
+    host, sep, port = str(text).rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ConfigError(option, f"expected HOST:PORT with a port in 1..65535, got {text!r}")
+    return HostPort(host, int(port))
+
+
+def _bus(options: dict[str, Any], uav: int, n_uav: int) -> BusConfig:
+    bind_text = options.get("bus_bind") or f"0.0.0.0:{BUS_PORT_BASE + uav - 1}"
+    bind = parse_host_port("--bus-bind", bind_text)
+    peer_texts = options.get("bus_peer")
+    if peer_texts is None:
+        peers = tuple(
+            HostPort("127.0.0.1", BUS_PORT_BASE + j - 1) for j in range(1, n_uav + 1) if j != uav
+        )
+    else:
+        if isinstance(peer_texts, str) or not isinstance(peer_texts, (list, tuple)):
+            raise ConfigError("--bus-peer", f"must be a list of HOST:PORT, got {peer_texts!r}")
+        peers = tuple(parse_host_port("--bus-peer", p) for p in peer_texts)
+    group = None
+    if options.get("bus_group"):
+        group = parse_host_port("--bus-group", options["bus_group"])
+        try:
+            is_multicast = ipaddress.IPv4Address(group.host).is_multicast
+        except ValueError:
+            is_multicast = False
+        if not is_multicast:
+            raise ConfigError("--bus-group", f"{group.host} is not an IPv4 multicast address")
+    return BusConfig(bind=bind, peers=peers, group=group)
+
+
+def _signing_key(text: Any) -> bytes | None:
+    """64 hex digits are the key itself; any other text is a passphrase hashed with SHA-256
+    (MAVProxy's `signing setup` convention)."""
+    if text is None or text == "":
+        return None
+    if not isinstance(text, str):
+        raise ConfigError("--signing-key", "must be 64 hex digits or a passphrase")
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    return key if len(key) == 32 else hashlib.sha256(text.encode()).digest()
+
+
+def _positive(options: dict[str, Any], key: str, default: float) -> float:
+    v = options.get(key)
+    if v is None:
+        return default
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+        raise ConfigError("--" + key.replace("_", "-"), f"must be a number > 0, got {v!r}")
+    return float(v)
+
+
+def _choice(options: dict[str, Any], key: str, choices: tuple[str, ...], default: str) -> str:
+    v = options.get(key) or default
+    if v not in choices:
+        raise ConfigError("--" + key.replace("_", "-"), f"must be one of {', '.join(choices)}")
+    return v
