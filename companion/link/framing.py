@@ -5,7 +5,9 @@ A datagram link hands the codec one datagram at a time; a stream has no boundari
 signed or not), hands each to `take(frame) -> bool` (the codec: False when the frame is corrupt)
 and keeps an incomplete tail for the next call. What is not a frame (line noise, a partial
 frame after a reconnect, a false start marker inside a corrupt frame) is skipped byte by byte
-until the next start marker and counted in `skipped_bytes`. Pure: bytes in, frames out.
+until the next start marker and counted in `skipped_bytes`. A false start marker whose length
+byte promises a long frame holds the stream until that many bytes have arrived (at most 280),
+as any MAVLink parser does. Pure: bytes in, frames out.
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ class StreamFramer:
             if stx == STX_V2:
                 if n - i < 3:
                     break
+                if buf[i + 2] & ~_IFLAG_SIGNED:  # no MAVLink 2 frame has other incompat flags
+                    i += 1
+                    self.skipped_bytes += 1
+                    continue
                 size = _V2_OVERHEAD + buf[i + 1] + (_SIGNATURE_LEN if buf[i + 2] & _IFLAG_SIGNED else 0)
             elif stx == STX_V1:
                 if n - i < 2:
