@@ -1,0 +1,417 @@
+"""The mission as a pure state machine over groups: search -> track -> hold / hand-off -> search.
+
+A *group* is a set of UAVs flying one formation around one virtual leader. At the start every
+UAV is in group 0. Each group is in one `Phase`:
+
+- SEARCH: the gradient carries no usable direction (Section 3.1 assumes it always does; with
+  sensor noise it does not beyond a few sigma): the leader flies an expanding square
+  (companion.control.search). The group goes to TRACK as soon as the gradient is significant
+  (`GradientEstimate.significant(z)`), except during the forced leg after a release (below).
+- TRACK: the leader follows the gradient into the holding circle (Eq. 11-26). If the gradient
+  stays insignificant for `lost_time_s` the group returns to SEARCH. The group has *converged*
+  when its maximum estimates p_m = p_l + r_d grad / |grad| (Section 3.1) have stayed within
+  `converge_tol_m` of their mean for `converge_time_s`, and every follower within
+  `converge_tol_m` of its desired position all that time. Then one UAV stays (the *holder*) and
+  the others are released (the *hand-off*); a group of one goes to HOLD itself.
+- HOLD: a single UAV circling its found maximum for good.
+
+Hand-off. The holder is the last UAV of the group in formation order (`holder_policy = "last"`,
+Section 6: F3 stays at the first maximum, F2 at the second) or the first, unless a mission
+script asked for a UAV of the group (`handoff_request`), which overrides the policy. The found
+patch is centred at the mean of the recent p_m estimates, its amplitude and sigma the mean of
+`guidance.patch_estimate` on the circle (Eq. 23-24). The holder gets a group of its own, phase
+HOLD, whose id is the holder's UAV id (unique: a UAV holds once and for good, UAV ids start at 1
+and the first group is 0; a group of one that converges keeps its id and holds itself). The
+caller gives it a leader of its own from the holder's vehicle state, and formation offset 0
+(DESIGN.md). The rest keep the group id, subtract `cancel_scale` times the patch from the field
+they follow (Section 3.1's repulsive field; cancelling exactly the estimate leaves a residual
+that can trap them, 1.2x does not) and leave on a forced leg.
+
+Release policy: which maximum comes next. Two maxima can be equally near the one just found (the
+paper's (200, 100) and (-200, 100) are both 360 m from (0, -200)); which one the searchers'
+gradient leads to would then depend on the phase at which they leave the circle. So after every
+release the searchers first fly a straight forced leg, ignoring the gradient, until they are
+`leave_margin_m` (default r_d + 1 sigma of the found patch) past the found centre along that leg.
+The leg's heading is `search_heading_deg[k]` for the k-th release (k = 0, 1, ...; wind frame)
+when the list has one, else the heading of approach: the bearing from where the group acquired
+the gradient to the found centre, so the searchers carry on in the direction they came. The next
+maximum is then the one whose basin the leg ends in (or the nearest one the gradient and the
+expanding-square search started from there lead to), independent of the release phase.
+`search_heading_deg` thus decides the order of the maxima; without it the searchers keep going.
+
+Everything here is pure: no I/O, no clock (time is `obs.t_s`), immutable states in and out.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from companion.control.convergence import ConvergenceWindow, add_estimate
+from companion.control.estimation import GradientEstimate
+from companion.control.guidance import (GuidanceParams, fly_heading, maximum_estimate,
+                                        patch_estimate, track_gradient)
+from companion.control.leader import LeaderState
+from companion.control.search import SearchState, search_heading, start_search
+
+FIRST_GROUP_ID = 0
+"""The group of every UAV at the start; a holder's group takes the holder's UAV id (>= 1)."""
+HOLDER_POLICIES = ("last", "first")
+LOST_TIME_S = 10.0
+"""Default: TRACK -> SEARCH after the gradient has been insignificant this long."""
+
+
+class Phase(enum.Enum):
+    SEARCH = "search"
+    TRACK = "track"
+    HOLD = "hold"
+
+
+class MissionParamsError(ValueError):
+    """A mission parameter out of range; `name` is the parameter."""
+
+    def __init__(self, name: str, why: str):
+        super().__init__(f"{name}: {why}")
+        self.name = name
+
+
+@dataclass(frozen=True)
+class FoundPatch:
+    center_w_m: np.ndarray
+    """Estimated maximum p_m, wind frame, shape (3,)."""
+    amplitude: float
+    """A of Eq. (23) (density units); in `GroupState.cancelled` already times cancel_scale."""
+    sigma_m: float
+    """sigma of Eq. (23)."""
+    holder: int
+    """UAV id of the UAV that stays at this maximum."""
+    t_found_s: float
+    """Sim time of the hand-off."""
+
+
+@dataclass(frozen=True)
+class MissionParams:
+    holder_policy: str
+    """"last" or "first" UAV in formation order stays at a found maximum."""
+    converge_time_s: float
+    converge_tol_m: float
+    cancel_scale: float
+    search_heading_deg: tuple[float, ...]
+    """Forced-leg heading after the k-th release, wind frame, degrees."""
+    search_leg_m: float
+    significance: float
+    """z: the gradient is used when |grad| exceeds z standard errors."""
+    holding_radius_m: float
+    """r_d."""
+    lost_time_s: float = LOST_TIME_S
+    leave_margin_m: float | None = None
+    """Forced-leg length past the found centre; None: r_d + sigma of the found patch."""
+
+    def __post_init__(self) -> None:
+        if self.holder_policy not in HOLDER_POLICIES:
+            raise MissionParamsError(
+                "holder_policy", f"must be one of {', '.join(HOLDER_POLICIES)}; got {self.holder_policy!r}"
+            )
+        for name in ("converge_time_s", "converge_tol_m", "cancel_scale", "search_leg_m",
+                     "significance", "holding_radius_m", "lost_time_s"):
+            if not getattr(self, name) > 0:
+                raise MissionParamsError(name, f"must be > 0, got {getattr(self, name)!r}")
+        if self.leave_margin_m is not None and not self.leave_margin_m > 0:
+            raise MissionParamsError("leave_margin_m", f"must be > 0 or None, got {self.leave_margin_m!r}")
+        object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
+
+    @classmethod
+    def from_config(cls, mission_cfg: Any, guidance_cfg: Any) -> "MissionParams":
+        """From cloudtrack.scenario's MissionConfig and GuidanceConfig (duck-typed); a mission
+        config that has `lost_time_s` or `leave_margin_m` overrides the defaults."""
+        return cls(
+            holder_policy=mission_cfg.holder_policy,
+            converge_time_s=mission_cfg.converge_time_s,
+            converge_tol_m=mission_cfg.converge_tol_m,
+            cancel_scale=mission_cfg.cancel_scale,
+            search_heading_deg=tuple(mission_cfg.search_heading_deg),
+            search_leg_m=mission_cfg.search_leg_m,
+            significance=guidance_cfg.significance,
+            holding_radius_m=guidance_cfg.holding_radius_m,
+            lost_time_s=getattr(mission_cfg, "lost_time_s", LOST_TIME_S),
+            leave_margin_m=getattr(mission_cfg, "leave_margin_m", None),
+        )
+
+
+@dataclass(frozen=True)
+class ForcedLeg:
+    """The straight leg after a release, flown whatever the gradient says."""
+
+    heading_rad: float
+    """Wind frame."""
+    center_w_m: np.ndarray
+    """The found patch's centre, shape (3,)."""
+    margin_m: float
+    """The leg ends this far past the centre, measured along the heading."""
+
+    def done(self, pos_w: np.ndarray) -> bool:
+        d = np.asarray(pos_w, dtype=float)[:2] - self.center_w_m[:2]
+        return float(d[0] * math.cos(self.heading_rad) + d[1] * math.sin(self.heading_rad)) >= self.margin_m
+
+
+@dataclass(frozen=True)
+class GroupState:
+    group_id: int
+    members: tuple[int, ...]
+    """UAV ids in formation order."""
+    phase: Phase
+    cancelled: tuple[FoundPatch, ...] = ()
+    """Patches this group subtracts from what it measures, amplitudes already scaled."""
+    search: SearchState | None = None
+    releases: int = 0
+    """Hand-offs this group has made so far."""
+    holding: FoundPatch | None = None
+    """HOLD: the patch circled."""
+    forced_leg: ForcedLeg | None = None
+    """SEARCH right after a release: the leg flown before the gradient counts again."""
+    acquired_w_m: np.ndarray | None = None
+    """Leader position where the gradient was last acquired (heading of approach)."""
+    lost_since_s: float | None = None
+    """TRACK: since when the gradient has been insignificant."""
+    window: ConvergenceWindow | None = None
+    """TRACK: convergence bookkeeping."""
+    requested_holder: int | None = None
+    """A mission script's accepted hand-off request: this UAV holds the next maximum."""
+
+
+@dataclass(frozen=True)
+class GroupObservation:
+    t_s: float
+    leader: LeaderState
+    grad: GradientEstimate
+    """Of the field the group follows: measured minus its cancelled patches."""
+    density: float
+    """Estimated density at the leader, minus the cancelled patches."""
+    formation_error_m: float
+    """max over members of |p - p_d|."""
+
+
+@dataclass(frozen=True)
+class MissionEvent:
+    kind: str
+    """gradient_acquired, gradient_lost, converged, handoff, hold, released, handoff_refused."""
+    t_s: float
+    group_id: int
+    uav: int | None
+    patch: FoundPatch | None
+    text: str
+    """A short human log line."""
+
+
+@dataclass(frozen=True)
+class MissionStep:
+    groups: tuple[GroupState, ...]
+    """The group's successor(s): one, or after a hand-off the remaining group, then the holder's."""
+    events: tuple[MissionEvent, ...]
+
+
+@dataclass(frozen=True)
+class TrackGradient:
+    """Follow the gradient: guidance.track_gradient(leader, grad_w, ...)."""
+
+    grad_w: np.ndarray
+
+
+@dataclass(frozen=True)
+class FlyHeading:
+    """Fly a heading: guidance.fly_heading(leader, chi_d_rad, gamma_d_rad, ...)."""
+
+    chi_d_rad: float
+    gamma_d_rad: float = 0.0
+
+
+LeaderCommand = TrackGradient | FlyHeading
+
+
+def initial_groups(n_uav: int) -> tuple[GroupState, ...]:
+    """One group of every UAV (ids 1..n_uav in formation order); SEARCH or TRACK is decided at
+    the first step from the gradient."""
+    if n_uav < 1:
+        raise MissionParamsError("n_uav", f"must be >= 1, got {n_uav}")
+    return (GroupState(group_id=FIRST_GROUP_ID, members=tuple(range(1, n_uav + 1)), phase=Phase.SEARCH),)
+
+
+def step_group(group: GroupState, obs: GroupObservation, params: MissionParams,
+               handoff_request: int | None = None) -> MissionStep:
+    """One mission step of `group` given what it observes at obs.t_s.
+
+    `handoff_request`: a UAV id a mission script wants to stay at the next maximum; refused
+    (event "handoff_refused") when not in this group or when the group holds already.
+    """
+    events: list[MissionEvent] = []
+    if handoff_request is not None:
+        group = _request_holder(group, int(handoff_request), obs.t_s, events)
+    if group.phase is Phase.HOLD:
+        return MissionStep((group,), tuple(events))
+    significant = bool(obs.grad.significant(params.significance))
+    if group.phase is Phase.SEARCH:
+        groups = (_step_search(group, obs, params, significant, events),)
+    else:
+        groups = _step_track(group, obs, params, significant, events)
+    return MissionStep(groups, tuple(events))
+
+
+def leader_command(group: GroupState, obs: GroupObservation, params: MissionParams) -> LeaderCommand:
+    """What the group's leader flies at obs.t_s, for the group as step_group left it.
+
+    HOLD follows its gradient always; TRACK follows it while significant and holds its course
+    when it briefly is not; SEARCH flies the forced leg or the search leg, level (gamma_d = 0).
+    """
+    if group.phase is Phase.HOLD:
+        return TrackGradient(np.asarray(obs.grad.grad_w, dtype=float))
+    if group.phase is Phase.TRACK:
+        if obs.grad.significant(params.significance):
+            return TrackGradient(np.asarray(obs.grad.grad_w, dtype=float))
+        return FlyHeading(obs.leader.chi)
+    if group.forced_leg is not None:
+        return FlyHeading(group.forced_leg.heading_rad)
+    if group.search is not None:
+        return FlyHeading(group.search.heading_rad)
+    return FlyHeading(obs.leader.chi)
+
+
+def fly_leader(leader: LeaderState, command: LeaderCommand, guidance: GuidanceParams,
+               dt_s: float) -> LeaderState:
+    """The leader dt_s later, flying `command` (guidance.track_gradient or .fly_heading)."""
+    if isinstance(command, TrackGradient):
+        return track_gradient(leader, command.grad_w, guidance, dt_s)
+    return fly_heading(leader, command.chi_d_rad, command.gamma_d_rad, guidance, dt_s)
+
+
+# --------------------------------------------------------------------------- transitions
+
+
+def _event(events: list[MissionEvent], kind: str, t_s: float, group_id: int, text: str,
+           uav: int | None = None, patch: FoundPatch | None = None) -> None:
+    events.append(MissionEvent(kind, float(t_s), group_id, uav, patch, text))
+
+
+def _fmt(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{x:.1f}" for x in p) + ")"
+
+
+def _request_holder(group: GroupState, uav: int, t_s: float, events: list[MissionEvent]) -> GroupState:
+    if group.phase is Phase.HOLD or uav not in group.members:
+        why = (f"group {group.group_id} holds already" if group.phase is Phase.HOLD else
+               f"not in group {group.group_id} (members {', '.join(map(str, group.members))})")
+        _event(events, "handoff_refused", t_s, group.group_id, uav=uav,
+               text=f"hand-off request for UAV {uav} refused: {why}")
+        return group
+    return replace(group, requested_holder=uav)
+
+
+def _step_search(group: GroupState, obs: GroupObservation, params: MissionParams,
+                 significant: bool, events: list[MissionEvent]) -> GroupState:
+    pos, t = obs.leader.pos_w_m, obs.t_s
+    if group.forced_leg is not None:
+        if not group.forced_leg.done(pos):
+            return group
+        group = replace(group, forced_leg=None)
+        _event(events, "released", t, group.group_id,
+               text=f"group {group.group_id} past the found maximum at {_fmt(pos)}: searching")
+    if significant:
+        _event(events, "gradient_acquired", t, group.group_id,
+               text=f"group {group.group_id} acquired the gradient at {_fmt(pos)}")
+        return replace(group, phase=Phase.TRACK, search=None, acquired_w_m=_frozen(pos),
+                       lost_since_s=None, window=None)
+    search = group.search or start_search(pos, obs.leader.chi, params.search_leg_m, t)
+    search, _ = search_heading(search, pos)
+    return replace(group, search=search)
+
+
+def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
+                significant: bool, events: list[MissionEvent]) -> tuple[GroupState, ...]:
+    pos, t = obs.leader.pos_w_m, obs.t_s
+    if not significant:
+        lost_since = t if group.lost_since_s is None else group.lost_since_s
+        if t - lost_since < params.lost_time_s:
+            return (replace(group, lost_since_s=lost_since, window=None),)
+        _event(events, "gradient_lost", t, group.group_id,
+               text=f"group {group.group_id} lost the gradient at {_fmt(pos)}: searching")
+        search = start_search(pos, obs.leader.chi, params.search_leg_m, t)
+        return (replace(group, phase=Phase.SEARCH, search=search, lost_since_s=None, window=None),)
+    if obs.formation_error_m >= params.converge_tol_m or not obs.density > 0.0:
+        # formation not in place, or no maximum here (a cancelled patch's residual is negative)
+        return (replace(group, lost_since_s=None, window=None),)
+    r_d, grad_w = params.holding_radius_m, np.asarray(obs.grad.grad_w, dtype=float)
+    amplitude, sigma = patch_estimate(obs.density, grad_w, r_d)  # Eq. (23)-(24)
+    window = add_estimate(group.window, t, maximum_estimate(pos, grad_w, r_d), amplitude, sigma,
+                          params.converge_tol_m, params.converge_time_s)
+    group = replace(group, lost_since_s=None, window=window)
+    if window.stable_for_s(t) < params.converge_time_s:
+        return (group,)
+    return _converged(group, obs, params, events)
+
+
+def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
+               events: list[MissionEvent]) -> tuple[GroupState, ...]:
+    t, w = obs.t_s, group.window
+    holder = _holder(group, params)
+    patch = FoundPatch(_frozen(w.p_m_w_m.mean(axis=0)), float(w.amplitude.mean()),
+                       float(w.sigma_m.mean()), holder, float(t))
+    _event(events, "converged", t, group.group_id, patch=patch,
+           text=f"group {group.group_id} converged on a maximum at {_fmt(patch.center_w_m)} "
+                f"(A {patch.amplitude:.1f}, sigma {patch.sigma_m:.1f} m)")
+    if len(group.members) == 1:
+        alone = replace(group, phase=Phase.HOLD, holding=patch, window=None, requested_holder=None)
+        _event(events, "hold", t, alone.group_id, uav=holder, patch=patch,
+               text=f"UAV {holder} holds the maximum at {_fmt(patch.center_w_m)}")
+        return (alone,)
+    hold = GroupState(group_id=holder, members=(holder,), phase=Phase.HOLD,
+                      cancelled=group.cancelled, holding=patch)
+    heading = _release_heading(group, patch, obs, params)
+    margin = (params.holding_radius_m + patch.sigma_m if params.leave_margin_m is None
+              else params.leave_margin_m)
+    remaining = replace(
+        group,
+        members=tuple(m for m in group.members if m != holder),
+        phase=Phase.SEARCH,
+        cancelled=group.cancelled + (replace(patch, amplitude=patch.amplitude * params.cancel_scale),),
+        search=None,
+        releases=group.releases + 1,
+        forced_leg=ForcedLeg(heading, patch.center_w_m, float(margin)),
+        acquired_w_m=None,
+        lost_since_s=None,
+        window=None,
+        requested_holder=None,
+    )
+    why = "requested" if group.requested_holder == holder else f"policy {params.holder_policy}"
+    _event(events, "handoff", t, group.group_id, uav=holder, patch=patch,
+           text=f"hand-off: UAV {holder} stays ({why}); UAVs {', '.join(map(str, remaining.members))} "
+                f"leave heading {math.degrees(heading):.0f} deg")
+    _event(events, "hold", t, hold.group_id, uav=holder, patch=patch,
+           text=f"UAV {holder} holds the maximum at {_fmt(patch.center_w_m)}")
+    return remaining, hold
+
+
+def _holder(group: GroupState, params: MissionParams) -> int:
+    if group.requested_holder in group.members:
+        return group.requested_holder
+    return group.members[-1] if params.holder_policy == "last" else group.members[0]
+
+
+def _release_heading(group: GroupState, patch: FoundPatch, obs: GroupObservation,
+                     params: MissionParams) -> float:
+    """search_heading_deg[k] for the k-th release, else the bearing of approach (module doc)."""
+    if group.releases < len(params.search_heading_deg):
+        return math.radians(params.search_heading_deg[group.releases])
+    if group.acquired_w_m is not None:
+        d = patch.center_w_m[:2] - group.acquired_w_m[:2]
+        if np.hypot(*d) > params.converge_tol_m:
+            return math.atan2(d[1], d[0])
+    return obs.leader.chi
+
+
+def _frozen(p: np.ndarray) -> np.ndarray:
+    a = np.array(p, dtype=float).reshape(3)
+    a.setflags(write=False)
+    return a

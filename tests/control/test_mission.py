@@ -1,0 +1,271 @@
+"""The mission state machine (companion/control/mission.py) on synthetic observations.
+
+A leader "circles" a Gaussian patch of the real field model; the gradient is the field's own
+(oracle_gradient) unless a test makes it insignificant on purpose.
+"""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cloudtrack.scenario import load_scenario
+from companion.control.estimation import GradientEstimate, oracle_gradient
+from companion.control.field import GaussianField
+from companion.control.leader import LeaderState
+from companion.control.mission import (
+    FlyHeading,
+    GroupObservation,
+    MissionParams,
+    MissionParamsError,
+    Phase,
+    TrackGradient,
+    initial_groups,
+    leader_command,
+    step_group,
+)
+
+R_D = 80.0
+V = 16.0
+DT = 0.1
+CENTER = np.array([0.0, -200.0, -100.0])
+FIELD = GaussianField(CENTER[None], np.array([100.0]), np.array([120.0]))
+
+
+def params(**kw) -> MissionParams:
+    base = dict(holder_policy="last", converge_time_s=40.0, converge_tol_m=5.0, cancel_scale=1.2,
+                search_heading_deg=(), search_leg_m=300.0, significance=4.0, holding_radius_m=R_D)
+    base.update(kw)
+    return MissionParams(**base)
+
+
+def leader_at(t, pos, chi) -> LeaderState:
+    return LeaderState(t_s=t, pos_w_m=np.asarray(pos, dtype=float), chi=chi, gamma=0.0,
+                       chi_dot=0.0, gamma_dot=0.0, speed_mps=V)
+
+
+def circle_obs(t, radius=R_D, theta0=0.0, formation_error_m=0.0, drift_mps=0.0):
+    """The leader at angle theta on a circle of `radius` around CENTER (which may drift along
+    x), flying the circle clockwise seen from above; the field's exact gradient there."""
+    theta = theta0 + V / radius * t
+    center = CENTER + np.array([drift_mps * t, 0.0, 0.0])
+    pos = center + radius * np.array([math.cos(theta), math.sin(theta), 0.0])
+    field = GaussianField(center[None], FIELD.amplitudes, FIELD.sigmas_m)
+    g = oracle_gradient(field, pos)
+    return GroupObservation(t, leader_at(t, pos, theta + math.pi / 2), g, g.density, formation_error_m)
+
+
+def insignificant_obs(t, pos, chi):
+    g = GradientEstimate(np.array([1e-4, 0.0, 0.0]), np.full(3, 1.0), 30, True)
+    return GroupObservation(t, leader_at(t, pos, chi), g, 0.01, 0.0)
+
+
+def run(group, obs_at, p, t0=0.0, t1=100.0, requests=None):
+    """Step `group` from t0 to t1 (DT) until it splits or holds; (groups, events, t_last)."""
+    events = []
+    requests = requests or {}
+    t = t0
+    while t <= t1 + 1e-9:
+        step = step_group(group, obs_at(t), p, requests.get(round(t, 3)))
+        events += step.events
+        if len(step.groups) > 1 or step.groups[0].phase is Phase.HOLD:
+            return step.groups, events, t
+        group = step.groups[0]
+        t = round(t + DT, 10)
+    return (group,), events, t
+
+
+def kinds(events):
+    return [e.kind for e in events]
+
+
+def test_acquires_the_gradient_at_the_first_step_when_it_is_significant():
+    (group,) = initial_groups(3)
+    assert group.members == (1, 2, 3) and group.phase is Phase.SEARCH
+    step = step_group(group, circle_obs(0.0), params())
+    assert step.groups[0].phase is Phase.TRACK
+    assert kinds(step.events) == ["gradient_acquired"]
+    assert isinstance(leader_command(step.groups[0], circle_obs(0.0), params()), TrackGradient)
+
+
+def test_converged_circle_hands_off_with_the_last_uav_as_holder():
+    # Given a group of three on the holding circle of a patch (A 100, sigma 120)
+    groups, events, t = run(initial_groups(3)[0], circle_obs, params())
+    # Then after converge_time_s it splits: the remaining (1, 2) first, the holder's group (3,)
+    assert 40.0 <= t <= 40.0 + 2 * DT
+    remaining, hold = groups
+    assert kinds(events) == ["gradient_acquired", "converged", "handoff", "hold"]
+    assert remaining.members == (1, 2) and remaining.phase is Phase.SEARCH
+    assert remaining.group_id == 0 and remaining.releases == 1
+    assert hold.members == (3,) and hold.phase is Phase.HOLD and hold.group_id == 3
+    # And the found patch is the true one (Section 3.1, Eq. 23-24), held by UAV 3
+    patch = hold.holding
+    assert patch.holder == 3 and patch.t_found_s == pytest.approx(t)
+    np.testing.assert_allclose(patch.center_w_m, CENTER, atol=1e-6)
+    assert patch.amplitude == pytest.approx(100.0, rel=1e-6)
+    assert patch.sigma_m == pytest.approx(120.0, rel=1e-6)
+    # And the searchers subtract 1.2 times it
+    (cancelled,) = remaining.cancelled
+    assert cancelled.amplitude == pytest.approx(1.2 * patch.amplitude)
+    np.testing.assert_allclose(cancelled.center_w_m, patch.center_w_m)
+    assert events[2].uav == 3 and "UAV 3" in events[2].text
+
+
+def test_holder_policy_first_keeps_the_formation_leader():
+    (remaining, hold), _, _ = run(initial_groups(3)[0], circle_obs, params(holder_policy="first"))
+    assert hold.members == (1,) and remaining.members == (2, 3)
+
+
+def test_a_handoff_request_overrides_the_policy():
+    # Given a mission script asking, long before convergence, that UAV 1 stays
+    (remaining, hold), events, _ = run(initial_groups(3)[0], circle_obs, params(), requests={5.0: 1})
+    # Then UAV 1 holds and the others search on
+    assert hold.members == (1,) and hold.group_id == 1
+    assert remaining.members == (2, 3)
+    assert "handoff_refused" not in kinds(events)
+    assert "requested" in [e for e in events if e.kind == "handoff"][0].text
+
+
+def test_a_request_for_a_uav_outside_the_group_is_refused_and_the_mission_goes_on():
+    (remaining, hold), events, _ = run(initial_groups(3)[0], circle_obs, params(), requests={5.0: 7})
+    refused = [e for e in events if e.kind == "handoff_refused"]
+    assert len(refused) == 1 and refused[0].uav == 7 and refused[0].t_s == pytest.approx(5.0)
+    assert hold.members == (3,) and remaining.members == (1, 2)
+
+
+def test_a_group_of_one_holds_itself():
+    (group,) = initial_groups(1)
+    groups, events, _ = run(group, circle_obs, params())
+    assert len(groups) == 1
+    (hold,) = groups
+    assert hold.phase is Phase.HOLD and hold.members == (1,) and hold.group_id == 0
+    assert kinds(events) == ["gradient_acquired", "converged", "hold"]
+    # And it holds for good: it follows its gradient, ignores requests, never leaves
+    later = circle_obs(500.0)
+    step = step_group(hold, later, params(), handoff_request=1)
+    assert step.groups == (hold,) and kinds(step.events) == ["handoff_refused"]
+    assert isinstance(leader_command(hold, later, params()), TrackGradient)
+
+
+def test_formation_error_restarts_the_convergence_clock():
+    # Given a follower 6 m off its desired position (tolerance 5 m) until t = 20 s
+    def obs(t):
+        return circle_obs(t, formation_error_m=6.0 if t < 20.0 else 1.0)
+
+    _, _, t = run(initial_groups(3)[0], obs, params())
+    assert 60.0 <= t <= 60.0 + 2 * DT
+
+
+def test_a_moving_maximum_estimate_does_not_converge():
+    # Given a patch whose estimate keeps moving at 0.5 m/s (the spread never settles)
+    groups, events, _ = run(initial_groups(3)[0], lambda t: circle_obs(t, drift_mps=0.5), params(),
+                            t1=120.0)
+    assert len(groups) == 1 and groups[0].phase is Phase.TRACK
+    assert "converged" not in kinds(events)
+
+
+def test_the_window_of_estimates_stays_bounded():
+    # 1000 steps at 100 Hz within one convergence stretch keep at most 41 estimates
+    group = initial_groups(3)[0]
+    for k in range(1000):
+        group = step_group(group, circle_obs(k * 0.01), params(converge_time_s=10.0)).groups[0]
+    assert group.phase is Phase.TRACK and group.window.since_s == pytest.approx(0.01)
+    assert 30 <= group.window.t_s.size <= 41
+
+
+def test_forced_leg_after_release_ignores_the_gradient_then_tracks():
+    # Given a hand-off with a release heading of 90 deg (east) and the gradient significant
+    p = params(search_heading_deg=(90.0,))
+    (remaining, _), _, t = run(initial_groups(3)[0], circle_obs, p)
+    leg = remaining.forced_leg
+    assert leg.heading_rad == pytest.approx(math.pi / 2)
+    assert leg.margin_m == pytest.approx(R_D + 120.0)
+    # When the searchers fly east from the circle's north point
+    start = CENTER + np.array([R_D, 0.0, 0.0])
+    group = remaining
+    for k in range(1, 400):
+        pos = start + np.array([0.0, V * DT * k, 0.0])
+        g = oracle_gradient(FIELD, pos)
+        obs = GroupObservation(t + k * DT, leader_at(t + k * DT, pos, math.pi / 2), g, g.density, 0.0)
+        step = step_group(group, obs, p)
+        group = step.groups[0]
+        east_of_center = pos[1] - CENTER[1]
+        if east_of_center < R_D + 120.0:
+            # Then until 200 m past the centre they stay on the leg, whatever the gradient says
+            assert group.phase is Phase.SEARCH and step.events == ()
+            assert leader_command(group, obs, p) == FlyHeading(math.pi / 2, 0.0)
+        else:
+            # And then they are released and follow the gradient again
+            assert kinds(step.events) == ["released", "gradient_acquired"]
+            assert group.phase is Phase.TRACK and group.forced_leg is None
+            assert isinstance(leader_command(group, obs, p), TrackGradient)
+            break
+    else:
+        pytest.fail("the forced leg never ended")
+
+
+def test_release_heading_defaults_to_the_heading_of_approach():
+    # Given a group that acquires the gradient 300 m south-west of the patch, then circles it
+    p = params()
+    approach_from = CENTER + 300.0 / math.sqrt(2) * np.array([-1.0, -1.0, 0.0])
+    g0 = oracle_gradient(FIELD, approach_from)
+    first = step_group(initial_groups(2)[0],
+                       GroupObservation(0.0, leader_at(0.0, approach_from, math.pi / 4), g0, g0.density, 0.0), p)
+    (remaining, hold), _, _ = run(first.groups[0], circle_obs, p, t0=DT)
+    # Then the searchers leave north-east, the way they came
+    assert math.degrees(remaining.forced_leg.heading_rad) == pytest.approx(45.0, abs=0.5)
+
+
+def test_lost_gradient_falls_back_to_the_search_after_lost_time():
+    # Given a tracking group whose gradient becomes insignificant at t = 10 s
+    p = params(lost_time_s=10.0)
+    group = step_group(initial_groups(3)[0], circle_obs(0.0), p).groups[0]
+    pos, chi = np.array([500.0, 500.0, -100.0]), 0.3
+    for k in range(1, 200):
+        t = 10.0 + k * DT
+        obs = insignificant_obs(t, pos, chi)
+        step = step_group(group, obs, p)
+        group = step.groups[0]
+        if t - (10.0 + DT) < 10.0 - 1e-9:
+            # Then it keeps tracking (holding its course) for lost_time_s
+            assert group.phase is Phase.TRACK and step.events == ()
+            assert leader_command(group, obs, p) == FlyHeading(chi, 0.0)
+        else:
+            # And then searches: an expanding square starting on its heading
+            assert kinds(step.events) == ["gradient_lost"]
+            assert group.phase is Phase.SEARCH and group.search.heading0_rad == pytest.approx(chi)
+            assert leader_command(group, obs, p) == FlyHeading(group.search.heading_rad, 0.0)
+            break
+    else:
+        pytest.fail("the gradient was never declared lost")
+
+
+def test_search_flies_the_expanding_square_until_the_gradient_is_significant():
+    p = params(search_leg_m=50.0)
+    group = initial_groups(2)[0]
+    pos, chi, headings = np.array([900.0, 900.0, -100.0]), 0.0, []
+    for k in range(200):
+        obs = insignificant_obs(k * DT, pos, chi)
+        group = step_group(group, obs, p).groups[0]
+        cmd = leader_command(group, obs, p)
+        chi = cmd.chi_d_rad
+        headings.append(round(math.degrees(chi)) % 360)
+        pos = pos + V * DT * np.array([math.cos(chi), math.sin(chi), 0.0])
+    assert group.phase is Phase.SEARCH
+    assert list(dict.fromkeys(headings)) == [0, 90, 180, 270]
+    g = oracle_gradient(FIELD, CENTER + np.array([100.0, 0.0, 0.0]))
+    step = step_group(group, GroupObservation(20.0, leader_at(20.0, pos, chi), g, g.density, 0.0), p)
+    assert step.groups[0].phase is Phase.TRACK and step.groups[0].search is None
+
+
+def test_params_from_the_paper_scenario_and_refused_values():
+    sc = load_scenario("scripts/scenarios/paper.toml")
+    p = MissionParams.from_config(sc.mission, sc.guidance)
+    assert p.holding_radius_m == sc.guidance.holding_radius_m
+    assert p.significance == sc.guidance.significance
+    assert p.cancel_scale == sc.mission.cancel_scale and p.lost_time_s == 10.0
+    with pytest.raises(MissionParamsError, match="holder_policy"):
+        replace(p, holder_policy="middle")
+    with pytest.raises(MissionParamsError, match="cancel_scale"):
+        replace(p, cancel_scale=0.0)
