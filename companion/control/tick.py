@@ -1,0 +1,236 @@
+"""One control tick (DESIGN.md, "One control tick"): the chain the daemon and the offline
+simulation share, so that both fly exactly the same laws.
+
+Two halves, because on the wire they run on different nodes:
+
+- `group_tick` (the group's leader node): gradient at the virtual leader (oracle or measured,
+  minus the group's cancelled patches) -> mission state machine -> the leader's next state
+  (Eq. 11-26, or a search heading).
+- `follower_tick` (every UAV, vectorised over any number of them): desired p, v, a (Eq. 8-10)
+  -> Eq. (40) with the neighbours as obstacles -> Eq. (34) -> throttle from the speed loop.
+
+Pure: no I/O, no clock; time comes in the states.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Sequence
+
+import numpy as np
+
+from companion.control import avoidance, guidance, mission
+from companion.control.allocation import BodyRateCommand, Limits, body_rate_commands
+from companion.control.estimation import (
+    DEFAULT_BANDWIDTH_M,
+    GradientEstimate,
+    SampleWindow,
+    estimate_gradient,
+    oracle_gradient,
+)
+from companion.control.field import GaussianField
+from companion.control.formation import FormationTarget, desired_states
+from companion.control.frames import WindFrame, flight_path_angle
+from companion.control.leader import LeaderState
+from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, speed_loop_step
+
+
+ORACLE_BASELINE_M = DEFAULT_BANDWIDTH_M
+"""The spread of samples a gradient fit works over (the estimator's bandwidth)."""
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Everything the laws need, read once from a scenario (and the vehicle's parameters)."""
+
+    guidance: guidance.GuidanceParams
+    gains: avoidance.AvoidanceGains
+    limits: Limits
+    speed_loop: SpeedLoopParams
+    mission: mission.MissionParams
+    wind: WindFrame
+    offsets_l_m: np.ndarray
+    """(N, 3) p_{l,f}^l of UAV ids 1..N (row k-1 is UAV k)."""
+    truth: GaussianField | None
+    """The cloud itself, for the oracle gradient; None: gradients are measured."""
+    dt_s: float
+    """Control period."""
+    oracle_stderr: float = 0.0
+    """Standard error given to each component of an oracle gradient, density units per m: what
+    the sensor's noise leaves of a gradient fitted over ORACLE_BASELINE_M. The oracle is exact,
+    but whether a gradient is *significant* is decided as for a measured one, so that the
+    leader searches where a real sensor could not tell a direction either (and does not chase
+    the far-field residue of a cancelled patch)."""
+
+    @classmethod
+    def from_scenario(cls, scenario: Any, vehicle: Any | None = None) -> "ControlParams":
+        """From a cloudtrack.scenario.Scenario (duck-typed: companion.control imports nothing of
+        the project). `vehicle`: limits and longitudinal model as read from the autopilot
+        (same field names as the scenario's [vehicle]); default the scenario's own."""
+        vehicle = scenario.vehicle if vehicle is None else vehicle
+        wind = WindFrame.from_config(scenario.wind)
+        oracle = scenario.guidance.gradient == "oracle"
+        return cls(
+            guidance=guidance.GuidanceParams.from_config(scenario.guidance),
+            gains=avoidance.AvoidanceGains.from_config(scenario.avoidance),
+            limits=Limits.from_config(vehicle),
+            speed_loop=SpeedLoopParams.from_config(vehicle),
+            mission=mission.MissionParams.from_config(scenario.mission, scenario.guidance),
+            wind=wind,
+            offsets_l_m=np.asarray(scenario.formation.offsets_l_m, dtype=float),
+            truth=GaussianField.from_maxima(scenario.field.maxima, wind) if oracle else None,
+            dt_s=1.0 / float(scenario.run.rate_hz),
+            oracle_stderr=float(scenario.sensor.noise_std) / ORACLE_BASELINE_M,
+        )
+
+    def offsets_for(self, uav_ids: Sequence[int], holders: Sequence[bool]) -> np.ndarray:
+        """Each UAV's formation offset; a holder flies on its own leader with offset 0
+        (DESIGN.md: with its offset it would circle at |r_d e_r + offset|, not r_d)."""
+        off = self.offsets_l_m[np.asarray(uav_ids, dtype=int) - 1].copy()
+        off[np.asarray(holders, dtype=bool)] = 0.0
+        return off
+
+
+# --------------------------------------------------------------------------- group (leader node)
+
+
+def cancelled_field(group: mission.GroupState) -> GaussianField:
+    """The repulsive patches of Section 3.1 the group subtracts: -cancel_scale x each found one."""
+    if not group.cancelled:
+        return GaussianField.empty()
+    return GaussianField.empty().with_patches(
+        np.array([p.center_w_m for p in group.cancelled]),
+        -np.array([p.amplitude for p in group.cancelled]),
+        np.array([p.sigma_m for p in group.cancelled]),
+    )
+
+
+def group_gradient(group: mission.GroupState, leader: LeaderState, params: ControlParams,
+                   window: SampleWindow | None) -> GradientEstimate:
+    """The gradient the group follows, at its leader: the cloud minus its cancelled patches.
+
+    Oracle: analytic (the paper's own simulation). Measured: the local quadratic fit over the
+    group members' recent samples (estimation.py), each corrected by the cancelled patches'
+    modelled density at the sample.
+    """
+    cancel = cancelled_field(group)
+    if params.truth is not None:
+        seen = params.truth if not group.cancelled else _combined(params.truth, cancel)
+        exact = oracle_gradient(seen, leader.pos_w_m)
+        return replace(exact, stderr_w=np.full(3, params.oracle_stderr))
+    if window is None:
+        raise ValueError("measured gradients need a sample window")
+    mine = np.isin(window.uav_id, np.asarray(group.members))
+    pos = window.pos_w_m[mine]
+    values = window.value[mine] - (cancel.density(pos) if group.cancelled else 0.0)
+    own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
+                       window.max_age_s, window.capacity)
+    return estimate_gradient(own, leader.pos_w_m, leader.t_s)
+
+
+def _combined(a: GaussianField, b: GaussianField) -> GaussianField:
+    return a.with_patches(b.centers_w_m, b.amplitudes, b.sigmas_m)
+
+
+@dataclass(frozen=True)
+class GroupTick:
+    step: mission.MissionStep
+    """The group's successor(s) and the events of this tick."""
+    leader: LeaderState
+    """The (remaining) group's leader at t + dt."""
+    grad: GradientEstimate
+
+
+def group_tick(group: mission.GroupState, leader: LeaderState, formation_error_m: float,
+               params: ControlParams, window: SampleWindow | None,
+               handoff_request: int | None = None) -> GroupTick:
+    """One mission step and one leader step for a group. A holder split off by a hand-off gets
+    no leader here: the caller starts one from the holder's own state (`leader_from_vehicle`)."""
+    grad = group_gradient(group, leader, params, window)
+    density = grad.density if math.isfinite(grad.density) else 0.0
+    obs = mission.GroupObservation(leader.t_s, leader, grad, density, formation_error_m)
+    step = mission.step_group(group, obs, params.mission, handoff_request)
+    command = mission.leader_command(step.groups[0], obs, params.mission)
+    if isinstance(command, mission.TrackGradient):
+        nxt = guidance.track_gradient(leader, command.grad_w, params.guidance, params.dt_s)
+    else:
+        nxt = guidance.fly_heading(leader, command.chi_d_rad, command.gamma_d_rad,
+                                   params.guidance, params.dt_s)
+    return GroupTick(step, nxt, grad)
+
+
+def leader_from_vehicle(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, t_s: float,
+                        params: ControlParams) -> LeaderState:
+    """A leader where a vehicle is, flying where it flies (wind frame), at the guidance speed:
+    a holder's own leader starts from its state so that nothing jumps."""
+    pos_w = params.wind.pos_from_ned(np.asarray(pos_ned_m, dtype=float), t_s)
+    v_w = params.wind.vel_from_ned(np.asarray(vel_ned_mps, dtype=float))
+    chi = math.atan2(v_w[1], v_w[0])
+    gamma = math.asin(float(np.clip(-v_w[2] / max(np.linalg.norm(v_w), 1e-9), -1.0, 1.0)))
+    gamma = float(np.clip(gamma, -params.guidance.gamma_max_rad, params.guidance.gamma_max_rad))
+    return guidance.initial_leader(pos_w, chi, gamma, params.guidance.speed_mps, t_s)
+
+
+# --------------------------------------------------------------------------- followers
+
+
+@dataclass(frozen=True)
+class OwnState:
+    """The followers' measured states, (N, ...) arrays."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    R_vn: np.ndarray
+    """(N, 3, 3) velocity frame -> NED (the SITL's body frame is the velocity frame)."""
+    speed_mps: np.ndarray
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Per follower the neighbours to keep clear of (Eq. 37-40), (N, M, ...) arrays."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    acc_ned_mps2: np.ndarray
+    valid: np.ndarray
+    """(N, M) bool: False entries are ignored (self, stale, unknown)."""
+
+
+@dataclass(frozen=True)
+class FollowerCommand:
+    target: FormationTarget
+    acc_ned_mps2: np.ndarray
+    """Eq. (40)'s a_i, (N, 3)."""
+    body: BodyRateCommand
+    """Eq. (34): Vdot and [p, q, r]."""
+    throttle: np.ndarray
+    """(N,) in [0, 1], from the speed loop."""
+
+
+def formation_targets(leaders: Sequence[LeaderState], offsets_l_m: np.ndarray,
+                      wind: WindFrame) -> FormationTarget:
+    """Eq. (8)-(10) for followers that may fly on different leaders: leaders[i] is follower i's."""
+    n = len(leaders)
+    pos, vel, acc = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    by_leader: dict[int, list[int]] = {}
+    for i, ld in enumerate(leaders):
+        by_leader.setdefault(id(ld), []).append(i)
+    for rows in by_leader.values():
+        t = desired_states(leaders[rows[0]], offsets_l_m[rows], wind)
+        pos[rows], vel[rows], acc[rows] = t.pos_ned_m, t.vel_ned_mps, t.acc_ned_mps2
+    return FormationTarget(pos, vel, acc)
+
+
+def follower_tick(own: OwnState, target: FormationTarget, obstacles: Obstacles,
+                  speed_state: SpeedLoopState, params: ControlParams
+                  ) -> tuple[FollowerCommand, SpeedLoopState]:
+    """Eq. (40) -> Eq. (34) -> speed loop for N followers at once."""
+    a = avoidance.control(own.pos_ned_m, own.vel_ned_mps, target, obstacles.pos_ned_m,
+                          obstacles.vel_ned_mps, obstacles.acc_ned_mps2, obstacles.valid,
+                          params.gains)
+    body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s)
+    gamma = flight_path_angle(own.R_vn)
+    speed_state, throttle = speed_loop_step(speed_state, params.speed_loop, body.vdot_mps2,
+                                            own.speed_mps, gamma, params.dt_s)
+    return FollowerCommand(target, a, body, throttle), speed_state
