@@ -1,0 +1,13 @@
+"""What a mission run leaves behind (DESIGN.md): summary.json and the paper's Fig. 4 and Fig. 5.
+
+- `record`: `RunRecord`, the run's paths, maxima and hand-offs (from the offline simulation or
+  from a tlog);
+- `summary`: `summarize` / `write_summary` (summary.json);
+- `plots`: `plot_trajectories` (Fig. 4, trajectories.png), `plot_separation` (Fig. 5,
+  separation.png);
+- `tlog`: `record_from_tlog`, a RunRecord from a MAVLink run's telemetry.tlog;
+- `events`: the `ct:hold` / `ct:formed` STATUSTEXT lines the daemons send;
+- `outputs`: `write_report`, all three files into a run's folder.
+
+Importing this package imports none of them (the daemons import `events` without matplotlib).
+"""
