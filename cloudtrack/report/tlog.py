@@ -1,0 +1,113 @@
+"""A RunRecord from a MAVLink run's telemetry log (telemetry.tlog, read with pymavlink).
+
+- Positions: LOCAL_POSITION_NED of each vehicle (component 1; system id k is UAV k), stamped
+  with its time_boot_ms, the sim time. The vehicles' samples are put on one time base (the
+  union of their stamps) by linear interpolation, never across a gap of more than MAX_GAP_S
+  or beyond a vehicle's first or last sample (NaN there).
+- Hand-offs and convergence: STATUSTEXT from the daemons (component 191) in the formats of
+  cloudtrack.report.events; each holder counted once, the earliest `ct:formed` wins.
+- Wall time: from the tlog's own Unix timestamps, last minus first.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink import mavutil
+
+from cloudtrack.report.events import parse_formed, parse_hold
+from cloudtrack.report.record import HolderRecord, RunRecord
+
+log = logging.getLogger(__name__)
+
+VEHICLE_COMPONENT = 1
+"""The autopilot (or SITL vehicle) of each UAV."""
+DAEMON_COMPONENT = 191
+"""MAV_COMP_ID_ONBOARD_COMPUTER: the companion daemon."""
+MAX_GAP_S = 1.0
+"""Positions are not interpolated across a gap in a vehicle's telemetry longer than this."""
+
+
+class TlogError(ValueError):
+    """A tlog that holds no run to report on."""
+
+
+def record_from_tlog(path: str | Path, scenario: Any) -> RunRecord:
+    """Read `path` and make the run's record; UAV ids are 1..scenario.n_uav."""
+    path = Path(path)
+    if not path.is_file():
+        raise TlogError(f"{path}: no such tlog")
+    samples, holders, formed, stamps = _read(path, scenario.n_uav)
+    if not any(samples.values()):
+        raise TlogError(f"{path}: no LOCAL_POSITION_NED from any vehicle (system ids 1..{scenario.n_uav})")
+    t_s, pos = _common_time_base(samples, scenario.n_uav)
+    wall = (stamps[1] - stamps[0]) if stamps[0] is not None else None
+    return RunRecord.for_scenario(
+        scenario,
+        t_s=t_s,
+        pos_ned_m=pos,
+        uav_ids=np.arange(1, scenario.n_uav + 1),
+        holders=holders,
+        converged_t_s=formed,
+        wall_time_s=wall,
+    )
+
+
+def _read(path: Path, n_uav: int):
+    """Per UAV index the (t_s, x, y, z) samples; holders; first formed time; first/last stamp."""
+    samples: dict[int, list[tuple[float, float, float, float]]] = {k: [] for k in range(n_uav)}
+    holders: dict[int, HolderRecord] = {}
+    formed: float | None = None
+    first_stamp = last_stamp = None
+    conn = mavutil.mavlink_connection(str(path))
+    try:
+        while True:
+            msg = conn.recv_match(type=["LOCAL_POSITION_NED", "STATUSTEXT"])
+            if msg is None:
+                break
+            stamp = float(msg._timestamp)
+            first_stamp = stamp if first_stamp is None else first_stamp
+            last_stamp = stamp
+            sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                if compid == VEHICLE_COMPONENT and 1 <= sysid <= n_uav:
+                    samples[sysid - 1].append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
+            elif compid == DAEMON_COMPONENT:
+                hold = parse_hold(msg.text)
+                if hold is not None and hold.uav not in holders:
+                    holders[hold.uav] = HolderRecord(hold.uav, hold.center_w_m, hold.t_s)
+                t_formed = parse_formed(msg.text)
+                if t_formed is not None and (formed is None or t_formed < formed):
+                    formed = t_formed
+    finally:
+        conn.close()
+    log.debug("%s: %d position samples, %d holders", path,
+              sum(len(s) for s in samples.values()), len(holders))
+    ordered = tuple(sorted(holders.values(), key=lambda h: h.t_found_s))
+    return samples, ordered, formed, (first_stamp, last_stamp)
+
+
+def _common_time_base(samples: dict[int, list], n_uav: int) -> tuple[np.ndarray, np.ndarray]:
+    """(T,) union of all stamps and (T, N, 3) positions interpolated onto it (NaN outside a
+    vehicle's samples and across its gaps longer than MAX_GAP_S)."""
+    per_uav = {}
+    for k, rows in samples.items():
+        if rows:
+            a = np.array(rows, dtype=float)
+            _, first = np.unique(a[:, 0], return_index=True)  # a repeated stamp counts once
+            per_uav[k] = a[first]
+    t_s = np.unique(np.concatenate([a[:, 0] for a in per_uav.values()]))
+    pos = np.full((t_s.size, n_uav, 3), np.nan)
+    for k, a in per_uav.items():
+        ts = a[:, 0]
+        inside = (t_s >= ts[0]) & (t_s <= ts[-1])
+        j = np.clip(np.searchsorted(ts, t_s, side="left"), 1, max(ts.size - 1, 1))
+        gap = ts[j] - ts[j - 1] if ts.size > 1 else np.zeros_like(t_s)
+        exact = np.isin(t_s, ts)
+        ok = inside & ((gap <= MAX_GAP_S) | exact)
+        for c in range(3):
+            pos[ok, k, c] = np.interp(t_s[ok], ts, a[:, 1 + c])
+    return t_s, pos
