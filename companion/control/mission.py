@@ -343,7 +343,10 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
         # formation not in place, or no maximum here (a cancelled patch's residual is negative)
         return (replace(group, lost_since_s=None, window=None),)
     r_d, grad_w = params.holding_radius_m, np.asarray(obs.grad.grad_w, dtype=float)
-    amplitude, sigma = patch_estimate(obs.density, grad_w, r_d)  # Eq. (23)-(24)
+    with np.errstate(over="ignore"):
+        amplitude, sigma = patch_estimate(obs.density, grad_w, r_d)  # Eq. (23)-(24)
+    if not (np.isfinite(amplitude) and np.isfinite(sigma)):  # no Gaussian patch fits here
+        return (replace(group, lost_since_s=None, window=None),)
     window = add_estimate(group.window, t, maximum_estimate(pos, grad_w, r_d), amplitude, sigma,
                           params.converge_tol_m, params.converge_time_s)
     group = replace(group, lost_since_s=None, window=window)

@@ -13,6 +13,7 @@ import pytest
 from cloudtrack.scenario import load_scenario
 from companion.control.estimation import GradientEstimate, oracle_gradient
 from companion.control.field import GaussianField
+from companion.control.guidance import GuidanceParams, initial_leader
 from companion.control.leader import LeaderState
 from companion.control.mission import (
     FlyHeading,
@@ -21,6 +22,7 @@ from companion.control.mission import (
     MissionParamsError,
     Phase,
     TrackGradient,
+    fly_leader,
     initial_groups,
     leader_command,
     step_group,
@@ -269,3 +271,54 @@ def test_params_from_the_paper_scenario_and_refused_values():
         replace(p, holder_policy="middle")
     with pytest.raises(MissionParamsError, match="cancel_scale"):
         replace(p, cancel_scale=0.0)
+
+
+# --------------------------------------------------------------------------- closed loop
+
+C2 = np.array([200.0, 100.0, -100.0])
+TWO_PATCHES = GaussianField(np.stack([CENTER, C2]), np.array([100.0, 100.0]), np.array([120.0, 120.0]))
+GUIDANCE = GuidanceParams(holding_radius_m=R_D, L1_m=80.0, L2_m=80.0, T_chi_s=0.5, T_gamma_s=0.5,
+                          speed_mps=V)
+ORBIT_S = 2 * math.pi * R_D / V
+
+
+def fly_mission(p, bias_w_m, t_end_s=300.0):
+    """A two-UAV group from 250 m south-west of the first patch, closed through the real
+    guidance on the oracle gradient of the true field minus the group's cancelled patches. The
+    leader position the mission sees is off by `bias_w_m`, so every maximum it estimates is."""
+    leader = initial_leader(CENTER + 250.0 / math.sqrt(2) * np.array([-1.0, -1.0, 0.0]),
+                            math.radians(45.0), 0.0, V, 0.0)
+    group, events = initial_groups(2)[0], []
+    for k in range(int(t_end_s / DT)):
+        t = k * DT
+        c = group.cancelled
+        field = TWO_PATCHES.with_patches(np.array([q.center_w_m for q in c]).reshape(-1, 3),
+                                         [-q.amplitude for q in c], [q.sigma_m for q in c])
+        g = oracle_gradient(field, leader.pos_w_m)
+        obs = GroupObservation(t, replace(leader, pos_w_m=leader.pos_w_m + bias_w_m), g, g.density, 0.0)
+        step = step_group(group, obs, p)
+        events += step.events
+        group = step.groups[0]
+        if group.phase is Phase.HOLD:
+            break
+        leader = fly_leader(leader, leader_command(group, obs, p), GUIDANCE, DT)
+    return [e for e in events if e.kind == "converged"], events
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_released_searchers_leave_a_maximum_estimated_1m_off_and_reach_the_next(k):
+    # Given the first maximum estimated 1 m off (in six directions) and the release at six
+    # phases of the holding orbit (converge_time_s spread over one orbit)
+    bias = np.array([math.cos(k * math.pi / 3), math.sin(k * math.pi / 3), 0.0])
+    p = params(converge_time_s=40.0 + k * ORBIT_S / 6)
+    converged, events = fly_mission(p, bias)
+    # Then the first patch found is the first maximum, 1 m off, and UAV 2 holds it
+    assert len(converged) == 2, [e.text for e in events]
+    first, second = converged[0].patch, converged[1].patch
+    assert 0.6 < np.linalg.norm(first.center_w_m - CENTER) < 1.5
+    assert first.holder == 2
+    # And the searcher, cancelling 1.2x that estimate, is not trapped: it converges on the
+    # other maximum's circle and holds it
+    assert np.linalg.norm(second.center_w_m - C2) < 2.0
+    assert second.holder == 1
+    assert kinds(events)[-2:] == ["converged", "hold"]
