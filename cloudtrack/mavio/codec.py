@@ -109,11 +109,12 @@ class MavCodec:
     """Encode and decode MAVLink 2 for one (system id, component id)."""
 
     def __init__(self, system_id: int, component_id: int, *, dialect: ModuleType = _default_dialect,
-                 signing: SigningConfig | None = None):
+                 signing: SigningConfig | None = None, counters: DropCounters | None = None):
+        """`counters`: share one DropCounters between codecs (several links of one vehicle)."""
         self.dialect = dialect
         self.mav = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         """The pymavlink MAVLink object; its `<name>_encode(...)` methods build messages."""
-        self.counters = DropCounters()
+        self.counters = counters if counters is not None else DropCounters()
         self.signing = signing
         self._frame_signed = False
         self._known_ids = dialect.mavlink_map

@@ -1,0 +1,168 @@
+"""All the vehicles of one SITL process and their physics, free of sockets and clocks.
+
+    fleet = Fleet.from_options(options)
+    out = fleet.start()          # telemetry at t = 0
+    out = fleet.step()           # one physics step of every vehicle, then their telemetry
+    out = fleet.receive(k, Link.COMPANION, datagram)   # at the current sim time
+
+`out` is a list of (system id, Link, datagram). Physics is the paper's model
+(`sitl.vehicle_model`, Eq. 27-33) vectorised over the vehicles: each flies its offboard
+setpoint or, when it is not in OFFBOARD, the autopilot's level loiter (`sitl.hold`). Vehicles
+whose parameters differ (a PARAM_SET on one of them) are stepped in groups of equal parameters.
+The sim clock is an integer count of microseconds; the run is deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.cloud import ParticleCloud
+from sitl.config import SitlOptions
+from sitl.hold import HoldTarget, loiter_command
+from sitl.params import ParamTable
+from sitl.routing import Link
+from sitl.telemetry import VehicleSample, default_intervals_us
+from sitl.vehicle_endpoint import EndpointConfig, VehicleEndpoint
+from sitl.vehicle_model import VehicleCommand, VehicleState, clip_rates, initial_state, step
+
+Output = list[tuple[int, Link, bytes]]
+
+
+def link_intervals_us(options: SitlOptions, link: Link) -> dict[int, int]:
+    """Default stream intervals of a link with the --rate overrides applied."""
+    if link is Link.COMPANION:
+        out = default_intervals_us(int(round(1e6 / options.fast_hz)), options.tick_us)
+    else:
+        gcs_us = int(round(1e6 / options.gcs_telemetry_hz))
+        out = default_intervals_us(gcs_us, gcs_us)
+    for msg_id, hz in options.rate_overrides_hz.items():
+        out[msg_id] = int(round(1e6 / hz)) if hz > 0 else -1
+    return out
+
+
+class Fleet:
+    def __init__(self, endpoints: list[VehicleEndpoint], state: VehicleState,
+                 cloud: ParticleCloud, dt_us: int):
+        self.endpoints = endpoints
+        self.by_system_id = {ep.system_id: ep for ep in endpoints}
+        self.state = state
+        self.cloud = cloud
+        self.dt_us = dt_us
+        self.t_us = 0
+        self.steps = 0
+        n = len(endpoints)
+        self._rates = np.zeros((n, 3))
+        self._throttle = np.zeros(n)
+
+    @classmethod
+    def from_options(cls, options: SitlOptions) -> "Fleet":
+        sc = options.scenario
+        uavs = [sc.uavs[k - 1] for k in options.system_ids]
+        endpoints = []
+        for k, uav in zip(options.system_ids, uavs):
+            cfg = EndpointConfig(
+                system_id=k, home=options.home, seed=sc.run.seed, tick_us=options.tick_us,
+                companion_intervals_us=link_intervals_us(options, Link.COMPANION),
+                gcs_intervals_us=link_intervals_us(options, Link.GCS),
+                epoch_unix_us=options.epoch_unix_us, signing=options.signing)
+            params = ParamTable.from_config(sc.vehicle, sc.sensor, trim_speed_mps=uav.speed_mps)
+            endpoints.append(VehicleEndpoint(cfg, params))
+        state = initial_state(
+            np.array([u.start_position_ned_m for u in uavs]),
+            np.radians([u.start_heading_deg for u in uavs]),
+            np.array([u.speed_mps for u in uavs]))
+        return cls(endpoints, state, ParticleCloud.from_scenario(sc), options.dt_us)
+
+    @property
+    def t_s(self) -> float:
+        return self.t_us * 1e-6
+
+    # ------------------------------------------------------------------ stepping
+
+    def start(self) -> Output:
+        """Telemetry of the initial state (t = 0)."""
+        return self._publish()
+
+    def step(self) -> Output:
+        """Advance every vehicle by one physics step and publish what is due."""
+        self._command()
+        groups = self._param_groups()
+        if len(groups) == 1:
+            vp = groups[0][1]
+            self._rates = clip_rates(self._rates, vp.omega_max_rps)
+            self.state = step(self.state, VehicleCommand(self._rates, self._throttle), vp,
+                              self.dt_us * 1e-6)
+        else:
+            pos, R, V = (self.state.pos_ned_m.copy(), self.state.R_vn.copy(),
+                         self.state.speed_mps.copy())
+            for idx, vp in groups:
+                self._rates[idx] = clip_rates(self._rates[idx], vp.omega_max_rps)
+                new = step(VehicleState(pos[idx], R[idx], V[idx]),
+                           VehicleCommand(self._rates[idx], self._throttle[idx]), vp,
+                           self.dt_us * 1e-6)
+                pos[idx], R[idx], V[idx] = new.pos_ned_m, new.R_vn, new.speed_mps
+            self.state = VehicleState(pos, R, V)
+        self.t_us += self.dt_us
+        self.steps += 1
+        return self._publish()
+
+    def receive(self, system_id: int, link: Link, datagram: bytes) -> Output:
+        """A datagram for vehicle `system_id` at the current sim time."""
+        return self._tag(system_id, self.by_system_id[system_id].receive(link, datagram, self.t_us))
+
+    def receive_messages(self, system_id: int, link: Link, msgs: list) -> Output:
+        """Messages decoded by the vehicle's own link codec (`endpoint.codecs[link]`)."""
+        ep = self.by_system_id[system_id]
+        return self._tag(system_id, ep.receive_messages(link, msgs, self.t_us))
+
+    # ------------------------------------------------------------------ internals
+
+    @staticmethod
+    def _tag(system_id: int, out: list[tuple[Link, bytes]]) -> Output:
+        return [(system_id, link, data) for link, data in out]
+
+    def _command(self) -> None:
+        """Rates and throttle of every vehicle for the coming step."""
+        holding = []
+        for i, ep in enumerate(self.endpoints):
+            sp = ep.command()
+            if sp is None:
+                holding.append(i)
+            else:
+                self._rates[i] = sp.rates_rps
+                self._throttle[i] = sp.throttle
+        if not holding:
+            return
+        idx = np.array(holding)
+        targets = np.array([self.endpoints[i].hold_target() for i in holding])
+        thrust = np.array([self.endpoints[i].params["CT_THR_ACC"] for i in holding])
+        drag = np.array([self.endpoints[i].params["CT_DRAG_K"] for i in holding])
+        sub = VehicleState(self.state.pos_ned_m[idx], self.state.R_vn[idx],
+                           self.state.speed_mps[idx])
+        cmd = loiter_command(sub, HoldTarget(targets[:, 0], targets[:, 1], targets[:, 2]),
+                             thrust, drag)
+        self._rates[idx] = cmd.rates_rps
+        self._throttle[idx] = cmd.throttle
+
+    def _param_groups(self):
+        """(indices, VehicleParams) of the vehicles that share parameters."""
+        groups: dict = {}
+        for i, ep in enumerate(self.endpoints):
+            groups.setdefault(ep.params.vehicle_params(), []).append(i)
+        return [(np.array(idx), vp) for vp, idx in groups.items()]
+
+    def _samples(self) -> list[VehicleSample]:
+        s = self.state
+        t = self.t_us
+        cols = zip(s.pos_ned_m.tolist(), s.vel_ned_mps.tolist(), s.q_wxyz.tolist(),
+                   s.euler_rpy.tolist(), self._rates.tolist(), self._throttle.tolist(),
+                   s.speed_mps.tolist(), self.cloud.density(s.pos_ned_m, self.t_s).tolist())
+        return [VehicleSample(t, tuple(p), tuple(v), tuple(q), tuple(e), tuple(w), th, V, d)
+                for p, v, q, e, w, th, V, d in cols]
+
+    def _publish(self) -> Output:
+        out: Output = []
+        for ep, sample in zip(self.endpoints, self._samples()):
+            for link, data in ep.step(sample):
+                out.append((ep.system_id, link, data))
+        return out

@@ -1,0 +1,125 @@
+"""The vehicle's parameters as the MAVLink parameter protocol serves them.
+
+PX4's names where PX4 has the parameter, `CT_*` for cloudtrack's own. Every parameter is a
+REAL32 with a unit, a meaning and a range; `ParamTable.set` refuses a value outside its range or
+one that would break a relation between parameters (FW_AIRSPD_MIN < FW_AIRSPD_TRIM <
+FW_AIRSPD_MAX) and leaves the old value in place. A set takes effect at once: the physics reads
+`vehicle_params()` and the endpoint reads the timeout and noise on every step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from cloudtrack.scenario import SensorConfig, VehicleConfig
+from sitl.vehicle_model import VehicleParams
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    """At most 16 characters (PARAM_VALUE.param_id)."""
+    unit: str
+    min: float
+    max: float
+    description: str
+
+
+SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("FW_AIRSPD_MIN", "m/s", 1.0, 100.0,
+              "Lowest airspeed the vehicle is commanded to; half of it is its stall floor"),
+    ParamSpec("FW_AIRSPD_TRIM", "m/s", 1.0, 100.0, "Airspeed the autopilot holds in loiter"),
+    ParamSpec("FW_AIRSPD_MAX", "m/s", 1.0, 100.0, "Highest airspeed the vehicle is commanded to"),
+    ParamSpec("NAV_LOITER_RAD", "m", 10.0, 1000.0, "Radius of the hold / failsafe loiter turn"),
+    ParamSpec("COM_OF_LOSS_T", "s", 0.05, 60.0,
+              "Offboard setpoint timeout: without a fresh setpoint for this long, failsafe"),
+    ParamSpec("CT_OMEGA_MAX", "rad/s", 0.01, 10.0, "Bound on |[p, q, r]| (paper, Section 4)"),
+    ParamSpec("CT_THR_ACC", "m/s^2", 0.1, 100.0, "Acceleration along the path at full throttle"),
+    ParamSpec("CT_DRAG_K", "1/m", 1e-5, 1.0, "Drag deceleration per V^2 (Vdot = T u - k V^2 - g sin g)"),
+    ParamSpec("CT_SENS_NOISE", "density", 0.0, 1e6,
+              "Standard deviation of the particle sensor's Gaussian noise"),
+)
+NAMES: tuple[str, ...] = tuple(s.name for s in SPECS)
+_BY_NAME = {s.name: s for s in SPECS}
+
+
+class ParamError(ValueError):
+    """A parameter set that was refused; the message says why."""
+
+
+class ParamTable:
+    """One vehicle's parameter values, in `NAMES` order (the PARAM_VALUE index)."""
+
+    def __init__(self, values: dict[str, float]):
+        missing = set(NAMES) - set(values)
+        if missing:
+            raise ParamError(f"no value for {sorted(missing)}")
+        self._values = {n: float(values[n]) for n in NAMES}
+        for name in NAMES:
+            self._check(name, self._values[name], self._values)
+        self._vehicle = self._make_vehicle_params()
+
+    @classmethod
+    def from_config(cls, vehicle: VehicleConfig, sensor: SensorConfig, trim_speed_mps: float,
+                    loiter_radius_m: float = 100.0) -> "ParamTable":
+        return cls({
+            "FW_AIRSPD_MIN": vehicle.v_min_mps,
+            "FW_AIRSPD_TRIM": trim_speed_mps,
+            "FW_AIRSPD_MAX": vehicle.v_max_mps,
+            "NAV_LOITER_RAD": loiter_radius_m,
+            "COM_OF_LOSS_T": vehicle.setpoint_timeout_s,
+            "CT_OMEGA_MAX": vehicle.omega_max_rps,
+            "CT_THR_ACC": vehicle.thrust_accel_mps2,
+            "CT_DRAG_K": vehicle.drag_coeff_per_m,
+            "CT_SENS_NOISE": sensor.noise_std,
+        })
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __len__(self) -> int:
+        return len(NAMES)
+
+    def items(self) -> list[tuple[str, float]]:
+        return list(self._values.items())
+
+    @staticmethod
+    def index(name: str) -> int:
+        return NAMES.index(name)
+
+    def set(self, name: str, value: float) -> float:
+        """Set a parameter, returning the value now in force; raises ParamError (and keeps the
+        old value) for an unknown name, a value out of range or a broken relation."""
+        if name not in _BY_NAME:
+            raise ParamError(f"unknown parameter {name!r}")
+        trial = dict(self._values)
+        trial[name] = float(value)
+        self._check(name, trial[name], trial)
+        self._values = trial
+        self._vehicle = self._make_vehicle_params()
+        return trial[name]
+
+    @staticmethod
+    def _check(name: str, value: float, values: dict[str, float]) -> None:
+        spec = _BY_NAME[name]
+        if not math.isfinite(value) or not spec.min <= value <= spec.max:
+            raise ParamError(f"{name} = {value:g} {spec.unit} is outside [{spec.min:g}, {spec.max:g}]")
+        lo, trim, hi = values["FW_AIRSPD_MIN"], values["FW_AIRSPD_TRIM"], values["FW_AIRSPD_MAX"]
+        if name.startswith("FW_AIRSPD") and not lo < hi:
+            raise ParamError(f"{name}: FW_AIRSPD_MIN = {lo:g} must stay below FW_AIRSPD_MAX = {hi:g}")
+        if name.startswith("FW_AIRSPD") and not lo <= trim <= hi:
+            raise ParamError(f"{name}: FW_AIRSPD_TRIM = {trim:g} must lie in [{lo:g}, {hi:g}]")
+
+    def vehicle_params(self) -> VehicleParams:
+        """The airframe the physics flies now."""
+        return self._vehicle
+
+    def _make_vehicle_params(self) -> VehicleParams:
+        return VehicleParams(
+            v_min_mps=self["FW_AIRSPD_MIN"],
+            v_max_mps=self["FW_AIRSPD_MAX"],
+            omega_max_rps=self["CT_OMEGA_MAX"],
+            thrust_accel_mps2=self["CT_THR_ACC"],
+            drag_coeff_per_m=self["CT_DRAG_K"],
+        )

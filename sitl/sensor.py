@@ -1,0 +1,19 @@
+"""The particle sensor: the true density at the vehicle plus Gaussian noise.
+
+Each vehicle draws from a generator of its own, seeded by (scenario seed, system id), so that a
+vehicle's readings depend only on the seed and on when it is read, not on how many other
+vehicles share the process (`sitl --uav K` reads what vehicle K reads in the full run).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class DensitySensor:
+    def __init__(self, seed: int, system_id: int):
+        self._rng = np.random.default_rng([int(seed), int(system_id)])
+
+    def read(self, true_density: float, noise_std: float) -> float:
+        """One reading; noise_std is read on every call so that CT_SENS_NOISE acts at once."""
+        return float(true_density + noise_std * self._rng.standard_normal())

@@ -1,0 +1,305 @@
+"""One vehicle's MAVLink behaviour, free of sockets and of clocks (aioquic style).
+
+    ep = VehicleEndpoint(config, params)
+    out = ep.step(sample)                     # after each physics step: [(Link, datagram)]
+    out = ep.receive(Link.GCS, datagram, t_us)  # a datagram that arrived on a link
+    ep.command()                              # the rate setpoint to fly, None: the hold
+
+Everything the vehicle says goes out as datagrams per link, several frames to a datagram.
+Each link has its own sequence numbers and its own message rates (SET_MESSAGE_INTERVAL acts on
+the link it came in on); both links share one `DropCounters`. What it does with what arrives:
+routing (`sitl.routing`), commands (`sitl.commands`), the parameter protocol (`sitl.params`),
+TIMESYNC, and SET_ATTITUDE_TARGET with ATTITUDE_IGNORE (body rates in rad/s, thrust a throttle
+0..1); a setpoint with any other mask, or with a value that is not finite, is refused and
+counted in `setpoints_refused`, never half-obeyed. Drops and refusals are reported in a log
+line and a STATUSTEXT at most once per status period, when they changed.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+from cloudtrack.mavio.codec import DropCounters, MavCodec, SigningConfig, target_of
+from cloudtrack.mavio.dialect import mavlink as ml
+from cloudtrack.mavio.units import GeoPoint
+from sitl import commands
+from sitl.modes import CommandRefused, FlightModes, Mode, RateSetpoint, Transition
+from sitl.params import NAMES, ParamError, ParamTable
+from sitl.routing import AUTOPILOT_COMPONENT, Link, route
+from sitl.sensor import DensitySensor
+from sitl.streams import MessageSchedule
+from sitl.telemetry import ATTITUDE_IGNORE, BUILDERS, VehicleSample, build, statustext_messages
+
+logger = logging.getLogger(__name__)
+
+MAX_DATAGRAM_BYTES = 1200
+"""Frames are packed into datagrams up to this size (below any Ethernet MTU)."""
+_KNOWN_MASK_BITS = 0b1110_0111
+"""Defined bits of ATTITUDE_TARGET_TYPEMASK (bits 3-4 are unused)."""
+
+
+@dataclass(frozen=True)
+class EndpointConfig:
+    system_id: int
+    home: GeoPoint
+    """Geodetic position of the NED origin (GLOBAL_POSITION_INT, HOME_POSITION)."""
+    seed: int
+    """Scenario seed; the sensor noise of vehicle k is drawn from (seed, k)."""
+    tick_us: int
+    """Telemetry tick: the sensor is read every tick."""
+    companion_intervals_us: dict[int, int]
+    gcs_intervals_us: dict[int, int]
+    epoch_unix_us: int = 0
+    """Unix time of sim time 0 (SYSTEM_TIME)."""
+    status_period_us: int = 5_000_000
+    """Shortest interval between two drop reports, sim time."""
+    signing: SigningConfig | None = None
+
+
+class _SysLog(logging.LoggerAdapter):
+    def process(self, msg, kwargs):
+        return f"[sys {self.extra['sysid']}] {msg}", kwargs
+
+
+class _Outbox:
+    """Frames waiting to go out, per link, packed into datagrams on `flush`."""
+
+    def __init__(self, codecs: dict[Link, MavCodec]):
+        self._codecs = codecs
+        self._frames: dict[Link, list[bytes]] = {link: [] for link in codecs}
+
+    def send(self, link: Link, msg) -> None:
+        self._frames[link].append(self._codecs[link].encode(msg))
+
+    def broadcast(self, msg) -> None:
+        for link in self._codecs:
+            self.send(link, msg)
+
+    def raw(self, link: Link, frame: bytes) -> None:
+        self._frames[link].append(bytes(frame))
+
+    def flush(self) -> list[tuple[Link, bytes]]:
+        out = []
+        for link, frames in self._frames.items():
+            datagram = b""
+            for f in frames:
+                if datagram and len(datagram) + len(f) > MAX_DATAGRAM_BYTES:
+                    out.append((link, datagram))
+                    datagram = b""
+                datagram += f
+            if datagram:
+                out.append((link, datagram))
+            frames.clear()
+        return out
+
+
+class VehicleEndpoint:
+    def __init__(self, config: EndpointConfig, params: ParamTable):
+        self.config = config
+        self.system_id = config.system_id
+        self.home = config.home
+        self.epoch_unix_us = config.epoch_unix_us
+        self.counters = DropCounters()
+        self.codecs = {link: MavCodec(config.system_id, AUTOPILOT_COMPONENT,
+                                      signing=config.signing, counters=self.counters)
+                       for link in Link}
+        self.params = params
+        self.modes = FlightModes()
+        self.schedules = {Link.COMPANION: MessageSchedule(config.companion_intervals_us),
+                          Link.GCS: MessageSchedule(config.gcs_intervals_us)}
+        self.sample: VehicleSample | None = None
+        """The newest state, from the last `step`."""
+        self.density_reading = 0.0
+        """The newest sensor reading (PDENS)."""
+        self.hold_down_m: float | None = None
+        """Altitude the hold keeps (NED down), set when the hold begins."""
+        self.answered_tick_ms = -1
+        """time_boot_ms of the newest SET_ATTITUDE_TARGET from the companion link."""
+        self.setpoints_refused = 0
+        self.forwarded = 0
+        self.log = _SysLog(logger, {"sysid": config.system_id})
+        self._sensor = DensitySensor(config.seed, config.system_id)
+        self._next_sensor_us = 0
+        self._next_status_us = config.status_period_us
+        self._reported = (0, 0)
+        self._text_id = 0
+        self._out = _Outbox(self.codecs)
+
+    # ------------------------------------------------------------------ what physics reads
+
+    @property
+    def setpoint_timeout_us(self) -> int:
+        return int(round(self.params["COM_OF_LOSS_T"] * 1e6))
+
+    def command(self) -> RateSetpoint | None:
+        """The setpoint the vehicle flies in OFFBOARD; None when the autopilot holds."""
+        return self.modes.setpoint if self.modes.mode is Mode.OFFBOARD else None
+
+    def hold_target(self) -> tuple[float, float, float]:
+        """(NED down to hold, airspeed, loiter radius) of the hold."""
+        assert self.hold_down_m is not None, "step() has not been called yet"
+        return self.hold_down_m, self.params["FW_AIRSPD_TRIM"], self.params["NAV_LOITER_RAD"]
+
+    # ------------------------------------------------------------------ time passes
+
+    def step(self, sample: VehicleSample) -> list[tuple[Link, bytes]]:
+        """The state after a physics step (or the initial state): sensor, failsafe, streams."""
+        self.sample = sample
+        t = sample.t_us
+        if self.hold_down_m is None:
+            self.hold_down_m = sample.pos_ned_m[2]
+        if t >= self._next_sensor_us:
+            self.density_reading = self._sensor.read(sample.density, self.params["CT_SENS_NOISE"])
+            self._next_sensor_us = max(self._next_sensor_us + self.config.tick_us, t + 1)
+        transition = self.modes.update(t, self.setpoint_timeout_us)
+        if transition is not None:
+            self._announce(transition)
+        if t >= self._next_status_us:
+            self._report_drops()
+            self._next_status_us = t + self.config.status_period_us
+        for link, schedule in self.schedules.items():
+            for msg_id in schedule.due(t):
+                self._out.send(link, build(msg_id, self.codecs[link].mav, sample, self))
+        return self._out.flush()
+
+    # ------------------------------------------------------------------ input
+
+    def receive(self, link: Link, datagram: bytes, t_us: int) -> list[tuple[Link, bytes]]:
+        """A datagram from `link` at sim time t_us; returns what goes out because of it."""
+        return self.receive_messages(link, self.codecs[link].decode(datagram), t_us)
+
+    def receive_messages(self, link: Link, msgs: list, t_us: int) -> list[tuple[Link, bytes]]:
+        """Messages already decoded by `self.codecs[link]` (the UDP endpoint does that)."""
+        for msg in msgs:
+            r = route(link, self.system_id, (msg.get_srcSystem(), msg.get_srcComponent()),
+                      target_of(msg))
+            if r.drop is not None:
+                self.counters.add(r.drop)
+                continue
+            if r.forward is not None:
+                self._out.raw(r.forward, msg.get_msgbuf())
+                self.forwarded += 1
+            if r.process:
+                self._handle(msg, link, t_us)
+        return self._out.flush()
+
+    def _handle(self, msg, link: Link, t_us: int) -> None:
+        msg_id = msg.get_msgId()
+        if msg_id == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            self._on_setpoint(msg, link, t_us)
+        elif msg_id in (ml.MAVLINK_MSG_ID_COMMAND_LONG, ml.MAVLINK_MSG_ID_COMMAND_INT):
+            result = commands.execute(self, msg, link, t_us)
+            self._out.send(link, self.codecs[link].mav.command_ack_encode(
+                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif msg_id == ml.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            for name in NAMES:
+                self._out.send(link, self._param_value(link, name))
+        elif msg_id == ml.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            self._on_param_read(msg, link)
+        elif msg_id == ml.MAVLINK_MSG_ID_PARAM_SET:
+            self._on_param_set(msg, link)
+        elif msg_id == ml.MAVLINK_MSG_ID_TIMESYNC and msg.tc1 == 0:
+            self._out.send(link, self.codecs[link].mav.timesync_encode(t_us * 1000, msg.ts1))
+
+    def _on_setpoint(self, msg, link: Link, t_us: int) -> None:
+        if link is Link.COMPANION:
+            self.answered_tick_ms = max(self.answered_tick_ms, msg.time_boot_ms)
+        values = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
+        if (msg.type_mask & _KNOWN_MASK_BITS) != ATTITUDE_IGNORE or not all(
+                math.isfinite(v) for v in values):
+            self.setpoints_refused += 1
+            return
+        self.modes.setpoint = RateSetpoint(values[:3], min(max(values[3], 0.0), 1.0), t_us)
+
+    # ------------------------------------------------------------------ parameters
+
+    def _param_value(self, link: Link, name: str):
+        return self.codecs[link].mav.param_value_encode(
+            name.encode(), self.params[name], ml.MAV_PARAM_TYPE_REAL32, len(NAMES),
+            ParamTable.index(name))
+
+    def _on_param_read(self, msg, link: Link) -> None:
+        if msg.param_index == -1:
+            name = msg.param_id
+        elif 0 <= msg.param_index < len(NAMES):
+            name = NAMES[msg.param_index]
+        else:
+            return
+        if name in NAMES:
+            self._out.send(link, self._param_value(link, name))
+
+    def _on_param_set(self, msg, link: Link) -> None:
+        name = msg.param_id
+        try:
+            value = self.params.set(name, msg.param_value)
+        except ParamError as exc:
+            self.log.warning("PARAM_SET refused: %s", exc)
+            self._statustext(ml.MAV_SEVERITY_WARNING, f"Param refused: {exc}", link)
+            if name in NAMES:
+                self._out.send(link, self._param_value(link, name))
+            return
+        self.log.info("%s = %g", name, value)
+        for out_link in Link:
+            self._out.send(out_link, self._param_value(out_link, name))
+
+    # ------------------------------------------------------------------ command targets
+
+    def arm(self, armed: bool) -> None:
+        transition = self.modes.arm(armed)
+        if transition is not None:
+            self._announce(transition)
+
+    def set_mode(self, mode: Mode, t_us: int) -> None:
+        try:
+            transition = self.modes.request(mode, t_us, self.setpoint_timeout_us)
+        except CommandRefused as exc:
+            self.log.warning("%s", exc)
+            self._statustext(ml.MAV_SEVERITY_WARNING, str(exc))
+            raise
+        if transition is not None:
+            self._announce(transition)
+
+    def request_message(self, msg_id: int, link: Link) -> bool:
+        if msg_id not in BUILDERS or self.sample is None:
+            return False
+        self._out.send(link, build(msg_id, self.codecs[link].mav, self.sample, self))
+        return True
+
+    def set_message_interval(self, msg_id: int, interval_us: int, link: Link, t_us: int) -> bool:
+        try:
+            self.schedules[link].set_interval(msg_id, interval_us, t_us)
+        except KeyError:
+            return False
+        return True
+
+    # ------------------------------------------------------------------ saying things
+
+    def _statustext(self, severity: int, text: str, link: Link | None = None) -> None:
+        self._text_id = self._text_id % 0xFFFF + 1
+        for out_link in (Link if link is None else (link,)):
+            for m in statustext_messages(self.codecs[out_link].mav, severity, text, self._text_id):
+                self._out.send(out_link, m)
+
+    def _announce(self, transition: Transition) -> None:
+        """A mode change: STATUSTEXT and an immediate HEARTBEAT on both links; a hold begins at
+        the altitude the vehicle has now."""
+        if transition.mode is Mode.HOLD and self.sample is not None:
+            self.hold_down_m = self.sample.pos_ned_m[2]
+        level = logging.WARNING if transition.severity <= ml.MAV_SEVERITY_WARNING else logging.INFO
+        self.log.log(level, "%s", transition.text)
+        self._statustext(transition.severity, transition.text)
+        if self.sample is not None:
+            for link in Link:
+                self._out.send(link, build(ml.MAVLINK_MSG_ID_HEARTBEAT, self.codecs[link].mav,
+                                           self.sample, self))
+
+    def _report_drops(self) -> None:
+        state = (self.counters.total(), self.setpoints_refused)
+        if state == self._reported:
+            return
+        self._reported = state
+        text = f"Dropped: {self.counters}; setpoints refused: {self.setpoints_refused}"
+        self.log.warning("%s", text)
+        self._statustext(ml.MAV_SEVERITY_NOTICE, text)
