@@ -1,0 +1,90 @@
+"""The vehicle parameters the laws need, read over the MAVLink parameter protocol.
+
+The speed limits and the longitudinal model belong to the airframe, so the daemon asks the
+vehicle for them by name (PX4's names where PX4 has the parameter, cloudtrack's `CT_*` for the
+paper model's own) and never hard-codes them. An autopilot that lacks one (a real PX4 has no
+`CT_THR_ACC`) is answered from the scenario's [vehicle] section, with a warning naming it.
+`ParamRequests` is the pure bookkeeping: which names are still missing, when to ask again.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field, fields
+
+from cloudtrack.scenario import VehicleConfig
+
+logger = logging.getLogger(__name__)
+
+PARAM_NAMES: dict[str, str] = {
+    "FW_AIRSPD_MIN": "v_min_mps",
+    "FW_AIRSPD_MAX": "v_max_mps",
+    "CT_OMEGA_MAX": "omega_max_rps",
+    "CT_THR_ACC": "thrust_accel_mps2",
+    "CT_DRAG_K": "drag_coeff_per_m",
+    "COM_OF_LOSS_T": "setpoint_timeout_s",
+}
+"""Vehicle parameter name -> the VehicleConfig field it fills."""
+RETRY_S = 0.3
+"""Wall time between requests for a parameter not yet answered."""
+ATTEMPTS = 5
+"""Requests per parameter before the scenario's value is used instead."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """The airframe as the vehicle reports it (VehicleConfig's field names, for the laws'
+    `from_config` constructors)."""
+
+    v_min_mps: float
+    v_max_mps: float
+    omega_max_rps: float
+    thrust_accel_mps2: float
+    drag_coeff_per_m: float
+    setpoint_timeout_s: float
+
+
+@dataclass
+class ParamRequests:
+    fallback: VehicleConfig
+    """Where a parameter the vehicle does not have comes from."""
+    values: dict[str, float] = field(default_factory=dict)
+    """Answers so far, by parameter name."""
+    _asked: dict[str, tuple[int, float]] = field(default_factory=dict)
+
+    def due(self, now_s: float) -> list[str]:
+        """Names to request now (never asked, or unanswered for RETRY_S); gives up on a name
+        after ATTEMPTS requests."""
+        out = []
+        for name in PARAM_NAMES:
+            if name in self.values:
+                continue
+            attempts, last = self._asked.get(name, (0, -float("inf")))
+            if now_s - last < RETRY_S:
+                continue
+            if attempts >= ATTEMPTS:
+                key = PARAM_NAMES[name]
+                value = float(getattr(self.fallback, key))
+                logger.warning("vehicle has no parameter %s: using the scenario's %s = %g",
+                               name, key, value)
+                self.values[name] = value
+                continue
+            self._asked[name] = (attempts + 1, now_s)
+            out.append(name)
+        return out
+
+    def answer(self, name: str, value: float) -> bool:
+        """A PARAM_VALUE arrived; True when it was one of ours."""
+        if name not in PARAM_NAMES:
+            return False
+        self.values[name] = float(value)
+        return True
+
+    @property
+    def complete(self) -> bool:
+        return len(self.values) == len(PARAM_NAMES)
+
+    def result(self) -> VehicleParams:
+        """The parameters, once `complete`."""
+        by_field = {PARAM_NAMES[n]: v for n, v in self.values.items()}
+        return VehicleParams(**{f.name: by_field[f.name] for f in fields(VehicleParams)})

@@ -1,0 +1,202 @@
+"""The companion's side of the vehicle: find it, read its parameters, ask for its telemetry
+rates, then hand it to the setpoints (arm if configured, OFFBOARD) and notice when it is lost.
+
+A pure state machine on wall time (the link is a wall-time thing; the laws run on the vehicle's
+time): `on_message(msg, now_s)` for what the vehicle sends, `poll(now_s, ready)` for the messages
+to send now. Setpoints themselves are streamed by the daemon on every telemetry tick, before
+and during offboard (PX4 accepts OFFBOARD only while they stream).
+
+Stages: WAIT_VEHICLE (no heartbeat yet, or the link was lost) -> PARAMS -> STANDBY (parameters
+known; streaming; waiting for the laws to be ready, for `min_setpoints` setpoints to have gone
+out and for the vehicle to be armed, arming it when `arm`) -> ENGAGING (OFFBOARD requested) ->
+OFFBOARD. The vehicle leaving OFFBOARD while the link is up is an operator's decision (or the
+vehicle's own failsafe) and is not fought: stage OVERRIDDEN until the link is lost and found
+again or the daemon restarts. `shutdown()` asks for the hold mode.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+from cloudtrack.scenario import VehicleConfig
+from companion.vehicle.flavour import AUTOPILOT_COMPONENT, AutopilotFlavour
+from companion.vehicle.params import ParamRequests, VehicleParams
+
+logger = logging.getLogger(__name__)
+
+COMMAND_RETRY_S = 1.0
+"""Wall time between repeats of an arm or mode command that has not taken effect."""
+TELEMETRY_IDS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT")
+
+
+class Stage(enum.Enum):
+    WAIT_VEHICLE = "waiting for the vehicle"
+    PARAMS = "reading parameters"
+    STANDBY = "streaming setpoints, not yet in offboard"
+    ENGAGING = "switching to offboard"
+    OFFBOARD = "offboard"
+    OVERRIDDEN = "vehicle left offboard; not re-engaging"
+    HOLD = "hold requested"
+
+
+@dataclass
+class Supervisor:
+    mavlink: Any
+    """The dialect module (message classes and constants)."""
+    flavour: AutopilotFlavour
+    vehicle_sysid: int
+    fallback: VehicleConfig
+    """Parameters the vehicle lacks come from here."""
+    rate_hz: float
+    """Telemetry rate to ask for."""
+    link_timeout_s: float
+    arm: bool = False
+    min_setpoints: int = 10
+    """Setpoints streamed since the link came up before OFFBOARD is requested."""
+    stage: Stage = Stage.WAIT_VEHICLE
+    params: VehicleParams | None = None
+    armed: bool = False
+    link_epoch: int = 0
+    """Counts the times the link came up; the daemon resets its telemetry on a change."""
+    setpoints_since_up: int = 0
+    _requests: ParamRequests | None = None
+    _last_rx_s: float | None = None
+    _last_command_s: float = -float("inf")
+    _waiting_logged: bool = False
+    _pending: dict[int, str] = field(default_factory=dict)
+    _outbox: list = field(default_factory=list)
+
+    # ------------------------------------------------------------------ input
+
+    def on_message(self, msg: Any, now_s: float) -> None:
+        if msg.get_srcSystem() != self.vehicle_sysid:
+            return
+        self._last_rx_s = now_s
+        kind = msg.get_type()
+        if self.stage is Stage.WAIT_VEHICLE:
+            if kind != "HEARTBEAT" or msg.get_srcComponent() != AUTOPILOT_COMPONENT:
+                return
+            self.link_epoch += 1
+            self.setpoints_since_up = 0
+            self._requests = ParamRequests(self.fallback)
+            self._enter(Stage.PARAMS, f"vehicle {self.vehicle_sysid} found (link epoch {self.link_epoch})")
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPONENT:
+            self._heartbeat(msg)
+        elif kind == "PARAM_VALUE" and self.stage is Stage.PARAMS:
+            if self._requests.answer(msg.param_id, msg.param_value) and self._requests.complete:
+                self._params_done()
+        elif kind == "COMMAND_ACK":
+            self._ack(msg)
+
+    def _heartbeat(self, hb: Any) -> None:
+        self.armed = bool(hb.base_mode & self.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        offboard = self.flavour.in_offboard(hb)
+        if offboard and self.stage is Stage.ENGAGING:
+            self._enter(Stage.OFFBOARD, "vehicle in offboard: flying the laws")
+        elif not offboard and self.stage is Stage.OFFBOARD:
+            self._enter(Stage.OVERRIDDEN, f"vehicle left offboard (custom mode {hb.custom_mode:#x}, "
+                                          f"armed {self.armed}); not re-engaging")
+
+    def _ack(self, ack: Any) -> None:
+        what = self._pending.pop(ack.command, None)
+        if what is None:
+            return
+        if ack.result != self.mavlink.MAV_RESULT_ACCEPTED:
+            name = self.mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in \
+                self.mavlink.enums["MAV_RESULT"] else str(ack.result)
+            logger.warning("vehicle refused %s: %s", what, name)
+        elif ack.command == self.mavlink.MAV_CMD_DO_SET_MODE and self.stage is Stage.ENGAGING:
+            self._enter(Stage.OFFBOARD, "offboard accepted: flying the laws")
+
+    def _params_done(self) -> None:
+        self.params = self._requests.result()
+        self._outbox.extend(self._interval_requests())
+        p = self.params
+        self._enter(Stage.STANDBY, f"vehicle parameters: V {p.v_min_mps:g}..{p.v_max_mps:g} m/s, "
+                                   f"omega_max {p.omega_max_rps:g} rad/s, thrust {p.thrust_accel_mps2:g} "
+                                   f"m/s^2, drag {p.drag_coeff_per_m:g} 1/m, setpoint timeout "
+                                   f"{p.setpoint_timeout_s:g} s")
+
+    def note_setpoint(self) -> None:
+        """The daemon sent a setpoint."""
+        self.setpoints_since_up += 1
+
+    # ------------------------------------------------------------------ output
+
+    def poll(self, now_s: float, ready: bool) -> list:
+        """The messages to send now; `ready`: the laws have what they need to fly."""
+        if self.stage is Stage.WAIT_VEHICLE or self.stage is Stage.HOLD:
+            return []
+        if self._last_rx_s is not None and now_s - self._last_rx_s > self.link_timeout_s:
+            self._enter(Stage.WAIT_VEHICLE, f"vehicle link lost: nothing for "
+                                            f"{now_s - self._last_rx_s:.1f} s; setpoints stopped")
+            return []
+        out, self._outbox = self._outbox, []
+        if self.stage is Stage.PARAMS:
+            out += [self._param_request(n) for n in self._requests.due(now_s)]
+            if self._requests.complete:  # the last ones fell back to the scenario
+                self._params_done()
+                out += self._outbox
+                self._outbox = []
+        elif self.stage is Stage.STANDBY:
+            out += self._standby(now_s, ready)
+        elif self.stage is Stage.ENGAGING and now_s - self._last_command_s >= COMMAND_RETRY_S:
+            out.append(self._command(now_s, self.flavour.offboard_command(), "offboard"))
+        return out
+
+    def _standby(self, now_s: float, ready: bool) -> list:
+        if not ready or self.setpoints_since_up < self.min_setpoints:
+            return []
+        if not self.armed:
+            if not self.arm:
+                if not self._waiting_logged:
+                    logger.info("waiting for the vehicle to be armed (not configured to arm it)")
+                    self._waiting_logged = True
+                return []
+            if now_s - self._last_command_s >= COMMAND_RETRY_S:
+                return [self._command(now_s, self.flavour.arm_command(), "arming")]
+            return []
+        self._enter(Stage.ENGAGING, "requesting offboard")
+        return [self._command(now_s, self.flavour.offboard_command(), "offboard")]
+
+    def _interval_requests(self) -> list:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for the tick telemetry at `rate_hz`."""
+        m = self.mavlink
+        interval_us = 1e6 / self.rate_hz
+        self._pending[m.MAV_CMD_SET_MESSAGE_INTERVAL] = "telemetry rate"
+        return [m.MAVLink_command_long_message(
+            self.vehicle_sysid, AUTOPILOT_COMPONENT, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            getattr(m, f"MAVLINK_MSG_ID_{name}"), interval_us, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]
+
+    def shutdown(self, now_s: float) -> list:
+        """Leave the vehicle to itself: the hold mode, when it was ours."""
+        flying = self.stage in (Stage.ENGAGING, Stage.OFFBOARD)
+        self._enter(Stage.HOLD, "shutting down: vehicle to hold" if flying else "shutting down")
+        return [self._command(now_s, self.flavour.hold_command(), "hold")] if flying else []
+
+    @property
+    def hold_acknowledged(self) -> bool:
+        return self.mavlink.MAV_CMD_DO_SET_MODE not in self._pending
+
+    @property
+    def link_up(self) -> bool:
+        return self.stage is not Stage.WAIT_VEHICLE
+
+    def _param_request(self, name: str) -> Any:
+        return self.mavlink.MAVLink_param_request_read_message(
+            self.vehicle_sysid, AUTOPILOT_COMPONENT, name.encode(), -1)
+
+    def _command(self, now_s: float, msg: Any, what: str) -> Any:
+        self._last_command_s = now_s
+        self._pending[msg.command] = what
+        return msg
+
+    def _enter(self, stage: Stage, why: str) -> None:
+        logger.info("%s -> %s: %s", self.stage.name, stage.name, why)
+        self.stage = stage
+        if stage is Stage.STANDBY:
+            self._waiting_logged = False
+
