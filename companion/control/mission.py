@@ -53,8 +53,7 @@ import numpy as np
 
 from companion.control.convergence import ConvergenceWindow, add_estimate
 from companion.control.estimation import GradientEstimate
-from companion.control.guidance import (GuidanceParams, fly_heading, maximum_estimate,
-                                        patch_estimate, track_gradient)
+from companion.control.guidance import maximum_estimate, patch_estimate
 from companion.control.leader import LeaderState
 from companion.control.search import SearchState, search_heading, start_search
 
@@ -198,7 +197,8 @@ class GroupObservation:
 @dataclass(frozen=True)
 class MissionEvent:
     kind: str
-    """gradient_acquired, gradient_lost, converged, handoff, hold, released, handoff_refused."""
+    """gradient_acquired, gradient_lost, converged, handoff, hold, handoff_refused, and
+    released (the forced leg after a hand-off is over: the gradient counts again)."""
     t_s: float
     group_id: int
     uav: int | None
@@ -277,14 +277,6 @@ def leader_command(group: GroupState, obs: GroupObservation, params: MissionPara
     if group.search is not None:
         return FlyHeading(group.search.heading_rad)
     return FlyHeading(obs.leader.chi)
-
-
-def fly_leader(leader: LeaderState, command: LeaderCommand, guidance: GuidanceParams,
-               dt_s: float) -> LeaderState:
-    """The leader dt_s later, flying `command` (guidance.track_gradient or .fly_heading)."""
-    if isinstance(command, TrackGradient):
-        return track_gradient(leader, command.grad_w, guidance, dt_s)
-    return fly_heading(leader, command.chi_d_rad, command.gamma_d_rad, guidance, dt_s)
 
 
 # --------------------------------------------------------------------------- transitions

@@ -13,7 +13,7 @@ import pytest
 from cloudtrack.scenario import load_scenario
 from companion.control.estimation import GradientEstimate, oracle_gradient
 from companion.control.field import GaussianField
-from companion.control.guidance import GuidanceParams, initial_leader
+from companion.control.guidance import GuidanceParams, fly_heading, initial_leader, track_gradient
 from companion.control.leader import LeaderState
 from companion.control.mission import (
     FlyHeading,
@@ -22,7 +22,6 @@ from companion.control.mission import (
     MissionParamsError,
     Phase,
     TrackGradient,
-    fly_leader,
     initial_groups,
     leader_command,
     step_group,
@@ -301,7 +300,11 @@ def fly_mission(p, bias_w_m, t_end_s=300.0):
         group = step.groups[0]
         if group.phase is Phase.HOLD:
             break
-        leader = fly_leader(leader, leader_command(group, obs, p), GUIDANCE, DT)
+        cmd = leader_command(group, obs, p)
+        if isinstance(cmd, TrackGradient):
+            leader = track_gradient(leader, cmd.grad_w, GUIDANCE, DT)
+        else:
+            leader = fly_heading(leader, cmd.chi_d_rad, cmd.gamma_d_rad, GUIDANCE, DT)
     return [e for e in events if e.kind == "converged"], events
 
 
