@@ -81,7 +81,7 @@ class SitlOptions:
     """Which vehicles of the scenario run here (system id k = the k-th [[uav]])."""
     ports: dict[int, VehiclePorts]
     clock: str
-    """"lockstep" or "realtime"."""
+    """"lockstep", "realtime" or "free" (as fast as possible, waiting for nobody)."""
     duration_s: float
     """Sim time at which the run ends (inf: never)."""
     speedup: float = 1.0
@@ -116,8 +116,8 @@ class SitlOptions:
             raise OptionsError("--uav", "names a vehicle twice")
         if set(self.ports) != set(self.system_ids):
             raise OptionsError("ports", "need one VehiclePorts per vehicle")
-        if self.clock not in ("lockstep", "realtime"):
-            raise OptionsError("--clock", f"must be lockstep or realtime, got {self.clock!r}")
+        if self.clock not in ("lockstep", "realtime", "free"):
+            raise OptionsError("--clock", f"must be lockstep, realtime or free, got {self.clock!r}")
         for name in ("speedup", "physics_hz", "telemetry_hz", "fast_hz", "gcs_telemetry_hz",
                      "answer_timeout_s", "startup_timeout_s", "max_datagrams_per_s"):
             value = getattr(self, name)

@@ -1,0 +1,94 @@
+"""The SITL's clocks, as pure bookkeeping; the server does the waiting.
+
+- Lockstep (DESIGN.md "Time"): the sim advances past a telemetry tick only when every
+  participating companion has answered it with a SET_ATTITUDE_TARGET whose time_boot_ms is the
+  tick's (or later). `LockstepGate` decides whom to wait for: at start-up every companion until
+  its first message or the start-up timeout; then the companions that have been heard, each
+  until it answers or the answer timeout passes in wall time. A companion that misses the
+  timeout is absent, and not waited for, until it answers a tick again; its vehicle meanwhile
+  fails safe in sim time like any vehicle whose setpoints stop.
+- Real time: `RealtimeClock` maps sim time to wall time at a speed-up factor.
+- Free-running: no waiting at all (benchmarks).
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+from typing import Mapping
+
+
+class Presence(Enum):
+    UNHEARD = "unheard"
+    PRESENT = "present"
+    ABSENT = "absent"
+
+
+class LockstepGate:
+    def __init__(self, system_ids: tuple[int, ...], answer_timeout_s: float,
+                 startup_timeout_s: float):
+        self.presence = {k: Presence.UNHEARD for k in system_ids}
+        self.answer_timeout_s = answer_timeout_s
+        self.startup_timeout_s = startup_timeout_s
+        self._start_wall_s: float | None = None
+        self._tick_ms = -1
+        self._tick_wall_s = 0.0
+
+    # ------------------------------------------------------------------ events
+
+    def start(self, wall_s: float) -> None:
+        self._start_wall_s = wall_s
+
+    def heard(self, system_id: int, answered: bool) -> None:
+        """A message from a companion; `answered`: it was a SET_ATTITUDE_TARGET."""
+        p = self.presence[system_id]
+        if p is Presence.UNHEARD or (p is Presence.ABSENT and answered):
+            self.presence[system_id] = Presence.PRESENT
+
+    def tick_sent(self, tick_ms: int, wall_s: float) -> None:
+        self._tick_ms = tick_ms
+        self._tick_wall_s = wall_s
+
+    # ------------------------------------------------------------------ decisions
+
+    def startup_deadline_s(self) -> float:
+        assert self._start_wall_s is not None, "start() first"
+        return self._start_wall_s + self.startup_timeout_s
+
+    def started(self, wall_s: float) -> bool:
+        """Every companion has been heard, or the start-up wait is over."""
+        return (all(p is not Presence.UNHEARD for p in self.presence.values())
+                or wall_s >= self.startup_deadline_s())
+
+    def answer_deadline_s(self) -> float:
+        return self._tick_wall_s + self.answer_timeout_s
+
+    def waiting_for(self, answered_ms: Mapping[int, int]) -> list[int]:
+        """Present companions that have not answered the current tick."""
+        return [k for k, p in self.presence.items()
+                if p is Presence.PRESENT and answered_ms[k] < self._tick_ms]
+
+    def ready(self, answered_ms: Mapping[int, int], wall_s: float) -> tuple[bool, list[int]]:
+        """(may the sim advance, companions just marked absent)."""
+        waiting = self.waiting_for(answered_ms)
+        if not waiting:
+            return True, []
+        if wall_s < self.answer_deadline_s():
+            return False, []
+        for k in waiting:
+            self.presence[k] = Presence.ABSENT
+        return True, waiting
+
+
+class RealtimeClock:
+    """Sim time runs `speedup` times as fast as wall time from `wall0_s`."""
+
+    def __init__(self, speedup: float, wall0_s: float):
+        self.speedup = speedup
+        self.wall0_s = wall0_s
+
+    def wall_at(self, t_us: int) -> float:
+        return self.wall0_s + t_us * 1e-6 / self.speedup
+
+    def lag_s(self, t_us: int, wall_s: float) -> float:
+        """How far the sim is behind where it should be, in sim seconds."""
+        return (wall_s - self.wall0_s) * self.speedup - t_us * 1e-6
