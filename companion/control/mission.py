@@ -263,14 +263,16 @@ def step_group(group: GroupState, obs: GroupObservation, params: MissionParams,
 def leader_command(group: GroupState, obs: GroupObservation, params: MissionParams) -> LeaderCommand:
     """What the group's leader flies at obs.t_s, for the group as step_group left it.
 
-    HOLD follows its gradient always; TRACK follows it while significant and holds its course
-    when it briefly is not; SEARCH flies the forced leg or the search leg, level (gamma_d = 0).
+    TRACK and HOLD follow the gradient while it is significant; when it is not, TRACK holds its
+    course and HOLD circles its found patch (the direction of Eq. 24 for that patch: towards its
+    centre; a lone holder on a level circle cannot always tell the gradient, estimation.py).
+    SEARCH flies the forced leg or the search leg, level (gamma_d = 0).
     """
-    if group.phase is Phase.HOLD:
+    if group.phase is not Phase.SEARCH and obs.grad.significant(params.significance):
         return TrackGradient(np.asarray(obs.grad.grad_w, dtype=float))
+    if group.phase is Phase.HOLD:
+        return TrackGradient(group.holding.center_w_m - obs.leader.pos_w_m)
     if group.phase is Phase.TRACK:
-        if obs.grad.significant(params.significance):
-            return TrackGradient(np.asarray(obs.grad.grad_w, dtype=float))
         return FlyHeading(obs.leader.chi)
     if group.forced_leg is not None:
         return FlyHeading(group.forced_leg.heading_rad)

@@ -146,7 +146,13 @@ def test_a_group_of_one_holds_itself():
     later = circle_obs(500.0)
     step = step_group(hold, later, params(), handoff_request=1)
     assert step.groups == (hold,) and kinds(step.events) == ["handoff_refused"]
-    assert isinstance(leader_command(hold, later, params()), TrackGradient)
+    cmd = leader_command(hold, later, params())
+    np.testing.assert_allclose(cmd.grad_w, later.grad.grad_w)
+    # And without a significant gradient it still circles its found maximum (Eq. 24's direction)
+    blind = insignificant_obs(500.0, CENTER + np.array([R_D, 0.0, 0.0]), math.pi / 2)
+    cmd = leader_command(hold, blind, params())
+    assert isinstance(cmd, TrackGradient)
+    np.testing.assert_allclose(cmd.grad_w / np.linalg.norm(cmd.grad_w), [-1.0, 0.0, 0.0], atol=1e-6)
 
 
 def test_formation_error_restarts_the_convergence_clock():
