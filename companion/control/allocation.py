@@ -70,3 +70,11 @@ def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray, l
     vdot = np.clip(u[..., 0], (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s)
     rates = np.concatenate([np.zeros_like(qr[..., :1]), qr], -1)
     return BodyRateCommand(vdot_mps2=vdot, rates_rps=rates)
+
+
+def commanded_acceleration(R_vn: np.ndarray, speed: np.ndarray, command: BodyRateCommand) -> np.ndarray:
+    """The NED acceleration the limited command asks of the vehicle, R_v^n B u^v (Eq. 32),
+    (N, 3) m/s^2: what a follower should tell its neighbours it is doing (the raw Eq. (40)
+    output can be far beyond what the airframe delivers)."""
+    u = np.stack([command.vdot_mps2, command.rates_rps[..., 1], command.rates_rps[..., 2]], -1)
+    return np.einsum("...ij,...jk,...k->...i", np.asarray(R_vn, dtype=float), B(speed), u)

@@ -1,0 +1,178 @@
+"""Collision avoidance by artificial potentials, Section 5: Eq. (35)-(42) and (A.1).
+
+Every follower i is pulled to its desired trajectory by an attractive potential and pushed away
+from each other UAV j (an obstacle p_{o,j}) inside the obstacle's radius r_o. The controller of
+Eq. (40) returns the NED acceleration a_i; it is vectorised over N followers and M obstacles per
+follower (arrays (N, M, 3) with a validity mask (N, M)), with no Python loop over UAVs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+MIN_DISTANCE_M = 1e-3
+"""Distances below this are evaluated at this distance, so the repulsive terms stay finite
+(their direction is zero at d = 0 exactly)."""
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("...i,...i->...", x, x))
+
+
+# --------------------------------------------------------------------------- attractive
+
+
+def attractive_potential(e: np.ndarray, k_a: float, r_a: float) -> np.ndarray:
+    """Attractive potential of the tracking error e = p_i - p_{d,i}, (..., 3) -> (...).
+
+    Eq. (35) generalised so that it is continuous in value and gradient for any r_a:
+    1/2 k_a |e|^2 for |e| <= r_a, and k_a r_a |e| - 1/2 k_a r_a^2 outside. Its gradient equals
+    Eq. (36)'s for r_a = 1 (the paper's choice); Eq. (35) as printed, k_a |e| outside, jumps in
+    value at r_a unless r_a = 2 and in gradient unless r_a = 1.
+    """
+    n = _norm(np.asarray(e, dtype=float))
+    return np.where(n <= r_a, 0.5 * k_a * n**2, k_a * r_a * n - 0.5 * k_a * r_a**2)
+
+
+def attractive_gradient(e: np.ndarray, k_a: float, r_a: float) -> np.ndarray:
+    """Gradient of `attractive_potential`: k_a e inside r_a, k_a r_a e / |e| outside (Eq. 36,
+    generalised: the cone's pull is bounded by k_a r_a); (..., 3) -> (..., 3)."""
+    e = np.asarray(e, dtype=float)
+    n = _norm(e)[..., None]
+    return k_a * e * np.where(n <= r_a, 1.0, r_a / np.maximum(n, r_a))
+
+
+# --------------------------------------------------------------------------- repulsive
+
+
+def _repulsive_parts(d: np.ndarray, r_o: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """|d| clamped to MIN_DISTANCE_M, f = 1/|d| - 1/r_o, and the mask |d| < r_o (Eq. 37)."""
+    n = np.maximum(_norm(d), MIN_DISTANCE_M)
+    inside = n < r_o
+    return n, np.where(inside, 1.0 / n - 1.0 / r_o, 0.0), inside
+
+
+def repulsive_potential(d: np.ndarray, k_r: float, r_o: float) -> np.ndarray:
+    """Eq. (37): 1/2 k_r (1/|d| - 1/r_o)^2 inside r_o, else 0; d = p_i - p_{o,j}, (..., 3) -> (...)."""
+    _, f, _ = _repulsive_parts(np.asarray(d, dtype=float), r_o)
+    return 0.5 * k_r * f**2
+
+
+def repulsive_gradient(d: np.ndarray, k_r: float, r_o: float) -> np.ndarray:
+    """Gradient of Eq. (37): -k_r d / |d|^3 (1/|d| - 1/r_o) inside r_o, else 0; (..., 3)."""
+    d = np.asarray(d, dtype=float)
+    n, f, _ = _repulsive_parts(d, r_o)
+    return (-k_r * f / n**3)[..., None] * d
+
+
+def _hessian_coefficients(d: np.ndarray, k_r: float, r_o: float) -> tuple[np.ndarray, np.ndarray]:
+    """(alpha, beta) with the Hessian of Eq. (37) = alpha d d^T - beta I (A.1):
+    alpha = k_r (1/|d|^6 + 3 f / |d|^5), beta = k_r f / |d|^3, both 0 outside r_o.
+
+    A.1 checked by differentiating the gradient -k_r f d / |d|^3 once more, with
+    grad f = -d / |d|^3 and grad (d / |d|^3) = I / |d|^3 - 3 d d^T / |d|^5."""
+    n, f, inside = _repulsive_parts(d, r_o)
+    alpha = np.where(inside, k_r * (1.0 / n**6 + 3.0 * f / n**5), 0.0)
+    return alpha, k_r * f / n**3
+
+
+def repulsive_hessian(d: np.ndarray, k_r: float, r_o: float) -> np.ndarray:
+    """nabla^2 P_r of Appendix A, Eq. (A.1); (..., 3) -> (..., 3, 3), 0 outside r_o."""
+    d = np.asarray(d, dtype=float)
+    alpha, beta = _hessian_coefficients(d, k_r, r_o)
+    return alpha[..., None, None] * d[..., :, None] * d[..., None, :] - beta[..., None, None] * np.eye(3)
+
+
+def _hessian_times(d: np.ndarray, w: np.ndarray, k_r: float, r_o: float) -> np.ndarray:
+    """nabla^2 P_r(d) w without forming the matrices; (..., 3), (..., 3) -> (..., 3)."""
+    alpha, beta = _hessian_coefficients(d, k_r, r_o)
+    return (alpha * np.einsum("...i,...i->...", d, w))[..., None] * d - beta[..., None] * w
+
+
+# --------------------------------------------------------------------------- controller
+
+
+@dataclass(frozen=True)
+class AvoidanceGains:
+    k_a: float
+    """Attractive gain, 1/s^2 on the paraboloid (Eq. 35)."""
+    r_a: float
+    """Paraboloid / cone switch radius, m; the cone pulls with k_a r_a, m/s^2."""
+    k_r: float
+    """Repulsive gain, m^4/s^2 (Eq. 37)."""
+    r_o: float
+    """Radius of influence of each obstacle, m."""
+    k: float
+    """Gain of the velocity-coupling terms of Eq. (40), s^2/m^2."""
+    xi: float
+    """Velocity feedback outside Omega_o, 1/s (Eq. 40, 42)."""
+
+    @classmethod
+    def from_config(cls, cfg: Any) -> "AvoidanceGains":
+        """From an object with cloudtrack.scenario.AvoidanceConfig's field names."""
+        return cls(float(cfg.k_a), float(cfg.r_a), float(cfg.k_r), float(cfg.r_o), float(cfg.k), float(cfg.xi))
+
+
+def control(p: np.ndarray, v: np.ndarray, target: Any, obs_p: np.ndarray, obs_v: np.ndarray,
+            obs_a: np.ndarray, obs_valid: np.ndarray, gains: AvoidanceGains) -> np.ndarray:
+    """The controller of Eq. (40): NED acceleration a_i of each follower, (N, 3), m/s^2.
+
+    p, v: followers' NED position and velocity (N, 3). target: desired states with
+    `.pos_ned_m`, `.vel_ned_mps`, `.acc_ned_mps2` (N, 3) (a FormationTarget). obs_p, obs_v,
+    obs_a: each follower's M obstacles (N, M, 3); obs_valid (N, M) False for entries to ignore
+    (self, stale, unknown; their values may be anything, NaN included).
+    xi_i = gains.xi outside every valid obstacle's r_o and 0 inside Omega_o (Eq. 42).
+    """
+    g = gains
+    p, v = np.asarray(p, dtype=float), np.asarray(v, dtype=float)
+    p_d, v_d, a_d = (np.asarray(x, dtype=float) for x in (target.pos_ned_m, target.vel_ned_mps, target.acc_ned_mps2))
+    valid = np.asarray(obs_valid, dtype=bool)
+    d_all = p[:, None, :] - np.asarray(obs_p, dtype=float)  # p_i - p_o,j, (N, M, 3)
+    with np.errstate(invalid="ignore"):  # masked entries may hold NaN
+        dist2 = np.einsum("nmi,nmi->nm", d_all, d_all)
+        in_omega_o = np.any(valid & (dist2 <= g.r_o**2), axis=1)  # Eq. (42)
+        close = valid & (dist2 < g.r_o**2)  # where the repulsive terms are nonzero
+    # only the (few) close pairs are evaluated; every repulsive term is zero outside r_o
+    i, j = np.nonzero(close)
+    d = d_all[i, j]
+    o_v, o_a = np.asarray(obs_v, dtype=float)[i, j], np.asarray(obs_a, dtype=float)[i, j]
+    grad_r = repulsive_gradient(d, g.k_r, g.r_o)
+    dv_d = v_d[i] - o_v  # v_d,i - v_o,j
+    hess_term = _hessian_times(d, v[i] - o_v, g.k_r, g.r_o) * np.einsum("ki,ki->k", dv_d, dv_d)[:, None]
+    coupling = grad_r * np.einsum("ki,ki->k", dv_d, a_d[i] - o_a)[:, None]
+    repulsion = np.zeros_like(p)
+    np.add.at(repulsion, i, g.k * hess_term + 2.0 * g.k * coupling + grad_r)
+    xi_i = np.where(in_omega_o, 0.0, g.xi)[:, None]
+    return a_d - repulsion - xi_i * (v - v_d) - attractive_gradient(p - p_d, g.k_a, g.r_a)  # Eq. (40)
+
+
+def neighbours_all_pairs(p: np.ndarray, v: np.ndarray,
+                         a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Everyone else as obstacles: (obs_p, obs_v, obs_a) of shape (N, N-1, 3) and an all-True
+    obs_valid (N, N-1), row i holding UAVs i+1, ..., N-1, 0, ..., i-1.
+
+    The three arrays are read-only views (sliding windows over the doubled input), not copies:
+    O(N) memory for the batch simulation's N^2 pairs."""
+    n = np.asarray(p).shape[0]
+
+    def others(x: np.ndarray) -> np.ndarray:
+        doubled = np.concatenate([x, x])[1:2 * n - 1]
+        return np.lib.stride_tricks.sliding_window_view(doubled, n - 1, axis=0).swapaxes(1, 2)
+
+    if n < 2:
+        empty = np.zeros((n, 0, 3))
+        return empty, empty, empty, np.zeros((n, 0), dtype=bool)
+    return (others(np.asarray(p, dtype=float)), others(np.asarray(v, dtype=float)),
+            others(np.asarray(a, dtype=float)), np.ones((n, n - 1), dtype=bool))
+
+
+def min_pairwise_distance(p: np.ndarray) -> float:
+    """Smallest distance between any two of the positions p (N, 3), m (inf for N < 2)."""
+    p = np.asarray(p, dtype=float)
+    if p.shape[0] < 2:
+        return float("inf")
+    dist = _norm(p[:, None, :] - p[None, :, :])
+    return float(dist[np.triu_indices(p.shape[0], 1)].min())
