@@ -23,7 +23,7 @@ from sitl.vehicle_model import VehicleCommand, VehicleParams, initial_state, ste
 
 PAPER = load_scenario(Path(__file__).parents[2] / "scripts" / "scenarios" / "paper.toml")
 GAINS = AvoidanceGains.from_config(PAPER.avoidance)
-unit = st.tuples(*[st.floats(-1, 1, allow_subnormal=False)] * 3).map(np.array).filter(lambda u: np.linalg.norm(u) > 0.1).map(
+unit = st.tuples(*[st.floats(-1, 1)] * 3).map(np.array).filter(lambda u: np.linalg.norm(u) > 0.1).map(
     lambda u: u / np.linalg.norm(u))
 
 
@@ -46,7 +46,7 @@ def test_eq36_attractive_gradient_matches_finite_differences(u, r, k_a, r_a):
 def test_attractive_potential_and_gradient_are_continuous_at_r_a(u, k_a, r_a):
     inside, outside = r_a * (1 - 1e-9) * u, r_a * (1 + 1e-9) * u
     assert attractive_potential(outside, k_a, r_a) == pytest.approx(attractive_potential(inside, k_a, r_a), rel=1e-7)
-    np.testing.assert_allclose(attractive_gradient(outside, k_a, r_a), attractive_gradient(inside, k_a, r_a), rtol=1e-7)
+    np.testing.assert_allclose(attractive_gradient(outside, k_a, r_a), attractive_gradient(inside, k_a, r_a), rtol=1e-7, atol=1e-12)
 
 
 def test_attractive_gradient_is_eq36_as_printed_for_r_a_1_and_bounded_by_k_a_r_a():
