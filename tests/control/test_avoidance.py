@@ -23,8 +23,10 @@ from sitl.vehicle_model import VehicleCommand, VehicleParams, initial_state, ste
 
 PAPER = load_scenario(Path(__file__).parents[2] / "scripts" / "scenarios" / "paper.toml")
 GAINS = AvoidanceGains.from_config(PAPER.avoidance)
-unit = st.tuples(*[st.floats(-1, 1)] * 3).map(np.array).filter(lambda u: np.linalg.norm(u) > 0.1).map(
-    lambda u: u / np.linalg.norm(u))
+unit = (  # unit vectors; components below 1e-6 snapped to 0 (no subnormal products)
+    st.tuples(*[st.floats(-1, 1)] * 3).map(np.array).map(lambda u: np.where(np.abs(u) < 1e-6, 0.0, u))
+    .filter(lambda u: np.linalg.norm(u) > 0.1).map(lambda u: u / np.linalg.norm(u))
+)
 
 
 def _fd(f, x, h):
@@ -74,7 +76,7 @@ def test_A1_hessian_matches_finite_differences_of_the_gradient(u, r, k_r):
     H = repulsive_hessian(d, k_r, r_o)
     fd = _fd(lambda x: repulsive_gradient(x, k_r, r_o), d, 1e-6 * r)
     np.testing.assert_allclose(H, fd, rtol=1e-4, atol=1e-6 * np.abs(H).max())
-    np.testing.assert_allclose(H, H.T)
+    np.testing.assert_allclose(H, H.T, rtol=1e-12, atol=1e-12 * np.abs(H).max())
 
 
 @given(unit, st.floats(0.5, 19.99))
