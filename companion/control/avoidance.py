@@ -106,7 +106,7 @@ class AvoidanceGains:
     r_o: float
     """Radius of influence of each obstacle, m."""
     k: float
-    """Gain of the velocity-coupling terms of Eq. (40), s^2/m^2."""
+    """Gain of the velocity-coupling terms of Eq. (40), s^3/m^2."""
     xi: float
     """Velocity feedback outside Omega_o, 1/s (Eq. 40, 42)."""
 
