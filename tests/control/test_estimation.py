@@ -1,0 +1,247 @@
+"""The density gradient at the leader from measurements: the sample window, the local quadratic
+fit, what it cannot see, and the lone UAV's observer (Section 3.1, Remark 5)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.control.estimation import (
+    DEFAULT_FORMATION_WINDOW_S,
+    DEFAULT_LONE_WINDOW_S,
+    add_samples,
+    empty_window,
+    estimate_gradient,
+    estimate_gradient_patch,
+    oracle_gradient,
+)
+from companion.control.field import GaussianField
+from companion.control.formation import desired_states
+from companion.control.frames import WindFrame
+from companion.control.guidance import GuidanceParams, patch_estimate, track_gradient
+from companion.control.leader import LeaderState
+
+CENTRE = np.array([0.0, -200.0, -100.0])
+FIELD = GaussianField(CENTRE[None], np.array([100.0]), np.array([120.0]))  # paper.toml's first patch
+NOISE = 0.5  # paper.toml: 1 % of the peak density
+V, R_D = 16.0, 80.0
+PAPER = GuidanceParams(holding_radius_m=R_D, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=V)
+TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
+PLUS = np.vstack([TRIANGLE, [[-20.0, 0.0, -12.0], [-20.0, 0.0, 12.0]]])
+WIND = WindFrame(np.eye(3), np.array([1.0, 0.5, 0.0]))
+DT = 0.02
+STRAIGHT_END_S = 6.0
+
+
+def _on_circle(t_s: float, radius_m: float = R_D, centre=CENTRE, theta0: float = 0.3) -> LeaderState:
+    """A leader circling `centre` anticlockwise (chi_dot > 0), as Eq. (13) flies it."""
+    omega = V / radius_m
+    th = theta0 + omega * t_s
+    pos = np.asarray(centre) + [radius_m * math.cos(th), radius_m * math.sin(th), 0.0]
+    return LeaderState(t_s, pos, th + math.pi / 2, 0.0, omega, 0.0, speed_mps=V)
+
+
+def _straight(t_s: float, start_w=CENTRE + [-230.0, -60.0, 30.0], chi: float = 0.2) -> LeaderState:
+    """A leader flying past the maximum 30 m below it; 150 m from it at STRAIGHT_END_S."""
+    pos = np.asarray(start_w) + V * t_s * np.array([math.cos(chi), math.sin(chi), 0.0])
+    return LeaderState(t_s, pos, chi, 0.0, 0.0, 0.0, speed_mps=V)
+
+
+def _sampled(leader_at, offsets, t_end_s, window_s=DEFAULT_FORMATION_WINDOW_S, noise=0.0, rng=None):
+    """The window the formation fills up to t_end_s, each UAV exactly at its Eq. (8) position
+    (NED, drifting with the wind) and its sample taken back into the wind frame."""
+    window = empty_window(window_s, 5000)
+    for t in np.arange(t_end_s - window_s, t_end_s + DT / 2, DT):
+        pos_w = WIND.pos_from_ned(desired_states(leader_at(t), offsets, WIND).pos_ned_m, t)
+        values = FIELD.density(pos_w)
+        if noise:
+            values = values + noise * rng.standard_normal(values.shape)
+        window = add_samples(window, t, pos_w, values)
+    return window, leader_at(t_end_s)
+
+
+def _bearing_err_deg(g, g_true) -> float:
+    d = math.atan2(g[1], g[0]) - math.atan2(g_true[1], g_true[0])
+    return abs(math.degrees((d + math.pi) % (2 * math.pi) - math.pi))
+
+
+# --------------------------------------------------------------------------- the window
+
+
+def test_window_keeps_the_newest_samples_within_age_and_capacity():
+    w = empty_window(max_age_s=1.0, capacity=5)
+    for k in range(4):
+        w = add_samples(w, 0.5 * k, np.full((2, 3), float(k)), [k, k], uav_ids=[7, 8])
+    # t = 1.5: the samples of t = 0 are older than 1 s; capacity 5 drops one of t = 0.5 too
+    assert w.n_samples == 5
+    np.testing.assert_array_equal(w.t_s, [0.5, 1.0, 1.0, 1.5, 1.5])
+    np.testing.assert_array_equal(w.uav_id, [8, 7, 8, 7, 8])
+    np.testing.assert_array_equal(w.value, [1, 2, 2, 3, 3])
+
+
+def test_window_refuses_samples_older_than_its_newest():
+    w = add_samples(empty_window(1.0, 10), 2.0, np.zeros((1, 3)), [1.0])
+    with pytest.raises(ValueError, match="older than the newest"):
+        add_samples(w, 1.9, np.zeros((1, 3)), [1.0])
+
+
+def test_estimate_leaves_out_samples_too_old_at_the_query_time():
+    window, leader = _sampled(_on_circle, TRIANGLE, 40.0)
+    assert estimate_gradient(window, leader.pos_w_m, 40.0).n_samples == window.n_samples
+    stale = estimate_gradient(window, leader.pos_w_m, 40.0 + 2 * DEFAULT_FORMATION_WINDOW_S)
+    assert stale.n_samples == 0 and not stale.significant(1.0)
+
+
+# --------------------------------------------------------------------------- accuracy
+
+
+@pytest.mark.parametrize("path", [_on_circle, _straight], ids=["holding-circle", "straight-150m"])
+@pytest.mark.parametrize("offsets", [TRIANGLE, PLUS], ids=["triangle", "plus"])
+def test_quadratic_fit_gives_the_gradient_at_the_leader(path, offsets):
+    on_circle = path is _on_circle
+    window, leader = _sampled(path, offsets, 40.0 if on_circle else STRAIGHT_END_S)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    g = FIELD.gradient(leader.pos_w_m)
+    assert _bearing_err_deg(est.grad_w, g) < (0.5 if on_circle else 1.0)
+    assert np.linalg.norm(est.grad_w[:2]) == pytest.approx(np.linalg.norm(g[:2]), rel=0.05)
+    assert est.density == pytest.approx(FIELD.density(leader.pos_w_m), rel=0.01)
+    assert est.vertical_observable == (offsets is PLUS)
+    assert est.significant(10.0)
+    if offsets is PLUS and on_circle:  # at the maximum's altitude g_z = 0, and so is the estimate
+        assert abs(est.grad_w[2]) < 0.01 * np.linalg.norm(g)
+    if offsets is PLUS and not on_circle:  # 30 m below it the dropped H_xz costs accuracy, not sign
+        assert est.grad_w[2] == pytest.approx(g[2], rel=0.5)
+
+
+def test_plane_fit_at_the_centroid_is_biased_the_quadratic_at_the_leader_is_not():
+    leader = _on_circle(40.0)
+    pos_w = WIND.pos_from_ned(desired_states(leader, TRIANGLE, WIND).pos_ned_m, leader.t_s)
+    # A plane through the triangle's three simultaneous samples: P = c + g . (x - x0).
+    A = np.hstack([np.ones((3, 1)), pos_w[:, :2] - pos_w[0, :2]])
+    plane_g = np.linalg.solve(A, FIELD.density(pos_w))[1:]
+    centroid = pos_w.mean(axis=0)
+    assert np.linalg.norm(centroid - leader.pos_w_m) == pytest.approx(40 / 3, rel=1e-6)
+    assert _bearing_err_deg(plane_g, FIELD.gradient(centroid)) < 2.0  # it is the centroid's
+    assert _bearing_err_deg(plane_g, FIELD.gradient(leader.pos_w_m)) > 5.0  # not the leader's
+
+    window, _ = _sampled(_on_circle, TRIANGLE, 40.0)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    assert _bearing_err_deg(est.grad_w, FIELD.gradient(leader.pos_w_m)) < 0.5
+
+
+def test_plane_fit_at_the_centroid_circles_far_outside_r_d():
+    """DESIGN.md: the centroid's gradient flew the paper's leader at 108 m instead of 80 m
+    (94 m here, with the followers exactly at their formation positions)."""
+    leader = _on_circle(0.0, radius_m=150.0)
+    radii = []
+    for _ in range(int(150 / 0.05)):
+        pos_w = WIND.pos_from_ned(desired_states(leader, TRIANGLE, WIND).pos_ned_m, leader.t_s)
+        A = np.hstack([np.ones((3, 1)), pos_w[:, :2] - pos_w[0, :2]])
+        g = np.append(np.linalg.solve(A, FIELD.density(pos_w))[1:], 0.0)
+        leader = track_gradient(leader, g, PAPER, 0.05)
+        radii.append(np.linalg.norm(leader.pos_w_m[:2] - CENTRE[:2]))
+    assert np.mean(radii[-int(40 / 0.05):]) > 1.15 * R_D
+
+
+def test_stderr_is_calibrated_over_noise_seeds():
+    rng = np.random.default_rng(7)
+    zscores, bearing = [], []
+    for _ in range(60):
+        window, leader = _sampled(_on_circle, TRIANGLE, 40.0, noise=NOISE, rng=rng)
+        est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+        g = FIELD.gradient(leader.pos_w_m)
+        zscores.append((est.grad_w[:2] - g[:2]) / est.stderr_w[:2])
+        bearing.append(_bearing_err_deg(est.grad_w, g))
+    z = np.concatenate(zscores)
+    assert 0.7 < np.std(z) < 1.4
+    assert np.mean(np.abs(z) < 3.0) > 0.95
+    assert np.median(bearing) < 3.0
+
+
+def test_estimated_patch_at_the_hand_off_matches_the_true_one():
+    rng = np.random.default_rng(3)
+    window, leader = _sampled(_on_circle, TRIANGLE, 40.0, noise=NOISE, rng=rng)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    amplitude, sigma = patch_estimate(est.density, est.grad_w, R_D)
+    assert amplitude == pytest.approx(100.0, rel=0.1)
+    assert sigma == pytest.approx(120.0, rel=0.05)
+
+
+def test_oracle_is_the_analytic_gradient_with_zero_stderr():
+    q = CENTRE + [30.0, -70.0, 10.0]
+    est = oracle_gradient(FIELD, q)
+    np.testing.assert_array_equal(est.grad_w, FIELD.gradient(q))
+    assert est.n_samples == 0 and np.all(est.stderr_w == 0.0) and est.significant(1e6)
+
+
+# --------------------------------------------------------------------------- what it cannot see
+
+
+def test_flat_formation_drops_the_vertical_instead_of_inventing_it():
+    window, leader = _sampled(_straight, TRIANGLE, STRAIGHT_END_S, noise=NOISE, rng=np.random.default_rng(0))
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    assert FIELD.gradient(leader.pos_w_m)[2] < -0.01  # the maximum is above: a real g_z ...
+    assert not est.vertical_observable and est.grad_w[2] == 0.0  # ... that a flat set cannot see
+    assert np.all(np.isfinite(est.grad_w)) and np.all(np.isfinite(est.stderr_w))
+    assert est.significant(4.0)
+
+
+def test_two_altitudes_cannot_separate_vertical_gradient_from_curvature():
+    four = np.vstack([TRIANGLE, [[-20.0, 0.0, -15.0]]])  # one UAV above: only two altitudes
+    window, leader = _sampled(_straight, four, STRAIGHT_END_S)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    assert np.isinf(est.stderr_w[2]) and not est.significant(1.0)
+    assert np.all(np.isfinite(est.grad_w))
+
+
+def test_one_uav_flying_straight_cannot_see_across_its_track():
+    window, leader = _sampled(_straight, TRIANGLE[:1], STRAIGHT_END_S, window_s=DEFAULT_LONE_WINDOW_S)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
+    for e in (est, patch):
+        assert np.all(np.isinf(e.stderr_w[:2])) and e.snr == 0.0 and not e.significant(0.1)
+        assert np.all(np.isfinite(e.grad_w))
+
+
+def test_empty_window_gives_no_direction_and_no_nan():
+    est = estimate_gradient(empty_window(1.0, 10), np.zeros(3), 0.0)
+    assert est.n_samples == 0 and not est.significant(0.0) and np.all(np.isfinite(est.grad_w))
+
+
+# --------------------------------------------------------------------------- the lone UAV
+
+
+def test_one_uav_on_a_level_circle_needs_the_patch_width_to_see_the_gradient():
+    window, leader = _sampled(_on_circle, TRIANGLE[:1], 40.0, window_s=DEFAULT_LONE_WINDOW_S)
+    g = FIELD.gradient(leader.pos_w_m)
+    free = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    assert not free.significant(1.0)  # constant density along a level set: no slope to see
+    patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
+    assert _bearing_err_deg(patch.grad_w, g) < 0.1
+    assert np.linalg.norm(patch.grad_w) == pytest.approx(np.linalg.norm(g), rel=0.01)
+    wrong_width = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=150.0)
+    assert _bearing_err_deg(wrong_width.grad_w, g) < 0.1  # a wrong width scales, never turns it
+
+
+def test_one_uav_holds_its_circle_with_its_own_samples():
+    """Started on a circle 10 m off the maximum, it moves onto the right one and keeps it."""
+    rng = np.random.default_rng(5)
+    dt = 0.04
+
+    def circle_at(t):
+        return _on_circle(t, centre=CENTRE + [10.0, 0.0, 0.0])
+
+    window = empty_window(DEFAULT_LONE_WINDOW_S, 1000)
+    for t in np.arange(0.0, DEFAULT_LONE_WINDOW_S, dt):
+        p = circle_at(t).pos_w_m[None]
+        window = add_samples(window, t, p, FIELD.density(p) + NOISE * rng.standard_normal(1))
+    leader, radii = circle_at(DEFAULT_LONE_WINDOW_S), []
+    for _ in range(int(120 / dt)):
+        p = leader.pos_w_m[None]
+        window = add_samples(window, leader.t_s, p, FIELD.density(p) + NOISE * rng.standard_normal(1))
+        est = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
+        assert est.significant(4.0)
+        leader = track_gradient(leader, est.grad_w, PAPER, dt)
+        radii.append(np.linalg.norm(leader.pos_w_m[:2] - CENTRE[:2]))
+    last = np.array(radii[-int(40 / dt):])
+    assert np.all(np.abs(last - R_D) < 0.05 * R_D)
