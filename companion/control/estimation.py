@@ -7,10 +7,11 @@ least squares over the recent samples of all the group's UAVs,
     P(x) ~ c + g . d + 1/2 d^T H d,    d = x - query,
 
 in the directions the samples span (in 3-D without the vertical cross terms H_xz, H_yz, see
-`_QUAD_PAIRS`), and reports g: the gradient AT THE QUERY (the leader), not at the samples' centroid. A plane
-through three simultaneous samples gives the gradient at their centroid, 13 m behind the
-paper's leader, and circles at 108 m instead of 80 m (DESIGN.md); the quadratic term is what
-lets the fit carry the gradient from where the samples are to where the leader is.
+`_QUAD_PAIRS`), and reports g: the gradient AT THE QUERY (the leader), not at the samples'
+centroid. A plane through three simultaneous samples gives the gradient at their centroid,
+13 m behind the paper's leader, which then circles far outside r_d (108 m for 80 m in
+DESIGN.md, 94 m in tests/control/test_estimation.py); the quadratic term is what lets the fit
+carry the gradient from where the samples are to where the leader is.
 
 What the samples cannot tell is not invented:
 - samples that span only a plane (a flat formation, all at one altitude) leave the gradient
@@ -113,7 +114,7 @@ def add_samples(
     if window.n_samples and t_s < window.t_s[-1]:
         raise ValueError(f"sample time {t_s} is older than the newest sample {window.t_s[-1]}")
     t = np.concatenate([window.t_s, np.full(n, float(t_s))])
-    first = max(int(np.searchsorted(t, t_s - window.max_age_s, side="left")), t.shape[0] - window.capacity)
+    first = max(int(np.searchsorted(t, t_s - window.max_age_s)), t.shape[0] - window.capacity)
     return SampleWindow(
         t_s=t[first:],
         pos_w_m=np.concatenate([window.pos_w_m, pos])[first:],
@@ -132,7 +133,8 @@ class GradientEstimate:
     grad_w: np.ndarray
     """(3,) gradient of the density at the query, wind axes, density units per m."""
     stderr_w: np.ndarray
-    """(3,) standard error of each component of grad_w; inf where the samples cannot tell."""
+    """(3,) standard error of each component of grad_w; inf where the samples cannot tell; 0 for
+    the vertical of a flat sample set, which is not estimated (see vertical_observable)."""
     n_samples: int
     """Samples that entered the fit (0 for the oracle)."""
     vertical_observable: bool
@@ -185,7 +187,8 @@ def _quadratic_design(u: np.ndarray) -> np.ndarray:
     return np.hstack([np.ones((u.shape[0], 1)), u, quad])
 
 
-def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray, rcond: float):
+def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,
+                  rcond: float):
     """Weighted least squares min sum w (y - Phi theta)^2 with Var(y_i) = s^2 var_scale_i.
 
     Returns theta, its covariance (s^2 from the residuals; inf when no degree of freedom is
@@ -225,7 +228,8 @@ def _estimate(grad_k, cov_k, E, unspanned, g_null, n, density) -> GradientEstima
     """
     k = E.shape[1]
     flat = k == 2 and abs(unspanned[2, 0]) >= _FLAT_NORMAL_MIN_Z
-    var_w = np.einsum("ik,kl,il->i", E, cov_k, E) if np.all(np.isfinite(cov_k)) else np.full(3, math.inf)
+    finite = np.all(np.isfinite(cov_k))
+    var_w = np.einsum("ik,kl,il->i", E, cov_k, E) if finite else np.full(3, math.inf)
     stderr_w = np.sqrt(np.maximum(var_w, 0.0))
     unknown = [] if flat or unspanned.size == 0 else [unspanned]
     if g_null.size:
@@ -252,6 +256,14 @@ def _unknown(n: int) -> GradientEstimate:
     return GradientEstimate(np.zeros(3), np.full(3, math.inf), n, False)
 
 
+def _spanned(d: np.ndarray, w: np.ndarray, min_extent_m: float):
+    """(E, unspanned) of the weighted samples, or None when they carry no direction at all."""
+    if d.shape[0] == 0 or not np.sum(w) > 0.0:
+        return None
+    E, unspanned = _local_frame(d, w, min_extent_m)
+    return None if E.shape[1] == 0 else (E, unspanned)
+
+
 def estimate_gradient(
     window: SampleWindow,
     query_w: np.ndarray,
@@ -268,12 +280,11 @@ def estimate_gradient(
     exp(-|d|^2 / 2 bandwidth^2). Cost about 0.15 ms for 300 samples.
     """
     d, y, w = _recent(window, query_w, t_s, bandwidth_m)
-    if y.shape[0] == 0 or not np.sum(w) > 0.0:
+    frame = _spanned(d, w, min_extent_m)
+    if frame is None:
         return _unknown(int(y.shape[0]))
-    E, unspanned = _local_frame(d, w, min_extent_m)
+    E, unspanned = frame
     k = E.shape[1]
-    if k == 0:
-        return _unknown(int(y.shape[0]))
     if k == 3:
         E = np.eye(3)  # world axes, so that _QUAD_PAIRS can single out the vertical
     u = (d @ E) / bandwidth_m  # scaled so that c, g and H coefficients are alike in size
@@ -310,12 +321,11 @@ def estimate_gradient_patch(
     d, y, w = _recent(window, query_w, t_s, bandwidth_m)
     pos = y > 0.0
     d, y, w = d[pos], y[pos], w[pos] * y[pos] ** 2
-    if y.shape[0] == 0 or not np.sum(w) > 0.0:
+    frame = _spanned(d, w, min_extent_m)
+    if frame is None:
         return _unknown(int(y.shape[0]))
-    E, unspanned = _local_frame(d, w, min_extent_m)
+    E, unspanned = frame
     k = E.shape[1]
-    if k == 0:
-        return _unknown(int(y.shape[0]))
     u = (d @ E) / bandwidth_m
     z = np.log(y) + np.einsum("ij,ij->i", d, d) / sigma_m**2
     Phi = np.hstack([np.ones((u.shape[0], 1)), u])
