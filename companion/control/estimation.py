@@ -45,11 +45,11 @@ DEFAULT_MIN_EXTENT_M = 2.0
 DEFAULT_RCOND = 1e-9
 """Relative singular value below which a combination of fit coefficients counts as unobservable."""
 DEFAULT_FORMATION_WINDOW_S = 1.0
-"""Sample age for a formation: longer windows average more noise but carry the quadratic's
+"""Sample age estimate_gradient fits by default (a formation's samples): longer windows average more noise but carry the quadratic's
 cubic-term bias further (paper triangle on its circle, noise-free: 0.2 deg at 1 s, 0.9 deg at
 2 s; closed loop with 1 % noise: radius +0.8 % at 1 s, +2.6 % at 2 s)."""
 DEFAULT_LONE_WINDOW_S = 5.0
-"""Sample age for one UAV alone: its path must curve by more than the spread that
+"""Sample age estimate_gradient_patch fits by default (one UAV alone): its path must curve by more than the spread that
 `DEFAULT_MIN_EXTENT_M` asks for (80 m of a holding circle of 80 m bend by 10 m)."""
 _FLAT_NORMAL_MIN_Z = math.cos(math.radians(45.0))
 """A dropped plane normal within 45 deg of vertical is 'flat formation', not 'unknown direction'."""
@@ -243,10 +243,12 @@ def _estimate(grad_k, cov_k, E, unspanned, g_null, n, density) -> GradientEstima
     )
 
 
-def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, bandwidth_m: float):
-    """Offsets from the query, values and locality weights of the samples young enough at t_s."""
+def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
+            bandwidth_m: float):
+    """Offsets from the query, values and locality weights of the samples no older than
+    max_age_s (nor the window's own max_age_s) at t_s."""
     q = np.asarray(query_w, dtype=float).reshape(3)
-    keep = (t_s - window.t_s) <= window.max_age_s
+    keep = (t_s - window.t_s) <= min(max_age_s, window.max_age_s)
     d = window.pos_w_m[keep] - q
     w = np.exp(-0.5 * np.einsum("ij,ij->i", d, d) / bandwidth_m**2)
     return d, window.value[keep], w
@@ -269,6 +271,7 @@ def estimate_gradient(
     query_w: np.ndarray,
     t_s: float,
     *,
+    max_age_s: float = DEFAULT_FORMATION_WINDOW_S,
     bandwidth_m: float = DEFAULT_BANDWIDTH_M,
     min_extent_m: float = DEFAULT_MIN_EXTENT_M,
     rcond: float = DEFAULT_RCOND,
@@ -276,10 +279,11 @@ def estimate_gradient(
     """Local weighted quadratic fit of the window's samples, evaluated at query_w (wind frame).
 
     P ~ c + g.d + 1/2 d^T H d in the directions the samples span (world axes when they span
-    all three); samples older than window.max_age_s at t_s are left out, each is weighted by
-    exp(-|d|^2 / 2 bandwidth^2). Cost about 0.15 ms for 300 samples.
+    all three); only samples no older than max_age_s at t_s enter (the window may keep more,
+    for other uses), each weighted by exp(-|d|^2 / 2 bandwidth^2). Cost about 0.15 ms for 300
+    samples.
     """
-    d, y, w = _recent(window, query_w, t_s, bandwidth_m)
+    d, y, w = _recent(window, query_w, t_s, max_age_s, bandwidth_m)
     frame = _spanned(d, w, min_extent_m)
     if frame is None:
         return _unknown(int(y.shape[0]))
@@ -302,6 +306,7 @@ def estimate_gradient_patch(
     t_s: float,
     sigma_m: float,
     *,
+    max_age_s: float = DEFAULT_LONE_WINDOW_S,
     bandwidth_m: float = DEFAULT_BANDWIDTH_M,
     min_extent_m: float = DEFAULT_MIN_EXTENT_M,
     rcond: float = DEFAULT_RCOND,
@@ -314,11 +319,11 @@ def estimate_gradient_patch(
     query. Unlike the free quadratic this sees the gradient from samples along a level set of
     the field (one UAV on its holding circle), where only the known curvature can tell how
     steep the field is across the path. On a straight path the cross-track part stays unknown.
-    Only positive samples enter.
+    Only positive samples no older than max_age_s enter.
     """
     if not sigma_m > 0.0:
         raise ValueError(f"sigma_m must be > 0, got {sigma_m!r}")
-    d, y, w = _recent(window, query_w, t_s, bandwidth_m)
+    d, y, w = _recent(window, query_w, t_s, max_age_s, bandwidth_m)
     pos = y > 0.0
     d, y, w = d[pos], y[pos], w[pos] * y[pos] ** 2
     frame = _spanned(d, w, min_extent_m)

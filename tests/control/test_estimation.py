@@ -85,10 +85,14 @@ def test_window_refuses_samples_older_than_its_newest():
         add_samples(w, 1.9, np.zeros((1, 3)), [1.0])
 
 
-def test_estimate_leaves_out_samples_too_old_at_the_query_time():
-    window, leader = _sampled(_on_circle, TRIANGLE, 40.0)
-    assert estimate_gradient(window, leader.pos_w_m, 40.0).n_samples == window.n_samples
-    stale = estimate_gradient(window, leader.pos_w_m, 40.0 + 2 * DEFAULT_FORMATION_WINDOW_S)
+def test_estimate_fits_only_samples_young_enough_at_the_query_time():
+    window, leader = _sampled(_on_circle, TRIANGLE, 40.0, window_s=8.0)  # kept for other uses
+    per_second = round(1.0 / DT) * len(TRIANGLE)
+    est = estimate_gradient(window, leader.pos_w_m, 40.0)  # fits DEFAULT_FORMATION_WINDOW_S
+    assert est.n_samples == pytest.approx(DEFAULT_FORMATION_WINDOW_S * per_second, abs=len(TRIANGLE))
+    assert estimate_gradient(window, leader.pos_w_m, 40.0, max_age_s=4.0).n_samples == pytest.approx(
+        4.0 * per_second, abs=len(TRIANGLE))
+    stale = estimate_gradient(window, leader.pos_w_m, 40.0 + 9.0)
     assert stale.n_samples == 0 and not stale.significant(1.0)
 
 
@@ -196,7 +200,7 @@ def test_two_altitudes_cannot_separate_vertical_gradient_from_curvature():
 
 def test_one_uav_flying_straight_cannot_see_across_its_track():
     window, leader = _sampled(_straight, TRIANGLE[:1], STRAIGHT_END_S, window_s=DEFAULT_LONE_WINDOW_S)
-    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s, max_age_s=DEFAULT_LONE_WINDOW_S)
     patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
     for e in (est, patch):
         assert np.all(np.isinf(e.stderr_w[:2])) and e.snr == 0.0 and not e.significant(0.1)
@@ -214,7 +218,7 @@ def test_empty_window_gives_no_direction_and_no_nan():
 def test_one_uav_on_a_level_circle_needs_the_patch_width_to_see_the_gradient():
     window, leader = _sampled(_on_circle, TRIANGLE[:1], 40.0, window_s=DEFAULT_LONE_WINDOW_S)
     g = FIELD.gradient(leader.pos_w_m)
-    free = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    free = estimate_gradient(window, leader.pos_w_m, leader.t_s, max_age_s=DEFAULT_LONE_WINDOW_S)
     assert not free.significant(1.0)  # constant density along a level set: no slope to see
     patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
     assert _bearing_err_deg(patch.grad_w, g) < 0.1
