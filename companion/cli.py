@@ -1,0 +1,125 @@
+"""`companion --scenario FILE --uav K`: the daemon of UAV K (DESIGN.md; `companion --help`).
+
+Every option can also come from a TOML config file (`--config FILE`, keys = the long option
+names); the command line overrides the file. Exit status: 0 after a clean stop (SIGINT or
+SIGTERM: the vehicle is put in hold first), 2 for a configuration the daemon cannot run (a bad
+option, connection string or scenario), 3 when the vehicle never answered, 4 when a link or the
+swarm bus cannot be opened. Errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+
+from cloudtrack.scenario import ScenarioError
+from companion.config import ConfigError, build_config, read_config_file
+from companion.daemon import Daemon, VehicleUnreachable
+from companion.link.address import FORMS
+from companion.link.transports import LinkOpenError
+from companion.swarm.bus import BusOpenError
+
+EXIT_CONFIG = 2
+EXIT_NO_VEHICLE = 3
+EXIT_LINK = 4
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="companion",
+        description="The companion daemon of one UAV: reads its vehicle's telemetry and particle "
+                    "sensor over MAVLink, flies the paper's guidance, formation and collision-"
+                    "avoidance laws with the other UAVs over the swarm bus, and streams body-rate "
+                    "and throttle setpoints to the autopilot (PX4 OFFBOARD).",
+        epilog="Exit status: 0 clean stop, 2 bad configuration, 3 vehicle unreachable, "
+               "4 link or bus cannot be opened.")
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML file with any of these options (long names as keys); the command "
+                        "line overrides it")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML file of the run (required)")
+    p.add_argument("--uav", metavar="K", type=int,
+                   help="this UAV's system id, 1..N in the scenario's order (required)")
+    p.add_argument("--vehicle", metavar="URL",
+                   help=f"link to the autopilot: {FORMS}; default udpin://0.0.0.0:14540+K-1")
+    p.add_argument("--arm", action="store_true", default=None,
+                   help="arm the vehicle before switching it to offboard (default: wait for it "
+                        "to be armed)")
+    p.add_argument("--tlog", metavar="FILE", help="record every message of the vehicle link, both "
+                                                  "ways, as a tlog")
+    p.add_argument("--signing-key", metavar="KEY",
+                   help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256 of it, as "
+                        "MAVProxy); signs what is sent, requires signed commands and bus traffic")
+    bus = p.add_argument_group("swarm bus (MAVLink 2 over UDP)")
+    bus.add_argument("--bus-bind", metavar="HOST:PORT",
+                     help="local address of the bus socket (default 0.0.0.0:14600+K-1)")
+    bus.add_argument("--bus-peer", metavar="HOST:PORT", action="append",
+                     help="send the bus to this address (repeat for every peer; default "
+                          "127.0.0.1:14600+J-1 for every other UAV J of the scenario)")
+    bus.add_argument("--bus-group", metavar="GROUP:PORT",
+                     help="also send to and listen on this IPv4 multicast group (e.g. "
+                          "239.255.77.1:14600; every daemon then binds that port)")
+    t = p.add_argument_group("timeouts")
+    t.add_argument("--vehicle-wait", metavar="S", type=float,
+                   help="wall seconds to wait for the vehicle's first heartbeat (default 10)")
+    t.add_argument("--link-timeout", metavar="S", type=float,
+                   help="wall seconds of silence after which the vehicle link is lost (default 2)")
+    t.add_argument("--neighbour-timeout", metavar="S", type=float,
+                   help="sim seconds after which a neighbour's state is stale (default 1)")
+    t.add_argument("--leader-timeout", metavar="S", type=float,
+                   help="sim seconds of silence of a group's leader node before the next member "
+                        "takes over (default 1)")
+    p.add_argument("--event-loop", choices=("asyncio", "uvloop"), help="event loop (default asyncio)")
+    p.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), default=None,
+                   help="default INFO")
+    return p
+
+
+def _configure_logging(level: str, uav: int) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(
+        f"%(asctime)s uav {uav} %(levelname)s %(name)s: %(message)s"))
+    logging.basicConfig(level=level, handlers=[handler], force=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = parser()
+    args = vars(p.parse_args(argv))
+    config_file = args.pop("config")
+    try:
+        options = read_config_file(config_file) if config_file else {}
+        options.update({k: v for k, v in args.items() if v is not None})
+        level = options.pop("log_level", None) or "INFO"
+        config = build_config(options)
+    except (ConfigError, ScenarioError) as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    _configure_logging(level, config.uav)
+    runner = asyncio.run
+    if config.event_loop == "uvloop":
+        import uvloop
+        runner = uvloop.run
+    try:
+        runner(Daemon(config).run())
+    except (VehicleUnreachable, LinkOpenError, BusOpenError, BaseExceptionGroup) as exc:
+        failure = _expected_failure(exc)
+        if failure is None:
+            raise
+        print(f"companion: error: {failure}", file=sys.stderr)
+        return EXIT_NO_VEHICLE if isinstance(failure, VehicleUnreachable) else EXIT_LINK
+    return 0
+
+
+def _expected_failure(exc: BaseException) -> BaseException | None:
+    """The start-up failure a user is to be told about, also from inside a task group."""
+    while isinstance(exc, BaseExceptionGroup):
+        sub = exc.subgroup((VehicleUnreachable, LinkOpenError, BusOpenError))
+        if sub is None:
+            return None
+        exc = sub.exceptions[0]
+    return exc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""Commands a mission script sends to the daemon (COMMAND_LONG / COMMAND_INT to component 191).
+
+MAV_CMD_USER_1 (31010) is the hand-off: param1 is the system id of the UAV that stays at the
+maximum its group converges on next (it overrides the scenario's holder policy). It is answered
+with COMMAND_ACK: ACCEPTED when that UAV flies in this UAV's group and the group can still hand
+off (the request then travels to the group's leader node on the swarm bus), else DENIED with
+`result_param2` saying why (DENY_* below) and a STATUSTEXT with the reason in words. Any other
+command is UNSUPPORTED. With a signing key, unsigned commands never get here (the codec refuses
+them).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+logger = logging.getLogger(__name__)
+
+HANDOFF_COMMAND = 31010
+"""MAV_CMD_USER_1."""
+DENY_NOT_FLYING = 1
+"""The daemon does not fly the laws yet (no vehicle parameters or no group)."""
+DENY_BAD_UAV = 2
+"""param1 is not a system id of this scenario's group (or not a whole number)."""
+DENY_REFUSED = 3
+"""The group cannot take it: it holds already, or the UAV is not a member."""
+
+
+class CommandHandler:
+    def __init__(self, mavlink: Any):
+        self._m = mavlink
+
+    def handle(self, cmd: Any, node: Any, t_s: float) -> list:
+        """The replies to one command (COMMAND_ACK, plus a STATUSTEXT when refused)."""
+        m = self._m
+        if cmd.command != HANDOFF_COMMAND:
+            return [self._ack(cmd, m.MAV_RESULT_UNSUPPORTED)]
+        value = cmd.param1
+        if not (math.isfinite(value) and value == int(value) and 1 <= value <= 255):
+            return self._deny(cmd, DENY_BAD_UAV, f"hand-off refused: {value!r} is not a UAV id")
+        uav = int(value)
+        if node is None:
+            return self._deny(cmd, DENY_NOT_FLYING, "hand-off refused: not flying the laws yet")
+        why = node.request_handoff(uav, t_s)
+        if why is not None:
+            return self._deny(cmd, DENY_REFUSED, f"hand-off refused: {why}")
+        logger.info("hand-off command accepted: UAV %d is to stay at the next maximum", uav)
+        return [self._ack(cmd, m.MAV_RESULT_ACCEPTED)]
+
+    def _deny(self, cmd: Any, code: int, text: str) -> list:
+        logger.warning("%s", text)
+        m = self._m
+        return [self._ack(cmd, m.MAV_RESULT_DENIED, code),
+                m.MAVLink_statustext_message(m.MAV_SEVERITY_WARNING, text.encode()[:50])]
+
+    def _ack(self, cmd: Any, result: int, param2: int = 0) -> Any:
+        return self._m.MAVLink_command_ack_message(cmd.command, result, 0, param2,
+                                                   cmd.get_srcSystem(), cmd.get_srcComponent())

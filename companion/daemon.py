@@ -1,0 +1,229 @@
+"""The companion daemon of one UAV: the asyncio shell around `UavNode` and `Supervisor`.
+
+Telemetry drives the loop: each complete tick of vehicle telemetry (companion.vehicle.telemetry)
+is answered in the same callback, with no queue in between: drain the swarm bus, run the node,
+send SET_ATTITUDE_TARGET stamped with the telemetry's time_boot_ms (the lockstep answer), put
+this UAV's state on the bus. Beside it run the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER from
+component 191), the supervisor's poll (parameters, telemetry rates, arming, OFFBOARD, link
+loss), a status line with the drop and overrun counters, and the stop signal: SIGINT or SIGTERM
+puts the vehicle in hold and ends the daemon.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+import time
+from dataclasses import dataclass
+
+from cloudtrack.mavio.codec import MavCodec, SigningConfig, signing_timestamp
+from cloudtrack.mavio.dialects import load as load_dialect
+from cloudtrack.mavio.tlog import TlogWriter
+from companion.commands import CommandHandler
+from companion.config import DaemonConfig
+from companion.control.tick import ControlParams
+from companion.link.vehicle_link import VehicleLink
+from companion.node import UavNode
+from companion.swarm.bus import SwarmBus
+from companion.swarm.wire import encode_group, encode_member
+from companion.vehicle.flavour import flavour_for
+from companion.vehicle.supervisor import Stage, Supervisor
+from companion.vehicle.telemetry import TickAssembler, VehicleSample
+
+logger = logging.getLogger(__name__)
+
+COMPANION_COMPONENT = 191
+HEARTBEAT_PERIOD_S = 1.0
+POLL_PERIOD_S = 0.05
+STATUS_PERIOD_S = 10.0
+HOLD_WAIT_S = 1.0
+"""Wall time to wait for the vehicle to acknowledge hold on the way out."""
+
+
+class VehicleUnreachable(ConnectionError):
+    """No heartbeat from the vehicle within the configured wait."""
+
+
+@dataclass
+class DaemonCounters:
+    ticks: int = 0
+    overruns: int = 0
+    """Ticks whose processing took longer than the control period."""
+    handoff_commands: int = 0
+
+
+class Daemon:
+    def __init__(self, config: DaemonConfig):
+        self.config = config
+        self.mavlink = load_dialect()
+        self.counters = DaemonCounters()
+        k = config.uav
+        self.codec = MavCodec(k, COMPANION_COMPONENT, dialect=self.mavlink,
+                              signing=self._signing(vehicle_link=True))
+        tlog = TlogWriter(config.tlog_path) if config.tlog_path else None
+        self.link = VehicleLink(config.vehicle, self.codec, self._on_message, vehicle_sysid=k, tlog=tlog)
+        self.bus = SwarmBus(config.bus, MavCodec(k, COMPANION_COMPONENT, dialect=self.mavlink,
+                                                 signing=self._signing(vehicle_link=False)))
+        self.flavour = flavour_for("px4", self.mavlink, k)
+        scenario = config.scenario
+        self.supervisor = Supervisor(self.mavlink, self.flavour, k, scenario.vehicle,
+                                     scenario.run.rate_hz, config.link_timeout_s, arm=config.arm)
+        self.assembler = TickAssembler()
+        self.commands = CommandHandler(self.mavlink)
+        self.node: UavNode | None = None
+        self._epoch = 0
+        self._flying = False
+        self._last_t_s = 0.0
+        self._period_s = 1.0 / scenario.run.rate_hz
+
+    def _signing(self, vehicle_link: bool) -> SigningConfig | None:
+        key = self.config.signing_key
+        if key is None:
+            return None
+        # On the vehicle link only commands must be signed (telemetry from an autopilot that
+        # does not sign stays usable); on the bus everything must be.
+        allow = frozenset(self.mavlink.mavlink_map) - {self.mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
+                                                        self.mavlink.MAVLINK_MSG_ID_COMMAND_INT}
+        return SigningConfig(key, link_id=0 if vehicle_link else 1,
+                             initial_timestamp=signing_timestamp(time.time()),
+                             allow_unsigned=allow if vehicle_link else frozenset())
+
+    # ------------------------------------------------------------------ the fast path
+
+    def _on_message(self, msg) -> None:
+        now = time.monotonic()
+        self.supervisor.on_message(msg, now)
+        if self.supervisor.link_epoch != self._epoch:  # (re)connected: a fresh start
+            self._epoch = self.supervisor.link_epoch
+            self.assembler.reset()
+            self.node = None
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            for reply in self.commands.handle(msg, self.node, self._last_t_s):
+                self.link.send(reply)
+            return
+        sample = self.assembler.add(msg)
+        if sample is not None and self.supervisor.link_up:
+            self._tick(sample, now)
+
+    def _tick(self, sample: VehicleSample, started: float) -> None:
+        self._last_t_s = sample.t_s
+        params = self.supervisor.params
+        if self.node is None and params is not None:
+            s = self.config.scenario
+            self.node = UavNode(self.config.uav, ControlParams.from_scenario(s, params), s.n_uav,
+                                self.config.neighbour_timeout_s, self.config.leader_timeout_s)
+        members, groups = self.bus.take()
+        if self.node is None:
+            self.link.send(self.flavour.setpoint(sample.time_boot_ms, (0.0, 0.0, 0.0), 0.0))
+            self.supervisor.note_setpoint()
+            return
+        out = self.node.tick(sample, members, groups)
+        self.link.send(self.flavour.setpoint(sample.time_boot_ms, out.rates_rps, out.throttle))
+        self.supervisor.note_setpoint()
+        m = self.mavlink
+        bus_msgs = [encode_member(m, out.member)]
+        for b in out.broadcasts:
+            bus_msgs += encode_group(m, b)
+        self.bus.send(bus_msgs)
+        self._flying = out.flying
+        for line in out.log:
+            logger.info("%s", line)
+        for text in out.statustext:
+            logger.info("status: %s", text)
+            self.link.send(m.MAVLink_statustext_message(m.MAV_SEVERITY_NOTICE, text.encode()))
+        self.counters.ticks += 1
+        if time.monotonic() - started > self._period_s:
+            self.counters.overruns += 1
+
+    # ------------------------------------------------------------------ the slow path
+
+    async def _heartbeat(self) -> None:
+        m = self.mavlink
+        while True:
+            state = m.MAV_STATE_ACTIVE if self.supervisor.stage is Stage.OFFBOARD else m.MAV_STATE_STANDBY
+            self.link.send(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                       m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
+            await asyncio.sleep(HEARTBEAT_PERIOD_S)
+
+    async def _poll(self) -> None:
+        while True:
+            ready = self.node is not None and self._flying
+            for msg in self.supervisor.poll(time.monotonic(), ready):
+                self.link.send(msg)
+            await asyncio.sleep(POLL_PERIOD_S)
+
+    async def _status(self) -> None:
+        while True:
+            await asyncio.sleep(STATUS_PERIOD_S)
+            logger.info("status: %s", self.status_line())
+
+    def status_line(self) -> str:
+        a, b, c, n = self.assembler.counters, self.bus.counters, self.counters, self.node
+        return (f"stage {self.supervisor.stage.name}, t {self._last_t_s:.1f} s, ticks {c.ticks}, "
+                f"overruns {c.overruns}; vehicle link in {self.link.counters.received} out "
+                f"{self.link.counters.sent} unsent {self.link.counters.unsent} drops "
+                f"[{self.codec.counters}] stale telemetry {a.stale} lost ticks {a.superseded}; "
+                f"bus in {b.datagrams_in} out {b.datagrams_out} send errors {b.send_errors} drops "
+                f"[{self.bus.codec.counters}] incomplete {self.bus.decoder.incomplete}"
+                + (f" late {n.neighbours.late}" if n is not None else ""))
+
+    async def _wait_for_vehicle(self) -> None:
+        try:
+            async with asyncio.timeout(self.config.vehicle_wait_s):
+                while not self.supervisor.link_up:
+                    await asyncio.sleep(POLL_PERIOD_S)
+        except TimeoutError:
+            raise VehicleUnreachable(
+                f"no heartbeat from vehicle {self.config.uav} on {self.config.vehicle} within "
+                f"{self.config.vehicle_wait_s:g} s") from None
+
+    async def run(self, stop: asyncio.Event | None = None) -> None:
+        """Fly until `stop` is set (SIGINT/SIGTERM set it when not given); raises
+        LinkOpenError, BusOpenError or VehicleUnreachable before anything flies."""
+        stop = stop or self._stop_on_signals()
+        await self.link.open()
+        try:
+            self.bus.open()
+            logger.info("companion of UAV %d: vehicle link %s, swarm bus %s -> %s", self.config.uav,
+                        self.config.vehicle, self.config.bus.bind,
+                        ", ".join(map(str, self.config.bus.peers + ((self.config.bus.group,)
+                                                                  if self.config.bus.group else ()))))
+            async with asyncio.TaskGroup() as tasks:
+                for job in (self._heartbeat(), self._poll(), self._status()):
+                    tasks.create_task(job)
+                waiting = tasks.create_task(self._wait_for_vehicle())
+                stopping = tasks.create_task(stop.wait())
+                await asyncio.wait([waiting, stopping], return_when=asyncio.FIRST_COMPLETED)
+                await stopping
+                await self._shutdown()
+                raise _Done
+        except* _Done:
+            pass
+        finally:
+            logger.info("status: %s", self.status_line())
+            self.bus.close()
+            self.link.close()
+
+    async def _shutdown(self) -> None:
+        for msg in self.supervisor.shutdown(time.monotonic()):
+            self.link.send(msg)
+        try:
+            async with asyncio.timeout(HOLD_WAIT_S):
+                while not self.supervisor.hold_acknowledged:
+                    await asyncio.sleep(0.01)
+        except TimeoutError:
+            logger.warning("vehicle did not acknowledge hold within %.1f s", HOLD_WAIT_S)
+
+    @staticmethod
+    def _stop_on_signals() -> asyncio.Event:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        return stop
+
+
+class _Done(Exception):
+    """Ends the task group once the daemon has shut down."""

@@ -1,0 +1,275 @@
+"""One UAV's share of the swarm's control, tick by tick: the daemon's pure core.
+
+`UavNode.tick(sample, members, groups)` takes this vehicle's telemetry of one tick and what the
+swarm bus brought since the last one, and returns what to send: the setpoint (body rates and
+throttle), this UAV's state for the bus, the group states it broadcasts as a leader node, log
+lines and STATUSTEXT lines. The laws are those of `companion.control.tick`, the chain the
+offline simulation runs, split across nodes as DESIGN.md describes: the group's leader node
+(companion.swarm.groups) runs `group_tick` and broadcasts the leader's next state; every node
+runs `follower_tick` for itself with the other UAVs as obstacles (companion.swarm.neighbours).
+
+Timing, so that a lockstep run does not depend on scheduling: at the tick of time t every node
+flies the leader state for t that its leader node broadcast at the tick before, and uses the
+other UAVs' states (as obstacles, samples, formation errors, hand-off relays) of the tick
+before. No I/O, no clock: time is the vehicle's, in the sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from cloudtrack.report.events import format_formed, format_hold
+from companion.control import guidance, mission
+from companion.control.estimation import SampleWindow, add_samples, empty_window
+from companion.control.leader import LeaderState
+from companion.control.speed_loop import SpeedLoopState, throttle_feedforward
+from companion.control.tick import (
+    ControlParams, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
+    leader_from_vehicle,
+)
+from companion.swarm.groups import Decision, GroupBook, Leadership
+from companion.swarm.neighbours import NeighbourTable
+from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
+from companion.vehicle.telemetry import VehicleSample
+
+SAMPLE_WINDOW_S = 8.0
+"""How far back the measured-gradient fit looks (as the offline simulation)."""
+NEUTRAL_THROTTLE = 0.5
+"""Throttle of the setpoints streamed before the laws can fly (ignored outside offboard)."""
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    rates_rps: np.ndarray
+    """[p, q, r] to command, rad/s."""
+    throttle: float
+    member: MemberState
+    """This UAV's state for the swarm bus."""
+    broadcasts: tuple[GroupBroadcast, ...]
+    """Group states to broadcast (this node leads them)."""
+    log: tuple[str, ...]
+    """One line per event."""
+    statustext: tuple[str, ...]
+    """Mission events for the ground station (cloudtrack.report.events)."""
+    leader: LeaderState | None
+    """The leader this UAV flew at this tick (None: none known yet; neutral setpoint)."""
+
+    @property
+    def flying(self) -> bool:
+        """The setpoint comes from the laws, not the neutral one."""
+        return self.leader is not None
+
+
+@dataclass
+class UavNode:
+    uav: int
+    params: ControlParams
+    """From the scenario and the vehicle's own parameters."""
+    n_uav: int
+    neighbour_timeout_s: float
+    leader_timeout_s: float
+    neighbours: NeighbourTable = field(init=False)
+    book: GroupBook = field(default_factory=GroupBook)
+    leading: mission.GroupState | None = None
+    """The group this node is the leader node of."""
+    leader: LeaderState | None = None
+    """That group's leader, at the time of the coming tick."""
+    group: mission.GroupState | None = None
+    """The group this UAV flies in (as of the last tick)."""
+    handoff_pending: int | None = None
+    _speed: SpeedLoopState | None = None
+    _window: SampleWindow | None = None
+    _samples_through_ms: int = -1
+    _previous: MemberState | None = None
+    _leadership: Leadership = field(init=False)
+    _formed_sent: bool = False
+    _hold_sent: bool = False
+    _handoff_until_s: float = -math.inf
+
+    def __post_init__(self) -> None:
+        self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s)
+        initial = mission.initial_groups(self.n_uav)[0]
+        self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)
+        if self.params.truth is None:
+            capacity = int(SAMPLE_WINDOW_S / self.params.dt_s) * self.n_uav + self.n_uav
+            self._window = empty_window(SAMPLE_WINDOW_S, capacity)
+
+    # ------------------------------------------------------------------ commands
+
+    def request_handoff(self, uav: int, t_s: float) -> str | None:
+        """A mission script wants `uav` to stay at the next maximum. None when accepted (it is
+        relayed to the group's leader node), else the reason it is refused."""
+        g = self.group
+        if g is None:
+            return "this UAV flies no group yet"
+        if g.phase is mission.Phase.HOLD:
+            return f"group {g.group_id} holds already"
+        if uav not in g.members:
+            return f"UAV {uav} is not in group {g.group_id} (members {', '.join(map(str, g.members))})"
+        self.handoff_pending = uav
+        self._handoff_until_s = t_s + 2.0 * self.leader_timeout_s
+        return None
+
+    # ------------------------------------------------------------------ the tick
+
+    def tick(self, sample: VehicleSample, members: list[MemberState],
+             groups: list[GroupBroadcast]) -> TickOutput:
+        t = sample.t_s
+        for m in members:
+            self.neighbours.add(m)
+        for b in groups:
+            self.book.add(b)
+        obstacles, log = self.neighbours.update(t)
+        log = list(log)
+        texts: list[str] = []
+        self._add_samples(sample)
+        group, leader = self._decide(sample, log)
+        rates, throttle, acc, err = self._fly(sample, group, leader, obstacles)
+        broadcasts: tuple[GroupBroadcast, ...] = ()
+        if self.leading is not None and leader is not None:
+            broadcasts = self._lead(sample, leader, err, log, texts)
+        self.group = self.leading if self.leading is not None else group
+        if self.group is not None and self.group.phase is mission.Phase.HOLD and \
+                self.group.holding is not None and not self._hold_sent:
+            texts.append(format_hold(self.uav, self.group.holding.center_w_m, self.group.holding.t_found_s))
+            self._hold_sent = True
+        if self.handoff_pending is not None and (
+                t > self._handoff_until_s or (group is not None and group.requested_holder == self.handoff_pending)):
+            self.handoff_pending = None
+        member = MemberState(
+            self.uav, sample.time_boot_ms, sample.pos_ned_m, sample.vel_ned_mps, acc,
+            sample.density, err, NO_GROUP if self.group is None else self.group.group_id,
+            self.leading is not None, self.handoff_pending or 0)
+        self._previous = _as_sent(member)
+        return TickOutput(rates, throttle, member, broadcasts, tuple(log), tuple(texts), leader)
+
+    def _decide(self, sample: VehicleSample, log: list[str]) -> tuple[mission.GroupState | None,
+                                                                        LeaderState | None]:
+        """Who leads, and the group and leader this UAV flies at this tick."""
+        t = sample.t_s
+        heard = self.book.group_of(self.uav, t)
+        alive = lambda s: self.neighbours.alive(s, t)  # noqa: E731
+        running = any(m.group_id != NO_GROUP for m in
+                      (self.neighbours.latest_before(s, t) for s in range(1, self.n_uav + 1))
+                      if m is not None and alive(m.sysid))
+        decision, why = self._leadership.decide(t, self.leading, heard, alive, running)
+        if why:
+            log.append(why)
+        if decision is Decision.LEAD:
+            self.leader = self._propagate(self.leader, t)
+        elif decision is Decision.TAKE_OVER:
+            self.leading = heard.group
+            self.leader = (self._propagate(heard.leader, t) if heard.leader is not None else
+                           leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, t, self.params))
+        elif decision is Decision.START:
+            self.leading = mission.initial_groups(self.n_uav)[0]
+            self.leader = self._first_leader(sample)
+        else:
+            self.leading = None
+            self.leader = None
+            if heard is None or heard.leader is None:
+                return (None if heard is None else heard.group), None
+            return heard.group, self._propagate(heard.leader, t)
+        return self.leading, self.leader
+
+    def _fly(self, sample: VehicleSample, group: mission.GroupState | None,
+             leader: LeaderState | None, obstacles: list) -> tuple[np.ndarray, float, np.ndarray, float]:
+        """follower_tick for this UAV: (rates, throttle, commanded acceleration, |p - p_d|)."""
+        if leader is None:
+            gamma = -math.asin(max(-1.0, min(1.0, sample.R_vn[2, 0])))
+            throttle = float(np.clip(throttle_feedforward(self.params.speed_loop, 0.0,
+                                                          sample.speed_mps, gamma), 0.0, 1.0))
+            return np.zeros(3), throttle, np.zeros(3), math.nan
+        own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None], sample.R_vn[None],
+                       np.array([sample.speed_mps]))
+        holder = group is not None and group.phase is mission.Phase.HOLD
+        offsets = self.params.offsets_for([self.uav], [holder])
+        target = formation_targets([leader], offsets, self.params.wind)
+        m = len(obstacles)
+        obs = Obstacles(
+            np.array([o.pos_ned_m for o in obstacles]).reshape(1, m, 3),
+            np.array([o.vel_ned_mps for o in obstacles]).reshape(1, m, 3),
+            np.array([o.acc_ned_mps2 for o in obstacles]).reshape(1, m, 3),
+            np.ones((1, m), dtype=bool))
+        if self._speed is None:
+            self._speed = SpeedLoopState.initial(own.speed_mps)
+        cmd, self._speed = follower_tick(own, target, obs, self._speed, self.params)
+        err = float(np.linalg.norm(sample.pos_ned_m - target.pos_ned_m[0]))
+        return cmd.body.rates_rps[0], float(cmd.throttle[0]), cmd.acc_ned_mps2[0], err
+
+    def _lead(self, sample: VehicleSample, leader: LeaderState, own_err: float, log: list[str],
+              texts: list[str]) -> tuple[GroupBroadcast, ...]:
+        """group_tick for the group this node leads; the broadcasts of its successor(s)."""
+        g, t = self.leading, sample.t_s
+        errors = [own_err]
+        requests = [self.handoff_pending]
+        for sysid in g.members:
+            s = self.neighbours.latest_before(sysid, t) if sysid != self.uav else None
+            if s is not None and self.neighbours.alive(sysid, t):
+                errors.append(s.formation_error_m)
+                requests.append(s.handoff_request or None)
+        err = max(e if math.isfinite(e) else math.inf for e in errors)
+        request = next((r for r in requests if r is not None and r != g.requested_holder), None)
+        if not self._formed_sent and g.group_id == mission.FIRST_GROUP_ID and g.releases == 0 \
+                and err < self.params.mission.converge_tol_m:
+            texts.append(format_formed(t))
+            log.append(f"formation formed at t = {t:.1f} s")
+            self._formed_sent = True
+        gt = group_tick(g, leader, err, self.params, self._window, request)
+        log.extend(f"t={ev.t_s:.1f} s {ev.text}" for ev in gt.step.events)
+        remaining, *split = gt.step.groups
+        out = [GroupBroadcast(self.uav, remaining, gt.leader, gt.leader.t_s)]
+        out += [GroupBroadcast(self.uav, s, None, gt.leader.t_s) for s in split]
+        mine = next((s for s in split if self.uav in s.members), None)
+        if mine is not None:  # this node stays: it leads its own holding group from its own state
+            self.leading = mine
+            self.leader = leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, t, self.params)
+            log.append(f"leaving group {remaining.group_id} to hold; leading group {mine.group_id}")
+        else:
+            self.leading, self.leader = remaining, gt.leader
+        return tuple(out)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _propagate(self, leader: LeaderState, t_s: float) -> LeaderState:
+        """The leader at t_s along its own turn and climb rates (no jump), when it is older."""
+        dt = t_s - leader.t_s
+        if dt <= 1e-9:
+            return leader
+        return guidance.leader_step(leader, leader.chi_dot, leader.gamma_dot, self.params.guidance, dt)
+
+    def _first_leader(self, sample: VehicleSample) -> LeaderState:
+        """Where this UAV's formation offset puts the leader (as the offline simulation)."""
+        leader = leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, sample.t_s, self.params)
+        offset_w = leader.R_lw() @ self.params.offsets_l_m[self.uav - 1]
+        return replace(leader, pos_w_m=leader.pos_w_m - offset_w)
+
+    def _add_samples(self, sample: VehicleSample) -> None:
+        """Measured gradients: every UAV's samples of the tick before, own included, into the
+        window (the same window on every node, whoever leads)."""
+        if self._window is None:
+            return
+        new = self.neighbours.states_between(self._samples_through_ms, sample.time_boot_ms)
+        if self._previous is not None and self._previous.time_boot_ms > self._samples_through_ms:
+            new.append(self._previous)
+        new.sort(key=lambda s: (s.time_boot_ms, s.sysid))
+        wind = self.params.wind
+        for s in new:
+            if self._window.n_samples and s.t_s < self._window.t_s[-1]:
+                continue
+            pos_w = wind.pos_from_ned(s.pos_ned_m, s.t_s)
+            self._window = add_samples(self._window, s.t_s, pos_w[None], np.array([s.density]),
+                                       np.array([s.sysid]))
+            self._samples_through_ms = max(self._samples_through_ms, s.time_boot_ms)
+
+
+def _as_sent(m: MemberState) -> MemberState:
+    """The state as the other nodes decode it (float32 on the wire), so that this node's own
+    samples equal everyone else's copy of them."""
+    f32 = lambda a: np.asarray(a, dtype=np.float32).astype(float)  # noqa: E731
+    return replace(m, pos_ned_m=f32(m.pos_ned_m), vel_ned_mps=f32(m.vel_ned_mps),
+                   acc_cmd_ned_mps2=f32(m.acc_cmd_ned_mps2), density=float(np.float32(m.density)),
+                   formation_error_m=float(np.float32(m.formation_error_m)))

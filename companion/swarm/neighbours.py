@@ -1,0 +1,130 @@
+"""The other UAVs as this daemon knows them from the swarm bus, each with its age.
+
+Only states stamped strictly before the current tick are used: in lockstep a neighbour's state
+for tick T-1 is always in the socket (it was sent before that daemon answered its vehicle, and
+the vehicles advanced only after every answer), while its state for tick T may or may not be;
+using the newest state older than T makes the run independent of event-loop scheduling.
+
+What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
+- FRESH, age <= timeout_s: an obstacle of Eq. (40) where it will be now, extrapolated from its
+  state with its commanded acceleration (p + v age + a age^2 / 2), and alive (it can lead).
+- STALE, timeout_s < age <= forget_s: never used as if fresh. It stays an obstacle, frozen where
+  the extrapolation put it at the timeout, with zero velocity and acceleration (a vehicle whose
+  daemon died loiters near where it was; its own velocity says nothing after a failsafe), it is
+  no longer alive (it cannot lead or be waited for) and its samples are not used.
+- FORGOTTEN, age > forget_s: dropped; the position is too old to mean anything.
+Each change of a neighbour's standing is returned once as a log line. Pure: time is an argument.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.swarm.wire import MemberState
+
+FORGET_FACTOR = 30.0
+"""forget_s = FORGET_FACTOR x timeout_s unless given."""
+HISTORY = 3
+"""States kept per neighbour (the newest older than the tick is the one used)."""
+
+
+class Standing(enum.Enum):
+    FRESH = "fresh"
+    STALE = "stale"
+    FORGOTTEN = "forgotten"
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    sysid: int
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    acc_ned_mps2: np.ndarray
+    age_s: float
+    standing: Standing
+
+
+@dataclass
+class NeighbourTable:
+    own_sysid: int
+    timeout_s: float
+    forget_s: float | None = None
+    late: int = 0
+    """States that arrived older than one already held (reordered datagrams)."""
+    _states: dict[int, list[MemberState]] = field(default_factory=dict)
+    _standing: dict[int, Standing] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.forget_s is None:
+            self.forget_s = FORGET_FACTOR * self.timeout_s
+
+    def add(self, s: MemberState) -> None:
+        if s.sysid == self.own_sysid:
+            return
+        kept = self._states.setdefault(s.sysid, [])
+        if kept and s.time_boot_ms <= kept[-1].time_boot_ms:
+            if all(k.time_boot_ms != s.time_boot_ms for k in kept):
+                self.late += 1
+                kept.append(s)
+                kept.sort(key=lambda k: k.time_boot_ms)
+        else:
+            kept.append(s)
+        del kept[:-HISTORY]
+
+    def latest_before(self, sysid: int, t_s: float) -> MemberState | None:
+        """The newest state of `sysid` stamped before t_s."""
+        t_ms = int(round(t_s * 1000.0))
+        for s in reversed(self._states.get(sysid, ())):
+            if s.time_boot_ms < t_ms:
+                return s
+        return None
+
+    def update(self, t_s: float) -> tuple[list[Obstacle], list[str]]:
+        """Every known neighbour as an obstacle at t_s (FORGOTTEN ones left out), and the log
+        lines of the neighbours whose standing changed."""
+        obstacles, changes = [], []
+        for sysid in sorted(self._states):
+            s = self.latest_before(sysid, t_s)
+            if s is None:
+                continue
+            age = t_s - s.t_s
+            standing = (Standing.FRESH if age <= self.timeout_s else
+                        Standing.STALE if age <= self.forget_s else Standing.FORGOTTEN)
+            if standing is not self._standing.get(sysid):
+                changes.append(self._describe(sysid, standing, age))
+                self._standing[sysid] = standing
+            if standing is Standing.FORGOTTEN:
+                continue
+            dt = min(age, self.timeout_s)
+            pos = s.pos_ned_m + s.vel_ned_mps * dt + 0.5 * s.acc_cmd_ned_mps2 * dt * dt
+            if standing is Standing.FRESH:
+                vel, acc = s.vel_ned_mps + s.acc_cmd_ned_mps2 * dt, s.acc_cmd_ned_mps2
+            else:
+                vel, acc = np.zeros(3), np.zeros(3)
+            obstacles.append(Obstacle(sysid, pos, vel, acc, age, standing))
+        return obstacles, changes
+
+    def alive(self, sysid: int, t_s: float) -> bool:
+        """Itself, or a neighbour whose newest state before t_s is fresh."""
+        if sysid == self.own_sysid:
+            return True
+        s = self.latest_before(sysid, t_s)
+        return s is not None and t_s - s.t_s <= self.timeout_s
+
+    def states_between(self, after_ms: int, before_ms: int) -> list[MemberState]:
+        """The neighbours' states stamped after after_ms and before before_ms (the samples a
+        tick has not used yet), in time order, ties by system id."""
+        out = [s for sysid in sorted(self._states) for s in self._states[sysid]
+               if after_ms < s.time_boot_ms < before_ms]
+        return sorted(out, key=lambda s: s.time_boot_ms)
+
+    def _describe(self, sysid: int, standing: Standing, age: float) -> str:
+        if standing is Standing.FRESH:
+            return f"neighbour {sysid}: fresh (state {age:.2f} s old)"
+        if standing is Standing.STALE:
+            return (f"neighbour {sysid}: stale, no state for {age:.2f} s: held as a fixed obstacle "
+                    f"where it was extrapolated at {self.timeout_s:g} s, not alive")
+        return f"neighbour {sysid}: forgotten after {age:.1f} s without a state"

@@ -1,0 +1,91 @@
+"""The daemon's pure core, several nodes in memory on explicit time (tests/companion/harness):
+who leads, what a takeover does to the leader, determinism, hand-off requests."""
+
+import numpy as np
+import pytest
+
+from cloudtrack.scenario import load_scenario
+from companion.control.mission import Phase
+from tests.companion.harness import Swarm
+
+TRIO = load_scenario("tests/companion/scenarios/trio.toml")
+
+
+def leader_nodes(swarm, alive=(1, 2, 3)):
+    return sorted(k for k, n in swarm.nodes.items() if n.leading is not None and k in alive)
+
+
+def test_nobody_leads_while_listening_then_the_lowest_starts_the_mission():
+    swarm = Swarm(TRIO, leader_timeout_s=1.0)
+    swarm.run_until(0.96)
+    assert leader_nodes(swarm) == []
+    assert not any(o.flying for outs in swarm.outputs.values() for o in outs)
+    swarm.run_until(1.2)
+    assert leader_nodes(swarm) == [1]
+    assert all(swarm.outputs[k][-1].flying for k in (1, 2, 3))
+    assert all(swarm.nodes[k].group.members == (1, 2, 3) for k in (1, 2, 3))
+
+
+def test_the_same_run_whatever_order_the_nodes_tick_and_hear_each_other_in():
+    a, b = Swarm(TRIO), Swarm(TRIO)
+    for _ in range(150):  # 6 s: start, leader broadcasts, avoidance between all three
+        a.step(order=[1, 2, 3])
+        b.step(order=[3, 1, 2])
+    np.testing.assert_array_equal(a.state.pos_ned_m, b.state.pos_ned_m)
+    for k in (1, 2, 3):
+        ra = np.array([o.rates_rps for o in a.outputs[k]])
+        rb = np.array([o.rates_rps for o in b.outputs[k]])
+        np.testing.assert_array_equal(ra, rb)
+
+
+def test_a_silent_leader_node_is_replaced_by_the_next_member_without_a_jump_in_the_leader():
+    swarm = Swarm(TRIO, leader_timeout_s=1.0)
+    swarm.run_until(4.0)
+    assert leader_nodes(swarm) == [1]
+    start = len(swarm.outputs[3])
+    swarm.run_until(7.0, alive={2, 3})
+    assert leader_nodes(swarm, alive={2, 3}) == [2]
+    # node 3 flew node 1's last state extrapolated, then node 2's broadcasts: the leader's
+    # path has no step larger than a tick's travel at its speed
+    path = np.array([o.leader.pos_w_m for o in swarm.outputs[3][start:]])
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    assert steps.max() < TRIO.guidance.speed_mps * swarm.params.dt_s * 1.001
+    assert steps.min() > TRIO.guidance.speed_mps * swarm.params.dt_s * 0.999
+
+
+def test_a_restarted_daemon_follows_the_running_mission_instead_of_starting_another():
+    swarm = Swarm(TRIO, leader_timeout_s=1.0)
+    swarm.run_until(4.0)
+    swarm.run_until(6.0, alive={2, 3})
+    assert leader_nodes(swarm, alive={2, 3}) == [2]
+    swarm.restart(1)
+    swarm.run_until(9.0)
+    assert leader_nodes(swarm) == [2], "the restarted lowest id does not take the group back"
+    assert swarm.nodes[1].group.members == (1, 2, 3)
+    assert swarm.outputs[1][-1].flying
+
+
+def test_a_handoff_request_is_checked_then_relayed_to_the_leader_node():
+    swarm = Swarm(TRIO)
+    assert swarm.nodes[3].request_handoff(2, 0.0) == "this UAV flies no group yet"
+    swarm.run_until(2.0)
+    assert "not in group 0" in swarm.nodes[3].request_handoff(7, swarm.t_s)
+    assert swarm.nodes[3].request_handoff(2, swarm.t_s) is None
+    swarm.run_until(2.2)
+    assert swarm.nodes[1].leading.requested_holder == 2, "leader node 1 took node 3's relay"
+    swarm.run_until(2.4)
+    assert swarm.nodes[3].handoff_pending is None, "the relay stops once the group has it"
+
+
+@pytest.mark.slow
+def test_the_requested_uav_holds_and_the_others_fly_on_as_a_new_group():
+    swarm = Swarm(TRIO)
+    swarm.run_until(2.0)
+    swarm.nodes[2].request_handoff(2, swarm.t_s)
+    swarm.run_until(40.0)
+    holder = swarm.nodes[2].group
+    assert holder.phase is Phase.HOLD and holder.members == (2,)
+    assert swarm.nodes[2].leading is holder, "the holder leads its own group"
+    assert swarm.nodes[1].group.members == (1, 3) and swarm.nodes[3].group.members == (1, 3)
+    texts = [t for o in swarm.outputs[2] for t in o.statustext]
+    assert any(t.startswith("ct:hold 2 ") for t in texts)
