@@ -1,0 +1,45 @@
+"""One companion daemon flies one SITL vehicle over UDP in lockstep onto the holding circle."""
+
+import math
+import signal
+
+import numpy as np
+import pytest
+
+from cloudtrack.mavio import px4
+from cloudtrack.scenario import load_scenario
+from tests.companion.processes import GroundStation, Ports, companion, sitl
+
+SCENARIO = "tests/companion/scenarios/single.toml"
+
+
+@pytest.mark.e2e
+def test_one_uav_alone_converges_onto_the_holding_circle_and_holds_on_sigint(tmp_path):
+    sc = load_scenario(SCENARIO)
+    ports = Ports(1)
+    gcs = GroundStation(ports.gcs)
+    daemon = companion(SCENARIO, ports, 1, tmp_path / "companion.log", "--tlog", str(tmp_path / "c.tlog"))
+    vehicle = sitl(SCENARIO, ports, tmp_path / "sitl.log", 75.0)
+    try:
+        gcs.wait_for(lambda: gcs.mode(1) == px4.MainMode.OFFBOARD, 15, "offboard")
+        hold = gcs.wait_for(lambda: gcs.text_starting("ct:hold 1 "), 30, "the hold event")
+        gcs.wait_for(lambda: gcs.t_s >= 65.0, 30, "65 s of sim time")
+        daemon.signal(signal.SIGINT)
+        assert daemon.wait(10) == 0
+        gcs.wait_for(lambda: gcs.mode(1) == px4.MainMode.AUTO, 5, "the vehicle in hold")
+    finally:
+        daemon.stop()
+        vehicle.stop()
+        gcs.close()
+    # the circle around the maximum, drifting with the wind (wind frame = NED at t = 0)
+    t, n, e = np.array(gcs.positions[1]).T
+    late = t >= 45.0
+    centre = sc.field.maxima[0].position_ned_m[:2]
+    drift = np.outer(t[late], sc.wind.velocity_ned_mps[:2])
+    r = np.linalg.norm(np.stack([n[late], e[late]], 1) - drift - centre, axis=1)
+    r_d = sc.guidance.holding_radius_m
+    print(f"radius {r.min():.2f}..{r.max():.2f} m over {late.sum()} samples")
+    assert np.abs(r - r_d).max() < 0.05 * r_d, f"radius {r.min():.1f}..{r.max():.1f} m"
+    _, _, north, east, down, _ = hold.split()
+    assert math.hypot(float(north) - centre[0], float(east) - centre[1]) < 5.0
+    assert "vehicle in offboard" in daemon.log() and "shutting down: vehicle to hold" in daemon.log()
