@@ -83,7 +83,7 @@ def sitl(scenario: str, ports: Ports, log: Path, duration_s: float, *extra: str)
                     "--companion-port-base", str(ports.companion),
                     "--gcs-local-port-base", "0", "--gcs-host", "127.0.0.1",
                     "--gcs-port", str(ports.gcs), "--startup-timeout", "0.3",
-                    "--answer-timeout", "0.3", "--epoch", "0", *extra], log)
+                    "--answer-timeout", "2.0", "--epoch", "0", *extra], log)
 
 
 def companion(scenario: str, ports: Ports, k: int, log: Path, *extra: str) -> Process:

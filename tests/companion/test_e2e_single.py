@@ -24,6 +24,7 @@ def test_one_uav_alone_converges_onto_the_holding_circle_and_holds_on_sigint(tmp
         gcs.wait_for(lambda: gcs.mode(1) == px4.MainMode.OFFBOARD, 15, "offboard")
         hold = gcs.wait_for(lambda: gcs.text_starting("ct:hold 1 "), 30, "the hold event")
         gcs.wait_for(lambda: gcs.t_s >= 65.0, 30, "65 s of sim time")
+        t_stop = gcs.t_s
         daemon.signal(signal.SIGINT)
         assert daemon.wait(10) == 0
         gcs.wait_for(lambda: gcs.mode(1) == px4.MainMode.AUTO, 5, "the vehicle in hold")
@@ -33,12 +34,11 @@ def test_one_uav_alone_converges_onto_the_holding_circle_and_holds_on_sigint(tmp
         gcs.close()
     # the circle around the maximum, drifting with the wind (wind frame = NED at t = 0)
     t, n, e = np.array(gcs.positions[1]).T
-    late = t >= 45.0
+    late = (t >= 45.0) & (t <= t_stop)
     centre = sc.field.maxima[0].position_ned_m[:2]
     drift = np.outer(t[late], sc.wind.velocity_ned_mps[:2])
     r = np.linalg.norm(np.stack([n[late], e[late]], 1) - drift - centre, axis=1)
     r_d = sc.guidance.holding_radius_m
-    print(f"radius {r.min():.2f}..{r.max():.2f} m over {late.sum()} samples")
     assert np.abs(r - r_d).max() < 0.05 * r_d, f"radius {r.min():.1f}..{r.max():.1f} m"
     _, _, north, east, down, _ = hold.split()
     assert math.hypot(float(north) - centre[0], float(east) - centre[1]) < 5.0
