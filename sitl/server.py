@@ -179,6 +179,7 @@ class SitlServer:
         """Until a companion sends something or timeout_s passes."""
         self._answer.clear()
         try:
-            await asyncio.wait_for(self._answer.wait(), max(timeout_s, 0.0))
+            async with asyncio.timeout(max(timeout_s, 0.0)):
+                await self._answer.wait()
         except TimeoutError:
             pass

@@ -1,0 +1,152 @@
+"""The SITL on the wire, seen by raw pymavlink clients over real UDP: parameters, commands,
+message rates, arming and modes in HEARTBEAT."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import TickAnswerer, arm_msg, mode_msg
+from pymavlink.dialects.v20 import common as ml
+
+from sitl.routing import Link
+
+EXPECTED_PARAMS = {
+    "FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_TRIM": 16.0, "FW_AIRSPD_MAX": 25.0,
+    "NAV_LOITER_RAD": 100.0, "COM_OF_LOSS_T": 0.5, "CT_OMEGA_MAX": 0.7, "CT_THR_ACC": 8.0,
+    "CT_DRAG_K": 0.0128, "CT_SENS_NOISE": 0.5,
+}
+OFFBOARD_MAIN = 6
+
+
+def _yaw_rate_answerer(sitl, yaw_rate_rps: float) -> TickAnswerer:
+    c = sitl.companions[1]
+    return TickAnswerer(c, 1, lambda t: (0.0, 0.0, yaw_rate_rps, 0.6),
+                        script={100: [arm_msg(c, 1)], 200: [mode_msg(c, 1, OFFBOARD_MAIN)]})
+
+
+async def test_param_request_list_serves_every_parameter_with_the_scenario_values(start_sitl):
+    sitl = await start_sitl(clock="realtime")
+    gcs = sitl.gcs
+    gcs.send(gcs.mav.param_request_list_encode(1, 1), sitl.address(1, Link.GCS))
+    await gcs.wait_for(lambda m: len(gcs.of_type("PARAM_VALUE")) >= len(EXPECTED_PARAMS))
+    values = gcs.of_type("PARAM_VALUE")
+    assert {m.param_id: m.param_value for m in values} == pytest.approx(EXPECTED_PARAMS, rel=1e-6)
+    assert {m.param_count for m in values} == {len(EXPECTED_PARAMS)}
+    assert sorted(m.param_index for m in values) == list(range(len(EXPECTED_PARAMS)))
+    assert {m.param_type for m in values} == {ml.MAV_PARAM_TYPE_REAL32}
+
+
+async def test_param_request_read_by_name_and_by_index(start_sitl):
+    sitl = await start_sitl(clock="realtime")
+    gcs = sitl.gcs
+    gcs.send(gcs.mav.param_request_read_encode(1, 1, b"COM_OF_LOSS_T", -1), sitl.address(1, Link.GCS))
+    by_name = await gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE")
+    gcs.send(gcs.mav.param_request_read_encode(1, 1, b"", by_name.param_index),
+             sitl.address(1, Link.GCS))
+    by_index = await gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE",
+                                  since=gcs.messages.index(by_name) + 1)
+    assert by_name.param_id == by_index.param_id == "COM_OF_LOSS_T"
+    assert by_index.param_value == pytest.approx(0.5)
+
+
+async def test_param_set_takes_effect_at_once_and_out_of_range_is_refused(start_sitl):
+    # Given a vehicle in OFFBOARD obeying a yaw rate of 0.5 rad/s (below CT_OMEGA_MAX = 0.7)
+    sitl = await start_sitl()
+    _yaw_rate_answerer(sitl, 0.5)
+    gcs, gcs_addr = sitl.gcs, sitl.address(1, Link.GCS)
+    first = await gcs.wait_for(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 400)
+    assert first.yawspeed == pytest.approx(0.5)
+    # When the ground station lowers the rate limit to 0.2 rad/s
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"CT_OMEGA_MAX", 0.2, ml.MAV_PARAM_TYPE_REAL32), gcs_addr)
+    ack = await gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE")
+    assert ack.param_id == "CT_OMEGA_MAX" and ack.param_value == pytest.approx(0.2)
+    # Then the very next telemetry shows the vehicle turning at the new limit
+    i = gcs.messages.index(ack)
+    att = await gcs.wait_for(lambda m: m.get_type() == "ATTITUDE", since=i)
+    assert att.yawspeed == pytest.approx(0.2, rel=1e-6)
+    # And a value out of range is refused: the answer carries the value still in force
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"CT_OMEGA_MAX", 50.0, ml.MAV_PARAM_TYPE_REAL32), gcs_addr)
+    refused = await gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE", since=i + 1)
+    assert refused.param_value == pytest.approx(0.2)
+    text = await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "refused" in m.text,
+                              since=i + 1)
+    assert "CT_OMEGA_MAX" in text.text
+    later = await gcs.wait_for(lambda m: m.get_type() == "ATTITUDE", since=gcs.messages.index(refused))
+    assert later.yawspeed == pytest.approx(0.2, rel=1e-6)
+
+
+async def test_unknown_commands_are_answered_unsupported(start_sitl):
+    sitl = await start_sitl(clock="realtime")
+    gcs, addr = sitl.gcs, sitl.address(1, Link.GCS)
+    gcs.send(gcs.mav.command_long_encode(1, 1, ml.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 50), addr)
+    gcs.send(gcs.mav.command_int_encode(1, 1, ml.MAV_FRAME_GLOBAL, ml.MAV_CMD_DO_REPOSITION, 0, 0,
+                                        -1, 0, 0, 0, 473977420, 85455940, 100), addr)
+    acks = []
+    await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and acks.append(m) is None
+                       and len(acks) == 2)
+    assert {a.command: a.result for a in acks} == {
+        ml.MAV_CMD_NAV_TAKEOFF: ml.MAV_RESULT_UNSUPPORTED,
+        ml.MAV_CMD_DO_REPOSITION: ml.MAV_RESULT_UNSUPPORTED}
+    assert {(a.target_system, a.target_component) for a in acks} == {(255, 190)}
+
+
+def _count_in(msgs, start_ms: int, length_ms: int) -> int:
+    return sum(start_ms <= m.time_boot_ms < start_ms + length_ms for m in msgs)
+
+
+async def test_set_message_interval_changes_the_measured_rate_on_that_link_only(start_sitl):
+    sitl = await start_sitl()
+    TickAnswerer(sitl.companions[1], 1, lambda t: (0.0, 0.0, 0.0, 0.5))
+    gcs, comp, addr = sitl.gcs, sitl.companions[1], sitl.address(1, Link.GCS)
+    await gcs.wait_for(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms >= 2000)
+    assert _count_in(gcs.of_type("ATTITUDE"), 0, 2000) == 20  # 10 Hz by default
+    # When the ground station asks for ATTITUDE every 40 ms
+    gcs.send(gcs.mav.command_long_encode(1, 1, ml.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                         ml.MAVLINK_MSG_ID_ATTITUDE, 40_000, 0, 0, 0, 0, 0), addr)
+    ack = await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK")
+    assert ack.result == ml.MAV_RESULT_ACCEPTED
+    t0 = gcs.of_type("ATTITUDE")[-1].time_boot_ms + 100
+    await gcs.wait_for(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms >= t0 + 2000)
+    # Then it comes at 25 Hz there, and still at 10 Hz on the companion link
+    assert _count_in(gcs.of_type("ATTITUDE"), t0, 2000) == 50
+    assert _count_in(comp.of_type("ATTITUDE"), t0, 2000) == 20
+    # And -1 stops it
+    n = len(gcs.messages)
+    gcs.send(gcs.mav.command_long_encode(1, 1, ml.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                         ml.MAVLINK_MSG_ID_ATTITUDE, -1, 0, 0, 0, 0, 0), addr)
+    await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK", since=n)
+    t1 = gcs.of_type("ATTITUDE")[-1].time_boot_ms
+    await gcs.wait_for(lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.time_boot_ms > t1 + 1000)
+    assert _count_in(gcs.of_type("ATTITUDE"), t1 + 1, 1000) == 0
+
+
+async def test_request_message_sends_autopilot_version_once(start_sitl):
+    sitl = await start_sitl(clock="realtime")
+    gcs, addr = sitl.gcs, sitl.address(1, Link.GCS)
+    gcs.send(gcs.mav.command_long_encode(1, 1, ml.MAV_CMD_REQUEST_MESSAGE, 0,
+                                         ml.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0), addr)
+    version = await gcs.wait_for(lambda m: m.get_type() == "AUTOPILOT_VERSION")
+    ack = await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK")
+    assert ack.result == ml.MAV_RESULT_ACCEPTED
+    assert version.capabilities & ml.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert version.uid == 1
+
+
+async def test_heartbeat_follows_arming_and_mode(start_sitl):
+    # Given a vehicle that starts disarmed in the hold (PX4 AUTO.LOITER)
+    sitl = await start_sitl()
+    c = sitl.companions[1]
+    TickAnswerer(c, 1, lambda t: (0.0, 0.0, 0.1, 0.6),
+                 script={500: [arm_msg(c, 1)], 1000: [mode_msg(c, 1, OFFBOARD_MAIN)]})
+    hb0 = await c.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1)
+    assert (hb0.type, hb0.autopilot) == (ml.MAV_TYPE_FIXED_WING, ml.MAV_AUTOPILOT_PX4)
+    assert not hb0.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb0.base_mode & ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert hb0.custom_mode == (4 << 16) | (3 << 24) and hb0.system_status == ml.MAV_STATE_STANDBY
+    # When armed, then switched to OFFBOARD: each change shows in a HEARTBEAT sent at once
+    armed = await c.wait_for(lambda m: m.get_type() == "HEARTBEAT"
+                             and m.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert armed.system_status == ml.MAV_STATE_ACTIVE
+    offboard = await c.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == 6 << 16)
+    assert offboard.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
+    texts = [m.text for m in c.of_type("STATUSTEXT")]
+    assert "Armed" in texts and "Mode OFFBOARD" in texts
