@@ -17,7 +17,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-GRAVITY_MPS2 = 9.80665
+from cloudtrack.scenario import GRAVITY_MPS2
+
 STALL_FLOOR_FRACTION = 0.5
 """V is kept >= this fraction of v_min so that the model stays defined (V > 0); a real plane can
 fly slower than v_min with the throttle closed, so v_min itself is not enforced here."""
