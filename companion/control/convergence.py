@@ -2,8 +2,10 @@
 
 The group counts as converged on a maximum when its estimates p_m (Section 3.1) have stayed
 within a tolerance of their mean for a while (the mission adds: with the formation in place all
-that time). The window keeps one estimate per `converge_time_s / WINDOW_SAMPLES`, so at most
-WINDOW_SAMPLES + 1 of them, and checks every new estimate, kept or not, against the kept ones.
+that time). A measured gradient makes single estimates scatter by metres (sensor noise), so the
+window compares the means of consecutive *bins* of estimates, WINDOW_BINS bins per
+converge_time_s: noise averages out within a bin, a maximum estimate that drifts shows as bins
+that disagree. The window keeps at most WINDOW_BINS + 1 bins, whatever the rate.
 """
 
 from __future__ import annotations
@@ -12,26 +14,36 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WINDOW_SAMPLES = 40
-"""Estimates kept per converge_time_s."""
+WINDOW_BINS = 8
+"""Bins per converge_time_s (5 s bins for the paper's 40 s)."""
 
 
 @dataclass(frozen=True)
 class ConvergenceWindow:
     since_s: float
-    """Start of the stretch over which the estimates have stayed within tolerance."""
+    """Start of the stretch over which the bin means have stayed within tolerance."""
     t_s: np.ndarray
-    """(K,) times of the kept estimates."""
+    """(K,) start times of the closed bins."""
     p_m_w_m: np.ndarray
-    """(K, 3) maximum estimates p_m, wind frame."""
+    """(K, 3) mean maximum estimate p_m of each closed bin, wind frame."""
     amplitude: np.ndarray
-    """(K,) patch amplitude estimates (Eq. 23)."""
+    """(K,) mean patch amplitude estimate (Eq. 23) of each closed bin."""
     sigma_m: np.ndarray
-    """(K,) patch sigma estimates (Eq. 23)."""
+    """(K,) mean patch sigma estimate (Eq. 23) of each closed bin."""
+    open_t_s: float
+    """Start of the open bin (the end of the last closed one)."""
+    open_sum: np.ndarray
+    """(5,) sums over the open bin of [p_m (3), amplitude, sigma]."""
+    open_n: int
+    """Estimates in the open bin."""
 
-    def stable_for_s(self, t_s: float) -> float:
-        """How long the estimates have stayed within tolerance at time t_s."""
-        return t_s - self.since_s
+    def stable_for_s(self) -> float:
+        """How long the closed bins have agreed (estimates in the open bin not yet judged)."""
+        return self.open_t_s - self.since_s
+
+    def center_w_m(self) -> np.ndarray:
+        """Mean of the closed bins' maximum estimates."""
+        return self.p_m_w_m.mean(axis=0)
 
 
 def spread_m(p: np.ndarray) -> float:
@@ -42,21 +54,26 @@ def spread_m(p: np.ndarray) -> float:
 def add_estimate(window: ConvergenceWindow | None, t_s: float, p_m_w_m: np.ndarray,
                  amplitude: float, sigma_m: float, tol_m: float,
                  converge_time_s: float) -> ConvergenceWindow:
-    """The window with the estimate at t_s: the oldest estimates are dropped (and the stretch
-    restarts at the oldest one kept) until all lie within tol_m of their mean."""
-    now = (np.array([float(t_s)]), np.asarray(p_m_w_m, dtype=float).reshape(1, 3),
-           np.array([float(amplitude)]), np.array([float(sigma_m)]))
+    """The window with the estimate at t_s. A bin closes once it spans converge_time_s /
+    WINDOW_BINS; then the oldest bins are dropped (the stretch restarts at the oldest one kept)
+    until all bin means lie within tol_m of their mean."""
+    x = np.concatenate([np.asarray(p_m_w_m, dtype=float).reshape(3), [amplitude, sigma_m]])
+    t_s = float(t_s)
     if window is None:
-        return ConvergenceWindow(float(t_s), *now)
-    stored = (window.t_s, window.p_m_w_m, window.amplitude, window.sigma_m)
-    merged = [np.concatenate([a, b]) for a, b in zip(stored, now)]
+        return ConvergenceWindow(t_s, np.zeros(0), np.zeros((0, 3)), np.zeros(0), np.zeros(0),
+                                 t_s, x, 1)
+    total, n = window.open_sum + x, window.open_n + 1
+    if t_s - window.open_t_s < converge_time_s / WINDOW_BINS:
+        return ConvergenceWindow(window.since_s, window.t_s, window.p_m_w_m, window.amplitude,
+                                 window.sigma_m, window.open_t_s, total, n)
+    mean = total / n
+    t = np.append(window.t_s, window.open_t_s)
+    p = np.vstack([window.p_m_w_m, mean[:3]])
     first = 0
-    while first < merged[1].shape[0] - 1 and spread_m(merged[1][first:]) > tol_m:
+    while first < t.size - 1 and spread_m(p[first:]) > tol_m:
         first += 1
-    if t_s - window.t_s[-1] < converge_time_s / WINDOW_SAMPLES:  # checked, not kept
-        merged = [a[:-1] for a in merged]
-        if first >= merged[0].shape[0]:
-            return ConvergenceWindow(float(t_s), *now)
-    kept = [a[first:] for a in merged]
-    since = window.since_s if first == 0 else float(kept[0][0])
-    return ConvergenceWindow(since, *kept)
+    since = window.since_s if first == 0 else float(t[first])
+    return ConvergenceWindow(since, t[first:], p[first:],
+                             np.append(window.amplitude, mean[3])[first:],
+                             np.append(window.sigma_m, mean[4])[first:],
+                             t_s, np.zeros(5), 0)

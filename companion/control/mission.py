@@ -47,7 +47,6 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
@@ -55,27 +54,17 @@ from companion.control.convergence import ConvergenceWindow, add_estimate
 from companion.control.estimation import GradientEstimate
 from companion.control.guidance import maximum_estimate, patch_estimate
 from companion.control.leader import LeaderState
-from companion.control.search import SearchState, search_heading, start_search
+from companion.control.mission_params import MissionParams, MissionParamsError  # mission.MissionParams
+from companion.control.search import SearchState, heading_at, search_heading, start_search
 
 FIRST_GROUP_ID = 0
 """The group of every UAV at the start; a holder's group takes the holder's UAV id (>= 1)."""
-HOLDER_POLICIES = ("last", "first")
-LOST_TIME_S = 10.0
-"""Default: TRACK -> SEARCH after the gradient has been insignificant this long."""
 
 
 class Phase(enum.Enum):
     SEARCH = "search"
     TRACK = "track"
     HOLD = "hold"
-
-
-class MissionParamsError(ValueError):
-    """A mission parameter out of range; `name` is the parameter."""
-
-    def __init__(self, name: str, why: str):
-        super().__init__(f"{name}: {why}")
-        self.name = name
 
 
 @dataclass(frozen=True)
@@ -90,55 +79,6 @@ class FoundPatch:
     """UAV id of the UAV that stays at this maximum."""
     t_found_s: float
     """Sim time of the hand-off."""
-
-
-@dataclass(frozen=True)
-class MissionParams:
-    holder_policy: str
-    """"last" or "first" UAV in formation order stays at a found maximum."""
-    converge_time_s: float
-    converge_tol_m: float
-    cancel_scale: float
-    search_heading_deg: tuple[float, ...]
-    """Forced-leg heading after the k-th release, wind frame, degrees."""
-    search_leg_m: float
-    significance: float
-    """z: the gradient is used when |grad| exceeds z standard errors."""
-    holding_radius_m: float
-    """r_d."""
-    lost_time_s: float = LOST_TIME_S
-    leave_margin_m: float | None = None
-    """Forced-leg length past the found centre; None: r_d + sigma of the found patch."""
-
-    def __post_init__(self) -> None:
-        if self.holder_policy not in HOLDER_POLICIES:
-            raise MissionParamsError(
-                "holder_policy", f"must be one of {', '.join(HOLDER_POLICIES)}; got {self.holder_policy!r}"
-            )
-        for name in ("converge_time_s", "converge_tol_m", "cancel_scale", "search_leg_m",
-                     "significance", "holding_radius_m", "lost_time_s"):
-            if not getattr(self, name) > 0:
-                raise MissionParamsError(name, f"must be > 0, got {getattr(self, name)!r}")
-        if self.leave_margin_m is not None and not self.leave_margin_m > 0:
-            raise MissionParamsError("leave_margin_m", f"must be > 0 or None, got {self.leave_margin_m!r}")
-        object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
-
-    @classmethod
-    def from_config(cls, mission_cfg: Any, guidance_cfg: Any) -> "MissionParams":
-        """From cloudtrack.scenario's MissionConfig and GuidanceConfig (duck-typed); a mission
-        config that has `lost_time_s` or `leave_margin_m` overrides the defaults."""
-        return cls(
-            holder_policy=mission_cfg.holder_policy,
-            converge_time_s=mission_cfg.converge_time_s,
-            converge_tol_m=mission_cfg.converge_tol_m,
-            cancel_scale=mission_cfg.cancel_scale,
-            search_heading_deg=tuple(mission_cfg.search_heading_deg),
-            search_leg_m=mission_cfg.search_leg_m,
-            significance=guidance_cfg.significance,
-            holding_radius_m=guidance_cfg.holding_radius_m,
-            lost_time_s=getattr(mission_cfg, "lost_time_s", LOST_TIME_S),
-            leave_margin_m=getattr(mission_cfg, "leave_margin_m", None),
-        )
 
 
 @dataclass(frozen=True)
@@ -176,6 +116,9 @@ class GroupState:
     """Leader position where the gradient was last acquired (heading of approach)."""
     lost_since_s: float | None = None
     """TRACK: since when the gradient has been insignificant."""
+    estimate_w_m: np.ndarray | None = None
+    """TRACK: the latest maximum estimate p_m (Section 3.1), steered for while the gradient is
+    insignificant."""
     window: ConvergenceWindow | None = None
     """TRACK: convergence bookkeeping."""
     requested_holder: int | None = None
@@ -263,21 +206,24 @@ def step_group(group: GroupState, obs: GroupObservation, params: MissionParams,
 def leader_command(group: GroupState, obs: GroupObservation, params: MissionParams) -> LeaderCommand:
     """What the group's leader flies at obs.t_s, for the group as step_group left it.
 
-    TRACK and HOLD follow the gradient while it is significant; when it is not, TRACK holds its
-    course and HOLD circles its found patch (the direction of Eq. 24 for that patch: towards its
-    centre; a lone holder on a level circle cannot always tell the gradient, estimation.py).
-    SEARCH flies the forced leg or the search leg, level (gamma_d = 0).
+    TRACK and HOLD follow the gradient while it is significant. When it is not (a lone UAV flying
+    straight, or circling level, cannot always tell it; estimation.py) they steer by the model:
+    towards the found patch (HOLD) or the latest maximum estimate (TRACK), the direction Eq. (24)
+    gives for a patch centred there; TRACK without an estimate yet holds its course. SEARCH
+    flies the forced leg or the search leg, level (gamma_d = 0).
     """
     if group.phase is not Phase.SEARCH and obs.grad.significant(params.significance):
         return TrackGradient(np.asarray(obs.grad.grad_w, dtype=float))
     if group.phase is Phase.HOLD:
         return TrackGradient(group.holding.center_w_m - obs.leader.pos_w_m)
     if group.phase is Phase.TRACK:
+        if group.estimate_w_m is not None:
+            return TrackGradient(group.estimate_w_m - obs.leader.pos_w_m)
         return FlyHeading(obs.leader.chi)
     if group.forced_leg is not None:
         return FlyHeading(group.forced_leg.heading_rad)
     if group.search is not None:
-        return FlyHeading(group.search.heading_rad)
+        return FlyHeading(heading_at(group.search, obs.leader.pos_w_m))
     return FlyHeading(obs.leader.chi)
 
 
@@ -316,35 +262,35 @@ def _step_search(group: GroupState, obs: GroupObservation, params: MissionParams
         _event(events, "gradient_acquired", t, group.group_id,
                text=f"group {group.group_id} acquired the gradient at {_fmt(pos)}")
         return replace(group, phase=Phase.TRACK, search=None, acquired_w_m=_frozen(pos),
-                       lost_since_s=None, window=None)
-    search = group.search or start_search(pos, obs.leader.chi, params.search_leg_m, t)
-    search, _ = search_heading(search, pos)
+                       lost_since_s=None, window=None, estimate_w_m=None)
+    search, _ = search_heading(group.search or _start_search(group, obs, params), pos)
     return replace(group, search=search)
 
 
 def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
                 significant: bool, events: list[MissionEvent]) -> tuple[GroupState, ...]:
     pos, t = obs.leader.pos_w_m, obs.t_s
-    if not significant:
+    if not significant:  # no estimate this step; the window neither grows nor restarts
         lost_since = t if group.lost_since_s is None else group.lost_since_s
         if t - lost_since < params.lost_time_s:
-            return (replace(group, lost_since_s=lost_since, window=None),)
+            return (replace(group, lost_since_s=lost_since),)
         _event(events, "gradient_lost", t, group.group_id,
                text=f"group {group.group_id} lost the gradient at {_fmt(pos)}: searching")
-        search = start_search(pos, obs.leader.chi, params.search_leg_m, t)
-        return (replace(group, phase=Phase.SEARCH, search=search, lost_since_s=None, window=None),)
+        return (replace(group, phase=Phase.SEARCH, search=_start_search(group, obs, params),
+                        lost_since_s=None, window=None, estimate_w_m=None),)
+    r_d, grad_w = params.holding_radius_m, np.asarray(obs.grad.grad_w, dtype=float)
+    group = replace(group, lost_since_s=None, estimate_w_m=_frozen(maximum_estimate(pos, grad_w, r_d)))
     if obs.formation_error_m >= params.converge_tol_m or not obs.density > 0.0:
         # formation not in place, or no maximum here (a cancelled patch's residual is negative)
-        return (replace(group, lost_since_s=None, window=None),)
-    r_d, grad_w = params.holding_radius_m, np.asarray(obs.grad.grad_w, dtype=float)
+        return (replace(group, window=None),)
     with np.errstate(over="ignore"):
         amplitude, sigma = patch_estimate(obs.density, grad_w, r_d)  # Eq. (23)-(24)
     if not (np.isfinite(amplitude) and np.isfinite(sigma)):  # no Gaussian patch fits here
-        return (replace(group, lost_since_s=None, window=None),)
-    window = add_estimate(group.window, t, maximum_estimate(pos, grad_w, r_d), amplitude, sigma,
+        return (replace(group, window=None),)
+    window = add_estimate(group.window, t, group.estimate_w_m, amplitude, sigma,
                           params.converge_tol_m, params.converge_time_s)
-    group = replace(group, lost_since_s=None, window=window)
-    if window.stable_for_s(t) < params.converge_time_s:
+    group = replace(group, window=window)
+    if window.stable_for_s() < params.converge_time_s:
         return (group,)
     return _converged(group, obs, params, events)
 
@@ -353,7 +299,7 @@ def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
                events: list[MissionEvent]) -> tuple[GroupState, ...]:
     t, w = obs.t_s, group.window
     holder = _holder(group, params)
-    patch = FoundPatch(_frozen(w.p_m_w_m.mean(axis=0)), float(w.amplitude.mean()),
+    patch = FoundPatch(_frozen(w.center_w_m()), float(w.amplitude.mean()),
                        float(w.sigma_m.mean()), holder, float(t))
     _event(events, "converged", t, group.group_id, patch=patch,
            text=f"group {group.group_id} converged on a maximum at {_fmt(patch.center_w_m)} "
@@ -378,6 +324,7 @@ def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
         forced_leg=ForcedLeg(heading, patch.center_w_m, float(margin)),
         acquired_w_m=None,
         lost_since_s=None,
+        estimate_w_m=None,
         window=None,
         requested_holder=None,
     )
@@ -388,6 +335,13 @@ def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
     _event(events, "hold", t, hold.group_id, uav=holder, patch=patch,
            text=f"UAV {holder} holds the maximum at {_fmt(patch.center_w_m)}")
     return remaining, hold
+
+
+def _start_search(group: GroupState, obs: GroupObservation, params: MissionParams) -> SearchState:
+    """An expanding square from the leader, on its heading; a group of one weaves."""
+    weave = math.radians(params.lone_weave_deg) if len(group.members) == 1 else 0.0
+    return start_search(obs.leader.pos_w_m, obs.leader.chi, params.search_leg_m, obs.t_s,
+                        weave, params.weave_wavelength_m)
 
 
 def _holder(group: GroupState, params: MissionParams) -> int:

@@ -9,11 +9,17 @@ ground). Legs have lengths L, L, 2L, 2L, 3L, 3L, ... and after each leg the head
 +90 deg: clockwise seen from above in NED (chi grows from x^w = north towards y^w = east), so
 from a first leg flown north the pattern goes north, east, south, west, north, ...
 
-Each leg is flown as a constant heading; it ends once the leader has made good the leg's length
-along the leg's direction, measured from where the leg began, and the next leg begins where the
-leader is then. The pattern therefore follows the path the leader really flew (its turns have a
-finite radius) instead of corners it cannot reach. Pure functions; time and position are
-arguments.
+Each leg is flown as a heading; it ends once the leader has made good the leg's length along
+the leg's direction, measured from where the leg began, and the next leg begins where the leader
+is then. The pattern therefore follows the path the leader really flew (its turns have a finite
+radius) instead of corners it cannot reach.
+
+A lone searcher may *weave*: chi_d = leg heading + weave cos(2 pi s / wavelength), s the distance
+made good along the leg, which swings it weave wavelength / 2 pi to either side of the leg's line
+(the cosine centres the swing on the line). One UAV flying straight samples the cloud along a line only, which
+leaves the cross-track gradient unknown (companion.control.estimation), so it could never become
+significant; weaving spreads the samples across the track. Pure functions; time and position
+are arguments.
 """
 
 from __future__ import annotations
@@ -41,6 +47,10 @@ class SearchState:
     """L: the first leg's length, and the growth of the legs every two turns."""
     t_start_s: float
     """Sim time at which the search started."""
+    weave_rad: float = 0.0
+    """Amplitude of the heading weave about the leg heading (0: straight legs)."""
+    weave_wavelength_m: float = 1.0
+    """Distance along the leg of one weave period."""
 
     @property
     def heading_rad(self) -> float:
@@ -59,10 +69,15 @@ def wrap_pi(angle_rad: float) -> float:
     return math.pi if a == -math.pi else a
 
 
-def start_search(pos_w: np.ndarray, heading_rad: float, leg_m: float, t_s: float) -> SearchState:
-    """A search whose first leg starts at `pos_w` (wind frame) and flies `heading_rad`."""
+def start_search(pos_w: np.ndarray, heading_rad: float, leg_m: float, t_s: float,
+                 weave_rad: float = 0.0, weave_wavelength_m: float = 1.0) -> SearchState:
+    """A search whose first leg starts at `pos_w` (wind frame) and flies `heading_rad`,
+    weaving by `weave_rad` every `weave_wavelength_m` along the leg."""
     if not leg_m > 0.0:
         raise ValueError(f"search leg length must be > 0 m, got {leg_m!r}")
+    if not (0.0 <= weave_rad < math.pi / 2 and weave_wavelength_m > 0.0):
+        raise ValueError(f"weave must be in [0, pi/2) rad over a wavelength > 0 m, got "
+                         f"{weave_rad!r} rad over {weave_wavelength_m!r} m")
     p = np.array(pos_w, dtype=float).reshape(3)
     p.setflags(write=False)
     return SearchState(
@@ -72,6 +87,8 @@ def start_search(pos_w: np.ndarray, heading_rad: float, leg_m: float, t_s: float
         leg_start_w_m=p,
         leg_length_m=float(leg_m),
         t_start_s=float(t_s),
+        weave_rad=float(weave_rad),
+        weave_wavelength_m=float(weave_wavelength_m),
     )
 
 
@@ -80,6 +97,14 @@ def leg_progress_m(state: SearchState, pos_w: np.ndarray) -> float:
     chi = state.heading_rad
     d = np.asarray(pos_w, dtype=float)[:2] - state.leg_start_w_m[:2]
     return float(d[0] * math.cos(chi) + d[1] * math.sin(chi))
+
+
+def heading_at(state: SearchState, pos_w: np.ndarray) -> float:
+    """chi_d at `pos_w` on the current leg: the leg heading plus the weave, wrapped."""
+    if state.weave_rad == 0.0:
+        return state.heading_rad
+    phase = 2.0 * math.pi * leg_progress_m(state, pos_w) / state.weave_wavelength_m
+    return wrap_pi(state.heading_rad + state.weave_rad * math.cos(phase))
 
 
 def search_heading(state: SearchState, pos_w: np.ndarray) -> tuple[SearchState, float]:
@@ -92,4 +117,4 @@ def search_heading(state: SearchState, pos_w: np.ndarray) -> tuple[SearchState, 
         p = np.array(pos_w, dtype=float).reshape(3)
         p.setflags(write=False)
         state = replace(state, leg_index=state.leg_index + 1, leg_start_w_m=p)
-    return state, state.heading_rad
+    return state, heading_at(state, pos_w)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cloudtrack.scenario import load_scenario
+from companion.control.convergence import WINDOW_BINS
 from companion.control.estimation import GradientEstimate, oracle_gradient
 from companion.control.field import GaussianField
 from companion.control.guidance import GuidanceParams, fly_heading, initial_leader, track_gradient
@@ -173,12 +174,29 @@ def test_a_moving_maximum_estimate_does_not_converge():
 
 
 def test_the_window_of_estimates_stays_bounded():
-    # 1000 steps at 100 Hz within one convergence stretch keep at most 41 estimates
+    # 1000 steps at 100 Hz within one convergence stretch keep at most WINDOW_BINS + 1 bins
     group = initial_groups(3)[0]
     for k in range(1000):
         group = step_group(group, circle_obs(k * 0.01), params(converge_time_s=10.0)).groups[0]
     assert group.phase is Phase.TRACK and group.window.since_s == pytest.approx(0.01)
-    assert 30 <= group.window.t_s.size <= 41
+    assert WINDOW_BINS - 2 <= group.window.t_s.size <= WINDOW_BINS + 1
+
+
+def test_noisy_estimates_of_a_fixed_maximum_converge():
+    # Given maximum estimates scattered by 3.5 m (1-sigma per axis) around a fixed centre, as a
+    # measured gradient gives them on the circle (the spread of single estimates exceeds 5 m)
+    rng = np.random.default_rng(7)
+
+    def noisy(t):
+        obs = circle_obs(t)
+        tangent = np.array([-math.sin(obs.leader.chi), math.cos(obs.leader.chi), 0.0])
+        g = obs.grad.grad_w + np.linalg.norm(obs.grad.grad_w) * (3.5 / R_D) * rng.normal() * tangent
+        return replace(obs, grad=replace(obs.grad, grad_w=g))
+
+    groups, _, t = run(initial_groups(3)[0], noisy, params(), t1=80.0)
+    # Then the group still converges after converge_time_s, on the centre within a metre
+    assert len(groups) == 2 and t == pytest.approx(40.0, abs=2 * DT)
+    np.testing.assert_allclose(groups[1].holding.center_w_m, CENTER, atol=1.0)
 
 
 def test_forced_leg_after_release_ignores_the_gradient_then_tracks():
@@ -248,6 +266,24 @@ def test_lost_gradient_falls_back_to_the_search_after_lost_time():
         pytest.fail("the gradient was never declared lost")
 
 
+def test_a_brief_gradient_dropout_steers_for_the_latest_estimate_and_keeps_the_window():
+    # Given a group tracking on the circle for 20 s, then 5 s without a significant gradient
+    p = params()
+    group = run(initial_groups(3)[0], circle_obs, p, t1=20.0)[0][0]
+    since = group.window.since_s
+    blind_pos = CENTER + np.array([0.0, R_D, 0.0])
+    for k in range(50):
+        obs = insignificant_obs(20.0 + DT + k * DT, blind_pos, math.pi)
+        group = step_group(group, obs, p).groups[0]
+        # Then it steers for its latest maximum estimate (the true centre here)
+        cmd = leader_command(group, obs, p)
+        np.testing.assert_allclose(cmd.grad_w / np.linalg.norm(cmd.grad_w), [0.0, -1.0, 0.0], atol=1e-6)
+    # And when the gradient is back, convergence goes on from where it was: 40 s after t = 0
+    assert group.phase is Phase.TRACK and group.window.since_s == since
+    groups, _, t = run(group, circle_obs, p, t0=25.0 + DT)
+    assert len(groups) == 2 and t == pytest.approx(40.0, abs=2 * DT)
+
+
 def test_search_flies_the_expanding_square_until_the_gradient_is_significant():
     p = params(search_leg_m=50.0)
     group = initial_groups(2)[0]
@@ -264,6 +300,22 @@ def test_search_flies_the_expanding_square_until_the_gradient_is_significant():
     g = oracle_gradient(FIELD, CENTER + np.array([100.0, 0.0, 0.0]))
     step = step_group(group, GroupObservation(20.0, leader_at(20.0, pos, chi), g, g.density, 0.0), p)
     assert step.groups[0].phase is Phase.TRACK and step.groups[0].search is None
+
+
+@pytest.mark.parametrize("n_uav, weaves", [(1, True), (3, False)])
+def test_a_lone_searcher_weaves_a_formation_flies_straight_legs(n_uav, weaves):
+    # A lone UAV's samples along a straight line leave the cross-track gradient unknown
+    p = params()
+    group = initial_groups(n_uav)[0]
+    pos, chi, headings = np.array([900.0, 900.0, -100.0]), 0.0, []
+    for k in range(100):
+        obs = insignificant_obs(k * DT, pos, chi)
+        group = step_group(group, obs, p).groups[0]
+        chi = leader_command(group, obs, p).chi_d_rad
+        headings.append(math.degrees(chi))
+        pos = pos + V * DT * np.array([math.cos(chi), math.sin(chi), 0.0])
+    swing = max(headings) - min(headings)
+    assert swing == pytest.approx(2 * p.lone_weave_deg, abs=1.0) if weaves else swing == 0.0
 
 
 def test_params_from_the_paper_scenario_and_refused_values():
@@ -287,10 +339,11 @@ GUIDANCE = GuidanceParams(holding_radius_m=R_D, L1_m=80.0, L2_m=80.0, T_chi_s=0.
 ORBIT_S = 2 * math.pi * R_D / V
 
 
-def fly_mission(p, bias_w_m, t_end_s=300.0):
+def fly_mission(p, error_w_m, t_end_s=300.0):
     """A two-UAV group from 250 m south-west of the first patch, closed through the real
-    guidance on the oracle gradient of the true field minus the group's cancelled patches. The
-    leader position the mission sees is off by `bias_w_m`, so every maximum it estimates is."""
+    guidance on the oracle gradient of the true field minus the group's cancelled patches. At
+    the hand-off the cancelled patch's centre is set to the true maximum + `error_w_m`: a
+    maximum estimated that far off. Returns the searchers' cancelled patch and the events."""
     leader = initial_leader(CENTER + 250.0 / math.sqrt(2) * np.array([-1.0, -1.0, 0.0]),
                             math.radians(45.0), 0.0, V, 0.0)
     group, events = initial_groups(2)[0], []
@@ -300,10 +353,13 @@ def fly_mission(p, bias_w_m, t_end_s=300.0):
         field = TWO_PATCHES.with_patches(np.array([q.center_w_m for q in c]).reshape(-1, 3),
                                          [-q.amplitude for q in c], [q.sigma_m for q in c])
         g = oracle_gradient(field, leader.pos_w_m)
-        obs = GroupObservation(t, replace(leader, pos_w_m=leader.pos_w_m + bias_w_m), g, g.density, 0.0)
+        obs = GroupObservation(t, leader, g, g.density, 0.0)
         step = step_group(group, obs, p)
         events += step.events
         group = step.groups[0]
+        if len(step.groups) == 2:
+            off = replace(group.cancelled[0], center_w_m=CENTER + error_w_m)
+            group = replace(group, cancelled=(off,), forced_leg=replace(group.forced_leg, center_w_m=off.center_w_m))
         if group.phase is Phase.HOLD:
             break
         cmd = leader_command(group, obs, p)
@@ -318,16 +374,15 @@ def fly_mission(p, bias_w_m, t_end_s=300.0):
 def test_released_searchers_leave_a_maximum_estimated_1m_off_and_reach_the_next(k):
     # Given the first maximum estimated 1 m off (in six directions) and the release at six
     # phases of the holding orbit (converge_time_s spread over one orbit)
-    bias = np.array([math.cos(k * math.pi / 3), math.sin(k * math.pi / 3), 0.0])
+    error = np.array([math.cos(k * math.pi / 3), math.sin(k * math.pi / 3), 0.0])
     p = params(converge_time_s=40.0 + k * ORBIT_S / 6)
-    converged, events = fly_mission(p, bias)
-    # Then the first patch found is the first maximum, 1 m off, and UAV 2 holds it
+    converged, events = fly_mission(p, error)
+    # Then UAV 2 holds the first maximum
     assert len(converged) == 2, [e.text for e in events]
     first, second = converged[0].patch, converged[1].patch
-    assert 0.6 < np.linalg.norm(first.center_w_m - CENTER) < 1.5
-    assert first.holder == 2
-    # And the searcher, cancelling 1.2x that estimate, is not trapped: it converges on the
-    # other maximum's circle and holds it
+    assert np.linalg.norm(first.center_w_m - CENTER) < 1.0 and first.holder == 2
+    # And the searcher, cancelling 1.2x the estimate 1 m off, is not trapped: it converges on
+    # the other maximum's circle and holds it
     assert np.linalg.norm(second.center_w_m - C2) < 2.0
     assert second.holder == 1
     assert kinds(events)[-2:] == ["converged", "hold"]

@@ -83,3 +83,25 @@ def test_covered_area_grows_with_every_pair_of_legs(turn_rate_max_rps):
 def test_refuses_a_non_positive_leg():
     with pytest.raises(ValueError, match="leg length"):
         start_search(np.zeros(3), 0.0, 0.0, t_s=0.0)
+
+
+def test_a_weaving_search_spreads_across_its_track_and_keeps_its_legs():
+    # Given a lone searcher weaving 25 deg every 160 m, first leg east, L = 400 m
+    weave, wavelength = math.radians(25.0), 160.0
+    state = start_search(np.zeros(3), math.pi / 2, 400.0, 0.0, weave, wavelength)
+    state, path, starts = fly(state, np.zeros(3), 700)
+    assert len(starts) >= 2
+    end = int(np.flatnonzero(np.all(path == starts[1], axis=1))[0])
+    # Then it swings about +-weave * wavelength / 2 pi across the leg (north-south here)
+    cross = path[:end, 0]
+    assert cross.max() - cross.min() == pytest.approx(2 * weave * wavelength / (2 * math.pi), rel=0.1)
+    assert abs(cross.max() + cross.min()) < 2.0  # centred on the leg's line
+    # And the leg still ends after 400 m made good along it, turning to south
+    assert starts[1][1] == pytest.approx(400.0, abs=V_MPS * DT_S)
+    assert len(starts) >= 3
+    np.testing.assert_allclose((starts[2] - starts[1])[:2], [-400.0, 0.0], atol=15.0)
+
+
+def test_refuses_a_weave_of_90_degrees_or_more():
+    with pytest.raises(ValueError, match="weave"):
+        start_search(np.zeros(3), 0.0, 100.0, 0.0, math.pi / 2, 100.0)
