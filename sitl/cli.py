@@ -74,7 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"where the ground station listens (default {cfg.GCS_PORT}; 0: only "
                    "answer those who write to the vehicle)")
     g.add_argument("--max-datagram-rate", type=float, default=20_000.0, metavar="N",
-                   help="datagrams per second per link beyond which input is dropped as a flood")
+                   help="datagrams per second per link beyond which input is dropped as a flood "
+                   "(default 20000)")
+    g.add_argument("--flood-burst", type=float, default=2_000.0, metavar="N",
+                   help="datagrams a link takes at once above that rate (default 2000)")
     g = p.add_argument_group("vehicle")
     g.add_argument("--home", default=None, metavar="LAT,LON,ALT",
                    help="geodetic position of the NED origin, degrees and metres AMSL "
@@ -149,7 +152,7 @@ def options_from_args(args: argparse.Namespace, now_s: float) -> SitlOptions:
         rate_overrides_hz=_rates(args.rate), bind_host=args.bind, home=_home(args.home),
         epoch_unix_us=int(round((now_s if args.epoch is None else args.epoch) * 1e6)),
         answer_timeout_s=args.answer_timeout, startup_timeout_s=args.startup_timeout,
-        max_datagrams_per_s=args.max_datagram_rate,
+        max_datagrams_per_s=args.max_datagram_rate, flood_burst=args.flood_burst,
         signing=_signing(args.signing_key, args.allow_unsigned, now_s),
     )
 

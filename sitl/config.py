@@ -105,6 +105,8 @@ class SitlOptions:
     """Lockstep: wall time to wait at start for companions to send their first message."""
     max_datagrams_per_s: float = 20_000.0
     """Per link; beyond it datagrams are dropped as `flood`."""
+    flood_burst: float = 2_000.0
+    """Datagrams a link takes at once above `max_datagrams_per_s` (token bucket depth)."""
     signing: SigningConfig | None = None
 
     def __post_init__(self) -> None:
@@ -119,7 +121,7 @@ class SitlOptions:
         if self.clock not in ("lockstep", "realtime", "free"):
             raise OptionsError("--clock", f"must be lockstep, realtime or free, got {self.clock!r}")
         for name in ("speedup", "physics_hz", "telemetry_hz", "fast_hz", "gcs_telemetry_hz",
-                     "answer_timeout_s", "startup_timeout_s", "max_datagrams_per_s"):
+                     "answer_timeout_s", "startup_timeout_s", "max_datagrams_per_s", "flood_burst"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise OptionsError(f"--{name.replace('_', '-')}", f"must be > 0, got {value}")

@@ -26,7 +26,6 @@ logger = logging.getLogger(__name__)
 MAX_GCS_PEERS = 8
 PROGRESS_PERIOD_S = 10.0
 """Wall seconds between two progress log lines."""
-FLOOD_BURST = 2000
 
 
 class SitlServer:
@@ -50,11 +49,11 @@ class SitlServer:
             self.links[k, Link.COMPANION] = await MavUdpEndpoint.open(
                 ep.codecs[Link.COMPANION], self._receiver(k, Link.COMPANION),
                 local=(self.options.bind_host, ports.listen), remote=ports.companion,
-                max_datagrams_per_s=self.options.max_datagrams_per_s, burst=FLOOD_BURST)
+                max_datagrams_per_s=self.options.max_datagrams_per_s, burst=self.options.flood_burst)
             self.links[k, Link.GCS] = await MavUdpEndpoint.open(
                 ep.codecs[Link.GCS], self._receiver(k, Link.GCS),
                 local=(self.options.bind_host, ports.gcs_local),
-                max_datagrams_per_s=self.options.max_datagrams_per_s, burst=FLOOD_BURST)
+                max_datagrams_per_s=self.options.max_datagrams_per_s, burst=self.options.flood_burst)
             self.gcs_peers[k] = [ports.gcs] if ports.gcs is not None else []
             logger.info("[sys %d] companion link %s -> %s:%d, ground-station link %s -> %s", k,
                         self.local_port(k, Link.COMPANION), *ports.companion,
