@@ -30,12 +30,18 @@ class ConvergenceWindow:
     """(K,) mean patch amplitude estimate (Eq. 23) of each closed bin."""
     sigma_m: np.ndarray
     """(K,) mean patch sigma estimate (Eq. 23) of each closed bin."""
-    open_t_s: float
-    """Start of the open bin (the end of the last closed one)."""
-    open_sum: np.ndarray
-    """(5,) sums over the open bin of [p_m (3), amplitude, sigma]."""
-    open_n: int
+    open_t_s: float | None = None
+    """Start of the open bin (the end of the last closed one); None: since_s."""
+    open_sum: np.ndarray | None = None
+    """(5,) sums over the open bin of [p_m (3), amplitude, sigma]; None: an empty bin."""
+    open_n: int = 0
     """Estimates in the open bin."""
+
+    def __post_init__(self) -> None:
+        if self.open_t_s is None:
+            object.__setattr__(self, "open_t_s", float(self.since_s))
+        if self.open_sum is None:
+            object.__setattr__(self, "open_sum", np.zeros(5))
 
     def stable_for_s(self) -> float:
         """How long the closed bins have agreed (estimates in the open bin not yet judged)."""
