@@ -138,7 +138,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
 
         obs = Obstacles(*neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, acc_prev))
         cmd, speed_state = follower_tick(own, target, obs, speed_state, params)
-        acc_prev = cmd.acc_ned_mps2
+        acc_prev = cmd.acc_achieved_ned_mps2
         command = vehicle_model.VehicleCommand(cmd.body.rates_rps, cmd.throttle)
         for _ in range(PHYSICS_SUBSTEPS):
             state = vehicle_model.step(state, command, vparams, dt / PHYSICS_SUBSTEPS)

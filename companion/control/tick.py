@@ -21,12 +21,18 @@ from typing import Any, Sequence
 import numpy as np
 
 from companion.control import avoidance, guidance, mission
-from companion.control.allocation import BodyRateCommand, Limits, body_rate_commands
+from companion.control.allocation import (
+    BodyRateCommand,
+    Limits,
+    body_rate_commands,
+    commanded_acceleration,
+)
 from companion.control.estimation import (
     DEFAULT_BANDWIDTH_M,
     GradientEstimate,
     SampleWindow,
     estimate_gradient,
+    estimate_gradient_patch,
     oracle_gradient,
 )
 from companion.control.field import GaussianField
@@ -126,7 +132,21 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     values = window.value[mine] - (cancel.density(pos) if group.cancelled else 0.0)
     own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
                        window.max_age_s, window.capacity)
+    sigma = _patch_width_prior(group)
+    if len(group.members) == 1 and sigma is not None:
+        # Remark 5's observer: a lone UAV on its circle flies a level set of the field, where
+        # only a known curvature (the patch's width) tells how steep it is across the path.
+        return estimate_gradient_patch(own, leader.pos_w_m, leader.t_s, sigma)
     return estimate_gradient(own, leader.pos_w_m, leader.t_s)
+
+
+def _patch_width_prior(group: mission.GroupState) -> float | None:
+    """sigma of the patch a lone UAV holds, else the mean of the patches found so far."""
+    if group.holding is not None:
+        return float(group.holding.sigma_m)
+    if group.cancelled:
+        return float(np.mean([p.sigma_m for p in group.cancelled]))
+    return None
 
 
 def _combined(a: GaussianField, b: GaussianField) -> GaussianField:
@@ -202,6 +222,9 @@ class FollowerCommand:
     target: FormationTarget
     acc_ned_mps2: np.ndarray
     """Eq. (40)'s a_i, (N, 3)."""
+    acc_achieved_ned_mps2: np.ndarray
+    """The acceleration the limited command produces, (N, 3): what neighbours are told as
+    a_o,j. The raw a_i fed back through the neighbours' Eq. (40) amplifies near a close pass."""
     body: BodyRateCommand
     """Eq. (34): Vdot and [p, q, r]."""
     throttle: np.ndarray
@@ -233,4 +256,5 @@ def follower_tick(own: OwnState, target: FormationTarget, obstacles: Obstacles,
     gamma = flight_path_angle(own.R_vn)
     speed_state, throttle = speed_loop_step(speed_state, params.speed_loop, body.vdot_mps2,
                                             own.speed_mps, gamma, params.dt_s)
-    return FollowerCommand(target, a, body, throttle), speed_state
+    achieved = commanded_acceleration(own.R_vn, own.speed_mps, body)
+    return FollowerCommand(target, a, achieved, body, throttle), speed_state
