@@ -187,6 +187,11 @@ class MavCodec:
 
     def _decode_frame(self, frame: bytearray, signed: bool, out: list) -> DropReason | None:
         self._frame_signed = signed
+        # pymavlink records a stream's signing timestamp before it checks the signature; a
+        # forged frame must not advance it (else it could lock the genuine sender out)
+        stream = (frame[-13], frame[5], frame[6]) if signed and self.signing else None
+        stamps = self.mav.signing.stream_timestamps
+        before = stamps.get(stream) if stream else None
         try:
             msg = self.mav.decode(frame)
         except self._error as exc:
@@ -194,6 +199,11 @@ class MavCodec:
             if "CRC" in text:
                 return DropReason.BAD_CRC
             if "signature" in text:
+                if stream is not None:
+                    if before is None:
+                        stamps.pop(stream, None)
+                    else:
+                        stamps[stream] = before
                 return DropReason.BAD_SIGNATURE if signed else DropReason.UNSIGNED
             return DropReason.MALFORMED
         except (struct.error, ValueError, IndexError, TypeError, UnicodeDecodeError):

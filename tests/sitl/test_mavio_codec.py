@@ -1,0 +1,128 @@
+"""cloudtrack.mavio.codec: datagrams in, messages out, every drop counted under its reason,
+MAVLink 2 signing."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as ml
+
+from cloudtrack.mavio.codec import DropCounters, DropReason, MavCodec, SigningConfig, target_of
+
+KEY = bytes(range(32))
+
+
+def _frames(codec: MavCodec) -> list[bytes]:
+    m = codec.mav
+    return [codec.encode(m.heartbeat_encode(1, 12, 0, 0, 3)),
+            codec.encode(m.attitude_encode(1234, 0.1, -0.2, 0.3, 0.01, 0.02, 0.03)),
+            codec.encode(m.named_value_float_encode(1234, b"PDENS", 42.5))]
+
+
+def test_several_frames_in_one_datagram_come_out_in_order_with_their_values():
+    tx, rx = MavCodec(1, 1), MavCodec(255, 190)
+    msgs = rx.decode(b"".join(_frames(tx)))
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT", "ATTITUDE", "NAMED_VALUE_FLOAT"]
+    assert msgs[1].pitch == pytest.approx(-0.2) and msgs[2].name == "PDENS"
+    assert [m.get_seq() for m in msgs] == [0, 1, 2]
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in msgs} == {(1, 1)}
+    assert rx.counters.total() == 0
+
+
+def _v2_frame(msg_id: int, payload: bytes, incompat: int = 0) -> bytes:
+    head = struct.pack("<BBBBBBB", 0xFD, len(payload), incompat, 0, 0, 1, 1)
+    return head + msg_id.to_bytes(3, "little") + payload + b"\x00\x00"
+
+
+@pytest.mark.parametrize("datagram, reason", [
+    (lambda f: f[:5] + bytes([f[5] ^ 0xFF]) + f[6:], DropReason.BAD_CRC),
+    (lambda f: f[:-3], DropReason.TRUNCATED),
+    (lambda f: f[:7], DropReason.TRUNCATED),
+    (lambda f: b"\x00garbage" + f, DropReason.MALFORMED),
+    (lambda f: _v2_frame(0xF0F0F0, b"abc"), DropReason.UNKNOWN_MSGID),
+    (lambda f: _v2_frame(0, b"abc", incompat=0x02), DropReason.MALFORMED),
+])
+def test_a_bad_datagram_is_dropped_and_counted_under_its_reason(datagram, reason):
+    rx = MavCodec(255, 190)
+    frame = MavCodec(1, 1).encode(MavCodec(1, 1).mav.attitude_encode(1, 0, 0, 0, 0, 0, 0))
+    assert rx.decode(datagram(frame)) == []
+    assert rx.counters.as_dict() == {**DropCounters().as_dict(), reason.value: 1}
+
+
+def test_frames_before_a_corrupt_one_are_kept_and_the_rest_of_the_datagram_dropped():
+    tx, rx = MavCodec(1, 1), MavCodec(255, 190)
+    a, b, c = _frames(tx)
+    b = b[:12] + bytes([b[12] ^ 1]) + b[13:]
+    assert [m.get_type() for m in rx.decode(a + b + c)] == ["HEARTBEAT"]
+    assert rx.counters.bad_crc == 1 and rx.counters.total() == 1
+
+
+def test_an_unknown_message_skips_only_itself():
+    tx, rx = MavCodec(1, 1), MavCodec(255, 190)
+    a, _, c = _frames(tx)
+    msgs = rx.decode(a + _v2_frame(0xF0F0F0, b"xyz") + c)
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT", "NAMED_VALUE_FLOAT"]
+    assert rx.counters.unknown_msgid == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=600))
+def test_arbitrary_bytes_never_raise_and_are_counted_when_not_delivered(data):
+    rx = MavCodec(255, 190)
+    msgs = rx.decode(data)
+    assert all(hasattr(m, "get_msgId") for m in msgs)
+    if data and not msgs:
+        assert rx.counters.total() >= 1
+
+
+def test_signed_frames_are_accepted_and_unsigned_tampered_or_replayed_ones_refused():
+    tx = MavCodec(1, 1, signing=SigningConfig(KEY, link_id=3, initial_timestamp=1000))
+    rx = MavCodec(255, 190, signing=SigningConfig(KEY))
+    signed = tx.encode(tx.mav.heartbeat_encode(1, 12, 0, 0, 3))
+    [msg] = rx.decode(signed)
+    assert msg.get_signed() and msg.get_link_id() == 3
+    assert rx.decode(MavCodec(1, 1).encode(MavCodec(1, 1).mav.heartbeat_encode(1, 12, 0, 0, 3))) == []
+    assert rx.counters.unsigned == 1
+    later = tx.encode(tx.mav.heartbeat_encode(1, 12, 0, 0, 3))
+    tampered = later[:-1] + bytes([later[-1] ^ 1])
+    assert rx.decode(tampered) == []
+    assert rx.decode(signed) == []  # replayed: its timestamp is not newer than the last one
+    assert rx.counters.bad_signature == 2
+    assert len(rx.decode(later)) == 1
+
+
+def test_unsigned_input_can_be_allowed_but_a_bad_signature_never_is():
+    rx = MavCodec(255, 190, signing=SigningConfig(KEY, require_signed=False))
+    plain = MavCodec(1, 1)
+    assert len(rx.decode(plain.encode(plain.mav.heartbeat_encode(1, 12, 0, 0, 3)))) == 1
+    other = MavCodec(1, 1, signing=SigningConfig(bytes(32)))
+    assert rx.decode(other.encode(other.mav.heartbeat_encode(1, 12, 0, 0, 3))) == []
+    assert rx.counters.bad_signature == 1
+
+
+def test_signing_needs_a_32_byte_key():
+    with pytest.raises(ValueError, match="32-byte"):
+        SigningConfig(b"short")
+
+
+def test_sequence_numbers_wrap_and_target_of_reads_the_target_fields():
+    tx = MavCodec(7, 191)
+    for _ in range(256):
+        tx.encode(tx.mav.heartbeat_encode(18, 8, 0, 0, 0))
+    [msg] = MavCodec(1, 1).decode(tx.encode(tx.mav.command_long_encode(
+        1, 0, ml.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)))
+    assert msg.get_seq() == 0
+    assert target_of(msg) == (1, 0)
+    assert target_of(ml.MAVLink_heartbeat_message(1, 12, 0, 0, 3, 3)) is None
+    assert target_of(ml.MAVLink_param_request_list_message(4, 1)) == (4, 1)
+
+
+def test_drop_counters_print_the_reasons_that_happened():
+    c = DropCounters()
+    assert str(c) == "none"
+    c.add(DropReason.BAD_CRC, 3)
+    c.add(DropReason.FLOOD)
+    assert str(c) == "bad_crc=3 flood=1" and c.total() == 4
