@@ -64,7 +64,7 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--vehicle-wait", metavar="S", type=float,
                    help="wall seconds to wait for the vehicle's first heartbeat (default 10)")
     t.add_argument("--link-timeout", metavar="S", type=float,
-                   help="wall seconds of silence after which the vehicle link is lost (default 2)")
+                   help="wall seconds of silence after which the vehicle link is lost (default 3)")
     t.add_argument("--neighbour-timeout", metavar="S", type=float,
                    help="sim seconds after which a neighbour's state is stale (default 1)")
     t.add_argument("--leader-timeout", metavar="S", type=float,

@@ -2,11 +2,13 @@
 
 MAV_CMD_USER_1 (31010) is the hand-off: param1 is the system id of the UAV that stays at the
 maximum its group converges on next (it overrides the scenario's holder policy). It is answered
-with COMMAND_ACK: ACCEPTED when that UAV flies in this UAV's group and the group can still hand
-off (the request then travels to the group's leader node on the swarm bus), else DENIED with
-`result_param2` saying why (DENY_* below) and a STATUSTEXT with the reason in words. Any other
-command is UNSUPPORTED. With a signing key, unsigned commands never get here (the codec refuses
-them).
+with COMMAND_ACK: DENIED at once when that UAV does not fly in this UAV's group or the group
+cannot hand off any more, with `result_param2` saying why (DENY_* below) and a STATUSTEXT with
+the reason in words; otherwise the request travels to the group's leader node on the swarm bus
+and is ACCEPTED once the group's broadcast state carries it (the next tick or two), so that an
+accepted hand-off survives the loss of any one daemon; DENIED (DENY_UNCONFIRMED) if it does not
+get there in time. Any other command is UNSUPPORTED. With a signing key, unsigned commands
+never get here (the codec refuses them).
 """
 
 from __future__ import annotations
@@ -25,11 +27,15 @@ DENY_BAD_UAV = 2
 """param1 is not a system id of this scenario's group (or not a whole number)."""
 DENY_REFUSED = 3
 """The group cannot take it: it holds already, or the UAV is not a member."""
+DENY_UNCONFIRMED = 4
+"""The group's leader node did not take the request up in time."""
 
 
 class CommandHandler:
     def __init__(self, mavlink: Any):
         self._m = mavlink
+        self._waiting: dict[int, list[Any]] = {}
+        """Hand-off commands waiting for the group to confirm them, by UAV."""
 
     def handle(self, cmd: Any, node: Any, t_s: float) -> list:
         """The replies to one command (COMMAND_ACK, plus a STATUSTEXT when refused)."""
@@ -45,8 +51,24 @@ class CommandHandler:
         why = node.request_handoff(uav, t_s)
         if why is not None:
             return self._deny(cmd, DENY_REFUSED, f"hand-off refused: {why}")
-        logger.info("hand-off command accepted: UAV %d is to stay at the next maximum", uav)
-        return [self._ack(cmd, m.MAV_RESULT_ACCEPTED)]
+        logger.info("hand-off command for UAV %d taken up; relaying it to the group", uav)
+        self._waiting.setdefault(uav, []).append(cmd)
+        return []
+
+    def settle(self, handoff: tuple[int, bool] | None) -> list:
+        """The answers to the commands a tick's settled hand-off request (TickOutput.handoff)
+        was waiting on."""
+        if handoff is None:
+            return []
+        uav, confirmed = handoff
+        waiting = self._waiting.pop(uav, [])
+        if confirmed:
+            logger.info("hand-off command accepted: UAV %d is to stay at the next maximum", uav)
+            return [self._ack(cmd, self._m.MAV_RESULT_ACCEPTED) for cmd in waiting]
+        out = []
+        for cmd in waiting:
+            out += self._deny(cmd, DENY_UNCONFIRMED, f"hand-off for UAV {uav} not confirmed in time")
+        return out
 
     def _deny(self, cmd: Any, code: int, text: str) -> list:
         logger.warning("%s", text)

@@ -77,7 +77,7 @@ class DaemonConfig:
     """MAVLink 2 signing key (32 bytes): sign what is sent, require signed commands and bus."""
     vehicle_wait_s: float = 10.0
     """Wall time to wait for the vehicle's first heartbeat at start-up before giving up."""
-    link_timeout_s: float = 2.0
+    link_timeout_s: float = 3.0
     """Wall time without any message from the vehicle after which its link counts as lost."""
     neighbour_timeout_s: float = 1.0
     """Sim time after which a neighbour's state is stale (see companion.swarm.neighbours)."""

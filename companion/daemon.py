@@ -94,10 +94,9 @@ class Daemon:
     def _on_message(self, msg) -> None:
         now = time.monotonic()
         self.supervisor.on_message(msg, now)
-        if self.supervisor.link_epoch != self._epoch:  # (re)connected: a fresh start
+        if self.supervisor.link_epoch != self._epoch:  # (re)connected: telemetry starts afresh
             self._epoch = self.supervisor.link_epoch
             self.assembler.reset()
-            self.node = None
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             for reply in self.commands.handle(msg, self.node, self._last_t_s):
@@ -108,6 +107,10 @@ class Daemon:
             self._tick(sample, now)
 
     def _tick(self, sample: VehicleSample, started: float) -> None:
+        if self.node is not None and sample.t_s < self._last_t_s:
+            logger.warning("vehicle time went back from %.2f s to %.2f s: it restarted; "
+                           "starting afresh", self._last_t_s, sample.t_s)
+            self.node = None
         self._last_t_s = sample.t_s
         params = self.supervisor.params
         if self.node is None and params is not None:
@@ -130,6 +133,8 @@ class Daemon:
         self._flying = out.flying
         for line in out.log:
             logger.info("%s", line)
+        for reply in self.commands.settle(out.handoff):
+            self.link.send(reply)
         for text in out.statustext:
             logger.info("status: %s", text)
             self.link.send(m.MAVLink_statustext_message(m.MAV_SEVERITY_NOTICE, text.encode()))

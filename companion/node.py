@@ -56,6 +56,9 @@ class TickOutput:
     """Mission events for the ground station (cloudtrack.report.events)."""
     leader: LeaderState | None
     """The leader this UAV flew at this tick (None: none known yet; neutral setpoint)."""
+    handoff: tuple[int, bool] | None = None
+    """A hand-off request of this node settled at this tick: (UAV, True when the group state
+    now carries it, False when it expired unconfirmed)."""
 
     @property
     def flying(self) -> bool:
@@ -100,8 +103,9 @@ class UavNode:
     # ------------------------------------------------------------------ commands
 
     def request_handoff(self, uav: int, t_s: float) -> str | None:
-        """A mission script wants `uav` to stay at the next maximum. None when accepted (it is
-        relayed to the group's leader node), else the reason it is refused."""
+        """A mission script wants `uav` to stay at the next maximum. None when taken up (it is
+        relayed to the group's leader node and settles in a later tick's `handoff`), else the
+        reason it is refused."""
         g = self.group
         if g is None:
             return "this UAV flies no group yet"
@@ -136,15 +140,22 @@ class UavNode:
                 self.group.holding is not None and not self._hold_sent:
             texts.append(format_hold(self.uav, self.group.holding.center_w_m, self.group.holding.t_found_s))
             self._hold_sent = True
-        if self.handoff_pending is not None and (
-                t > self._handoff_until_s or (group is not None and group.requested_holder == self.handoff_pending)):
-            self.handoff_pending = None
+        handoff = None
+        if self.handoff_pending is not None:
+            if self.group is not None and self.group.requested_holder == self.handoff_pending:
+                handoff = (self.handoff_pending, True)
+            elif t > self._handoff_until_s:
+                handoff = (self.handoff_pending, False)
+                log.append(f"hand-off request for UAV {self.handoff_pending} expired unconfirmed")
+            if handoff is not None:
+                self.handoff_pending = None
         member = MemberState(
             self.uav, sample.time_boot_ms, sample.pos_ned_m, sample.vel_ned_mps, acc,
             sample.density, err, NO_GROUP if self.group is None else self.group.group_id,
             self.leading is not None, self.handoff_pending or 0)
         self._previous = _as_sent(member)
-        return TickOutput(rates, throttle, member, broadcasts, tuple(log), tuple(texts), leader)
+        return TickOutput(rates, throttle, member, broadcasts, tuple(log), tuple(texts), leader,
+                          handoff)
 
     def _decide(self, sample: VehicleSample, log: list[str]) -> tuple[mission.GroupState | None,
                                                                         LeaderState | None]:
@@ -162,6 +173,7 @@ class UavNode:
             self.leader = self._propagate(self.leader, t)
         elif decision is Decision.TAKE_OVER:
             self.leading = heard.group
+            self._formed_sent = self._formed_sent or heard.formed
             self.leader = (self._propagate(heard.leader, t) if heard.leader is not None else
                            leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, t, self.params))
         elif decision is Decision.START:
@@ -211,18 +223,20 @@ class UavNode:
             if s is not None and self.neighbours.alive(sysid, t):
                 errors.append(s.formation_error_m)
                 requests.append(s.handoff_request or None)
+        # the mission converges on the members alive (a dead UAV does not hold it up); the
+        # formation has formed when every member is there and in its slot
         err = max(e if math.isfinite(e) else math.inf for e in errors)
         request = next((r for r in requests if r is not None and r != g.requested_holder), None)
         if not self._formed_sent and g.group_id == mission.FIRST_GROUP_ID and g.releases == 0 \
-                and err < self.params.mission.converge_tol_m:
+                and len(errors) == len(g.members) and err < self.params.mission.converge_tol_m:
             texts.append(format_formed(t))
             log.append(f"formation formed at t = {t:.1f} s")
             self._formed_sent = True
         gt = group_tick(g, leader, err, self.params, self._window, request)
         log.extend(f"t={ev.t_s:.1f} s {ev.text}" for ev in gt.step.events)
         remaining, *split = gt.step.groups
-        out = [GroupBroadcast(self.uav, remaining, gt.leader, gt.leader.t_s)]
-        out += [GroupBroadcast(self.uav, s, None, gt.leader.t_s) for s in split]
+        out = [GroupBroadcast(self.uav, remaining, gt.leader, gt.leader.t_s, self._formed_sent)]
+        out += [GroupBroadcast(self.uav, s, None, gt.leader.t_s, self._formed_sent) for s in split]
         mine = next((s for s in split if self.uav in s.members), None)
         if mine is not None:  # this node stays: it leads its own holding group from its own state
             self.leading = mine

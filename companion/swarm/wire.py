@@ -26,6 +26,10 @@ NO_GROUP = 255
 """group_id of a UAV that flies no group yet."""
 PHASES = (Phase.SEARCH, Phase.TRACK, Phase.HOLD)
 """Wire value = index (CT_PHASE)."""
+CARRIED_FIELDS = frozenset({"group_id", "members", "phase", "cancelled", "search", "releases",
+                            "holding", "forced_leg", "acquired_w_m", "lost_since_s",
+                            "estimate_w_m", "requested_holder"})
+"""The GroupState fields a broadcast carries; the one it does not is `window`."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,8 @@ class GroupBroadcast:
     """The group's leader at `t_s`; None for a holder's new group (its member starts one)."""
     t_s: float
     """The time this state is for (the leader's time)."""
+    formed: bool = False
+    """The formation has converged once already (its `ct:formed` event was sent)."""
 
     @property
     def time_boot_ms(self) -> int:
@@ -91,9 +97,11 @@ def encode_group(m: Any, b: GroupBroadcast) -> list:
         *((ld.chi, ld.gamma, ld.chi_dot, ld.gamma_dot, ld.chi_ddot, ld.gamma_ddot, ld.speed_mps)
           if ld else (nan,) * 7),
         nan if g.lost_since_s is None else g.lost_since_s, _vec(g.acquired_w_m),
+        _vec(g.estimate_w_m),
         g.group_id, PHASES.index(g.phase), g.releases, int(ld is not None),
         g.requested_holder or 0, len(patches), int(g.search is not None),
-        int(g.forced_leg is not None), list(g.members) + [0] * (MAX_MEMBERS - len(g.members)))]
+        int(g.forced_leg is not None), int(b.formed),
+        list(g.members) + [0] * (MAX_MEMBERS - len(g.members)))]
     for i, (p, kind) in enumerate(patches):
         out.append(m.MAVLink_ct_patch_message(ms, _vec(p.center_w_m), p.amplitude, p.sigma_m,
                                               p.t_found_s, g.group_id, i, kind, p.holder))
@@ -209,7 +217,7 @@ def _group(p: _Pending) -> GroupBroadcast:
     group = GroupState(
         group_id=h.group_id, members=tuple(x for x in h.members if x), phase=PHASES[h.phase],
         cancelled=cancelled, search=search, releases=h.releases, holding=holding,
-        forced_leg=forced, acquired_w_m=_arr(h.acquired_w),
+        forced_leg=forced, acquired_w_m=_arr(h.acquired_w), estimate_w_m=_arr(h.estimate_w),
         lost_since_s=None if math.isnan(h.lost_since) else h.lost_since, window=None,
         requested_holder=h.requested_holder or None)
-    return GroupBroadcast(sender=p.sender, group=group, leader=leader, t_s=h.t)
+    return GroupBroadcast(sender=p.sender, group=group, leader=leader, t_s=h.t, formed=bool(h.formed))

@@ -83,7 +83,7 @@ def sitl(scenario: str, ports: Ports, log: Path, duration_s: float, *extra: str)
                     "--companion-port-base", str(ports.companion),
                     "--gcs-local-port-base", "0", "--gcs-host", "127.0.0.1",
                     "--gcs-port", str(ports.gcs), "--startup-timeout", "0.3",
-                    "--answer-timeout", "2.0", "--epoch", "0", *extra], log)
+                    "--answer-timeout", "1.0", "--epoch", "0", *extra], log)
 
 
 def companion(scenario: str, ports: Ports, k: int, log: Path, *extra: str) -> Process:
@@ -110,17 +110,19 @@ class GroundStation(RawPeer):
         self.vehicle_addr: dict[int, tuple] = {}
 
     def pump(self, timeout_s: float = 0.05) -> None:
+        """Wait up to timeout_s for a datagram, then take every one that is waiting."""
         self.sock.settimeout(timeout_s)
         try:
-            data, addr = self.sock.recvfrom(65536)
-        except (socket.timeout, BlockingIOError):
-            return
+            while True:
+                try:
+                    data, addr = self.sock.recvfrom(65536)
+                except (socket.timeout, BlockingIOError):
+                    return
+                self.sock.setblocking(False)
+                for msg in self.mav.parse_buffer(data) or []:
+                    self._note(msg, addr)
         finally:
             self.sock.setblocking(False)
-        for msg in self.mav.parse_buffer(data) or []:
-            self._note(msg, addr)
-        for msg in self.poll():
-            self._note(msg, self.last_sender)
 
     def _note(self, msg, addr) -> None:
         sysid, comp, kind = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()

@@ -1,6 +1,7 @@
 """The swarm bus's messages: the generated dialect matches its XML, and values survive the wire
 exactly (so that a node taking a group over continues from the very state that was sent)."""
 
+import dataclasses
 import math
 import re
 
@@ -9,9 +10,12 @@ import numpy as np
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialects import XML_DIR, load
 from companion.control.leader import LeaderState
-from companion.control.mission import ConvergenceWindow, FoundPatch, ForcedLeg, GroupState, Phase
+from companion.control.convergence import add_estimate
+from companion.control.mission import FoundPatch, ForcedLeg, GroupState, Phase
 from companion.control.search import start_search
-from companion.swarm.wire import BusDecoder, GroupBroadcast, MemberState, encode_group, encode_member
+from companion.swarm.wire import (
+    CARRIED_FIELDS, BusDecoder, GroupBroadcast, MemberState, encode_group, encode_member,
+)
 
 M = load()
 
@@ -43,19 +47,26 @@ def test_member_state_round_trip():
 
 def a_group():
     patch = FoundPatch(np.array([0.1, -200.3, -100.0]), 120.0, 118.5, 3, 301.02)
-    window = ConvergenceWindow(1.0, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros(1))
+    window = add_estimate(None, 300.0, np.array([0.1, -200.3, -100.0]), 100.0, 120.0, 5.0, 40.0)
     return GroupState(
         group_id=0, members=(1, 2), phase=Phase.SEARCH, cancelled=(patch,),
         search=start_search(np.array([1.0 / 3.0, 2.0, -100.0]), 0.3, 300.0, 12.345),
         releases=1, forced_leg=ForcedLeg(math.pi / 7, patch.center_w_m, 198.5),
-        acquired_w_m=np.array([-150.0, -330.0, -100.0]), lost_since_s=None, window=window,
-        requested_holder=2)
+        acquired_w_m=np.array([-150.0, -330.0, -100.0]), lost_since_s=None,
+        estimate_w_m=np.array([0.2, -200.1, -99.9]), window=window, requested_holder=2)
+
+
+def test_a_broadcast_carries_every_field_of_the_mission_group_state_but_its_window():
+    names = {f.name for f in dataclasses.fields(GroupState)}
+    assert names - CARRIED_FIELDS == {"window"}, "a new GroupState field must go on the wire"
+    assert CARRIED_FIELDS <= names
 
 
 def test_group_state_round_trip_is_exact_but_for_the_convergence_window():
     leader = LeaderState(302.04, np.array([10.0 / 3.0, -150.123456789, -100.0]), 1.234567890123,
                          0.01, 0.2, -0.001, 0.05, 0.0, 16.0)
     sent = GroupBroadcast(sender=1, group=a_group(), leader=leader, t_s=302.04)
+    assert sent.group.window is not None
     members, groups = BusDecoder().decode(through_the_wire(encode_group(M, sent), sender=1))
     assert members == []
     (got,) = groups
@@ -75,13 +86,16 @@ def test_group_state_round_trip_is_exact_but_for_the_convergence_window():
     np.testing.assert_array_equal(g.search.origin_w_m, e.search.origin_w_m)
     assert (g.forced_leg.heading_rad, g.forced_leg.margin_m) == (math.pi / 7, 198.5)
     np.testing.assert_array_equal(g.acquired_w_m, e.acquired_w_m)
+    np.testing.assert_array_equal(g.estimate_w_m, e.estimate_w_m)
+    assert got.formed is False
 
 
 def test_a_holders_new_group_travels_without_a_leader():
     patch = FoundPatch(np.array([0.0, -200.0, -100.0]), 100.0, 120.0, 3, 300.0)
     hold = GroupState(group_id=3, members=(3,), phase=Phase.HOLD, holding=patch)
-    _, (got,) = BusDecoder().decode(through_the_wire(encode_group(M, GroupBroadcast(1, hold, None, 300.02))))
-    assert got.leader is None and got.group.phase is Phase.HOLD
+    sent = GroupBroadcast(1, hold, None, 300.02, formed=True)
+    _, (got,) = BusDecoder().decode(through_the_wire(encode_group(M, sent)))
+    assert got.leader is None and got.group.phase is Phase.HOLD and got.formed
     assert got.group.holding.holder == 3 and got.group.cancelled == ()
 
 

@@ -55,6 +55,7 @@
       <field type="double" name="speed" units="m/s">V.</field>
       <field type="double" name="lost_since" units="s">TRACK: since when the gradient is insignificant (NaN: it is not).</field>
       <field type="double[3]" name="acquired_w" units="m">Where the gradient was acquired (NaN: unknown).</field>
+      <field type="double[3]" name="estimate_w" units="m">TRACK: the latest maximum estimate (NaN: none).</field>
       <field type="uint8_t" name="group_id">Group id.</field>
       <field type="uint8_t" name="phase" enum="CT_PHASE">Mission phase.</field>
       <field type="uint8_t" name="releases">Hand-offs this group has made.</field>
@@ -63,6 +64,7 @@
       <field type="uint8_t" name="n_patches">CT_PATCH messages that complete this state.</field>
       <field type="uint8_t" name="has_search">1: a CT_SEARCH completes this state.</field>
       <field type="uint8_t" name="has_forced_leg">1: a CT_FORCED_LEG completes this state.</field>
+      <field type="uint8_t" name="formed">1: the formation has converged once (ct:formed was sent).</field>
       <field type="uint8_t[16]" name="members">System ids in formation order, 0-padded.</field>
     </message>
     <message id="43002" name="CT_PATCH">

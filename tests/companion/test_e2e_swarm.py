@@ -1,0 +1,94 @@
+"""Three companion daemons and the SITL: the formation forms, survives losing a daemon (its
+vehicle fails safe, the others fly on, a member takes over as leader node), takes the daemon
+back when it restarts, and obeys a mission script's hand-off command."""
+
+import signal
+import socket
+
+import pytest
+
+from cloudtrack.mavio import px4
+from cloudtrack.mavio.codec import MavCodec
+from cloudtrack.mavio.dialects import load
+from companion.commands import HANDOFF_COMMAND
+from companion.swarm.wire import BusDecoder
+from tests.companion.processes import GroundStation, Ports, companion, sitl
+
+SCENARIO = "tests/companion/scenarios/trio.toml"
+
+
+class BusListener:
+    """The test on the swarm bus (every daemon lists it as a peer): the newest member states."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.setblocking(False)
+        self.codec = MavCodec(250, 191, dialect=load())
+        self.decoder = BusDecoder()
+        self.members = {}
+        self.history = []
+
+    def poll(self) -> None:
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except BlockingIOError:
+                return
+            members, _ = self.decoder.decode(self.codec.decode(data))
+            for m in members:
+                self.members[m.sysid] = m
+                self.history.append(m)
+
+
+@pytest.mark.e2e
+def test_formation_forms_survives_a_dead_daemon_takes_it_back_and_obeys_a_handoff(tmp_path):
+    ports = Ports(3)
+    gcs = GroundStation(ports.gcs)
+    bus = BusListener(ports.bus_listener)
+    daemons = {k: companion(SCENARIO, ports, k, tmp_path / f"companion{k}.log") for k in (1, 2, 3)}
+    vehicle = sitl(SCENARIO, ports, tmp_path / "sitl.log", 200.0)
+
+    def wait(condition, timeout_s, what):
+        def check():
+            bus.poll()
+            return condition()
+        return gcs.wait_for(check, timeout_s, what)
+
+    try:
+        wait(lambda: all(gcs.mode(k) == px4.MainMode.OFFBOARD for k in (1, 2, 3)), 20, "offboard")
+        wait(lambda: gcs.text_starting("ct:formed"), 20, "the formation formed")
+
+        leader = wait(lambda: next((k for k, m in bus.members.items() if m.leader_node), None),
+                      5, "a leader node")
+        others = [k for k in (1, 2, 3) if k != leader]
+        holder = 2 if leader != 2 else 1  # not the policy's UAV 3: the command decides
+        gcs.command_companion(others[0], HANDOFF_COMMAND, float(holder))
+        ack = wait(lambda: next((a for a in gcs.acks if a.command == HANDOFF_COMMAND), None), 5, "ack")
+        assert ack.result == 0 and ack.target_system == 255  # MAV_RESULT_ACCEPTED, to us
+
+        daemons[leader].signal(signal.SIGKILL)  # the leader node dies
+        t_kill = gcs.t_s
+        wait(lambda: gcs.mode(leader) == px4.MainMode.AUTO, 10, "its vehicle in the failsafe loiter")
+        wait(lambda: all(bus.members[k].time_boot_ms > 1000 * (t_kill + 3.0) for k in others), 10,
+             "the others flying on")
+        assert all(gcs.mode(k) == px4.MainMode.OFFBOARD for k in others)
+        assert [k for k in others if bus.members[k].leader_node] == [others[0]], \
+            "the lowest member alive took over"
+
+        daemons[leader] = companion(SCENARIO, ports, leader, tmp_path / "restarted.log")
+        wait(lambda: gcs.mode(leader) == px4.MainMode.OFFBOARD, 20, "the vehicle back in offboard")
+        wait(lambda: bus.members[leader].time_boot_ms > 1000 * (t_kill + 3.0)
+             and bus.members[leader].group_id == 0 and bus.members[leader].formation_error_m < 5.0,
+             30, "the restarted UAV back in its formation slot")
+        assert bus.members[others[0]].leader_node and not bus.members[leader].leader_node
+
+        hold = wait(lambda: gcs.text_starting("ct:hold "), 40, "the hand-off")
+        assert hold.startswith(f"ct:hold {holder} "), hold
+    finally:
+        for d in daemons.values():
+            d.stop()
+        vehicle.stop()
+        gcs.close()
+    assert f"taking over group 0: node {leader} silent" in daemons[others[0]].log()
+    assert f"neighbour {leader}: stale" in daemons[others[1]].log()
