@@ -1,0 +1,210 @@
+"""A whole mission over real MAVLink: the SITL and one companion daemon per UAV as separate
+processes, a ground station recording the SITL's ground-station link, then the report.
+
+`scripts/run_mission.py` is the command; this module does the work.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import logging
+import sys
+import time
+from pathlib import Path
+
+from cloudtrack.report.outputs import write_report
+from cloudtrack.report.tlog import TlogError, record_from_tlog
+from cloudtrack.run.gcs import GroundStation, open_ground_station
+from cloudtrack.run.processes import Child, ProcessFailed, entry_point, stop_all
+from cloudtrack.scenario import Scenario, ScenarioError, load_scenario
+
+log = logging.getLogger("cloudtrack.run")
+
+# DESIGN.md's ports (PX4 multi-vehicle SITL); --port-offset shifts all of them.
+VEHICLE_PORT = 14580
+COMPANION_PORT = 14540
+GCS_PORT = 14550
+BUS_PORT = 14600
+SITL_GCS_LOCAL_PORT = 18570
+GCS_TELEMETRY_HZ = 25.0
+"""Rate of the positions the ground station records (and the report is made from)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Ports:
+    offset: int = 0
+
+    def vehicle(self, k: int) -> int:
+        return VEHICLE_PORT + self.offset + k - 1
+
+    def companion(self, k: int) -> int:
+        return COMPANION_PORT + self.offset + k - 1
+
+    def bus(self, k: int) -> int:
+        return BUS_PORT + self.offset + k - 1
+
+    @property
+    def gcs(self) -> int:
+        return GCS_PORT + self.offset
+
+
+def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str) -> list[str]:
+    return entry_point("sitl") + [
+        "--scenario", str(scenario_path), "--clock", clock, "--duration", f"{sc.run.duration_s:g}",
+        "--listen-port-base", str(ports.vehicle(1)), "--companion-host", "127.0.0.1",
+        "--companion-port-base", str(ports.companion(1)), "--gcs-host", "127.0.0.1",
+        "--gcs-port", str(ports.gcs), "--gcs-local-port-base", str(SITL_GCS_LOCAL_PORT + ports.offset),
+        "--gcs-telemetry-hz", f"{GCS_TELEMETRY_HZ:g}",
+    ]
+
+
+def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int) -> list[str]:
+    argv = entry_point("companion") + [
+        "--scenario", str(scenario_path), "--uav", str(k), "--arm",
+        "--vehicle", f"udpin://127.0.0.1:{ports.companion(k)}",
+        "--bus-bind", f"127.0.0.1:{ports.bus(k)}",
+    ]
+    for j in range(1, sc.n_uav + 1):
+        if j != k:
+            argv += ["--bus-peer", f"127.0.0.1:{ports.bus(j)}"]
+    return argv
+
+
+class Progress:
+    """The terminal line: sim time, real-time factor, maxima held; notices on lines of their own."""
+
+    def __init__(self, sc: Scenario, quiet: bool):
+        self.sc, self.quiet = sc, quiet
+        self.tty = sys.stderr.isatty()
+        self.wall0 = time.monotonic()
+        self._last_line = 0.0
+
+    def update(self, station: GroundStation, final: bool = False) -> None:
+        if self.quiet:
+            station.notices.clear()
+            return
+        for note in station.notices:
+            print(("\r\033[K" if self.tty else "") + "  " + note, file=sys.stderr)
+        station.notices.clear()
+        now = time.monotonic()
+        if not (final or self.tty or now - self._last_line >= 10.0):
+            return
+        self._last_line = now
+        wall = now - self.wall0
+        rtf = station.sim_time_s / wall if wall > 0 else 0.0
+        line = (f"sim {station.sim_time_s:6.1f} / {self.sc.run.duration_s:.0f} s  (x{rtf:4.1f} real time)"
+                f"  formed: {'yes' if station.formed_t_s is not None else 'no '}"
+                f"  maxima held: {len(station.holders)}/{len(self.sc.field.maxima)}"
+                + (f" by UAV {', '.join(map(str, sorted(station.holders)))}" if station.holders else ""))
+        print(("\r\033[K" + line) if self.tty else line, end="\n" if (final or not self.tty) else "",
+              file=sys.stderr, flush=True)
+
+
+async def supervise(children: list[Child], station: GroundStation, progress: Progress,
+                    wall_timeout_s: float, stall_timeout_s: float) -> None:
+    """Until the SITL ends its run (children[0], exit 0): any early exit, a stall or the wall
+    timeout fails the run."""
+    sitl = children[0]
+    start = time.monotonic()
+    while True:
+        await asyncio.sleep(0.25)
+        progress.update(station)
+        if not sitl.running:
+            if sitl.proc.returncode != 0:
+                raise sitl.failure(f"exited with status {sitl.proc.returncode}")
+            return
+        for c in children[1:]:
+            if not c.running:
+                raise c.failure(f"exited early with status {c.proc.returncode}")
+        now = time.monotonic()
+        if now - start > wall_timeout_s:
+            raise ProcessFailed(f"the run took longer than --wall-timeout {wall_timeout_s:g} s; "
+                                f"sim time reached {station.sim_time_s:.1f} s")
+        if now - station.last_advance_wall_s > stall_timeout_s:
+            raise ProcessFailed(f"sim time stalled at {station.sim_time_s:.1f} s for {stall_timeout_s:g} s "
+                                f"of wall time; last lines of the SITL's log:\n{sitl.tail()}")
+
+
+async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = None,
+                      duration_s: float | None = None, port_offset: int = 0,
+                      wall_timeout_s: float = 900.0, stall_timeout_s: float = 30.0,
+                      quiet: bool = False) -> dict[str, Path]:
+    sc = load_scenario(scenario_path)
+    if duration_s is not None:
+        sc = sc.with_duration(duration_s)
+    clock = clock or sc.run.clock
+    ports = Ports(port_offset)
+    out.mkdir(parents=True, exist_ok=True)
+    tlog_path = out / "telemetry.tlog"
+    tlog_path.unlink(missing_ok=True)
+    station, endpoint = await open_ground_station("127.0.0.1", ports.gcs, tlog_path)
+    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock), out / "logs" / "sitl.log")]
+    children += [Child(f"companion UAV {k}", companion_argv(scenario_path, sc, ports, k),
+                       out / "logs" / f"companion-{k}.log") for k in range(1, sc.n_uav + 1)]
+    progress = Progress(sc, quiet)
+    wall0 = time.monotonic()
+    try:
+        for c in children:
+            await c.start()
+        station.last_advance_wall_s = time.monotonic()
+        await supervise(children, station, progress, wall_timeout_s, stall_timeout_s)
+    finally:
+        await stop_all(children)
+        endpoint.close()
+        station.tlog.close()
+    wall = time.monotonic() - wall0
+    progress.update(station, final=True)
+    record = dataclasses.replace(record_from_tlog(tlog_path, sc), wall_time_s=wall)
+    paths = write_report(record, out)
+    return {"tlog": tlog_path, **paths}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="run_mission.py",
+        description="Fly a scenario over real MAVLink: start the SITL and one companion daemon "
+        "per UAV as separate processes, record the ground-station link as DIR/telemetry.tlog, "
+        "show progress, stop at the scenario's duration and write DIR/summary.json, "
+        "DIR/trajectories.png (Fig. 4) and DIR/separation.png (Fig. 5). Each process logs to "
+        "DIR/logs/.",
+    )
+    ap.add_argument("scenario", type=Path, help="scenario TOML file, e.g. scripts/scenarios/paper.toml")
+    ap.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (made if missing)")
+    ap.add_argument("--clock", choices=("lockstep", "realtime"), help="override run.clock")
+    ap.add_argument("--duration", type=float, metavar="S", help="override run.duration_s (sim seconds)")
+    ap.add_argument("--port-offset", type=int, default=0, metavar="N",
+                    help="add N to every UDP port (vehicles 14580+, companions 14540+, bus 14600+, "
+                    "ground station 14550), to run beside another swarm (default 0)")
+    ap.add_argument("--wall-timeout", type=float, default=900.0, metavar="S",
+                    help="fail the run after S wall seconds (default %(default)g)")
+    ap.add_argument("--stall-timeout", type=float, default=30.0, metavar="S",
+                    help="fail the run when sim time does not advance for S wall seconds (default %(default)g)")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    if args.duration is not None and not args.duration > 0:
+        ap.error(f"--duration must be > 0, got {args.duration:g}")
+    if not 0 <= args.port_offset <= 40000:
+        ap.error(f"--port-offset must be within 0..40000, got {args.port_offset}")
+    try:
+        paths = asyncio.run(run_mission(
+            args.scenario, args.out, clock=args.clock, duration_s=args.duration,
+            port_offset=args.port_offset, wall_timeout_s=args.wall_timeout,
+            stall_timeout_s=args.stall_timeout, quiet=args.quiet))
+    except ScenarioError as exc:
+        print(f"error: scenario {args.scenario}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {exc} (is another swarm using these ports? try --port-offset)", file=sys.stderr)
+        return 3
+    except (ProcessFailed, TlogError) as exc:
+        print(f"error: the run failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted: every process was stopped", file=sys.stderr)
+        return 130
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    return 0
