@@ -47,29 +47,33 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep: wall seconds to wait at start for every companion's first "
                    "message (default 5.0)")
     g = p.add_argument_group("rates")
-    g.add_argument("--physics-hz", type=float, default=100.0, help="physics rate (default 100)")
-    g.add_argument("--telemetry-hz", type=float,
+    g.add_argument("--physics-hz", type=float, default=100.0, metavar="HZ",
+                   help="physics rate (default 100)")
+    g.add_argument("--telemetry-hz", type=float, metavar="HZ",
                    help="companion tick: sensor, ATTITUDE_QUATERNION, LOCAL_POSITION_NED and "
                    "PDENS; must divide the physics rate (default: run.rate_hz)")
-    g.add_argument("--fast-hz", type=float, default=10.0,
+    g.add_argument("--fast-hz", type=float, default=10.0, metavar="HZ",
                    help="ATTITUDE, GLOBAL_POSITION_INT, VFR_HUD, ATTITUDE_TARGET to the "
                    "companion (default 10)")
-    g.add_argument("--gcs-telemetry-hz", type=float, default=10.0,
+    g.add_argument("--gcs-telemetry-hz", type=float, default=10.0, metavar="HZ",
                    help="all but the 1 Hz status messages to the ground station (default 10)")
     g.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
                    help="rate of one message on both links, e.g. ATTITUDE=25; 0 stops it")
     g = p.add_argument_group("network (vehicle k uses base + k - 1)")
-    g.add_argument("--bind", default="0.0.0.0", metavar="HOST", help="address to listen on")
+    g.add_argument("--bind", default="0.0.0.0", metavar="HOST",
+                   help="address the vehicles listen on (default 0.0.0.0)")
     g.add_argument("--listen-port-base", type=int, default=cfg.LISTEN_PORT_BASE, metavar="PORT",
                    help=f"companion link, local port (default {cfg.LISTEN_PORT_BASE}; 0: any)")
-    g.add_argument("--companion-host", default="127.0.0.1", metavar="HOST")
+    g.add_argument("--companion-host", default="127.0.0.1", metavar="HOST",
+                   help="host of the companions (default 127.0.0.1)")
     g.add_argument("--companion-port-base", type=int, default=cfg.COMPANION_PORT_BASE,
                    metavar="PORT", help="where companion k listens "
                    f"(default {cfg.COMPANION_PORT_BASE})")
     g.add_argument("--gcs-local-port-base", type=int, default=cfg.GCS_LOCAL_PORT_BASE,
                    metavar="PORT", help="ground-station link, local port "
                    f"(default {cfg.GCS_LOCAL_PORT_BASE}; 0: any)")
-    g.add_argument("--gcs-host", default="127.0.0.1", metavar="HOST")
+    g.add_argument("--gcs-host", default="127.0.0.1", metavar="HOST",
+                   help="host of the ground station (default 127.0.0.1)")
     g.add_argument("--gcs-port", type=int, default=cfg.GCS_PORT, metavar="PORT",
                    help=f"where the ground station listens (default {cfg.GCS_PORT}; 0: only "
                    "answer those who write to the vehicle)")
@@ -92,8 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--allow-unsigned", action="store_true",
                    help="with --signing-key: accept unsigned input (badly signed is refused)")
     p.add_argument("--uvloop", action="store_true", help="run on uvloop (faster sockets)")
-    p.add_argument("--log-level", default="INFO",
-                   choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                   help="log threshold (default INFO); drops, mode changes and failsafes are "
+                   "WARNING or INFO")
     return p
 
 

@@ -1,0 +1,54 @@
+"""`sitl` on the command line: every option explained, ports as PX4's multi-vehicle SITL,
+bad input refused with the option's name."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import PAPER
+
+from sitl.cli import build_parser, main, options_from_args
+
+
+def test_help_explains_every_option(capsys):
+    parser = build_parser()
+    for action in parser._actions:
+        assert action.help, f"{action.option_strings} has no help"
+    with pytest.raises(SystemExit) as done:
+        main(["--help"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    for action in parser._actions:
+        for flag in action.option_strings:
+            assert flag in out
+
+
+def test_defaults_follow_the_scenario_and_px4_ports():
+    opts = options_from_args(build_parser().parse_args(["--scenario", str(PAPER), "--uav", "2"]),
+                             now_s=1_700_000_000.0)
+    assert opts.system_ids == (2,) and opts.clock == "lockstep" and opts.duration_s == 600.0
+    p = opts.ports[2]
+    assert (p.listen, p.companion, p.gcs_local, p.gcs) == (
+        14581, ("127.0.0.1", 14541), 18571, ("127.0.0.1", 14550))
+    assert opts.telemetry_hz == 50.0 and opts.tick_us == 20_000 and opts.dt_us == 10_000
+    assert opts.epoch_unix_us == 1_700_000_000_000_000
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--uav", "9"], "--uav"),
+    (["--telemetry-hz", "30"], "--telemetry-hz"),
+    (["--rate", "NOT_A_MESSAGE=5"], "--rate"),
+    (["--rate", "ATTITUDE"], "--rate"),
+    (["--home", "95,8,400"], "--home"),
+    (["--signing-key", "abcd"], "--signing-key"),
+    (["--speedup", "0"], "--speedup"),
+])
+def test_an_option_the_sitl_cannot_run_is_refused_by_name(argv, message, capsys):
+    assert main(["--scenario", str(PAPER), *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_bad_scenario_is_refused_with_its_key(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAPER.read_text().replace("rate_hz = 50.0", "rate_hz = -1.0"))
+    assert main(["--scenario", str(bad)]) == 2
+    assert "run.rate_hz" in capsys.readouterr().err

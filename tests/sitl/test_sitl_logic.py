@@ -1,0 +1,139 @@
+"""The SITL's pure parts on explicit time: modes and failsafe, routing, parameters, message
+schedules, the lockstep gate."""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import common as ml
+
+from cloudtrack.mavio.codec import DropReason
+from cloudtrack.scenario import SensorConfig, VehicleConfig
+from sitl.clock import LockstepGate, Presence
+from sitl.modes import CommandRefused, FlightModes, Mode, RateSetpoint
+from sitl.params import NAMES, ParamError, ParamTable
+from sitl.routing import Link, Route, route
+from sitl.streams import MessageSchedule
+
+TIMEOUT_US = 500_000
+
+
+def _streaming(t_us: int) -> FlightModes:
+    m = FlightModes()
+    m.arm(True)
+    m.setpoint = RateSetpoint((0.0, 0.0, 0.1), 0.5, t_us)
+    return m
+
+
+def test_offboard_is_refused_until_armed_and_streaming():
+    m = FlightModes()
+    with pytest.raises(CommandRefused, match="not armed") as exc:
+        m.request(Mode.OFFBOARD, 0, TIMEOUT_US)
+    assert exc.value.result == ml.MAV_RESULT_TEMPORARILY_REJECTED
+    m.arm(True)
+    with pytest.raises(CommandRefused, match="no setpoints"):
+        m.request(Mode.OFFBOARD, 0, TIMEOUT_US)
+    m.setpoint = RateSetpoint((0.0, 0.0, 0.0), 0.5, 0)
+    with pytest.raises(CommandRefused, match="no setpoints"):  # a stale one does not count
+        m.request(Mode.OFFBOARD, TIMEOUT_US + 1, TIMEOUT_US)
+    assert m.request(Mode.OFFBOARD, TIMEOUT_US, TIMEOUT_US).mode is Mode.OFFBOARD
+    assert m.custom_mode == 6 << 16
+
+
+def test_failsafe_fires_once_the_newest_setpoint_is_older_than_the_timeout():
+    m = _streaming(1_000_000)
+    m.request(Mode.OFFBOARD, 1_000_000, TIMEOUT_US)
+    assert m.update(1_000_000 + TIMEOUT_US, TIMEOUT_US) is None
+    t = m.update(1_000_000 + TIMEOUT_US + 10_000, TIMEOUT_US)
+    assert t is not None and t.mode is Mode.HOLD and t.text.startswith("Failsafe")
+    assert (m.mode, m.failsafe, m.system_status) == (Mode.HOLD, True, ml.MAV_STATE_CRITICAL)
+    assert m.update(5_000_000, TIMEOUT_US) is None  # said once
+    m.request(Mode.HOLD, 5_000_000, TIMEOUT_US)  # a commanded mode clears it
+    assert (m.failsafe, m.system_status) == (False, ml.MAV_STATE_ACTIVE)
+
+
+def test_disarming_leaves_offboard_and_the_armed_flag_follows():
+    m = _streaming(0)
+    m.request(Mode.OFFBOARD, 0, TIMEOUT_US)
+    assert m.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
+    assert m.arm(False).mode is Mode.HOLD
+    assert not m.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
+    assert m.system_status == ml.MAV_STATE_STANDBY
+
+
+K = 3  # the vehicle's system id
+C, G = Link.COMPANION, Link.GCS
+
+
+@pytest.mark.parametrize("link, source, target, expected", [
+    (G, (255, 190), None, Route(True, forward=C)),                  # HEARTBEAT: both
+    (G, (255, 190), (K, 1), Route(True)),                            # for the autopilot
+    (G, (255, 190), (K, 0), Route(True, forward=C)),                 # for every component
+    (G, (255, 190), (K, 191), Route(False, forward=C)),              # for the companion
+    (G, (255, 190), (2, 1), Route(False, drop=DropReason.MIS_TARGETED)),
+    (G, (255, 190), (K, 55), Route(False, drop=DropReason.MIS_TARGETED)),
+    (C, (K, 191), (255, 190), Route(False, forward=G)),              # COMMAND_ACK to the GCS
+    (C, (K, 191), (K, 1), Route(True)),                              # SET_ATTITUDE_TARGET
+    (C, (K, 191), (K, 191), Route(False, drop=DropReason.MIS_TARGETED)),
+    (C, (K, 1), None, Route(False, drop=DropReason.ECHO)),           # our own, reflected
+    (G, (K, 191), None, Route(False, drop=DropReason.ECHO)),         # companion's, looped back
+])
+def test_routing_between_the_two_links(link, source, target, expected):
+    assert route(link, K, source, target) == expected
+
+
+def _params() -> ParamTable:
+    return ParamTable.from_config(VehicleConfig(), SensorConfig(noise_std=0.5), trim_speed_mps=16.0)
+
+
+def test_params_come_from_the_scenario_and_drive_the_vehicle_model():
+    p = _params()
+    assert len(p) == len(NAMES) == 9
+    assert p.set("CT_DRAG_K", 0.02) == 0.02
+    vp = p.vehicle_params()
+    assert (vp.drag_coeff_per_m, vp.v_min_mps, vp.omega_max_rps) == (0.02, 10.0, 0.7)
+
+
+@pytest.mark.parametrize("name, value, why", [
+    ("CT_OMEGA_MAX", 0.0, "outside"),
+    ("COM_OF_LOSS_T", float("nan"), "outside"),
+    ("FW_AIRSPD_MIN", 30.0, "below FW_AIRSPD_MAX"),
+    ("FW_AIRSPD_MAX", 12.0, "FW_AIRSPD_TRIM"),
+    ("NO_SUCH_PARAM", 1.0, "unknown"),
+])
+def test_a_refused_param_set_says_why_and_keeps_the_old_value(name, value, why):
+    p = _params()
+    before = p.items()
+    with pytest.raises(ParamError, match=why):
+        p.set(name, value)
+    assert p.items() == before
+
+
+def test_schedule_streams_at_intervals_in_table_order_and_follows_set_interval():
+    s = MessageSchedule({1: 100, 2: 50, 3: -1})
+    assert [s.due(t) for t in (0, 50, 100, 120)] == [[1, 2], [2], [1, 2], []]
+    s.set_interval(3, 30, now_us=120)  # a requestable message starts streaming
+    assert s.due(120) == [3] and s.due(150) == [2, 3]
+    s.set_interval(2, -1, now_us=150)
+    s.set_interval(1, 0, now_us=150)  # back to its default, next message at once
+    assert s.due(180) == [1, 3] and s.due(250) == [1, 3] and s.due(260) == []
+    with pytest.raises(KeyError):
+        s.set_interval(99, 10, now_us=0)
+
+
+def test_lockstep_gate_waits_for_present_companions_and_gives_up_on_silent_ones():
+    g = LockstepGate((1, 2), answer_timeout_s=1.0, startup_timeout_s=5.0)
+    g.start(0.0)
+    g.heard(1, answered=False)
+    assert not g.started(4.9) and g.started(5.0)  # 2 was never heard: start without it
+    g.tick_sent(0, wall_s=10.0)
+    assert g.ready({1: -1, 2: -1}, 10.5) == (False, [])
+    assert g.ready({1: 0, 2: -1}, 10.5) == (True, [])  # 2 is not waited for
+    g.tick_sent(20, wall_s=11.0)
+    assert g.ready({1: 0, 2: -1}, 12.0) == (True, [1])  # 1 missed the timeout
+    assert g.presence[1] is Presence.ABSENT
+    g.heard(1, answered=False)
+    assert g.presence[1] is Presence.ABSENT  # a heartbeat does not bring it back
+    g.heard(1, answered=True)
+    g.heard(2, answered=False)  # a late starter's first message
+    g.tick_sent(40, wall_s=13.0)
+    assert g.waiting_for({1: 20, 2: -1}) == [1, 2]
