@@ -9,9 +9,12 @@ and during offboard (PX4 accepts OFFBOARD only while they stream).
 Stages: WAIT_VEHICLE (no heartbeat yet, or the link was lost) -> PARAMS -> STANDBY (parameters
 known; streaming; waiting for the laws to be ready, for `min_setpoints` setpoints to have gone
 out and for the vehicle to be armed, arming it when `arm`) -> ENGAGING (OFFBOARD requested) ->
-OFFBOARD. The vehicle leaving OFFBOARD while the link is up is an operator's decision (or the
-vehicle's own failsafe) and is not fought: stage OVERRIDDEN until the link is lost and found
-again or the daemon restarts. `shutdown()` asks for the hold mode.
+OFFBOARD. The vehicle leaving OFFBOARD into a failsafe (its HEARTBEAT says MAV_STATE_CRITICAL
+or EMERGENCY, as PX4's does: our setpoints did not reach it in time, e.g. a lockstep SITL that
+stopped waiting for a slow daemon) is taken back: STANDBY, and OFFBOARD again as soon as the
+conditions hold. Leaving it otherwise while the link is up is an operator's decision and is
+not fought: stage OVERRIDDEN until the link is lost and found again or the daemon restarts.
+`shutdown()` asks for the hold mode.
 """
 
 from __future__ import annotations
@@ -97,8 +100,12 @@ class Supervisor:
         if offboard and self.stage is Stage.ENGAGING:
             self._enter(Stage.OFFBOARD, "vehicle in offboard: flying the laws")
         elif not offboard and self.stage is Stage.OFFBOARD:
-            self._enter(Stage.OVERRIDDEN, f"vehicle left offboard (custom mode {hb.custom_mode:#x}, "
-                                          f"armed {self.armed}); not re-engaging")
+            m = self.mavlink
+            why = f"vehicle left offboard (custom mode {hb.custom_mode:#x}, armed {self.armed})"
+            if hb.system_status in (m.MAV_STATE_CRITICAL, m.MAV_STATE_EMERGENCY):
+                self._enter(Stage.STANDBY, f"{why} in a failsafe: re-engaging")
+            else:
+                self._enter(Stage.OVERRIDDEN, f"{why}: not re-engaging")
 
     def _ack(self, ack: Any) -> None:
         what = self._pending.pop(ack.command, None)
