@@ -55,7 +55,7 @@ from companion.control.estimation import GradientEstimate
 from companion.control.guidance import maximum_estimate, patch_estimate
 from companion.control.leader import LeaderState
 from companion.control.mission_params import MissionParams, MissionParamsError  # mission.MissionParams
-from companion.control.search import SearchState, heading_at, search_heading, start_search
+from companion.control.search import SearchState, heading_at, search_heading, start_search, wrap_pi
 
 FIRST_GROUP_ID = 0
 """The group of every UAV at the start; a holder's group takes the holder's UAV id (>= 1)."""
@@ -123,6 +123,25 @@ class GroupState:
     """TRACK: convergence bookkeeping."""
     requested_holder: int | None = None
     """A mission script's accepted hand-off request: this UAV holds the next maximum."""
+    pending: "PendingRelease | None" = None
+    """TRACK after convergence: the hand-off waits for the leader to head the release heading."""
+
+
+@dataclass(frozen=True)
+class PendingRelease:
+    """A converged group keeps circling until its leader heads `heading_rad` along the circle,
+    then splits: the searchers leave on the tangent, with no turn that would sweep the formation
+    back across the holder, and the holder leaves its slot only then."""
+
+    patch: FoundPatch
+    """The found patch (holder filled in at the split, so a late request still counts)."""
+    heading_rad: float
+    """Release heading, wind frame."""
+
+
+RELEASE_HEADING_TOL_RAD = math.radians(3.0)
+"""The split happens when the leader's heading is this close to the release heading (at
+2 V / L1 = 0.4 rad/s the heading sweeps 0.46 deg per 50 Hz step, so it cannot be missed)."""
 
 
 @dataclass(frozen=True)
@@ -270,6 +289,9 @@ def _step_search(group: GroupState, obs: GroupObservation, params: MissionParams
 def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
                 significant: bool, events: list[MissionEvent]) -> tuple[GroupState, ...]:
     pos, t = obs.leader.pos_w_m, obs.t_s
+    if group.pending is not None:
+        off = abs(wrap_pi(obs.leader.chi - group.pending.heading_rad))
+        return _split(group, obs, params, events) if off <= RELEASE_HEADING_TOL_RAD else (group,)
     if not significant:  # no estimate this step; the window neither grows nor restarts
         lost_since = t if group.lost_since_s is None else group.lost_since_s
         if t - lost_since < params.lost_time_s:
@@ -298,20 +320,28 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
 def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
                events: list[MissionEvent]) -> tuple[GroupState, ...]:
     t, w = obs.t_s, group.window
-    holder = _holder(group, params)
     patch = FoundPatch(_frozen(w.center_w_m()), float(w.amplitude.mean()),
-                       float(w.sigma_m.mean()), holder, float(t))
+                       float(w.sigma_m.mean()), _holder(group, params), float(t))
     _event(events, "converged", t, group.group_id, patch=patch,
            text=f"group {group.group_id} converged on a maximum at {_fmt(patch.center_w_m)} "
                 f"(A {patch.amplitude:.1f}, sigma {patch.sigma_m:.1f} m)")
     if len(group.members) == 1:
         alone = replace(group, phase=Phase.HOLD, holding=patch, window=None, requested_holder=None)
-        _event(events, "hold", t, alone.group_id, uav=holder, patch=patch,
-               text=f"UAV {holder} holds the maximum at {_fmt(patch.center_w_m)}")
+        _event(events, "hold", t, alone.group_id, uav=patch.holder, patch=patch,
+               text=f"UAV {patch.holder} holds the maximum at {_fmt(patch.center_w_m)}")
         return (alone,)
+    heading = _release_heading(group, patch, obs, params)
+    return (replace(group, window=None, pending=PendingRelease(patch, heading)),)
+
+
+def _split(group: GroupState, obs: GroupObservation, params: MissionParams,
+           events: list[MissionEvent]) -> tuple[GroupState, GroupState]:
+    """The hand-off: the holder gets a group of its own, the rest leave on the forced leg."""
+    t, heading = obs.t_s, group.pending.heading_rad
+    holder = _holder(group, params)
+    patch = replace(group.pending.patch, holder=holder, t_found_s=float(t))
     hold = GroupState(group_id=holder, members=(holder,), phase=Phase.HOLD,
                       cancelled=group.cancelled, holding=patch)
-    heading = _release_heading(group, patch, obs, params)
     margin = (params.holding_radius_m + patch.sigma_m if params.leave_margin_m is None
               else params.leave_margin_m)
     remaining = replace(
@@ -327,6 +357,7 @@ def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
         estimate_w_m=None,
         window=None,
         requested_holder=None,
+        pending=None,
     )
     why = "requested" if group.requested_holder == holder else f"policy {params.holder_policy}"
     _event(events, "handoff", t, group.group_id, uav=holder, patch=patch,

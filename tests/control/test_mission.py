@@ -82,6 +82,11 @@ def kinds(events):
     return [e.kind for e in events]
 
 
+def converged_at(events) -> float:
+    """When the group converged (the split follows once the leader heads the release heading)."""
+    return next(e.t_s for e in events if e.kind == "converged")
+
+
 def test_acquires_the_gradient_at_the_first_step_when_it_is_significant():
     (group,) = initial_groups(3)
     assert group.members == (1, 2, 3) and group.phase is Phase.SEARCH
@@ -94,8 +99,17 @@ def test_acquires_the_gradient_at_the_first_step_when_it_is_significant():
 def test_converged_circle_hands_off_with_the_last_uav_as_holder():
     # Given a group of three on the holding circle of a patch (A 100, sigma 120)
     groups, events, t = run(initial_groups(3)[0], circle_obs, params())
-    # Then after converge_time_s it splits: the remaining (1, 2) first, the holder's group (3,)
-    assert 40.0 <= t <= 40.0 + 2 * DT
+    # Then it converges after converge_time_s ...
+    converged = [e for e in events if e.kind == "converged"][0]
+    assert 40.0 <= converged.t_s <= 40.0 + 2 * DT
+    # ... and splits within one orbit, once the leader heads the release heading (the bearing of
+    # approach: from where it acquired the gradient to the centre), so it leaves on the tangent
+    approach = circle_obs(0.0).leader.pos_w_m
+    release = math.atan2(*(CENTER - approach)[1::-1])
+    assert converged.t_s <= t <= converged.t_s + 2 * math.pi * R_D / V
+    chi = circle_obs(t).leader.chi
+    assert abs(math.remainder(chi - release, 2 * math.pi)) <= math.radians(3.0)
+    # the remaining (1, 2) first, the holder's group (3,)
     remaining, hold = groups
     assert kinds(events) == ["gradient_acquired", "converged", "handoff", "hold"]
     assert remaining.members == (1, 2) and remaining.phase is Phase.SEARCH
@@ -161,8 +175,8 @@ def test_formation_error_restarts_the_convergence_clock():
     def obs(t):
         return circle_obs(t, formation_error_m=6.0 if t < 20.0 else 1.0)
 
-    _, _, t = run(initial_groups(3)[0], obs, params())
-    assert 60.0 <= t <= 60.0 + 2 * DT
+    _, events, _ = run(initial_groups(3)[0], obs, params())
+    assert 60.0 <= converged_at(events) <= 60.0 + 2 * DT
 
 
 def test_a_moving_maximum_estimate_does_not_converge():
@@ -193,9 +207,9 @@ def test_noisy_estimates_of_a_fixed_maximum_converge():
         g = obs.grad.grad_w + np.linalg.norm(obs.grad.grad_w) * (3.5 / R_D) * rng.normal() * tangent
         return replace(obs, grad=replace(obs.grad, grad_w=g))
 
-    groups, _, t = run(initial_groups(3)[0], noisy, params(), t1=80.0)
+    groups, events, _ = run(initial_groups(3)[0], noisy, params(), t1=80.0)
     # Then the group still converges after converge_time_s, on the centre within a metre
-    assert len(groups) == 2 and t == pytest.approx(40.0, abs=2 * DT)
+    assert len(groups) == 2 and converged_at(events) == pytest.approx(40.0, abs=2 * DT)
     np.testing.assert_allclose(groups[1].holding.center_w_m, CENTER, atol=1.0)
 
 
@@ -280,8 +294,8 @@ def test_a_brief_gradient_dropout_steers_for_the_latest_estimate_and_keeps_the_w
         np.testing.assert_allclose(cmd.grad_w / np.linalg.norm(cmd.grad_w), [0.0, -1.0, 0.0], atol=1e-6)
     # And when the gradient is back, convergence goes on from where it was: 40 s after t = 0
     assert group.phase is Phase.TRACK and group.window.since_s == since
-    groups, _, t = run(group, circle_obs, p, t0=25.0 + DT)
-    assert len(groups) == 2 and t == pytest.approx(40.0, abs=2 * DT)
+    groups, events, _ = run(group, circle_obs, p, t0=25.0 + DT)
+    assert len(groups) == 2 and converged_at(events) == pytest.approx(40.0, abs=2 * DT)
 
 
 def test_search_flies_the_expanding_square_until_the_gradient_is_significant():
