@@ -97,6 +97,7 @@ class Daemon:
         if self.supervisor.link_epoch != self._epoch:  # (re)connected: telemetry starts afresh
             self._epoch = self.supervisor.link_epoch
             self.assembler.reset()
+            self._send_heartbeat()  # the vehicle learns of its companion at once
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             for reply in self.commands.handle(msg, self.node, self._last_t_s):
@@ -144,12 +145,15 @@ class Daemon:
 
     # ------------------------------------------------------------------ the slow path
 
-    async def _heartbeat(self) -> None:
+    def _send_heartbeat(self) -> None:
         m = self.mavlink
+        state = m.MAV_STATE_ACTIVE if self.supervisor.stage is Stage.OFFBOARD else m.MAV_STATE_STANDBY
+        self.link.send(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                   m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
+
+    async def _heartbeat(self) -> None:
         while True:
-            state = m.MAV_STATE_ACTIVE if self.supervisor.stage is Stage.OFFBOARD else m.MAV_STATE_STANDBY
-            self.link.send(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
-                                                       m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
+            self._send_heartbeat()
             await asyncio.sleep(HEARTBEAT_PERIOD_S)
 
     async def _poll(self) -> None:
