@@ -23,7 +23,8 @@ from sitl.params import ParamTable
 from sitl.routing import Link
 from sitl.telemetry import VehicleSample, default_intervals_us
 from sitl.vehicle_endpoint import EndpointConfig, VehicleEndpoint
-from sitl.vehicle_model import VehicleCommand, VehicleState, clip_rates, initial_state, step
+from sitl.vehicle_model import (VehicleCommand, VehicleState, clip_rates, euler_rpy_from_R,
+                                initial_state, quat_from_R, step)
 
 Output = list[tuple[int, Link, bytes]]
 
@@ -151,18 +152,28 @@ class Fleet:
             groups.setdefault(ep.params.vehicle_params(), []).append(i)
         return [(np.array(idx), vp) for vp, idx in groups.items()]
 
-    def _samples(self) -> list[VehicleSample]:
+    def _samples(self, idx: np.ndarray) -> list[VehicleSample]:
+        """Samples of the vehicles `idx` at the current time."""
         s = self.state
         t = self.t_us
-        cols = zip(s.pos_ned_m.tolist(), s.vel_ned_mps.tolist(), s.q_wxyz.tolist(),
-                   s.euler_rpy.tolist(), self._rates.tolist(), self._throttle.tolist(),
-                   s.speed_mps.tolist(), self.cloud.density(s.pos_ned_m, self.t_s).tolist())
+        R = s.R_vn[idx]
+        cols = zip(s.pos_ned_m[idx].tolist(), s.vel_ned_mps[idx].tolist(),
+                   quat_from_R(R).tolist(), euler_rpy_from_R(R).tolist(),
+                   self._rates[idx].tolist(), self._throttle[idx].tolist(),
+                   s.speed_mps[idx].tolist(),
+                   self.cloud.density(s.pos_ned_m[idx], self.t_s).tolist())
         return [VehicleSample(t, tuple(p), tuple(v), tuple(q), tuple(e), tuple(w), th, V, d)
                 for p, v, q, e, w, th, V, d in cols]
 
     def _publish(self) -> Output:
+        """Step the endpoints that have something to do now (most steps: all or none)."""
+        t = self.t_us
+        due = [i for i, ep in enumerate(self.endpoints) if ep.next_event_us <= t]
+        if not due:
+            return []
         out: Output = []
-        for ep, sample in zip(self.endpoints, self._samples()):
+        for i, sample in zip(due, self._samples(np.array(due))):
+            ep = self.endpoints[i]
             for link, data in ep.step(sample):
                 out.append((ep.system_id, link, data))
         return out

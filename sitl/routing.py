@@ -15,7 +15,7 @@ can be: `mis_targeted`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 from cloudtrack.mavio.codec import DropReason
 from cloudtrack.mavio.dialect import mavlink
@@ -24,7 +24,9 @@ AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
 
-class Link(Enum):
+class Link(StrEnum):
+    """A str enum: hashed in C, it keys the per-link tables of the hot path cheaply."""
+
     COMPANION = "companion"
     GCS = "gcs"
 

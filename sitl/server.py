@@ -55,6 +55,7 @@ class SitlServer:
                 local=(self.options.bind_host, ports.gcs_local),
                 max_datagrams_per_s=self.options.max_datagrams_per_s, burst=self.options.flood_burst)
             self.gcs_peers[k] = [ports.gcs] if ports.gcs is not None else []
+            ep.active[Link.GCS] = bool(self.gcs_peers[k])
             logger.info("[sys %d] companion link %s -> %s:%d, ground-station link %s -> %s", k,
                         self.local_port(k, Link.COMPANION), *ports.companion,
                         self.local_port(k, Link.GCS), self.gcs_peers[k] or "nobody yet")
@@ -81,6 +82,7 @@ class SitlServer:
                 peers = self.gcs_peers[system_id]
                 if addr not in peers and len(peers) < MAX_GCS_PEERS:
                     peers.append(addr)
+                    self.fleet.by_system_id[system_id].active[Link.GCS] = True
             else:
                 answered = any(m.get_msgId() == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET for m in msgs)
                 self.gate.heard(system_id, answered)

@@ -21,6 +21,11 @@ class MessageSchedule:
         self._due = {m: start_us for m, iv in defaults_us.items() if iv > 0}
         self._next_us = min(self._due.values(), default=None)
 
+    @property
+    def next_us(self) -> int | None:
+        """When the next stream is due (None: nothing streams)."""
+        return self._next_us
+
     def knows(self, msg_id: int) -> bool:
         return msg_id in self._defaults
 

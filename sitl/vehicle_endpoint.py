@@ -64,21 +64,21 @@ class _SysLog(logging.LoggerAdapter):
 
 
 class _Outbox:
-    """Frames waiting to go out, per link, packed into datagrams on `flush`."""
+    """Frames waiting to go out, per link, packed into datagrams on `flush`. A link with nobody
+    on it (`active[link]` false) is sent nothing."""
 
-    def __init__(self, codecs: dict[Link, MavCodec]):
+    def __init__(self, codecs: dict[Link, MavCodec], active: dict[Link, bool]):
         self._codecs = codecs
+        self._active = active
         self._frames: dict[Link, list[bytes]] = {link: [] for link in codecs}
 
     def send(self, link: Link, msg) -> None:
-        self._frames[link].append(self._codecs[link].encode(msg))
-
-    def broadcast(self, msg) -> None:
-        for link in self._codecs:
-            self.send(link, msg)
+        if self._active[link]:
+            self._frames[link].append(self._codecs[link].encode(msg))
 
     def raw(self, link: Link, frame: bytes) -> None:
-        self._frames[link].append(bytes(frame))
+        if self._active[link]:
+            self._frames[link].append(bytes(frame))
 
     def flush(self) -> list[tuple[Link, bytes]]:
         out = []
@@ -125,7 +125,9 @@ class VehicleEndpoint:
         self._next_status_us = config.status_period_us
         self._reported = (0, 0)
         self._text_id = 0
-        self._out = _Outbox(self.codecs)
+        self.active = {link: True for link in Link}
+        """Whether anyone is on a link; the server says (no ground station: GCS inactive)."""
+        self._out = _Outbox(self.codecs, self.active)
 
     # ------------------------------------------------------------------ what physics reads
 
@@ -144,6 +146,19 @@ class VehicleEndpoint:
 
     # ------------------------------------------------------------------ time passes
 
+    @property
+    def next_event_us(self) -> int:
+        """Sim time of the next thing `step` has to do: a stream, a sensor reading, a drop
+        report or the failsafe. Stepping it earlier changes nothing but `sample`."""
+        t = min(self._next_sensor_us, self._next_status_us)
+        for link, schedule in self.schedules.items():
+            if self.active[link] and schedule.next_us is not None:
+                t = min(t, schedule.next_us)
+        sp = self.modes.setpoint
+        if self.modes.mode is Mode.OFFBOARD and sp is not None:
+            t = min(t, sp.t_us + self.setpoint_timeout_us + 1)
+        return t
+
     def step(self, sample: VehicleSample) -> list[tuple[Link, bytes]]:
         """The state after a physics step (or the initial state): sensor, failsafe, streams."""
         self.sample = sample
@@ -160,8 +175,9 @@ class VehicleEndpoint:
             self._report_drops()
             self._next_status_us = t + self.config.status_period_us
         for link, schedule in self.schedules.items():
-            for msg_id in schedule.due(t):
-                self._out.send(link, build(msg_id, self.codecs[link].mav, sample, self))
+            if self.active[link]:
+                for msg_id in schedule.due(t):
+                    self._out.send(link, build(msg_id, self.codecs[link].mav, sample, self))
         return self._out.flush()
 
     # ------------------------------------------------------------------ input
