@@ -56,7 +56,8 @@ def parser() -> argparse.ArgumentParser:
                      help="local address of the bus socket (default 0.0.0.0:14600+K-1)")
     bus.add_argument("--bus-peer", metavar="HOST:PORT", action="append",
                      help="send the bus to this address (repeat for every peer; default "
-                          "127.0.0.1:14600+J-1 for every other UAV J of the scenario)")
+                          "127.0.0.1:14600+J-1 for every other UAV J of the scenario, none with "
+                          "--bus-group)")
     bus.add_argument("--bus-group", metavar="GROUP:PORT",
                      help="also send to and listen on this IPv4 multicast group (e.g. "
                           "239.255.77.1:14600; every daemon then binds that port)")

@@ -157,7 +157,9 @@ def _bus(options: dict[str, Any], uav: int, n_uav: int) -> BusConfig:
     bind_text = options.get("bus_bind") or f"0.0.0.0:{BUS_PORT_BASE + uav - 1}"
     bind = parse_host_port("--bus-bind", bind_text)
     peer_texts = options.get("bus_peer")
-    if peer_texts is None:
+    if peer_texts is None and options.get("bus_group"):
+        peers = ()  # the group reaches everyone
+    elif peer_texts is None:
         peers = tuple(
             HostPort("127.0.0.1", BUS_PORT_BASE + j - 1) for j in range(1, n_uav + 1) if j != uav
         )
