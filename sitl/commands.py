@@ -21,7 +21,8 @@ class CommandTarget(Protocol):
     def arm(self, armed: bool) -> None: ...
     def set_mode(self, mode: Mode, t_us: int) -> None: ...
     def request_message(self, msg_id: int, link: Link) -> bool: ...
-    def set_message_interval(self, msg_id: int, interval_us: int, link: Link, t_us: int) -> bool: ...
+    def set_message_interval(self, msg_id: int, interval_us: int, link: Link,
+                             t_us: int) -> bool: ...
 
 
 def _integer(x: float, lo: int, hi: int) -> int | None:
@@ -67,7 +68,9 @@ def _request_message(v: CommandTarget, p: tuple[float, ...], link: Link, t_us: i
 def _set_message_interval(v: CommandTarget, p: tuple[float, ...], link: Link, t_us: int) -> int:
     msg_id = _integer(p[0], 0, 0xFFFFFF)
     interval = _integer(p[1], -1, 2**31 - 1)
-    if msg_id is None or interval is None or not v.set_message_interval(msg_id, interval, link, t_us):
+    if msg_id is None or interval is None:
+        return ml.MAV_RESULT_DENIED
+    if not v.set_message_interval(msg_id, interval, link, t_us):
         return ml.MAV_RESULT_DENIED
     return ml.MAV_RESULT_ACCEPTED
 

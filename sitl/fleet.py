@@ -50,7 +50,6 @@ class Fleet:
         self.cloud = cloud
         self.dt_us = dt_us
         self.t_us = 0
-        self.steps = 0
         n = len(endpoints)
         self._rates = np.zeros((n, 3))
         self._throttle = np.zeros(n)
@@ -104,7 +103,6 @@ class Fleet:
                 pos[idx], R[idx], V[idx] = new.pos_ned_m, new.R_vn, new.speed_mps
             self.state = VehicleState(pos, R, V)
         self.t_us += self.dt_us
-        self.steps += 1
         return self._publish()
 
     def receive(self, system_id: int, link: Link, datagram: bytes) -> Output:

@@ -36,7 +36,8 @@ SPECS: tuple[ParamSpec, ...] = (
               "Offboard setpoint timeout: without a fresh setpoint for this long, failsafe"),
     ParamSpec("CT_OMEGA_MAX", "rad/s", 0.01, 10.0, "Bound on |[p, q, r]| (paper, Section 4)"),
     ParamSpec("CT_THR_ACC", "m/s^2", 0.1, 100.0, "Acceleration along the path at full throttle"),
-    ParamSpec("CT_DRAG_K", "1/m", 1e-5, 1.0, "Drag deceleration per V^2 (Vdot = T u - k V^2 - g sin g)"),
+    ParamSpec("CT_DRAG_K", "1/m", 1e-5, 1.0,
+              "Drag deceleration per V^2 (Vdot = T u - k V^2 - g sin gamma)"),
     ParamSpec("CT_SENS_NOISE", "density", 0.0, 1e6,
               "Standard deviation of the particle sensor's Gaussian noise"),
 )
@@ -104,11 +105,15 @@ class ParamTable:
     def _check(name: str, value: float, values: dict[str, float]) -> None:
         spec = _BY_NAME[name]
         if not math.isfinite(value) or not spec.min <= value <= spec.max:
-            raise ParamError(f"{name} = {value:g} {spec.unit} is outside [{spec.min:g}, {spec.max:g}]")
+            raise ParamError(f"{name} = {value:g} {spec.unit} is outside "
+                             f"[{spec.min:g}, {spec.max:g}]")
         lo, trim, hi = values["FW_AIRSPD_MIN"], values["FW_AIRSPD_TRIM"], values["FW_AIRSPD_MAX"]
-        if name.startswith("FW_AIRSPD") and not lo < hi:
-            raise ParamError(f"{name}: FW_AIRSPD_MIN = {lo:g} must stay below FW_AIRSPD_MAX = {hi:g}")
-        if name.startswith("FW_AIRSPD") and not lo <= trim <= hi:
+        if not name.startswith("FW_AIRSPD"):
+            return
+        if not lo < hi:
+            raise ParamError(f"{name}: FW_AIRSPD_MIN = {lo:g} must stay below "
+                             f"FW_AIRSPD_MAX = {hi:g}")
+        if not lo <= trim <= hi:
             raise ParamError(f"{name}: FW_AIRSPD_TRIM = {trim:g} must lie in [{lo:g}, {hi:g}]")
 
     def vehicle_params(self) -> VehicleParams:

@@ -26,6 +26,8 @@ logger = logging.getLogger(__name__)
 MAX_GCS_PEERS = 8
 PROGRESS_PERIOD_S = 10.0
 """Wall seconds between two progress log lines."""
+BEHIND_WARNING_S = 1.0
+"""Real-time clock: sim seconds behind the wall clock that are worth a warning."""
 
 
 class SitlServer:
@@ -46,14 +48,14 @@ class SitlServer:
         for k in self.options.system_ids:
             ports = self.options.ports[k]
             ep = self.fleet.by_system_id[k]
+            flood = dict(max_datagrams_per_s=self.options.max_datagrams_per_s,
+                         burst=self.options.flood_burst)
             self.links[k, Link.COMPANION] = await MavUdpEndpoint.open(
                 ep.codecs[Link.COMPANION], self._receiver(k, Link.COMPANION),
-                local=(self.options.bind_host, ports.listen), remote=ports.companion,
-                max_datagrams_per_s=self.options.max_datagrams_per_s, burst=self.options.flood_burst)
+                local=(self.options.bind_host, ports.listen), remote=ports.companion, **flood)
             self.links[k, Link.GCS] = await MavUdpEndpoint.open(
                 ep.codecs[Link.GCS], self._receiver(k, Link.GCS),
-                local=(self.options.bind_host, ports.gcs_local),
-                max_datagrams_per_s=self.options.max_datagrams_per_s, burst=self.options.flood_burst)
+                local=(self.options.bind_host, ports.gcs_local), **flood)
             self.gcs_peers[k] = [ports.gcs] if ports.gcs is not None else []
             ep.active[Link.GCS] = bool(self.gcs_peers[k])
             logger.info("[sys %d] companion link %s -> %s:%d, ground-station link %s -> %s", k,
@@ -137,11 +139,17 @@ class SitlServer:
     async def _run_realtime(self, loop: asyncio.AbstractEventLoop) -> None:
         rt = RealtimeClock(self.options.speedup, self._wall0_s)
         self._send(self.fleet.start())
+        warned = False
         while not self._done():
             delay = rt.wall_at(self.fleet.t_us + self.fleet.dt_us) - loop.time()
             await asyncio.sleep(max(delay, 0.0))
             self._send(self.fleet.step())
             self._progress(loop.time())
+            if not warned and rt.lag_s(self.fleet.t_us, loop.time()) > BEHIND_WARNING_S:
+                warned = True
+                logger.warning("real time: the sim is more than %.0f s behind the wall clock "
+                               "at speed-up %g; this machine cannot keep up", BEHIND_WARNING_S,
+                               rt.speedup)
 
     async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
         gate = self.gate

@@ -26,12 +26,6 @@ class MessageSchedule:
         """When the next stream is due (None: nothing streams)."""
         return self._next_us
 
-    def knows(self, msg_id: int) -> bool:
-        return msg_id in self._defaults
-
-    def interval_us(self, msg_id: int) -> int:
-        return self._interval[msg_id]
-
     def set_interval(self, msg_id: int, interval_us: int, now_us: int) -> None:
         """Apply a SET_MESSAGE_INTERVAL (KeyError for a message this link cannot send). The
         first message at the new rate goes out at the next step."""

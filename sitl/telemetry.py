@@ -17,6 +17,7 @@ from cloudtrack.mavio.codec import DropCounters
 from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
 from sitl.modes import FlightModes
+from sitl.streams import DISABLED
 
 PDENS_NAME = b"PDENS"
 ATTITUDE_IGNORE = ml.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
@@ -170,7 +171,7 @@ def default_intervals_us(fast_us: int, tick_us: int) -> dict[int, int]:
         if msg_id in SLOW_MESSAGES:
             out[msg_id] = 1_000_000
         elif msg_id in REQUEST_ONLY:
-            out[msg_id] = -1
+            out[msg_id] = DISABLED
         elif msg_id in TICK_MESSAGES:
             out[msg_id] = tick_us
         else:

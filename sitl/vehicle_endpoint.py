@@ -207,6 +207,9 @@ class VehicleEndpoint:
             self._on_setpoint(msg, link, t_us)
         elif msg_id in (ml.MAVLINK_MSG_ID_COMMAND_LONG, ml.MAVLINK_MSG_ID_COMMAND_INT):
             result = commands.execute(self, msg, link, t_us)
+            if result != ml.MAV_RESULT_ACCEPTED:
+                self.log.debug("command %d from %d/%d: result %d", msg.command,
+                               msg.get_srcSystem(), msg.get_srcComponent(), result)
             self._out.send(link, self.codecs[link].mav.command_ack_encode(
                 msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
         elif msg_id == ml.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:

@@ -31,7 +31,8 @@ class TokenBucket:
 
     def __init__(self, rate_per_s: float, burst: float):
         if rate_per_s <= 0 or burst < 1:
-            raise ValueError(f"token bucket needs rate > 0 and burst >= 1, got {rate_per_s}, {burst}")
+            raise ValueError(f"token bucket needs rate > 0 and burst >= 1, "
+                             f"got {rate_per_s}, {burst}")
         self.rate_per_s = float(rate_per_s)
         self.burst = float(burst)
         self._tokens = float(burst)

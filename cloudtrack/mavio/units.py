@@ -30,7 +30,8 @@ def ned_to_geo(pos_ned_m: np.ndarray, home: GeoPoint) -> tuple[np.ndarray, np.nd
     """(lat_deg, lon_deg, alt_amsl_m) of NED offsets (..., 3) from `home`."""
     p = np.asarray(pos_ned_m, dtype=float)
     lat = home.lat_deg + np.degrees(p[..., 0] / EARTH_RADIUS_M)
-    lon = home.lon_deg + np.degrees(p[..., 1] / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
+    east_scale_m = EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))
+    lon = home.lon_deg + np.degrees(p[..., 1] / east_scale_m)
     return lat, lon, home.alt_amsl_m - p[..., 2]
 
 
