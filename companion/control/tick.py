@@ -46,6 +46,14 @@ ORACLE_BASELINE_M = DEFAULT_BANDWIDTH_M
 """The spread of samples a gradient fit works over (the estimator's bandwidth)."""
 
 
+PATCH_MIN_DENSITY_SNR = 5.0
+"""The patch observer's estimate counts only where the fitted density exceeds this many sensor
+noise standard deviations."""
+FREE_FIT_MIN_UAVS = 3
+"""A free quadratic fit needs three tracks across the path; smaller groups use the patch
+observer once a patch width is known."""
+
+
 @dataclass(frozen=True)
 class ControlParams:
     """Everything the laws need, read once from a scenario (and the vehicle's parameters)."""
@@ -62,12 +70,17 @@ class ControlParams:
     """The cloud itself, for the oracle gradient; None: gradients are measured."""
     dt_s: float
     """Control period."""
-    oracle_stderr: float = 0.0
-    """Standard error given to each component of an oracle gradient, density units per m: what
-    the sensor's noise leaves of a gradient fitted over ORACLE_BASELINE_M. The oracle is exact,
-    but whether a gradient is *significant* is decided as for a measured one, so that the
-    leader searches where a real sensor could not tell a direction either (and does not chase
-    the far-field residue of a cancelled patch)."""
+    noise_std: float = 0.0
+    """The density sensor's noise (standard deviation, density units)."""
+
+    @property
+    def oracle_stderr(self) -> float:
+        """Standard error given to each component of an oracle gradient, density units per m:
+        what the sensor's noise leaves of a gradient fitted over ORACLE_BASELINE_M. The oracle
+        is exact, but whether a gradient is *significant* is decided as for a measured one, so
+        that the leader searches where a real sensor could not tell a direction either (and
+        does not chase the far-field residue of a cancelled patch)."""
+        return self.noise_std / ORACLE_BASELINE_M
 
     @classmethod
     def from_scenario(cls, scenario: Any, vehicle: Any | None = None) -> "ControlParams":
@@ -87,7 +100,7 @@ class ControlParams:
             offsets_l_m=np.asarray(scenario.formation.offsets_l_m, dtype=float),
             truth=GaussianField.from_maxima(scenario.field.maxima, wind) if oracle else None,
             dt_s=1.0 / float(scenario.run.rate_hz),
-            oracle_stderr=float(scenario.sensor.noise_std) / ORACLE_BASELINE_M,
+            noise_std=float(scenario.sensor.noise_std),
         )
 
     def offsets_for(self, uav_ids: Sequence[int], holders: Sequence[bool]) -> np.ndarray:
@@ -133,10 +146,15 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
                        window.max_age_s, window.capacity)
     sigma = _patch_width_prior(group)
-    if len(group.members) == 1 and sigma is not None:
-        # Remark 5's observer: a lone UAV on its circle flies a level set of the field, where
-        # only a known curvature (the patch's width) tells how steep it is across the path.
-        return estimate_gradient_patch(own, leader.pos_w_m, leader.t_s, sigma)
+    if len(group.members) < FREE_FIT_MIN_UAVS and sigma is not None:
+        # Remark 5's observer: one or two UAVs sample one or two tracks (a lone UAV on its
+        # circle flies a level set of the field), along which a free quadratic cannot tell the
+        # cross-track slope from the curvature; a known curvature (the patch width) can.
+        est = estimate_gradient_patch(own, leader.pos_w_m, leader.t_s, sigma)
+        if not est.density > PATCH_MIN_DENSITY_SNR * params.noise_std:
+            # the log-density model holds only well above the noise; below it, no direction
+            return replace(est, stderr_w=np.full(3, np.inf))
+        return est
     return estimate_gradient(own, leader.pos_w_m, leader.t_s)
 
 
