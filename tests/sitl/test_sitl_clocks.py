@@ -104,3 +104,15 @@ async def test_realtime_clock_paces_sim_time_at_the_speedup(start_sitl):
     c = sitl.companions[1]
     await c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms == 1000)
     assert wall >= 1.0 / 4.0  # never ahead of the wall clock times the speed-up
+
+
+async def test_lockstep_waits_at_start_for_a_companion_that_starts_late(start_sitl):
+    sitl = await start_sitl(hello=False, startup_timeout_s=5.0)
+    c = sitl.companions[1]
+    answerer = TickAnswerer(c, 1, lambda t: (0.0, 0.0, 0.0, 0.5))
+    await asyncio.sleep(0.3)  # the daemon is slow to start
+    assert c.datagrams == []  # the vehicle has not started without it
+    c.send(c.mav.heartbeat_encode(18, 8, 0, 0, 0), sitl.address(1, Link.COMPANION))
+    await c.wait_for(lambda m: len(answerer.ticks) >= 50)
+    assert answerer.ticks[:50] == list(range(0, 1000, 20))  # it joined from t = 0
+    assert sitl.server.gate.presence[1] is Presence.PRESENT

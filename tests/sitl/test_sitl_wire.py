@@ -4,9 +4,11 @@ message rates, arming and modes in HEARTBEAT."""
 from __future__ import annotations
 
 import pytest
-from conftest import TickAnswerer, arm_msg, mode_msg
+from conftest import EPOCH_UNIX_US, TickAnswerer, arm_msg, mode_msg
 from pymavlink.dialects.v20 import common as ml
 
+from cloudtrack.mavio.codec import SigningConfig
+from cloudtrack.mavio.units import GeoPoint, geo_to_ned
 from sitl.routing import Link
 
 EXPECTED_PARAMS = {
@@ -150,3 +152,93 @@ async def test_heartbeat_follows_arming_and_mode(start_sitl):
     assert offboard.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
     texts = [m.text for m in c.of_type("STATUSTEXT")]
     assert "Armed" in texts and "Mode OFFBOARD" in texts
+
+
+async def test_timesync_and_system_time_carry_sim_time(start_sitl):
+    sitl = await start_sitl()
+    TickAnswerer(sitl.companions[1], 1, lambda t: (0.0, 0.0, 0.0, 0.5))
+    gcs, addr = sitl.gcs, sitl.address(1, Link.GCS)
+    st = await gcs.wait_for(lambda m: m.get_type() == "SYSTEM_TIME" and m.time_boot_ms >= 1000)
+    assert st.time_unix_usec == EPOCH_UNIX_US + st.time_boot_ms * 1000
+    n = len(gcs.messages)
+    gcs.send(gcs.mav.timesync_encode(0, 123_456_789), addr)
+    reply = await gcs.wait_for(lambda m: m.get_type() == "TIMESYNC", since=n)
+    assert reply.ts1 == 123_456_789
+    last_ms = [m.time_boot_ms for m in gcs.messages[:gcs.messages.index(reply)]
+               if hasattr(m, "time_boot_ms")][-1]
+    # sim time in ns (on the 10 ms physics grid), not wall time; the ground station hears a
+    # time-stamped message at least every 100 ms
+    assert reply.tc1 % 10_000_000 == 0
+    assert last_ms * 1_000_000 <= reply.tc1 <= (last_ms + 100) * 1_000_000
+
+
+async def test_global_position_is_the_ned_position_from_the_configured_home(start_sitl):
+    home = GeoPoint(-33.0, 151.0, 20.0)
+    sitl = await start_sitl(clock="realtime", home=home)
+    c = sitl.companions[1]
+    gpi = await c.wait_for(lambda m: m.get_type() == "GLOBAL_POSITION_INT")
+    lpn = next(m for m in c.messages if m.get_type() == "LOCAL_POSITION_NED"
+               and m.time_boot_ms == gpi.time_boot_ms)
+    ned = geo_to_ned(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3, home)
+    assert ned == pytest.approx([lpn.x, lpn.y, lpn.z], abs=0.02)
+    assert gpi.relative_alt == pytest.approx(-lpn.z * 1000, abs=1)
+    assert gpi.alt == pytest.approx((20.0 - lpn.z) * 1000, abs=1)
+
+
+async def test_message_rates_can_be_configured_at_start(start_sitl):
+    sitl = await start_sitl(rate_overrides_hz={ml.MAVLINK_MSG_ID_ATTITUDE: 25.0,
+                                               ml.MAVLINK_MSG_ID_VFR_HUD: 0.0})
+    TickAnswerer(sitl.companions[1], 1, lambda t: (0.0, 0.0, 0.0, 0.5))
+    c = sitl.companions[1]
+    await c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms >= 2000)
+    assert _count_in(c.of_type("ATTITUDE"), 0, 2000) == 50
+    assert c.of_type("VFR_HUD") == []
+
+
+async def test_the_vehicle_routes_between_ground_station_and_companion(start_sitl):
+    sitl = await start_sitl(clock="realtime")
+    gcs, comp = sitl.gcs, sitl.companions[1]
+    # a command for the companion, from the ground station, arrives unchanged
+    cmd = gcs.mav.command_long_encode(1, 191, 31000, 0, 3, 0, 0, 0, 0, 0, 0)
+    frame = gcs.pack(cmd)
+    gcs.send_raw(frame, sitl.address(1, Link.GCS))
+    fwd = await comp.wait_for(lambda m: m.get_type() == "COMMAND_LONG")
+    assert bytes(fwd.get_msgbuf()) == frame
+    # and its answer goes back to the ground station
+    comp.send(comp.mav.command_ack_encode(31000, ml.MAV_RESULT_ACCEPTED, 0, 0, 255, 190),
+              sitl.address(1, Link.COMPANION))
+    ack = await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK")
+    assert (ack.get_srcSystem(), ack.get_srcComponent(), ack.command) == (1, 191, 31000)
+    # the vehicle itself did not take the companion's command
+    assert not [m for m in gcs.of_type("COMMAND_ACK") if m.get_srcComponent() == 1]
+
+
+async def test_command_int_sets_the_mode_as_command_long_does(start_sitl):
+    sitl = await start_sitl(clock="realtime")
+    gcs, addr = sitl.gcs, sitl.address(1, Link.GCS)
+    gcs.send(gcs.mav.command_int_encode(1, 1, 0, ml.MAV_CMD_DO_SET_MODE, 0, 0,
+                                        ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0, 0, 0, 0, 0), addr)
+    refused = await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK")
+    assert refused.result == ml.MAV_RESULT_TEMPORARILY_REJECTED  # not armed, no setpoints
+    n = len(gcs.messages)
+    gcs.send(gcs.mav.command_int_encode(1, 1, 0, ml.MAV_CMD_DO_SET_MODE, 0, 0,
+                                        ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3, 0, 0, 0, 0), addr)
+    ok = await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK", since=n)
+    assert ok.result == ml.MAV_RESULT_ACCEPTED
+
+
+async def test_with_signing_configured_only_signed_input_is_obeyed_and_output_is_signed(start_sitl):
+    key = bytes(range(100, 132))
+    sitl = await start_sitl(clock="realtime", hello=False,
+                            signing=SigningConfig(key, initial_timestamp=10))
+    gcs, addr = sitl.gcs, sitl.address(1, Link.GCS)
+    hb = await gcs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1)
+    assert hb.get_msgbuf()[2] & 0x01  # the signed flag
+    gcs.send(gcs.mav.param_request_read_encode(1, 1, b"CT_DRAG_K", -1), addr)  # unsigned
+    gcs.mav.signing.secret_key = key
+    gcs.mav.signing.sign_outgoing = True
+    gcs.mav.signing.timestamp = 1000
+    gcs.send(gcs.mav.param_request_read_encode(1, 1, b"CT_OMEGA_MAX", -1), addr)  # signed
+    value = await gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE")
+    assert value.param_id == "CT_OMEGA_MAX"
+    assert sitl.endpoint(1).counters.unsigned == 1
