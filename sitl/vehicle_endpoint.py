@@ -223,7 +223,8 @@ class VehicleEndpoint:
             self._out.send(link, self.codecs[link].mav.timesync_encode(t_us * 1000, msg.ts1))
 
     def _on_setpoint(self, msg, link: Link, t_us: int) -> None:
-        if link is Link.COMPANION:
+        if link is Link.COMPANION:  # an answer to the tick even when refused below: lockstep
+            # waits for the companion, not for the companion to be right
             self.answered_tick_ms = max(self.answered_tick_ms, msg.time_boot_ms)
         values = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
         if (msg.type_mask & _KNOWN_MASK_BITS) != ATTITUDE_IGNORE or not all(
