@@ -160,8 +160,8 @@ async def run_sitl(n: int, clock: str, companions: Companions) -> tuple[float, f
     ports = {k: VehiclePorts(listen=0, companion=(HOST, companions.ports[k - 1]), gcs_local=0,
                              gcs=None) for k in ids}
     opts = SitlOptions(scenario=sc, system_ids=ids, ports=ports, clock=clock,
-                       duration_s=SIM_SECONDS[n], bind_host=HOST, startup_timeout_s=0.01,
-                       max_datagrams_per_s=1e9)
+                       duration_s=SIM_SECONDS[n], physics_hz=100.0, telemetry_hz=1.0 / TICK_S,
+                       bind_host=HOST, startup_timeout_s=0.01, max_datagrams_per_s=1e9)
     loop = asyncio.get_running_loop()
     async with SitlServer(opts) as server:
         t0 = loop.time()

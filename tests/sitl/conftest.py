@@ -25,6 +25,8 @@ from sitl.server import SitlServer
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "scripts" / "scenarios" / "paper.toml"
+SCENARIO = Path(__file__).with_name("sitl_scenario.toml")
+"""The tests' own scenario (fixed values; the shipped ones may be retuned)."""
 HOST = "127.0.0.1"
 EPOCH_UNIX_US = 1_700_000_000_000_000
 
@@ -165,7 +167,7 @@ async def start_sitl():
     async def start(system_ids=(1,), *, clock: str = "lockstep", duration_s: float = float("inf"),
                     gcs: bool = True, seed: int | None = None, hello: bool = True,
                     **options) -> Sitl:
-        sc = load_scenario(PAPER)
+        sc = load_scenario(SCENARIO)
         if seed is not None:
             sc = replace(sc, run=replace(sc.run, seed=seed))
         companions = {k: await RawClient.open(k, 191) for k in system_ids}

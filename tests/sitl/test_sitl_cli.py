@@ -4,7 +4,9 @@ bad input refused with the option's name."""
 from __future__ import annotations
 
 import pytest
-from conftest import PAPER
+from conftest import PAPER, SCENARIO
+
+from cloudtrack.scenario import load_scenario
 
 from sitl.cli import build_parser, main, options_from_args
 
@@ -22,14 +24,17 @@ def test_help_explains_every_option(capsys):
             assert flag in out
 
 
-def test_defaults_follow_the_scenario_and_px4_ports():
-    opts = options_from_args(build_parser().parse_args(["--scenario", str(PAPER), "--uav", "2"]),
+@pytest.mark.parametrize("scenario", [SCENARIO, PAPER])
+def test_defaults_follow_the_scenario_and_px4_ports(scenario):
+    run = load_scenario(scenario).run
+    opts = options_from_args(build_parser().parse_args(["--scenario", str(scenario), "--uav", "2"]),
                              now_s=1_700_000_000.0)
-    assert opts.system_ids == (2,) and opts.clock == "lockstep" and opts.duration_s == 600.0
+    assert opts.system_ids == (2,) and opts.clock == run.clock
+    assert opts.duration_s == run.duration_s and opts.telemetry_hz == run.rate_hz
     p = opts.ports[2]
     assert (p.listen, p.companion, p.gcs_local, p.gcs) == (
         14581, ("127.0.0.1", 14541), 18571, ("127.0.0.1", 14550))
-    assert opts.telemetry_hz == 50.0 and opts.tick_us == 20_000 and opts.dt_us == 10_000
+    assert opts.tick_us == round(1e6 / run.rate_hz) and opts.dt_us == 10_000
     assert opts.epoch_unix_us == 1_700_000_000_000_000
 
 
@@ -43,12 +48,12 @@ def test_defaults_follow_the_scenario_and_px4_ports():
     (["--speedup", "0"], "--speedup"),
 ])
 def test_an_option_the_sitl_cannot_run_is_refused_by_name(argv, message, capsys):
-    assert main(["--scenario", str(PAPER), *argv]) == 2
+    assert main(["--scenario", str(SCENARIO), *argv]) == 2
     assert message in capsys.readouterr().err
 
 
 def test_a_bad_scenario_is_refused_with_its_key(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    bad.write_text(PAPER.read_text().replace("rate_hz = 50.0", "rate_hz = -1.0"))
+    bad.write_text(SCENARIO.read_text().replace("rate_hz = 50.0", "rate_hz = -1.0"))
     assert main(["--scenario", str(bad)]) == 2
     assert "run.rate_hz" in capsys.readouterr().err

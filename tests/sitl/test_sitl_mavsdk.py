@@ -15,7 +15,7 @@ import socket
 import sys
 
 import pytest
-from conftest import PAPER, ROOT
+from conftest import ROOT, SCENARIO
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -47,7 +47,7 @@ async def _first(agen, predicate, timeout_s: float = 10.0):
 async def test_mavsdk_flies_offboard_rates_and_sees_the_failsafe():
     companion_port, gcs_port = _free_udp_port(), _free_udp_port()
     sitl = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sitl.cli", "--scenario", str(PAPER), "--uav", "1",
+        sys.executable, "-m", "sitl.cli", "--scenario", str(SCENARIO), "--uav", "1",
         "--clock", "realtime", "--duration", "60", "--bind", "127.0.0.1",
         "--listen-port-base", "0", "--gcs-local-port-base", "0",
         "--companion-port-base", str(companion_port), "--gcs-port", str(gcs_port),

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PAPER
+from conftest import SCENARIO as SCENARIO_FILE
 from pymavlink.dialects.v20 import common as ml
 
 from cloudtrack.scenario import load_scenario
@@ -20,7 +20,7 @@ from sitl.routing import Link
 from sitl.sensor import DensitySensor
 from sitl.vehicle_model import VehicleParams, initial_state, step
 
-SCENARIO = load_scenario(PAPER)
+SCENARIO = load_scenario(SCENARIO_FILE)
 PARAMS = VehicleParams(10.0, 25.0, 0.7, 8.0, 0.0128)
 
 
