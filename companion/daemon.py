@@ -123,9 +123,10 @@ class Daemon:
             self.link.send(self.flavour.setpoint(sample.time_boot_ms, (0.0, 0.0, 0.0), 0.0))
             self.supervisor.note_setpoint()
             return
-        out = self.node.tick(sample, members, groups)
-        self.link.send(self.flavour.setpoint(sample.time_boot_ms, out.rates_rps, out.throttle))
+        rates, throttle = self.node.fly(sample, members, groups)
+        self.link.send(self.flavour.setpoint(sample.time_boot_ms, rates, throttle))
         self.supervisor.note_setpoint()
+        out = self.node.finish()
         m = self.mavlink
         bus_msgs = [encode_member(m, out.member)]
         for b in out.broadcasts:
@@ -159,8 +160,9 @@ class Daemon:
     async def _poll(self) -> None:
         while True:
             ready = self.node is not None and self._flying
-            for msg in self.supervisor.poll(time.monotonic(), ready):
-                self.link.send(msg)
+            msgs = self.supervisor.poll(time.monotonic(), ready)
+            if msgs:  # in one datagram: the tick telemetry's rate requests take effect together
+                self.link.send(*msgs)
             await asyncio.sleep(POLL_PERIOD_S)
 
     async def _status(self) -> None:

@@ -91,6 +91,9 @@ class UavNode:
     _formed_sent: bool = False
     _hold_sent: bool = False
     _handoff_until_s: float = -math.inf
+    _flown: tuple | None = None
+    """What `fly` computed, for `finish`."""
+    _log: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s)
@@ -121,17 +124,32 @@ class UavNode:
 
     def tick(self, sample: VehicleSample, members: list[MemberState],
              groups: list[GroupBroadcast]) -> TickOutput:
+        """`fly` then `finish`: one whole tick."""
+        self.fly(sample, members, groups)
+        return self.finish()
+
+    def fly(self, sample: VehicleSample, members: list[MemberState],
+            groups: list[GroupBroadcast]) -> tuple[np.ndarray, float]:
+        """The first half of a tick: this UAV's setpoint, (rates [p, q, r] rad/s, throttle),
+        to be sent before `finish` does the rest (the leader node's mission and guidance step,
+        this UAV's bus state), which this setpoint does not depend on."""
         t = sample.t_s
         for m in members:
             self.neighbours.add(m)
         for b in groups:
             self.book.add(b)
         obstacles, log = self.neighbours.update(t)
-        log = list(log)
-        texts: list[str] = []
+        self._log = list(log)
         self._add_samples(sample)
-        group, leader = self._decide(sample, log)
+        group, leader = self._decide(sample, self._log)
         rates, throttle, acc, err = self._fly(sample, group, leader, obstacles)
+        self._flown = (sample, group, leader, rates, throttle, acc, err)
+        return rates, throttle
+
+    def finish(self) -> TickOutput:
+        """The second half of the tick `fly` began."""
+        sample, group, leader, rates, throttle, acc, err = self._flown
+        t, log, texts = sample.t_s, self._log, []
         broadcasts: tuple[GroupBroadcast, ...] = ()
         if self.leading is not None and leader is not None:
             broadcasts = self._lead(sample, leader, err, log, texts)

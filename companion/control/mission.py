@@ -214,7 +214,7 @@ def step_group(group: GroupState, obs: GroupObservation, params: MissionParams,
         group = _request_holder(group, int(handoff_request), obs.t_s, events)
     if group.phase is Phase.HOLD:
         return MissionStep((group,), tuple(events))
-    significant = bool(obs.grad.significant(params.significance))
+    significant = _usable(group, obs, params)
     if group.phase is Phase.SEARCH:
         groups = (_step_search(group, obs, params, significant, events),)
     else:
@@ -231,7 +231,7 @@ def leader_command(group: GroupState, obs: GroupObservation, params: MissionPara
     gives for a patch centred there; TRACK without an estimate yet holds its course. SEARCH
     flies the forced leg or the search leg, level (gamma_d = 0).
     """
-    if group.phase is not Phase.SEARCH and obs.grad.significant(params.significance):
+    if group.phase is not Phase.SEARCH and _usable(group, obs, params):
         return TrackGradient(np.asarray(obs.grad.grad_w, dtype=float))
     if group.phase is Phase.HOLD:
         return TrackGradient(group.holding.center_w_m - obs.leader.pos_w_m)
@@ -247,6 +247,26 @@ def leader_command(group: GroupState, obs: GroupObservation, params: MissionPara
 
 
 # --------------------------------------------------------------------------- transitions
+
+
+def _usable(group: GroupState, obs: GroupObservation, params: MissionParams) -> bool:
+    """The gradient is followed when it is significant and does not lead to a patch the group
+    has handed off already: a cancelled patch's residue (the estimate is never exact) still
+    pulls from afar, and a searcher that follows it circles a maximum that is held already."""
+    if not obs.grad.significant(params.significance):
+        return False
+    g = np.asarray(obs.grad.grad_w, dtype=float)[:2]
+    norm = float(np.hypot(*g))
+    if norm == 0.0:
+        return False
+    u = g / norm
+    for patch in group.cancelled:
+        d = patch.center_w_m[:2] - obs.leader.pos_w_m[:2]
+        along, cross = float(d @ u), abs(float(d[0] * u[1] - d[1] * u[0]))
+        if along > 0.0 and cross < params.holding_radius_m:
+            return False
+    return True
+
 
 
 def _event(events: list[MissionEvent], kind: str, t_s: float, group_id: int, text: str,

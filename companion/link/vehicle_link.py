@@ -72,17 +72,20 @@ class VehicleLink:
             self.counters.received += 1
             self._on_message(msg)
 
-    def send(self, msg) -> bool:
-        """Encode and send one message; False (counted `unsent`) when the link is down."""
-        frame = self.codec.encode(msg)
+    def send(self, *msgs) -> bool:
+        """Encode and send messages, together in one datagram (one write on a stream); False
+        (counted `unsent`) when the link is down."""
+        frames = [self.codec.encode(m) for m in msgs]
         try:
-            self._transport.send_bytes(frame)
+            self._transport.send_bytes(b"".join(frames))
         except LinkDown:
-            self.counters.unsent += 1
+            self.counters.unsent += len(frames)
             return False
-        self.counters.sent += 1
+        self.counters.sent += len(frames)
         if self._tlog is not None:
-            self._tlog.write(frame, int(self._wall() * 1e6))
+            now_us = int(self._wall() * 1e6)
+            for frame in frames:
+                self._tlog.write(frame, now_us)
         return True
 
     def close(self) -> None:

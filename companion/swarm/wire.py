@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from companion.control.leader import LeaderState
-from companion.control.mission import FoundPatch, ForcedLeg, GroupState, Phase
+from companion.control.mission import FoundPatch, ForcedLeg, GroupState, PendingRelease, Phase
 from companion.control.search import SearchState
 
 MAX_MEMBERS = 16
@@ -28,7 +28,7 @@ PHASES = (Phase.SEARCH, Phase.TRACK, Phase.HOLD)
 """Wire value = index (CT_PHASE)."""
 CARRIED_FIELDS = frozenset({"group_id", "members", "phase", "cancelled", "search", "releases",
                             "holding", "forced_leg", "acquired_w_m", "lost_since_s",
-                            "estimate_w_m", "requested_holder"})
+                            "estimate_w_m", "requested_holder", "pending"})
 """The GroupState fields a broadcast carries; the one it does not is `window`."""
 
 
@@ -91,13 +91,15 @@ def encode_group(m: Any, b: GroupBroadcast) -> list:
     patches = [(p, m.CT_PATCH_CANCELLED) for p in g.cancelled]
     if g.holding is not None:
         patches.append((g.holding, m.CT_PATCH_HOLDING))
+    if g.pending is not None:
+        patches.append((g.pending.patch, m.CT_PATCH_PENDING))
     nan = math.nan
     out = [m.MAVLink_ct_group_state_message(
         ms, b.t_s, _vec(ld.pos_w_m if ld else None),
         *((ld.chi, ld.gamma, ld.chi_dot, ld.gamma_dot, ld.chi_ddot, ld.gamma_ddot, ld.speed_mps)
           if ld else (nan,) * 7),
         nan if g.lost_since_s is None else g.lost_since_s, _vec(g.acquired_w_m),
-        _vec(g.estimate_w_m),
+        _vec(g.estimate_w_m), nan if g.pending is None else g.pending.heading_rad,
         g.group_id, PHASES.index(g.phase), g.releases, int(ld is not None),
         g.requested_holder or 0, len(patches), int(g.search is not None),
         int(g.forced_leg is not None), int(b.formed),
@@ -204,6 +206,7 @@ def _group(p: _Pending) -> GroupBroadcast:
     patches = sorted(p.patches, key=lambda x: x.index)
     cancelled = tuple(_patch(x) for x in patches if x.kind == 0)
     holding = next((_patch(x) for x in patches if x.kind == 1), None)
+    pending = next((PendingRelease(_patch(x), h.release_heading) for x in patches if x.kind == 2), None)
     search = None
     if p.search is not None:
         s = p.search
@@ -219,5 +222,5 @@ def _group(p: _Pending) -> GroupBroadcast:
         cancelled=cancelled, search=search, releases=h.releases, holding=holding,
         forced_leg=forced, acquired_w_m=_arr(h.acquired_w), estimate_w_m=_arr(h.estimate_w),
         lost_since_s=None if math.isnan(h.lost_since) else h.lost_since, window=None,
-        requested_holder=h.requested_holder or None)
+        requested_holder=h.requested_holder or None, pending=pending)
     return GroupBroadcast(sender=p.sender, group=group, leader=leader, t_s=h.t, formed=bool(h.formed))

@@ -82,7 +82,7 @@ def test_the_requested_uav_holds_and_the_others_fly_on_as_a_new_group():
     swarm = Swarm(TRIO)
     swarm.run_until(2.0)
     swarm.nodes[2].request_handoff(2, swarm.t_s)
-    swarm.run_until(40.0)
+    swarm.run_until(46.0)  # converged at 18 s, split when the leader heads the release heading
     holder = swarm.nodes[2].group
     assert holder.phase is Phase.HOLD and holder.members == (2,)
     assert swarm.nodes[2].leading is holder, "the holder leads its own group"

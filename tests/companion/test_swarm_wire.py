@@ -11,7 +11,7 @@ from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialects import XML_DIR, load
 from companion.control.leader import LeaderState
 from companion.control.convergence import add_estimate
-from companion.control.mission import FoundPatch, ForcedLeg, GroupState, Phase
+from companion.control.mission import FoundPatch, ForcedLeg, GroupState, PendingRelease, Phase
 from companion.control.search import start_search
 from companion.swarm.wire import (
     CARRIED_FIELDS, BusDecoder, GroupBroadcast, MemberState, encode_group, encode_member,
@@ -88,6 +88,16 @@ def test_group_state_round_trip_is_exact_but_for_the_convergence_window():
     np.testing.assert_array_equal(g.acquired_w_m, e.acquired_w_m)
     np.testing.assert_array_equal(g.estimate_w_m, e.estimate_w_m)
     assert got.formed is False
+
+
+def test_a_converged_group_waiting_for_its_release_heading_keeps_its_found_patch():
+    patch = FoundPatch(np.array([0.5, -199.0, -100.0]), 99.0, 121.0, 3, 250.0)
+    waiting = GroupState(group_id=0, members=(1, 2, 3), phase=Phase.TRACK,
+                         pending=PendingRelease(patch, -2.5))
+    _, (got,) = BusDecoder().decode(through_the_wire(encode_group(M, GroupBroadcast(1, waiting, None, 250.0))))
+    assert got.group.pending.heading_rad == -2.5 and got.group.holding is None
+    np.testing.assert_array_equal(got.group.pending.patch.center_w_m, patch.center_w_m)
+    assert got.group.pending.patch.sigma_m == 121.0
 
 
 def test_a_holders_new_group_travels_without_a_leader():

@@ -26,6 +26,7 @@
     <enum name="CT_PATCH_KIND">
       <entry value="0" name="CT_PATCH_CANCELLED"><description>A found patch the group subtracts (amplitude already scaled).</description></entry>
       <entry value="1" name="CT_PATCH_HOLDING"><description>The patch a holding group circles.</description></entry>
+      <entry value="2" name="CT_PATCH_PENDING"><description>A converged group's found patch, waiting for the release heading to split.</description></entry>
     </enum>
   </enums>
   <messages>
@@ -56,6 +57,7 @@
       <field type="double" name="lost_since" units="s">TRACK: since when the gradient is insignificant (NaN: it is not).</field>
       <field type="double[3]" name="acquired_w" units="m">Where the gradient was acquired (NaN: unknown).</field>
       <field type="double[3]" name="estimate_w" units="m">TRACK: the latest maximum estimate (NaN: none).</field>
+      <field type="double" name="release_heading" units="rad">Converged, waiting to split: the release heading (NaN: not waiting).</field>
       <field type="uint8_t" name="group_id">Group id.</field>
       <field type="uint8_t" name="phase" enum="CT_PHASE">Mission phase.</field>
       <field type="uint8_t" name="releases">Hand-offs this group has made.</field>

@@ -1,0 +1,270 @@
+#!/usr/bin/env python3
+"""Benchmark of the companion daemon: telemetry-in to setpoint-out latency, in real time.
+
+This process plays N vehicles at 50 Hz over loopback UDP: every 20 ms it sends each daemon one
+tick of telemetry (ATTITUDE_QUATERNION, LOCAL_POSITION_NED, NAMED_VALUE_FLOAT PDENS, one
+time_boot_ms), answers their parameter requests and heartbeats, and times from sending the
+tick's last message to receiving the SET_ATTITUDE_TARGET stamped with that tick. The daemons are
+real `companion` processes flying the laws (a group of N, each with its N-1 neighbours on the
+swarm bus), on the standard asyncio loop and on uvloop.
+
+Beside each result, the floor measured in the same run over the same UDP path: N bare pymavlink
+echo processes that decode the tick and answer it with one SET_ATTITUDE_TARGET, nothing else.
+`ratio` is the daemons' p99 over the floor's p99 (the target: within 2x for 10 daemons).
+
+    .venv/bin/python scripts/bench_latency.py [--daemons 1 3 10] [--seconds 10] [--loops asyncio uvloop]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import select
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as ml  # noqa: E402
+
+RATE_HZ = 50.0
+WARMUP_S = 3.0
+HOST = "127.0.0.1"
+PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7, "CT_THR_ACC": 8.0,
+          "CT_DRAG_K": 0.0128, "COM_OF_LOSS_T": 0.5}
+
+
+def scenario_text(n: int) -> str:
+    """A scenario of n UAVs flying north side by side 40 m apart (the laws' inputs only)."""
+    offsets = ", ".join(f"[0.0, {40.0 * i:.1f}, 0.0]" for i in range(n))
+    uavs = "".join(f"[[uav]]\nstart_position = [-300.0, {40.0 * i:.1f}, -100.0]\n"
+                   f"start_heading_deg = 0.0\nspeed = 16.0\n\n" for i in range(n))
+    return f"""[run]
+duration_s = 3600.0
+seed = 1
+clock = "realtime"
+rate_hz = {RATE_HZ}
+[wind]
+velocity_ned = [0.0, 0.0, 0.0]
+[[field.maximum]]
+position = [0.0, 0.0, -100.0]
+amplitude = 100.0
+sigma = 120.0
+[formation]
+offsets = [{offsets}]
+{uavs}[guidance]
+holding_radius = 80.0
+L1 = 80.0
+L2 = 80.0
+T_chi = 0.5
+T_gamma = 0.5
+speed = 16.0
+[avoidance]
+k_a = 0.25
+r_a = 10.0
+k_r = 1.0e4
+r_o = 20.0
+k = 0.01
+xi = 1.0
+[sensor]
+noise_std = 0.0
+"""
+
+
+# --------------------------------------------------------------------------- the floor
+
+
+def echo(port: int) -> None:
+    """The floor: decode a tick with pymavlink, answer it with one setpoint. Runs until killed."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((HOST, port))
+    mav = ml.MAVLink(None, srcSystem=1, srcComponent=191)
+    while True:
+        data, addr = sock.recvfrom(4096)
+        for msg in mav.parse_buffer(data) or []:
+            if msg.get_type() == "NAMED_VALUE_FLOAT":
+                sp = ml.MAVLink_set_attitude_target_message(msg.time_boot_ms, 1, 1, 128,
+                                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5)
+                sock.sendto(sp.pack(mav), addr)
+
+
+# --------------------------------------------------------------------------- the vehicles
+
+
+class Vehicles:
+    """N vehicle endpoints in this process, each on its own socket."""
+
+    def __init__(self, targets: list[int]):
+        self.targets = targets
+        self.socks, self.mavs = [], []
+        for k in range(1, len(targets) + 1):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind((HOST, 0))
+            s.setblocking(False)
+            self.socks.append(s)
+            self.mavs.append(ml.MAVLink(None, srcSystem=k, srcComponent=1))
+        self.sent_at: dict[tuple[int, int], float] = {}
+        self.latencies: list[list[float]] = [[] for _ in targets]
+        self.answered = 0
+
+    def _send(self, i: int, msg) -> None:
+        self.socks[i].sendto(msg.pack(self.mavs[i]), (HOST, self.targets[i]))
+
+    def tick(self, t_ms: int, record: bool) -> None:
+        for i in range(len(self.targets)):
+            x = -300.0 + 16.0 * t_ms / 1000.0
+            y = 40.0 * i
+            self._send(i, ml.MAVLink_attitude_quaternion_message(t_ms, 1.0, 0, 0, 0, 0, 0, 0))
+            self._send(i, ml.MAVLink_local_position_ned_message(t_ms, x, y, -100.0, 16.0, 0, 0))
+            self._send(i, ml.MAVLink_named_value_float_message(t_ms, b"PDENS", 10.0))
+            if record:
+                self.sent_at[(i, t_ms)] = time.perf_counter()
+
+    def heartbeat(self) -> None:
+        for i in range(len(self.targets)):
+            self._send(i, ml.MAVLink_heartbeat_message(ml.MAV_TYPE_FIXED_WING, ml.MAV_AUTOPILOT_PX4,
+                                                       1, 0, ml.MAV_STATE_STANDBY, 3))
+
+    def receive_until(self, deadline: float) -> None:
+        while True:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return
+            ready, _, _ = select.select(self.socks, [], [], left)
+            now = time.perf_counter()
+            for s in ready:
+                i = self.socks.index(s)
+                while True:
+                    try:
+                        data = s.recv(65536)
+                    except BlockingIOError:
+                        break
+                    for msg in self.mavs[i].parse_buffer(data) or []:
+                        self._handle(i, msg, now)
+
+    def _handle(self, i: int, msg, now: float) -> None:
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            sent = self.sent_at.pop((i, msg.time_boot_ms), None)
+            if sent is not None:
+                self.latencies[i].append(now - sent)
+        elif kind == "PARAM_REQUEST_READ" and msg.param_id in PARAMS:
+            self._send(i, ml.MAVLink_param_value_message(msg.param_id.encode(), PARAMS[msg.param_id],
+                                                         ml.MAV_PARAM_TYPE_REAL32, len(PARAMS), 0))
+
+    def close(self) -> None:
+        for s in self.socks:
+            s.close()
+
+
+def measure(targets: list[int], seconds: float) -> tuple[np.ndarray, int]:
+    """Play the vehicles for WARMUP_S + seconds; the latencies (s) after the warm-up, and how
+    many recorded ticks went unanswered."""
+    v = Vehicles(targets)
+    period = 1.0 / RATE_HZ
+    t0 = time.perf_counter()
+    k = 0
+    try:
+        while True:
+            t = k * period
+            if t > WARMUP_S + seconds:
+                break
+            if k % int(RATE_HZ) == 0:
+                v.heartbeat()
+            v.tick(int(round(t * 1000)), record=t >= WARMUP_S)
+            k += 1
+            v.receive_until(t0 + k * period)
+        v.receive_until(time.perf_counter() + 0.2)
+    finally:
+        v.close()
+    return np.concatenate([np.array(x) for x in v.latencies]), len(v.sent_at)
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def free_ports(n: int) -> list[int]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind((HOST, 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def run_floor(n: int, seconds: float) -> tuple[np.ndarray, int]:
+    ports = free_ports(n)
+    procs = [subprocess.Popen([sys.executable, __file__, "--echo", str(p)]) for p in ports]
+    try:
+        time.sleep(0.5)
+        return measure(ports, seconds)
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def run_daemons(n: int, seconds: float, loop: str, workdir: Path) -> tuple[np.ndarray, int]:
+    scenario = workdir / f"bench{n}.toml"
+    scenario.write_text(scenario_text(n))
+    ports = free_ports(2 * n)
+    vehicle_ports, bus_ports = ports[:n], ports[n:]
+    procs = []
+    for k in range(1, n + 1):
+        args = [sys.executable, "-m", "companion.cli", "--scenario", str(scenario), "--uav", str(k),
+                "--vehicle", f"udpin://{HOST}:{vehicle_ports[k - 1]}",
+                "--bus-bind", f"{HOST}:{bus_ports[k - 1]}", "--event-loop", loop,
+                "--log-level", "WARNING"]
+        for j in range(n):
+            if j != k - 1:
+                args += ["--bus-peer", f"{HOST}:{bus_ports[j]}"]
+        procs.append(subprocess.Popen(args, cwd=ROOT))
+    try:
+        time.sleep(1.5)  # imports and the dialect
+        return measure(vehicle_ports, seconds)
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(10)
+
+
+def stats(lat: np.ndarray) -> tuple[float, float]:
+    if lat.size == 0:
+        return math.nan, math.nan
+    return float(np.median(lat) * 1e3), float(np.percentile(lat, 99) * 1e3)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--daemons", type=int, nargs="+", default=[1, 3, 10])
+    p.add_argument("--seconds", type=float, default=10.0, help="measured seconds per run")
+    p.add_argument("--loops", nargs="+", default=["asyncio", "uvloop"], choices=["asyncio", "uvloop"])
+    p.add_argument("--echo", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.echo:
+        echo(args.echo)
+        return
+    print(f"telemetry-in to setpoint-out at {RATE_HZ:g} Hz, real time, {args.seconds:g} s each "
+          "(ms; floor: bare pymavlink echo, same UDP path, same run)")
+    print(f"{'daemons':>7} {'loop':>8} {'floor med':>9} {'floor p99':>9} {'med':>7} {'p99':>7} "
+          f"{'p99/floor':>9} {'unanswered':>10}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in args.daemons:
+            floor_med, floor_p99 = stats(run_floor(n, args.seconds)[0])
+            for loop in args.loops:
+                lat, missing = run_daemons(n, args.seconds, loop, Path(tmp))
+                med, p99 = stats(lat)
+                print(f"{n:>7} {loop:>8} {floor_med:>9.3f} {floor_p99:>9.3f} {med:>7.3f} {p99:>7.3f} "
+                      f"{p99 / floor_p99:>9.2f} {missing:>10}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
