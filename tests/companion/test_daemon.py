@@ -135,3 +135,20 @@ async def test_with_a_signing_key_only_signed_commands_are_answered(signed):
             gcs.close()
         hb = await h.receive("HEARTBEAT")
         assert hb.get_msgbuf()[2] & 0x01, "what the daemon sends is signed"
+
+
+async def test_a_lost_vehicle_link_stops_setpoints_is_logged_and_is_picked_up_again(caplog):
+    caplog.set_level("INFO")
+    async with Harness(link_timeout=0.3) as h:
+        h.send(vehicle_heartbeat())
+        await h.receive("HEARTBEAT")
+        h.send(*tick(20))
+        await h.receive("SET_ATTITUDE_TARGET", where=lambda m: m.time_boot_ms == 20)
+        await eventually(lambda: "vehicle link lost" in caplog.text, 2.0)  # the vehicle goes quiet
+        assert not h.daemon.supervisor.link_up
+        h.send(vehicle_heartbeat())  # it returns
+        await eventually(lambda: h.daemon.supervisor.link_epoch == 2)
+        h.send(*tick(40))
+        await h.receive("SET_ATTITUDE_TARGET", where=lambda m: m.time_boot_ms == 40)
+        h.got.clear()
+        await h.receive("PARAM_REQUEST_READ")  # the parameters are read again

@@ -1,0 +1,61 @@
+"""Neighbours on the bus and their age: fresh ones extrapolated, stale ones never used as if
+fresh (held as fixed obstacles, not alive), old ones forgotten; only states from before the
+tick count."""
+
+import numpy as np
+import pytest
+
+from companion.swarm.neighbours import NeighbourTable, Standing
+from companion.swarm.wire import MemberState
+
+
+def state(sysid, t_s, pos=(0.0, 0.0, -100.0), vel=(16.0, 0.0, 0.0), acc=(0.0, 1.0, 0.0)):
+    return MemberState(sysid, int(round(t_s * 1000)), np.array(pos), np.array(vel), np.array(acc),
+                       5.0, 1.0, 0, False)
+
+
+def test_a_fresh_neighbour_is_where_its_state_and_commanded_acceleration_put_it_now():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0)
+    table.add(state(2, 10.0))
+    (o,), log = table.update(10.5)
+    assert o.standing is Standing.FRESH and o.age_s == pytest.approx(0.5)
+    np.testing.assert_allclose(o.pos_ned_m, [8.0, 0.125, -100.0])  # p + v t + a t^2 / 2
+    np.testing.assert_allclose(o.vel_ned_mps, [16.0, 0.5, 0.0])
+    assert log == ["neighbour 2: fresh (state 0.50 s old)"]
+    assert table.alive(2, 10.5) and table.update(10.6)[1] == [], "a standing is logged once"
+
+
+def test_a_stale_neighbour_is_a_fixed_obstacle_where_it_was_at_the_timeout_and_not_alive():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0)
+    table.add(state(2, 10.0))
+    for t in (11.5, 14.0, 30.0):
+        (o,), _ = table.update(t)
+        assert o.standing is Standing.STALE
+        np.testing.assert_allclose(o.pos_ned_m, [16.0, 0.5, -100.0])  # extrapolated 1 s, no more
+        np.testing.assert_array_equal(o.vel_ned_mps, 0.0)
+        np.testing.assert_array_equal(o.acc_ned_mps2, 0.0)
+        assert not table.alive(2, t)
+    assert table.alive(1, 30.0), "this UAV itself is always alive"
+
+
+def test_a_neighbour_silent_past_the_forget_time_is_dropped_and_comes_back_when_heard():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0, forget_s=5.0)
+    table.add(state(2, 10.0))
+    table.update(11.5)
+    obstacles, log = table.update(15.5)
+    assert obstacles == [] and log == ["neighbour 2: forgotten after 5.5 s without a state"]
+    table.add(state(2, 16.0))
+    (o,), log = table.update(16.02)
+    assert o.standing is Standing.FRESH and log[0].startswith("neighbour 2: fresh")
+
+
+def test_only_states_stamped_before_the_tick_are_used_whatever_arrived_first():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0)
+    table.add(state(2, 10.02, pos=(1.0, 0.0, 0.0)))  # this tick's state arrived early
+    table.add(state(2, 10.00, pos=(0.0, 0.0, 0.0)))  # the tick before's, reordered
+    assert table.latest_before(2, 10.02).time_boot_ms == 10000
+    assert table.latest_before(2, 10.04).time_boot_ms == 10020
+    assert table.late == 1
+    table.add(state(1, 10.0))
+    assert table.latest_before(1, 11.0) is None, "its own echo is not a neighbour"
+    assert [s.time_boot_ms for s in table.states_between(9999, 10030)] == [10000, 10020]
