@@ -252,7 +252,9 @@ def leader_command(group: GroupState, obs: GroupObservation, params: MissionPara
 def _usable(group: GroupState, obs: GroupObservation, params: MissionParams) -> bool:
     """The gradient is followed when it is significant and does not lead to a patch the group
     has handed off already: a cancelled patch's residue (the estimate is never exact) still
-    pulls from afar, and a searcher that follows it circles a maximum that is held already."""
+    pulls, and a searcher that follows it circles a maximum that is held already. "Leads to"
+    means the found centre lies ahead within 2 r_d and within r_d of the gradient's line, so a
+    found patch far beyond the maximum being circled does not count."""
     if not obs.grad.significant(params.significance):
         return False
     g = np.asarray(obs.grad.grad_w, dtype=float)[:2]
@@ -263,7 +265,7 @@ def _usable(group: GroupState, obs: GroupObservation, params: MissionParams) -> 
     for patch in group.cancelled:
         d = patch.center_w_m[:2] - obs.leader.pos_w_m[:2]
         along, cross = float(d @ u), abs(float(d[0] * u[1] - d[1] * u[0]))
-        if along > 0.0 and cross < params.holding_radius_m:
+        if 0.0 < along < 2.0 * params.holding_radius_m and cross < params.holding_radius_m:
             return False
     return True
 
