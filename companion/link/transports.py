@@ -27,6 +27,11 @@ logger = logging.getLogger(__name__)
 Deliver = Callable[[list], None]
 REOPEN_INTERVAL_S = 0.5
 """Wall time between attempts to reopen a dropped TCP connection or serial port."""
+MAX_DATAGRAMS_PER_S = 20000.0
+"""Beyond this a UDP vehicle link's input is dropped as a flood (`flood`) before decoding, so a
+flooding sender cannot starve the control loop; a lockstep SITL at 20x real time sends about
+7000 a second."""
+FLOOD_BURST = 2000.0
 
 
 class LinkDown(ConnectionError):
@@ -53,8 +58,9 @@ class UdpTransport:
         local = (self.address.host, self.address.port) if udpin else ("0.0.0.0", 0)
         remote = None if udpin else (self.address.host, self.address.port)
         try:
-            self._endpoint = await MavUdpEndpoint.open(self._codec, self._received, local=local,
-                                                       remote=remote)
+            self._endpoint = await MavUdpEndpoint.open(
+                self._codec, self._received, local=local, remote=remote,
+                max_datagrams_per_s=MAX_DATAGRAMS_PER_S, burst=FLOOD_BURST)
         except OSError as exc:
             raise LinkOpenError(f"cannot open {self.address}: {exc.strerror or exc}") from None
 

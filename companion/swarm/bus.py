@@ -15,9 +15,12 @@ import asyncio
 import logging
 import socket
 import struct
+import time
 from dataclasses import dataclass
+from typing import Callable
 
-from cloudtrack.mavio.codec import MavCodec
+from cloudtrack.mavio.codec import DropReason, MavCodec
+from cloudtrack.mavio.udp import TokenBucket
 from companion.config import BusConfig
 from companion.swarm.wire import BusDecoder, GroupBroadcast, MemberState
 
@@ -25,6 +28,10 @@ logger = logging.getLogger(__name__)
 
 RECEIVE_BYTES = 65536
 SOCKET_BUFFER_BYTES = 1 << 20
+MAX_DATAGRAMS_PER_S = 20000.0
+"""Beyond this the bus input is dropped as a flood (`flood` in the bus codec's counters): 100
+daemons at 50 Hz send 5000 a second."""
+FLOOD_BURST = 2000.0
 
 
 class BusOpenError(OSError):
@@ -40,7 +47,9 @@ class BusCounters:
 
 
 class SwarmBus:
-    def __init__(self, config: BusConfig, codec: MavCodec):
+    def __init__(self, config: BusConfig, codec: MavCodec,
+                 wall_clock: Callable[[], float] = time.monotonic):
+        self._wall = wall_clock
         self.config = config
         self.codec = codec
         self.counters = BusCounters()
@@ -48,6 +57,7 @@ class SwarmBus:
         self._sock: socket.socket | None = None
         self._members: list[MemberState] = []
         self._groups: list[GroupBroadcast] = []
+        self._bucket = TokenBucket(MAX_DATAGRAMS_PER_S, FLOOD_BURST)
         self._targets = [(p.host, p.port) for p in config.peers]
         if config.group is not None:
             self._targets.append((config.group.host, config.group.port))
@@ -78,7 +88,8 @@ class SwarmBus:
         return self._sock.getsockname()[1]
 
     def drain(self) -> None:
-        """Read every datagram waiting now and decode it into the inbox."""
+        """Read every datagram waiting now and decode it into the inbox (a flood beyond
+        MAX_DATAGRAMS_PER_S is read and dropped undecoded)."""
         own = self.codec.system_id
         while True:
             try:
@@ -89,6 +100,9 @@ class SwarmBus:
                 logger.debug("swarm bus receive: %s", exc)
                 continue
             self.counters.datagrams_in += 1
+            if not self._bucket.take(self._wall()):
+                self.codec.counters.add(DropReason.FLOOD)
+                continue
             msgs = self.codec.decode(data)
             if msgs and msgs[0].get_srcSystem() == own:
                 self.counters.own_echoes += 1
