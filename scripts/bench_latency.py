@@ -35,6 +35,8 @@ from pymavlink.dialects.v20 import common as ml  # noqa: E402
 
 RATE_HZ = 50.0
 WARMUP_S = 3.0
+"""Played before measuring, once every daemon answers (the laws start after 1 s of listening)."""
+STARTUP_S = 60.0
 HOST = "127.0.0.1"
 PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7, "CT_THR_ACC": 8.0,
           "CT_DRAG_K": 0.0128, "COM_OF_LOSS_T": 0.5}
@@ -111,7 +113,8 @@ class Vehicles:
             self.mavs.append(ml.MAVLink(None, srcSystem=k, srcComponent=1))
         self.sent_at: dict[tuple[int, int], float] = {}
         self.latencies: list[list[float]] = [[] for _ in targets]
-        self.answered = 0
+        self.answered: set[int] = set()
+        """Endpoints that have answered a tick."""
 
     def _send(self, i: int, msg) -> None:
         self.socks[i].sendto(msg.pack(self.mavs[i]), (HOST, self.targets[i]))
@@ -151,6 +154,7 @@ class Vehicles:
     def _handle(self, i: int, msg, now: float) -> None:
         kind = msg.get_type()
         if kind == "SET_ATTITUDE_TARGET":
+            self.answered.add(i)
             sent = self.sent_at.pop((i, msg.time_boot_ms), None)
             if sent is not None:
                 self.latencies[i].append(now - sent)
@@ -164,20 +168,23 @@ class Vehicles:
 
 
 def measure(targets: list[int], seconds: float) -> tuple[np.ndarray, int]:
-    """Play the vehicles for WARMUP_S + seconds; the latencies (s) after the warm-up, and how
-    many recorded ticks went unanswered."""
+    """Play the vehicles until every endpoint answers, then WARMUP_S, then `seconds` measured;
+    the latencies (s) measured, and how many measured ticks went unanswered."""
     v = Vehicles(targets)
     period = 1.0 / RATE_HZ
     t0 = time.perf_counter()
     k = 0
+    record_from: float | None = None
     try:
-        while True:
+        while record_from is None or k * period < record_from + seconds:
             t = k * period
-            if t > WARMUP_S + seconds:
-                break
+            if record_from is None and len(v.answered) == len(targets):
+                record_from = t + WARMUP_S
+            if t > STARTUP_S and record_from is None:
+                raise RuntimeError(f"only {len(v.answered)} of {len(targets)} endpoints answer")
             if k % int(RATE_HZ) == 0:
                 v.heartbeat()
-            v.tick(int(round(t * 1000)), record=t >= WARMUP_S)
+            v.tick(int(round(t * 1000)), record=record_from is not None and t >= record_from)
             k += 1
             v.receive_until(t0 + k * period)
         v.receive_until(time.perf_counter() + 0.2)
@@ -203,7 +210,6 @@ def run_floor(n: int, seconds: float) -> tuple[np.ndarray, int]:
     ports = free_ports(n)
     procs = [subprocess.Popen([sys.executable, __file__, "--echo", str(p)]) for p in ports]
     try:
-        time.sleep(0.5)
         return measure(ports, seconds)
     finally:
         for p in procs:
@@ -227,7 +233,6 @@ def run_daemons(n: int, seconds: float, loop: str, workdir: Path) -> tuple[np.nd
                 args += ["--bus-peer", f"{HOST}:{bus_ports[j]}"]
         procs.append(subprocess.Popen(args, cwd=ROOT))
     try:
-        time.sleep(1.5)  # imports and the dialect
         return measure(vehicle_ports, seconds)
     finally:
         for p in procs:
