@@ -24,7 +24,8 @@ from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.tick import ControlParams
 from companion.link.vehicle_link import VehicleLink
-from companion.node import UavNode
+from companion.control.speed_loop import SpeedLoopParams
+from companion.node import UavNode, neutral_throttle
 from companion.swarm.bus import SwarmBus
 from companion.swarm.wire import encode_group, encode_member
 from companion.vehicle.flavour import flavour_for
@@ -76,6 +77,7 @@ class Daemon:
         self._flying = False
         self._last_t_s = 0.0
         self._period_s = 1.0 / scenario.run.rate_hz
+        self._fallback_speed_loop = SpeedLoopParams.from_config(scenario.vehicle)
 
     def _signing(self, vehicle_link: bool) -> SigningConfig | None:
         key = self.config.signing_key
@@ -119,8 +121,9 @@ class Daemon:
             self.node = UavNode(self.config.uav, ControlParams.from_scenario(s, params), s.n_uav,
                                 self.config.neighbour_timeout_s, self.config.leader_timeout_s)
         members, groups = self.bus.take()
-        if self.node is None:
-            self.link.send(self.flavour.setpoint(sample.time_boot_ms, (0.0, 0.0, 0.0), 0.0))
+        if self.node is None:  # no vehicle parameters yet: level, speed held on the scenario's model
+            throttle = neutral_throttle(sample, self._fallback_speed_loop)
+            self.link.send(self.flavour.setpoint(sample.time_boot_ms, (0.0, 0.0, 0.0), throttle))
             self.supervisor.note_setpoint()
             return
         rates, throttle = self.node.fly(sample, members, groups)

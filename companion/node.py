@@ -25,7 +25,7 @@ from cloudtrack.report.events import format_formed, format_hold
 from companion.control import guidance, mission
 from companion.control.estimation import SampleWindow, add_samples, empty_window
 from companion.control.leader import LeaderState
-from companion.control.speed_loop import SpeedLoopState, throttle_feedforward
+from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
     ControlParams, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
     leader_from_vehicle,
@@ -37,8 +37,6 @@ from companion.vehicle.telemetry import VehicleSample
 
 SAMPLE_WINDOW_S = 8.0
 """How far back the measured-gradient fit looks (as the offline simulation)."""
-NEUTRAL_THROTTLE = 0.5
-"""Throttle of the setpoints streamed before the laws can fly (ignored outside offboard)."""
 
 
 @dataclass(frozen=True)
@@ -209,10 +207,7 @@ class UavNode:
              leader: LeaderState | None, obstacles: list) -> tuple[np.ndarray, float, np.ndarray, float]:
         """follower_tick for this UAV: (rates, throttle, commanded acceleration, |p - p_d|)."""
         if leader is None:
-            gamma = -math.asin(max(-1.0, min(1.0, sample.R_vn[2, 0])))
-            throttle = float(np.clip(throttle_feedforward(self.params.speed_loop, 0.0,
-                                                          sample.speed_mps, gamma), 0.0, 1.0))
-            return np.zeros(3), throttle, np.zeros(3), math.nan
+            return np.zeros(3), neutral_throttle(sample, self.params.speed_loop), np.zeros(3), math.nan
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None], sample.R_vn[None],
                        np.array([sample.speed_mps]))
         holder = group is not None and group.phase is mission.Phase.HOLD
@@ -296,6 +291,14 @@ class UavNode:
             self._window = add_samples(self._window, s.t_s, pos_w[None], np.array([s.density]),
                                        np.array([s.sysid]))
             self._samples_through_ms = max(self._samples_through_ms, s.time_boot_ms)
+
+
+def neutral_throttle(sample: VehicleSample, speed_loop: SpeedLoopParams) -> float:
+    """The throttle that holds the speed on the current path, for the setpoints streamed while
+    the laws cannot fly yet (ignored outside offboard; harmless should the vehicle still be in
+    it, e.g. right after a daemon restart)."""
+    gamma = -math.asin(max(-1.0, min(1.0, sample.R_vn[2, 0])))
+    return float(np.clip(throttle_feedforward(speed_loop, 0.0, sample.speed_mps, gamma), 0.0, 1.0))
 
 
 def _as_sent(m: MemberState) -> MemberState:
