@@ -52,33 +52,34 @@ class UdpTransport:
         self._deliver = deliver
         self._vehicle_sysid = vehicle_sysid
         self._endpoint: MavUdpEndpoint | None = None
+        self._listening = isinstance(address, UdpIn)
+        self._remote: Address | None = None if self._listening else (address.host, address.port)
+        """Where to send: the vehicle's address as last heard (udpin), or the fixed one."""
 
     async def open(self) -> None:
-        udpin = isinstance(self.address, UdpIn)
-        local = (self.address.host, self.address.port) if udpin else ("0.0.0.0", 0)
-        remote = None if udpin else (self.address.host, self.address.port)
+        local = (self.address.host, self.address.port) if self._listening else ("0.0.0.0", 0)
         try:
             self._endpoint = await MavUdpEndpoint.open(
-                self._codec, self._received, local=local, remote=remote,
+                self._codec, self._received, local=local,
                 max_datagrams_per_s=MAX_DATAGRAMS_PER_S, burst=FLOOD_BURST)
         except OSError as exc:
             raise LinkOpenError(f"cannot open {self.address}: {exc.strerror or exc}") from None
 
     def _received(self, msgs: list, addr: Address) -> None:
-        if isinstance(self.address, UdpIn):
+        if self._listening:
             first = msgs[0]
             if first.get_srcSystem() == self._vehicle_sysid and first.get_srcComponent() == 1:
-                self._endpoint.remote = addr
+                self._remote = addr
         self._deliver(msgs)
 
     @property
     def is_up(self) -> bool:
-        return self._endpoint is not None and self._endpoint.remote is not None
+        return self._endpoint is not None and self._remote is not None
 
     def send_bytes(self, data: bytes) -> None:
         if not self.is_up:
             raise LinkDown(f"{self.address}: no vehicle heard yet")
-        self._endpoint.send_bytes(data)
+        self._endpoint.send_bytes(data, self._remote)
 
     def close(self) -> None:
         if self._endpoint is not None:
