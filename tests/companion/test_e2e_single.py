@@ -1,10 +1,12 @@
-"""One companion daemon flies one SITL vehicle over UDP in lockstep onto the holding circle."""
+"""One companion daemon flies one SITL vehicle over UDP in lockstep onto the holding circle;
+its tlog records its link."""
 
 import math
 import signal
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 
 from cloudtrack.mavio import px4
 from cloudtrack.scenario import load_scenario
@@ -18,7 +20,8 @@ def test_one_uav_alone_converges_onto_the_holding_circle_and_holds_on_sigint(tmp
     sc = load_scenario(SCENARIO)
     ports = Ports(1)
     gcs = GroundStation(ports.gcs)
-    daemon = companion(SCENARIO, ports, 1, tmp_path / "companion.log", "--tlog", str(tmp_path / "c.tlog"))
+    daemon = companion(SCENARIO, ports, 1, tmp_path / "companion.log", "--tlog", str(tmp_path / "c.tlog"),
+                       "--event-loop", "uvloop")  # the other end-to-end runs use asyncio's loop
     vehicle = sitl(SCENARIO, ports, tmp_path / "sitl.log", 75.0)
     try:
         gcs.wait_for(lambda: gcs.mode(1) == px4.MainMode.OFFBOARD, 15, "offboard")
@@ -43,3 +46,9 @@ def test_one_uav_alone_converges_onto_the_holding_circle_and_holds_on_sigint(tmp
     _, _, north, east, down, _ = hold.split()
     assert math.hypot(float(north) - centre[0], float(east) - centre[1]) < 5.0
     assert "vehicle in offboard" in daemon.log() and "shutting down: vehicle to hold" in daemon.log()
+    log = mavutil.mavlink_connection(str(tmp_path / "c.tlog"))
+    seen = set()
+    while (m := log.recv_match()) is not None:
+        seen.add((m.get_type(), m.get_srcComponent()))
+    assert {("HEARTBEAT", 191), ("SET_ATTITUDE_TARGET", 191), ("STATUSTEXT", 191),
+            ("LOCAL_POSITION_NED", 1), ("PARAM_VALUE", 1), ("COMMAND_ACK", 1)} <= seen
