@@ -10,6 +10,7 @@ import argparse
 import asyncio
 import dataclasses
 import logging
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -17,6 +18,7 @@ from pathlib import Path
 from cloudtrack.report.outputs import write_report
 from cloudtrack.report.tlog import TlogError, record_from_tlog
 from cloudtrack.run.gcs import GroundStation, open_ground_station
+from cloudtrack.run.plot import RUN_SCENARIO, RUN_TLOG
 from cloudtrack.run.processes import Child, ProcessFailed, entry_point, stop_all
 from cloudtrack.scenario import Scenario, ScenarioError, load_scenario
 
@@ -137,8 +139,9 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     clock = clock or sc.run.clock
     ports = Ports(port_offset)
     out.mkdir(parents=True, exist_ok=True)
-    tlog_path = out / "telemetry.tlog"
+    tlog_path = out / RUN_TLOG
     tlog_path.unlink(missing_ok=True)
+    shutil.copyfile(scenario_path, out / RUN_SCENARIO)  # plot_run.py reads the run alone later
     station, endpoint = await open_ground_station("127.0.0.1", ports.gcs, tlog_path)
     children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock), out / "logs" / "sitl.log")]
     children += [Child(f"companion UAV {k}", companion_argv(scenario_path, sc, ports, k),
