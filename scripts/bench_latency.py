@@ -38,6 +38,7 @@ WARMUP_S = 3.0
 """Played before measuring, once every daemon answers (the laws start after 1 s of listening)."""
 STARTUP_S = 60.0
 HOST = "127.0.0.1"
+LOG_LEVEL = "WARNING"
 PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7, "CT_THR_ACC": 8.0,
           "CT_DRAG_K": 0.0128, "COM_OF_LOSS_T": 0.5}
 
@@ -227,7 +228,7 @@ def run_daemons(n: int, seconds: float, loop: str, workdir: Path) -> tuple[np.nd
         args = [sys.executable, "-m", "companion.cli", "--scenario", str(scenario), "--uav", str(k),
                 "--vehicle", f"udpin://{HOST}:{vehicle_ports[k - 1]}",
                 "--bus-bind", f"{HOST}:{bus_ports[k - 1]}", "--event-loop", loop,
-                "--log-level", "WARNING"]
+                "--log-level", LOG_LEVEL]
         for j in range(n):
             if j != k - 1:
                 args += ["--bus-peer", f"{HOST}:{bus_ports[j]}"]

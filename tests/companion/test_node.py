@@ -89,3 +89,19 @@ def test_the_requested_uav_holds_and_the_others_fly_on_as_a_new_group():
     assert swarm.nodes[1].group.members == (1, 3) and swarm.nodes[3].group.members == (1, 3)
     texts = [t for o in swarm.outputs[2] for t in o.statustext]
     assert any(t.startswith("ct:hold 2 ") for t in texts)
+
+
+@pytest.mark.slow
+def test_a_leader_node_that_stays_hands_its_group_to_the_next_member_without_a_jump():
+    swarm = Swarm(TRIO)
+    swarm.run_until(2.0)
+    assert leader_nodes(swarm) == [1]
+    swarm.nodes[3].request_handoff(1, swarm.t_s)  # the leader node itself is to stay
+    start = len(swarm.outputs[3])
+    swarm.run_until(46.0)
+    assert swarm.nodes[1].group.phase is Phase.HOLD and swarm.nodes[1].group.members == (1,)
+    assert swarm.nodes[2].leading is not None and swarm.nodes[2].leading.members == (2, 3)
+    assert "taking over group 0: node 1 left it" in [l for o in swarm.outputs[2] for l in o.log]
+    path = np.array([o.leader.pos_w_m for o in swarm.outputs[3][start:]])
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    assert steps.max() < TRIO.guidance.speed_mps * swarm.params.dt_s * 1.001
