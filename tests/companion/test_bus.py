@@ -1,7 +1,6 @@
 """The swarm bus over real UDP sockets: one datagram per tick to every peer, read both in the
 background and synchronously before a tick, floods and unsigned traffic dropped and counted."""
 
-import asyncio
 import socket
 
 import numpy as np
@@ -9,10 +8,10 @@ import numpy as np
 from cloudtrack.mavio.codec import MavCodec, SigningConfig
 from cloudtrack.mavio.dialects import load
 from companion.config import BusConfig, HostPort
+from companion.control.guidance import initial_leader
 from companion.control.mission import initial_groups
 from companion.swarm.bus import FLOOD_BURST, SwarmBus
 from companion.swarm.wire import GroupBroadcast, MemberState, encode_group, encode_member
-from companion.control.guidance import initial_leader
 from tests.companion.peers import eventually, free_udp_port
 
 M = load()
