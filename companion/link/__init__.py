@@ -1,0 +1,1 @@
+"""The vehicle link: connection strings, transports (UDP in/out, TCP, serial), framing."""

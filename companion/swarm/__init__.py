@@ -1,0 +1,1 @@
+"""The swarm bus: wire format, socket, neighbour table, group leadership."""

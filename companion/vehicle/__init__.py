@@ -1,0 +1,1 @@
+"""The autopilot side: telemetry ticks, parameters, autopilot flavour, supervisor."""
