@@ -8,24 +8,25 @@ step (companion.control.tick.group_tick), the desired states of every follower (
 collision avoidance against all other UAVs (Eq. 35-42 with the Hessian of A.1), allocation
 (Eq. 34) and the speed loop (companion.control.tick.follower_tick).
 
-The N UAVs fly a filled V (row k holds k + 1 UAVs, rows and slots SPACING_M apart) around one
+The N UAVs fly a filled V (row k holds k + 1 UAVs, rows and slots 30 m apart) around one
 leader turning near the first patch of scripts/scenarios/paper-measured.toml (paper.toml's
 parameters with the gradient measured), each displaced from its slot by a few metres so that
 some pairs are inside r_o and the repulsive terms are exercised. The sample window holds
-WINDOW_S of samples of all N UAVs at the scenario's rate, at most WINDOW_CAP_SAMPLES.
+1 s of samples of all N UAVs at the scenario's rate, at most 600.
 
 The baseline, in this file only, computes the same step in plain Python floats with loops over
 UAVs and over every pair (formation per UAV, Eq. 35-40 per pair, Eq. 34 and the speed loop per
 UAV). The group part (window, gradient fit, mission, guidance) is one call per group, not per
 UAV: both variants make the same call, and its time is shown on its own. Both must give the same
-targets, accelerations, rates, throttles and speed-loop states to within TOLERANCE, else the run
+targets, accelerations, rates, throttles and speed-loop states to within 1e-6, else the run
 stops with BaselineMismatch. Times are the minimum over several runs of time.perf_counter.
 
 Then the offline simulation's real-time factor (sim seconds per wall second) on paper.toml and
 paper-measured.toml over a shortened run.
 
-Numbers depend on the machine and its load (printed): compare the ratios, not the times.
-OPENBLAS_CORETYPE and the thread variables are reported as found, never changed here.
+Target: N = 100 under 1 ms per vectorised step on one core. Numbers depend on the machine and
+its load (printed): compare the ratios, not the times. OPENBLAS_CORETYPE and the thread
+variables are reported as found, never changed here.
 
     .venv/bin/python scripts/bench_control.py [--quick] [--sizes N ...] [--sim-seconds S] [--scenario F]
 """
@@ -325,7 +326,6 @@ def us_per_call(fns: dict[str, Callable[[], object]], target_s: float, runs: int
         fn()
         reps[name] = max(1, int(target_s / max(time.perf_counter() - t0, 1e-9)))
     best = dict.fromkeys(fns, math.inf)
-    gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
         for _ in range(runs):
@@ -335,8 +335,7 @@ def us_per_call(fns: dict[str, Callable[[], object]], target_s: float, runs: int
                     fn()
                 best[name] = min(best[name], (time.perf_counter() - t0) / reps[name])
     finally:
-        if gc_was_enabled:
-            gc.enable()
+        gc.enable()
     return {name: t * 1e6 for name, t in best.items()}
 
 
@@ -353,12 +352,7 @@ def _load() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        description="Microseconds per control step (gradient fit, guidance, formation, avoidance "
-        "over all pairs, allocation, speed loop) for N UAVs: the vectorised companion.control "
-        "chain against a per-UAV Python loop computing the same (checked to 1e-6), with their "
-        "ratio; target N = 100 under 1 ms. Then the offline simulation's real-time factor on "
-        "the paper scenarios. Times are the minimum of several runs; the machine's load is printed.")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help="a few seconds in all: N = 3, 10, 100, short timing runs, a 10 s simulation")
     ap.add_argument("--sizes", type=int, nargs="+", metavar="N",
