@@ -179,9 +179,9 @@ class UavNode:
         t = sample.t_s
         heard = self.book.group_of(self.uav, t)
         alive = lambda s: self.neighbours.alive(s, t)  # noqa: E731
-        running = any(m.group_id != NO_GROUP for m in
-                      (self.neighbours.latest_before(s, t) for s in range(1, self.n_uav + 1))
-                      if m is not None and alive(m.sysid))
+        running = lambda: any(  # noqa: E731 (only asked before any group was heard)
+            s is not None and s.group_id != NO_GROUP and alive(s.sysid)
+            for s in (self.neighbours.latest_before(k, t) for k in range(1, self.n_uav + 1)))
         decision, why = self._leadership.decide(t, self.leading, heard, alive, running)
         if why:
             log.append(why)

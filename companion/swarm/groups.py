@@ -88,11 +88,11 @@ class Leadership:
     first_tick_s: float | None = None
 
     def decide(self, t_s: float, leading: GroupState | None, heard: GroupBroadcast | None,
-               alive: Callable[[int], bool], running: bool) -> tuple[Decision, str]:
+               alive: Callable[[int], bool], running: Callable[[], bool]) -> tuple[Decision, str]:
         """What to do at t_s, and why (a log line when it is a change).
 
         `leading`: the group this node leads now, if any. `heard`: the newest visible broadcast
-        listing this UAV. `alive(sysid)`: whether that member's state is fresh. `running`: an
+        listing this UAV. `alive(sysid)`: whether that member's state is fresh. `running()`: an
         alive neighbour flies in a group already.
         """
         if self.first_tick_s is None:
@@ -105,7 +105,7 @@ class Leadership:
             return Decision.LEAD, ""
         if heard is None:
             listened = t_s - self.first_tick_s
-            if (listened >= self.leader_timeout_s and not running
+            if (listened >= self.leader_timeout_s and not running()
                     and self._lowest_alive(self.initial_members, alive, None)):
                 return Decision.START, (f"no group heard for {listened:.1f} s: starting the mission "
                                         f"as leader node of group {FIRST_GROUP_ID}")
