@@ -86,11 +86,6 @@ class DaemonConfig:
     event_loop: str = "asyncio"
     """"asyncio" (the standard loop) or "uvloop"."""
 
-    @property
-    def index(self) -> int:
-        """This UAV's 0-based position in the scenario's order (formation index)."""
-        return self.uav - 1
-
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
     """A config file's keys, with dashes turned into underscores; raises ConfigError."""

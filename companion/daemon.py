@@ -179,7 +179,8 @@ class Daemon:
                 f"overruns {c.overruns}; vehicle link in {self.link.counters.received} out "
                 f"{self.link.counters.sent} unsent {self.link.counters.unsent} drops "
                 f"[{self.codec.counters}] stale telemetry {a.stale} lost ticks {a.superseded}; "
-                f"bus in {b.datagrams_in} out {b.datagrams_out} send errors {b.send_errors} drops "
+                f"bus in {b.datagrams_in} (own echoes {b.own_echoes}) out {b.datagrams_out} send errors "
+                f"{b.send_errors} drops "
                 f"[{self.bus.codec.counters}] incomplete {self.bus.decoder.incomplete}"
                 + (f" late {n.neighbours.late}" if n is not None else ""))
 
