@@ -109,9 +109,6 @@ class _FramedProtocol(asyncio.Protocol):
     def connection_lost(self, exc: Exception | None) -> None:
         self._on_lost()
 
-    def eof_received(self) -> bool:
-        return False
-
 
 class _StreamTransport(abc.ABC):
     """What TCP and serial share: one connection at a time, reopened while the link lives."""
