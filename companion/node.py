@@ -132,12 +132,13 @@ class UavNode:
         to be sent before `finish` does the rest (the leader node's mission and guidance step,
         this UAV's bus state), which this setpoint does not depend on."""
         t = sample.t_s
+        self._log = []
         for m in members:
-            self.neighbours.add(m)
+            self._log += self.neighbours.add(m, t)
         for b in groups:
-            self.book.add(b)
+            self.book.add(_in_own_clock(b, self.neighbours.offset_s(b.sender)))
         obstacles, log = self.neighbours.update(t)
-        self._log = list(log)
+        self._log += log
         self._add_samples(sample)
         group, leader = self._decide(sample, self._log)
         rates, throttle, acc, err = self._fly(sample, group, leader, obstacles)
@@ -299,6 +300,14 @@ def neutral_throttle(sample: VehicleSample, speed_loop: SpeedLoopParams) -> floa
     it, e.g. right after a daemon restart)."""
     gamma = -math.asin(max(-1.0, min(1.0, sample.R_vn[2, 0])))
     return float(np.clip(throttle_feedforward(speed_loop, 0.0, sample.speed_mps, gamma), 0.0, 1.0))
+
+
+def _in_own_clock(b: GroupBroadcast, offset_s: float) -> GroupBroadcast:
+    """A broadcast with its times shifted by its sender's clock offset (0: as it is)."""
+    if offset_s == 0.0:
+        return b
+    leader = None if b.leader is None else replace(b.leader, t_s=b.leader.t_s + offset_s)
+    return replace(b, leader=leader, t_s=b.t_s + offset_s)
 
 
 def _as_sent(m: MemberState) -> MemberState:

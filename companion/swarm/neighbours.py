@@ -14,12 +14,23 @@ What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
   no longer alive (it cannot lead or be waited for) and its samples are not used.
 - FORGOTTEN, age > forget_s: dropped; the position is too old to mean anything.
 Each change of a neighbour's standing is returned once as a log line. Pure: time is an argument.
+
+Clocks. Stamps are the sender's vehicle time. With one clock for all (one SITL; autopilots on
+GPS time) they are used as they are, so a lockstep run stays exact: a state arrives at most a
+tick after its stamp. A vehicle with a clock of its own (another SITL, an autopilot's boot
+time) would look stale for ever, or never become usable (stamps in the future), so each
+neighbour's offset is estimated from when its states arrive: m = the smallest apparent age
+(own tick time minus stamp) of its last OFFSET_WINDOW states. When m < 0 (its clock runs ahead)
+or m > timeout_s / 2 (behind by more than a shared clock and a sane network explain), its
+stamps are shifted by m into this vehicle's clock, which is logged; otherwise by nothing. A
+neighbour whose stamps jump back by more than the timeout has restarted: its history is reset.
 """
 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -29,6 +40,8 @@ FORGET_FACTOR = 30.0
 """forget_s = FORGET_FACTOR x timeout_s unless given."""
 HISTORY = 3
 """States kept per neighbour (the newest older than the tick is the one used)."""
+OFFSET_WINDOW = 50
+"""Arrivals over which a neighbour's clock offset is estimated."""
 
 
 class Standing(enum.Enum):
@@ -55,15 +68,50 @@ class NeighbourTable:
     late: int = 0
     """States that arrived older than one already held (reordered datagrams)."""
     _states: dict[int, list[MemberState]] = field(default_factory=dict)
+    """Per neighbour its last states, stamps in this vehicle's clock."""
     _standing: dict[int, Standing] = field(default_factory=dict)
+    _ages: dict[int, deque] = field(default_factory=dict)
+    """Per neighbour the apparent ages (own time - its stamp) of its last arrivals."""
+    _offset: dict[int, float] = field(default_factory=dict)
+    _raw_newest: dict[int, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.forget_s is None:
             self.forget_s = FORGET_FACTOR * self.timeout_s
 
-    def add(self, s: MemberState) -> None:
+    def add(self, s: MemberState, t_now_s: float) -> list[str]:
+        """A state arrived (processed at this vehicle's time t_now_s); log lines of a clock
+        offset found or gone, or a restart."""
         if s.sysid == self.own_sysid:
-            return
+            return []
+        log = []
+        newest = self._raw_newest.get(s.sysid)
+        if newest is not None and s.time_boot_ms < newest - 1000.0 * self.timeout_s:
+            log.append(f"neighbour {s.sysid}: its time went back from {newest / 1000:.2f} s to "
+                       f"{s.t_s:.2f} s: it restarted")
+            for table in (self._states, self._ages, self._offset):
+                table.pop(s.sysid, None)
+            newest = None
+        self._raw_newest[s.sysid] = s.time_boot_ms if newest is None else max(newest, s.time_boot_ms)
+        ages = self._ages.setdefault(s.sysid, deque(maxlen=OFFSET_WINDOW))
+        ages.append(t_now_s - s.t_s)
+        m = min(ages)
+        offset = m if (m < 0.0 or m > 0.5 * self.timeout_s) else 0.0
+        if (offset != 0.0) != (self._offset.get(s.sysid, 0.0) != 0.0):
+            log.append(f"neighbour {s.sysid}: its clock is {-offset:+.3f} s from ours; its times "
+                       f"are shifted into ours" if offset else
+                       f"neighbour {s.sysid}: its clock agrees with ours again")
+        self._offset[s.sysid] = offset
+        if offset:
+            s = replace(s, time_boot_ms=s.time_boot_ms + int(round(offset * 1000.0)))
+        self._keep(s)
+        return log
+
+    def offset_s(self, sysid: int) -> float:
+        """What is added to `sysid`'s times to put them in this vehicle's clock."""
+        return self._offset.get(sysid, 0.0)
+
+    def _keep(self, s: MemberState) -> None:
         kept = self._states.setdefault(s.sysid, [])
         if kept and s.time_boot_ms <= kept[-1].time_boot_ms:
             if all(k.time_boot_ms != s.time_boot_ms for k in kept):

@@ -1,6 +1,7 @@
 """Two daemons on two "hosts" (network namespaces joined by a veth pair, made here) exchange
-swarm state over the bus: each sees the other fresh, and the second flies the group the first
-started (its leader state crossed the link). Skipped where namespaces cannot be made."""
+swarm state over the bus: each sees the other fresh, and one flies the group the other started
+(its leader state crossed the link). Each host runs its own SITL, so the two vehicles' clocks
+differ as two autopilots' would. Skipped where namespaces cannot be made."""
 
 import os
 import shutil
@@ -78,7 +79,8 @@ def test_two_daemons_on_two_hosts_fly_one_group(hosts, bus, tmp_path):
         t_end = time.monotonic() + 20
         while time.monotonic() < t_end:
             one, two = logs[1].read_text(), logs[2].read_text()
-            if "neighbour 2: fresh" in one and "neighbour 1: fresh" in two and "flying the laws" in two:
+            if "neighbour 2: fresh" in one and "neighbour 1: fresh" in two and \
+                    "flying the laws" in one and "flying the laws" in two:
                 break
             time.sleep(0.2)
         for p in procs[1::2]:
@@ -92,6 +94,7 @@ def test_two_daemons_on_two_hosts_fly_one_group(hosts, bus, tmp_path):
                 p.wait(5)
     one, two = logs[1].read_text(), logs[2].read_text()
     assert "neighbour 2: fresh" in one and "neighbour 1: fresh" in two
-    assert "starting the mission as leader node of group 0" in one
-    assert "starting the mission" not in two, "UAV 2 flies the group UAV 1 started"
-    assert "flying the laws" in two, "UAV 2 flew the leader state that came across the link"
+    starters = [k for k, text in ((1, one), (2, two)) if "starting the mission" in text]
+    assert len(starters) == 1, "one of them started the mission (whoever listened first)"
+    assert "flying the laws" in one and "flying the laws" in two, \
+        "the other flew the leader state that came across the link"

@@ -16,7 +16,7 @@ def state(sysid, t_s, pos=(0.0, 0.0, -100.0), vel=(16.0, 0.0, 0.0), acc=(0.0, 1.
 
 def test_a_fresh_neighbour_is_where_its_state_and_commanded_acceleration_put_it_now():
     table = NeighbourTable(own_sysid=1, timeout_s=1.0)
-    table.add(state(2, 10.0))
+    table.add(state(2, 10.0), 10.0)
     (o,), log = table.update(10.5)
     assert o.standing is Standing.FRESH and o.age_s == pytest.approx(0.5)
     np.testing.assert_allclose(o.pos_ned_m, [8.0, 0.125, -100.0])  # p + v t + a t^2 / 2
@@ -27,7 +27,7 @@ def test_a_fresh_neighbour_is_where_its_state_and_commanded_acceleration_put_it_
 
 def test_a_stale_neighbour_is_a_fixed_obstacle_where_it_was_at_the_timeout_and_not_alive():
     table = NeighbourTable(own_sysid=1, timeout_s=1.0)
-    table.add(state(2, 10.0))
+    table.add(state(2, 10.0), 10.0)
     for t in (11.5, 14.0, 30.0):
         (o,), _ = table.update(t)
         assert o.standing is Standing.STALE
@@ -40,22 +40,47 @@ def test_a_stale_neighbour_is_a_fixed_obstacle_where_it_was_at_the_timeout_and_n
 
 def test_a_neighbour_silent_past_the_forget_time_is_dropped_and_comes_back_when_heard():
     table = NeighbourTable(own_sysid=1, timeout_s=1.0, forget_s=5.0)
-    table.add(state(2, 10.0))
+    table.add(state(2, 10.0), 10.0)
     table.update(11.5)
     obstacles, log = table.update(15.5)
     assert obstacles == [] and log == ["neighbour 2: forgotten after 5.5 s without a state"]
-    table.add(state(2, 16.0))
+    table.add(state(2, 16.0), 16.0)
     (o,), log = table.update(16.02)
     assert o.standing is Standing.FRESH and log[0].startswith("neighbour 2: fresh")
 
 
 def test_only_states_stamped_before_the_tick_are_used_whatever_arrived_first():
     table = NeighbourTable(own_sysid=1, timeout_s=1.0)
-    table.add(state(2, 10.02, pos=(1.0, 0.0, 0.0)))  # this tick's state arrived early
-    table.add(state(2, 10.00, pos=(0.0, 0.0, 0.0)))  # the tick before's, reordered
+    table.add(state(2, 10.02, pos=(1.0, 0.0, 0.0)), 10.02)  # this tick's state arrived early
+    table.add(state(2, 10.00, pos=(0.0, 0.0, 0.0)), 10.02)  # the tick before's, reordered
     assert table.latest_before(2, 10.02).time_boot_ms == 10000
     assert table.latest_before(2, 10.04).time_boot_ms == 10020
     assert table.late == 1
-    table.add(state(1, 10.0))
+    table.add(state(1, 10.0), 10.0)
     assert table.latest_before(1, 11.0) is None, "its own echo is not a neighbour"
+    assert table.offset_s(2) == 0.0, "one clock for all: the stamps are used as they are"
     assert [s.time_boot_ms for s in table.states_between(9999, 10030)] == [10000, 10020]
+
+
+@pytest.mark.parametrize("skew_s", [0.5, -5.0])
+def test_a_neighbour_with_a_clock_of_its_own_is_put_in_ours_and_stays_usable(skew_s):
+    """Its clock ahead (stamps in our future: never 'before the tick') or behind by more than
+    the timeout (never fresh): shifted by the offset its arrivals show, and logged once."""
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0)
+    logs = []
+    for k in range(100):
+        t = 10.0 + 0.02 * k
+        logs += table.add(state(2, t + skew_s), t)
+        (o,), _ = table.update(t + 0.02)
+        assert o.standing is Standing.FRESH and o.age_s == pytest.approx(0.02)
+    assert table.offset_s(2) == pytest.approx(-skew_s)
+    assert logs == [f"neighbour 2: its clock is {skew_s:+.3f} s from ours; its times are shifted into ours"]
+
+
+def test_a_neighbour_whose_time_jumps_back_has_restarted():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0)
+    table.add(state(2, 50.0), 50.0)
+    log = table.add(state(2, 0.04), 50.02)
+    assert log[0] == "neighbour 2: its time went back from 50.00 s to 0.04 s: it restarted"
+    (o,), _ = table.update(50.04)
+    assert o.standing is Standing.FRESH, "its new clock is put into ours"
