@@ -71,6 +71,14 @@ class Process:
             self.proc.wait(5)
         self._log.close()
 
+    def wait_for_log(self, text: str, timeout_s: float = 20.0) -> None:
+        """Until `text` appears in the process's output (e.g. a daemon listening)."""
+        t_end = time.monotonic() + timeout_s
+        while text not in self.log():
+            if self.proc.poll() is not None or time.monotonic() > t_end:
+                raise AssertionError(f"{text!r} not in the output:\n{self.log()}")
+            time.sleep(0.02)
+
     def log(self) -> str:
         if not self._log.closed:
             self._log.flush()
@@ -84,6 +92,11 @@ def sitl(scenario: str, ports: Ports, log: Path, duration_s: float, *extra: str)
                     "--gcs-local-port-base", "0", "--gcs-host", "127.0.0.1",
                     "--gcs-port", str(ports.gcs), "--startup-timeout", "0.3",
                     "--answer-timeout", "1.0", "--epoch", "0", *extra], log)
+
+
+LISTENING = "companion of UAV"
+"""A daemon's first log line: its sockets are open (start the SITL after it, so that lockstep
+waits for the daemon from the first ticks)."""
 
 
 def companion(scenario: str, ports: Ports, k: int, log: Path, *extra: str) -> Process:

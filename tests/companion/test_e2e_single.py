@@ -10,7 +10,7 @@ from pymavlink import mavutil
 
 from cloudtrack.mavio import px4
 from cloudtrack.scenario import load_scenario
-from tests.companion.processes import GroundStation, Ports, companion, sitl
+from tests.companion.processes import LISTENING, GroundStation, Ports, companion, sitl
 
 SCENARIO = "tests/companion/scenarios/single.toml"
 
@@ -22,6 +22,7 @@ def test_one_uav_alone_converges_onto_the_holding_circle_and_holds_on_sigint(tmp
     gcs = GroundStation(ports.gcs)
     daemon = companion(SCENARIO, ports, 1, tmp_path / "companion.log", "--tlog", str(tmp_path / "c.tlog"),
                        "--event-loop", "uvloop")  # the other end-to-end runs use asyncio's loop
+    daemon.wait_for_log(LISTENING)
     vehicle = sitl(SCENARIO, ports, tmp_path / "sitl.log", 75.0)
     try:
         gcs.wait_for(lambda: gcs.mode(1) == px4.MainMode.OFFBOARD, 15, "offboard")

@@ -12,7 +12,7 @@ from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialects import load
 from companion.commands import HANDOFF_COMMAND
 from companion.swarm.wire import BusDecoder
-from tests.companion.processes import GroundStation, Ports, companion, sitl
+from tests.companion.processes import LISTENING, GroundStation, Ports, companion, sitl
 
 SCENARIO = "tests/companion/scenarios/trio.toml"
 
@@ -47,6 +47,8 @@ def test_formation_forms_survives_a_dead_daemon_takes_it_back_and_obeys_a_handof
     gcs = GroundStation(ports.gcs)
     bus = BusListener(ports.bus_listener)
     daemons = {k: companion(SCENARIO, ports, k, tmp_path / f"companion{k}.log") for k in (1, 2, 3)}
+    for d in daemons.values():
+        d.wait_for_log(LISTENING)
     vehicle = sitl(SCENARIO, ports, tmp_path / "sitl.log", 200.0)
 
     def wait(condition, timeout_s, what):
