@@ -83,6 +83,14 @@ class Fleet:
         """Telemetry of the initial state (t = 0)."""
         return self._publish()
 
+    def beacon(self) -> Output:
+        """A HEARTBEAT of every vehicle to its companion, at the current sim time and without
+        touching any stream or the sensor: how a companion listening with `udpin` learns where
+        its vehicle is while a lockstep start waits for it."""
+        samples = self._samples(np.arange(len(self.endpoints)))
+        return [o for ep, smp in zip(self.endpoints, samples)
+                for o in self._tag(ep.system_id, ep.beacon(smp))]
+
     def step(self) -> Output:
         """Advance every vehicle by one physics step and publish what is due."""
         self._command()

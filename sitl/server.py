@@ -24,6 +24,8 @@ from sitl.routing import Link
 logger = logging.getLogger(__name__)
 
 MAX_GCS_PEERS = 8
+BEACON_PERIOD_S = 0.2
+"""Wall seconds between the HEARTBEATs a lockstep start sends while it waits for companions."""
 PROGRESS_PERIOD_S = 10.0
 """Wall seconds between two progress log lines."""
 BEHIND_WARNING_S = 1.0
@@ -154,8 +156,9 @@ class SitlServer:
     async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
         gate = self.gate
         gate.start(loop.time())
-        while not gate.started(loop.time()):
-            await self._wait_answer(gate.startup_deadline_s() - loop.time())
+        while not gate.started(loop.time()):  # a HEARTBEAT now and then: udpin companions hear us
+            self._send(self.fleet.beacon())
+            await self._wait_answer(min(BEACON_PERIOD_S, gate.startup_deadline_s() - loop.time()))
         unheard = [k for k, p in gate.presence.items() if p is Presence.UNHEARD]
         if unheard:
             logger.warning("lockstep: no companion heard for %s; not waiting for them", unheard)

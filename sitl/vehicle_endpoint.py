@@ -287,6 +287,12 @@ class VehicleEndpoint:
         self._out.send(link, build(msg_id, self.codecs[link].mav, self.sample, self))
         return True
 
+    def beacon(self, sample: VehicleSample) -> list[tuple[Link, bytes]]:
+        """A HEARTBEAT of `sample` to the companion, outside every stream (see Fleet.beacon)."""
+        link = Link.COMPANION
+        self._out.send(link, build(ml.MAVLINK_MSG_ID_HEARTBEAT, self.codecs[link].mav, sample, self))
+        return self._out.flush()
+
     def set_message_interval(self, msg_id: int, interval_us: int, link: Link, t_us: int) -> bool:
         try:
             self.schedules[link].set_interval(msg_id, interval_us, t_us)

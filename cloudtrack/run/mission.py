@@ -11,6 +11,7 @@ import asyncio
 import dataclasses
 import logging
 import shutil
+import signal
 import sys
 import time
 from pathlib import Path
@@ -148,6 +149,7 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
                        out / "logs" / f"companion-{k}.log") for k in range(1, sc.n_uav + 1)]
     progress = Progress(sc, quiet)
     wall0 = time.monotonic()
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
     try:
         for c in children:
             await c.start()
@@ -205,8 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ProcessFailed, TlogError) as exc:
         print(f"error: the run failed: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted: every process was stopped", file=sys.stderr)
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        print("interrupted: every process of the run was stopped", file=sys.stderr)
         return 130
     for name, path in paths.items():
         print(f"{name}: {path}")

@@ -4,6 +4,7 @@ file, supervised so that a run never hangs and never leaves a process behind."""
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import logging
 import os
 import signal
@@ -22,6 +23,15 @@ LOG_TAIL_LINES = 25
 
 class ProcessFailed(RuntimeError):
     """A process of the run ended before it should have; the message carries its log's tail."""
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the run's process dies, however it dies,
+    so that a killed run leaves no SITL or daemon behind."""
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def entry_point(module: str) -> list[str]:
@@ -44,6 +54,7 @@ class Child:
             self.proc = await asyncio.create_subprocess_exec(
                 *self.argv, stdout=logf, stderr=asyncio.subprocess.STDOUT,
                 stdin=asyncio.subprocess.DEVNULL, start_new_session=True,
+                preexec_fn=_die_with_parent if sys.platform == "linux" else None,
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         finally:

@@ -55,8 +55,9 @@ def run(tmp_path_factory):
     ack = handoff(2, time.monotonic() + 30.0)
     try:
         output, _ = mission.communicate(timeout=240)
-    finally:
-        mission.kill()
+    finally:  # SIGTERM: run_mission stops its processes (which also die with it if it dies)
+        mission.terminate()
+        mission.wait(10)
     assert mission.returncode == 0, output
     return out, ack, output
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import asyncio
 import math
 
+from cloudtrack.mavio.dialect import mavlink
+
 from conftest import TickAnswerer, arm_msg, mode_msg
 
 from sitl.clock import Presence
@@ -109,9 +111,12 @@ async def test_realtime_clock_paces_sim_time_at_the_speedup(start_sitl):
 async def test_lockstep_waits_at_start_for_a_companion_that_starts_late(start_sitl):
     sitl = await start_sitl(hello=False, startup_timeout_s=5.0)
     c = sitl.companions[1]
+    await asyncio.sleep(0.5)  # the daemon is slow to start: it answers nothing yet
+    # the vehicle has not started without it: it only says it is there (HEARTBEATs, so that a
+    # companion listening with udpin can answer), no telemetry yet
+    heard = [m for d in c.datagrams for m in mavlink.MAVLink(None).parse_buffer(d) or []]
+    assert len(heard) >= 2 and {m.get_type() for m in heard} == {"HEARTBEAT"}
     answerer = TickAnswerer(c, 1, lambda t: (0.0, 0.0, 0.0, 0.5))
-    await asyncio.sleep(0.3)  # the daemon is slow to start
-    assert c.datagrams == []  # the vehicle has not started without it
     c.send(c.mav.heartbeat_encode(18, 8, 0, 0, 0), sitl.address(1, Link.COMPANION))
     await c.wait_for(lambda m: len(answerer.ticks) >= 50)
     assert answerer.ticks[:50] == list(range(0, 1000, 20))  # it joined from t = 0

@@ -114,10 +114,23 @@ def test_schedule_streams_at_intervals_in_table_order_and_follows_set_interval()
     s.set_interval(3, 30, now_us=120)  # a requestable message starts streaming
     assert s.due(120) == [3] and s.due(150) == [2, 3]
     s.set_interval(2, -1, now_us=150)
-    s.set_interval(1, 0, now_us=150)  # back to its default, next message at once
-    assert s.due(180) == [1, 3] and s.due(250) == [1, 3] and s.due(260) == []
+    s.set_interval(1, 0, now_us=150)  # back to its default, which it has: nothing changes
+    assert s.due(180) == [3] and s.due(200) == [1] and s.due(210) == [3] and s.due(220) == []
     with pytest.raises(KeyError):
         s.set_interval(99, 10, now_us=0)
+
+
+def test_streams_of_one_interval_stay_in_phase_whenever_each_was_asked_for():
+    # Given the three tick messages, asked for 50 Hz at three different steps (as separate
+    # SET_MESSAGE_INTERVAL commands may arrive)
+    s = MessageSchedule({1: 100_000, 2: 100_000, 3: 100_000})
+    for t, msg in ((10_000, 1), (30_000, 2), (70_000, 3)):
+        s.due(t)
+        s.set_interval(msg, 20_000, now_us=t)
+    # Then from the last request on they come out together, on the 20 ms grid
+    fired = {t: s.due(t) for t in range(70_000, 200_001, 10_000)}
+    assert {t: ids for t, ids in fired.items() if ids} == {
+        t: [1, 2, 3] for t in range(80_000, 200_001, 20_000)}
 
 
 def test_lockstep_gate_waits_for_present_companions_and_gives_up_on_silent_ones():
