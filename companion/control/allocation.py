@@ -17,8 +17,9 @@ import numpy as np
 def B(V: np.ndarray) -> np.ndarray:
     """B of Eq. (33), (N,) -> (N, 3, 3)."""
     V = np.asarray(V, dtype=float)
-    o, i = np.zeros_like(V), np.ones_like(V)
-    return np.stack([np.stack([i, o, o], -1), np.stack([o, o, V], -1), np.stack([o, -V, o], -1)], -2)
+    M = np.zeros(V.shape + (3, 3))
+    M[..., 0, 0], M[..., 1, 2], M[..., 2, 1] = 1.0, V, -V
+    return M
 
 
 def B_inv(V: np.ndarray) -> np.ndarray:
@@ -26,8 +27,9 @@ def B_inv(V: np.ndarray) -> np.ndarray:
     V = np.asarray(V, dtype=float)
     if np.any(V <= 0):
         raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {V}")
-    o, i, w = np.zeros_like(V), np.ones_like(V), 1.0 / V
-    return np.stack([np.stack([i, o, o], -1), np.stack([o, o, -w], -1), np.stack([o, w, o], -1)], -2)
+    M = np.zeros(V.shape + (3, 3))
+    M[..., 0, 0], M[..., 1, 2], M[..., 2, 1] = 1.0, -1.0 / V, 1.0 / V
+    return M
 
 
 @dataclass(frozen=True)
@@ -63,11 +65,14 @@ def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray, l
     R_vn = np.asarray(R_vn, dtype=float)
     speed = np.asarray(speed, dtype=float)
     a_v = np.einsum("...ji,...j->...i", R_vn, np.asarray(a_ned, dtype=float))  # R_n^v a
-    u = np.einsum("...ij,...j->...i", B_inv(speed), a_v)
-    qr = u[..., 1:]
+    if np.any(speed <= 0):
+        raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {speed}")
+    # u^v = B^-1 a^v with B^-1 = [[1, 0, 0], [0, 0, -1/V], [0, 1/V, 0]] (Eq. 33-34), written out
+    vdot = a_v[..., 0]
+    qr = np.stack([-a_v[..., 2], a_v[..., 1]], -1) / speed[..., None]
     norm = np.linalg.norm(qr, axis=-1, keepdims=True)
     qr = qr * np.minimum(1.0, limits.omega_max_rps / np.maximum(norm, 1e-300))
-    vdot = np.clip(u[..., 0], (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s)
+    vdot = np.clip(vdot, (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s)
     rates = np.concatenate([np.zeros_like(qr[..., :1]), qr], -1)
     return BodyRateCommand(vdot_mps2=vdot, rates_rps=rates)
 

@@ -144,7 +144,7 @@ def control(p: np.ndarray, v: np.ndarray, target: Any, obs_p: np.ndarray, obs_v:
     hess_term = _hessian_times(d, v[i] - o_v, g.k_r, g.r_o) * np.einsum("ki,ki->k", dv_d, dv_d)[:, None]
     coupling = grad_r * np.einsum("ki,ki->k", dv_d, a_d[i] - o_a)[:, None]
     repulsion = np.zeros_like(p)
-    np.add.at(repulsion, i, g.k * hess_term + 2.0 * g.k * coupling + grad_r)
+    np.add.at(repulsion, i, g.k * hess_term + 2.0 * g.k * coupling + grad_r)  # the sums over j
     xi_i = np.where(in_omega_o, 0.0, g.xi)[:, None]
     return a_d - repulsion - xi_i * (v - v_d) - attractive_gradient(p - p_d, g.k_a, g.r_a)  # Eq. (40)
 

@@ -20,26 +20,30 @@ GRAVITY_MPS2 = 9.80665
 def skew(v: np.ndarray) -> np.ndarray:
     """S(v) of Eq. (1), so that S(v1) v2 = v1 x v2; (..., 3) -> (..., 3, 3)."""
     v = np.asarray(v, dtype=float)
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    o = np.zeros_like(x)
-    return np.stack(
-        [np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2
-    )
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
 
 
 def rot_z(a: np.ndarray | float) -> np.ndarray:
     """Rotation by angle a about z (Eq. 22, first factor); (...) -> (..., 3, 3)."""
     a = np.asarray(a, dtype=float)
-    c, s, o, i = np.cos(a), np.sin(a), np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, -s, o], -1), np.stack([s, c, o], -1), np.stack([o, o, i], -1)], -2)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
 
 
 def rot_y(a: np.ndarray | float) -> np.ndarray:
     """Rotation by angle a about y (Eq. 22, second factor): x tips towards -z for a > 0, so
     with z down a positive flight-path angle climbs; (...) -> (..., 3, 3)."""
     a = np.asarray(a, dtype=float)
-    c, s, o, i = np.cos(a), np.sin(a), np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, o, s], -1), np.stack([o, i, o], -1), np.stack([-s, o, c], -1)], -2)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 2], R[..., 1, 1], R[..., 2, 0], R[..., 2, 2] = c, s, 1.0, -s, c
+    return R
 
 
 def heading(R: np.ndarray) -> np.ndarray:
