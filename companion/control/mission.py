@@ -52,6 +52,7 @@ import numpy as np
 
 from companion.control.convergence import ConvergenceWindow, add_estimate
 from companion.control.estimation import GradientEstimate
+from companion.control.gradient_gate import usable
 from companion.control.guidance import maximum_estimate, patch_estimate
 from companion.control.leader import LeaderState
 from companion.control.mission_params import MissionParams, MissionParamsError  # mission.MissionParams
@@ -214,7 +215,7 @@ def step_group(group: GroupState, obs: GroupObservation, params: MissionParams,
         group = _request_holder(group, int(handoff_request), obs.t_s, events)
     if group.phase is Phase.HOLD:
         return MissionStep((group,), tuple(events))
-    significant = _usable(group, obs, params)
+    significant = usable(obs.grad, obs.leader.pos_w_m, group.cancelled, params)
     if group.phase is Phase.SEARCH:
         groups = (_step_search(group, obs, params, significant, events),)
     else:
@@ -231,7 +232,7 @@ def leader_command(group: GroupState, obs: GroupObservation, params: MissionPara
     gives for a patch centred there; TRACK without an estimate yet holds its course. SEARCH
     flies the forced leg or the search leg, level (gamma_d = 0).
     """
-    if group.phase is not Phase.SEARCH and _usable(group, obs, params):
+    if group.phase is not Phase.SEARCH and usable(obs.grad, obs.leader.pos_w_m, group.cancelled, params):
         return TrackGradient(np.asarray(obs.grad.grad_w, dtype=float))
     if group.phase is Phase.HOLD:
         return TrackGradient(group.holding.center_w_m - obs.leader.pos_w_m)
@@ -247,28 +248,6 @@ def leader_command(group: GroupState, obs: GroupObservation, params: MissionPara
 
 
 # --------------------------------------------------------------------------- transitions
-
-
-def _usable(group: GroupState, obs: GroupObservation, params: MissionParams) -> bool:
-    """The gradient is followed when it is significant and does not lead to a patch the group
-    has handed off already: a cancelled patch's residue (the estimate is never exact) still
-    pulls, and a searcher that follows it circles a maximum that is held already. "Leads to"
-    means the found centre lies ahead within 2 r_d and within r_d of the gradient's line, so a
-    found patch far beyond the maximum being circled does not count."""
-    if not obs.grad.significant(params.significance):
-        return False
-    g = np.asarray(obs.grad.grad_w, dtype=float)[:2]
-    norm = float(np.hypot(*g))
-    if norm == 0.0:
-        return False
-    u = g / norm
-    for patch in group.cancelled:
-        d = patch.center_w_m[:2] - obs.leader.pos_w_m[:2]
-        along, cross = float(d @ u), abs(float(d[0] * u[1] - d[1] * u[0]))
-        if 0.0 < along < 2.0 * params.holding_radius_m and cross < params.holding_radius_m:
-            return False
-    return True
-
 
 
 def _event(events: list[MissionEvent], kind: str, t_s: float, group_id: int, text: str,
