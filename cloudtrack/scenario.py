@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 
 GRAVITY_MPS2 = 9.80665  # the one gravity constant of the project
+AIRFRAMES = ("paper", "banked")
+"""The SITL's airframe models ([vehicle] airframe)."""
 
 
 class ScenarioError(ValueError):
@@ -145,6 +147,9 @@ class VehicleConfig:
     """Drag deceleration = drag_coeff * V^2."""
     setpoint_timeout_s: float = 0.5
     """Without a fresh setpoint for this long the vehicle leaves offboard for its failsafe."""
+    airframe: str = "paper"
+    """What the SITL flies: "paper" (Section 4's model, body = velocity frame, turns with r
+    alone) or "banked" (sitl.banked: turns its path by banking, as a real plane)."""
 
 
 @dataclass(frozen=True)
@@ -278,6 +283,7 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         thrust_accel_mps2=r.positive("vehicle.thrust_accel", default=d.thrust_accel_mps2),
         drag_coeff_per_m=r.positive("vehicle.drag_coeff", default=d.drag_coeff_per_m),
         setpoint_timeout_s=r.positive("vehicle.setpoint_timeout", default=d.setpoint_timeout_s),
+        airframe=r.choice("vehicle.airframe", AIRFRAMES, default=d.airframe),
     )
     if vehicle.v_min_mps >= vehicle.v_max_mps:
         raise ScenarioError("vehicle.v_min", f"must be below vehicle.v_max = {vehicle.v_max_mps:g}")
@@ -325,7 +331,8 @@ _KNOWN_KEYS = {
                  "significance"},
     "avoidance": {"k_a", "r_a", "k_r", "r_o", "k", "xi"},
     "sensor": {"noise_std"},
-    "vehicle": {"v_min", "v_max", "omega_max", "thrust_accel", "drag_coeff", "setpoint_timeout"},
+    "vehicle": {"v_min", "v_max", "omega_max", "thrust_accel", "drag_coeff", "setpoint_timeout",
+                "airframe"},
     "mission": {"holder_policy", "converge_time", "converge_tol", "cancel_scale",
                 "search_heading_deg", "search_leg"},
 }

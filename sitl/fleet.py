@@ -6,8 +6,10 @@
     out = fleet.receive(k, Link.COMPANION, datagram)   # at the current sim time
 
 `out` is a list of (system id, Link, datagram). Physics is the paper's model
-(`sitl.vehicle_model`, Eq. 27-33) vectorised over the vehicles: each flies its offboard
-setpoint or, when it is not in OFFBOARD, the autopilot's level loiter (`sitl.hold`). Vehicles
+(`sitl.vehicle_model`, Eq. 27-33), or the airframe that banks to turn (`sitl.banked`) when
+the scenario's `[vehicle] airframe` says "banked", vectorised over the vehicles: each flies its
+offboard setpoint or, when it is not in OFFBOARD, the autopilot's level loiter (`sitl.hold`,
+banked through `sitl.banked.loiter_command` on that airframe). Vehicles
 whose parameters differ (a PARAM_SET on one of them) are stepped in groups of equal parameters.
 The sim clock is an integer count of microseconds; the run is deterministic.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sitl import banked
 from sitl.cloud import ParticleCloud
 from sitl.config import SitlOptions
 from sitl.hold import HoldTarget, loiter_command
@@ -27,6 +30,9 @@ from sitl.vehicle_model import (VehicleCommand, VehicleState, clip_rates, euler_
                                 initial_state, quat_from_R, step)
 
 Output = list[tuple[int, Link, bytes]]
+
+AIRFRAMES = {"paper": (step, loiter_command), "banked": (banked.banked_step, banked.loiter_command)}
+"""Per [vehicle] airframe: its physics step and the autopilot's hold on it."""
 
 
 def link_intervals_us(options: SitlOptions, link: Link) -> dict[int, int]:
@@ -43,7 +49,7 @@ def link_intervals_us(options: SitlOptions, link: Link) -> dict[int, int]:
 
 class Fleet:
     def __init__(self, endpoints: list[VehicleEndpoint], state: VehicleState,
-                 cloud: ParticleCloud, dt_us: int):
+                 cloud: ParticleCloud, dt_us: int, airframe: str = "paper"):
         self.endpoints = endpoints
         self.by_system_id = {ep.system_id: ep for ep in endpoints}
         self.state = state
@@ -53,6 +59,7 @@ class Fleet:
         n = len(endpoints)
         self._rates = np.zeros((n, 3))
         self._throttle = np.zeros(n)
+        self._step, self._loiter = AIRFRAMES[airframe]
 
     @classmethod
     def from_options(cls, options: SitlOptions) -> "Fleet":
@@ -71,7 +78,8 @@ class Fleet:
             np.array([u.start_position_ned_m for u in uavs]),
             np.radians([u.start_heading_deg for u in uavs]),
             np.array([u.speed_mps for u in uavs]))
-        return cls(endpoints, state, ParticleCloud.from_scenario(sc), options.dt_us)
+        return cls(endpoints, state, ParticleCloud.from_scenario(sc), options.dt_us,
+                   sc.vehicle.airframe)
 
     @property
     def t_s(self) -> float:
@@ -98,14 +106,14 @@ class Fleet:
         if len(groups) == 1:
             vp = groups[0][1]
             self._rates = clip_rates(self._rates, vp.omega_max_rps)
-            self.state = step(self.state, VehicleCommand(self._rates, self._throttle), vp,
+            self.state = self._step(self.state, VehicleCommand(self._rates, self._throttle), vp,
                               self.dt_us * 1e-6)
         else:
             pos, R, V = (self.state.pos_ned_m.copy(), self.state.R_vn.copy(),
                          self.state.speed_mps.copy())
             for idx, vp in groups:
                 self._rates[idx] = clip_rates(self._rates[idx], vp.omega_max_rps)
-                new = step(VehicleState(pos[idx], R[idx], V[idx]),
+                new = self._step(VehicleState(pos[idx], R[idx], V[idx]),
                            VehicleCommand(self._rates[idx], self._throttle[idx]), vp,
                            self.dt_us * 1e-6)
                 pos[idx], R[idx], V[idx] = new.pos_ned_m, new.R_vn, new.speed_mps
@@ -146,7 +154,7 @@ class Fleet:
         drag = np.array([self.endpoints[i].params["CT_DRAG_K"] for i in holding])
         sub = VehicleState(self.state.pos_ned_m[idx], self.state.R_vn[idx],
                            self.state.speed_mps[idx])
-        cmd = loiter_command(sub, HoldTarget(targets[:, 0], targets[:, 1], targets[:, 2]),
+        cmd = self._loiter(sub, HoldTarget(targets[:, 0], targets[:, 1], targets[:, 2]),
                              thrust, drag)
         self._rates[idx] = cmd.rates_rps
         self._throttle[idx] = cmd.throttle
