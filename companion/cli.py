@@ -20,6 +20,7 @@ from companion.daemon import Daemon, VehicleUnreachable
 from companion.link.address import FORMS
 from companion.link.transports import LinkOpenError
 from companion.swarm.bus import BusOpenError
+from companion.vehicle.flavour import ENCODERS
 
 EXIT_CONFIG = 2
 EXIT_NO_VEHICLE = 3
@@ -71,6 +72,12 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--leader-timeout", metavar="S", type=float,
                    help="sim seconds of silence of a group's leader node before the next member "
                         "takes over (default 1)")
+    p.add_argument("--encoder", choices=ENCODERS,
+                   help="how the laws' velocity-frame rates become body rates: 'paper' (the "
+                        "paper's kinematic model: body = velocity frame, turns with yaw rate "
+                        "alone) or 'coordinated' (banks into a coordinated turn; a real PX4 "
+                        "plane needs this). Default: coordinated when the scenario's [vehicle] "
+                        "airframe is banked, else paper")
     p.add_argument("--event-loop", choices=("asyncio", "uvloop"), help="event loop (default asyncio)")
     p.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), default=None,
                    help="default INFO")

@@ -24,6 +24,7 @@ from typing import Any
 
 from cloudtrack.scenario import Scenario, load_scenario
 from companion.link.address import LinkAddress, parse_address
+from companion.vehicle.flavour import ENCODERS
 
 VEHICLE_PORT_BASE = 14540
 """UAV k's daemon listens for its vehicle on UDP 14540 + k - 1 (PX4 multi-vehicle SITL)."""
@@ -85,6 +86,11 @@ class DaemonConfig:
     """Sim time without the group's leader-node broadcast after which the next node takes over."""
     event_loop: str = "asyncio"
     """"asyncio" (the standard loop) or "uvloop"."""
+    encoder: str = "paper"
+    """How Eq. (34)'s command becomes body rates (companion.vehicle.flavour): "paper" for the
+    SITL's paper airframe, "coordinated" for a plane that banks to turn (a real PX4 plane, the
+    SITL's banked airframe). Default: "coordinated" when the scenario's [vehicle] airframe is
+    "banked", else "paper"."""
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
@@ -107,7 +113,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
     """
     known = {"scenario", "uav", "vehicle", "bus_bind", "bus_peer", "bus_group", "arm", "tlog",
              "signing_key", "vehicle_wait", "link_timeout", "neighbour_timeout",
-             "leader_timeout", "event_loop", "log_level"}
+             "leader_timeout", "event_loop", "encoder", "log_level"}
     for key in options:
         if key not in known:
             raise ConfigError(key, "unknown option")
@@ -137,6 +143,8 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         neighbour_timeout_s=_positive(options, "neighbour_timeout", d.neighbour_timeout_s),
         leader_timeout_s=_positive(options, "leader_timeout", d.leader_timeout_s),
         event_loop=_choice(options, "event_loop", ("asyncio", "uvloop"), d.event_loop),
+        encoder=_choice(options, "encoder", ENCODERS,
+                        "coordinated" if scenario.vehicle.airframe == "banked" else "paper"),
     )
 
 

@@ -28,7 +28,7 @@ from companion.control.speed_loop import SpeedLoopParams
 from companion.node import UavNode, neutral_throttle
 from companion.swarm.bus import SwarmBus
 from companion.swarm.wire import encode_group, encode_member
-from companion.vehicle.flavour import flavour_for
+from companion.vehicle.flavour import encoder_for, flavour_for
 from companion.vehicle.supervisor import Stage, Supervisor
 from companion.vehicle.telemetry import TickAssembler, VehicleSample
 
@@ -118,8 +118,10 @@ class Daemon:
         params = self.supervisor.params
         if self.node is None and params is not None:
             s = self.config.scenario
-            self.node = UavNode(self.config.uav, ControlParams.from_scenario(s, params), s.n_uav,
-                                self.config.neighbour_timeout_s, self.config.leader_timeout_s)
+            control = ControlParams.from_scenario(s, params)
+            self.node = UavNode(self.config.uav, control, s.n_uav,
+                                self.config.neighbour_timeout_s, self.config.leader_timeout_s,
+                                encoder=encoder_for(self.config.encoder, control.limits))
         members, groups = self.bus.take()
         if self.node is None:  # no vehicle parameters yet: level, speed held on the scenario's model
             throttle = neutral_throttle(sample, self._fallback_speed_loop)

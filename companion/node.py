@@ -33,6 +33,7 @@ from companion.control.tick import (
 from companion.swarm.groups import Decision, GroupBook, Leadership
 from companion.swarm.neighbours import NeighbourTable
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
+from companion.vehicle.flavour import PaperRates, RateEncoder
 from companion.vehicle.telemetry import VehicleSample
 
 SAMPLE_WINDOW_S = 8.0
@@ -72,6 +73,8 @@ class UavNode:
     n_uav: int
     neighbour_timeout_s: float
     leader_timeout_s: float
+    encoder: RateEncoder = field(default_factory=PaperRates)
+    """Eq. (34)'s velocity frame and the body rates of its command (companion.vehicle.flavour)."""
     neighbours: NeighbourTable = field(init=False)
     book: GroupBook = field(default_factory=GroupBook)
     leading: mission.GroupState | None = None
@@ -208,9 +211,10 @@ class UavNode:
              leader: LeaderState | None, obstacles: list) -> tuple[np.ndarray, float, np.ndarray, float]:
         """follower_tick for this UAV: (rates, throttle, commanded acceleration, |p - p_d|)."""
         if leader is None:
-            return np.zeros(3), neutral_throttle(sample, self.params.speed_loop), np.zeros(3), math.nan
-        own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None], sample.R_vn[None],
-                       np.array([sample.speed_mps]))
+            return (self.encoder.body_rates(sample, np.zeros(3)),
+                    neutral_throttle(sample, self.params.speed_loop), np.zeros(3), math.nan)
+        own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
+                       self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         holder = group is not None and group.phase is mission.Phase.HOLD
         offsets = self.params.offsets_for([self.uav], [holder])
         target = formation_targets([leader], offsets, self.params.wind)
@@ -224,7 +228,8 @@ class UavNode:
             self._speed = SpeedLoopState.initial(own.speed_mps)
         cmd, self._speed = follower_tick(own, target, obs, self._speed, self.params)
         err = float(np.linalg.norm(sample.pos_ned_m - target.pos_ned_m[0]))
-        return cmd.body.rates_rps[0], float(cmd.throttle[0]), cmd.acc_ned_mps2[0], err
+        rates = self.encoder.body_rates(sample, cmd.body.rates_rps[0])
+        return rates, float(cmd.throttle[0]), cmd.acc_ned_mps2[0], err
 
     def _lead(self, sample: VehicleSample, leader: LeaderState, own_err: float, log: list[str],
               texts: list[str]) -> tuple[GroupBroadcast, ...]:
