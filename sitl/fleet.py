@@ -31,8 +31,17 @@ from sitl.vehicle_model import (VehicleCommand, VehicleState, clip_rates, euler_
 
 Output = list[tuple[int, Link, bytes]]
 
-AIRFRAMES = {"paper": (step, loiter_command), "banked": (banked.banked_step, banked.loiter_command)}
-"""Per [vehicle] airframe: its physics step and the autopilot's hold on it."""
+
+
+def _as_commanded(state: VehicleState, rates_rps: np.ndarray) -> np.ndarray:
+    """The paper's airframe follows its (clipped) rates as they are."""
+    return rates_rps
+
+
+AIRFRAMES = {"paper": (_as_commanded, loiter_command),
+             "banked": (banked.flown_rates, banked.loiter_command)}
+"""Per [vehicle] airframe: the body rates it follows for commanded ones (what the physics step
+obeys and the telemetry echoes), and the autopilot's hold on it."""
 
 
 def link_intervals_us(options: SitlOptions, link: Link) -> dict[int, int]:
@@ -59,7 +68,7 @@ class Fleet:
         n = len(endpoints)
         self._rates = np.zeros((n, 3))
         self._throttle = np.zeros(n)
-        self._step, self._loiter = AIRFRAMES[airframe]
+        self._obeyed, self._loiter = AIRFRAMES[airframe]
 
     @classmethod
     def from_options(cls, options: SitlOptions) -> "Fleet":
@@ -105,16 +114,16 @@ class Fleet:
         groups = self._param_groups()
         if len(groups) == 1:
             vp = groups[0][1]
-            self._rates = clip_rates(self._rates, vp.omega_max_rps)
-            self.state = self._step(self.state, VehicleCommand(self._rates, self._throttle), vp,
+            self._rates = self._obeyed(self.state, clip_rates(self._rates, vp.omega_max_rps))
+            self.state = step(self.state, VehicleCommand(self._rates, self._throttle), vp,
                               self.dt_us * 1e-6)
         else:
             pos, R, V = (self.state.pos_ned_m.copy(), self.state.R_vn.copy(),
                          self.state.speed_mps.copy())
             for idx, vp in groups:
-                self._rates[idx] = clip_rates(self._rates[idx], vp.omega_max_rps)
-                new = self._step(VehicleState(pos[idx], R[idx], V[idx]),
-                           VehicleCommand(self._rates[idx], self._throttle[idx]), vp,
+                sub = VehicleState(pos[idx], R[idx], V[idx])
+                self._rates[idx] = self._obeyed(sub, clip_rates(self._rates[idx], vp.omega_max_rps))
+                new = step(sub, VehicleCommand(self._rates[idx], self._throttle[idx]), vp,
                            self.dt_us * 1e-6)
                 pos[idx], R[idx], V[idx] = new.pos_ned_m, new.R_vn, new.speed_mps
             self.state = VehicleState(pos, R, V)

@@ -115,6 +115,9 @@ class PaperRates:
 
 FEEDFORWARD_GAP_S = 0.5
 """The bank's rate of change is fed forward only between samples closer than this."""
+DIRECTIONLESS_MPS = 0.5
+"""Below this ground speed the velocity has no usable direction (on the ground, before the
+launch): the velocity frame is then levelled about the nose."""
 
 
 class CoordinatedRates:
@@ -127,7 +130,8 @@ class CoordinatedRates:
         self._t_s = -np.inf
 
     def velocity_frame(self, sample: VehicleSample) -> np.ndarray:
-        return level_velocity_frame(sample.vel_ned_mps[None])[0]
+        v = sample.vel_ned_mps if sample.speed_mps > DIRECTIONLESS_MPS else sample.R_vn[:, 0]
+        return level_velocity_frame(v[None])[0]
 
     def body_rates(self, sample: VehicleSample, rates_v_rps: np.ndarray) -> np.ndarray:
         R_v = self.velocity_frame(sample)

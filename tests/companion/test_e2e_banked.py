@@ -74,3 +74,11 @@ def test_the_coordinated_encoder_uses_the_velocity_not_the_attitude_as_the_veloc
     rates = encoder_for("coordinated", limits).body_rates(sample, np.zeros(3))
     assert rates[0] < -0.5
     np.testing.assert_array_equal(encoder_for("paper", limits).body_rates(sample, np.zeros(3)), 0.0)
+
+
+def test_at_rest_the_coordinated_encoder_levels_about_the_nose_and_sends_finite_rates():
+    R_bn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # nose east
+    sample = VehicleSample(1000, np.zeros(3), np.zeros(3), np.zeros(4), R_bn, 0.0)
+    encoder = encoder_for("coordinated", Limits(10.0, 25.0, 0.7))
+    np.testing.assert_allclose(encoder.velocity_frame(sample), R_bn, atol=1e-12)
+    assert np.all(np.isfinite(encoder.body_rates(sample, np.zeros(3))))

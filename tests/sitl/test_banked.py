@@ -1,6 +1,8 @@
 """The banked airframe (sitl.banked): its path turns by bank, not by a pure yaw rate; the paper's
 kinematic encoder cannot hold a circle on it, the coordinated encoder can."""
 
+import tomllib
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,8 @@ from companion.control.allocation import Limits, body_rate_commands
 from companion.control.coordinated import (CoordinatedParams, coordinated_rates,
                                            level_velocity_frame, path_rates)
 from sitl.banked import SIDE_ACCEL_MAX_MPS2, BankedVehicle, loiter_command
+from sitl.config import SitlOptions, plan_ports
+from sitl.fleet import Fleet
 from sitl.hold import HoldTarget
 from sitl.vehicle_model import (PaperVehicle, VehicleCommand, VehicleParams, VehicleState,
                                 euler_rpy_from_R, initial_state)
@@ -40,7 +44,7 @@ def test_a_coordinated_turn_turns_the_path_at_g_tan_phi_over_V():
     model = BankedVehicle(PARAMS)
     for _ in range(100):
         state = model.step(state, VehicleCommand(rates, np.array([TRIM])), DT)
-    np.testing.assert_allclose(path_heading(state), psi_dot * 1.0, rtol=1e-3)
+    np.testing.assert_allclose(path_heading(state), psi_dot * 100 * DT, rtol=1e-3)
     np.testing.assert_allclose(euler_rpy_from_R(state.R_vn)[0, 0], phi, atol=1e-9)  # bank held
     assert abs(state.pos_ned_m[0, 2]) < 1e-6  # level
 
@@ -53,7 +57,7 @@ def test_a_pure_yaw_rate_at_wings_level_skids_the_path_barely_turns():
         state = model.step(state, VehicleCommand(np.array([[0.0, 0.0, r]]), np.array([TRIM])), DT)
     turned = path_heading(state)
     assert turned == pytest.approx(SIDE_ACCEL_MAX_MPS2 / 16.0, rel=0.02)
-    assert turned < 0.35 * r * 1.0
+    assert turned < 0.35 * r
     # the paper's airframe, by contrast, turns with r alone
     paper = banked_state(0.0)
     for _ in range(100):
@@ -138,9 +142,30 @@ def test_the_scenario_chooses_the_airframe_paper_by_default():
     sc = load_scenario("tests/companion/scenarios/single.toml")
     assert sc.vehicle.airframe == "paper"
     assert load_scenario("tests/companion/scenarios/single-banked.toml").vehicle.airframe == "banked"
-    import tomllib
     with open("tests/companion/scenarios/single.toml", "rb") as f:
         data = tomllib.load(f)
     data["vehicle"] = {"airframe": "glider"}
     with pytest.raises(ScenarioError, match="vehicle.airframe"):
         parse_scenario(data)
+
+
+def _held_fleet(scenario: str, seconds: float) -> Fleet:
+    """A SITL fleet of the scenario left in the autopilot's own hold for `seconds`."""
+    opts = SitlOptions(load_scenario(scenario), (1,), plan_ports((1,)), clock="lockstep",
+                       duration_s=600.0)
+    fleet = Fleet.from_options(opts)
+    fleet.start()
+    for _ in range(int(round(seconds * opts.physics_hz))):
+        fleet.step()
+    return fleet
+
+
+def test_the_sitl_flies_the_airframe_its_scenario_names():
+    banked = _held_fleet("tests/companion/scenarios/single-banked.toml", 40.0)
+    paper = _held_fleet("tests/companion/scenarios/single.toml", 40.0)
+    radius = banked.endpoints[0].params["NAV_LOITER_RAD"]
+    V = float(banked.state.speed_mps[0])
+    # both loiter; the banked airframe banked into its turn, the paper one's frame stays level
+    assert euler_rpy_from_R(banked.state.R_vn)[0, 0] == pytest.approx(
+        np.arctan(V**2 / (radius * GRAVITY_MPS2)), rel=0.05)
+    assert abs(euler_rpy_from_R(paper.state.R_vn)[0, 0]) < 1e-3
