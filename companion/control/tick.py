@@ -142,7 +142,7 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         raise ValueError("measured gradients need a sample window")
     mine = np.isin(window.uav_id, np.asarray(group.members))
     pos = window.pos_w_m[mine]
-    values = window.value[mine] - (cancel.density(pos) if group.cancelled else 0.0)
+    values = window.value[mine] + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches
     own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
                        window.max_age_s, window.capacity)
     sigma = _patch_width_prior(group)

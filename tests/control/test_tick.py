@@ -1,0 +1,47 @@
+"""The tick's gradient (companion/control/tick.py): measured and oracle agree on the field a
+group follows, which is the cloud minus the patches it has handed off (Section 3.1)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cloudtrack.scenario import load_scenario
+from companion.control import mission
+from companion.control.estimation import add_samples, empty_window
+from companion.control.guidance import initial_leader
+from companion.control.tick import ControlParams, group_gradient
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
+FIRST = np.array([0.0, -200.0, -100.0])
+
+
+def bearing_deg(g):
+    return np.degrees(np.arctan2(g[1], g[0]))
+
+
+@pytest.mark.parametrize("radius", [82.0, 150.0])
+def test_measured_gradient_of_the_field_minus_a_held_patch_matches_the_oracle(radius):
+    # Given three searchers right after a hand-off at the paper's first maximum, which they
+    # cancel 1.2x (the truth is known here: the patch is exact)
+    oracle = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper.toml"))
+    measured = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper-measured.toml"))
+    held = mission.FoundPatch(FIRST, 1.2 * 100.0, 120.0, 3, 0.0)
+    group = mission.GroupState(0, (1, 2, 4), mission.Phase.SEARCH, cancelled=(held,))
+    cloud = oracle.truth
+    # and their samples of the cloud over the last second, flying north-east out of the circle
+    window, heading = empty_window(8.0, 1000), np.radians(45.0)
+    fwd, right = np.array([np.cos(heading), np.sin(heading), 0]), np.array([-np.sin(heading), np.cos(heading), 0])
+    start = FIRST + radius * np.array([np.cos(-0.3), np.sin(-0.3), 0.0])
+    for k in range(26):
+        t, lead = k * 0.04, start + 16.0 * k * 0.04 * fwd
+        pos = np.stack([lead, lead - 20 * fwd - 20 * right, lead - 20 * fwd + 20 * right])
+        window = add_samples(window, t, pos, cloud.density(pos), np.array([1, 2, 4]))
+    leader = initial_leader(lead, heading, 0.0, 16.0, t)
+    # When both estimate the gradient the group follows
+    exact = group_gradient(group, leader, oracle, None)
+    est = group_gradient(group, leader, measured, window)
+    # Then the residual is negative and pushes them out, and the measurement agrees
+    assert exact.density < 0 and exact.grad_w[:2] @ (lead - FIRST)[:2] > 0
+    assert est.density == pytest.approx(exact.density, rel=0.1)
+    assert abs((bearing_deg(est.grad_w) - bearing_deg(exact.grad_w) + 180) % 360 - 180) < 10.0
