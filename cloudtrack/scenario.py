@@ -16,18 +16,15 @@ from typing import Any
 
 import numpy as np
 
+from cloudtrack.errors import SettingError
+
 GRAVITY_MPS2 = 9.80665  # the one gravity constant of the project
 AIRFRAMES = ("paper", "banked")
 """The SITL's airframe models ([vehicle] airframe)."""
 
 
-class ScenarioError(ValueError):
+class ScenarioError(SettingError):
     """A scenario that cannot be run; `key` is the dotted TOML key at fault."""
-
-    def __init__(self, key: str, why: str):
-        super().__init__(f"{key}: {why}")
-        self.key = key
-        self.why = why
 
 
 # --------------------------------------------------------------------------- sections

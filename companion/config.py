@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cloudtrack.errors import SettingError
 from cloudtrack.scenario import Scenario, load_scenario
 from companion.link.address import LinkAddress, parse_address
 from companion.vehicle.flavour import ENCODERS
@@ -32,13 +33,12 @@ BUS_PORT_BASE = 14600
 """UAV k's swarm-bus socket binds 14600 + k - 1 unless configured."""
 
 
-class ConfigError(ValueError):
+class ConfigError(SettingError):
     """A configuration the daemon cannot run; `option` names the option at fault."""
 
-    def __init__(self, option: str, why: str):
-        super().__init__(f"{option}: {why}")
-        self.option = option
-        self.why = why
+    @property
+    def option(self) -> str:
+        return self.key
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from cloudtrack.errors import SettingError
 from cloudtrack.mavio.codec import SigningConfig
 from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
@@ -28,13 +29,12 @@ DEFAULT_HOME = GeoPoint(47.397742, 8.545594, 488.0)
 Address = tuple[str, int]
 
 
-class OptionsError(ValueError):
+class OptionsError(SettingError):
     """An option the SITL cannot run with; `option` names it."""
 
-    def __init__(self, option: str, why: str):
-        super().__init__(f"{option}: {why}")
-        self.option = option
-        self.why = why
+    @property
+    def option(self) -> str:
+        return self.key
 
 
 @dataclass(frozen=True)
