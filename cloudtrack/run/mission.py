@@ -83,6 +83,7 @@ class Progress:
         self.tty = sys.stderr.isatty()
         self.wall0 = time.monotonic()
         self._last_line = 0.0
+        self._last_text = ""
 
     def update(self, station: GroundStation, final: bool = False) -> None:
         if self.quiet:
@@ -101,8 +102,11 @@ class Progress:
                 f"  formed: {'yes' if station.formed_t_s is not None else 'no '}"
                 f"  maxima held: {len(station.holders)}/{len(self.sc.field.maxima)}"
                 + (f" by UAV {', '.join(map(str, sorted(station.holders)))}" if station.holders else ""))
-        print(("\r\033[K" + line) if self.tty else line, end="\n" if (final or not self.tty) else "",
-              file=sys.stderr, flush=True)
+        if self.tty:
+            print("\r\033[K" + line, end="\n" if final else "", file=sys.stderr, flush=True)
+        elif line.split("(")[0] != self._last_text.split("(")[0]:  # not the same sim time again
+            print(line, file=sys.stderr, flush=True)
+        self._last_text = line
 
 
 async def supervise(children: list[Child], station: GroundStation, progress: Progress,
