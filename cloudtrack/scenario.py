@@ -16,15 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from cloudtrack.errors import SettingError
+from cloudtrack.scenario_reader import ScenarioError, TomlReader, read_only
 
 GRAVITY_MPS2 = 9.80665  # the one gravity constant of the project
 AIRFRAMES = ("paper", "banked")
 """The SITL's airframe models ([vehicle] airframe)."""
-
-
-class ScenarioError(SettingError):
-    """A scenario that cannot be run; `key` is the dotted TOML key at fault."""
 
 
 # --------------------------------------------------------------------------- sections
@@ -56,7 +52,7 @@ class WindConfig:
     def R_wn(self) -> np.ndarray:
         """R_w^n: rotates wind-frame vectors into NED."""
         c, s = math.cos(math.radians(self.frame_yaw_deg)), math.sin(math.radians(self.frame_yaw_deg))
-        return _ro(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+        return read_only(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
 
 
 @dataclass(frozen=True)
@@ -210,7 +206,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
     """Check a scenario given as the dict tomllib makes of it."""
-    r = _Reader(data)
+    r = TomlReader(data)
     run = RunConfig(
         duration_s=r.positive("run.duration_s"),
         seed=r.integer("run.seed"),
@@ -301,7 +297,7 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         search_heading_deg=tuple(r.numbers("mission.search_heading_deg", default=())),
         search_leg_m=r.positive("mission.search_leg", default=m.search_leg_m),
     )
-    r.refuse_unknown()
+    r.refuse_unknown(_KNOWN_KEYS)
     return Scenario(
         path=path,
         run=run,
@@ -333,107 +329,3 @@ _KNOWN_KEYS = {
     "mission": {"holder_policy", "converge_time", "converge_tol", "cancel_scale",
                 "search_heading_deg", "search_leg"},
 }
-
-
-def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
-class _Reader:
-    """Looks up dotted keys like "uav[2].speed" and checks their type and range."""
-
-    def __init__(self, data: dict[str, Any]):
-        self.data = data
-
-    def _get(self, key: str, default: Any = ...) -> Any:
-        node: Any = self.data
-        for part in key.split("."):
-            name, _, idx = part.partition("[")
-            if not isinstance(node, dict) or name not in node:
-                if default is not ...:
-                    return default
-                raise ScenarioError(key, "missing")
-            node = node[name]
-            if idx:
-                node = node[int(idx.rstrip("]"))]
-        return node
-
-    def number(self, key: str, default: Any = ...) -> float:
-        v = self._get(key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ScenarioError(key, f"must be a finite number, got {v!r}")
-        return float(v)
-
-    def positive(self, key: str, default: Any = ...) -> float:
-        v = self.number(key, default)
-        if v <= 0:
-            raise ScenarioError(key, f"must be > 0, got {v:g}")
-        return v
-
-    def nonnegative(self, key: str, default: Any = ...) -> float:
-        v = self.number(key, default)
-        if v < 0:
-            raise ScenarioError(key, f"must be >= 0, got {v:g}")
-        return v
-
-    def integer(self, key: str) -> int:
-        v = self._get(key)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ScenarioError(key, f"must be an integer, got {v!r}")
-        return v
-
-    def choice(self, key: str, options: tuple[str, ...], default: Any = ...) -> str:
-        v = self._get(key, default)
-        if v not in options:
-            raise ScenarioError(key, f"must be one of {', '.join(options)}; got {v!r}")
-        return v
-
-    def numbers(self, key: str, default: Any = ...) -> list[float]:
-        v = self._get(key, default)
-        if not isinstance(v, (list, tuple)) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v
-        ):
-            raise ScenarioError(key, f"must be a list of numbers, got {v!r}")
-        return [float(x) for x in v]
-
-    def vector(self, key: str) -> np.ndarray:
-        v = self.numbers(key)
-        if len(v) != 3:
-            raise ScenarioError(key, f"must be a list of 3 numbers [n, e, d], got {len(v)}")
-        return _ro(v)
-
-    def matrix(self, key: str) -> np.ndarray:
-        v = self._get(key)
-        if not isinstance(v, list) or not v:
-            raise ScenarioError(key, "must be a non-empty list of [x, y, z] offsets")
-        rows = []
-        for i in range(len(v)):
-            rows.append(self.vector(f"{key}[{i}]"))
-        return _ro(np.vstack(rows))
-
-    def table_list(self, key: str) -> list[dict]:
-        v = self._get(key)
-        if not isinstance(v, list) or not v or not all(isinstance(t, dict) for t in v):
-            raise ScenarioError(key, f"must be one or more [[{key}]] tables")
-        return v
-
-    def refuse_unknown(self) -> None:
-        """A misspelt key is an error, not a silently ignored default."""
-        for section, body in self.data.items():
-            if section not in _KNOWN_KEYS:
-                raise ScenarioError(section, "unknown section")
-            tables = body if isinstance(body, list) else [body]
-            for i, t in enumerate(tables):
-                if not isinstance(t, dict):
-                    raise ScenarioError(section, "must be a table")
-                where = f"{section}[{i}]" if isinstance(body, list) else section
-                for k in t:
-                    if k not in _KNOWN_KEYS[section]:
-                        raise ScenarioError(f"{where}.{k}", "unknown key")
-                if section == "field":
-                    for j, mt in enumerate(t.get("maximum", [])):
-                        for k in mt:
-                            if k not in _KNOWN_KEYS["field.maximum"]:
-                                raise ScenarioError(f"field.maximum[{j}].{k}", "unknown key")
