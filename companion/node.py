@@ -23,22 +23,18 @@ import numpy as np
 
 from cloudtrack.report.events import format_formed, format_hold
 from companion.control import guidance, mission
-from companion.control.estimation import SampleWindow, add_samples, empty_window
+from companion.control.estimation import SampleWindow, add_samples
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
     ControlParams, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
-    leader_from_vehicle,
+    leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
 from companion.swarm.neighbours import NeighbourTable
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
 from companion.vehicle.flavour import PaperRates, RateEncoder
 from companion.vehicle.telemetry import VehicleSample
-
-SAMPLE_WINDOW_S = 8.0
-"""How far back the measured-gradient fit looks (as the offline simulation)."""
-
 
 @dataclass(frozen=True)
 class TickOutput:
@@ -101,8 +97,7 @@ class UavNode:
         initial = mission.initial_groups(self.n_uav)[0]
         self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)
         if self.params.truth is None:
-            capacity = int(SAMPLE_WINDOW_S / self.params.dt_s) * self.n_uav + self.n_uav
-            self._window = empty_window(SAMPLE_WINDOW_S, capacity)
+            self._window = sample_window(self.params, self.n_uav)
 
     # ------------------------------------------------------------------ commands
 

@@ -49,7 +49,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from cloudtrack.offline.simulation import SAMPLE_WINDOW_S, simulate  # noqa: E402
+from cloudtrack.offline.simulation import simulate  # noqa: E402
 from cloudtrack.scenario import FormationConfig, Scenario, load_scenario  # noqa: E402
 from companion.control import mission  # noqa: E402
 from companion.control.avoidance import MIN_DISTANCE_M, neighbours_all_pairs  # noqa: E402
@@ -60,7 +60,8 @@ from companion.control.frames import GRAVITY_MPS2, rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
 from companion.control.tick import (  # noqa: E402
-    ControlParams, GroupTick, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
+    SAMPLE_WINDOW_S, ControlParams, GroupTick, Obstacles, OwnState, follower_tick, formation_targets,
+    group_tick,
 )
 
 SCENARIOS = ROOT / "scripts" / "scenarios"

@@ -19,7 +19,7 @@ import numpy as np
 
 from companion.control import mission
 from companion.control.avoidance import neighbours_all_pairs
-from companion.control.estimation import SampleWindow, add_samples, empty_window
+from companion.control.estimation import SampleWindow, add_samples
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
 from companion.control.leader import LeaderState
@@ -32,6 +32,7 @@ from companion.control.tick import (
     formation_targets,
     group_tick,
     leader_from_vehicle,
+    sample_window,
 )
 from cloudtrack.report.record import HolderRecord, RunRecord
 from sitl import vehicle_model
@@ -40,8 +41,6 @@ log = logging.getLogger("cloudtrack.offline")
 
 PHYSICS_SUBSTEPS = 2
 """Vehicle-model steps per control step (the SITL runs physics at twice the telemetry rate)."""
-SAMPLE_WINDOW_S = 8.0
-"""How far back the measured-gradient fit looks (samples of all the group's UAVs)."""
 
 
 @dataclass
@@ -88,7 +87,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
     leaders = {groups[0].group_id: _first_leader(_own(state), params, groups[0].members)}
     window: SampleWindow | None = None
     if params.truth is None:
-        window = empty_window(SAMPLE_WINDOW_S, int(SAMPLE_WINDOW_S * scenario.run.rate_hz) * n + n)
+        window = sample_window(params, n)
     acc_prev = np.zeros((n, 3))
     holders: list[HolderRecord] = []
     events: list[mission.MissionEvent] = []

@@ -31,6 +31,7 @@ from companion.control.estimation import (
     DEFAULT_BANDWIDTH_M,
     GradientEstimate,
     SampleWindow,
+    empty_window,
     estimate_gradient,
     estimate_gradient_patch,
     oracle_gradient,
@@ -112,6 +113,16 @@ class ControlParams:
 
 
 # --------------------------------------------------------------------------- group (leader node)
+
+
+SAMPLE_WINDOW_S = 8.0
+"""How far back the sample window of the measured gradient keeps samples (each fit then takes
+the age it needs: estimation.DEFAULT_FORMATION_WINDOW_S, DEFAULT_LONE_WINDOW_S)."""
+
+
+def sample_window(params: ControlParams, n_uav: int) -> SampleWindow:
+    """An empty window for the samples of n_uav UAVs over SAMPLE_WINDOW_S at the control rate."""
+    return empty_window(SAMPLE_WINDOW_S, int(round(SAMPLE_WINDOW_S / params.dt_s)) * n_uav + n_uav)
 
 
 def cancelled_field(group: mission.GroupState) -> GaussianField:
