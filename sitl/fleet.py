@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cloudtrack.mavio.units import quat_from_R
 from sitl import banked
 from sitl.cloud import ParticleCloud
 from sitl.config import SitlOptions
@@ -27,7 +28,7 @@ from sitl.routing import Link
 from sitl.telemetry import VehicleSample, default_intervals_us
 from sitl.vehicle_endpoint import EndpointConfig, VehicleEndpoint
 from sitl.vehicle_model import (VehicleCommand, VehicleState, clip_rates, euler_rpy_from_R,
-                                initial_state, quat_from_R, step)
+                                initial_state, step)
 
 Output = list[tuple[int, Link, bytes]]
 

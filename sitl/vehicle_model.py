@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from cloudtrack.mavio.units import quat_from_R
 from cloudtrack.scenario import GRAVITY_MPS2
 
 STALL_FLOOR_FRACTION = 0.5
@@ -63,46 +64,6 @@ def integrate_attitude(R: np.ndarray, omega_body_rps: np.ndarray, dt_s: float) -
     """R(t + dt) for Rdot = R S(omega) (Eq. 29) with omega constant over dt: the exact
     exponential map R exp(S(omega dt)), then re-orthonormalised. R (N, 3, 3), omega (N, 3)."""
     return reorthonormalise(R @ expm_so3(np.asarray(omega_body_rps, dtype=float) * dt_s))
-
-
-def quat_from_R(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), w >= 0, of rotations (..., 3, 3) -> (..., 4)
-    (Shepperd's method: the largest of the four candidates is divided by, never a small one)."""
-    R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    cand = np.stack(
-        [
-            np.stack([1 + m00 + m11 + m22, R[..., 2, 1] - R[..., 1, 2],
-                      R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1),
-            np.stack([R[..., 2, 1] - R[..., 1, 2], 1 + m00 - m11 - m22,
-                      R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0]], -1),
-            np.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0],
-                      1 - m00 + m11 - m22, R[..., 1, 2] + R[..., 2, 1]], -1),
-            np.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0],
-                      R[..., 1, 2] + R[..., 2, 1], 1 - m00 - m11 + m22], -1),
-        ],
-        -2,
-    )  # row k is 4 q_k q (up to sign), largest when |q_k| is largest
-    k = np.argmax(np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22,
-                            1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1), axis=-1)
-    q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def R_from_quat(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation (..., 3, 3) of quaternions (..., 4) in (w, x, y, z) order (normalised first)."""
-    q = np.asarray(q_wxyz, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
 
 
 def euler_rpy_from_R(R: np.ndarray) -> np.ndarray:

@@ -16,20 +16,10 @@ from typing import Any
 
 import numpy as np
 
+from cloudtrack.mavio.units import R_from_quat
+
 DENSITY_NAME = "PDENS"
 """NAMED_VALUE_FLOAT name of the particle sensor reading."""
-
-
-def R_from_q_wxyz(w: float, x: float, y: float, z: float) -> np.ndarray:
-    """The rotation (3, 3), body to NED, of a quaternion in MAVLink's (w, x, y, z) order,
-    normalised first (the inverse of the SITL's quat_from_R)."""
-    n = (w * w + x * x + y * y + z * z) ** 0.5
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 @dataclass(frozen=True)
@@ -115,6 +105,6 @@ class TickAssembler:
             pos_ned_m=np.array([p.x, p.y, p.z], dtype=float),
             vel_ned_mps=np.array([p.vx, p.vy, p.vz], dtype=float),
             q_wxyz=np.array([a.q1, a.q2, a.q3, a.q4], dtype=float),
-            R_vn=R_from_q_wxyz(a.q1, a.q2, a.q3, a.q4),
+            R_vn=R_from_quat(np.array([a.q1, a.q2, a.q3, a.q4])),
             density=float(d.value),
         )

@@ -11,9 +11,10 @@ from companion.control.frames import flight_path_angle, heading, rot_y, rot_z
 from companion.control.speed_loop import (
     SpeedLoopParams, SpeedLoopState, speed_loop_step, throttle_feedforward, vdot_range,
 )
+from cloudtrack.mavio.units import R_from_quat, quat_from_R
 from sitl.vehicle_model import (
-    PaperVehicle, R_from_quat, VehicleCommand, VehicleParams, VehicleState, initial_state,
-    integrate_attitude, quat_from_R, step,
+    PaperVehicle, VehicleCommand, VehicleParams, VehicleState, initial_state, integrate_attitude,
+    step,
 )
 
 CFG = VehicleConfig()
