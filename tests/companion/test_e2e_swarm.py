@@ -4,6 +4,7 @@ back when it restarts, and obeys a mission script's hand-off command."""
 
 import signal
 import socket
+from pathlib import Path
 
 import pytest
 
@@ -14,7 +15,19 @@ from companion.commands import HANDOFF_COMMAND
 from companion.swarm.wire import BusDecoder
 from tests.companion.processes import LISTENING, GroundStation, Ports, companion, sitl
 
-SCENARIO = "tests/companion/scenarios/trio.toml"
+TRIO = Path("tests/companion/scenarios/trio.toml")
+# The hold must come after the killed daemon is back in its slot, and the SITL runs free while a
+# companion is absent: how much sim time a restart costs depends on the machine (about 20 s here,
+# more on a loaded CI runner). 40 s of convergence before the hold leaves room for that.
+CONVERGE_TIME_S = 40.0
+
+
+def trio_scenario(tmp_path: Path) -> str:
+    text = TRIO.read_text()
+    assert "converge_time = 10.0" in text
+    path = tmp_path / "trio.toml"
+    path.write_text(text.replace("converge_time = 10.0", f"converge_time = {CONVERGE_TIME_S}"))
+    return str(path)
 
 
 class BusListener:
@@ -43,13 +56,14 @@ class BusListener:
 
 @pytest.mark.e2e
 def test_formation_forms_survives_a_dead_daemon_takes_it_back_and_obeys_a_handoff(tmp_path):
+    scenario = trio_scenario(tmp_path)
     ports = Ports(3)
     gcs = GroundStation(ports.gcs)
     bus = BusListener(ports.bus_listener)
-    daemons = {k: companion(SCENARIO, ports, k, tmp_path / f"companion{k}.log") for k in (1, 2, 3)}
+    daemons = {k: companion(scenario, ports, k, tmp_path / f"companion{k}.log") for k in (1, 2, 3)}
     for d in daemons.values():
         d.wait_for_log(LISTENING)
-    vehicle = sitl(SCENARIO, ports, tmp_path / "sitl.log", 200.0)
+    vehicle = sitl(scenario, ports, tmp_path / "sitl.log", 200.0)
 
     def wait(condition, timeout_s, what):
         def check():
@@ -78,11 +92,15 @@ def test_formation_forms_survives_a_dead_daemon_takes_it_back_and_obeys_a_handof
         assert [k for k in others if bus.members[k].leader_node] == [others[0]], \
             "the lowest member alive took over"
 
-        daemons[leader] = companion(SCENARIO, ports, leader, tmp_path / "restarted.log")
+        daemons[leader] = companion(scenario, ports, leader, tmp_path / "restarted.log")
         wait(lambda: gcs.mode(leader) == px4.MainMode.OFFBOARD, 20, "the vehicle back in offboard")
-        wait(lambda: bus.members[leader].time_boot_ms > 1000 * (t_kill + 3.0)
-             and bus.members[leader].group_id == 0 and bus.members[leader].formation_error_m < 5.0,
+        wait(lambda: gcs.text_starting("ct:hold ") or (
+                 bus.members[leader].time_boot_ms > 1000 * (t_kill + 3.0)
+                 and bus.members[leader].group_id == 0 and bus.members[leader].formation_error_m < 5.0),
              30, "the restarted UAV back in its formation slot")
+        assert not gcs.text_starting("ct:hold "), \
+            f"the group held before the restarted UAV was back (sim time {gcs.t_s:.1f} s): " \
+            "the restart took longer than CONVERGE_TIME_S leaves room for"
         assert bus.members[others[0]].leader_node and not bus.members[leader].leader_node
 
         hold = wait(lambda: gcs.text_starting("ct:hold "), 40, "the hand-off")
