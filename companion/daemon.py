@@ -164,6 +164,7 @@ class Daemon:
 
     async def _poll(self) -> None:
         while True:
+            self.bus.drain()  # the socket is read here and at each tick only (companion.swarm.bus)
             ready = self.node is not None and self._flying
             msgs = self.supervisor.poll(time.monotonic(), ready)
             if msgs:  # in one datagram: the tick telemetry's rate requests take effect together

@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import select
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -168,10 +170,27 @@ class Vehicles:
             s.close()
 
 
-def measure(targets: list[int], seconds: float) -> tuple[np.ndarray, int]:
-    """Play the vehicles until every endpoint answers, then WARMUP_S, then `seconds` measured;
-    the latencies (s) measured, and how many measured ticks went unanswered."""
+def cpu_s(pids: list[int]) -> float:
+    """CPU time (user + system) the processes have used so far, from /proc."""
+    total = 0
+    for pid in pids:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += int(fields[11]) + int(fields[12])  # utime, stime (fields 14 and 15 of stat)
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+@dataclass
+class Result:
+    latencies_s: np.ndarray
+    unanswered: int
+    cpu_per_tick_ms: float
+    """CPU time per process and tick while measuring."""
+
+
+def measure(targets: list[int], seconds: float, pids: list[int]) -> Result:
+    """Play the vehicles until every endpoint answers, then WARMUP_S, then `seconds` measured."""
     v = Vehicles(targets)
+    cpu_from = None
     period = 1.0 / RATE_HZ
     t0 = time.perf_counter()
     k = 0
@@ -181,6 +200,8 @@ def measure(targets: list[int], seconds: float) -> tuple[np.ndarray, int]:
             t = k * period
             if record_from is None and len(v.answered) == len(targets):
                 record_from = t + WARMUP_S
+            if cpu_from is None and record_from is not None and t >= record_from:
+                cpu_from = cpu_s(pids)
             if t > STARTUP_S and record_from is None:
                 raise RuntimeError(f"only {len(v.answered)} of {len(targets)} endpoints answer")
             if k % int(RATE_HZ) == 0:
@@ -188,10 +209,12 @@ def measure(targets: list[int], seconds: float) -> tuple[np.ndarray, int]:
             v.tick(int(round(t * 1000)), record=record_from is not None and t >= record_from)
             k += 1
             v.receive_until(t0 + k * period)
+        cpu = cpu_s(pids) - cpu_from
         v.receive_until(time.perf_counter() + 0.2)
     finally:
         v.close()
-    return np.concatenate([np.array(x) for x in v.latencies]), len(v.sent_at)
+    return Result(np.concatenate([np.array(x) for x in v.latencies]), len(v.sent_at),
+                  1e3 * cpu / (len(pids) * seconds * RATE_HZ))
 
 
 # --------------------------------------------------------------------------- runs
@@ -207,18 +230,18 @@ def free_ports(n: int) -> list[int]:
     return ports
 
 
-def run_floor(n: int, seconds: float) -> tuple[np.ndarray, int]:
+def run_floor(n: int, seconds: float) -> Result:
     ports = free_ports(n)
     procs = [subprocess.Popen([sys.executable, __file__, "--echo", str(p)]) for p in ports]
     try:
-        return measure(ports, seconds)
+        return measure(ports, seconds, [p.pid for p in procs])
     finally:
         for p in procs:
             p.kill()
             p.wait()
 
 
-def run_daemons(n: int, seconds: float, loop: str, workdir: Path) -> tuple[np.ndarray, int]:
+def run_daemons(n: int, seconds: float, loop: str, workdir: Path) -> Result:
     scenario = workdir / f"bench{n}.toml"
     scenario.write_text(scenario_text(n))
     ports = free_ports(2 * n)
@@ -234,7 +257,7 @@ def run_daemons(n: int, seconds: float, loop: str, workdir: Path) -> tuple[np.nd
                 args += ["--bus-peer", f"{HOST}:{bus_ports[j]}"]
         procs.append(subprocess.Popen(args, cwd=ROOT))
     try:
-        return measure(vehicle_ports, seconds)
+        return measure(vehicle_ports, seconds, [p.pid for p in procs])
     finally:
         for p in procs:
             p.terminate()
@@ -260,16 +283,19 @@ def main() -> None:
         return
     print(f"telemetry-in to setpoint-out at {RATE_HZ:g} Hz, real time, {args.seconds:g} s each "
           "(ms; floor: bare pymavlink echo, same UDP path, same run)")
+    print("cpu: CPU time per process and tick (ms), floor's / daemons'")
     print(f"{'daemons':>7} {'loop':>8} {'floor med':>9} {'floor p99':>9} {'med':>7} {'p99':>7} "
-          f"{'p99/floor':>9} {'unanswered':>10}")
+          f"{'p99/floor':>9} {'cpu':>11} {'unanswered':>10}")
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.daemons:
-            floor_med, floor_p99 = stats(run_floor(n, args.seconds)[0])
+            floor = run_floor(n, args.seconds)
+            floor_med, floor_p99 = stats(floor.latencies_s)
             for loop in args.loops:
-                lat, missing = run_daemons(n, args.seconds, loop, Path(tmp))
-                med, p99 = stats(lat)
+                r = run_daemons(n, args.seconds, loop, Path(tmp))
+                med, p99 = stats(r.latencies_s)
+                cpu = f"{floor.cpu_per_tick_ms:.2f}/{r.cpu_per_tick_ms:.2f}"
                 print(f"{n:>7} {loop:>8} {floor_med:>9.3f} {floor_p99:>9.3f} {med:>7.3f} {p99:>7.3f} "
-                      f"{p99 / floor_p99:>9.2f} {missing:>10}", flush=True)
+                      f"{p99 / floor_p99:>9.2f} {cpu:>11} {r.unanswered:>10}", flush=True)
 
 
 if __name__ == "__main__":

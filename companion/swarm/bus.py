@@ -1,17 +1,18 @@
 """The swarm bus socket: MAVLink 2 over UDP to a list of peers and/or a multicast group.
 
 Each tick the daemon sends one datagram (its CT_MEMBER_STATE and, as a leader node, its group
-states) to every peer and to the group. What arrives is read in two ways: by the event loop
-whenever the socket is readable (so the kernel buffer never overflows between ticks), and
-synchronously by `drain()` right before a control tick, a non-blocking read until the socket
-is empty, so that what a tick uses does not depend on when the loop got round to reading.
+states) to every peer and to the group. What arrives is read by `drain()`, a non-blocking read
+until the socket is empty: right before each control tick, so that what a tick uses does not
+depend on when the loop got round to reading, and by the daemon's slow poll, so that the kernel
+buffer never fills while no ticks come. The event loop does not watch the socket: a peer's
+datagram then never wakes this process, and ten daemons on two cores do not spend their ticks
+waking each other (scripts/bench_latency.py).
 Messages from this daemon's own system id (multicast loopback) are dropped; with a signing
 key every bus message is signed and unsigned ones are refused.
 """
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import socket
 import struct
@@ -81,7 +82,6 @@ class SwarmBus:
             raise BusOpenError(f"cannot open the swarm bus on {b}: {exc.strerror or exc}") from None
         sock.setblocking(False)
         self._sock = sock
-        asyncio.get_running_loop().add_reader(sock.fileno(), self.drain)
 
     @property
     def local_port(self) -> int:
@@ -132,9 +132,5 @@ class SwarmBus:
 
     def close(self) -> None:
         if self._sock is not None:
-            try:
-                asyncio.get_running_loop().remove_reader(self._sock.fileno())
-            except RuntimeError:  # the loop is gone already
-                pass
             self._sock.close()
             self._sock = None

@@ -1,5 +1,8 @@
-"""The swarm bus over real UDP sockets: one datagram per tick to every peer, read both in the
-background and synchronously before a tick, floods and unsigned traffic dropped and counted."""
+"""The swarm bus over real UDP sockets: one datagram per tick to every peer, read only when the
+daemon asks (before a tick, and by its slow poll), never by the event loop on its own; floods and
+unsigned traffic dropped and counted."""
+
+import asyncio
 
 import socket
 
@@ -41,7 +44,10 @@ async def test_members_and_group_states_cross_in_one_datagram_and_wait_for_the_t
         leader = initial_leader(np.zeros(3), 0.3, 0.0, 16.0, 1.02)
         group = GroupBroadcast(1, initial_groups(3)[0], leader, 1.02)
         one.send([encode_member(M, member(1))] + encode_group(M, group))
-        await eventually(lambda: two.counters.datagrams_in == 1)  # read by the loop in between
+        await asyncio.sleep(0.05)
+        assert two.counters.datagrams_in == 0, "a peer's datagram does not wake the loop"
+        two.drain()  # the daemon's slow poll
+        assert two.counters.datagrams_in == 1
         members, groups = two.take()
         assert [m.sysid for m in members] == [1] and groups[0].group.members == (1, 2, 3)
         assert two.take() == ([], []), "taken once"
@@ -73,16 +79,16 @@ async def test_with_a_key_the_bus_refuses_what_is_not_signed():
     one, two = pair(signed=(False, True))
     try:
         one.send([encode_member(M, member(1))])
-        await eventually(lambda: two.counters.datagrams_in == 1)
-        assert two.take() == ([], []) and two.codec.counters.unsigned == 1
+        await eventually(lambda: two.take() == ([], []) and two.counters.datagrams_in == 1)
+        assert two.codec.counters.unsigned == 1
     finally:
         one.close()
         two.close()
     one, two = pair(signed=(True, True))
     try:
         one.send([encode_member(M, member(1))])
-        await eventually(lambda: two.counters.datagrams_in == 1)
-        assert [m.sysid for m in two.take()[0]] == [1]
+        members = await eventually(lambda: two.take()[0])
+        assert [m.sysid for m in members] == [1]
     finally:
         one.close()
         two.close()
