@@ -13,4 +13,7 @@ if [ ! -f "$STAMP" ]; then
     rm -f "$VENV"/.installed-*
     touch "$STAMP"
 fi
+# Byte-compile the project where it changed (about 0.1 s when nothing did): with
+# PYTHONDONTWRITEBYTECODE set, Python would compile it again in every process the tests start.
+"$VENV/bin/python" -m compileall -q "$ROOT/cloudtrack" "$ROOT/companion" "$ROOT/sitl" "$ROOT/scripts" "$ROOT/tests" >/dev/null
 export PATH="$VENV/bin:$PATH"

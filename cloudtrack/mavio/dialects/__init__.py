@@ -4,7 +4,9 @@
 no standard home. `load()` returns the generated pymavlink dialect module (the same kind of
 module as `pymavlink.dialects.v20.common`, a superset of it). The code is generated on first use
 into a cache directory, keyed by the XML's content and the pymavlink version, so an edited XML is
-picked up and concurrent first starts of several daemons do not collide (atomic rename).
+picked up and concurrent first starts of several daemons do not collide (atomic rename). Its
+bytecode is written beside it once, also where PYTHONDONTWRITEBYTECODE is set: compiling the
+17 000 generated lines would otherwise cost every process a quarter of a second at start.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import hashlib
 import importlib.util
 import io
 import os
+import py_compile
 import shutil
 import tempfile
 from importlib.metadata import version
@@ -49,11 +52,21 @@ def load(name: str = "cloudtrack") -> ModuleType:
     target = cache_dir() / f"{module_name}.py"
     if not target.exists():
         _generate(xml, target)
+    _compile_once(target)
     spec = importlib.util.spec_from_file_location(module_name, target)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _compile_once(source: Path) -> None:
+    """Write the bytecode of `source` where the import system looks for it, if it is not there;
+    an unwritable cache only makes each start slower."""
+    if Path(importlib.util.cache_from_source(str(source))).exists():
+        return
+    with contextlib.suppress(py_compile.PyCompileError, OSError):
+        py_compile.compile(str(source), doraise=True)
 
 
 def _generate(xml: Path, target: Path) -> None:
