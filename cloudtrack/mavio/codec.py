@@ -6,7 +6,10 @@ every frame it cannot deliver is counted under its reason in `codec.counters` (a
 frame the rest of that datagram is dropped (nothing after it can be trusted to be aligned);
 frames that are intact but not accepted (unknown message id, signature refused) only skip
 themselves. `mis_targeted` and `flood` are counted by the codec's users (routing and the UDP
-endpoint), in the same object, so one status line shows them all.
+endpoint), in the same object, so one status line shows them all. Unsigned MAVLink 2 frames (on
+a link without signing) the codec decodes itself, into the very message objects pymavlink's
+`MAVLink.decode` makes, with the same checks and pymavlink's CRC, at half its cost
+(scripts/bench_wire.py); MAVLink 1 and signed frames go through pymavlink's decode.
 
 `MavCodec.encode(msg)` packs a pymavlink message object as MAVLink 2 from this codec's system
 and component id, with its own sequence counter, signed when `SigningConfig.sign_outgoing`.
@@ -15,11 +18,13 @@ Build messages with the dialect's classes or the `codec.mav.<name>_encode(...)` 
 
 from __future__ import annotations
 
+import functools
+import operator
 import struct
 from dataclasses import dataclass, field, fields
 from enum import StrEnum
 from types import ModuleType
-from typing import Iterable
+from typing import Any, Callable, Iterable
 
 from cloudtrack.mavio.dialect import mavlink as _default_dialect
 
@@ -29,6 +34,7 @@ _IFLAG_SIGNED = 0x01
 _SIGNATURE_LEN = 13
 _V2_OVERHEAD = 12  # 10 header + 2 CRC
 _V1_OVERHEAD = 8  # 6 header + 2 CRC
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
 SIGNING_EPOCH_UNIX_S = 1_420_070_400
 """2015-01-01T00:00:00Z, the zero of MAVLink 2 signing timestamps (units of 10 us)."""
 
@@ -117,9 +123,13 @@ class MavCodec:
         self.counters = counters if counters is not None else DropCounters()
         self.signing = signing
         self._frame_signed = False
-        self._known_ids = dialect.mavlink_map
         self._error = dialect.MAVError
         self._unknown_type = dialect.MAVLink_unknown
+        self._layouts = _layouts(dialect)
+        self._crc = _frame_crc(dialect)
+        self._header = dialect.MAVLink_header
+        self._lean = signing is None and not dialect.MAVLINK_IGNORE_CRC
+        """Unsigned MAVLink 2 frames take `_decode_lean`; everything else pymavlink's decode."""
         if signing is not None:
             s = self.mav.signing
             s.secret_key = signing.secret_key
@@ -178,12 +188,45 @@ class MavCodec:
                 break
             frame = bytearray(data[i:i + size])
             i += size
-            reason = self._decode_frame(frame, signed, out)
+            if self._lean and stx == STX_V2 and not signed:
+                reason = self._decode_lean(frame, out)
+            else:
+                reason = self._decode_frame(frame, signed, out)
             if reason is not None:
                 self.counters.add(reason)
                 if reason in (DropReason.BAD_CRC, DropReason.MALFORMED):
                     break
         return out
+
+    def _decode_lean(self, frame: bytearray, out: list) -> DropReason | None:
+        """An unsigned MAVLink 2 frame decoded as pymavlink's `MAVLink.decode` does it (the same
+        checks in the same order, the same message object), without its per-field generic work."""
+        _, mlen, incompat, compat, seq, sysid, compid, id_low, id_high = _V2_HEADER.unpack_from(frame)
+        msg_id = id_low | id_high << 16
+        layout = self._layouts.get(msg_id)
+        if layout is None:
+            return DropReason.UNKNOWN_MSGID
+        crc = frame[-2] | frame[-1] << 8
+        if self._crc(frame[1:-2], layout.crc_extra) != crc:
+            return DropReason.BAD_CRC
+        unpacker = layout.unpacker
+        missing = unpacker.size - mlen  # a MAVLink 2 sender cuts the payload's trailing zeros
+        values = (unpacker.unpack(frame[10:-2] + bytes(missing)) if missing > 0
+                  else unpacker.unpack_from(frame, 10))
+        args = layout.pick(values)
+        if layout.arrays or layout.strings:
+            args = list(args)
+            for k in layout.arrays:
+                args[k] = list(args[k])
+            for k in layout.strings:
+                args[k] = args[k].rstrip(b"\x00")
+        msg = layout.cls(*args)
+        msg._msgbuf = frame
+        msg._payload = frame[6:-2]  # pymavlink's own offset, kept so that messages compare equal
+        msg._crc = crc
+        msg._header = self._header(msg_id, incompat, compat, mlen, seq, sysid, compid)
+        out.append(msg)
+        return None
 
     def _decode_frame(self, frame: bytearray, signed: bool, out: list) -> DropReason | None:
         self._frame_signed = signed
@@ -224,6 +267,63 @@ class MavCodec:
     def encode_all(self, msgs: Iterable) -> bytes:
         """Several messages back to back, to travel in one datagram."""
         return b"".join(self.encode(m) for m in msgs)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """One message class as pymavlink's `MAVLink.decode` unpacks it, worked out once: its struct,
+    its CRC extra, and how the unpacked values (in wire order, arrays flat) become the class's
+    constructor arguments (in field order)."""
+
+    cls: type
+    unpacker: struct.Struct
+    crc_extra: bytes
+    pick: Callable[[tuple], tuple]
+    """Wire-ordered values -> arguments: an index per scalar or string, a slice per array."""
+    arrays: tuple[int, ...]
+    """Arguments that are numeric arrays (pymavlink makes them lists)."""
+    strings: tuple[int, ...]
+    """Arguments that are char fields (pymavlink strips their trailing NULs)."""
+
+    @classmethod
+    def of(cls, msg_cls: Any) -> "_Layout":
+        lengths = msg_cls.lengths
+        blank = msg_cls.unpacker.unpack(bytes(msg_cls.unpacker.size))
+        plan, arrays, strings = [], [], []
+        for arg, k in enumerate(msg_cls.orders):
+            tip, n = sum(lengths[:k]), lengths[k]
+            if isinstance(blank[tip], bytes):  # a char array unpacks as one bytes value
+                strings.append(arg)
+                plan.append(tip)
+            elif n > 1:
+                arrays.append(arg)
+                plan.append(slice(tip, tip + n))
+            else:
+                plan.append(tip)
+        pick = operator.itemgetter(*plan)
+        if len(plan) == 1:  # itemgetter of one index returns the item itself
+            pick = lambda values, one=pick: (one(values),)  # noqa: E731
+        return cls(msg_cls, msg_cls.unpacker, bytes((msg_cls.crc_extra,)), pick, tuple(arrays),
+                   tuple(strings))
+
+
+@functools.cache
+def _layouts(dialect: ModuleType) -> dict[int, _Layout]:
+    return {msg_id: _Layout.of(c) for msg_id, c in dialect.mavlink_map.items()}
+
+
+def _frame_crc(dialect: ModuleType) -> Callable[[bytes | bytearray, bytes], int]:
+    """pymavlink's CRC-16/MCRF4XX over a frame's bytes after its start marker and then its CRC
+    extra: fastcrc's mcrf4xx as pymavlink uses it when installed, else pymavlink's x25crc."""
+    mcrf4xx = getattr(dialect, "mcrf4xx", None)
+    if mcrf4xx is not None:
+        return lambda buf, extra: mcrf4xx(extra, mcrf4xx(buf, 0xFFFF))
+
+    def x25(buf: bytes | bytearray, extra: bytes) -> int:
+        crc = dialect.x25crc(buf)
+        crc.accumulate(extra)
+        return crc.crc
+    return x25
 
 
 def target_of(msg) -> tuple[int, int] | None:

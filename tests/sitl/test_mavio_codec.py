@@ -4,13 +4,18 @@ MAVLink 2 signing."""
 from __future__ import annotations
 
 import struct
+import types
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as ml
 
-from cloudtrack.mavio.codec import DropCounters, DropReason, MavCodec, SigningConfig, target_of
+from cloudtrack.mavio.codec import (
+    DropCounters, DropReason, MavCodec, SigningConfig, _frame_crc, target_of,
+)
+from cloudtrack.mavio.dialects import load
 
 KEY = bytes(range(32))
 
@@ -76,6 +81,50 @@ def test_arbitrary_bytes_never_raise_and_are_counted_when_not_delivered(data):
     assert all(hasattr(m, "get_msgId") for m in msgs)
     if data and not msgs:
         assert rx.counters.total() >= 1
+
+
+def _state(msg) -> str:
+    """Everything a decoded message carries, header included, as text (so that NaN == NaN)."""
+    return repr((type(msg), {**vars(msg), "_header": vars(msg.get_header())}))
+
+
+def _valid_v2_frame(dialect, msg_id: int, payload: bytes, seq: int, compat: int) -> bytes:
+    head = struct.pack("<BBBBBBB", 0xFD, len(payload), 0, compat, seq, 7, 191)
+    body = head[1:] + msg_id.to_bytes(3, "little") + payload
+    crc = dialect.x25crc(body)
+    crc.accumulate(bytes([dialect.mavlink_map[msg_id].crc_extra]))
+    return b"\xfd" + body + struct.pack("<H", crc.crc)
+
+
+def test_an_unsigned_frame_decodes_to_the_very_message_pymavlink_makes_of_it():
+    """For every message of the dialect, payloads full, cut short (MAVLink 2 drops trailing
+    zeros), longer than known (a newer sender's extensions) and all zero."""
+    dialect = load()
+    rng = np.random.default_rng(7)
+    for msg_id, cls in dialect.mavlink_map.items():
+        size = cls.unpacker.size
+        full = rng.integers(0, 256, min(size + 5, 255), dtype=np.uint8).tobytes()
+        for payload in (full[:size], full[:int(rng.integers(0, size))], full, bytes(size)):
+            frame = _valid_v2_frame(dialect, msg_id, payload, int(rng.integers(256)), 1)
+            rx = MavCodec(1, 1, dialect=dialect)
+            [got] = rx.decode(frame)
+            assert _state(got) == _state(dialect.MAVLink(None).decode(bytearray(frame))), cls.msgname
+            assert rx.counters.total() == 0
+
+
+def test_a_signed_frame_to_a_codec_without_a_key_decodes_as_pymavlink_decodes_it():
+    tx = MavCodec(1, 1, signing=SigningConfig(KEY, link_id=3, initial_timestamp=1000))
+    frame = tx.encode(tx.mav.named_value_float_encode(1234, b"PDENS", 42.5))
+    [got] = MavCodec(255, 190).decode(frame)
+    assert _state(got) == _state(ml.MAVLink(None).decode(bytearray(frame)))
+
+
+def test_the_frame_crc_without_fastcrc_is_pymavlinks_own_x25crc():
+    frame = MavCodec(1, 1).encode(ml.MAVLink_attitude_message(1234, 0.1, -0.2, 0.3, 0.01, 0.02, 0.03))
+    extra = bytes([ml.MAVLink_attitude_message.crc_extra])
+    without = types.SimpleNamespace(x25crc=ml._x25crc_slow)
+    assert _frame_crc(without)(frame[1:-2], extra) == _frame_crc(ml)(frame[1:-2], extra) == \
+        struct.unpack("<H", frame[-2:])[0]
 
 
 def test_signed_frames_are_accepted_and_unsigned_tampered_or_replayed_ones_refused():
