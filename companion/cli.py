@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import logging
 import sys
 
@@ -108,8 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     if config.event_loop == "uvloop":
         import uvloop
         runner = uvloop.run
+    daemon = Daemon(config)
+    gc.freeze()  # what start-up made (modules, the dialect's classes) is never collected: short ticks
     try:
-        runner(Daemon(config).run())
+        runner(daemon.run())
     except (VehicleUnreachable, LinkOpenError, BusOpenError, BaseExceptionGroup) as exc:
         failure = _expected_failure(exc)
         if failure is None:

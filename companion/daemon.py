@@ -2,8 +2,10 @@
 
 Telemetry drives the loop: each complete tick of vehicle telemetry (companion.vehicle.telemetry)
 is answered in the same callback, with no queue in between: drain the swarm bus, run the node,
-send SET_ATTITUDE_TARGET stamped with the telemetry's time_boot_ms (the lockstep answer), put
-this UAV's state on the bus. Beside it run the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER from
+send SET_ATTITUDE_TARGET stamped with the telemetry's time_boot_ms (the lockstep answer). The
+rest of the tick (the leader node's mission and guidance step, this UAV's state onto the bus)
+follows at once in lockstep, and a quarter period later in real time, when every daemon on the
+machine has sent its setpoint (`Daemon._finish_tick`). Beside it run the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER from
 component 191), the supervisor's poll (parameters, telemetry rates, arming, OFFBOARD, link
 loss), a status line with the drop and overrun counters, and the stop signal: SIGINT or SIGTERM
 puts the vehicle in hold and ends the daemon.
@@ -38,6 +40,8 @@ COMPANION_COMPONENT = 191
 HEARTBEAT_PERIOD_S = 1.0
 POLL_PERIOD_S = 0.05
 STATUS_PERIOD_S = 10.0
+DEFER_FRACTION = 0.25
+"""In real time, the second half of a tick runs this fraction of a period after the setpoint."""
 HOLD_WAIT_S = 1.0
 """Wall time to wait for the vehicle to acknowledge hold on the way out."""
 
@@ -76,7 +80,13 @@ class Daemon:
         self._epoch = 0
         self._flying = False
         self._last_t_s = 0.0
-        self._period_s = 1.0 / scenario.run.rate_hz
+        run = scenario.run
+        self._wall_period_s = 1.0 / (run.rate_hz * (run.speedup if run.clock == "realtime" else 1.0))
+        self._defer_s = DEFER_FRACTION * self._wall_period_s if run.clock == "realtime" else None
+        """Wall time from a setpoint to the rest of its tick (None: at once, in lockstep)."""
+        self._unfinished: float | None = None
+        """Wall time the tick whose second half is still due started."""
+        self._finish_handle: asyncio.TimerHandle | None = None
         self._fallback_speed_loop = SpeedLoopParams.from_config(scenario.vehicle)
 
     def _signing(self, vehicle_link: bool) -> SigningConfig | None:
@@ -102,6 +112,7 @@ class Daemon:
             self._send_heartbeat()  # the vehicle learns of its companion at once
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._finish_tick()
             for reply in self.commands.handle(msg, self.node, self._last_t_s):
                 self.link.send(reply)
             return
@@ -110,6 +121,7 @@ class Daemon:
             self._tick(sample, now)
 
     def _tick(self, sample: VehicleSample, started: float) -> None:
+        self._finish_tick()
         if self.node is not None and sample.t_s < self._last_t_s:
             logger.warning("vehicle time went back from %.2f s to %.2f s: it restarted; "
                            "starting afresh", self._last_t_s, sample.t_s)
@@ -131,6 +143,26 @@ class Daemon:
         rates, throttle = self.node.fly(sample, members, groups)
         self.link.send(self.flavour.setpoint(sample.time_boot_ms, rates, throttle))
         self.supervisor.note_setpoint()
+        self._unfinished = started
+        if self._defer_s is None:
+            self._finish_tick()
+        else:
+            self._finish_handle = asyncio.get_running_loop().call_later(self._defer_s,
+                                                                        self._finish_tick)
+
+    def _finish_tick(self) -> None:
+        """The second half of the last tick, if it has not run yet: the node's `finish` (the
+        leader node's mission and guidance step), this UAV's state onto the bus, logs, command
+        answers and status texts. In lockstep it follows the setpoint at once. In real time it
+        runs DEFER_FRACTION of a period later, when the setpoints of every daemon on the machine
+        are out (ten of them wake together on two cores), and anything that needs the node
+        (the next tick, a command, the shutdown) runs it first if it is still due."""
+        if self._unfinished is None:
+            return
+        started, self._unfinished = self._unfinished, None
+        if self._finish_handle is not None:
+            self._finish_handle.cancel()
+            self._finish_handle = None
         out = self.node.finish()
         m = self.mavlink
         bus_msgs = [encode_member(m, out.member)]
@@ -146,8 +178,10 @@ class Daemon:
             logger.info("status: %s", text)
             self.link.send(m.MAVLink_statustext_message(m.MAV_SEVERITY_NOTICE, text.encode()))
         self.counters.ticks += 1
-        if time.monotonic() - started > self._period_s:
+        if time.monotonic() - started > self._wall_period_s:
             self.counters.overruns += 1
+        if self._defer_s is not None:  # the neighbours' states of this tick, read while idle
+            asyncio.get_running_loop().call_later(self._defer_s, self.bus.drain)
 
     # ------------------------------------------------------------------ the slow path
 
@@ -225,6 +259,7 @@ class Daemon:
             self.link.close()
 
     async def _shutdown(self) -> None:
+        self._finish_tick()
         for msg in self.supervisor.shutdown(time.monotonic()):
             self.link.send(msg)
         try:

@@ -89,7 +89,9 @@ class SwarmBus:
 
     def drain(self) -> None:
         """Read every datagram waiting now and decode it into the inbox (a flood beyond
-        MAX_DATAGRAMS_PER_S is read and dropped undecoded)."""
+        MAX_DATAGRAMS_PER_S is read and dropped undecoded). Nothing once closed."""
+        if self._sock is None:
+            return
         own = self.codec.system_id
         while True:
             try:

@@ -1,21 +1,29 @@
 """The daemon in this process against a raw pymavlink vehicle on 127.0.0.1: what it says on the
-wire as a companion computer, the lockstep answer, bad input, signing."""
+wire as a companion computer, the lockstep answer, the real-time split of a tick, bad input,
+signing."""
 
 import asyncio
+import contextlib
 import os
+import socket
 import time
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from cloudtrack.mavio import px4
-from cloudtrack.mavio.codec import signing_timestamp
+from cloudtrack.mavio.codec import MavCodec, signing_timestamp
+from cloudtrack.mavio.dialects import load
 from companion.commands import HANDOFF_COMMAND
 from companion.config import build_config
 from companion.daemon import Daemon
+from companion.swarm.wire import BusDecoder
 from tests.companion.peers import RawPeer, eventually, free_udp_port
 
 SCENARIO = "tests/companion/scenarios/single.toml"
+VEHICLE_PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7,
+                  "CT_THR_ACC": 8.0, "CT_DRAG_K": 0.0128, "COM_OF_LOSS_T": 0.5}
 
 
 def vehicle_heartbeat():
@@ -152,3 +160,33 @@ async def test_a_lost_vehicle_link_stops_setpoints_is_logged_and_is_picked_up_ag
         await h.receive("SET_ATTITUDE_TARGET", where=lambda m: m.time_boot_ms == 40)
         h.got.clear()
         await h.receive("PARAM_REQUEST_READ")  # the parameters are read again
+
+
+async def test_in_real_time_a_ticks_bus_state_follows_its_setpoint_and_is_not_lost_on_stop(tmp_path):
+    scenario = tmp_path / "single-realtime.toml"
+    scenario.write_text(Path(SCENARIO).read_text().replace('clock = "lockstep"', 'clock = "realtime"'))
+    bus = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    bus.bind(("127.0.0.1", 0))
+    bus.setblocking(False)
+    try:
+        async with Harness(scenario=str(scenario), bus_peer=[f"127.0.0.1:{bus.getsockname()[1]}"]) as h:
+            h.send(vehicle_heartbeat())
+            await h.receive("HEARTBEAT")
+            while h.daemon.supervisor.params is None:  # answer the parameter requests
+                request = await h.receive("PARAM_REQUEST_READ")
+                h.got.remove(request)
+                h.send(mavlink.MAVLink_param_value_message(
+                    request.param_id.encode(), VEHICLE_PARAMS[request.param_id],
+                    mavlink.MAV_PARAM_TYPE_REAL32, len(VEHICLE_PARAMS), 0))
+                await asyncio.sleep(0.01)
+            for t_ms in (20, 40, 60):
+                h.send(*tick(t_ms))
+                await h.receive("SET_ATTITUDE_TARGET", where=lambda m, t=t_ms: m.time_boot_ms == t)
+            h.stop.set()  # right after the last setpoint: the rest of its tick is still due
+        codec, decoder, sent = MavCodec(250, 191, dialect=load()), BusDecoder(), []
+        with contextlib.suppress(BlockingIOError):
+            while True:
+                sent += decoder.decode(codec.decode(bus.recv(65536)))[0]
+        assert [m.time_boot_ms for m in sent] == [20, 40, 60]
+    finally:
+        bus.close()
