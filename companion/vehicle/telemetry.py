@@ -100,11 +100,12 @@ class TickAssembler:
         self._attitude = self._position = self._density = None
         self._last_tick_ms = max(stamps)
         self.counters.ticks += 1
+        q_wxyz = np.array([a.q1, a.q2, a.q3, a.q4], dtype=float)
         return VehicleSample(
             time_boot_ms=self._last_tick_ms,
             pos_ned_m=np.array([p.x, p.y, p.z], dtype=float),
             vel_ned_mps=np.array([p.vx, p.vy, p.vz], dtype=float),
-            q_wxyz=np.array([a.q1, a.q2, a.q3, a.q4], dtype=float),
-            R_vn=R_from_quat(np.array([a.q1, a.q2, a.q3, a.q4])),
+            q_wxyz=q_wxyz,
+            R_vn=R_from_quat(q_wxyz),
             density=float(d.value),
         )
