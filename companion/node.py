@@ -31,7 +31,7 @@ from companion.control.tick import (
     leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
-from companion.swarm.neighbours import NeighbourTable
+from companion.swarm.neighbours import NeighbourObstacles, NeighbourTable
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
 from companion.vehicle.flavour import PaperRates, RateEncoder
 from companion.vehicle.telemetry import VehicleSample
@@ -203,7 +203,8 @@ class UavNode:
         return self.leading, self.leader
 
     def _fly(self, sample: VehicleSample, group: mission.GroupState | None,
-             leader: LeaderState | None, obstacles: list) -> tuple[np.ndarray, float, np.ndarray, float]:
+             leader: LeaderState | None,
+             obstacles: NeighbourObstacles) -> tuple[np.ndarray, float, np.ndarray, float]:
         """follower_tick for this UAV: (rates, throttle, commanded acceleration, |p - p_d|)."""
         if leader is None:
             return (self.encoder.body_rates(sample, np.zeros(3)),
@@ -213,12 +214,8 @@ class UavNode:
         holder = group is not None and group.phase is mission.Phase.HOLD
         offsets = self.params.offsets_for([self.uav], [holder])
         target = formation_targets([leader], offsets, self.params.wind)
-        m = len(obstacles)
-        obs = Obstacles(
-            np.array([o.pos_ned_m for o in obstacles]).reshape(1, m, 3),
-            np.array([o.vel_ned_mps for o in obstacles]).reshape(1, m, 3),
-            np.array([o.acc_ned_mps2 for o in obstacles]).reshape(1, m, 3),
-            np.ones((1, m), dtype=bool))
+        obs = Obstacles(obstacles.pos_ned_m[None], obstacles.vel_ned_mps[None],
+                        obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool))
         if self._speed is None:
             self._speed = SpeedLoopState.initial(own.speed_mps)
         cmd, self._speed = follower_tick(own, target, obs, self._speed, self.params)

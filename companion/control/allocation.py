@@ -65,15 +65,16 @@ def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray, l
     R_vn = np.asarray(R_vn, dtype=float)
     speed = np.asarray(speed, dtype=float)
     a_v = np.einsum("...ji,...j->...i", R_vn, np.asarray(a_ned, dtype=float))  # R_n^v a
-    if np.any(speed <= 0):
+    if (speed <= 0).any():
         raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {speed}")
     # u^v = B^-1 a^v with B^-1 = [[1, 0, 0], [0, 0, -1/V], [0, 1/V, 0]] (Eq. 33-34), written out
-    vdot = a_v[..., 0]
-    qr = np.stack([-a_v[..., 2], a_v[..., 1]], -1) / speed[..., None]
-    norm = np.linalg.norm(qr, axis=-1, keepdims=True)
-    qr = qr * np.minimum(1.0, limits.omega_max_rps / np.maximum(norm, 1e-300))
-    vdot = np.clip(vdot, (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s)
-    rates = np.concatenate([np.zeros_like(qr[..., :1]), qr], -1)
+    rates = np.zeros_like(a_v)
+    rates[..., 1] = -a_v[..., 2] / speed
+    rates[..., 2] = a_v[..., 1] / speed
+    norm = np.sqrt((rates * rates).sum(-1, keepdims=True))  # |[p, q, r]| with p = 0
+    rates *= np.minimum(1.0, limits.omega_max_rps / np.maximum(norm, 1e-300))
+    vdot = np.minimum(np.maximum(a_v[..., 0], (limits.v_min_mps - speed) / dt_s),
+                      (limits.v_max_mps - speed) / dt_s)
     return BodyRateCommand(vdot_mps2=vdot, rates_rps=rates)
 
 

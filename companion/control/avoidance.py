@@ -41,8 +41,7 @@ def attractive_gradient(e: np.ndarray, k_a: float, r_a: float) -> np.ndarray:
     """Gradient of `attractive_potential`: k_a e inside r_a, k_a r_a e / |e| outside (Eq. 36,
     generalised: the cone's pull is bounded by k_a r_a); (..., 3) -> (..., 3)."""
     e = np.asarray(e, dtype=float)
-    n = _norm(e)[..., None]
-    return k_a * e * np.where(n <= r_a, 1.0, r_a / np.maximum(n, r_a))
+    return k_a * e * (r_a / np.maximum(_norm(e)[..., None], r_a))  # r_a / r_a = 1 inside
 
 
 # --------------------------------------------------------------------------- repulsive
@@ -133,9 +132,18 @@ def control(p: np.ndarray, v: np.ndarray, target: Any, obs_p: np.ndarray, obs_v:
     d_all = p[:, None, :] - np.asarray(obs_p, dtype=float)  # p_i - p_o,j, (N, M, 3)
     with np.errstate(invalid="ignore"):  # masked entries may hold NaN
         dist2 = np.einsum("nmi,nmi->nm", d_all, d_all)
-        in_omega_o = np.any(valid & (dist2 <= g.r_o**2), axis=1)  # Eq. (42)
+        in_omega_o = (valid & (dist2 <= g.r_o**2)).any(axis=1)  # Eq. (42)
         close = valid & (dist2 < g.r_o**2)  # where the repulsive terms are nonzero
-    # only the (few) close pairs are evaluated; every repulsive term is zero outside r_o
+    repulsion = _repulsion(close, d_all, v, v_d, a_d, obs_v, obs_a, g) if close.any() else 0.0
+    xi_i = np.where(in_omega_o, 0.0, g.xi)[:, None]
+    return a_d - repulsion - xi_i * (v - v_d) - attractive_gradient(p - p_d, g.k_a, g.r_a)  # Eq. (40)
+
+
+def _repulsion(close: np.ndarray, d_all: np.ndarray, v: np.ndarray, v_d: np.ndarray,
+               a_d: np.ndarray, obs_v: np.ndarray, obs_a: np.ndarray,
+               g: AvoidanceGains) -> np.ndarray:
+    """The sums over j of Eq. (40)'s repulsive terms, (N, 3). Only the (few) close pairs are
+    evaluated: every repulsive term is zero outside r_o."""
     i, j = np.nonzero(close)
     d = d_all[i, j]
     o_v, o_a = np.asarray(obs_v, dtype=float)[i, j], np.asarray(obs_a, dtype=float)[i, j]
@@ -143,10 +151,9 @@ def control(p: np.ndarray, v: np.ndarray, target: Any, obs_p: np.ndarray, obs_v:
     dv_d = v_d[i] - o_v  # v_d,i - v_o,j
     hess_term = _hessian_times(d, v[i] - o_v, g.k_r, g.r_o) * np.einsum("ki,ki->k", dv_d, dv_d)[:, None]
     coupling = grad_r * np.einsum("ki,ki->k", dv_d, a_d[i] - o_a)[:, None]
-    repulsion = np.zeros_like(p)
-    np.add.at(repulsion, i, g.k * hess_term + 2.0 * g.k * coupling + grad_r)  # the sums over j
-    xi_i = np.where(in_omega_o, 0.0, g.xi)[:, None]
-    return a_d - repulsion - xi_i * (v - v_d) - attractive_gradient(p - p_d, g.k_a, g.r_a)  # Eq. (40)
+    repulsion = np.zeros_like(v)
+    np.add.at(repulsion, i, g.k * hess_term + 2.0 * g.k * coupling + grad_r)
+    return repulsion
 
 
 def neighbours_all_pairs(p: np.ndarray, v: np.ndarray,

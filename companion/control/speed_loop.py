@@ -72,12 +72,20 @@ def throttle_feedforward(params: SpeedLoopParams, vdot: np.ndarray, speed: np.nd
                          gamma: np.ndarray) -> np.ndarray:
     """The throttle that gives this Vdot at this speed and flight-path angle, unclipped:
     (Vdot + c V^2 + g sin gamma) / T."""
-    return (np.asarray(vdot, dtype=float) + _drag_and_gravity(params, speed, gamma)) / params.thrust_accel_mps2
+    return _throttle(params, vdot, _drag_and_gravity(params, speed, gamma))
+
+
+def _throttle(params: SpeedLoopParams, vdot: np.ndarray, drag_and_gravity: np.ndarray) -> np.ndarray:
+    return (np.asarray(vdot, dtype=float) + drag_and_gravity) / params.thrust_accel_mps2
 
 
 def vdot_range(params: SpeedLoopParams, speed: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lowest, highest) achievable Vdot at this speed and flight-path angle: throttle 0 and 1."""
-    lo = -_drag_and_gravity(params, speed, gamma)
+    return _vdot_range(params, _drag_and_gravity(params, speed, gamma))
+
+
+def _vdot_range(params: SpeedLoopParams, drag_and_gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo = -drag_and_gravity
     return lo, lo + params.thrust_accel_mps2
 
 
@@ -87,13 +95,13 @@ def speed_loop_step(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np
     """One step: returns the next state and the throttle (N,) in [0, 1] to hold for dt_s."""
     vdot_cmd = np.asarray(vdot_cmd, dtype=float)
     speed_meas = np.asarray(speed_meas, dtype=float)
+    drag = _drag_and_gravity(params, speed_meas, gamma)
     v_ref = np.where(np.abs(state.v_ref_mps - speed_meas) > params.reset_mps, speed_meas, state.v_ref_mps)
     err = v_ref - speed_meas
-    vdot_total = vdot_cmd + params.kp_per_s * err + state.bias_mps2
-    throttle_raw = throttle_feedforward(params, vdot_total, speed_meas, gamma)
-    throttle = np.clip(throttle_raw, 0.0, 1.0)
+    throttle_raw = _throttle(params, vdot_cmd + params.kp_per_s * err + state.bias_mps2, drag)
+    throttle = np.minimum(np.maximum(throttle_raw, 0.0), 1.0)
     saturated = ((throttle_raw > 1.0) & (err > 0)) | ((throttle_raw < 0.0) & (err < 0))
     bias_next = state.bias_mps2 + np.where(saturated, 0.0, params.ki_per_s2 * err * dt_s)
-    lo, hi = vdot_range(params, speed_meas, gamma)
-    v_ref_next = v_ref + np.clip(vdot_cmd, lo, hi) * dt_s
+    lo, hi = _vdot_range(params, drag)
+    v_ref_next = v_ref + np.minimum(np.maximum(vdot_cmd, lo), hi) * dt_s
     return SpeedLoopState(v_ref_next, bias_next), throttle

@@ -51,13 +51,22 @@ class Standing(enum.Enum):
 
 
 @dataclass(frozen=True)
-class Obstacle:
-    sysid: int
+class NeighbourObstacles:
+    """The neighbours as obstacles at one time, one row per neighbour (M rows, by system id)."""
+
+    sysid: tuple[int, ...]
     pos_ned_m: np.ndarray
+    """(M, 3), m."""
     vel_ned_mps: np.ndarray
+    """(M, 3), m/s."""
     acc_ned_mps2: np.ndarray
-    age_s: float
-    standing: Standing
+    """(M, 3), m/s^2."""
+    age_s: np.ndarray
+    """(M,) age of the state each row comes from, s."""
+    standing: tuple[Standing, ...]
+
+    def __len__(self) -> int:
+        return len(self.sysid)
 
 
 @dataclass
@@ -130,10 +139,10 @@ class NeighbourTable:
                 return s
         return None
 
-    def update(self, t_s: float) -> tuple[list[Obstacle], list[str]]:
+    def update(self, t_s: float) -> tuple[NeighbourObstacles, list[str]]:
         """Every known neighbour as an obstacle at t_s (FORGOTTEN ones left out), and the log
         lines of the neighbours whose standing changed."""
-        obstacles, changes = [], []
+        used, changes = [], []
         for sysid in sorted(self._states):
             s = self.latest_before(sysid, t_s)
             if s is None:
@@ -144,16 +153,22 @@ class NeighbourTable:
             if standing is not self._standing.get(sysid):
                 changes.append(self._describe(sysid, standing, age))
                 self._standing[sysid] = standing
-            if standing is Standing.FORGOTTEN:
-                continue
-            dt = min(age, self.timeout_s)
-            pos = s.pos_ned_m + s.vel_ned_mps * dt + 0.5 * s.acc_cmd_ned_mps2 * dt * dt
-            if standing is Standing.FRESH:
-                vel, acc = s.vel_ned_mps + s.acc_cmd_ned_mps2 * dt, s.acc_cmd_ned_mps2
-            else:
-                vel, acc = np.zeros(3), np.zeros(3)
-            obstacles.append(Obstacle(sysid, pos, vel, acc, age, standing))
-        return obstacles, changes
+            if standing is not Standing.FORGOTTEN:
+                used.append((s, age, standing))
+        return self._extrapolate(used), changes
+
+    def _extrapolate(self, used: list[tuple[MemberState, float, Standing]]) -> NeighbourObstacles:
+        """Fresh states where they are now (p + v dt + a dt^2 / 2), stale ones frozen at the
+        timeout with zero velocity and acceleration; all rows at once."""
+        pva = np.array([x for s, _, _ in used
+                        for x in (s.pos_ned_m, s.vel_ned_mps, s.acc_cmd_ned_mps2)]).reshape(-1, 3, 3)
+        p, v, a = pva[:, 0], pva[:, 1], pva[:, 2]
+        age = np.array([age for _, age, _ in used])
+        standing = tuple(st for _, _, st in used)
+        dt = np.minimum(age, self.timeout_s)[:, None]
+        fresh = np.array([st is Standing.FRESH for st in standing]).reshape(-1, 1)
+        return NeighbourObstacles(tuple(s.sysid for s, _, _ in used), p + v * dt + 0.5 * a * dt * dt,
+                         np.where(fresh, v + a * dt, 0.0), np.where(fresh, a, 0.0), age, standing)
 
     def alive(self, sysid: int, t_s: float) -> bool:
         """Itself, or a neighbour whose newest state before t_s is fresh."""

@@ -17,10 +17,11 @@ def state(sysid, t_s, pos=(0.0, 0.0, -100.0), vel=(16.0, 0.0, 0.0), acc=(0.0, 1.
 def test_a_fresh_neighbour_is_where_its_state_and_commanded_acceleration_put_it_now():
     table = NeighbourTable(own_sysid=1, timeout_s=1.0)
     table.add(state(2, 10.0), 10.0)
-    (o,), log = table.update(10.5)
-    assert o.standing is Standing.FRESH and o.age_s == pytest.approx(0.5)
-    np.testing.assert_allclose(o.pos_ned_m, [8.0, 0.125, -100.0])  # p + v t + a t^2 / 2
-    np.testing.assert_allclose(o.vel_ned_mps, [16.0, 0.5, 0.0])
+    o, log = table.update(10.5)
+    assert o.sysid == (2,) and o.standing == (Standing.FRESH,) and o.age_s == pytest.approx([0.5])
+    np.testing.assert_allclose(o.pos_ned_m, [[8.0, 0.125, -100.0]])  # p + v t + a t^2 / 2
+    np.testing.assert_allclose(o.vel_ned_mps, [[16.0, 0.5, 0.0]])
+    np.testing.assert_allclose(o.acc_ned_mps2, [[0.0, 1.0, 0.0]])
     assert log == ["neighbour 2: fresh (state 0.50 s old)"]
     assert table.alive(2, 10.5) and table.update(10.6)[1] == [], "a standing is logged once"
 
@@ -29,9 +30,9 @@ def test_a_stale_neighbour_is_a_fixed_obstacle_where_it_was_at_the_timeout_and_n
     table = NeighbourTable(own_sysid=1, timeout_s=1.0)
     table.add(state(2, 10.0), 10.0)
     for t in (11.5, 14.0, 30.0):
-        (o,), _ = table.update(t)
-        assert o.standing is Standing.STALE
-        np.testing.assert_allclose(o.pos_ned_m, [16.0, 0.5, -100.0])  # extrapolated 1 s, no more
+        o, _ = table.update(t)
+        assert o.standing == (Standing.STALE,)
+        np.testing.assert_allclose(o.pos_ned_m, [[16.0, 0.5, -100.0]])  # extrapolated 1 s, no more
         np.testing.assert_array_equal(o.vel_ned_mps, 0.0)
         np.testing.assert_array_equal(o.acc_ned_mps2, 0.0)
         assert not table.alive(2, t)
@@ -43,10 +44,11 @@ def test_a_neighbour_silent_past_the_forget_time_is_dropped_and_comes_back_when_
     table.add(state(2, 10.0), 10.0)
     table.update(11.5)
     obstacles, log = table.update(15.5)
-    assert obstacles == [] and log == ["neighbour 2: forgotten after 5.5 s without a state"]
+    assert len(obstacles) == 0 and obstacles.pos_ned_m.shape == (0, 3)
+    assert log == ["neighbour 2: forgotten after 5.5 s without a state"]
     table.add(state(2, 16.0), 16.0)
-    (o,), log = table.update(16.02)
-    assert o.standing is Standing.FRESH and log[0].startswith("neighbour 2: fresh")
+    o, log = table.update(16.02)
+    assert o.standing == (Standing.FRESH,) and log[0].startswith("neighbour 2: fresh")
 
 
 def test_only_states_stamped_before_the_tick_are_used_whatever_arrived_first():
@@ -71,8 +73,8 @@ def test_a_neighbour_with_a_clock_of_its_own_is_put_in_ours_and_stays_usable(ske
     for k in range(100):
         t = 10.0 + 0.02 * k
         logs += table.add(state(2, t + skew_s), t)
-        (o,), _ = table.update(t + 0.02)
-        assert o.standing is Standing.FRESH and o.age_s == pytest.approx(0.02)
+        o, _ = table.update(t + 0.02)
+        assert o.standing == (Standing.FRESH,) and o.age_s == pytest.approx([0.02])
     assert table.offset_s(2) == pytest.approx(-skew_s)
     assert logs == [f"neighbour 2: its clock is {skew_s:+.3f} s from ours; its times are shifted into ours"]
 
@@ -82,5 +84,17 @@ def test_a_neighbour_whose_time_jumps_back_has_restarted():
     table.add(state(2, 50.0), 50.0)
     log = table.add(state(2, 0.04), 50.02)
     assert log[0] == "neighbour 2: its time went back from 50.00 s to 0.04 s: it restarted"
-    (o,), _ = table.update(50.04)
-    assert o.standing is Standing.FRESH, "its new clock is put into ours"
+    o, _ = table.update(50.04)
+    assert o.standing == (Standing.FRESH,), "its new clock is put into ours"
+
+
+def test_fresh_and_stale_neighbours_come_as_rows_by_system_id_each_extrapolated_by_its_own_age():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0)
+    table.add(state(3, 10.0, pos=(0.0, 50.0, -100.0)), 10.0)
+    table.add(state(2, 8.5), 8.5)
+    o, _ = table.update(10.5)
+    assert o.sysid == (2, 3) and o.standing == (Standing.STALE, Standing.FRESH)
+    np.testing.assert_allclose(o.age_s, [2.0, 0.5])
+    np.testing.assert_allclose(o.pos_ned_m, [[16.0, 0.5, -100.0], [8.0, 50.125, -100.0]])
+    np.testing.assert_allclose(o.vel_ned_mps, [[0.0, 0.0, 0.0], [16.0, 0.5, 0.0]])
+    np.testing.assert_allclose(o.acc_ned_mps2, [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
