@@ -90,6 +90,8 @@ class UavNode:
     _handoff_until_s: float = -math.inf
     _flown: tuple | None = None
     """What `fly` computed, for `finish`."""
+    _offsets: dict[bool, np.ndarray] = field(init=False)
+    """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
     _log: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -98,6 +100,7 @@ class UavNode:
         self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)
         if self.params.truth is None:
             self._window = sample_window(self.params, self.n_uav)
+        self._offsets = {holder: self.params.offsets_for([self.uav], [holder]) for holder in (False, True)}
 
     # ------------------------------------------------------------------ commands
 
@@ -127,8 +130,9 @@ class UavNode:
     def fly(self, sample: VehicleSample, members: list[MemberState],
             groups: list[GroupBroadcast]) -> tuple[np.ndarray, float]:
         """The first half of a tick: this UAV's setpoint, (rates [p, q, r] rad/s, throttle),
-        to be sent before `finish` does the rest (the leader node's mission and guidance step,
-        this UAV's bus state), which this setpoint does not depend on."""
+        to be sent before `finish` does the rest (the samples of measured gradients, the leader
+        node's mission and guidance step, this UAV's bus state), which this setpoint does not
+        depend on."""
         t = sample.t_s
         self._log = []
         for m in members:
@@ -137,7 +141,6 @@ class UavNode:
             self.book.add(_in_own_clock(b, self.neighbours.offset_s(b.sender)))
         obstacles, log = self.neighbours.update(t)
         self._log += log
-        self._add_samples(sample)
         group, leader = self._decide(sample, self._log)
         rates, throttle, acc, err = self._fly(sample, group, leader, obstacles)
         self._flown = (sample, group, leader, rates, throttle, acc, err)
@@ -146,6 +149,7 @@ class UavNode:
     def finish(self) -> TickOutput:
         """The second half of the tick `fly` began."""
         sample, group, leader, rates, throttle, acc, err = self._flown
+        self._add_samples(sample)
         t, log, texts = sample.t_s, self._log, []
         broadcasts: tuple[GroupBroadcast, ...] = ()
         if self.leading is not None and leader is not None:
@@ -212,8 +216,7 @@ class UavNode:
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         holder = group is not None and group.phase is mission.Phase.HOLD
-        offsets = self.params.offsets_for([self.uav], [holder])
-        target = formation_targets([leader], offsets, self.params.wind)
+        target = formation_targets([leader], self._offsets[holder], self.params.wind)
         obs = Obstacles(obstacles.pos_ned_m[None], obstacles.vel_ned_mps[None],
                         obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool))
         if self._speed is None:

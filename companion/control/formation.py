@@ -32,8 +32,7 @@ def desired_states(leader: LeaderState, offsets_l_m: np.ndarray, wind: WindFrame
     """
     offsets = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
     R_ln = wind.R_wn @ leader.R_lw()  # R_l^n = R_w^n R_l^w
-    S_w = skew(leader.omega_l())
-    S_wdot = skew(leader.omega_dot_l())
+    S_w, S_wdot = skew(np.array([leader.omega_l(), leader.omega_dot_l()]))
     rel_pos = offsets @ R_ln.T  # R_l^n p_{l,f}^l
     rel_vel = offsets @ (R_ln @ S_w).T  # R_l^n S(omega) p_{l,f}^l
     rel_acc = offsets @ (R_ln @ (S_w @ S_w + S_wdot)).T  # R_l^n (S^2(omega) + S(omega_dot)) p

@@ -57,7 +57,7 @@ def flight_path_angle(R: np.ndarray) -> np.ndarray:
     """Flight-path angle gamma of the frame's x axis, rad, positive climbing:
     sin gamma = -R[..., 2, 0] (Eq. 20 with z down); (..., 3, 3) -> (...)."""
     R = np.asarray(R, dtype=float)
-    return np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    return np.arcsin(np.minimum(np.maximum(-R[..., 2, 0], -1.0), 1.0))
 
 
 def _apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:

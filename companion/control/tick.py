@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
@@ -251,23 +252,31 @@ class FollowerCommand:
     target: FormationTarget
     acc_ned_mps2: np.ndarray
     """Eq. (40)'s a_i, (N, 3)."""
-    acc_achieved_ned_mps2: np.ndarray
-    """The acceleration the limited command produces, (N, 3): what neighbours are told as
-    a_o,j. The raw a_i fed back through the neighbours' Eq. (40) amplifies near a close pass."""
     body: BodyRateCommand
     """Eq. (34): Vdot and [p, q, r]."""
     throttle: np.ndarray
     """(N,) in [0, 1], from the speed loop."""
+    own: OwnState
+    """The states the command was computed for."""
+
+    @cached_property
+    def acc_achieved_ned_mps2(self) -> np.ndarray:
+        """The acceleration the limited command produces, (N, 3): what neighbours are told as
+        a_o,j. The raw a_i fed back through the neighbours' Eq. (40) amplifies near a close
+        pass. Computed when first asked (a daemon's tick does not)."""
+        return commanded_acceleration(self.own.R_vn, self.own.speed_mps, self.body)
 
 
 def formation_targets(leaders: Sequence[LeaderState], offsets_l_m: np.ndarray,
                       wind: WindFrame) -> FormationTarget:
     """Eq. (8)-(10) for followers that may fly on different leaders: leaders[i] is follower i's."""
-    n = len(leaders)
-    pos, vel, acc = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     by_leader: dict[int, list[int]] = {}
     for i, ld in enumerate(leaders):
         by_leader.setdefault(id(ld), []).append(i)
+    if len(by_leader) == 1:  # one leader for all (a daemon's own follower, a single group)
+        return desired_states(leaders[0], offsets_l_m, wind)
+    n = len(leaders)
+    pos, vel, acc = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     for rows in by_leader.values():
         t = desired_states(leaders[rows[0]], offsets_l_m[rows], wind)
         pos[rows], vel[rows], acc[rows] = t.pos_ned_m, t.vel_ned_mps, t.acc_ned_mps2
@@ -285,5 +294,4 @@ def follower_tick(own: OwnState, target: FormationTarget, obstacles: Obstacles,
     gamma = flight_path_angle(own.R_vn)
     speed_state, throttle = speed_loop_step(speed_state, params.speed_loop, body.vdot_mps2,
                                             own.speed_mps, gamma, params.dt_s)
-    achieved = commanded_acceleration(own.R_vn, own.speed_mps, body)
-    return FollowerCommand(target, a, achieved, body, throttle), speed_state
+    return FollowerCommand(target, a, body, throttle, own), speed_state

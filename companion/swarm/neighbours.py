@@ -133,18 +133,15 @@ class NeighbourTable:
 
     def latest_before(self, sysid: int, t_s: float) -> MemberState | None:
         """The newest state of `sysid` stamped before t_s."""
-        t_ms = int(round(t_s * 1000.0))
-        for s in reversed(self._states.get(sysid, ())):
-            if s.time_boot_ms < t_ms:
-                return s
-        return None
+        return _newest_before(self._states.get(sysid, ()), _ms(t_s))
 
     def update(self, t_s: float) -> tuple[NeighbourObstacles, list[str]]:
         """Every known neighbour as an obstacle at t_s (FORGOTTEN ones left out), and the log
         lines of the neighbours whose standing changed."""
-        used, changes = [], []
-        for sysid in sorted(self._states):
-            s = self.latest_before(sysid, t_s)
+        t_ms = _ms(t_s)
+        used, ages, standings, changes = [], [], [], []
+        for sysid, kept in sorted(self._states.items()):
+            s = _newest_before(kept, t_ms)
             if s is None:
                 continue
             age = t_s - s.t_s
@@ -154,21 +151,24 @@ class NeighbourTable:
                 changes.append(self._describe(sysid, standing, age))
                 self._standing[sysid] = standing
             if standing is not Standing.FORGOTTEN:
-                used.append((s, age, standing))
-        return self._extrapolate(used), changes
+                used.append(s)
+                ages.append(age)
+                standings.append(standing)
+        return self._extrapolate(used, ages, tuple(standings)), changes
 
-    def _extrapolate(self, used: list[tuple[MemberState, float, Standing]]) -> NeighbourObstacles:
+    def _extrapolate(self, used: list[MemberState], ages: list[float],
+                     standings: tuple[Standing, ...]) -> NeighbourObstacles:
         """Fresh states where they are now (p + v dt + a dt^2 / 2), stale ones frozen at the
         timeout with zero velocity and acceleration; all rows at once."""
-        pva = np.array([x for s, _, _ in used
-                        for x in (s.pos_ned_m, s.vel_ned_mps, s.acc_cmd_ned_mps2)]).reshape(-1, 3, 3)
-        p, v, a = pva[:, 0], pva[:, 1], pva[:, 2]
-        age = np.array([age for _, age, _ in used])
-        standing = tuple(st for _, _, st in used)
+        p = np.array([s.pos_ned_m for s in used]).reshape(-1, 3)
+        v = np.array([s.vel_ned_mps for s in used]).reshape(-1, 3)
+        a = np.array([s.acc_cmd_ned_mps2 for s in used]).reshape(-1, 3)
+        age = np.array(ages, dtype=float)
         dt = np.minimum(age, self.timeout_s)[:, None]
-        fresh = np.array([st is Standing.FRESH for st in standing]).reshape(-1, 1)
-        return NeighbourObstacles(tuple(s.sysid for s, _, _ in used), p + v * dt + 0.5 * a * dt * dt,
-                         np.where(fresh, v + a * dt, 0.0), np.where(fresh, a, 0.0), age, standing)
+        fresh = (age <= self.timeout_s)[:, None]
+        return NeighbourObstacles(tuple(s.sysid for s in used), p + v * dt + 0.5 * a * dt * dt,
+                                  np.where(fresh, v + a * dt, 0.0), np.where(fresh, a, 0.0), age,
+                                  standings)
 
     def alive(self, sysid: int, t_s: float) -> bool:
         """Itself, or a neighbour whose newest state before t_s is fresh."""
@@ -191,3 +191,15 @@ class NeighbourTable:
             return (f"neighbour {sysid}: stale, no state for {age:.2f} s: held as a fixed obstacle "
                     f"where it was extrapolated at {self.timeout_s:g} s, not alive")
         return f"neighbour {sysid}: forgotten after {age:.1f} s without a state"
+
+
+def _ms(t_s: float) -> int:
+    return int(round(t_s * 1000.0))
+
+
+def _newest_before(kept, t_ms: int) -> MemberState | None:
+    """The newest of `kept` (in time order) stamped before t_ms."""
+    for s in reversed(kept):
+        if s.time_boot_ms < t_ms:
+            return s
+    return None
