@@ -60,8 +60,8 @@ from companion.control.frames import GRAVITY_MPS2, rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
 from companion.control.tick import (  # noqa: E402
-    SAMPLE_WINDOW_S, ControlParams, GroupTick, Obstacles, OwnState, follower_tick, formation_targets,
-    group_tick,
+    SAMPLE_WINDOW_S, ControlParams, FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick,
+    formation_targets, group_tick,
 )
 
 SCENARIOS = ROOT / "scripts" / "scenarios"
@@ -203,6 +203,43 @@ def vectorised_step(case: Case) -> StepResult:
     return StepResult(target.pos_ned_m, target.vel_ned_mps, target.acc_ned_mps2, cmd.acc_ned_mps2,
                       cmd.body.rates_rps, cmd.body.vdot_mps2, cmd.throttle,
                       cmd.acc_achieved_ned_mps2, speed.v_ref_mps, speed.bias_mps2)
+
+
+@dataclass(frozen=True)
+class DaemonInputs:
+    """What one daemon's follower tick starts from (companion.node): UAV 1 alone, arrays (1, ...),
+    with the N - 1 others as its obstacles (1, N - 1, ...)."""
+
+    own: OwnState
+    offsets_l_m: np.ndarray
+    obstacles: Obstacles
+    speed_state: SpeedLoopState
+
+
+def daemon_inputs(case: Case) -> DaemonInputs:
+    own, first = case.own, slice(0, 1)
+    others = neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, case.acc_prev_ned_mps2)
+    return DaemonInputs(
+        OwnState(own.pos_ned_m[first], own.vel_ned_mps[first], own.R_vn[first], own.speed_mps[first]),
+        case.params.offsets_l_m[first], Obstacles(*(x[first] for x in others)),
+        SpeedLoopState(case.speed_state.v_ref_mps[first], case.speed_state.bias_mps2[first]))
+
+
+def daemon_step(case: Case, d: DaemonInputs) -> tuple[FollowerCommand, SpeedLoopState]:
+    """UAV 1's share of the step as its daemon computes it: its targets and follower_tick."""
+    target = formation_targets([case.leader], d.offsets_l_m, case.params.wind)
+    return follower_tick(d.own, target, d.obstacles, d.speed_state, case.params)
+
+
+def daemon_result(cmd: FollowerCommand, speed: SpeedLoopState) -> StepResult:
+    t = cmd.target
+    return StepResult(t.pos_ned_m, t.vel_ned_mps, t.acc_ned_mps2, cmd.acc_ned_mps2, cmd.body.rates_rps,
+                      cmd.body.vdot_mps2, cmd.throttle, cmd.acc_achieved_ned_mps2, speed.v_ref_mps,
+                      speed.bias_mps2)
+
+
+def first_uav(r: StepResult) -> StepResult:
+    return StepResult(*(np.asarray(x, dtype=float)[:1] for x in r.__dict__.values()))
 
 
 # --------------------------------------------------------------------------- per-UAV loop
@@ -380,19 +417,29 @@ def main(argv: list[str] | None = None) -> int:
           f"window {WINDOW_S:g} s capped at {WINDOW_CAP_SAMPLES} samples; min of {RUNS[mode]} runs")
     print(f"{'N':>6} {'pairs<r_o':>9} {'samples':>7} {'group µs':>9} {'vector µs':>10} "
           f"{'loop µs':>11} {'loop/vec':>8} {'max|diff|':>9}")
-    vec_us = {}
+    vec_us, daemon_lines = {}, []
     for n in sizes:
         case = build_case(base, n)
-        diff = max_difference(vectorised_step(case), loop_step(case))
-        if not diff < TOLERANCE:
-            raise BaselineMismatch(f"N = {n}: vectorised and loop differ by {diff:.3g} (> {TOLERANCE:g})")
+        loop = loop_step(case)
+        diff = max_difference(vectorised_step(case), loop)
+        daemon = daemon_inputs(case)
+        diff_daemon = max_difference(daemon_result(*daemon_step(case, daemon)), first_uav(loop))
+        if not max(diff, diff_daemon) < TOLERANCE:
+            raise BaselineMismatch(f"N = {n}: vectorised (all, or UAV 1 alone) and loop differ by "
+                                   f"{max(diff, diff_daemon):.3g} (> {TOLERANCE:g})")
         us = us_per_call({"group": lambda: group_step(case, 0.0), "vec": lambda: vectorised_step(case),
-                          "loop": lambda: loop_step(case)}, TARGET_RUN_S[mode], RUNS[mode])
+                          "loop": lambda: loop_step(case), "daemon": lambda: daemon_step(case, daemon)},
+                         TARGET_RUN_S[mode], RUNS[mode])
         vec_us[n] = us["vec"]
+        # the loop's time includes the group step; its per-UAV share is measured without it
+        loop_share = (us["loop"] - us["group"]) / n
+        daemon_lines.append(f"one daemon, N = {n}: 1 follower with {n - 1} neighbours {us['daemon']:.0f} µs "
+                            f"(the loop's per-UAV share {loop_share:.0f} µs, x{us['daemon'] / loop_share:.1f})")
         samples = 0 if case.params.truth is not None else min(case.window.n_samples + n, case.window.capacity)
         print(f"{n:>6} {close_pairs(case):>9} {samples:>7} "
               f"{us['group']:>9.0f} {us['vec']:>10.0f} {us['loop']:>11.0f} {us['loop'] / us['vec']:>8.2f} "
               f"{diff:>9.1e}", flush=True)
+    print("\n".join(daemon_lines))
     if 100 in vec_us:
         verdict = "under" if vec_us[100] < 1000.0 else "NOT under"
         print(f"N = 100: {vec_us[100]:.0f} µs per vectorised step, {verdict} the 1 ms target")
