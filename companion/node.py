@@ -27,7 +27,7 @@ from companion.control.estimation import SampleWindow, add_samples
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
-    ControlParams, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
+    ControlParams, FollowerCommand, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
     leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
@@ -142,13 +142,15 @@ class UavNode:
         obstacles, log = self.neighbours.update(t)
         self._log += log
         group, leader = self._decide(sample, self._log)
-        rates, throttle, acc, err = self._fly(sample, group, leader, obstacles)
-        self._flown = (sample, group, leader, rates, throttle, acc, err)
+        rates, throttle, cmd, err = self._fly(sample, group, leader, obstacles)
+        self._flown = (sample, group, leader, rates, throttle, cmd, err)
         return rates, throttle
 
     def finish(self) -> TickOutput:
         """The second half of the tick `fly` began."""
-        sample, group, leader, rates, throttle, acc, err = self._flown
+        sample, group, leader, rates, throttle, cmd, err = self._flown
+        # what neighbours are told as this UAV's a_o,j in Eq. (40), as in the offline simulation
+        acc = np.zeros(3) if cmd is None else cmd.acc_achieved_ned_mps2[0]
         self._add_samples(sample)
         t, log, texts = sample.t_s, self._log, []
         broadcasts: tuple[GroupBroadcast, ...] = ()
@@ -208,11 +210,12 @@ class UavNode:
 
     def _fly(self, sample: VehicleSample, group: mission.GroupState | None,
              leader: LeaderState | None,
-             obstacles: NeighbourObstacles) -> tuple[np.ndarray, float, np.ndarray, float]:
-        """follower_tick for this UAV: (rates, throttle, commanded acceleration, |p - p_d|)."""
+             obstacles: NeighbourObstacles) -> tuple[np.ndarray, float, FollowerCommand | None, float]:
+        """follower_tick for this UAV: (rates, throttle, its command, |p - p_d|); no command
+        (and NaN) while it flies no leader."""
         if leader is None:
             return (self.encoder.body_rates(sample, np.zeros(3)),
-                    neutral_throttle(sample, self.params.speed_loop), np.zeros(3), math.nan)
+                    neutral_throttle(sample, self.params.speed_loop), None, math.nan)
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         holder = group is not None and group.phase is mission.Phase.HOLD
@@ -224,7 +227,7 @@ class UavNode:
         cmd, self._speed = follower_tick(own, target, obs, self._speed, self.params)
         err = float(np.linalg.norm(sample.pos_ned_m - target.pos_ned_m[0]))
         rates = self.encoder.body_rates(sample, cmd.body.rates_rps[0])
-        return rates, float(cmd.throttle[0]), cmd.acc_ned_mps2[0], err
+        return rates, float(cmd.throttle[0]), cmd, err
 
     def _lead(self, sample: VehicleSample, leader: LeaderState, own_err: float, log: list[str],
               texts: list[str]) -> tuple[GroupBroadcast, ...]:

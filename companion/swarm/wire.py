@@ -39,7 +39,8 @@ class MemberState:
     pos_ned_m: np.ndarray
     vel_ned_mps: np.ndarray
     acc_cmd_ned_mps2: np.ndarray
-    """Eq. (40)'s commanded acceleration (an obstacle's a_o,j in Eq. 40)."""
+    """The acceleration this UAV's limited command achieves (Eq. 34 back to NED): what its
+    neighbours use as its a_o,j in Eq. (40)."""
     density: float
     formation_error_m: float
     """|p - p_d|; NaN while the UAV flies no leader."""

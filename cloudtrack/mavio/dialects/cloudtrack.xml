@@ -35,7 +35,7 @@
       <field type="uint32_t" name="time_boot_ms" units="ms">Vehicle time of the sample.</field>
       <field type="float[3]" name="pos_ned" units="m">Position, NED.</field>
       <field type="float[3]" name="vel_ned" units="m/s">Velocity, NED.</field>
-      <field type="float[3]" name="acc_cmd_ned" units="m/s/s">Commanded acceleration of Eq. (40), NED.</field>
+      <field type="float[3]" name="acc_cmd_ned" units="m/s/s">The acceleration the limited command achieves, NED: the a_o,j of Eq. (40) for its neighbours.</field>
       <field type="float" name="density">Particle density measured at pos_ned (sensor units).</field>
       <field type="float" name="formation_error" units="m">|p - p_d| (Eq. 8); NaN while it flies no leader.</field>
       <field type="uint8_t" name="group_id">The group this UAV flies in (255: none yet).</field>
