@@ -84,6 +84,7 @@ class Daemon:
         self._wall_period_s = 1.0 / (run.rate_hz * (run.speedup if run.clock == "realtime" else 1.0))
         self._defer_s = DEFER_FRACTION * self._wall_period_s if run.clock == "realtime" else None
         """Wall time from a setpoint to the rest of its tick (None: at once, in lockstep)."""
+        self._period_ms = int(round(1000.0 / run.rate_hz))
         self._unfinished: float | None = None
         """Wall time the tick whose second half is still due started."""
         self._finish_handle: asyncio.TimerHandle | None = None
@@ -180,8 +181,15 @@ class Daemon:
         self.counters.ticks += 1
         if time.monotonic() - started > self._wall_period_s:
             self.counters.overruns += 1
-        if self._defer_s is not None:  # the neighbours' states of this tick, read while idle
-            asyncio.get_running_loop().call_later(self._defer_s, self.bus.drain)
+        if self._defer_s is not None:  # the neighbours' states of this tick, heard while idle
+            asyncio.get_running_loop().call_later(self._defer_s, self._hear_between_ticks)
+
+    def _hear_between_ticks(self) -> None:
+        """The bus, read and heard by the node for the coming tick (its time: one period on)."""
+        members, groups = self.bus.take()
+        if self.node is not None:
+            t_next_ms = int(round(self._last_t_s * 1000.0)) + self._period_ms
+            self.node.hear(members, groups, t_next_ms / 1000.0)
 
     # ------------------------------------------------------------------ the slow path
 

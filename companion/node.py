@@ -93,6 +93,8 @@ class UavNode:
     _offsets: dict[bool, np.ndarray] = field(init=False)
     """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
     _log: list[str] = field(default_factory=list)
+    _heard_log: list[str] = field(default_factory=list)
+    """Log lines of what was heard since the last tick."""
 
     def __post_init__(self) -> None:
         self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s)
@@ -127,6 +129,14 @@ class UavNode:
         self.fly(sample, members, groups)
         return self.finish()
 
+    def hear(self, members: list[MemberState], groups: list[GroupBroadcast], t_s: float) -> None:
+        """What came over the bus, for the tick at vehicle time t_s (`fly` hears what it is
+        given; a daemon may hear between ticks, for the coming one, while its CPU is idle)."""
+        for m in members:
+            self._heard_log += self.neighbours.add(m, t_s)
+        for b in groups:
+            self.book.add(_in_own_clock(b, self.neighbours.offset_s(b.sender)))
+
     def fly(self, sample: VehicleSample, members: list[MemberState],
             groups: list[GroupBroadcast]) -> tuple[np.ndarray, float]:
         """The first half of a tick: this UAV's setpoint, (rates [p, q, r] rad/s, throttle),
@@ -134,11 +144,8 @@ class UavNode:
         node's mission and guidance step, this UAV's bus state), which this setpoint does not
         depend on."""
         t = sample.t_s
-        self._log = []
-        for m in members:
-            self._log += self.neighbours.add(m, t)
-        for b in groups:
-            self.book.add(_in_own_clock(b, self.neighbours.offset_s(b.sender)))
+        self.hear(members, groups, t)
+        self._log, self._heard_log = self._heard_log, []
         obstacles, log = self.neighbours.update(t)
         self._log += log
         group, leader = self._decide(sample, self._log)
