@@ -69,12 +69,7 @@ class Swarm:
             if k not in alive:  # its vehicle flies straight on (a loiter, roughly)
                 self.rates[k - 1] = 0.0
                 continue
-            members, groups = [], []
-            for datagram in self.inbox[k]:
-                ms, gs = self.decoders[k].decode(self.rx.decode(datagram))
-                members += ms
-                groups += gs
-            self.inbox[k] = []
+            members, groups = self._take(k)
             out = self.nodes[k].tick(self.sample(k - 1), members, groups)
             self.outputs[k].append(out)
             msgs = [encode_member(M, out.member)] + [m for b in out.broadcasts for m in encode_group(M, b)]
@@ -87,6 +82,22 @@ class Swarm:
         for _ in range(2):
             self.state = vm.step(self.state, cmd, self.vparams, self.params.dt_s / 2)
         self.k += 1
+
+    def hear_between_ticks(self):
+        """Every node hears what waits in its inbox now, for the coming tick (as a daemon in
+        real time does while idle)."""
+        for k, node in self.nodes.items():
+            members, groups = self._take(k)
+            node.hear(members, groups, self.t_s)
+
+    def _take(self, k):
+        members, groups = [], []
+        for datagram in self.inbox[k]:
+            ms, gs = self.decoders[k].decode(self.rx.decode(datagram))
+            members += ms
+            groups += gs
+        self.inbox[k] = []
+        return members, groups
 
     def run_until(self, t_s, **kw):
         while self.t_s < t_s - 1e-9:

@@ -105,3 +105,16 @@ def test_a_leader_node_that_stays_hands_its_group_to_the_next_member_without_a_j
     path = np.array([o.leader.pos_w_m for o in swarm.outputs[3][start:]])
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
     assert steps.max() < TRIO.guidance.speed_mps * swarm.params.dt_s * 1.001
+
+
+def test_hearing_the_bus_between_ticks_flies_the_same_run_as_hearing_it_at_the_tick():
+    at_tick, between = Swarm(TRIO), Swarm(TRIO)
+    while at_tick.t_s < 50.0:  # through the convergence and the hand-off
+        at_tick.step()
+        between.step()
+        between.hear_between_ticks()
+    np.testing.assert_array_equal(at_tick.state.pos_ned_m, between.state.pos_ned_m)
+    for k in (1, 2, 3):
+        assert [o.log for o in at_tick.outputs[k]] == [o.log for o in between.outputs[k]]
+        assert [o.statustext for o in at_tick.outputs[k]] == [o.statustext for o in between.outputs[k]]
+    assert any(t.startswith("ct:hold ") for o in at_tick.outputs[3] for t in o.statustext)
