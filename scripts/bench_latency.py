@@ -10,7 +10,11 @@ swarm bus), on the standard asyncio loop and on uvloop.
 
 Beside each result, the floor measured in the same run over the same UDP path: N bare pymavlink
 echo processes that decode the tick and answer it with one SET_ATTITUDE_TARGET, nothing else.
-`ratio` is the daemons' p99 over the floor's p99 (the target: within 2x for 10 daemons).
+`p99/floor` is the daemons' p99 over the floor's p99 (the target: within 2x for 10 daemons);
+`cpu` is the CPU time (user + system, from /proc) each process spends per tick while measured,
+the floor's and the daemons'. With ten daemons on two cores woken by the same tick, the last
+one's setpoint waits for the CPU the others spend before theirs: that column is the one to
+push down.
 
     .venv/bin/python scripts/bench_latency.py [--daemons 1 3 10] [--seconds 10] [--loops asyncio uvloop]
 """
