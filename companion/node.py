@@ -24,6 +24,7 @@ import numpy as np
 from cloudtrack.report.events import format_formed, format_hold
 from companion.control import guidance, mission
 from companion.control.estimation import SampleWindow, add_samples
+from companion.control.formation import FormationTarget
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
@@ -92,6 +93,8 @@ class UavNode:
     """What `fly` computed, for `finish`."""
     _offsets: dict[bool, np.ndarray] = field(init=False)
     """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
+    _kept_target: tuple[LeaderState, bool, FormationTarget] | None = None
+    """The last `_target` and what it was for."""
     _log: list[str] = field(default_factory=list)
     _heard_log: list[str] = field(default_factory=list)
     """Log lines of what was heard since the last tick."""
@@ -131,7 +134,21 @@ class UavNode:
 
     def hear(self, members: list[MemberState], groups: list[GroupBroadcast], t_s: float) -> None:
         """What came over the bus, for the tick at vehicle time t_s (`fly` hears what it is
-        given; a daemon may hear between ticks, for the coming one, while its CPU is idle)."""
+        given; a daemon may hear between ticks, for the coming one, while its CPU is idle).
+        What that tick needs and its sample does not change is then evaluated ahead (the
+        neighbours as obstacles, the formation target of the leader it will fly, if known):
+        its `fly` at exactly t_s waits for less and returns the same."""
+        self._hear(members, groups, t_s)
+        self.neighbours.prepare(t_s)
+        if self.leading is not None:
+            group, leader = self.leading, self.leader
+        else:  # as a follower, the heard leader (`_decide`)
+            heard = self.book.group_of(self.uav, t_s)
+            group, leader = (None, None) if heard is None else (heard.group, heard.leader)
+        if leader is not None:
+            self._target(group, leader)
+
+    def _hear(self, members: list[MemberState], groups: list[GroupBroadcast], t_s: float) -> None:
         for m in members:
             self._heard_log += self.neighbours.add(m, t_s)
         for b in groups:
@@ -144,7 +161,7 @@ class UavNode:
         node's mission and guidance step, this UAV's bus state), which this setpoint does not
         depend on."""
         t = sample.t_s
-        self.hear(members, groups, t)
+        self._hear(members, groups, t)
         self._log, self._heard_log = self._heard_log, []
         obstacles, log = self.neighbours.update(t)
         self._log += log
@@ -225,8 +242,7 @@ class UavNode:
                     neutral_throttle(sample, self.params.speed_loop), None, math.nan)
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
-        holder = group is not None and group.phase is mission.Phase.HOLD
-        target = formation_targets([leader], self._offsets[holder], self.params.wind)
+        target = self._target(group, leader)
         obs = Obstacles(obstacles.pos_ned_m[None], obstacles.vel_ned_mps[None],
                         obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool))
         if self._speed is None:
@@ -235,6 +251,15 @@ class UavNode:
         err = float(np.linalg.norm(sample.pos_ned_m - target.pos_ned_m[0]))
         rates = self.encoder.body_rates(sample, cmd.body.rates_rps[0])
         return rates, float(cmd.throttle[0]), cmd, err
+
+    def _target(self, group: mission.GroupState | None, leader: LeaderState) -> FormationTarget:
+        """Eq. (8)-(10) for this UAV on `leader`; kept for the next call with the same one."""
+        holder = group is not None and group.phase is mission.Phase.HOLD
+        kept = self._kept_target
+        if kept is None or kept[0] is not leader or kept[1] is not holder:
+            kept = self._kept_target = (leader, holder, formation_targets(
+                [leader], self._offsets[holder], self.params.wind))
+        return kept[2]
 
     def _lead(self, sample: VehicleSample, leader: LeaderState, own_err: float, log: list[str],
               texts: list[str]) -> tuple[GroupBroadcast, ...]:

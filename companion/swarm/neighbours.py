@@ -83,6 +83,8 @@ class NeighbourTable:
     """Per neighbour the apparent ages (own time - its stamp) of its last arrivals."""
     _offset: dict[int, float] = field(default_factory=dict)
     _raw_newest: dict[int, int] = field(default_factory=dict)
+    _prepared: tuple | None = None
+    """`_evaluate` of a time ahead (`prepare`); dropped when a state arriving changes it."""
 
     def __post_init__(self) -> None:
         if self.forget_s is None:
@@ -93,6 +95,7 @@ class NeighbourTable:
         offset found or gone, or a restart."""
         if s.sysid == self.own_sysid:
             return []
+        used = self._used_prepared(s.sysid)
         log = []
         newest = self._raw_newest.get(s.sysid)
         if newest is not None and s.time_boot_ms < newest - 1000.0 * self.timeout_s:
@@ -114,6 +117,8 @@ class NeighbourTable:
         if offset:
             s = replace(s, time_boot_ms=s.time_boot_ms + int(round(offset * 1000.0)))
         self._keep(s)
+        if used is not self._used_prepared(s.sysid):
+            self._prepared = None
         return log
 
     def offset_s(self, sysid: int) -> float:
@@ -135,11 +140,32 @@ class NeighbourTable:
         """The newest state of `sysid` stamped before t_s."""
         return _newest_before(self._states.get(sysid, ()), _ms(t_s))
 
+    def prepare(self, t_s: float) -> None:
+        """Evaluate `update(t_s)` ahead (between ticks, for the coming one); the next `update`
+        at exactly t_s uses it unless a state that arrived since changes it. The results are
+        the same."""
+        self._prepared = self._evaluate(t_s)
+
+    def _used_prepared(self, sysid: int) -> MemberState | None:
+        """The state of `sysid` a prepared evaluation would use (`_evaluate` depends on the
+        states only through these): while it stays the same, so does that evaluation."""
+        return None if self._prepared is None else self.latest_before(sysid, self._prepared[0])
+
     def update(self, t_s: float) -> tuple[NeighbourObstacles, list[str]]:
         """Every known neighbour as an obstacle at t_s (FORGOTTEN ones left out), and the log
         lines of the neighbours whose standing changed."""
+        prepared, self._prepared = self._prepared, None
+        if prepared is None or prepared[0] != t_s:
+            prepared = self._evaluate(t_s)
+        _, obstacles, changes, standing = prepared
+        self._standing.update(standing)
+        return obstacles, changes
+
+    def _evaluate(self, t_s: float) -> tuple[float, NeighbourObstacles, list[str], dict[int, Standing]]:
+        """`update(t_s)` without its effect: (t_s, the obstacles, the log lines, the standings
+        that changed)."""
         t_ms = _ms(t_s)
-        used, ages, standings, changes = [], [], [], []
+        used, ages, standings, changes, changed = [], [], [], [], {}
         for sysid, kept in sorted(self._states.items()):
             s = _newest_before(kept, t_ms)
             if s is None:
@@ -149,12 +175,12 @@ class NeighbourTable:
                         Standing.STALE if age <= self.forget_s else Standing.FORGOTTEN)
             if standing is not self._standing.get(sysid):
                 changes.append(self._describe(sysid, standing, age))
-                self._standing[sysid] = standing
+                changed[sysid] = standing
             if standing is not Standing.FORGOTTEN:
                 used.append(s)
                 ages.append(age)
                 standings.append(standing)
-        return self._extrapolate(used, ages, tuple(standings)), changes
+        return t_s, self._extrapolate(used, ages, tuple(standings)), changes, changed
 
     def _extrapolate(self, used: list[MemberState], ages: list[float],
                      standings: tuple[Standing, ...]) -> NeighbourObstacles:

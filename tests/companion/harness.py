@@ -85,10 +85,11 @@ class Swarm:
 
     def hear_between_ticks(self):
         """Every node hears what waits in its inbox now, for the coming tick (as a daemon in
-        real time does while idle)."""
+        real time does while idle), at that tick's time as its vehicle stamps it."""
+        t_s = int(round(self.t_s * 1000)) / 1000.0
         for k, node in self.nodes.items():
             members, groups = self._take(k)
-            node.hear(members, groups, self.t_s)
+            node.hear(members, groups, t_s)
 
     def _take(self, k):
         members, groups = [], []

@@ -98,3 +98,46 @@ def test_fresh_and_stale_neighbours_come_as_rows_by_system_id_each_extrapolated_
     np.testing.assert_allclose(o.pos_ned_m, [[16.0, 0.5, -100.0], [8.0, 50.125, -100.0]])
     np.testing.assert_allclose(o.vel_ned_mps, [[0.0, 0.0, 0.0], [16.0, 0.5, 0.0]])
     np.testing.assert_allclose(o.acc_ned_mps2, [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def _updates(table, heard, late, ticks, prepare):
+    """`update` at each tick after hearing heard[tick], then (after preparing the tick, when
+    asked to) late[tick]; both lists of (state, arrival time)."""
+    out = []
+    for t in ticks:
+        for s, t_arrival in heard.get(t, ()):
+            table.add(s, t_arrival)
+        if prepare:
+            table.prepare(t)
+        for s, t_arrival in late.get(t, ()):
+            table.add(s, t_arrival)
+        out.append(table.update(t))
+    return out
+
+
+def test_an_update_prepared_ahead_returns_exactly_what_the_update_alone_returns():
+    # 2 goes stale and comes back; states arrive after a tick was prepared: one it uses
+    # (11.48 at 11.5: the prepared evaluation is dropped), one it does not (12.02 at 12.02)
+    heard = {10.02: [(state(2, 10.0), 10.0), (state(3, 10.0), 10.0)],
+             12.0: [(state(2, 11.98, acc=(0.5, 0.0, 0.0)), 12.0)]}
+    late = {11.5: [(state(3, 11.48, pos=(5.0, 0.0, -90.0)), 11.5)],
+            12.02: [(state(3, 12.02), 12.02)]}
+    ticks = [10.02, 11.5, 12.0, 12.02, 13.2]
+    alone = _updates(NeighbourTable(1, 1.0), heard, late, ticks, prepare=False)
+    prepared = _updates(NeighbourTable(1, 1.0), heard, late, ticks, prepare=True)
+    assert [log for _, log in alone] == [log for _, log in prepared]
+    assert any("stale" in line for _, log in alone for line in log)
+    for (a, _), (p, _) in zip(alone, prepared):
+        assert (a.sysid, a.standing) == (p.sysid, p.standing)
+        for name in ("pos_ned_m", "vel_ned_mps", "acc_ned_mps2", "age_s"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(p, name))
+    np.testing.assert_allclose(prepared[1][0].pos_ned_m[1], [5.32, 0.0002, -90.0])  # the late state
+
+
+def test_an_update_at_another_time_than_prepared_is_evaluated_at_its_own():
+    table = NeighbourTable(1, 1.0)
+    table.add(state(2, 10.0), 10.0)
+    table.prepare(10.02)
+    o, log = table.update(10.5)
+    assert o.age_s == pytest.approx([0.5]) and log == ["neighbour 2: fresh (state 0.50 s old)"]
+    assert table.update(10.6)[1] == [], "a standing is logged once"

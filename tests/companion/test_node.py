@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from cloudtrack.scenario import load_scenario
+from companion import node as node_module
 from companion.control.mission import Phase
+from companion.swarm.neighbours import NeighbourTable
 from tests.companion.harness import Swarm
 
 TRIO = load_scenario("tests/companion/scenarios/trio.toml")
@@ -115,6 +117,21 @@ def test_hearing_the_bus_between_ticks_flies_the_same_run_as_hearing_it_at_the_t
         between.hear_between_ticks()
     np.testing.assert_array_equal(at_tick.state.pos_ned_m, between.state.pos_ned_m)
     for k in (1, 2, 3):
+        for a, b in zip(at_tick.outputs[k], between.outputs[k], strict=True):
+            assert (a.rates_rps.tobytes(), a.throttle) == (b.rates_rps.tobytes(), b.throttle)
+            assert a.member.acc_cmd_ned_mps2.tobytes() == b.member.acc_cmd_ned_mps2.tobytes()
         assert [o.log for o in at_tick.outputs[k]] == [o.log for o in between.outputs[k]]
         assert [o.statustext for o in at_tick.outputs[k]] == [o.statustext for o in between.outputs[k]]
     assert any(t.startswith("ct:hold ") for o in at_tick.outputs[3] for t in o.statustext)
+
+
+def test_a_tick_heard_ahead_evaluates_neither_the_neighbours_nor_the_formation_target_again(monkeypatch):
+    swarm = Swarm(TRIO)
+    swarm.run_until(10.0)
+    swarm.hear_between_ticks()
+    again = []
+    for owner, name in ((NeighbourTable, "_evaluate"), (node_module, "formation_targets")):
+        original = getattr(owner, name)
+        monkeypatch.setattr(owner, name, lambda *a, f=original, n=name: again.append(n) or f(*a))
+    swarm.step()  # nodes 2 and 3 hear node 1's state of this tick at their tick: not used in it
+    assert all(swarm.outputs[k][-1].flying for k in (1, 2, 3)) and again == []
