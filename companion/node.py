@@ -6,7 +6,7 @@ throttle), this UAV's state for the bus, the group states it broadcasts as a lea
 lines and STATUSTEXT lines. The laws are those of `companion.control.tick`, the chain the
 offline simulation runs, split across nodes as DESIGN.md describes: the group's leader node
 (companion.swarm.groups) runs `group_tick` and broadcasts the leader's next state; every node
-runs `follower_tick` for itself with the other UAVs as obstacles (companion.swarm.neighbours).
+runs `follower_command` for itself with the other UAVs as obstacles (companion.swarm.neighbours).
 
 Timing, so that a lockstep run does not depend on scheduling: at the tick of time t every node
 flies the leader state for t that its leader node broadcast at the tick before, and uses the
@@ -28,7 +28,7 @@ from companion.control.formation import FormationTarget
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
-    ControlParams, FollowerCommand, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
+    ControlParams, FollowerCommand, Obstacles, OwnState, follower_command, formation_targets, group_tick,
     leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
@@ -157,24 +157,28 @@ class UavNode:
     def fly(self, sample: VehicleSample, members: list[MemberState],
             groups: list[GroupBroadcast]) -> tuple[np.ndarray, float]:
         """The first half of a tick: this UAV's setpoint, (rates [p, q, r] rad/s, throttle),
-        to be sent before `finish` does the rest (the samples of measured gradients, the leader
-        node's mission and guidance step, this UAV's bus state), which this setpoint does not
-        depend on."""
+        to be sent before `finish` does the rest (the speed loop's next state, |p - p_d|, the
+        samples of measured gradients, the leader node's mission and guidance step, this UAV's
+        bus state), which this setpoint does not depend on."""
         t = sample.t_s
         self._hear(members, groups, t)
         self._log, self._heard_log = self._heard_log, []
         obstacles, log = self.neighbours.update(t)
         self._log += log
         group, leader = self._decide(sample, self._log)
-        rates, throttle, cmd, err = self._fly(sample, group, leader, obstacles)
-        self._flown = (sample, group, leader, rates, throttle, cmd, err)
+        rates, throttle, cmd = self._fly(sample, group, leader, obstacles)
+        self._flown = (sample, group, leader, rates, throttle, cmd)
         return rates, throttle
 
     def finish(self) -> TickOutput:
         """The second half of the tick `fly` began."""
-        sample, group, leader, rates, throttle, cmd, err = self._flown
-        # what neighbours are told as this UAV's a_o,j in Eq. (40), as in the offline simulation
-        acc = np.zeros(3) if cmd is None else cmd.acc_achieved_ned_mps2[0]
+        sample, group, leader, rates, throttle, cmd = self._flown
+        acc, err = np.zeros(3), math.nan  # while it flies no leader
+        if cmd is not None:
+            # what neighbours are told as this UAV's a_o,j in Eq. (40), as in the offline simulation
+            acc = cmd.acc_achieved_ned_mps2[0]
+            err = float(np.linalg.norm(sample.pos_ned_m - cmd.target.pos_ned_m[0]))  # |p - p_d|
+            self._speed = cmd.speed_loop.next_state
         self._add_samples(sample)
         t, log, texts = sample.t_s, self._log, []
         broadcasts: tuple[GroupBroadcast, ...] = ()
@@ -234,12 +238,12 @@ class UavNode:
 
     def _fly(self, sample: VehicleSample, group: mission.GroupState | None,
              leader: LeaderState | None,
-             obstacles: NeighbourObstacles) -> tuple[np.ndarray, float, FollowerCommand | None, float]:
-        """follower_tick for this UAV: (rates, throttle, its command, |p - p_d|); no command
-        (and NaN) while it flies no leader."""
+             obstacles: NeighbourObstacles) -> tuple[np.ndarray, float, FollowerCommand | None]:
+        """follower_command for this UAV: (rates, throttle, its command); no command while it
+        flies no leader."""
         if leader is None:
             return (self.encoder.body_rates(sample, np.zeros(3)),
-                    neutral_throttle(sample, self.params.speed_loop), None, math.nan)
+                    neutral_throttle(sample, self.params.speed_loop), None)
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         target = self._target(group, leader)
@@ -247,10 +251,9 @@ class UavNode:
                         obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool))
         if self._speed is None:
             self._speed = SpeedLoopState.initial(own.speed_mps)
-        cmd, self._speed = follower_tick(own, target, obs, self._speed, self.params)
-        err = float(np.linalg.norm(sample.pos_ned_m - target.pos_ned_m[0]))
+        cmd = follower_command(own, target, obs, self._speed, self.params)
         rates = self.encoder.body_rates(sample, cmd.body.rates_rps[0])
-        return rates, float(cmd.throttle[0]), cmd, err
+        return rates, float(cmd.throttle[0]), cmd
 
     def _target(self, group: mission.GroupState | None, leader: LeaderState) -> FormationTarget:
         """Eq. (8)-(10) for this UAV on `leader`; kept for the next call with the same one."""

@@ -128,15 +128,16 @@ def control(p: np.ndarray, v: np.ndarray, target: Any, obs_p: np.ndarray, obs_v:
     g = gains
     p, v = np.asarray(p, dtype=float), np.asarray(v, dtype=float)
     p_d, v_d, a_d = (np.asarray(x, dtype=float) for x in (target.pos_ned_m, target.vel_ned_mps, target.acc_ned_mps2))
-    valid = np.asarray(obs_valid, dtype=bool)
     d_all = p[:, None, :] - np.asarray(obs_p, dtype=float)  # p_i - p_o,j, (N, M, 3)
-    with np.errstate(invalid="ignore"):  # masked entries may hold NaN
-        dist2 = np.einsum("nmi,nmi->nm", d_all, d_all)
-        in_omega_o = (valid & (dist2 <= g.r_o**2)).any(axis=1)  # Eq. (42)
-        close = valid & (dist2 < g.r_o**2)  # where the repulsive terms are nonzero
-    repulsion = _repulsion(close, d_all, v, v_d, a_d, obs_v, obs_a, g) if close.any() else 0.0
-    xi_i = np.where(in_omega_o, 0.0, g.xi)[:, None]
-    return a_d - repulsion - xi_i * (v - v_d) - attractive_gradient(p - p_d, g.k_a, g.r_a)  # Eq. (40)
+    dist2 = np.einsum("nmi,nmi->nm", d_all, d_all)  # NaN (masked entries) compares False
+    inside = np.asarray(obs_valid, dtype=bool) & (dist2 <= g.r_o**2)  # the pairs in Omega_o
+    acc, xi_i = a_d, g.xi
+    if inside.any():
+        close = inside & (dist2 < g.r_o**2)  # where the repulsive terms are nonzero
+        if close.any():
+            acc = a_d - _repulsion(close, d_all, v, v_d, a_d, obs_v, obs_a, g)
+        xi_i = np.where(inside.any(axis=1), 0.0, g.xi)[:, None]  # Eq. (42)
+    return acc - xi_i * (v - v_d) - attractive_gradient(p - p_d, g.k_a, g.r_a)  # Eq. (40)
 
 
 def _repulsion(close: np.ndarray, d_all: np.ndarray, v: np.ndarray, v_d: np.ndarray,

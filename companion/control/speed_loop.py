@@ -16,6 +16,7 @@ N vehicles; time is dt_s.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -89,10 +90,40 @@ def _vdot_range(params: SpeedLoopParams, drag_and_gravity: np.ndarray) -> tuple[
     return lo, lo + params.thrust_accel_mps2
 
 
-def speed_loop_step(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,
-                    speed_meas: np.ndarray, gamma: np.ndarray,
-                    dt_s: float) -> tuple[SpeedLoopState, np.ndarray]:
-    """One step: returns the next state and the throttle (N,) in [0, 1] to hold for dt_s."""
+@dataclass(frozen=True)
+class SpeedLoopStep:
+    """One step of the loop: the throttle, and what the next state is computed from."""
+
+    throttle: np.ndarray
+    """(N,) in [0, 1], to hold for dt_s."""
+    state: SpeedLoopState
+    params: SpeedLoopParams
+    vdot_cmd: np.ndarray
+    drag_and_gravity: np.ndarray
+    v_ref: np.ndarray
+    """The reference speed of this step (after a reset)."""
+    err: np.ndarray
+    """v_ref - V."""
+    throttle_raw: np.ndarray
+    """The throttle before the clip to [0, 1]."""
+    dt_s: float
+
+    @cached_property
+    def next_state(self) -> SpeedLoopState:
+        """The bias integrates unless the throttle is saturated in the error's direction
+        (anti-windup); v_ref integrates the part of the command the throttle range delivers."""
+        err, raw, dt_s = self.err, self.throttle_raw, self.dt_s
+        saturated = ((raw > 1.0) & (err > 0)) | ((raw < 0.0) & (err < 0))
+        bias_next = self.state.bias_mps2 + np.where(saturated, 0.0, self.params.ki_per_s2 * err * dt_s)
+        lo, hi = _vdot_range(self.params, self.drag_and_gravity)
+        v_ref_next = self.v_ref + np.minimum(np.maximum(self.vdot_cmd, lo), hi) * dt_s
+        return SpeedLoopState(v_ref_next, bias_next)
+
+
+def speed_loop_throttle(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,
+                        speed_meas: np.ndarray, gamma: np.ndarray, dt_s: float) -> SpeedLoopStep:
+    """`speed_loop_step` with the next state computed when asked (a daemon asks after its
+    setpoint is out)."""
     vdot_cmd = np.asarray(vdot_cmd, dtype=float)
     speed_meas = np.asarray(speed_meas, dtype=float)
     drag = _drag_and_gravity(params, speed_meas, gamma)
@@ -100,8 +131,12 @@ def speed_loop_step(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np
     err = v_ref - speed_meas
     throttle_raw = _throttle(params, vdot_cmd + params.kp_per_s * err + state.bias_mps2, drag)
     throttle = np.minimum(np.maximum(throttle_raw, 0.0), 1.0)
-    saturated = ((throttle_raw > 1.0) & (err > 0)) | ((throttle_raw < 0.0) & (err < 0))
-    bias_next = state.bias_mps2 + np.where(saturated, 0.0, params.ki_per_s2 * err * dt_s)
-    lo, hi = _vdot_range(params, drag)
-    v_ref_next = v_ref + np.minimum(np.maximum(vdot_cmd, lo), hi) * dt_s
-    return SpeedLoopState(v_ref_next, bias_next), throttle
+    return SpeedLoopStep(throttle, state, params, vdot_cmd, drag, v_ref, err, throttle_raw, dt_s)
+
+
+def speed_loop_step(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,
+                    speed_meas: np.ndarray, gamma: np.ndarray,
+                    dt_s: float) -> tuple[SpeedLoopState, np.ndarray]:
+    """One step: returns the next state and the throttle (N,) in [0, 1] to hold for dt_s."""
+    step = speed_loop_throttle(state, params, vdot_cmd, speed_meas, gamma, dt_s)
+    return step.next_state, step.throttle

@@ -7,7 +7,8 @@ Two halves, because on the wire they run on different nodes:
   minus the group's cancelled patches) -> mission state machine -> the leader's next state
   (Eq. 11-26, or a search heading).
 - `follower_tick` (every UAV, vectorised over any number of them): desired p, v, a (Eq. 8-10)
-  -> Eq. (40) with the neighbours as obstacles -> Eq. (34) -> throttle from the speed loop.
+  -> Eq. (40) with the neighbours as obstacles -> Eq. (34) -> throttle from the speed loop
+  (`follower_command`: the same, with the speed loop's next state left until asked for).
 
 Pure: no I/O, no clock; time comes in the states.
 """
@@ -41,7 +42,12 @@ from companion.control.field import GaussianField
 from companion.control.formation import FormationTarget, desired_states
 from companion.control.frames import WindFrame, flight_path_angle
 from companion.control.leader import LeaderState
-from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, speed_loop_step
+from companion.control.speed_loop import (
+    SpeedLoopParams,
+    SpeedLoopState,
+    SpeedLoopStep,
+    speed_loop_throttle,
+)
 
 
 ORACLE_BASELINE_M = DEFAULT_BANDWIDTH_M
@@ -254,10 +260,15 @@ class FollowerCommand:
     """Eq. (40)'s a_i, (N, 3)."""
     body: BodyRateCommand
     """Eq. (34): Vdot and [p, q, r]."""
-    throttle: np.ndarray
-    """(N,) in [0, 1], from the speed loop."""
+    speed_loop: SpeedLoopStep
+    """The speed loop's throttle, and its next state when asked."""
     own: OwnState
     """The states the command was computed for."""
+
+    @property
+    def throttle(self) -> np.ndarray:
+        """(N,) in [0, 1], from the speed loop."""
+        return self.speed_loop.throttle
 
     @cached_property
     def acc_achieved_ned_mps2(self) -> np.ndarray:
@@ -283,15 +294,23 @@ def formation_targets(leaders: Sequence[LeaderState], offsets_l_m: np.ndarray,
     return FormationTarget(pos, vel, acc)
 
 
-def follower_tick(own: OwnState, target: FormationTarget, obstacles: Obstacles,
-                  speed_state: SpeedLoopState, params: ControlParams
-                  ) -> tuple[FollowerCommand, SpeedLoopState]:
-    """Eq. (40) -> Eq. (34) -> speed loop for N followers at once."""
+def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacles,
+                     speed_state: SpeedLoopState, params: ControlParams) -> FollowerCommand:
+    """Eq. (40) -> Eq. (34) -> speed loop for N followers at once; the loop's next state is
+    computed when asked (`speed_loop.next_state`: a daemon asks after its setpoint is out)."""
     a = avoidance.control(own.pos_ned_m, own.vel_ned_mps, target, obstacles.pos_ned_m,
                           obstacles.vel_ned_mps, obstacles.acc_ned_mps2, obstacles.valid,
                           params.gains)
     body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s)
     gamma = flight_path_angle(own.R_vn)
-    speed_state, throttle = speed_loop_step(speed_state, params.speed_loop, body.vdot_mps2,
-                                            own.speed_mps, gamma, params.dt_s)
-    return FollowerCommand(target, a, body, throttle, own), speed_state
+    speed_loop = speed_loop_throttle(speed_state, params.speed_loop, body.vdot_mps2,
+                                     own.speed_mps, gamma, params.dt_s)
+    return FollowerCommand(target, a, body, speed_loop, own)
+
+
+def follower_tick(own: OwnState, target: FormationTarget, obstacles: Obstacles,
+                  speed_state: SpeedLoopState, params: ControlParams
+                  ) -> tuple[FollowerCommand, SpeedLoopState]:
+    """`follower_command` and the speed loop's next state."""
+    cmd = follower_command(own, target, obstacles, speed_state, params)
+    return cmd, cmd.speed_loop.next_state
