@@ -16,9 +16,10 @@ frozen `DaemonConfig`; a value the daemon cannot use raises `ConfigError` naming
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import ipaddress
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,12 @@ class ConfigError(SettingError):
     @property
     def option(self) -> str:
         return self.key
+
+
+def default_event_loop() -> str:
+    """uvloop where it is installed (the `fast` extra; its p99 latency is the lower in
+    scripts/bench_latency.py), else asyncio's standard loop."""
+    return "uvloop" if importlib.util.find_spec("uvloop") is not None else "asyncio"
 
 
 @dataclass(frozen=True)
@@ -84,8 +91,8 @@ class DaemonConfig:
     """Sim time after which a neighbour's state is stale (see companion.swarm.neighbours)."""
     leader_timeout_s: float = 1.0
     """Sim time without the group's leader-node broadcast after which the next node takes over."""
-    event_loop: str = "asyncio"
-    """"asyncio" (the standard loop) or "uvloop"."""
+    event_loop: str = field(default_factory=default_event_loop)
+    """"asyncio" (the standard loop) or "uvloop"; uvloop where it is installed."""
     encoder: str = "paper"
     """How Eq. (34)'s command becomes body rates (companion.vehicle.flavour): "paper" for the
     SITL's paper airframe, "coordinated" for a plane that banks to turn (a real PX4 plane, the
@@ -142,7 +149,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         link_timeout_s=_positive(options, "link_timeout", d.link_timeout_s),
         neighbour_timeout_s=_positive(options, "neighbour_timeout", d.neighbour_timeout_s),
         leader_timeout_s=_positive(options, "leader_timeout", d.leader_timeout_s),
-        event_loop=_choice(options, "event_loop", ("asyncio", "uvloop"), d.event_loop),
+        event_loop=_event_loop(options, default_event_loop()),
         encoder=_choice(options, "encoder", ENCODERS,
                         "coordinated" if scenario.vehicle.airframe == "banked" else "paper"),
     )
@@ -203,6 +210,14 @@ def _positive(options: dict[str, Any], key: str, default: float) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
         raise ConfigError("--" + key.replace("_", "-"), f"must be a number > 0, got {v!r}")
     return float(v)
+
+
+def _event_loop(options: dict[str, Any], default: str) -> str:
+    loop = _choice(options, "event_loop", ("asyncio", "uvloop"), default)
+    if loop == "uvloop" and importlib.util.find_spec("uvloop") is None:
+        raise ConfigError("--event-loop", "uvloop is not installed (pip install "
+                          "'cloudtrack[fast]'); or use --event-loop asyncio")
+    return loop
 
 
 def _choice(options: dict[str, Any], key: str, choices: tuple[str, ...], default: str) -> str:

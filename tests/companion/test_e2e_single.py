@@ -21,7 +21,7 @@ def test_one_uav_alone_converges_onto_the_holding_circle_and_holds_on_sigint(tmp
     ports = Ports(1)
     gcs = GroundStation(ports.gcs)
     daemon = companion(SCENARIO, ports, 1, tmp_path / "companion.log", "--tlog", str(tmp_path / "c.tlog"),
-                       "--event-loop", "uvloop")  # the other end-to-end runs use asyncio's loop
+                       "--event-loop", "asyncio")  # the other end-to-end runs use uvloop, the default
     daemon.wait_for_log(LISTENING)
     vehicle = sitl(SCENARIO, ports, tmp_path / "sitl.log", 75.0)
     try:
