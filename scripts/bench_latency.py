@@ -17,6 +17,7 @@ one's setpoint waits for the CPU the others spend before theirs: that column is 
 push down.
 
     .venv/bin/python scripts/bench_latency.py [--daemons 1 3 10] [--seconds 10] [--loops asyncio uvloop]
+                                              [--repeat N]
 """
 
 from __future__ import annotations
@@ -280,6 +281,10 @@ def main() -> None:
     p.add_argument("--daemons", type=int, nargs="+", default=[1, 3, 10])
     p.add_argument("--seconds", type=float, default=10.0, help="measured seconds per run")
     p.add_argument("--loops", nargs="+", default=["asyncio", "uvloop"], choices=["asyncio", "uvloop"])
+    p.add_argument("--repeat", type=int, default=1,
+                   help="measure each size this many times, floor and daemons again each time, "
+                        "and end with the median ratio per size and loop (the floor's own p99 "
+                        "moves by tens of percent from run to run)")
     p.add_argument("--echo", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.echo:
@@ -290,16 +295,24 @@ def main() -> None:
     print("cpu: CPU time per process and tick (ms), floor's / daemons'")
     print(f"{'daemons':>7} {'loop':>8} {'floor med':>9} {'floor p99':>9} {'med':>7} {'p99':>7} "
           f"{'p99/floor':>9} {'cpu':>11} {'unanswered':>10}")
+    ratios: dict[tuple[int, str], list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.daemons:
-            floor = run_floor(n, args.seconds)
-            floor_med, floor_p99 = stats(floor.latencies_s)
-            for loop in args.loops:
-                r = run_daemons(n, args.seconds, loop, Path(tmp))
-                med, p99 = stats(r.latencies_s)
-                cpu = f"{floor.cpu_per_tick_ms:.2f}/{r.cpu_per_tick_ms:.2f}"
-                print(f"{n:>7} {loop:>8} {floor_med:>9.3f} {floor_p99:>9.3f} {med:>7.3f} {p99:>7.3f} "
-                      f"{p99 / floor_p99:>9.2f} {cpu:>11} {r.unanswered:>10}", flush=True)
+            for _ in range(args.repeat):
+                floor = run_floor(n, args.seconds)
+                floor_med, floor_p99 = stats(floor.latencies_s)
+                for loop in args.loops:
+                    r = run_daemons(n, args.seconds, loop, Path(tmp))
+                    med, p99 = stats(r.latencies_s)
+                    ratios.setdefault((n, loop), []).append(p99 / floor_p99)
+                    cpu = f"{floor.cpu_per_tick_ms:.2f}/{r.cpu_per_tick_ms:.2f}"
+                    print(f"{n:>7} {loop:>8} {floor_med:>9.3f} {floor_p99:>9.3f} {med:>7.3f} "
+                          f"{p99:>7.3f} {p99 / floor_p99:>9.2f} {cpu:>11} {r.unanswered:>10}",
+                          flush=True)
+    if args.repeat > 1:
+        print("p99/floor over the repeats: median (min..max)")
+        for (n, loop), values in ratios.items():
+            print(f"{n:>7} {loop:>8} {np.median(values):.2f} ({min(values):.2f}..{max(values):.2f})")
 
 
 if __name__ == "__main__":
