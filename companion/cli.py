@@ -79,7 +79,8 @@ def parser() -> argparse.ArgumentParser:
                         "alone) or 'coordinated' (banks into a coordinated turn; a real PX4 "
                         "plane needs this). Default: coordinated when the scenario's [vehicle] "
                         "airframe is banked, else paper")
-    p.add_argument("--event-loop", choices=("asyncio", "uvloop"), help="event loop (default: uvloop where it is installed, else asyncio's)")
+    p.add_argument("--event-loop", choices=("asyncio", "uvloop"),
+                   help="event loop (default: uvloop where it is installed, else asyncio's)")
     p.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), default=None,
                    help="default INFO")
     return p

@@ -42,10 +42,14 @@ class ConfigError(SettingError):
         return self.key
 
 
+def _uvloop_installed() -> bool:
+    return importlib.util.find_spec("uvloop") is not None
+
+
 def default_event_loop() -> str:
     """uvloop where it is installed (the `fast` extra; its p99 latency is the lower in
     scripts/bench_latency.py), else asyncio's standard loop."""
-    return "uvloop" if importlib.util.find_spec("uvloop") is not None else "asyncio"
+    return "uvloop" if _uvloop_installed() else "asyncio"
 
 
 @dataclass(frozen=True)
@@ -214,7 +218,7 @@ def _positive(options: dict[str, Any], key: str, default: float) -> float:
 
 def _event_loop(options: dict[str, Any], default: str) -> str:
     loop = _choice(options, "event_loop", ("asyncio", "uvloop"), default)
-    if loop == "uvloop" and importlib.util.find_spec("uvloop") is None:
+    if loop == "uvloop" and not _uvloop_installed():
         raise ConfigError("--event-loop", "uvloop is not installed (pip install "
                           "'cloudtrack[fast]'); or use --event-loop asyncio")
     return loop

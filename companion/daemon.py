@@ -5,8 +5,8 @@ is answered in the same callback, with no queue in between: drain the swarm bus,
 send SET_ATTITUDE_TARGET stamped with the telemetry's time_boot_ms (the lockstep answer). The
 rest of the tick (the leader node's mission and guidance step, this UAV's state onto the bus)
 follows at once in lockstep, and a quarter period later in real time, when every daemon on the
-machine has sent its setpoint (`Daemon._finish_tick`). Beside it run the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER from
-component 191), the supervisor's poll (parameters, telemetry rates, arming, OFFBOARD, link
+machine has sent its setpoint (`Daemon._finish_tick`). Beside it run the 1 Hz HEARTBEAT
+(MAV_TYPE_ONBOARD_CONTROLLER from component 191), the supervisor's poll (parameters, telemetry rates, arming, OFFBOARD, link
 loss), a status line with the drop and overrun counters, and the stop signal: SIGINT or SIGTERM
 puts the vehicle in hold and ends the daemon.
 """
