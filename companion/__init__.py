@@ -1,4 +1,6 @@
-"""The companion daemon of one UAV (`companion --scenario FILE --uav K`).
+"""Layer: middle, beside sitl. May import cloudtrack; never sitl or ground (they meet on the wire).
+
+The companion daemon of one UAV (`companion --scenario FILE --uav K`).
 
 - `control/`: the laws, pure math (numpy only); `control/tick.py` is the per-tick chain.
 - `node.py`: this UAV's share of the swarm's control per tick (pure): leader node or follower.

@@ -3,10 +3,10 @@
 MAV_CMD_USER_1 (31010) is the hand-off: param1 is the system id of the UAV that stays at the
 maximum its group converges on next (it overrides the scenario's holder policy). It is answered
 with COMMAND_ACK: DENIED at once when that UAV does not fly in this UAV's group or the group
-cannot hand off any more, with `result_param2` saying why (DENY_* below) and a STATUSTEXT with
+cannot hand off any more, with `result_param2` saying why (cloudtrack.wire.HandoffDeny) and a STATUSTEXT with
 the reason in words; otherwise the request travels to the group's leader node on the swarm bus
 and is ACCEPTED once the group's broadcast state carries it (the next tick or two), so that an
-accepted hand-off survives the loss of any one daemon; DENIED (DENY_UNCONFIRMED) if it does not
+accepted hand-off survives the loss of any one daemon; DENIED (HandoffDeny.UNCONFIRMED) if it does not
 get there in time. Any other command is UNSUPPORTED. With a signing key, unsigned commands
 never get here (the codec refuses them).
 """
@@ -17,18 +17,10 @@ import logging
 import math
 from typing import Any
 
+from cloudtrack.wire import HANDOFF_COMMAND, MAX_SYSTEM_ID, HandoffDeny
+
 logger = logging.getLogger(__name__)
 
-HANDOFF_COMMAND = 31010
-"""MAV_CMD_USER_1."""
-DENY_NOT_FLYING = 1
-"""The daemon does not fly the laws yet (no vehicle parameters or no group)."""
-DENY_BAD_UAV = 2
-"""param1 is not a system id of this scenario's group (or not a whole number)."""
-DENY_REFUSED = 3
-"""The group cannot take it: it holds already, or the UAV is not a member."""
-DENY_UNCONFIRMED = 4
-"""The group's leader node did not take the request up in time."""
 
 
 class CommandHandler:
@@ -43,14 +35,14 @@ class CommandHandler:
         if cmd.command != HANDOFF_COMMAND:
             return [self._ack(cmd, m.MAV_RESULT_UNSUPPORTED)]
         value = cmd.param1
-        if not (math.isfinite(value) and value == int(value) and 1 <= value <= 255):
-            return self._deny(cmd, DENY_BAD_UAV, f"hand-off refused: {value!r} is not a UAV id")
+        if not (math.isfinite(value) and value == int(value) and 1 <= value <= MAX_SYSTEM_ID):
+            return self._deny(cmd, HandoffDeny.BAD_UAV, f"hand-off refused: {value!r} is not a UAV id")
         uav = int(value)
         if node is None:
-            return self._deny(cmd, DENY_NOT_FLYING, "hand-off refused: not flying the laws yet")
+            return self._deny(cmd, HandoffDeny.NOT_FLYING, "hand-off refused: not flying the laws yet")
         why = node.request_handoff(uav, t_s)
         if why is not None:
-            return self._deny(cmd, DENY_REFUSED, f"hand-off refused: {why}")
+            return self._deny(cmd, HandoffDeny.REFUSED, f"hand-off refused: {why}")
         logger.info("hand-off command for UAV %d taken up; relaying it to the group", uav)
         self._waiting.setdefault(uav, []).append(cmd)
         return []
@@ -67,13 +59,13 @@ class CommandHandler:
             return [self._ack(cmd, self._m.MAV_RESULT_ACCEPTED) for cmd in waiting]
         out = []
         for cmd in waiting:
-            out += self._deny(cmd, DENY_UNCONFIRMED, f"hand-off for UAV {uav} not confirmed in time")
+            out += self._deny(cmd, HandoffDeny.UNCONFIRMED, f"hand-off for UAV {uav} not confirmed in time")
         return out
 
-    def _deny(self, cmd: Any, code: int, text: str) -> list:
+    def _deny(self, cmd: Any, code: HandoffDeny, text: str) -> list:
         logger.warning("%s", text)
         m = self._m
-        return [self._ack(cmd, m.MAV_RESULT_DENIED, code),
+        return [self._ack(cmd, m.MAV_RESULT_DENIED, int(code)),
                 m.MAVLink_statustext_message(m.MAV_SEVERITY_WARNING, text.encode()[:50])]
 
     def _ack(self, cmd: Any, result: int, param2: int = 0) -> Any:

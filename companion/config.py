@@ -25,13 +25,10 @@ from typing import Any
 
 from cloudtrack.errors import SettingError
 from cloudtrack.scenario import Scenario, load_scenario
+from cloudtrack.wire import BUS_PORT_BASE, COMPANION_PORT_BASE
 from companion.link.address import LinkAddress, parse_address
 from companion.vehicle.flavour import ENCODERS
 
-VEHICLE_PORT_BASE = 14540
-"""UAV k's daemon listens for its vehicle on UDP 14540 + k - 1 (PX4 multi-vehicle SITL)."""
-BUS_PORT_BASE = 14600
-"""UAV k's swarm-bus socket binds 14600 + k - 1 unless configured."""
 
 
 class ConfigError(SettingError):
@@ -134,7 +131,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
     uav = options.get("uav")
     if isinstance(uav, bool) or not isinstance(uav, int) or not 1 <= uav <= scenario.n_uav:
         raise ConfigError("--uav", f"must be a UAV of the scenario, 1..{scenario.n_uav}; got {uav!r}")
-    vehicle_text = options.get("vehicle") or f"udpin://0.0.0.0:{VEHICLE_PORT_BASE + uav - 1}"
+    vehicle_text = options.get("vehicle") or f"udpin://0.0.0.0:{COMPANION_PORT_BASE + uav - 1}"
     try:
         vehicle = parse_address(vehicle_text)
     except ValueError as exc:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from cloudtrack.mavio.codec import MavCodec, SigningConfig, signing_timestamp
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.mavio.tlog import TlogWriter
+from cloudtrack.wire import COMPANION_COMPONENT
 from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.tick import ControlParams
@@ -36,7 +37,6 @@ from companion.vehicle.telemetry import TickAssembler, VehicleSample
 
 logger = logging.getLogger(__name__)
 
-COMPANION_COMPONENT = 191
 HEARTBEAT_PERIOD_S = 1.0
 POLL_PERIOD_S = 0.05
 STATUS_PERIOD_S = 10.0

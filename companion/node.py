@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cloudtrack.report.events import format_formed, format_hold
+from cloudtrack.wire import format_formed, format_hold
 from companion.control import guidance, mission
 from companion.control.estimation import SampleWindow, add_samples
 from companion.control.formation import FormationTarget
@@ -49,7 +49,7 @@ class TickOutput:
     log: tuple[str, ...]
     """One line per event."""
     statustext: tuple[str, ...]
-    """Mission events for the ground station (cloudtrack.report.events)."""
+    """Mission events for the ground station (cloudtrack.wire)."""
     leader: LeaderState | None
     """The leader this UAV flew at this tick (None: none known yet; neutral setpoint)."""
     handoff: tuple[int, bool] | None = None

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark of one control step over N UAVs: the vectorised chain against a per-UAV loop.
 
-One step is what the offline simulation (cloudtrack/offline/simulation.py) does per tick for one
+One step is what the offline simulation (ground/offline/simulation.py) does per tick for one
 group: this tick's density samples into the window, the measured gradient at the virtual leader
 (quadratic fit over the group's recent samples), the mission step and the leader's guidance
 step (companion.control.tick.group_tick), the desired states of every follower (Eq. 8-10),
@@ -49,7 +49,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from cloudtrack.offline.simulation import simulate  # noqa: E402
+from ground.offline.simulation import simulate  # noqa: E402
 from cloudtrack.scenario import FormationConfig, Scenario, load_scenario  # noqa: E402
 from companion.control import mission  # noqa: E402
 from companion.control.avoidance import MIN_DISTANCE_M, neighbours_all_pairs  # noqa: E402
@@ -193,7 +193,7 @@ def group_step(case: Case, formation_error_m: float) -> GroupTick:
 
 
 def vectorised_step(case: Case) -> StepResult:
-    """The project's chain, as cloudtrack/offline/simulation.py puts one step together."""
+    """The project's chain, as ground/offline/simulation.py puts one step together."""
     own, p = case.own, case.params
     target = formation_targets([case.leader] * case.n, p.offsets_l_m, p.wind)
     err = np.linalg.norm(own.pos_ned_m - target.pos_ned_m, axis=1)

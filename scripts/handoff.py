@@ -6,7 +6,7 @@
 
 import sys
 
-from cloudtrack.run.handoff import main
+from ground.run.handoff import main
 
 if __name__ == "__main__":
     sys.exit(main())

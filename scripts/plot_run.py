@@ -7,7 +7,7 @@
 
 import sys
 
-from cloudtrack.run.plot import main
+from ground.run.plot import main
 
 if __name__ == "__main__":
     sys.exit(main())

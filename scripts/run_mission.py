@@ -7,7 +7,7 @@ processes; writes DIR/telemetry.tlog, DIR/summary.json, DIR/trajectories.png, DI
 
 import sys
 
-from cloudtrack.run.mission import main
+from ground.run.mission import main
 
 if __name__ == "__main__":
     sys.exit(main())

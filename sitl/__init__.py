@@ -1,4 +1,6 @@
-"""The SITL: MAVLink 2 vehicles that stand in for a PX4 fixed-wing autopilot and its airframe.
+"""Layer: middle, beside companion. May import cloudtrack; never companion or ground (they meet on the wire).
+
+The SITL: MAVLink 2 vehicles that stand in for a PX4 fixed-wing autopilot and its airframe.
 
 Pure parts (no sockets, no clock): `vehicle_model` (Eq. 27-33), `hold` (the autopilot's level
 loiter), `cloud` and `sensor`, `params`, `modes`, `streams`, `routing`, `commands`,

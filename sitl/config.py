@@ -16,13 +16,14 @@ from cloudtrack.errors import SettingError
 from cloudtrack.mavio.codec import SigningConfig
 from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
+from cloudtrack import wire
 from cloudtrack.scenario import Scenario
 from sitl.telemetry import BUILDERS
 
-LISTEN_PORT_BASE = 14580
-COMPANION_PORT_BASE = 14540
-GCS_LOCAL_PORT_BASE = 18570
-GCS_PORT = 14550
+LISTEN_PORT_BASE = wire.VEHICLE_PORT_BASE
+COMPANION_PORT_BASE = wire.COMPANION_PORT_BASE
+GCS_LOCAL_PORT_BASE = wire.VEHICLE_GCS_PORT_BASE
+GCS_PORT = wire.GCS_PORT
 DEFAULT_HOME = GeoPoint(47.397742, 8.545594, 488.0)
 """PX4 SITL's default home (Zurich)."""
 

@@ -19,9 +19,8 @@ from enum import StrEnum
 
 from cloudtrack.mavio.codec import DropReason
 from cloudtrack.mavio.dialect import mavlink
+from cloudtrack.wire import COMPANION_COMPONENT, VEHICLE_COMPONENT
 
-AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
-COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
 
 class Link(StrEnum):
@@ -51,7 +50,7 @@ def route(link: Link, system_id: int, source: tuple[int, int],
     """Where a message from `source` (system, component) with `target` (None: no target
     fields) arriving on `link` goes, for the vehicle of `system_id`."""
     src_sys, src_comp = source
-    if src_sys == system_id and (src_comp == AUTOPILOT_COMPONENT
+    if src_sys == system_id and (src_comp == VEHICLE_COMPONENT
                                  or (link is Link.GCS and src_comp == COMPANION_COMPONENT)):
         return _DROP_ECHO
     if target is None or target[0] == 0:
@@ -61,7 +60,7 @@ def route(link: Link, system_id: int, source: tuple[int, int],
         return Route(False, forward=Link.GCS) if link is Link.COMPANION else _DROP_MIS
     if tgt_comp == 0:
         return Route(True, forward=link.other)
-    if tgt_comp == AUTOPILOT_COMPONENT:
+    if tgt_comp == VEHICLE_COMPONENT:
         return Route(True)
     if tgt_comp == COMPANION_COMPONENT and link is Link.GCS:
         return Route(False, forward=Link.COMPANION)

@@ -27,7 +27,7 @@ from cloudtrack.mavio.units import GeoPoint
 from sitl import commands
 from sitl.modes import CommandRefused, FlightModes, Mode, RateSetpoint, Transition
 from sitl.params import NAMES, ParamError, ParamTable
-from sitl.routing import AUTOPILOT_COMPONENT, Link, route
+from sitl.routing import VEHICLE_COMPONENT, Link, route
 from sitl.sensor import DensitySensor
 from sitl.streams import MessageSchedule
 from sitl.telemetry import ATTITUDE_IGNORE, BUILDERS, VehicleSample, build, statustext_messages
@@ -102,7 +102,7 @@ class VehicleEndpoint:
         self.home = config.home
         self.epoch_unix_us = config.epoch_unix_us
         self.counters = DropCounters()
-        self.codecs = {link: MavCodec(config.system_id, AUTOPILOT_COMPONENT,
+        self.codecs = {link: MavCodec(config.system_id, VEHICLE_COMPONENT,
                                       signing=config.signing, counters=self.counters)
                        for link in Link}
         self.params = params

@@ -1,4 +1,4 @@
-"""MAVLink plumbing shared by the SITL and the companion daemon.
+"""MAVLink plumbing shared by the SITL and the companion daemon (bottom layer: imports pymavlink only).
 
 - `dialect`: the pymavlink dialect module everyone encodes with (`from cloudtrack.mavio.dialect
   import mavlink`).

@@ -27,13 +27,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from cloudtrack.mavio import px4
+from cloudtrack.wire import VEHICLE_COMPONENT
 from companion.control.allocation import Limits
 from companion.control.coordinated import (CoordinatedParams, coordinated_rates,
                                            level_velocity_frame, path_rates)
 from companion.vehicle.telemetry import VehicleSample
 
-AUTOPILOT_COMPONENT = 1
-"""The autopilot's component id (MAV_COMP_ID_AUTOPILOT1)."""
 
 
 class AutopilotFlavour(Protocol):
@@ -65,13 +64,13 @@ class Px4BodyRates:
     def setpoint(self, time_boot_ms: int, rates_rps: np.ndarray, throttle: float) -> Any:
         p, q, r = (float(x) for x in rates_rps)
         return self._m.MAVLink_set_attitude_target_message(
-            int(time_boot_ms), self._target, AUTOPILOT_COMPONENT,
+            int(time_boot_ms), self._target, VEHICLE_COMPONENT,
             self._m.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE, self._q_ignored,
             p, q, r, float(throttle))
 
     def _command(self, command: int, *params: float) -> Any:
         p = list(params) + [0.0] * (7 - len(params))
-        return self._m.MAVLink_command_long_message(self._target, AUTOPILOT_COMPONENT, command, 0, *p)
+        return self._m.MAVLink_command_long_message(self._target, VEHICLE_COMPONENT, command, 0, *p)
 
     def _set_mode(self, main: int, sub: int = 0) -> Any:
         return self._command(self._m.MAV_CMD_DO_SET_MODE,

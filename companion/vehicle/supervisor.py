@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cloudtrack.scenario import VehicleConfig
-from companion.vehicle.flavour import AUTOPILOT_COMPONENT, AutopilotFlavour
+from companion.vehicle.flavour import VEHICLE_COMPONENT, AutopilotFlavour
 from companion.vehicle.params import ParamRequests, VehicleParams
 
 logger = logging.getLogger(__name__)
@@ -80,13 +80,13 @@ class Supervisor:
         self._last_rx_s = now_s
         kind = msg.get_type()
         if self.stage is Stage.WAIT_VEHICLE:
-            if kind != "HEARTBEAT" or msg.get_srcComponent() != AUTOPILOT_COMPONENT:
+            if kind != "HEARTBEAT" or msg.get_srcComponent() != VEHICLE_COMPONENT:
                 return
             self.link_epoch += 1
             self.setpoints_since_up = 0
             self._requests = ParamRequests(self.fallback)
             self._enter(Stage.PARAMS, f"vehicle {self.vehicle_sysid} found (link epoch {self.link_epoch})")
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPONENT:
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == VEHICLE_COMPONENT:
             self._heartbeat(msg)
         elif kind == "PARAM_VALUE" and self.stage is Stage.PARAMS:
             if self._requests.answer(msg.param_id, msg.param_value) and self._requests.complete:
@@ -175,7 +175,7 @@ class Supervisor:
         interval_us = 1e6 / self.rate_hz
         self._pending[m.MAV_CMD_SET_MESSAGE_INTERVAL] = "telemetry rate"
         return [m.MAVLink_command_long_message(
-            self.vehicle_sysid, AUTOPILOT_COMPONENT, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            self.vehicle_sysid, VEHICLE_COMPONENT, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
             getattr(m, f"MAVLINK_MSG_ID_{name}"), interval_us, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]
 
     def shutdown(self, now_s: float) -> list:
@@ -194,7 +194,7 @@ class Supervisor:
 
     def _param_request(self, name: str) -> Any:
         return self.mavlink.MAVLink_param_request_read_message(
-            self.vehicle_sysid, AUTOPILOT_COMPONENT, name.encode(), -1)
+            self.vehicle_sysid, VEHICLE_COMPONENT, name.encode(), -1)
 
     def _command(self, now_s: float, msg: Any, what: str) -> Any:
         self._last_command_s = now_s

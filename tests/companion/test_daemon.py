@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from cloudtrack.mavio import px4
 from cloudtrack.mavio.codec import MavCodec, signing_timestamp
 from cloudtrack.mavio.dialects import load
-from companion.commands import HANDOFF_COMMAND
+from cloudtrack.wire import HANDOFF_COMMAND
 from companion.config import build_config
 from companion.daemon import Daemon
 from companion.swarm.wire import BusDecoder

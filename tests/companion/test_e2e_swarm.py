@@ -11,7 +11,7 @@ import pytest
 from cloudtrack.mavio import px4
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialects import load
-from companion.commands import HANDOFF_COMMAND
+from cloudtrack.wire import HANDOFF_COMMAND
 from companion.swarm.wire import BusDecoder
 from tests.companion.processes import LISTENING, GroundStation, Ports, companion, sitl
 

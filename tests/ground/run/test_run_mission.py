@@ -13,7 +13,7 @@ from pymavlink import mavutil
 
 from cloudtrack.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER = ROOT / "scripts" / "scenarios" / "paper.toml"
 PORT_OFFSET = 4100
 """Away from the default ports, so that a demo may run beside the suite."""

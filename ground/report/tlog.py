@@ -5,7 +5,7 @@
   union of their stamps) by linear interpolation, never across a gap of more than MAX_GAP_S
   or beyond a vehicle's first or last sample (NaN there).
 - Hand-offs and convergence: STATUSTEXT from the daemons (component 191) in the formats of
-  cloudtrack.report.events; each holder counted once, the earliest `ct:formed` wins.
+  cloudtrack.wire; each holder counted once, the earliest `ct:formed` wins.
 - Wall time: from the tlog's own Unix timestamps, last minus first.
 """
 
@@ -18,15 +18,11 @@ from typing import Any
 import numpy as np
 from pymavlink import mavutil
 
-from cloudtrack.report.events import parse_formed, parse_hold
-from cloudtrack.report.record import HolderRecord, RunRecord
+from cloudtrack.wire import COMPANION_COMPONENT, VEHICLE_COMPONENT, parse_formed, parse_hold
+from ground.report.record import HolderRecord, RunRecord
 
 log = logging.getLogger(__name__)
 
-VEHICLE_COMPONENT = 1
-"""The autopilot (or SITL vehicle) of each UAV."""
-DAEMON_COMPONENT = 191
-"""MAV_COMP_ID_ONBOARD_COMPUTER: the companion daemon."""
 MAX_GAP_S = 1.0
 """Positions are not interpolated across a gap in a vehicle's telemetry longer than this."""
 
@@ -75,7 +71,7 @@ def _read(path: Path, n_uav: int):
             if msg.get_type() == "LOCAL_POSITION_NED":
                 if compid == VEHICLE_COMPONENT and 1 <= sysid <= n_uav:
                     samples[sysid - 1].append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
-            elif compid == DAEMON_COMPONENT:
+            elif compid == COMPANION_COMPONENT:
                 hold = parse_hold(msg.text)
                 if hold is not None and hold.uav not in holders:
                     holders[hold.uav] = HolderRecord(hold.uav, hold.center_w_m, hold.t_s)

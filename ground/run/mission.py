@@ -16,41 +16,18 @@ import sys
 import time
 from pathlib import Path
 
-from cloudtrack.report.outputs import write_report
-from cloudtrack.report.tlog import TlogError, record_from_tlog
-from cloudtrack.run.gcs import GroundStation, open_ground_station
-from cloudtrack.run.plot import RUN_SCENARIO, RUN_TLOG
-from cloudtrack.run.processes import Child, ProcessFailed, entry_point, stop_all
+from ground.report.outputs import write_report
+from ground.report.tlog import TlogError, record_from_tlog
+from ground.run.gcs import GroundStation, open_ground_station
+from ground.run.plot import RUN_SCENARIO, RUN_TLOG
+from cloudtrack.wire import Ports
+from ground.run.processes import Child, ProcessFailed, entry_point, stop_all
 from cloudtrack.scenario import Scenario, ScenarioError, load_scenario
 
-log = logging.getLogger("cloudtrack.run")
+log = logging.getLogger("ground.run")
 
-# DESIGN.md's ports (PX4 multi-vehicle SITL); --port-offset shifts all of them.
-VEHICLE_PORT = 14580
-COMPANION_PORT = 14540
-GCS_PORT = 14550
-BUS_PORT = 14600
-SITL_GCS_LOCAL_PORT = 18570
 GCS_TELEMETRY_HZ = 25.0
 """Rate of the positions the ground station records (and the report is made from)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Ports:
-    offset: int = 0
-
-    def vehicle(self, k: int) -> int:
-        return VEHICLE_PORT + self.offset + k - 1
-
-    def companion(self, k: int) -> int:
-        return COMPANION_PORT + self.offset + k - 1
-
-    def bus(self, k: int) -> int:
-        return BUS_PORT + self.offset + k - 1
-
-    @property
-    def gcs(self) -> int:
-        return GCS_PORT + self.offset
 
 
 def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str) -> list[str]:
@@ -58,7 +35,7 @@ def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str) -> li
         "--scenario", str(scenario_path), "--clock", clock, "--duration", f"{sc.run.duration_s:g}",
         "--listen-port-base", str(ports.vehicle(1)), "--companion-host", "127.0.0.1",
         "--companion-port-base", str(ports.companion(1)), "--gcs-host", "127.0.0.1",
-        "--gcs-port", str(ports.gcs), "--gcs-local-port-base", str(SITL_GCS_LOCAL_PORT + ports.offset),
+        "--gcs-port", str(ports.gcs), "--gcs-local-port-base", str(ports.vehicle_gcs(1)),
         "--gcs-telemetry-hz", f"{GCS_TELEMETRY_HZ:g}",
     ]
 

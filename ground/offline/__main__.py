@@ -1,4 +1,4 @@
-"""`python -m cloudtrack.offline SCENARIO --out DIR`: fly a scenario offline and write its report."""
+"""`python -m ground.offline SCENARIO --out DIR`: fly a scenario offline and write its report."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import logging
 import sys
 from pathlib import Path
 
-from cloudtrack.report.outputs import write_report
+from ground.report.outputs import write_report
 from cloudtrack.scenario import ScenarioError, load_scenario
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m cloudtrack.offline",
+        prog="python -m ground.offline",
         description="Fly a scenario in the offline simulation (the laws of companion.control "
         "closed around the SITL's vehicle model in one process, no MAVLink) and write "
         "summary.json, trajectories.png (Fig. 4) and separation.png (Fig. 5).",
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: scenario {args.scenario}: {exc}", file=sys.stderr)
         return 2
 
-    from cloudtrack.offline.simulation import simulate  # numpy-heavy import after the cheap checks
+    from ground.offline.simulation import simulate  # numpy-heavy import after the cheap checks
 
     def progress(t_s, groups, n_found):
         phases = ", ".join(f"g{g.group_id}:{g.phase.value}({','.join(map(str, g.members))})" for g in groups)

@@ -16,16 +16,9 @@ from dataclasses import dataclass
 from cloudtrack.mavio.codec import MavCodec, SigningConfig
 from cloudtrack.mavio.dialect import mavlink
 from cloudtrack.mavio.udp import MavUdpEndpoint
-from cloudtrack.run.gcs import GCS_COMPONENT_ID, GCS_SYSTEM_ID
+from cloudtrack.wire import (COMPANION_COMPONENT, GCS_COMPONENT_ID, GCS_SYSTEM_ID, HANDOFF_COMMAND,
+                            VEHICLE_GCS_PORT_BASE, HandoffDeny)
 
-HANDOFF_COMMAND = mavlink.MAV_CMD_USER_1
-DAEMON_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-SITL_GCS_PORT = 18570
-"""Vehicle k's ground-station link listens on 18570 + k - 1 (PX4 SITL's port)."""
-DENY_REASONS = {1: "the daemon does not fly the laws yet", 2: "not a UAV of this scenario",
-                3: "the group cannot take it (it holds already, or the UAV is not a member)",
-                4: "the group's leader node did not confirm it in time"}
-"""COMMAND_ACK.result_param2 of a DENIED hand-off (companion/commands.py)."""
 
 
 class HandoffError(RuntimeError):
@@ -52,7 +45,7 @@ async def request_handoff(uav: int, via: int, host: str, port: int, *, timeout_s
 
     def on_messages(msgs, _addr) -> None:
         for msg in msgs:
-            if msg.get_srcSystem() != via or msg.get_srcComponent() != DAEMON_COMPONENT:
+            if msg.get_srcSystem() != via or msg.get_srcComponent() != COMPANION_COMPONENT:
                 continue
             if msg.get_type() == "STATUSTEXT":
                 texts.append(msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace"))
@@ -65,7 +58,7 @@ async def request_handoff(uav: int, via: int, host: str, port: int, *, timeout_s
         async with asyncio.timeout(timeout_s):
             while True:
                 endpoint.send(mavlink.MAVLink_command_long_message(
-                    via, DAEMON_COMPONENT, HANDOFF_COMMAND, attempts, float(uav), 0, 0, 0, 0, 0, 0))
+                    via, COMPANION_COMPONENT, HANDOFF_COMMAND, attempts, float(uav), 0, 0, 0, 0, 0, 0))
                 attempts += 1
                 done, _ = await asyncio.wait({answer}, timeout=retry_s)
                 if not done:
@@ -82,7 +75,7 @@ async def request_handoff(uav: int, via: int, host: str, port: int, *, timeout_s
         endpoint.close()
     if ack.result != mavlink.MAV_RESULT_ACCEPTED:
         result = mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in mavlink.enums["MAV_RESULT"] else ack.result
-        why = DENY_REASONS.get(ack.result_param2, "")
+        why = HandoffDeny(ack.result_param2).reason if ack.result_param2 in HandoffDeny._value2member_map_ else ""
         said = f'; it said "{texts[-1].strip()}"' if texts else ""
         raise HandoffError(f"UAV {via}'s daemon answered {result}" + (f": {why}" if why else "") + said,
                            answered=True)
@@ -102,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="send through UAV K's vehicle to K's daemon (default: the UAV itself)")
     ap.add_argument("--host", default="127.0.0.1", help="the vehicle's address (default %(default)s)")
     ap.add_argument("--port", type=int, metavar="P",
-                    help=f"the vehicle's ground-station port (default: the SITL's {SITL_GCS_PORT}+K-1 "
+                    help=f"the vehicle's ground-station port (default: the SITL's {VEHICLE_GCS_PORT_BASE}+K-1 "
                     "plus --port-offset)")
     ap.add_argument("--port-offset", type=int, default=0, metavar="N",
                     help="the --port-offset the swarm was started with (run_mission.py)")
@@ -114,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.uav <= 255:
         ap.error(f"uav must be a system id 1..255, got {args.uav}")
     via = args.via if args.via is not None else args.uav
-    port = args.port if args.port is not None else SITL_GCS_PORT + via - 1 + args.port_offset
+    port = args.port if args.port is not None else VEHICLE_GCS_PORT_BASE + via - 1 + args.port_offset
     if not 0 < port < 65536:
         ap.error(f"port {port} is out of range")
     if not args.timeout > 0:

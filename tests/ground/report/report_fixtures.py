@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from cloudtrack.report.record import HolderRecord, RunRecord
+from ground.report.record import HolderRecord, RunRecord
 
 DT_S = 0.05
 T_END_S = 200.0

@@ -13,7 +13,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-log = logging.getLogger("cloudtrack.run")
+log = logging.getLogger("ground.run")
 
 STOP_GRACE_S = 5.0
 """Wall seconds a process gets to exit after SIGTERM before it is killed."""

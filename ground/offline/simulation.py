@@ -34,10 +34,10 @@ from companion.control.tick import (
     leader_from_vehicle,
     sample_window,
 )
-from cloudtrack.report.record import HolderRecord, RunRecord
+from ground.report.record import HolderRecord, RunRecord
 from sitl import vehicle_model
 
-log = logging.getLogger("cloudtrack.offline")
+log = logging.getLogger("ground.offline")
 
 PHYSICS_SUBSTEPS = 2
 """Vehicle-model steps per control step (the SITL runs physics at twice the telemetry rate)."""

@@ -1,14 +1,14 @@
 """record_from_tlog round trip: a tlog written with the project's codec and TlogWriter, read
-back through pymavlink (cloudtrack/report/tlog.py)."""
+back through pymavlink (ground/report/tlog.py)."""
 
 import numpy as np
 import pytest
 
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.tlog import TlogWriter
-from cloudtrack.report.events import format_formed, format_hold
-from cloudtrack.report.summary import summarize
-from cloudtrack.report.tlog import TlogError, record_from_tlog
+from cloudtrack.wire import format_formed, format_hold
+from ground.report.summary import summarize
+from ground.report.tlog import TlogError, record_from_tlog
 from cloudtrack.scenario import load_scenario
 
 T0_UNIX_US = 1_700_000_000_000_000

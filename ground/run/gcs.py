@@ -12,13 +12,10 @@ from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialect import mavlink
 from cloudtrack.mavio.tlog import TlogWriter
 from cloudtrack.mavio.udp import MavUdpEndpoint
-from cloudtrack.report.events import parse_formed, parse_hold
+from cloudtrack.wire import GCS_COMPONENT_ID, GCS_SYSTEM_ID, parse_formed, parse_hold
 
-log = logging.getLogger("cloudtrack.run")
+log = logging.getLogger("ground.run")
 
-GCS_SYSTEM_ID = 255
-"""DESIGN.md: ground stations and mission scripts use system id 255."""
-GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 
 @dataclass

@@ -1,12 +1,12 @@
-"""Fig. 4 and Fig. 5 are written as real PNG images (cloudtrack/report/plots.py, outputs.py)."""
+"""Fig. 4 and Fig. 5 are written as real PNG images (ground/report/plots.py, outputs.py)."""
 
 import json
 
 import numpy as np
 from matplotlib.image import imread
 
-from cloudtrack.report.outputs import write_report
-from cloudtrack.report.plots import plot_separation, plot_trajectories
+from ground.report.outputs import write_report
+from ground.report.plots import plot_separation, plot_trajectories
 from report_fixtures import synthetic_record
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -14,8 +14,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from cloudtrack.report.record import RunRecord
-from cloudtrack.report.summary import pair_distances
+from ground.report.record import RunRecord
+from ground.report.summary import pair_distances
 
 FIG_SIZE_IN = (7.0, 6.0)
 DPI = 120

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from cloudtrack.report.record import HolderRecord, RunRecord
+from ground.report.record import HolderRecord, RunRecord
 
 
 def summarize(record: RunRecord) -> dict[str, Any]:

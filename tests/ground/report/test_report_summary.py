@@ -1,4 +1,4 @@
-"""summary.json from a synthetic run whose answers are known (cloudtrack/report/summary.py)."""
+"""summary.json from a synthetic run whose answers are known (ground/report/summary.py)."""
 
 import json
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from cloudtrack.report.record import RunRecord, RunRecordError
-from cloudtrack.report.summary import summarize, write_summary
+from ground.report.record import RunRecord, RunRecordError
+from ground.report.summary import summarize, write_summary
 from cloudtrack.scenario import load_scenario
 from report_fixtures import (CENTER_W, CLOSEST_M, CLOSEST_T_S, OTHER_MAX_W, T_END_S, T_FOUND_S,
                              T_ORBIT_DONE_S, synthetic_paths_w, synthetic_record)

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from cloudtrack.offline.simulation import simulate
-from cloudtrack.report.summary import summarize
+from ground.offline.simulation import simulate
+from ground.report.summary import summarize
 from cloudtrack.scenario import load_scenario
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[3] / "scripts" / "scenarios"
 FIG4_ORDER = [(3, (0.0, -200.0)), (2, (200.0, 100.0)), (1, (-200.0, 100.0))]
 """Section 6: F3 stays at (0, -200), then F2 at (200, 100), then F1 at (-200, 100)."""
 

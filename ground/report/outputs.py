@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cloudtrack.report.plots import plot_separation, plot_trajectories
-from cloudtrack.report.record import RunRecord
-from cloudtrack.report.summary import write_summary
+from ground.report.plots import plot_separation, plot_trajectories
+from ground.report.record import RunRecord
+from ground.report.summary import write_summary
 
 SUMMARY_FILE = "summary.json"
 TRAJECTORIES_FILE = "trajectories.png"

@@ -1,9 +1,9 @@
-"""The ct:hold / ct:formed STATUSTEXT lines (cloudtrack/report/events.py)."""
+"""The ct:hold / ct:formed STATUSTEXT lines (cloudtrack/wire.py)."""
 
 import numpy as np
 import pytest
 
-from cloudtrack.report.events import (STATUSTEXT_MAX_CHARS, EventTextError, format_formed,
+from cloudtrack.wire import (STATUSTEXT_MAX_CHARS, EventTextError, format_formed,
                                       format_hold, parse_formed, parse_hold)
 
 

@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from cloudtrack.report.outputs import write_report
-from cloudtrack.report.tlog import TlogError, record_from_tlog
+from ground.report.outputs import write_report
+from ground.report.tlog import TlogError, record_from_tlog
 from cloudtrack.scenario import ScenarioError, load_scenario
 
 RUN_TLOG = "telemetry.tlog"

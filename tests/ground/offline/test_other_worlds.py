@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from cloudtrack.offline.simulation import simulate
-from cloudtrack.report.summary import summarize
+from ground.offline.simulation import simulate
+from ground.report.summary import summarize
 from cloudtrack.scenario import load_scenario
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[3] / "scripts" / "scenarios"
 PAPER_MEASURED = SCENARIOS / "paper-measured.toml"
 WORLDS = sorted(p for p in SCENARIOS.glob("*.toml") if not p.name.startswith("paper"))
 SAME_TUNING = ("guidance", "avoidance", "vehicle", "mission")

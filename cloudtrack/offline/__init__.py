@@ -1,1 +1,0 @@
-"""The offline simulation: companion.control's laws closed around sitl's vehicle model, no sockets."""

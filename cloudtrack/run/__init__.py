@@ -1,1 +1,0 @@
-"""Mission runs over real MAVLink: processes, the recording ground station, the command."""
