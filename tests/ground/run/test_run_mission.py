@@ -2,6 +2,7 @@
 a hand-off command from handoff.py picks the holder; the run is judged from its ground-station
 tlog alone (LOCAL_POSITION_NED, STATUSTEXT), not from summary.json."""
 
+import os
 import subprocess
 import sys
 import time
@@ -17,6 +18,8 @@ ROOT = Path(__file__).resolve().parents[3]
 PAPER = ROOT / "scripts" / "scenarios" / "paper.toml"
 PORT_OFFSET = 4100
 """Away from the default ports, so that a demo may run beside the suite."""
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+"""The scripts run this checkout's code, whatever the venv's editable install points at."""
 SIM_S = 140.0
 """Long enough for the first hand-off (~85 s) and two orbits of the holder after it."""
 
@@ -39,7 +42,7 @@ def handoff(uav: int, deadline_s: float) -> subprocess.CompletedProcess:
     while True:
         done = subprocess.run([sys.executable, str(ROOT / "scripts" / "handoff.py"), str(uav),
                                "--port-offset", str(PORT_OFFSET), "--timeout", "2"],
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, env=ENV)
         if done.returncode == 0 or time.monotonic() > deadline_s:
             return done
         time.sleep(0.5)
@@ -51,7 +54,7 @@ def run(tmp_path_factory):
     mission = subprocess.Popen(
         [sys.executable, str(ROOT / "scripts" / "run_mission.py"), str(PAPER), "--out", str(out),
          "--duration", str(SIM_S), "--port-offset", str(PORT_OFFSET), "-q"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
     ack = handoff(2, time.monotonic() + 30.0)
     try:
         output, _ = mission.communicate(timeout=240)
