@@ -1,52 +1,60 @@
 """Scenario files: one TOML file describes a whole run (DESIGN.md, "Scenario files").
 
-Read once with tomllib into frozen dataclasses; every value is checked here, so a scenario the
-program cannot run is refused before anything starts, with the key's name and why
-(`ScenarioError`). Positions are NED metres, angles in the file are degrees (`*_deg`), inside
-the program radians. Arrays are numpy float64 and read-only.
+Each table of the file is a frozen dataclass below whose fields declare their key once: TOML
+name, unit, bounds, default and meaning (cloudtrack.schema). A value is checked when the
+dataclass is made, so a scenario the program cannot run is refused before anything starts,
+with the key's name and why (`ScenarioError`), and so is a section built in code. Positions are
+NED metres, angles in the file are degrees (`*_deg`), inside the program radians. Arrays are
+numpy float64 and read-only. `python -m cloudtrack.scenario --reference` prints the key
+reference of the README.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cloudtrack.scenario_reader import ScenarioError, TomlReader, read_only
+from cloudtrack.schema import (ScenarioError, Section, choice, integer, matrix, number, numbers,
+                               read_only, read_table, reference, table, vector)
 
-GRAVITY_MPS2 = 9.80665  # the one gravity constant of the project
+__all__ = ["ScenarioError", "Scenario", "load_scenario", "parse_scenario"]
+
 AIRFRAMES = ("paper", "banked")
 """The SITL's airframe models ([vehicle] airframe)."""
+HOLDER_POLICIES = ("last", "first")
+"""Which UAV of a group stays at a found maximum ([mission] holder_policy)."""
 
 
 # --------------------------------------------------------------------------- sections
 
 
 @dataclass(frozen=True)
-class RunConfig:
-    duration_s: float
-    """Sim time at which the mission stops."""
-    seed: int
-    """Seed of every random draw (sensor noise); same seed, same run in lockstep."""
-    clock: str
-    """"lockstep" (deterministic, as fast as the machine allows) or "realtime"."""
-    rate_hz: float
-    """Control and telemetry rate of each UAV."""
-    speedup: float = 1.0
-    """Real-time clock only: sim seconds per wall second."""
+class RunConfig(Section):
+    TABLE = "run"
+    duration_s: float = number("duration_s", "s", "Sim time at which the mission stops", gt=0)
+    seed: int = integer("seed", "Seed of every random draw (sensor noise); same seed, same run "
+                        "in lockstep")
+    clock: str = choice("clock", ("lockstep", "realtime"),
+                        "lockstep: deterministic, as fast as the machine allows")
+    rate_hz: float = number("rate_hz", "Hz", "Control and telemetry rate of each UAV", gt=0)
+    speedup: float = number("speedup", "", "Real-time clock only: sim seconds per wall second",
+                            1.0, gt=0)
 
 
 @dataclass(frozen=True)
-class WindConfig:
-    velocity_ned_mps: np.ndarray
-    """v_{n,w}^n, constant (Section 2.2)."""
-    frame_yaw_deg: float = 0.0
-    """Yaw of the wind frame in NED; R_w^n = Rz(frame_yaw). The wind frame origin is the NED
-    origin at t = 0 and drifts with `velocity_ned_mps`."""
+class WindConfig(Section):
+    TABLE = "wind"
+    velocity_ned_mps: np.ndarray = vector("velocity_ned", "m/s",
+                                          "v_{n,w}^n, constant (Section 2.2)")
+    frame_yaw_deg: float = number(
+        "frame_yaw_deg", "deg", "Yaw of the wind frame in NED, R_w^n = Rz(frame_yaw); its origin "
+        "is the NED origin at t = 0 and drifts with the wind", 0.0)
 
     @property
     def R_wn(self) -> np.ndarray:
@@ -56,128 +64,186 @@ class WindConfig:
 
 
 @dataclass(frozen=True)
-class Maximum:
-    position_ned_m: np.ndarray
-    """p_m,i in NED axes at t = 0 (Eq. 23)."""
-    amplitude: float
-    """A of Eq. (23); the peak density is A / 2."""
-    sigma_m: float
-    """sigma of Eq. (23)."""
+class Maximum(Section):
+    TABLE = "field.maximum"
+    position_ned_m: np.ndarray = vector("position", "m", "p_m,i in NED axes at t = 0 (Eq. 23)")
+    amplitude: float = number("amplitude", "density", "A of Eq. (23); the peak density is A / 2",
+                              gt=0)
+    sigma_m: float = number("sigma", "m", "sigma of Eq. (23)", gt=0)
 
 
 @dataclass(frozen=True)
-class FieldConfig:
-    maxima: tuple[Maximum, ...]
+class FieldConfig(Section):
+    TABLE = "field"
+    maxima: tuple[Maximum, ...] = table(Maximum, "One Gaussian patch of the cloud, Eq. (23)",
+                                        many=True)
 
 
 @dataclass(frozen=True)
-class FormationConfig:
-    offsets_l_m: np.ndarray
-    """p_{l,f}^l of each UAV in scenario order, shape (N, 3), leader frame (Eq. 5)."""
+class FormationConfig(Section):
+    TABLE = "formation"
+    offsets_l_m: np.ndarray = matrix(
+        "offsets", "m", "p_{l,f}^l of each UAV in [[uav]] order, leader frame (Eq. 5)")
 
 
 @dataclass(frozen=True)
-class UavConfig:
-    start_position_ned_m: np.ndarray
-    start_heading_deg: float
-    speed_mps: float
+class UavConfig(Section):
+    TABLE = "uav"
+    start_position_ned_m: np.ndarray = vector("start_position", "m", "NED position at t = 0")
+    start_heading_deg: float = number("start_heading_deg", "deg", "Heading at t = 0")
+    speed_mps: float = number("speed", "m/s", "Airspeed at t = 0, within [v_min, v_max]", gt=0)
 
 
 @dataclass(frozen=True)
-class GuidanceConfig:
-    holding_radius_m: float
-    """r_d."""
-    L1_m: float
-    """Look-ahead of Eq. (12); must satisfy L1 <= 2 r_d (phi = asin(L1 / 2 r_d))."""
-    L2_m: float
-    """Look-ahead of Eq. (14)."""
-    T_chi_s: float
-    """Time constant of Eq. (16)."""
-    T_gamma_s: float
-    """Time constant of Eq. (17)."""
-    speed_mps: float
-    """V of the virtual leader (Eq. 20)."""
-    gradient: str = "oracle"
-    """"oracle": analytic gradient at the leader (the paper's own simulation);
-    "measured": estimated from the UAVs' density samples."""
-    significance: float = 4.0
-    """A measured gradient is followed when |grad| exceeds this many standard errors."""
+class GuidanceConfig(Section):
+    """The virtual leader's guidance, Eq. (11)-(26)."""
+
+    TABLE = "guidance"
+    holding_radius_m: float = number("holding_radius", "m",
+                                     "r_d: radius of the holding circle around a maximum", gt=0)
+    L1_m: float = number("L1", "m", "Look-ahead of Eq. (12)-(13); L1 <= 2 r_d", gt=0)
+    L2_m: float = number("L2", "m", "Look-ahead of Eq. (14)", gt=0)
+    T_chi_s: float = number("T_chi", "s", "Time constant of the heading-rate filter, Eq. (16)",
+                            gt=0)
+    T_gamma_s: float = number("T_gamma", "s",
+                              "Time constant of the flight-path-rate filter, Eq. (17)", gt=0)
+    speed_mps: float = number("speed", "m/s", "V of the virtual leader, constant (Eq. 20-21)",
+                              gt=0)
+    gradient: str = choice("gradient", ("oracle", "measured"),
+                           "oracle: the analytic gradient at the leader (the paper's own "
+                           "simulation); measured: estimated from the UAVs' density samples",
+                           "oracle")
+    significance: float = number("significance", "",
+                                 "A measured gradient is followed when |grad| exceeds this many "
+                                 "standard errors", 4.0, gt=0)
+    gamma_max_deg: float = number("gamma_max_deg", "deg",
+                                  "Bound on |gamma| and |gamma_d|: the steepest climb or descent "
+                                  "the formation flies", 20.0, gt=0, lt=90)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.L1_m > 2.0 * self.holding_radius_m:
+            raise ScenarioError(
+                "guidance.L1",
+                f"L1 = {self.L1_m:g} m exceeds 2 r_d = {2 * self.holding_radius_m:g} m "
+                "(phi = asin(L1 / 2 r_d) needs L1 <= 2 r_d)",
+            )
+
+    @property
+    def phi_rad(self) -> float:
+        """phi = asin(L1 / 2 r_d): angle between the circle's tangent and the look-ahead chord."""
+        return math.asin(self.L1_m / (2.0 * self.holding_radius_m))
+
+    @property
+    def gamma_max_rad(self) -> float:
+        return math.radians(self.gamma_max_deg)
 
 
 @dataclass(frozen=True)
-class AvoidanceConfig:
-    k_a: float
-    """Attractive gain, Eq. (35)-(36)."""
-    r_a: float
-    """Radius where the attractive potential switches from paraboloid to cone, m."""
-    k_r: float
-    """Repulsive gain, Eq. (37)."""
-    r_o: float
-    """Radius of influence of the repulsive potential, m."""
-    k: float
-    """Gain of the velocity-coupling terms of Eq. (40)."""
-    xi: float
-    """Velocity feedback of Eq. (40), 1/s; zero inside Omega_o."""
+class AvoidanceConfig(Section):
+    """The collision-avoidance controller, Eq. (35)-(42)."""
+
+    TABLE = "avoidance"
+    k_a: float = number("k_a", "1/s^2", "Attractive gain on the paraboloid, Eq. (35)-(36)", gt=0)
+    r_a: float = number("r_a", "m", "Paraboloid / cone switch radius; the cone pulls with k_a r_a",
+                        gt=0)
+    k_r: float = number("k_r", "m^4/s^2", "Repulsive gain, Eq. (37)", gt=0)
+    r_o: float = number("r_o", "m", "Radius of influence of each obstacle", gt=0)
+    k: float = number("k", "s^3/m^2", "Gain of the velocity-coupling terms of Eq. (40)", ge=0)
+    xi: float = number("xi", "1/s", "Velocity feedback of Eq. (40); zero inside Omega_o (Eq. 42)",
+                       gt=0)
 
 
 @dataclass(frozen=True)
-class SensorConfig:
-    noise_std: float
-    """Standard deviation of the density sensor's additive Gaussian noise (density units)."""
+class SensorConfig(Section):
+    TABLE = "sensor"
+    noise_std: float = number("noise_std", "density",
+                              "Standard deviation of the density sensor's Gaussian noise",
+                              ge=0, le=1e6)
 
 
 @dataclass(frozen=True)
-class VehicleConfig:
-    """The airframe the SITL flies and the limits the allocation respects."""
+class VehicleConfig(Section):
+    """The airframe: what the SITL flies and serves as its parameters, what the laws respect,
+    and (read back over MAVLink) what the daemon learns from the vehicle."""
 
-    v_min_mps: float = 10.0
-    v_max_mps: float = 25.0
-    omega_max_rps: float = 0.7
-    """Bound on |[p, q, r]| (Section 4)."""
-    thrust_accel_mps2: float = 8.0
-    """Acceleration along the path at full throttle."""
-    drag_coeff_per_m: float = 0.0128
-    """Drag deceleration = drag_coeff * V^2."""
-    setpoint_timeout_s: float = 0.5
-    """Without a fresh setpoint for this long the vehicle leaves offboard for its failsafe."""
-    airframe: str = "paper"
-    """What the SITL flies: "paper" (Section 4's model, body = velocity frame, turns with r
-    alone) or "banked" (sitl.banked: turns its path by banking, as a real plane)."""
+    TABLE = "vehicle"
+    v_min_mps: float = number("v_min", "m/s", "Lowest speed commanded; half of it is the stall "
+                              "floor", 10.0, ge=1, le=100)
+    v_max_mps: float = number("v_max", "m/s", "Highest speed commanded", 25.0, ge=1, le=100)
+    omega_max_rps: float = number("omega_max", "rad/s", "Bound on |[p, q, r]| (Section 4)",
+                                  0.7, ge=0.01, le=10)
+    thrust_accel_mps2: float = number("thrust_accel", "m/s^2",
+                                      "Acceleration along the path at full throttle", 8.0,
+                                      ge=0.1, le=100)
+    drag_coeff_per_m: float = number("drag_coeff", "1/m", "Drag deceleration = drag_coeff V^2",
+                                     0.0128, ge=1e-5, le=1)
+    setpoint_timeout_s: float = number("setpoint_timeout", "s",
+                                       "Without a fresh setpoint for this long the vehicle leaves "
+                                       "offboard for its failsafe", 0.5, ge=0.05, le=60)
+    airframe: str = choice("airframe", AIRFRAMES,
+                           "paper: Section 4's model, turns with r alone; banked: turns its path "
+                           "by banking, as a real plane (sitl.banked)", "paper")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.v_min_mps >= self.v_max_mps:
+            raise ScenarioError("vehicle.v_min", f"must be below vehicle.v_max = {self.v_max_mps:g}")
 
 
 @dataclass(frozen=True)
-class MissionConfig:
+class MissionConfig(Section):
     """The mission state machine's policies (search -> converge -> hold -> hand-off)."""
 
-    holder_policy: str = "last"
-    """Which UAV of a group stays at a found maximum: "last" in formation order (Section 6)."""
-    converge_time_s: float = 40.0
-    """The group counts as converged when its maximum estimate and formation errors have stayed
-    within tolerance for this long."""
-    converge_tol_m: float = 5.0
-    """Tolerance on the spread of the maximum estimate and on each follower's |p - p_d|."""
-    cancel_scale: float = 1.2
-    """Hand-off: the searchers subtract this multiple of the estimated patch (Section 3.1)."""
-    search_heading_deg: tuple[float, ...] = ()
-    """Heading (wind frame) of the first search leg after each release, in release order;
-    when the list runs out the searchers keep the heading they have."""
-    search_leg_m: float = 300.0
-    """First leg of the expanding-square search; legs grow by this every two turns."""
+    TABLE = "mission"
+    holder_policy: str = choice("holder_policy", HOLDER_POLICIES,
+                                "Which UAV of a group stays at a found maximum, in formation "
+                                "order (Section 6: the last)", "last")
+    converge_time_s: float = number("converge_time", "s",
+                                    "The group has converged when its maximum estimate and "
+                                    "formation errors have stayed within tolerance this long",
+                                    40.0, gt=0)
+    converge_tol_m: float = number("converge_tol", "m", "Tolerance on the spread of the maximum "
+                                   "estimate and on each follower's |p - p_d|", 5.0, gt=0)
+    cancel_scale: float = number("cancel_scale", "", "Hand-off: the searchers subtract this "
+                                 "multiple of the estimated patch (Section 3.1)", 1.2, gt=0)
+    search_heading_deg: tuple[float, ...] = numbers(
+        "search_heading_deg", "deg", "Heading (wind frame) of the first search leg after each "
+        "release, in release order; past its end the searchers keep their heading", ())
+    search_leg_m: float = number("search_leg", "m", "First leg of the expanding-square search; "
+                                 "legs grow by this every two turns", 300.0, gt=0)
 
 
 @dataclass(frozen=True)
 class Scenario:
     path: Path | None
-    run: RunConfig
-    wind: WindConfig
-    field: FieldConfig
-    formation: FormationConfig
-    uavs: tuple[UavConfig, ...]
-    guidance: GuidanceConfig
-    avoidance: AvoidanceConfig
-    sensor: SensorConfig
-    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
-    mission: MissionConfig = field(default_factory=MissionConfig)
+    run: RunConfig = table(RunConfig, "The run")
+    wind: WindConfig = table(WindConfig, "The wind")
+    field: FieldConfig = table(FieldConfig, "The particle cloud")
+    formation: FormationConfig = table(FormationConfig, "The formation")
+    uavs: tuple[UavConfig, ...] = table(UavConfig, "One UAV", many=True)
+    guidance: GuidanceConfig = table(GuidanceConfig, "The virtual leader")
+    avoidance: AvoidanceConfig = table(AvoidanceConfig, "Collision avoidance")
+    sensor: SensorConfig = table(SensorConfig, "The density sensor")
+    vehicle: VehicleConfig = table(VehicleConfig, "The airframe", optional=True)
+    mission: MissionConfig = table(MissionConfig, "The mission", optional=True)
+
+    def __post_init__(self) -> None:
+        """The checks across tables."""
+        n_offsets = self.formation.offsets_l_m.shape[0]
+        if n_offsets != len(self.uavs):
+            raise ScenarioError(
+                "formation.offsets", f"has {n_offsets} offsets for {len(self.uavs)} [[uav]] tables"
+            )
+        v = self.vehicle
+        for key, speed in [("guidance.speed", self.guidance.speed_mps)] + [
+            (f"uav[{i}].speed", u.speed_mps) for i, u in enumerate(self.uavs)
+        ]:
+            if not v.v_min_mps <= speed <= v.v_max_mps:
+                raise ScenarioError(
+                    key, f"{speed:g} m/s is outside [vehicle.v_min, vehicle.v_max] = "
+                    f"[{v.v_min_mps:g}, {v.v_max_mps:g}]"
+                )
 
     @property
     def n_uav(self) -> int:
@@ -206,126 +272,27 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
     """Check a scenario given as the dict tomllib makes of it."""
-    r = TomlReader(data)
-    run = RunConfig(
-        duration_s=r.positive("run.duration_s"),
-        seed=r.integer("run.seed"),
-        clock=r.choice("run.clock", ("lockstep", "realtime")),
-        rate_hz=r.positive("run.rate_hz"),
-        speedup=r.positive("run.speedup", default=1.0),
-    )
-    wind = WindConfig(
-        velocity_ned_mps=r.vector("wind.velocity_ned"),
-        frame_yaw_deg=r.number("wind.frame_yaw_deg", default=0.0),
-    )
-    maxima = []
-    for i, _ in enumerate(r.table_list("field.maximum")):
-        k = f"field.maximum[{i}]"
-        maxima.append(
-            Maximum(
-                position_ned_m=r.vector(f"{k}.position"),
-                amplitude=r.positive(f"{k}.amplitude"),
-                sigma_m=r.positive(f"{k}.sigma"),
-            )
-        )
-    offsets = r.matrix("formation.offsets")
-    uavs = []
-    for i, _ in enumerate(r.table_list("uav")):
-        k = f"uav[{i}]"
-        uavs.append(
-            UavConfig(
-                start_position_ned_m=r.vector(f"{k}.start_position"),
-                start_heading_deg=r.number(f"{k}.start_heading_deg"),
-                speed_mps=r.positive(f"{k}.speed"),
-            )
-        )
-    if len(uavs) != offsets.shape[0]:
-        raise ScenarioError(
-            "formation.offsets", f"has {offsets.shape[0]} offsets for {len(uavs)} [[uav]] tables"
-        )
-    guidance = GuidanceConfig(
-        holding_radius_m=r.positive("guidance.holding_radius"),
-        L1_m=r.positive("guidance.L1"),
-        L2_m=r.positive("guidance.L2"),
-        T_chi_s=r.positive("guidance.T_chi"),
-        T_gamma_s=r.positive("guidance.T_gamma"),
-        speed_mps=r.positive("guidance.speed"),
-        gradient=r.choice("guidance.gradient", ("oracle", "measured"), default="oracle"),
-        significance=r.positive("guidance.significance", default=4.0),
-    )
-    if guidance.L1_m > 2.0 * guidance.holding_radius_m:
-        raise ScenarioError(
-            "guidance.L1",
-            f"L1 = {guidance.L1_m:g} m exceeds 2 r_d = {2 * guidance.holding_radius_m:g} m "
-            "(phi = asin(L1 / 2 r_d) needs L1 <= 2 r_d)",
-        )
-    avoidance = AvoidanceConfig(
-        k_a=r.positive("avoidance.k_a"),
-        r_a=r.positive("avoidance.r_a"),
-        k_r=r.positive("avoidance.k_r"),
-        r_o=r.positive("avoidance.r_o"),
-        k=r.nonnegative("avoidance.k"),
-        xi=r.positive("avoidance.xi"),
-    )
-    sensor = SensorConfig(noise_std=r.nonnegative("sensor.noise_std"))
-    d = VehicleConfig()
-    vehicle = VehicleConfig(
-        v_min_mps=r.positive("vehicle.v_min", default=d.v_min_mps),
-        v_max_mps=r.positive("vehicle.v_max", default=d.v_max_mps),
-        omega_max_rps=r.positive("vehicle.omega_max", default=d.omega_max_rps),
-        thrust_accel_mps2=r.positive("vehicle.thrust_accel", default=d.thrust_accel_mps2),
-        drag_coeff_per_m=r.positive("vehicle.drag_coeff", default=d.drag_coeff_per_m),
-        setpoint_timeout_s=r.positive("vehicle.setpoint_timeout", default=d.setpoint_timeout_s),
-        airframe=r.choice("vehicle.airframe", AIRFRAMES, default=d.airframe),
-    )
-    if vehicle.v_min_mps >= vehicle.v_max_mps:
-        raise ScenarioError("vehicle.v_min", f"must be below vehicle.v_max = {vehicle.v_max_mps:g}")
-    for key, v in [("guidance.speed", guidance.speed_mps)] + [
-        (f"uav[{i}].speed", u.speed_mps) for i, u in enumerate(uavs)
-    ]:
-        if not vehicle.v_min_mps <= v <= vehicle.v_max_mps:
-            raise ScenarioError(
-                key, f"{v:g} m/s is outside [vehicle.v_min, vehicle.v_max] = "
-                f"[{vehicle.v_min_mps:g}, {vehicle.v_max_mps:g}]"
-            )
-    m = MissionConfig()
-    mission = MissionConfig(
-        holder_policy=r.choice("mission.holder_policy", ("last", "first"), default=m.holder_policy),
-        converge_time_s=r.positive("mission.converge_time", default=m.converge_time_s),
-        converge_tol_m=r.positive("mission.converge_tol", default=m.converge_tol_m),
-        cancel_scale=r.positive("mission.cancel_scale", default=m.cancel_scale),
-        search_heading_deg=tuple(r.numbers("mission.search_heading_deg", default=())),
-        search_leg_m=r.positive("mission.search_leg", default=m.search_leg_m),
-    )
-    r.refuse_unknown(_KNOWN_KEYS)
-    return Scenario(
-        path=path,
-        run=run,
-        wind=wind,
-        field=FieldConfig(tuple(maxima)),
-        formation=FormationConfig(offsets),
-        uavs=tuple(uavs),
-        guidance=guidance,
-        avoidance=avoidance,
-        sensor=sensor,
-        vehicle=vehicle,
-        mission=mission,
-    )
+    return read_table(Scenario, data, "", path=path)
 
 
-_KNOWN_KEYS = {
-    "run": {"duration_s", "seed", "clock", "rate_hz", "speedup"},
-    "wind": {"velocity_ned", "frame_yaw_deg"},
-    "field": {"maximum"},
-    "field.maximum": {"position", "amplitude", "sigma"},
-    "formation": {"offsets"},
-    "uav": {"start_position", "start_heading_deg", "speed"},
-    "guidance": {"holding_radius", "L1", "L2", "T_chi", "T_gamma", "speed", "gradient",
-                 "significance"},
-    "avoidance": {"k_a", "r_a", "k_r", "r_o", "k", "xi"},
-    "sensor": {"noise_std"},
-    "vehicle": {"v_min", "v_max", "omega_max", "thrust_accel", "drag_coeff", "setpoint_timeout",
-                "airframe"},
-    "mission": {"holder_policy", "converge_time", "converge_tol", "cancel_scale",
-                "search_heading_deg", "search_leg"},
-}
+def key_reference() -> str:
+    """The markdown table of every scenario key (the README's "Writing a scenario")."""
+    return reference(Scenario)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m cloudtrack.scenario",
+                                     description="Check a scenario file, or print the key reference.")
+    parser.add_argument("scenario", nargs="?", help="a scenario file to check")
+    parser.add_argument("--reference", action="store_true", help="print every key as markdown")
+    args = parser.parse_args()
+    if args.reference:
+        print(key_reference(), end="")
+    elif args.scenario:
+        try:
+            load_scenario(args.scenario)
+        except ScenarioError as exc:
+            parser.exit(2, f"error: scenario {args.scenario}: {exc}\n")
+        print(f"{args.scenario}: ok")
+    else:
+        parser.print_usage()

@@ -56,7 +56,8 @@ from companion.control.avoidance import MIN_DISTANCE_M, neighbours_all_pairs  # 
 from companion.control.estimation import SampleWindow, add_samples, empty_window  # noqa: E402
 from companion.control.field import GaussianField  # noqa: E402
 from companion.control.formation import desired_states  # noqa: E402
-from companion.control.frames import GRAVITY_MPS2, rot_y, rot_z  # noqa: E402
+from cloudtrack.geometry import GRAVITY_MPS2  # noqa: E402
+from companion.control.frames import rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
 from companion.control.tick import (  # noqa: E402

@@ -33,10 +33,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cloudtrack.scenario import GRAVITY_MPS2
+from cloudtrack.geometry import GRAVITY_MPS2, euler_rpy_from_R
+from cloudtrack.scenario import VehicleConfig
 from sitl import hold
-from sitl.vehicle_model import (VehicleCommand, VehicleParams, VehicleState, clip_rates,
-                                euler_rpy_from_R, initial_state, step)
+from sitl.vehicle_model import (VehicleCommand, VehicleState, clip_rates,
+                                initial_state, step)
 
 SIDE_ACCEL_MAX_MPS2 = 1.0
 """The largest side force per unit mass the fuselage gives in a skid, m/s^2 (a small UAV at
@@ -58,7 +59,7 @@ def flown_rates(state: VehicleState, rates_rps: np.ndarray) -> np.ndarray:
     return rates
 
 
-def banked_step(state: VehicleState, command: VehicleCommand, params: VehicleParams,
+def banked_step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
                 dt_s: float) -> VehicleState:
     """sitl.vehicle_model.step on the rates this airframe follows (same signature)."""
     rates = flown_rates(state, clip_rates(command.rates_rps, params.omega_max_rps))
@@ -69,7 +70,7 @@ def banked_step(state: VehicleState, command: VehicleCommand, params: VehiclePar
 class BankedVehicle:
     """The banked airframe with its parameters bound; satisfies sitl.vehicle_model.VehicleModel."""
 
-    params: VehicleParams
+    params: VehicleConfig
 
     def step(self, state: VehicleState, command: VehicleCommand, dt_s: float) -> VehicleState:
         return banked_step(state, command, self.params, dt_s)

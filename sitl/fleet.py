@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cloudtrack.geometry import euler_rpy_from_R
 from cloudtrack.mavio.units import quat_from_R
 from sitl import banked
 from sitl.cloud import ParticleCloud
@@ -27,8 +28,7 @@ from sitl.params import ParamTable
 from sitl.routing import Link
 from sitl.telemetry import VehicleSample, default_intervals_us
 from sitl.vehicle_endpoint import EndpointConfig, VehicleEndpoint
-from sitl.vehicle_model import (VehicleCommand, VehicleState, clip_rates, euler_rpy_from_R,
-                                initial_state, step)
+from sitl.vehicle_model import VehicleCommand, VehicleState, clip_rates, initial_state, step
 
 Output = list[tuple[int, Link, bytes]]
 
@@ -170,7 +170,7 @@ class Fleet:
         self._throttle[idx] = cmd.throttle
 
     def _param_groups(self):
-        """(indices, VehicleParams) of the vehicles that share parameters."""
+        """(indices, VehicleConfig) of the vehicles that share parameters."""
         groups: dict = {}
         for i, ep in enumerate(self.endpoints):
             groups.setdefault(ep.params.vehicle_params(), []).append(i)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cloudtrack.scenario import GRAVITY_MPS2
+from cloudtrack.geometry import GRAVITY_MPS2
 from sitl.vehicle_model import VehicleCommand, VehicleState
 
 ALT_GAIN_PER_S = 0.3

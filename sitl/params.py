@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from cloudtrack.schema import key_of
 from cloudtrack.scenario import SensorConfig, VehicleConfig
-from sitl.vehicle_model import VehicleParams
 
 
 @dataclass(frozen=True)
@@ -25,21 +25,23 @@ class ParamSpec:
     max: float
     description: str
 
+    @classmethod
+    def of(cls, name: str, section: type, field_name: str) -> "ParamSpec":
+        """The parameter that serves a scenario key: its unit, range and meaning."""
+        key = key_of(section, field_name)
+        return cls(name, key.unit, key.ge, key.le, key.doc)
+
 
 SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("FW_AIRSPD_MIN", "m/s", 1.0, 100.0,
-              "Lowest airspeed the vehicle is commanded to; half of it is its stall floor"),
+    ParamSpec.of("FW_AIRSPD_MIN", VehicleConfig, "v_min_mps"),
     ParamSpec("FW_AIRSPD_TRIM", "m/s", 1.0, 100.0, "Airspeed the autopilot holds in loiter"),
-    ParamSpec("FW_AIRSPD_MAX", "m/s", 1.0, 100.0, "Highest airspeed the vehicle is commanded to"),
+    ParamSpec.of("FW_AIRSPD_MAX", VehicleConfig, "v_max_mps"),
     ParamSpec("NAV_LOITER_RAD", "m", 10.0, 1000.0, "Radius of the hold / failsafe loiter turn"),
-    ParamSpec("COM_OF_LOSS_T", "s", 0.05, 60.0,
-              "Offboard setpoint timeout: without a fresh setpoint for this long, failsafe"),
-    ParamSpec("CT_OMEGA_MAX", "rad/s", 0.01, 10.0, "Bound on |[p, q, r]| (paper, Section 4)"),
-    ParamSpec("CT_THR_ACC", "m/s^2", 0.1, 100.0, "Acceleration along the path at full throttle"),
-    ParamSpec("CT_DRAG_K", "1/m", 1e-5, 1.0,
-              "Drag deceleration per V^2 (Vdot = T u - k V^2 - g sin gamma)"),
-    ParamSpec("CT_SENS_NOISE", "density", 0.0, 1e6,
-              "Standard deviation of the particle sensor's Gaussian noise"),
+    ParamSpec.of("COM_OF_LOSS_T", VehicleConfig, "setpoint_timeout_s"),
+    ParamSpec.of("CT_OMEGA_MAX", VehicleConfig, "omega_max_rps"),
+    ParamSpec.of("CT_THR_ACC", VehicleConfig, "thrust_accel_mps2"),
+    ParamSpec.of("CT_DRAG_K", VehicleConfig, "drag_coeff_per_m"),
+    ParamSpec.of("CT_SENS_NOISE", SensorConfig, "noise_std"),
 )
 NAMES: tuple[str, ...] = tuple(s.name for s in SPECS)
 _BY_NAME = {s.name: s for s in SPECS}
@@ -52,11 +54,13 @@ class ParamError(ValueError):
 class ParamTable:
     """One vehicle's parameter values, in `NAMES` order (the PARAM_VALUE index)."""
 
-    def __init__(self, values: dict[str, float]):
+    def __init__(self, values: dict[str, float], airframe: str = "paper"):
         missing = set(NAMES) - set(values)
         if missing:
             raise ParamError(f"no value for {sorted(missing)}")
         self._values = {n: float(values[n]) for n in NAMES}
+        self.airframe = airframe
+        """What the SITL flies ([vehicle] airframe); not a parameter."""
         for name in NAMES:
             self._check(name, self._values[name], self._values)
         self._vehicle = self._make_vehicle_params()
@@ -74,7 +78,7 @@ class ParamTable:
             "CT_THR_ACC": vehicle.thrust_accel_mps2,
             "CT_DRAG_K": vehicle.drag_coeff_per_m,
             "CT_SENS_NOISE": sensor.noise_std,
-        })
+        }, vehicle.airframe)
 
     def __getitem__(self, name: str) -> float:
         return self._values[name]
@@ -116,15 +120,17 @@ class ParamTable:
         if not lo <= trim <= hi:
             raise ParamError(f"{name}: FW_AIRSPD_TRIM = {trim:g} must lie in [{lo:g}, {hi:g}]")
 
-    def vehicle_params(self) -> VehicleParams:
+    def vehicle_params(self) -> VehicleConfig:
         """The airframe the physics flies now."""
         return self._vehicle
 
-    def _make_vehicle_params(self) -> VehicleParams:
-        return VehicleParams(
+    def _make_vehicle_params(self) -> VehicleConfig:
+        return VehicleConfig(
             v_min_mps=self["FW_AIRSPD_MIN"],
             v_max_mps=self["FW_AIRSPD_MAX"],
             omega_max_rps=self["CT_OMEGA_MAX"],
             thrust_accel_mps2=self["CT_THR_ACC"],
             drag_coeff_per_m=self["CT_DRAG_K"],
+            setpoint_timeout_s=self["COM_OF_LOSS_T"],
+            airframe=self.airframe,
         )

@@ -13,12 +13,13 @@ Quaternions are MAVLink's order (w, x, y, z) and rotate body (velocity-frame) ve
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
+from cloudtrack.geometry import GRAVITY_MPS2, euler_rpy_from_R
 from cloudtrack.mavio.units import quat_from_R
-from cloudtrack.scenario import GRAVITY_MPS2
+from cloudtrack.scenario import VehicleConfig
 
 STALL_FLOOR_FRACTION = 0.5
 """V is kept >= this fraction of v_min so that the model stays defined (V > 0); a real plane can
@@ -66,48 +67,14 @@ def integrate_attitude(R: np.ndarray, omega_body_rps: np.ndarray, dt_s: float) -
     return reorthonormalise(R @ expm_so3(np.asarray(omega_body_rps, dtype=float) * dt_s))
 
 
-def euler_rpy_from_R(R: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (rad, aerospace Z-Y-X order, R = Rz(yaw) Ry(pitch) Rx(roll));
-    (..., 3, 3) -> (..., 3)."""
-    R = np.asarray(R, dtype=float)
-    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
-    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
-    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return np.stack([roll, pitch, yaw], -1)
-
-
 # --------------------------------------------------------------------------- the model
 
 
-@dataclass(frozen=True)
-class VehicleParams:
-    v_min_mps: float
-    """Lowest speed the allocation commands (the stall floor is half of it)."""
-    v_max_mps: float
-    """Highest speed the allocation commands."""
-    omega_max_rps: float
-    """Bound on |[p, q, r]|, rad/s (Section 4)."""
-    thrust_accel_mps2: float
-    """Acceleration along the path at full throttle, m/s^2."""
-    drag_coeff_per_m: float
-    """Drag deceleration = drag_coeff * V^2, 1/m."""
-
-    @classmethod
-    def from_config(cls, vehicle: Any) -> "VehicleParams":
-        """From an object with cloudtrack.scenario.VehicleConfig's field names."""
-        return cls(
-            v_min_mps=float(vehicle.v_min_mps),
-            v_max_mps=float(vehicle.v_max_mps),
-            omega_max_rps=float(vehicle.omega_max_rps),
-            thrust_accel_mps2=float(vehicle.thrust_accel_mps2),
-            drag_coeff_per_m=float(vehicle.drag_coeff_per_m),
-        )
-
-    def speed_accel_mps2(self, speed_mps: np.ndarray, throttle: np.ndarray,
-                         sin_gamma: np.ndarray) -> np.ndarray:
-        """The longitudinal model: Vdot = T throttle - c V^2 - g sin(gamma)."""
-        return (self.thrust_accel_mps2 * throttle - self.drag_coeff_per_m * speed_mps**2
-                - GRAVITY_MPS2 * sin_gamma)
+def speed_accel_mps2(params: VehicleConfig, speed_mps: np.ndarray, throttle: np.ndarray,
+                     sin_gamma: np.ndarray) -> np.ndarray:
+    """The longitudinal model: Vdot = T throttle - c V^2 - g sin(gamma)."""
+    return (params.thrust_accel_mps2 * throttle - params.drag_coeff_per_m * speed_mps**2
+            - GRAVITY_MPS2 * sin_gamma)
 
 
 @dataclass(frozen=True)
@@ -175,7 +142,7 @@ def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
     return rates * np.minimum(1.0, omega_max_rps / np.maximum(norm, 1e-300))
 
 
-def step(state: VehicleState, command: VehicleCommand, params: VehicleParams,
+def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
          dt_s: float) -> VehicleState:
     """Advance all vehicles by dt_s with the command held constant.
 
@@ -187,8 +154,8 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleParams,
     throttle = np.clip(np.asarray(command.throttle, dtype=float), 0.0, 1.0)
     V0 = state.speed_mps
     R_half = state.R_vn @ expm_so3(rates * (0.5 * dt_s))
-    V_half = V0 + 0.5 * dt_s * params.speed_accel_mps2(V0, throttle, state.sin_gamma)
-    vdot_half = params.speed_accel_mps2(V_half, throttle, -R_half[..., 2, 0])
+    V_half = V0 + 0.5 * dt_s * speed_accel_mps2(params, V0, throttle, state.sin_gamma)
+    vdot_half = speed_accel_mps2(params, V_half, throttle, -R_half[..., 2, 0])
     floor = STALL_FLOOR_FRACTION * params.v_min_mps
     V1 = np.maximum(V0 + dt_s * vdot_half, floor)
     pos = state.pos_ned_m + R_half[..., :, 0] * (np.maximum(V_half, floor) * dt_s)[..., None]
@@ -206,7 +173,7 @@ class VehicleModel(Protocol):
 class PaperVehicle:
     """The model of Section 4 with its parameters bound; satisfies `VehicleModel`."""
 
-    params: VehicleParams
+    params: VehicleConfig
 
     def step(self, state: VehicleState, command: VehicleCommand, dt_s: float) -> VehicleState:
         return step(state, command, self.params, dt_s)

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cloudtrack.scenario import ScenarioError, load_scenario, parse_scenario
+from cloudtrack.scenario import (GuidanceConfig, ScenarioError, VehicleConfig, key_reference,
+                                load_scenario, parse_scenario)
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scripts" / "scenarios"
 PAPER = SCENARIOS / "paper.toml"
@@ -95,3 +96,66 @@ def test_bad_toml_and_missing_file(tmp_path):
         load_scenario(bad)
     with pytest.raises(ScenarioError, match="no such scenario file"):
         load_scenario(tmp_path / "nope.toml")
+
+
+def test_readme_key_reference_is_the_schema():
+    readme = (SCENARIOS.parents[1] / "README.md").read_text()
+    assert key_reference() in readme
+
+
+def _file_keys(table: dict, where: str = "") -> set[str]:
+    """The dotted keys of a TOML table in the reference's spelling ("uav[i].speed")."""
+    keys = set()
+    for name, value in table.items():
+        here = f"{where}.{name}" if where else name
+        if isinstance(value, dict):
+            keys |= _file_keys(value, here)
+        elif isinstance(value, list) and value and all(isinstance(t, dict) for t in value):
+            for t in value:
+                keys |= _file_keys(t, here + "[i]")
+        else:
+            keys.add(here)
+    return keys
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.name)
+def test_every_key_a_shipped_file_uses_is_in_the_reference(path):
+    reference_keys = {row.split("`")[1] for row in key_reference().splitlines()[2:]}
+    assert _file_keys(tomllib.loads(path.read_text())) <= reference_keys
+
+
+@pytest.mark.parametrize("section, key, value, why", [
+    ("vehicle", "v_max", 150.0, "must be <= 100, got 150"),
+    ("vehicle", "setpoint_timeout", 0.01, "must be >= 0.05, got 0.01"),
+    ("guidance", "gamma_max_deg", 90.0, "must be < 90, got 90"),
+    ("sensor", "noise_std", -0.1, "must be >= 0, got -0.1"),
+    ("run", "clock", "fast", "must be one of lockstep, realtime"),
+    ("run", "seed", 1.5, "must be an integer"),
+])
+def test_out_of_range_values_are_refused_with_the_bound(section, key, value, why):
+    d = paper_dict()
+    d[section][key] = value
+    _refused(d, f"{section}.{key}", why)
+
+
+def test_sections_built_in_code_are_checked_as_files_are():
+    with pytest.raises(ScenarioError, match="guidance.L1: L1 = 200 m exceeds 2 r_d = 160 m"):
+        GuidanceConfig(holding_radius_m=80.0, L1_m=200.0, L2_m=80.0, T_chi_s=0.5, T_gamma_s=0.5,
+                       speed_mps=16.0)
+    with pytest.raises(ScenarioError, match="vehicle.v_min: must be below vehicle.v_max = 12"):
+        VehicleConfig(v_min_mps=14.0, v_max_mps=12.0)
+
+
+def test_missing_uav_tables_and_unknown_sections_are_named():
+    d = paper_dict()
+    del d["uav"]
+    _refused(d, "uav", "missing")
+    d = paper_dict()
+    d["guidnace"] = {}
+    _refused(d, "guidnace", "unknown section")
+    d = paper_dict()
+    d["field"]["maximum"][1]["sigma_m"] = 3.0
+    _refused(d, "field.maximum[1].sigma_m", "unknown key")
+    d = paper_dict()
+    d["field"]["maximum"][1]["sigma"] = 0.0
+    _refused(d, "field.maximum[1].sigma", "must be > 0")

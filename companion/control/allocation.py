@@ -9,9 +9,9 @@ The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
+
+from cloudtrack.scenario import VehicleConfig
 
 
 def B(V: np.ndarray) -> np.ndarray:
@@ -33,21 +33,6 @@ def B_inv(V: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Limits:
-    v_min_mps: float
-    """Lowest speed commanded, m/s."""
-    v_max_mps: float
-    """Highest speed commanded, m/s."""
-    omega_max_rps: float
-    """Bound on |[p, q, r]|, rad/s (Section 4)."""
-
-    @classmethod
-    def from_config(cls, vehicle: Any) -> "Limits":
-        """From an object with cloudtrack.scenario.VehicleConfig's field names."""
-        return cls(float(vehicle.v_min_mps), float(vehicle.v_max_mps), float(vehicle.omega_max_rps))
-
-
-@dataclass(frozen=True)
 class BodyRateCommand:
     vdot_mps2: np.ndarray
     """Commanded dV/dt, (N,), m/s^2 (for the speed loop, not a throttle)."""
@@ -55,12 +40,13 @@ class BodyRateCommand:
     """[p, q, r] of the velocity frame, (N, 3), rad/s; p = 0."""
 
 
-def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray, limits: Limits,
+def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray, limits: VehicleConfig,
                        dt_s: float) -> BodyRateCommand:
     """u^v = B^-1 R_n^v a (Eq. 34) for all followers, with the limits of Section 4 applied.
 
     R_vn (N, 3, 3) velocity frame -> NED, speed (N,) m/s, a_ned (N, 3) m/s^2; dt_s is the step
-    over which the command is held (for the speed clip).
+    over which the command is held (for the speed clip); `limits`: the vehicle's v_min, v_max and
+    omega_max.
     """
     R_vn = np.asarray(R_vn, dtype=float)
     speed = np.asarray(speed, dtype=float)

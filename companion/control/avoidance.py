@@ -8,10 +8,10 @@ follower (arrays (N, M, 3) with a validity mask (N, M)), with no Python loop ove
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
+
+from cloudtrack.scenario import AvoidanceConfig
+from companion.control.formation import FormationTarget
 
 MIN_DISTANCE_M = 1e-3
 """Distances below this are evaluated at this distance, so the repulsive terms stay finite
@@ -94,29 +94,8 @@ def _hessian_times(d: np.ndarray, w: np.ndarray, k_r: float, r_o: float) -> np.n
 # --------------------------------------------------------------------------- controller
 
 
-@dataclass(frozen=True)
-class AvoidanceGains:
-    k_a: float
-    """Attractive gain, 1/s^2 on the paraboloid (Eq. 35)."""
-    r_a: float
-    """Paraboloid / cone switch radius, m; the cone pulls with k_a r_a, m/s^2."""
-    k_r: float
-    """Repulsive gain, m^4/s^2 (Eq. 37)."""
-    r_o: float
-    """Radius of influence of each obstacle, m."""
-    k: float
-    """Gain of the velocity-coupling terms of Eq. (40), s^3/m^2."""
-    xi: float
-    """Velocity feedback outside Omega_o, 1/s (Eq. 40, 42)."""
-
-    @classmethod
-    def from_config(cls, cfg: Any) -> "AvoidanceGains":
-        """From an object with cloudtrack.scenario.AvoidanceConfig's field names."""
-        return cls(float(cfg.k_a), float(cfg.r_a), float(cfg.k_r), float(cfg.r_o), float(cfg.k), float(cfg.xi))
-
-
-def control(p: np.ndarray, v: np.ndarray, target: Any, obs_p: np.ndarray, obs_v: np.ndarray,
-            obs_a: np.ndarray, obs_valid: np.ndarray, gains: AvoidanceGains) -> np.ndarray:
+def control(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.ndarray, obs_v: np.ndarray,
+            obs_a: np.ndarray, obs_valid: np.ndarray, gains: AvoidanceConfig) -> np.ndarray:
     """The controller of Eq. (40): NED acceleration a_i of each follower, (N, 3), m/s^2.
 
     p, v: followers' NED position and velocity (N, 3). target: desired states with
@@ -142,7 +121,7 @@ def control(p: np.ndarray, v: np.ndarray, target: Any, obs_p: np.ndarray, obs_v:
 
 def _repulsion(close: np.ndarray, d_all: np.ndarray, v: np.ndarray, v_d: np.ndarray,
                a_d: np.ndarray, obs_v: np.ndarray, obs_a: np.ndarray,
-               g: AvoidanceGains) -> np.ndarray:
+               g: AvoidanceConfig) -> np.ndarray:
     """The sums over j of Eq. (40)'s repulsive terms, (N, 3). Only the (few) close pairs are
     evaluated: every repulsive term is zero outside r_o."""
     i, j = np.nonzero(close)

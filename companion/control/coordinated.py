@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.control.frames import GRAVITY_MPS2
+from cloudtrack.geometry import GRAVITY_MPS2, euler_rpy_from_R
 
 
 @dataclass(frozen=True)
@@ -60,14 +60,6 @@ def euler_rates_to_body(phi: np.ndarray, theta: np.ndarray,
     q = cp * d[..., 1] + sp * ct * d[..., 2]
     r = -sp * d[..., 1] + cp * ct * d[..., 2]
     return np.stack([p, q, r], -1)
-
-
-def euler_from_R(R_bn: np.ndarray) -> np.ndarray:
-    """[phi, theta, psi] of R_b^n = Rz(psi) Ry(theta) Rx(phi); (N, 3, 3) -> (N, 3) rad."""
-    R = np.asarray(R_bn, dtype=float)
-    return np.stack([np.arctan2(R[..., 2, 1], R[..., 2, 2]),
-                     np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0)),
-                     np.arctan2(R[..., 1, 0], R[..., 0, 0])], -1)
 
 
 def level_velocity_frame(vel_ned_mps: np.ndarray) -> np.ndarray:
@@ -102,7 +94,7 @@ def coordinated_rates(chi_dot: np.ndarray, gamma_dot: np.ndarray, speed_mps: np.
     """Body rates (N, 3) that fly the path rates chi_dot, gamma_dot (N,) as a coordinated turn
     from the measured attitude R_b^n (N, 3, 3) at speed V (N,), and the bank phi_d (N,)
     commanded (pass it back as phi_d_prev_rad next call, dt_s later; None: no feed-forward)."""
-    phi, theta, _ = np.moveaxis(euler_from_R(R_bn), -1, 0)
+    phi, theta, _ = np.moveaxis(euler_rpy_from_R(R_bn), -1, 0)
     phi_d = desired_bank(chi_dot, speed_mps, params.bank_max_rad)
     phi_dot_d = 0.0 if phi_d_prev_rad is None else (phi_d - phi_d_prev_rad) / dt_s
     bank_err = np.angle(np.exp(1j * (phi_d - phi)))  # wrapped to (-pi, pi]

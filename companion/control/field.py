@@ -8,10 +8,11 @@ Positions are wind-frame metres, evaluated for any number of points (..., 3) at 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Iterable
 
 import numpy as np
 
+from cloudtrack.scenario import Maximum
 from companion.control.frames import WindFrame
 
 
@@ -45,9 +46,9 @@ class GaussianField:
         return cls(np.zeros((0, 3)), np.zeros(0), np.ones(0))
 
     @classmethod
-    def from_maxima(cls, maxima: Iterable[Any], wind_frame: WindFrame) -> "GaussianField":
-        """From objects with `.position_ned_m` (NED at t = 0), `.amplitude` and `.sigma_m`
-        (cloudtrack.scenario.Maximum); the wind-frame centre is R_n^w p at t = 0."""
+    def from_maxima(cls, maxima: Iterable[Maximum], wind_frame: WindFrame) -> "GaussianField":
+        """The scenario's maxima (positions NED at t = 0); the wind-frame centre is R_n^w p
+        at t = 0."""
         maxima = list(maxima)
         if not maxima:
             return cls.empty()

@@ -9,12 +9,9 @@ NED is the inertial frame (x north, y east, z down). `R_ab` rotates frame-a vect
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 
-GRAVITY_MPS2 = 9.80665
-"""Standard gravity; the one gravity constant of companion.control."""
+from cloudtrack.scenario import WindConfig
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -80,8 +77,8 @@ class WindFrame:
         object.__setattr__(self, "vel_ned_mps", np.asarray(self.vel_ned_mps, dtype=float).reshape(3))
 
     @classmethod
-    def from_config(cls, wind: Any) -> "WindFrame":
-        """From any object with `.R_wn` and `.velocity_ned_mps` (cloudtrack.scenario.WindConfig)."""
+    def from_config(cls, wind: WindConfig) -> "WindFrame":
+        """The scenario's [wind]: R_w^n = Rz(frame_yaw), drifting with its velocity."""
         return cls(R_wn=np.asarray(wind.R_wn), vel_ned_mps=np.asarray(wind.velocity_ned_mps))
 
     @classmethod

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from companion.control.estimation import GradientEstimate
+from companion.control.mission_params import MissionParams
 
-def usable(grad: Any, leader_pos_w_m: np.ndarray, cancelled: Sequence[Any], params: Any) -> bool:
+if TYPE_CHECKING:  # mission imports this module
+    from companion.control.mission import FoundPatch
+
+
+def usable(grad: GradientEstimate, leader_pos_w_m: np.ndarray, cancelled: Sequence[FoundPatch],
+           params: MissionParams) -> bool:
     """The gradient estimate `grad` (estimation.GradientEstimate) is followed when it is
     significant (|grad| > params.significance standard errors) and does not lead to a patch the
     group has handed off already (`cancelled`, mission.FoundPatch): a cancelled patch's residue

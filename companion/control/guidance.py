@@ -17,71 +17,14 @@ that flies exactly r_d.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 
+from cloudtrack.geometry import wrap_pi
+from cloudtrack.scenario import GuidanceConfig
 from companion.control.leader import LeaderState
-
-DEFAULT_GAMMA_MAX_RAD = math.radians(20.0)
-
 
 class UndefinedDirectionError(ValueError):
     """The gradient is zero, so it gives no line of sight (Eq. 25-26)."""
-
-
-@dataclass(frozen=True)
-class GuidanceParams:
-    holding_radius_m: float
-    """r_d: radius of the holding circle around a maximum."""
-    L1_m: float
-    """Look-ahead of Eq. (12)-(13); L1 <= 2 r_d so that phi = asin(L1 / 2 r_d) exists."""
-    L2_m: float
-    """Look-ahead of Eq. (14)."""
-    T_chi_s: float
-    """Time constant of the heading-rate filter, Eq. (16)."""
-    T_gamma_s: float
-    """Time constant of the flight-path-rate filter, Eq. (17)."""
-    speed_mps: float
-    """V of the virtual leader, constant (Eq. 20-21)."""
-    gamma_max_rad: float = DEFAULT_GAMMA_MAX_RAD
-    """Bound on |gamma| (and on |gamma_d|): the steepest climb or descent the formation flies."""
-
-    def __post_init__(self) -> None:
-        for name in ("holding_radius_m", "L1_m", "L2_m", "T_chi_s", "T_gamma_s", "speed_mps"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        if self.L1_m > 2.0 * self.holding_radius_m:
-            raise ValueError(
-                f"L1_m = {self.L1_m:g} exceeds 2 holding_radius_m = {2 * self.holding_radius_m:g}"
-                " (phi = asin(L1 / 2 r_d) needs L1 <= 2 r_d)"
-            )
-        if not 0.0 < self.gamma_max_rad < math.pi / 2:
-            raise ValueError(f"gamma_max_rad must lie in (0, pi/2), got {self.gamma_max_rad!r}")
-
-    @property
-    def phi_rad(self) -> float:
-        """phi = asin(L1 / 2 r_d): angle between the circle's tangent and the look-ahead chord."""
-        return math.asin(self.L1_m / (2.0 * self.holding_radius_m))
-
-    @classmethod
-    def from_config(cls, cfg, gamma_max_rad: float = DEFAULT_GAMMA_MAX_RAD) -> "GuidanceParams":
-        """From anything with GuidanceConfig's field names (cloudtrack.scenario.GuidanceConfig)."""
-        return cls(
-            holding_radius_m=float(cfg.holding_radius_m),
-            L1_m=float(cfg.L1_m),
-            L2_m=float(cfg.L2_m),
-            T_chi_s=float(cfg.T_chi_s),
-            T_gamma_s=float(cfg.T_gamma_s),
-            speed_mps=float(cfg.speed_mps),
-            gamma_max_rad=gamma_max_rad,
-        )
-
-
-def wrap_angle(angle):
-    """Wrap to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 # --------------------------------------------------------------------------- the laws
@@ -98,30 +41,30 @@ def los_angles(grad_w: np.ndarray) -> tuple:
     if np.any(norm == 0.0) or not np.all(np.isfinite(norm)):
         raise UndefinedDirectionError(f"gradient {g!r} has no direction")
     u = g / norm[..., None]
-    lam = wrap_angle(np.arctan2(u[..., 1], u[..., 0]) - np.pi)  # Eq. (25)
+    lam = wrap_pi(np.arctan2(u[..., 1], u[..., 0]) - np.pi)  # Eq. (25)
     gamma_d = -np.arcsin(np.clip(u[..., 2], -1.0, 1.0))  # Eq. (26)
     return lam, gamma_d
 
 
-def a_chi_circle(chi, lam, params: GuidanceParams):
+def a_chi_circle(chi, lam, params: GuidanceConfig):
     """Eq. (13), sign corrected: lateral acceleration (m/s^2) onto the holding circle."""
     V = params.speed_mps
     return 2.0 * V**2 * np.cos(np.asarray(chi) - lam - params.phi_rad) / params.L1_m
 
 
-def a_chi_heading(chi, chi_d, params: GuidanceParams):
+def a_chi_heading(chi, chi_d, params: GuidanceConfig):
     """Eq. (12): lateral acceleration (m/s^2) towards the commanded heading chi_d.
 
     The error is wrapped to [-pi, pi); beyond +-90 deg the command saturates at 2 V^2 / L1
     (where sin would fall back towards its unstable zero at 180 deg), so that a commanded
     reversal turns at the full rate instead of resting on the wrong heading.
     """
-    e = wrap_angle(np.asarray(chi) - chi_d)
+    e = wrap_pi(np.asarray(chi) - chi_d)
     s = np.where(np.abs(e) > np.pi / 2, np.sign(e), np.sin(e))
     return -2.0 * params.speed_mps**2 * s / params.L1_m
 
 
-def a_gamma(gamma, gamma_d, params: GuidanceParams):
+def a_gamma(gamma, gamma_d, params: GuidanceConfig):
     """Eq. (14): acceleration (m/s^2) normal to the path in the vertical plane towards gamma_d."""
     return -2.0 * params.speed_mps**2 * np.sin(np.asarray(gamma) - gamma_d) / params.L2_m
 
@@ -144,7 +87,7 @@ def _vel_w(chi, gamma, speed_mps: float) -> np.ndarray:
 
 
 def leader_step(
-    leader: LeaderState, chi_dot_r: float, gamma_dot_r: float, params: GuidanceParams, dt_s: float
+    leader: LeaderState, chi_dot_r: float, gamma_dot_r: float, params: GuidanceConfig, dt_s: float
 ) -> LeaderState:
     """Advance the leader by dt_s with the reference rates of Eq. (15) held over the step.
 
@@ -173,7 +116,7 @@ def leader_step(
     return LeaderState(
         t_s=leader.t_s + dt_s,
         pos_w_m=pos,
-        chi=float(wrap_angle(chi[2])),
+        chi=float(wrap_pi(chi[2])),
         gamma=gamma_end,
         chi_dot=float(chi_dot[2]),
         gamma_dot=gamma_dot_end,
@@ -184,7 +127,7 @@ def leader_step(
 
 
 def track_gradient(
-    leader: LeaderState, grad_w: np.ndarray, params: GuidanceParams, dt_s: float
+    leader: LeaderState, grad_w: np.ndarray, params: GuidanceConfig, dt_s: float
 ) -> LeaderState:
     """One step of gradient following into the holding circle: (25)-(26) -> (13), (14) -> (15)."""
     lam, gamma_d = los_angles(grad_w)
@@ -196,7 +139,7 @@ def track_gradient(
 
 
 def fly_heading(
-    leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceParams, dt_s: float
+    leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceConfig, dt_s: float
 ) -> LeaderState:
     """One step towards a commanded heading and flight-path angle: (12), (14) -> (15)."""
     gamma_d = float(np.clip(gamma_d, -params.gamma_max_rad, params.gamma_max_rad))
@@ -213,7 +156,7 @@ def initial_leader(
     return LeaderState(
         t_s=float(t_s),
         pos_w_m=np.array(pos_w_m, dtype=float).reshape(3),
-        chi=float(wrap_angle(chi)),
+        chi=float(wrap_pi(chi)),
         gamma=float(gamma),
         chi_dot=0.0,
         gamma_dot=0.0,

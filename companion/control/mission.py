@@ -56,7 +56,8 @@ from companion.control.gradient_gate import usable
 from companion.control.guidance import maximum_estimate, patch_estimate
 from companion.control.leader import LeaderState
 from companion.control.mission_params import MissionParams, MissionParamsError  # mission.MissionParams
-from companion.control.search import SearchState, heading_at, search_heading, start_search, wrap_pi
+from cloudtrack.geometry import wrap_pi
+from companion.control.search import SearchState, heading_at, search_heading, start_search
 
 FIRST_GROUP_ID = 0
 """The group of every UAV at the start; a holder's group takes the holder's UAV id (>= 1)."""

@@ -1,15 +1,15 @@
 """The mission state machine's parameters (companion.control.mission), checked on creation.
 
 Most come from the scenario's [mission] and [guidance] tables (cloudtrack.scenario); the rest
-have defaults here that a mission config carrying the same names overrides.
+have defaults here.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
-HOLDER_POLICIES = ("last", "first")
+from cloudtrack.scenario import HOLDER_POLICIES, GuidanceConfig, MissionConfig
+
 LOST_TIME_S = 10.0
 """Default: TRACK -> SEARCH after the gradient has been insignificant this long."""
 LONE_WEAVE_DEG = 25.0
@@ -69,10 +69,8 @@ class MissionParams:
         object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
 
     @classmethod
-    def from_config(cls, mission_cfg: Any, guidance_cfg: Any) -> "MissionParams":
-        """From cloudtrack.scenario's MissionConfig and GuidanceConfig (duck-typed); a mission
-        config that has `lost_time_s`, `leave_margin_m`, `lone_weave_deg` or
-        `weave_wavelength_m` overrides the defaults."""
+    def from_config(cls, mission_cfg: MissionConfig, guidance_cfg: GuidanceConfig) -> "MissionParams":
+        """The scenario's [mission] and [guidance]; the rest keep their defaults."""
         return cls(
             holder_policy=mission_cfg.holder_policy,
             converge_time_s=mission_cfg.converge_time_s,
@@ -82,8 +80,4 @@ class MissionParams:
             search_leg_m=mission_cfg.search_leg_m,
             significance=guidance_cfg.significance,
             holding_radius_m=guidance_cfg.holding_radius_m,
-            lost_time_s=getattr(mission_cfg, "lost_time_s", LOST_TIME_S),
-            leave_margin_m=getattr(mission_cfg, "leave_margin_m", None),
-            lone_weave_deg=getattr(mission_cfg, "lone_weave_deg", LONE_WEAVE_DEG),
-            weave_wavelength_m=getattr(mission_cfg, "weave_wavelength_m", WEAVE_WAVELENGTH_M),
         )

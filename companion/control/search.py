@@ -29,6 +29,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from cloudtrack.geometry import wrap_pi
+
 TURN_RAD = math.pi / 2.0
 """Heading change at the end of each leg: +90 deg, clockwise seen from above in NED."""
 
@@ -61,12 +63,6 @@ class SearchState:
     def current_leg_m(self) -> float:
         """Length of the current leg: L, L, 2L, 2L, 3L, ..."""
         return self.leg_length_m * (self.leg_index // 2 + 1)
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """The same angle in (-pi, pi]."""
-    a = math.remainder(angle_rad, 2.0 * math.pi)
-    return math.pi if a == -math.pi else a
 
 
 def start_search(pos_w: np.ndarray, heading_rad: float, leg_m: float, t_s: float,

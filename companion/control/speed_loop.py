@@ -17,11 +17,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
-
 import numpy as np
 
-from companion.control.frames import GRAVITY_MPS2
+from cloudtrack.geometry import GRAVITY_MPS2
+from cloudtrack.scenario import VehicleConfig
 
 
 @dataclass(frozen=True)
@@ -39,9 +38,8 @@ class SpeedLoopParams:
     """|v_ref - V| beyond which v_ref is reset to the measured speed."""
 
     @classmethod
-    def from_config(cls, vehicle: Any, **gains: float) -> "SpeedLoopParams":
-        """From an object with `.thrust_accel_mps2` and `.drag_coeff_per_m`
-        (cloudtrack.scenario.VehicleConfig, or the parameters read from the vehicle);
+    def from_config(cls, vehicle: VehicleConfig, **gains: float) -> "SpeedLoopParams":
+        """The longitudinal model of `vehicle` (the scenario's, or as read from the vehicle);
         `gains` overrides kp_per_s, ki_per_s2, reset_mps."""
         return cls(float(vehicle.thrust_accel_mps2), float(vehicle.drag_coeff_per_m), **gains)
 

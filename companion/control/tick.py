@@ -18,14 +18,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
+from cloudtrack.scenario import AvoidanceConfig, GuidanceConfig, Scenario, VehicleConfig
 from companion.control import avoidance, guidance, mission
 from companion.control.allocation import (
     BodyRateCommand,
-    Limits,
     body_rate_commands,
     commanded_acceleration,
 )
@@ -66,9 +66,11 @@ observer once a patch width is known."""
 class ControlParams:
     """Everything the laws need, read once from a scenario (and the vehicle's parameters)."""
 
-    guidance: guidance.GuidanceParams
-    gains: avoidance.AvoidanceGains
-    limits: Limits
+    guidance: GuidanceConfig
+    gains: AvoidanceConfig
+    limits: VehicleConfig
+    """The vehicle's parameters (as read from it, or the scenario's): the allocation keeps its
+    speed and rate limits."""
     speed_loop: SpeedLoopParams
     mission: mission.MissionParams
     wind: WindFrame
@@ -91,17 +93,16 @@ class ControlParams:
         return self.noise_std / ORACLE_BASELINE_M
 
     @classmethod
-    def from_scenario(cls, scenario: Any, vehicle: Any | None = None) -> "ControlParams":
-        """From a cloudtrack.scenario.Scenario (duck-typed: companion.control imports nothing of
-        the project). `vehicle`: limits and longitudinal model as read from the autopilot
-        (same field names as the scenario's [vehicle]); default the scenario's own."""
+    def from_scenario(cls, scenario: Scenario, vehicle: VehicleConfig | None = None) -> "ControlParams":
+        """From a scenario; `vehicle`: the airframe as read from the autopilot, default the
+        scenario's own [vehicle]."""
         vehicle = scenario.vehicle if vehicle is None else vehicle
         wind = WindFrame.from_config(scenario.wind)
         oracle = scenario.guidance.gradient == "oracle"
         return cls(
-            guidance=guidance.GuidanceParams.from_config(scenario.guidance),
-            gains=avoidance.AvoidanceGains.from_config(scenario.avoidance),
-            limits=Limits.from_config(vehicle),
+            guidance=scenario.guidance,
+            gains=scenario.avoidance,
+            limits=vehicle,
             speed_loop=SpeedLoopParams.from_config(vehicle),
             mission=mission.MissionParams.from_config(scenario.mission, scenario.guidance),
             wind=wind,

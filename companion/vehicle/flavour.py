@@ -27,8 +27,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from cloudtrack.mavio import px4
+from cloudtrack.scenario import VehicleConfig
 from cloudtrack.wire import VEHICLE_COMPONENT
-from companion.control.allocation import Limits
 from companion.control.coordinated import (CoordinatedParams, coordinated_rates,
                                            level_velocity_frame, path_rates)
 from companion.vehicle.telemetry import VehicleSample
@@ -147,7 +147,7 @@ class CoordinatedRates:
 ENCODERS = ("paper", "coordinated")
 
 
-def encoder_for(name: str, limits: Limits) -> RateEncoder:
+def encoder_for(name: str, limits: VehicleConfig) -> RateEncoder:
     """The rate encoder called `name` (one of ENCODERS), within the vehicle's rate limit."""
     if name == "paper":
         return PaperRates()

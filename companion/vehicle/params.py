@@ -4,14 +4,16 @@ The speed limits and the longitudinal model belong to the airframe, so the daemo
 vehicle for them by name (PX4's names where PX4 has the parameter, cloudtrack's `CT_*` for the
 paper model's own) and never hard-codes them. An autopilot that lacks one (a real PX4 has no
 `CT_THR_ACC`) is answered from the scenario's [vehicle] section, with a warning naming it.
-`ParamRequests` is the pure bookkeeping: which names are still missing, when to ask again.
+`ParamRequests` is the pure bookkeeping: which names are still missing, when to ask again. An
+answer outside the scenario key's range is refused (and asked again) like a missing one.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, replace
 
+from cloudtrack.schema import ScenarioError, key_of
 from cloudtrack.scenario import VehicleConfig
 
 logger = logging.getLogger(__name__)
@@ -29,19 +31,6 @@ RETRY_S = 0.3
 """Wall time between requests for a parameter not yet answered."""
 ATTEMPTS = 5
 """Requests per parameter before the scenario's value is used instead."""
-
-
-@dataclass(frozen=True)
-class VehicleParams:
-    """The airframe as the vehicle reports it (VehicleConfig's field names, for the laws'
-    `from_config` constructors)."""
-
-    v_min_mps: float
-    v_max_mps: float
-    omega_max_rps: float
-    thrust_accel_mps2: float
-    drag_coeff_per_m: float
-    setpoint_timeout_s: float
 
 
 @dataclass
@@ -74,17 +63,21 @@ class ParamRequests:
         return out
 
     def answer(self, name: str, value: float) -> bool:
-        """A PARAM_VALUE arrived; True when it was one of ours."""
+        """A PARAM_VALUE arrived; True when it was one of ours and in its key's range."""
         if name not in PARAM_NAMES:
             return False
-        self.values[name] = float(value)
+        try:
+            self.values[name] = key_of(VehicleConfig, PARAM_NAMES[name]).value(name, value)
+        except ScenarioError as exc:
+            logger.warning("vehicle parameter refused: %s", exc)
+            return False
         return True
 
     @property
     def complete(self) -> bool:
         return len(self.values) == len(PARAM_NAMES)
 
-    def result(self) -> VehicleParams:
-        """The parameters, once `complete`."""
-        by_field = {PARAM_NAMES[n]: v for n, v in self.values.items()}
-        return VehicleParams(**{f.name: by_field[f.name] for f in fields(VehicleParams)})
+    def result(self) -> VehicleConfig:
+        """The airframe as the vehicle reports it, once `complete` (the scenario's airframe
+        choice, which is no vehicle parameter, kept)."""
+        return replace(self.fallback, **{PARAM_NAMES[n]: v for n, v in self.values.items()})

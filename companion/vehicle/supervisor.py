@@ -26,7 +26,7 @@ from typing import Any
 
 from cloudtrack.scenario import VehicleConfig
 from companion.vehicle.flavour import VEHICLE_COMPONENT, AutopilotFlavour
-from companion.vehicle.params import ParamRequests, VehicleParams
+from companion.vehicle.params import ParamRequests
 
 logger = logging.getLogger(__name__)
 
@@ -60,7 +60,7 @@ class Supervisor:
     min_setpoints: int = 10
     """Setpoints streamed since the link came up before OFFBOARD is requested."""
     stage: Stage = Stage.WAIT_VEHICLE
-    params: VehicleParams | None = None
+    params: VehicleConfig | None = None
     armed: bool = False
     link_epoch: int = 0
     """Counts the times the link came up; the daemon resets its telemetry on a change."""

@@ -67,7 +67,7 @@ def _first_leader(own: OwnState, params: ControlParams, members: tuple[int, ...]
 def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
     """Fly `scenario` (cloudtrack.scenario.Scenario) for its run.duration_s."""
     params = ControlParams.from_scenario(scenario)
-    vparams = vehicle_model.VehicleParams.from_config(scenario.vehicle)
+    vparams = scenario.vehicle
     wind = WindFrame.from_config(scenario.wind)
     cloud = GaussianField.from_maxima(scenario.field.maxima, wind)
     rng = np.random.default_rng(scenario.run.seed)

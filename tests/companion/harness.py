@@ -22,7 +22,7 @@ class Swarm:
     def __init__(self, scenario, neighbour_timeout_s=1.0, leader_timeout_s=1.0):
         self.scenario = scenario
         self.params = ControlParams.from_scenario(scenario)
-        self.vparams = vm.VehicleParams.from_config(scenario.vehicle)
+        self.vparams = scenario.vehicle
         self.wind = WindFrame.from_config(scenario.wind)
         self.cloud = GaussianField.from_maxima(scenario.field.maxima, self.wind)
         u = scenario.uavs

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from cloudtrack.mavio import px4
-from cloudtrack.scenario import load_scenario
+from cloudtrack.scenario import VehicleConfig, load_scenario
 from companion.config import ConfigError, build_config
-from companion.control.allocation import Limits
 from companion.vehicle.flavour import encoder_for
 from companion.vehicle.telemetry import VehicleSample
 from tests.companion.processes import LISTENING, GroundStation, Ports, companion, sitl
@@ -66,7 +65,7 @@ def test_the_coordinated_encoder_uses_the_velocity_not_the_attitude_as_the_veloc
     c, s = np.cos(bank), np.sin(bank)
     R_bn = np.array([[0.0, -c, s], [1.0, 0.0, 0.0], [0.0, s, c]])  # heading east, banked right
     sample = VehicleSample(1000, np.zeros(3), np.array([0.0, 16.0, 0.0]), np.zeros(4), R_bn, 0.0)
-    limits = Limits(10.0, 25.0, 0.7)
+    limits = VehicleConfig()
     level = encoder_for("coordinated", limits).velocity_frame(sample)
     np.testing.assert_allclose(level, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
     assert encoder_for("paper", limits).velocity_frame(sample) is R_bn
@@ -79,6 +78,6 @@ def test_the_coordinated_encoder_uses_the_velocity_not_the_attitude_as_the_veloc
 def test_at_rest_the_coordinated_encoder_levels_about_the_nose_and_sends_finite_rates():
     R_bn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # nose east
     sample = VehicleSample(1000, np.zeros(3), np.zeros(3), np.zeros(4), R_bn, 0.0)
-    encoder = encoder_for("coordinated", Limits(10.0, 25.0, 0.7))
+    encoder = encoder_for("coordinated", VehicleConfig())
     np.testing.assert_allclose(encoder.velocity_frame(sample), R_bn, atol=1e-12)
     assert np.all(np.isfinite(encoder.body_rates(sample, np.zeros(3))))

@@ -6,10 +6,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from cloudtrack.scenario import VehicleConfig
-from companion.control.allocation import B, B_inv, Limits, body_rate_commands
+from companion.control.allocation import B, B_inv, body_rate_commands
 from companion.control.frames import rot_y, rot_z
 
-LIMITS = Limits.from_config(VehicleConfig())
+LIMITS = VehicleConfig()
 DT = 0.02
 
 

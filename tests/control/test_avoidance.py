@@ -6,23 +6,23 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from cloudtrack.scenario import load_scenario
-from companion.control.allocation import Limits, body_rate_commands, commanded_acceleration
+from companion.control.allocation import body_rate_commands, commanded_acceleration
 from companion.control.avoidance import (
-    AvoidanceGains, attractive_gradient, attractive_potential, control, min_pairwise_distance,
+    attractive_gradient, attractive_potential, control, min_pairwise_distance,
     neighbours_all_pairs, repulsive_gradient, repulsive_hessian, repulsive_potential,
 )
 from companion.control.formation import FormationTarget, desired_states
 from companion.control.frames import WindFrame, flight_path_angle
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, speed_loop_step
-from sitl.vehicle_model import VehicleCommand, VehicleParams, initial_state, step
+from sitl.vehicle_model import VehicleCommand, initial_state, step
 
 PAPER = load_scenario(Path(__file__).parents[2] / "scripts" / "scenarios" / "paper.toml")
-GAINS = AvoidanceGains.from_config(PAPER.avoidance)
+GAINS = PAPER.avoidance
 unit = (  # unit vectors; components below 1e-6 snapped to 0 (no subnormal products)
     st.tuples(*[st.floats(-1, 1)] * 3).map(np.array).map(lambda u: np.where(np.abs(u) < 1e-6, 0.0, u))
     .filter(lambda u: np.linalg.norm(u) > 0.1).map(lambda u: u / np.linalg.norm(u))
@@ -169,7 +169,7 @@ def test_eq42_velocity_feedback_is_off_inside_omega_o_only():
         obs_v = np.array([[[16.0, 0, 0]]])
         args = (p, v, tg, obs, obs_v, np.zeros((1, 1, 3)), np.ones((1, 1), bool))
         a1 = control(*args, GAINS)
-        a5 = control(*args, AvoidanceGains(GAINS.k_a, GAINS.r_a, GAINS.k_r, GAINS.r_o, GAINS.k, 5.0))
+        a5 = control(*args, replace(GAINS, xi=5.0))
         if differs:
             np.testing.assert_allclose(a5 - a1, -4.0 * (v - tg.vel_ned_mps))
         else:
@@ -266,7 +266,7 @@ def fly_formation(leader, pos0, hdg0, gains, duration_s, dt_s=0.02):
     n = 3 * n_runs
     wind = WindFrame.from_config(PAPER.wind)
     offsets = np.asarray(PAPER.formation.offsets_l_m)
-    vehicle, limits = VehicleParams.from_config(PAPER.vehicle), Limits.from_config(PAPER.vehicle)
+    vehicle = limits = PAPER.vehicle
     loop_params = SpeedLoopParams.from_config(PAPER.vehicle)
     state = initial_state(pos0.reshape(n, 3), hdg0.reshape(n), np.full(n, V_LEADER))
     loop = SpeedLoopState.initial(state.speed_mps)

@@ -2,11 +2,12 @@
 
 import numpy as np
 
+from cloudtrack.geometry import GRAVITY_MPS2, euler_rpy_from_R
 from companion.control.coordinated import (
-    CoordinatedParams, coordinated_rates, desired_bank, euler_from_R, euler_rates_to_body,
+    CoordinatedParams, coordinated_rates, desired_bank, euler_rates_to_body,
     level_velocity_frame, path_rates,
 )
-from companion.control.frames import GRAVITY_MPS2, rot_y, rot_z
+from companion.control.frames import rot_y, rot_z
 from sitl.vehicle_model import expm_so3
 
 
@@ -51,7 +52,7 @@ def test_integrating_the_body_rates_changes_the_euler_angles_as_commanded():
     params = CoordinatedParams(omega_max_rps=10.0)
     rates, phi_d = coordinated_rates(chi_dot, gamma_dot, V, R, None, 0.04, params)
     R1 = R @ expm_so3(rates * dt)  # Rdot = R S(omega)
-    e0, e1 = euler_from_R(R), euler_from_R(R1)
+    e0, e1 = euler_rpy_from_R(R), euler_rpy_from_R(R1)
     d = np.angle(np.exp(1j * (e1 - e0))) / dt
     np.testing.assert_allclose(d[:, 0], params.roll_gain_per_s * (phi_d - phi), atol=1e-4)
     np.testing.assert_allclose(d[:, 1], gamma_dot, atol=1e-4)
@@ -78,7 +79,7 @@ def test_the_roll_loop_converges_to_the_bank_of_the_commanded_turn():
         rates, phi_d_prev = coordinated_rates(np.array([chi_dot]), np.zeros(1), np.array([V]), R,
                                               phi_d_prev, dt, CoordinatedParams())
         R = R @ expm_so3(rates * dt)
-        errors.append(abs(euler_from_R(R)[0, 0] - phi_d_prev[0]))
+        errors.append(abs(euler_rpy_from_R(R)[0, 0] - phi_d_prev[0]))
     assert errors[-1] < 1e-3 * errors[0]
     assert all(b <= a + 1e-12 for a, b in zip(errors, errors[1:]))
     np.testing.assert_allclose(phi_d_prev, np.arctan(V * chi_dot / GRAVITY_MPS2))

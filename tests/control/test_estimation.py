@@ -15,17 +15,18 @@ from companion.control.estimation import (
     estimate_gradient_patch,
     oracle_gradient,
 )
+from cloudtrack.scenario import GuidanceConfig
 from companion.control.field import GaussianField
 from companion.control.formation import desired_states
 from companion.control.frames import WindFrame
-from companion.control.guidance import GuidanceParams, patch_estimate, track_gradient
+from companion.control.guidance import patch_estimate, track_gradient
 from companion.control.leader import LeaderState
 
 CENTRE = np.array([0.0, -200.0, -100.0])
 FIELD = GaussianField(CENTRE[None], np.array([100.0]), np.array([120.0]))  # paper.toml's first patch
 NOISE = 0.5  # paper.toml: 1 % of the peak density
 V, R_D = 16.0, 80.0
-PAPER = GuidanceParams(holding_radius_m=R_D, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=V)
+PAPER = GuidanceConfig(holding_radius_m=R_D, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=V)
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
 PLUS = np.vstack([TRIANGLE, [[-20.0, 0.0, -12.0], [-20.0, 0.0, 12.0]]])
 WIND = WindFrame(np.eye(3), np.array([1.0, 0.5, 0.0]))

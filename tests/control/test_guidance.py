@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cloudtrack.scenario import load_scenario
+from cloudtrack.scenario import GuidanceConfig, load_scenario
 from companion.control.estimation import (
     DEFAULT_FORMATION_WINDOW_S,
     add_samples,
@@ -20,7 +20,6 @@ from companion.control.formation import desired_states
 from companion.control.frames import WindFrame
 from companion.control.leader import LeaderState
 from companion.control.guidance import (
-    GuidanceParams,
     UndefinedDirectionError,
     a_chi_circle,
     fly_heading,
@@ -33,8 +32,8 @@ from companion.control.guidance import (
 )
 
 PAPER_TOML = Path(__file__).parents[2] / "scripts" / "scenarios" / "paper.toml"
-PAPER = GuidanceParams(holding_radius_m=80, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=16)
-DESIGN_2D = GuidanceParams(holding_radius_m=60, L1_m=40, L2_m=40, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=15)
+PAPER = GuidanceConfig(holding_radius_m=80, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=16)
+DESIGN_2D = GuidanceConfig(holding_radius_m=60, L1_m=40, L2_m=40, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=15)
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
 """The paper's formation (Section 6): flat, so the vertical gradient is unobservable."""
 PLUS = np.vstack([TRIANGLE, [[-20.0, 0.0, -12.0], [-20.0, 0.0, 12.0]]])
@@ -50,17 +49,17 @@ def _field(center_w, amplitude=100.0, sigma_m=120.0) -> GaussianField:
 
 
 def test_params_refuse_L1_beyond_twice_the_holding_radius():
-    with pytest.raises(ValueError, match="L1_m = 121 exceeds 2 holding_radius_m = 120"):
-        GuidanceParams(holding_radius_m=60, L1_m=121, L2_m=40, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=15)
+    with pytest.raises(ValueError, match="L1 = 121 m exceeds 2 r_d = 120 m"):
+        GuidanceConfig(holding_radius_m=60, L1_m=121, L2_m=40, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=15)
 
 
 def test_params_refuse_nonpositive_speed():
-    with pytest.raises(ValueError, match="speed_mps"):
-        GuidanceParams(holding_radius_m=60, L1_m=40, L2_m=40, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=0)
+    with pytest.raises(ValueError, match="guidance.speed: must be > 0"):
+        GuidanceConfig(holding_radius_m=60, L1_m=40, L2_m=40, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=0)
 
 
 def test_params_from_the_paper_scenario():
-    params = GuidanceParams.from_config(load_scenario(PAPER_TOML).guidance)
+    params = load_scenario(PAPER_TOML).guidance
     assert params == PAPER
     assert math.degrees(params.phi_rad) == pytest.approx(30.0)
 
@@ -92,7 +91,7 @@ def test_los_angles_refuse_a_zero_gradient():
 # --------------------------------------------------------------------------- Eq. (13): the sign
 
 
-def _radius_history(sign: float, heading_deg: float, params: GuidanceParams, t_end_s: float, dt_s: float):
+def _radius_history(sign: float, heading_deg: float, params: GuidanceConfig, t_end_s: float, dt_s: float):
     """2-D leader flying Eq. (13) (times sign) around a maximum at the origin from 300 m."""
     leader = initial_leader(np.array([300.0, 0.0, 0.0]), math.radians(heading_deg), 0.0, params.speed_mps, 0.0)
     radii = []
@@ -245,7 +244,7 @@ def _start_300m_out(centre, alt_offset_m):
 
 @pytest.mark.parametrize(
     "params, sigma, start_m",
-    [(PAPER, 120.0, 300.0), (GuidanceParams(40, 30, 30, 0.5, 0.5, 12), 60.0, 150.0)],
+    [(PAPER, 120.0, 300.0), (GuidanceConfig(40, 30, 30, 0.5, 0.5, 12), 60.0, 150.0)],
     ids=["paper", "small"],
 )
 def test_closed_loop_oracle_gradient_settles_on_r_d_at_the_maximums_altitude(params, sigma, start_m):

@@ -10,11 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cloudtrack.scenario import load_scenario
+from cloudtrack.scenario import GuidanceConfig, load_scenario
 from companion.control.convergence import WINDOW_BINS
 from companion.control.estimation import GradientEstimate, oracle_gradient
 from companion.control.field import GaussianField
-from companion.control.guidance import GuidanceParams, fly_heading, initial_leader, track_gradient
+from companion.control.guidance import fly_heading, initial_leader, track_gradient
 from companion.control.leader import LeaderState
 from companion.control.mission import (
     FlyHeading,
@@ -348,7 +348,7 @@ def test_params_from_the_paper_scenario_and_refused_values():
 
 C2 = np.array([200.0, 100.0, -100.0])
 TWO_PATCHES = GaussianField(np.stack([CENTER, C2]), np.array([100.0, 100.0]), np.array([120.0, 120.0]))
-GUIDANCE = GuidanceParams(holding_radius_m=R_D, L1_m=80.0, L2_m=80.0, T_chi_s=0.5, T_gamma_s=0.5,
+GUIDANCE = GuidanceConfig(holding_radius_m=R_D, L1_m=80.0, L2_m=80.0, T_chi_s=0.5, T_gamma_s=0.5,
                           speed_mps=V)
 ORBIT_S = 2 * math.pi * R_D / V
 

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.control.search import search_heading, start_search, wrap_pi
+from cloudtrack.geometry import wrap_pi
+from companion.control.search import search_heading, start_search
 
 V_MPS = 16.0
 DT_S = 0.1

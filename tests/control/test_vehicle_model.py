@@ -2,25 +2,25 @@
 
 import time
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from cloudtrack.scenario import VehicleConfig
-from companion.control.allocation import Limits, body_rate_commands
+from companion.control.allocation import body_rate_commands
 from companion.control.frames import flight_path_angle, heading, rot_y, rot_z
 from companion.control.speed_loop import (
     SpeedLoopParams, SpeedLoopState, speed_loop_step, throttle_feedforward, vdot_range,
 )
 from cloudtrack.mavio.units import R_from_quat, quat_from_R
 from sitl.vehicle_model import (
-    PaperVehicle, VehicleCommand, VehicleParams, VehicleState, initial_state, integrate_attitude,
+    PaperVehicle, VehicleCommand, VehicleState, initial_state, integrate_attitude,
     step,
 )
 
 CFG = VehicleConfig()
-PARAMS = VehicleParams.from_config(CFG)
 LOOP = SpeedLoopParams.from_config(CFG)
-LIMITS = Limits.from_config(CFG)
 
 
 def _level(n, speed=16.0, heading_rad=0.0):
@@ -35,14 +35,14 @@ def test_allocation_then_model_reproduces_the_commanded_ned_acceleration():
     state = initial_state(rng.uniform(-100, 100, (n, 3)), rng.uniform(-np.pi, np.pi, n),
                           rng.uniform(12, 22, n), gamma)
     # roll the velocity frames a little first so that R_v^n is general
-    state = step(state, VehicleCommand(rng.normal(0, 0.5, (n, 3)), np.full(n, 0.5)), PARAMS, 0.5)
+    state = step(state, VehicleCommand(rng.normal(0, 0.5, (n, 3)), np.full(n, 0.5)), CFG, 0.5)
     a = rng.normal(size=(n, 3)) * 1.5
     # When Eq. (34) turns them into rates and Vdot, and the feed-forward into throttle
-    cmd = body_rate_commands(state.R_vn, state.speed_mps, a, LIMITS, dt)
+    cmd = body_rate_commands(state.R_vn, state.speed_mps, a, CFG, dt)
     thr = throttle_feedforward(LOOP, cmd.vdot_mps2, state.speed_mps, flight_path_angle(state.R_vn))
-    ok = (np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps) & (thr > 0) & (thr < 1)
+    ok = (np.linalg.norm(cmd.rates_rps, axis=-1) < CFG.omega_max_rps) & (thr > 0) & (thr < 1)
     assert ok.sum() > 300
-    nxt = step(state, VehicleCommand(cmd.rates_rps, thr), PARAMS, dt)
+    nxt = step(state, VehicleCommand(cmd.rates_rps, thr), CFG, dt)
     # Then the vehicle's velocity changes at the commanded NED acceleration (Eq. 31-32)
     a_fd = (nxt.vel_ned_mps - state.vel_ned_mps) / dt
     err = np.linalg.norm(a_fd - a, axis=-1)[ok]
@@ -80,7 +80,7 @@ def test_yaw_rate_command_turns_at_V_r():
     # When it holds a yaw rate r for one full turn
     pts = []
     for _ in range(n_steps):
-        state = step(state, cmd, PARAMS, dt)
+        state = step(state, cmd, CFG, dt)
         pts.append(state.pos_ned_m[0].copy())
     pts = np.array(pts)
     # Then it flies a circle of radius V / r (centre V / r to its right) and closes it
@@ -94,8 +94,8 @@ def test_yaw_rate_command_turns_at_V_r():
 def test_rates_beyond_omega_max_are_clipped():
     state = _level(1)
     cmd = VehicleCommand(np.array([[0.0, 0.0, 3.0]]), np.array([0.5]))
-    nxt = step(state, cmd, PARAMS, 0.1)
-    assert heading(nxt.R_vn)[0] == pytest.approx(PARAMS.omega_max_rps * 0.1)
+    nxt = step(state, cmd, CFG, 0.1)
+    assert heading(nxt.R_vn)[0] == pytest.approx(CFG.omega_max_rps * 0.1)
 
 
 @pytest.mark.parametrize("throttle", [1.0, 0.5, 0.2])
@@ -103,8 +103,8 @@ def test_speed_settles_where_thrust_balances_drag(throttle):
     state = _level(1, 12.0)
     cmd = VehicleCommand(np.zeros((1, 3)), np.array([throttle]))
     for _ in range(3000):
-        state = step(state, cmd, PARAMS, 0.05)
-    v_eq = np.sqrt(PARAMS.thrust_accel_mps2 * throttle / PARAMS.drag_coeff_per_m)
+        state = step(state, cmd, CFG, 0.05)
+    v_eq = np.sqrt(CFG.thrust_accel_mps2 * throttle / CFG.drag_coeff_per_m)
     assert state.speed_mps[0] == pytest.approx(v_eq, rel=1e-6)
     if throttle == 1.0:
         assert v_eq == pytest.approx(CFG.v_max_mps)
@@ -115,7 +115,7 @@ def test_pitch_rate_climbs_and_gravity_slows():
     thr = throttle_feedforward(LOOP, 0.0, 16.0, 0.0)
     cmd = VehicleCommand(np.array([[0.0, 0.1, 0.0]]), np.array([thr]))
     for _ in range(100):
-        state = step(state, cmd, PARAMS, 0.01)  # 1 s at q = 0.1 rad/s
+        state = step(state, cmd, CFG, 0.01)  # 1 s at q = 0.1 rad/s
     assert flight_path_angle(state.R_vn)[0] == pytest.approx(0.1, abs=1e-9)
     assert state.pos_ned_m[0, 2] < 0  # up is -z
     assert state.speed_mps[0] < 16.0  # climbing at level-flight throttle loses speed
@@ -125,8 +125,8 @@ def test_closed_throttle_cannot_stall_below_the_floor():
     state = initial_state(np.zeros((1, 3)), np.zeros(1), np.array([12.0]), 0.5)
     cmd = VehicleCommand(np.zeros((1, 3)), np.zeros(1))
     for _ in range(500):
-        state = step(state, cmd, PARAMS, 0.05)
-    assert state.speed_mps[0] == pytest.approx(0.5 * PARAMS.v_min_mps)
+        state = step(state, cmd, CFG, 0.05)
+    assert state.speed_mps[0] == pytest.approx(0.5 * CFG.v_min_mps)
     assert np.isfinite(state.pos_ned_m).all()
 
 
@@ -154,15 +154,14 @@ def test_state_reports_eq30_velocity_and_euler_angles():
 def test_paper_vehicle_is_the_bound_step():
     s = _level(2)
     cmd = VehicleCommand(np.array([[0, 0.1, 0.2], [0.3, 0, 0]]), np.array([0.4, 0.9]))
-    a, b = PaperVehicle(PARAMS).step(s, cmd, 0.1), step(s, cmd, PARAMS, 0.1)
+    a, b = PaperVehicle(CFG).step(s, cmd, 0.1), step(s, cmd, CFG, 0.1)
     np.testing.assert_array_equal(a.pos_ned_m, b.pos_ned_m)
     np.testing.assert_array_equal(a.R_vn, b.R_vn)
 
 
 def test_speed_loop_tracks_vdot_despite_a_wrong_drag_parameter():
     # Given a vehicle whose drag is 30 % higher than the speed loop believes
-    true = VehicleParams(CFG.v_min_mps, CFG.v_max_mps, CFG.omega_max_rps, CFG.thrust_accel_mps2,
-                         1.3 * CFG.drag_coeff_per_m)
+    true = replace(CFG, drag_coeff_per_m=1.3 * CFG.drag_coeff_per_m)
     dt = 0.02
     state = _level(1, 14.0)
     loop = SpeedLoopState.initial(state.speed_mps)

@@ -6,18 +6,18 @@ import tomllib
 import numpy as np
 import pytest
 
-from cloudtrack.scenario import GRAVITY_MPS2, ScenarioError, load_scenario, parse_scenario
-from companion.control.allocation import Limits, body_rate_commands
+from cloudtrack.geometry import GRAVITY_MPS2, euler_rpy_from_R
+from cloudtrack.scenario import ScenarioError, VehicleConfig, load_scenario, parse_scenario
+from companion.control.allocation import body_rate_commands
 from companion.control.coordinated import (CoordinatedParams, coordinated_rates,
                                            level_velocity_frame, path_rates)
 from sitl.banked import SIDE_ACCEL_MAX_MPS2, BankedVehicle, loiter_command
 from sitl.config import SitlOptions, plan_ports
 from sitl.fleet import Fleet
 from sitl.hold import HoldTarget
-from sitl.vehicle_model import (PaperVehicle, VehicleCommand, VehicleParams, VehicleState,
-                                euler_rpy_from_R, initial_state)
+from sitl.vehicle_model import PaperVehicle, VehicleCommand, VehicleState, initial_state
 
-PARAMS = VehicleParams(v_min_mps=10.0, v_max_mps=25.0, omega_max_rps=0.7,
+PARAMS = VehicleConfig(v_min_mps=10.0, v_max_mps=25.0, omega_max_rps=0.7,
                        thrust_accel_mps2=8.0, drag_coeff_per_m=0.0128)
 TRIM = PARAMS.drag_coeff_per_m * 16.0**2 / PARAMS.thrust_accel_mps2
 """Throttle that holds 16 m/s level."""
@@ -87,7 +87,7 @@ def fly_circle(model, encoder: str, seconds: float = 80.0) -> np.ndarray:
     tangent 20 m outside it."""
     radius, dt_ctrl = 80.0, 0.04
     state = initial_state(np.array([[100.0, 0.0, -100.0]]), np.pi / 2, 16.0)
-    limits = Limits(10.0, 25.0, 0.7)
+    limits = PARAMS
     phi_d = None
     radii = []
     steps = int(round(dt_ctrl / DT))

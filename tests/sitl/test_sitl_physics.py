@@ -18,10 +18,12 @@ from sitl.fleet import Fleet
 from sitl.hold import HoldTarget, loiter_command
 from sitl.routing import Link
 from sitl.sensor import DensitySensor
-from sitl.vehicle_model import VehicleParams, initial_state, step
+from cloudtrack.scenario import VehicleConfig
+from sitl.vehicle_model import initial_state, step
 
 SCENARIO = load_scenario(SCENARIO_FILE)
-PARAMS = VehicleParams(10.0, 25.0, 0.7, 8.0, 0.0128)
+PARAMS = VehicleConfig(v_min_mps=10.0, v_max_mps=25.0, omega_max_rps=0.7, thrust_accel_mps2=8.0,
+                       drag_coeff_per_m=0.0128)
 
 
 def _fleet(ids=(1,)) -> Fleet:
