@@ -103,6 +103,24 @@ def test_a_parameter_the_vehicle_lacks_comes_from_the_scenario_after_the_retries
     assert s.params.v_min_mps == 11.0
 
 
+def test_a_parameter_outside_its_scenario_range_is_refused_and_asked_again(caplog):
+    # Given a vehicle that answers FW_AIRSPD_MAX = 0 m/s (outside vehicle.v_max's [1, 100])
+    s = supervisor()
+    s.on_message(FromVehicle.heartbeat(), 0.0)
+    for name, value in VALUES.items():
+        s.on_message(FromVehicle.param(name, 0.0 if name == "FW_AIRSPD_MAX" else value), 0.0)
+    # Then the laws do not start on it: the daemon asks again, and in the end flies the scenario's
+    assert s.stage is Stage.PARAMS
+    assert "FW_AIRSPD_MAX: must be >= 1, got 0" in caplog.text
+    t = 0.0
+    while s.stage is Stage.PARAMS:
+        s.poll(t, False)
+        t += RETRY_S
+        assert t < 10
+    assert s.params.v_max_mps == VehicleConfig().v_max_mps
+    assert s.params.airframe == VehicleConfig().airframe
+
+
 def test_arms_then_switches_to_offboard_only_once_setpoints_stream_and_the_laws_are_ready():
     s = supervisor(arm=True)
     ready_to_fly(s)
