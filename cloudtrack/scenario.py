@@ -188,7 +188,8 @@ class VehicleConfig(Section):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.v_min_mps >= self.v_max_mps:
-            raise ScenarioError("vehicle.v_min", f"must be below vehicle.v_max = {self.v_max_mps:g}")
+            raise ScenarioError("vehicle.v_min",
+                                f"must be below vehicle.v_max = {self.v_max_mps:g}")
 
 
 @dataclass(frozen=True)
@@ -281,8 +282,9 @@ def key_reference() -> str:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="python -m cloudtrack.scenario",
-                                     description="Check a scenario file, or print the key reference.")
+    parser = argparse.ArgumentParser(
+        prog="python -m cloudtrack.scenario",
+        description="Check a scenario file, or print the key reference.")
     parser.add_argument("scenario", nargs="?", help="a scenario file to check")
     parser.add_argument("--reference", action="store_true", help="print every key as markdown")
     args = parser.parse_args()

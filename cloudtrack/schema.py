@@ -53,8 +53,10 @@ class Key:
         """The range as the README shows it: "> 0", "[1, 100]", "(0, 90)", or ""."""
         if self.choices:
             return " | ".join(f'"{c}"' for c in self.choices)
-        lo = f"[{self.ge:g}" if self.ge is not None else f"({self.gt:g}" if self.gt is not None else None
-        hi = f"{self.le:g}]" if self.le is not None else f"{self.lt:g})" if self.lt is not None else None
+        lo = (f"[{self.ge:g}" if self.ge is not None
+              else f"({self.gt:g}" if self.gt is not None else None)
+        hi = (f"{self.le:g}]" if self.le is not None
+              else f"{self.lt:g})" if self.lt is not None else None)
         if lo and hi:
             return f"{lo}, {hi}"
         if lo:
@@ -70,9 +72,9 @@ class Key:
             if not _is_number(v):
                 raise ScenarioError(where, f"must be a finite number, got {v!r}")
             v = float(v)
-            for op, bound, ok in ((">", self.gt, v > (self.gt or 0.0)), (">=", self.ge, v >= (self.ge or 0.0)),
-                                  ("<", self.lt, v < (self.lt or 0.0)), ("<=", self.le, v <= (self.le or 0.0))):
-                if bound is not None and not ok:
+            for op, bound, holds in ((">", self.gt, float.__gt__), (">=", self.ge, float.__ge__),
+                                     ("<", self.lt, float.__lt__), ("<=", self.le, float.__le__)):
+                if bound is not None and not holds(v, float(bound)):
                     raise ScenarioError(where, f"must be {op} {bound:g}, got {v:g}")
             return v
         if self.kind == "integer":

@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cloudtrack.schema import key_of
 from cloudtrack.scenario import SensorConfig, VehicleConfig
+from cloudtrack.schema import key_of
 
 
 @dataclass(frozen=True)

@@ -40,8 +40,8 @@ class BodyRateCommand:
     """[p, q, r] of the velocity frame, (N, 3), rad/s; p = 0."""
 
 
-def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray, limits: VehicleConfig,
-                       dt_s: float) -> BodyRateCommand:
+def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray,
+                       limits: VehicleConfig, dt_s: float) -> BodyRateCommand:
     """u^v = B^-1 R_n^v a (Eq. 34) for all followers, with the limits of Section 4 applied.
 
     R_vn (N, 3, 3) velocity frame -> NED, speed (N,) m/s, a_ned (N, 3) m/s^2; dt_s is the step

@@ -94,8 +94,9 @@ def _hessian_times(d: np.ndarray, w: np.ndarray, k_r: float, r_o: float) -> np.n
 # --------------------------------------------------------------------------- controller
 
 
-def control(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.ndarray, obs_v: np.ndarray,
-            obs_a: np.ndarray, obs_valid: np.ndarray, gains: AvoidanceConfig) -> np.ndarray:
+def control(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.ndarray,
+            obs_v: np.ndarray, obs_a: np.ndarray, obs_valid: np.ndarray,
+            gains: AvoidanceConfig) -> np.ndarray:
     """The controller of Eq. (40): NED acceleration a_i of each follower, (N, 3), m/s^2.
 
     p, v: followers' NED position and velocity (N, 3). target: desired states with

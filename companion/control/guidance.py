@@ -16,12 +16,12 @@ that flies exactly r_d.
 
 from __future__ import annotations
 
-import math
 import numpy as np
 
 from cloudtrack.geometry import wrap_pi
 from cloudtrack.scenario import GuidanceConfig
 from companion.control.leader import LeaderState
+
 
 class UndefinedDirectionError(ValueError):
     """The gradient is zero, so it gives no line of sight (Eq. 25-26)."""

@@ -69,7 +69,8 @@ class MissionParams:
         object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
 
     @classmethod
-    def from_config(cls, mission_cfg: MissionConfig, guidance_cfg: GuidanceConfig) -> "MissionParams":
+    def from_config(cls, mission_cfg: MissionConfig,
+                    guidance_cfg: GuidanceConfig) -> "MissionParams":
         """The scenario's [mission] and [guidance]; the rest keep their defaults."""
         return cls(
             holder_policy=mission_cfg.holder_policy,

@@ -93,7 +93,8 @@ class ControlParams:
         return self.noise_std / ORACLE_BASELINE_M
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, vehicle: VehicleConfig | None = None) -> "ControlParams":
+    def from_scenario(cls, scenario: Scenario,
+                      vehicle: VehicleConfig | None = None) -> "ControlParams":
         """From a scenario; `vehicle`: the airframe as read from the autopilot, default the
         scenario's own [vehicle]."""
         vehicle = scenario.vehicle if vehicle is None else vehicle

@@ -13,8 +13,8 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, replace
 
-from cloudtrack.schema import ScenarioError, key_of
 from cloudtrack.scenario import VehicleConfig
+from cloudtrack.schema import ScenarioError, key_of
 
 logger = logging.getLogger(__name__)
 

@@ -1,7 +1,6 @@
 """The SITL's follower model, Eq. (27)-(33), with the allocation (Eq. 34) and speed loop in front."""
 
 import time
-
 from dataclasses import replace
 
 import numpy as np
