@@ -17,7 +17,8 @@ import sys
 
 from cloudtrack.scenario import ScenarioError
 from companion.config import ConfigError, build_config, read_config_file
-from companion.daemon import Daemon, VehicleUnreachable
+from companion.core import VehicleUnreachable
+from companion.daemon import Daemon
 from companion.link.address import FORMS
 from companion.link.transports import LinkOpenError
 from companion.swarm.bus import BusOpenError

@@ -69,6 +69,11 @@ class BusConfig:
     group: HostPort | None = None
     """A multicast group to send to (and join) in addition to the peers."""
 
+    @property
+    def targets(self) -> tuple[tuple[str, int], ...]:
+        """Where every bus datagram goes: each peer, then the group."""
+        return tuple((p.host, p.port) for p in self.peers + ((self.group,) if self.group else ()))
+
 
 @dataclass(frozen=True)
 class DaemonConfig:

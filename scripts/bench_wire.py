@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from cloudtrack.mavio.codec import MavCodec  # noqa: E402
-from cloudtrack.mavio.udp import TokenBucket  # noqa: E402
+from cloudtrack.mavio.flood import TokenBucket  # noqa: E402
 from cloudtrack.mavio.dialects import load  # noqa: E402
 from companion.link.address import UdpIn  # noqa: E402
 from companion.link.vehicle_link import VehicleLink  # noqa: E402

@@ -41,6 +41,7 @@ def test_the_project_keeps_every_layer_contract():
     ("companion/node.py", "import sitl.fleet", "a layer imports only the layers below it"),
     ("sitl/fleet.py", "import companion.node", "a layer imports only the layers below it"),
     ("cloudtrack/scenario.py", "import ground.report.summary", "a layer imports only the layers below it"),
+    ("companion/core.py", "import time", "companion.core decides on explicit time"),
     ("sitl/vehicle_model.py", "import socket", "sitl's vehicle model, cloud and sensor are pure"),
 ])
 def test_a_wrong_import_breaks_its_contract(tmp_path, module, bad_import, contract):

@@ -7,6 +7,7 @@
   signing is configured with `SigningConfig`.
 - `udp`: `MavUdpEndpoint`, an asyncio datagram endpoint that decodes with a codec and hands the
   messages to a callback.
+- `flood`: `TokenBucket`, the flood guard of datagram input, on the caller's time.
 - `tlog`: `TlogWriter`, the standard telemetry log (8-byte big-endian microseconds + packet).
 - `units`: MAVLink units at the edge (degE7, mm, cm/s, cdeg, quaternions, lat/lon from NED).
 - `px4`: PX4 custom-mode constants and helpers.

@@ -1,13 +1,14 @@
-"""The daemon's MAVLink link to its autopilot: transport + codec + tlog + drop accounting.
+"""The daemon's MAVLink link to its autopilot: transport + codec + tlog + send accounting.
 
-    link = VehicleLink(parse_address("udpin://0.0.0.0:14540"), codec, on_message, vehicle_sysid=1)
+    link = VehicleLink(parse_address("udpin://0.0.0.0:14540"), codec, on_messages, vehicle_sysid=1)
     await link.open()
-    link.send(msg)
+    link.send_frames(frames)   # one datagram (one write): frames encoded by `codec`
+    link.send(msg)             # encode and send
 
-`on_message(msg)` is called in the event loop's thread for every decoded message addressed to
-this daemon (broadcast, or target system = its system id with component 0 or its own); a
-message for someone else is counted `mis_targeted` in the codec's drop counters and dropped.
-`--tlog` records every frame of the link, both ways, stamped with wall time (tlogs are).
+`on_messages(msgs)` is called in the event loop's thread with the messages of each datagram
+(or stream frame) the transport decoded with `codec`; which of them are addressed to this
+daemon is the core's business (companion.core). `--tlog` records every frame of the link, both
+ways, stamped with wall time (tlogs are).
 """
 
 from __future__ import annotations
@@ -17,32 +18,23 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from cloudtrack.mavio.codec import DropReason, MavCodec, target_of
+from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.tlog import TlogWriter
+from companion.counters import LinkCounters
 from companion.link.address import LinkAddress
 from companion.link.transports import LinkDown, make_transport
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
-class LinkCounters:
-    received: int = 0
-    sent: int = 0
-    unsent: int = 0
-    """Messages that found the link down (nothing to send to) and were not sent."""
-
-
 class VehicleLink:
-    def __init__(self, address: LinkAddress, codec: MavCodec, on_message: Callable[[object], None],
+    def __init__(self, address: LinkAddress, codec: MavCodec, on_messages: Callable[[list], None],
                  *, vehicle_sysid: int, tlog: TlogWriter | None = None,
-                 wall_clock: Callable[[], float] = time.time):
+                 counters: LinkCounters | None = None, wall_clock: Callable[[], float] = time.time):
         self.address = address
         self.codec = codec
-        self.counters = LinkCounters()
-        self.last_rx_wall_s: float | None = None
-        """Wall time of the last message from the vehicle link (for link-loss detection)."""
-        self._on_message = on_message
+        self.counters = counters if counters is not None else LinkCounters()
+        self._on_messages = on_messages
         self._tlog = tlog
         self._wall = wall_clock
         self._transport = make_transport(address, codec, self._deliver, vehicle_sysid)
@@ -57,25 +49,19 @@ class VehicleLink:
         return self._transport.is_up
 
     def _deliver(self, msgs: list) -> None:
-        now = self._wall()
-        self.last_rx_wall_s = now
-        own = self.codec.system_id, self.codec.component_id
-        for msg in msgs:
-            if self._tlog is not None:
-                self._tlog.write(msg.get_msgbuf(), int(now * 1e6))
-            target = target_of(msg)
-            if target is not None and target[0] != 0 and (
-                target[0] != own[0] or target[1] not in (0, own[1])
-            ):
-                self.codec.counters.add(DropReason.MIS_TARGETED)
-                continue
-            self.counters.received += 1
-            self._on_message(msg)
+        if self._tlog is not None:
+            now_us = int(self._wall() * 1e6)
+            for msg in msgs:
+                self._tlog.write(msg.get_msgbuf(), now_us)
+        self._on_messages(msgs)
 
     def send(self, *msgs) -> bool:
-        """Encode and send messages, together in one datagram (one write on a stream); False
+        """Encode and send messages, together in one datagram (one write on a stream)."""
+        return self.send_frames([self.codec.encode(m) for m in msgs])
+
+    def send_frames(self, frames: tuple[bytes, ...] | list[bytes]) -> bool:
+        """Send encoded frames together in one datagram (one write on a stream); False
         (counted `unsent`) when the link is down."""
-        frames = [self.codec.encode(m) for m in msgs]
         try:
             self._transport.send_bytes(b"".join(frames))
         except LinkDown:

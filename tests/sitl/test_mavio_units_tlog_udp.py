@@ -11,7 +11,8 @@ from pymavlink import mavutil
 from cloudtrack.mavio import px4, units
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.tlog import TlogWriter
-from cloudtrack.mavio.udp import MavUdpEndpoint, TokenBucket
+from cloudtrack.mavio.flood import TokenBucket
+from cloudtrack.mavio.udp import MavUdpEndpoint
 from cloudtrack.mavio.units import GeoPoint
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)

@@ -1,0 +1,368 @@
+"""The companion daemon of one UAV, free of sockets and of clocks (aioquic's QuicConnection style).
+
+    core = CompanionCore(config, unix_time_s=time.time())
+    out = core.start(now_s)                     # [ToVehicle | ToBus]: datagrams to send now
+    out = core.vehicle_datagram(data, now_s)    # a datagram of the vehicle link (or its messages,
+    out = core.vehicle_messages(msgs, now_s)    #   decoded by `core.codec`, as a transport does)
+    core.bus_datagram(data, now_s)              # a datagram read from the swarm bus
+    out = core.timer(now_s)                     # at core.next_timer_s (None: no timer)
+    out = core.stop(now_s)                      # SIGINT/SIGTERM: hold, then `core.closed`
+
+`now_s` is the caller's monotonic wall time (the link and the real-time split are wall-time
+things); the laws run on the vehicle's time, in its telemetry. Every decision of the daemon is
+here: telemetry drives the loop, each complete tick (companion.vehicle.telemetry) answered in
+the same event: the bus heard, the node built when the vehicle's parameters are known (and
+built afresh when the vehicle's time goes back: it restarted), the node's `fly`, the
+SET_ATTITUDE_TARGET stamped with the tick's time_boot_ms (the lockstep answer). The rest of the
+tick (the node's `finish`: the leader node's mission and guidance step, this UAV's state onto
+the bus, logs, command answers, status texts) is due DEFER_FRACTION of a period later in real
+time, when every daemon on the machine has sent its setpoint, and at once in lockstep (the
+shell sends the setpoint first, then runs the due timer in the same turn); anything that needs
+the node (the next tick, a command, the stop) runs it first if it is still due. In real time
+the bus is heard again DEFER_FRACTION after that, for the coming tick (`UavNode.hear`). Beside
+it: the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 191, and at once when the link
+comes up), the supervisor's 20 Hz poll (parameters, telemetry rates, arming, OFFBOARD, link
+loss), a status line every STATUS_PERIOD_S, and the wait for the vehicle at start-up.
+`stop` runs what is due, asks for the hold and closes once the vehicle acknowledges it or
+HOLD_WAIT_S passes; a closed core does nothing and has no timer, so no half of a tick can run
+after the daemon closed its sockets.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
+from cloudtrack.mavio.dialects import load as load_dialect
+from cloudtrack.scenario import RunConfig
+from cloudtrack.wire import COMPANION_COMPONENT
+from companion.commands import CommandHandler
+from companion.config import DaemonConfig
+from companion.control.speed_loop import SpeedLoopParams
+from companion.control.tick import ControlParams
+from companion.counters import BusSendCounters, LinkCounters
+from companion.node import UavNode, neutral_throttle
+from companion.swarm.inbox import BusInbox
+from companion.swarm.wire import encode_group, encode_member
+from companion.vehicle.flavour import encoder_for, flavour_for
+from companion.vehicle.supervisor import Stage, Supervisor
+from companion.vehicle.telemetry import TickAssembler, VehicleSample
+
+logger = logging.getLogger(__name__)
+
+HEARTBEAT_PERIOD_S = 1.0
+POLL_PERIOD_S = 0.05
+STATUS_PERIOD_S = 10.0
+DEFER_FRACTION = 0.25
+"""In real time, the second half of a tick runs this fraction of a period after the setpoint."""
+HOLD_WAIT_S = 1.0
+"""Wall time to wait for the vehicle to acknowledge hold on the way out."""
+
+
+Address = tuple[str, int]
+
+
+class VehicleUnreachable(ConnectionError):
+    """No heartbeat from the vehicle within the configured wait."""
+
+
+@dataclass(frozen=True, slots=True)
+class ToVehicle:
+    """One datagram (one write on a stream) for the vehicle link, as its frames (a tlog
+    records them one by one)."""
+    frames: tuple[bytes, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class ToBus:
+    """One datagram for one peer (or the group) of the swarm bus."""
+    data: bytes
+    peer: Address
+
+
+Transmit = ToVehicle | ToBus
+
+
+@dataclass(frozen=True)
+class Timing:
+    """The tick's wall-time figures of a run."""
+    wall_period_s: float
+    """Wall time of one control period (the scenario's rate, sped up in real time)."""
+    defer_s: float
+    """Wall time from a setpoint to the rest of its tick (0: at once, in lockstep)."""
+    period_ms: int
+    """One period of the vehicle's time."""
+
+    @classmethod
+    def of(cls, run: RunConfig) -> "Timing":
+        realtime = run.clock == "realtime"
+        wall = 1.0 / (run.rate_hz * (run.speedup if realtime else 1.0))
+        return cls(wall, DEFER_FRACTION * wall if realtime else 0.0, int(round(1000.0 / run.rate_hz)))
+
+
+@dataclass
+class CoreCounters:
+    ticks: int = 0
+    overruns: int = 0
+    """Ticks whose second half began more than one control period after their telemetry
+    arrived (the process fell behind); in lockstep it follows in the same event."""
+
+
+class CompanionCore:
+    def __init__(self, config: DaemonConfig, unix_time_s: float):
+        """`unix_time_s`: the wall clock now, for the signing timestamps only."""
+        self.config = config
+        self.mavlink = m = load_dialect()
+        k = config.uav
+        self.codec = MavCodec(k, COMPANION_COMPONENT, dialect=m,
+                              signing=self._signing(True, unix_time_s))
+        """The vehicle link's codec (its transports decode with it)."""
+        self.inbox = BusInbox(MavCodec(k, COMPANION_COMPONENT, dialect=m,
+                                       signing=self._signing(False, unix_time_s)))
+        self.counters = CoreCounters()
+        self.link_counters = LinkCounters()
+        """Messages in (counted here) and sent / unsent (counted by the link that sends)."""
+        self.bus_counters = BusSendCounters()
+        """Filled by the bus socket that sends."""
+        self.flavour = flavour_for("px4", m, k)
+        scenario = config.scenario
+        self.supervisor = Supervisor(m, self.flavour, k, scenario.vehicle, scenario.run.rate_hz,
+                                     config.link_timeout_s, arm=config.arm)
+        self.assembler = TickAssembler()
+        self.commands = CommandHandler(m)
+        self.node: UavNode | None = None
+        self.timing = Timing.of(scenario.run)
+        self.closed = False
+        self._targets = config.bus.targets
+        self._fallback_speed_loop = SpeedLoopParams.from_config(scenario.vehicle)
+        self._own = (k, COMPANION_COMPONENT)
+        self._epoch = 0
+        self._flying = False
+        self._stopping = False
+        self._last_t_s = 0.0
+        self._unfinished: float | None = None
+        """Wall time the tick whose second half is still due arrived."""
+        self._out: list[Transmit] = []
+        inf = math.inf
+        self._finish_at = self._hear_at = self._heartbeat_at = self._poll_at = inf
+        self._status_at = self._vehicle_deadline = self._hold_deadline = inf
+
+    def _signing(self, vehicle_link: bool, unix_time_s: float) -> SigningConfig | None:
+        key = self.config.signing_key
+        if key is None:
+            return None
+        # On the vehicle link only commands must be signed (telemetry from an autopilot that
+        # does not sign stays usable); on the bus everything must be.
+        m = self.mavlink
+        allow = frozenset(m.mavlink_map) - {m.MAVLINK_MSG_ID_COMMAND_LONG, m.MAVLINK_MSG_ID_COMMAND_INT}
+        return SigningConfig(key, link_id=0 if vehicle_link else 1,
+                             initial_timestamp=signing_timestamp(unix_time_s),
+                             allow_unsigned=allow if vehicle_link else frozenset())
+
+    # ------------------------------------------------------------------ events
+
+    def start(self, now_s: float) -> list[Transmit]:
+        """The daemon's sockets are open: the first HEARTBEAT, the timers."""
+        self._vehicle_deadline = now_s + self.config.vehicle_wait_s
+        self._status_at = now_s + STATUS_PERIOD_S
+        self._heartbeat_at = self._poll_at = now_s
+        return self.timer(now_s)
+
+    @property
+    def next_timer_s(self) -> float | None:
+        """When `timer` is next due; None once closed."""
+        if self.closed:
+            return None
+        return min(self._finish_at, self._hear_at, self._heartbeat_at, self._poll_at,
+                   self._status_at, self._vehicle_deadline, self._hold_deadline)
+
+    def bus_datagram(self, data: bytes, now_s: float) -> None:
+        """A datagram read from the swarm bus (it is heard at the next tick; nothing to send)."""
+        if not self.closed:
+            self.inbox.add(data, now_s)
+
+    def vehicle_datagram(self, data: bytes, now_s: float) -> list[Transmit]:
+        """A datagram (or a frame of a stream) of the vehicle link."""
+        return self.vehicle_messages(self.codec.decode(data), now_s)
+
+    def vehicle_messages(self, msgs: list, now_s: float) -> list[Transmit]:
+        """Messages of the vehicle link decoded by `self.codec`. Those addressed to someone else
+        (a target system other than 0 or this UAV, a component other than 0 or 191) are
+        counted `mis_targeted` and dropped."""
+        if self.closed:
+            return []
+        own_system, own_component = self._own
+        for msg in msgs:
+            target = target_of(msg)
+            if target is not None and target[0] != 0 and (
+                    target[0] != own_system or target[1] not in (0, own_component)):
+                self.codec.counters.add(DropReason.MIS_TARGETED)
+                continue
+            self.link_counters.received += 1
+            self._on_message(msg, now_s)
+        if self._stopping and self.supervisor.hold_acknowledged:
+            self._close(now_s)
+        return self._flush()
+
+    def timer(self, now_s: float) -> list[Transmit]:
+        """Everything due by now_s; raises VehicleUnreachable when the vehicle was never heard
+        within the configured wait (the core is closed then)."""
+        if self.closed:
+            return []
+        if now_s >= self._finish_at:
+            self._finish_tick(now_s)
+        if now_s >= self._hear_at:
+            self._hear_at = math.inf
+            self._hear_between_ticks()
+        if now_s >= self._vehicle_deadline:
+            self.closed = True
+            c = self.config
+            raise VehicleUnreachable(f"no heartbeat from vehicle {c.uav} on {c.vehicle} within "
+                                     f"{c.vehicle_wait_s:g} s")
+        if now_s >= self._heartbeat_at:
+            self._heartbeat_at = now_s + HEARTBEAT_PERIOD_S
+            self._send_heartbeat()
+        if now_s >= self._poll_at:
+            self._poll_at = now_s + POLL_PERIOD_S
+            msgs = self.supervisor.poll(now_s, self.node is not None and self._flying)
+            if msgs:  # in one datagram: the tick telemetry's rate requests take effect together
+                self._to_vehicle(*msgs)
+        if now_s >= self._status_at:
+            self._status_at = now_s + STATUS_PERIOD_S
+            logger.info("status: %s", self.status_line())
+        if now_s >= self._hold_deadline:
+            logger.warning("vehicle did not acknowledge hold within %.1f s", HOLD_WAIT_S)
+            self._close(now_s)
+        return self._flush()
+
+    def stop(self, now_s: float) -> list[Transmit]:
+        """Leave the vehicle to itself: the rest of the last tick, the hold command; closed once
+        the vehicle acknowledges it (or at once when it was not ours)."""
+        if self.closed or self._stopping:
+            return []
+        self._stopping = True
+        self._vehicle_deadline = math.inf
+        self._finish_tick(now_s)
+        msgs = self.supervisor.shutdown(now_s)
+        if msgs:
+            self._to_vehicle(*msgs)
+        if self.supervisor.hold_acknowledged:
+            self._close(now_s)
+        else:
+            self._hold_deadline = now_s + HOLD_WAIT_S
+        return self._flush()
+
+    def _close(self, now_s: float) -> None:
+        self._finish_tick(now_s)  # its bus state is not lost
+        self.closed = True
+
+    def _flush(self) -> list[Transmit]:
+        out, self._out = self._out, []
+        return out
+
+    def _to_vehicle(self, *msgs) -> None:
+        encode = self.codec.encode
+        self._out.append(ToVehicle(tuple(encode(m) for m in msgs)))
+
+    # ------------------------------------------------------------------ the tick
+
+    def _on_message(self, msg, now_s: float) -> None:
+        supervisor = self.supervisor
+        supervisor.on_message(msg, now_s)
+        if supervisor.link_epoch != self._epoch:  # (re)connected: telemetry starts afresh
+            self._epoch = supervisor.link_epoch
+            self._vehicle_deadline = math.inf
+            self.assembler.reset()
+            self._send_heartbeat()  # the vehicle learns of its companion at once
+        kind = msg.get_type()
+        if kind == "COMMAND_LONG" or kind == "COMMAND_INT":
+            self._finish_tick(now_s)
+            replies = self.commands.handle(msg, self.node, self._last_t_s)
+            if replies:
+                self._to_vehicle(*replies)
+            return
+        sample = self.assembler.add(msg)
+        if sample is not None and supervisor.link_up:
+            self._tick(sample, now_s)
+
+    def _tick(self, sample: VehicleSample, now_s: float) -> None:
+        self._finish_tick(now_s)
+        self._hear_at = math.inf  # the tick hears the bus itself
+        if self.node is not None and sample.t_s < self._last_t_s:
+            logger.warning("vehicle time went back from %.2f s to %.2f s: it restarted; "
+                           "starting afresh", self._last_t_s, sample.t_s)
+            self.node = None
+        self._last_t_s = sample.t_s
+        params = self.supervisor.params
+        if self.node is None and params is not None:
+            c = self.config
+            control = ControlParams.from_scenario(c.scenario, params)
+            self.node = UavNode(c.uav, control, c.scenario.n_uav, c.neighbour_timeout_s,
+                                c.leader_timeout_s, encoder=encoder_for(c.encoder, control.limits))
+        members, groups = self.inbox.take()
+        if self.node is None:  # no vehicle parameters yet: level, speed held on the scenario's model
+            throttle = neutral_throttle(sample, self._fallback_speed_loop)
+            self._to_vehicle(self.flavour.setpoint(sample.time_boot_ms, (0.0, 0.0, 0.0), throttle))
+            self.supervisor.note_setpoint()
+            return
+        rates, throttle = self.node.fly(sample, members, groups)
+        self._to_vehicle(self.flavour.setpoint(sample.time_boot_ms, rates, throttle))
+        self.supervisor.note_setpoint()
+        self._unfinished = now_s
+        self._finish_at = now_s + self.timing.defer_s
+
+    def _finish_tick(self, now_s: float) -> None:
+        """The second half of the last tick, if it has not run yet."""
+        if self._unfinished is None:
+            return
+        started, self._unfinished = self._unfinished, None
+        self._finish_at = math.inf
+        out = self.node.finish()
+        m = self.mavlink
+        bus_msgs = [encode_member(m, out.member)]
+        for b in out.broadcasts:
+            bus_msgs += encode_group(m, b)
+        data = self.inbox.codec.encode_all(bus_msgs)
+        self._out += [ToBus(data, peer) for peer in self._targets]
+        self._flying = out.flying
+        for line in out.log:
+            logger.info("%s", line)
+        replies = self.commands.settle(out.handoff)
+        for text in out.statustext:
+            logger.info("status: %s", text)
+            replies.append(m.MAVLink_statustext_message(m.MAV_SEVERITY_NOTICE, text.encode()))
+        for reply in replies:
+            self._to_vehicle(reply)
+        self.counters.ticks += 1
+        if now_s - started > self.timing.wall_period_s:
+            self.counters.overruns += 1
+        if self.timing.defer_s > 0.0 and not self._stopping:  # the neighbours' states of this
+            self._hear_at = now_s + self.timing.defer_s       # tick, heard while idle
+
+    def _hear_between_ticks(self) -> None:
+        """The bus, heard by the node for the coming tick (its time: one period on)."""
+        members, groups = self.inbox.take()
+        if self.node is not None:
+            t_next_ms = int(round(self._last_t_s * 1000.0)) + self.timing.period_ms
+            self.node.hear(members, groups, t_next_ms / 1000.0)
+
+    # ------------------------------------------------------------------ the slow path
+
+    def _send_heartbeat(self) -> None:
+        m = self.mavlink
+        state = m.MAV_STATE_ACTIVE if self.supervisor.stage is Stage.OFFBOARD else m.MAV_STATE_STANDBY
+        self._to_vehicle(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                     m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
+
+    def status_line(self) -> str:
+        a, c, n, i = self.assembler.counters, self.counters, self.node, self.inbox
+        link, bus = self.link_counters, self.bus_counters
+        return (f"stage {self.supervisor.stage.name}, t {self._last_t_s:.1f} s, ticks {c.ticks}, "
+                f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "
+                f"{link.unsent} drops [{self.codec.counters}] stale telemetry {a.stale} lost "
+                f"ticks {a.superseded}; bus in {i.counters.datagrams_in} (own echoes "
+                f"{i.counters.own_echoes}) out {bus.datagrams_out} send errors {bus.send_errors} "
+                f"drops [{i.codec.counters}] incomplete {i.decoder.incomplete}"
+                + (f" late {n.neighbours.late}" if n is not None else ""))
