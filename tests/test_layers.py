@@ -35,16 +35,22 @@ def test_the_project_keeps_every_layer_contract():
     assert "0 broken" in result.stdout
 
 
-@pytest.mark.parametrize("module, bad_import, contract", [
-    ("companion/control/field.py", "import asyncio", "companion.control is the paper's math"),
-    ("companion/control/guidance.py", "import companion.swarm.bus", "companion.control is the paper's math"),
-    ("companion/node.py", "import sitl.fleet", "a layer imports only the layers below it"),
-    ("sitl/fleet.py", "import companion.node", "a layer imports only the layers below it"),
-    ("cloudtrack/scenario.py", "import ground.report.summary", "a layer imports only the layers below it"),
-    ("companion/core.py", "import time", "companion.core decides on explicit time"),
-    ("sitl/vehicle_model.py", "import socket", "sitl's vehicle model, cloud and sensor are pure"),
+CORE = "companion.core decides on explicit time"
+"""The core imports the node, which imports the laws: what breaks the laws' purity breaks it too."""
+
+
+@pytest.mark.parametrize("module, bad_import, contracts", [
+    ("companion/control/field.py", "import asyncio", ("companion.control is the paper's math", CORE)),
+    ("companion/control/guidance.py", "import companion.swarm.bus",
+     ("companion.control is the paper's math", CORE)),
+    ("companion/node.py", "import sitl.fleet", ("a layer imports only the layers below it",)),
+    ("sitl/fleet.py", "import companion.node", ("a layer imports only the layers below it",)),
+    ("cloudtrack/scenario.py", "import ground.report.summary", ("a layer imports only the layers below it",)),
+    ("companion/core.py", "import time", (CORE,)),
+    ("companion/swarm/inbox.py", "import companion.swarm.bus", (CORE,)),
+    ("sitl/vehicle_model.py", "import socket", ("sitl's vehicle model, cloud and sensor are pure",)),
 ])
-def test_a_wrong_import_breaks_its_contract(tmp_path, module, bad_import, contract):
+def test_a_wrong_import_breaks_its_contract(tmp_path, module, bad_import, contracts):
     tree = _copy_tree(tmp_path)
     path = tree / module
     text = path.read_text()
@@ -52,6 +58,6 @@ def test_a_wrong_import_breaks_its_contract(tmp_path, module, bad_import, contra
     path.write_text(head + sep + bad_import + "\n" + rest if sep else bad_import + "\n" + text)
     result = _lint(tree)
     assert result.returncode != 0, result.stdout
-    assert "1 broken" in result.stdout, result.stdout
+    assert f"{len(contracts)} broken" in result.stdout, result.stdout
     broken_section = result.stdout.partition("Broken contracts")[2]
-    assert contract in broken_section, result.stdout
+    assert all(c in broken_section for c in contracts), result.stdout

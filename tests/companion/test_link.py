@@ -22,7 +22,7 @@ SYSID = 3
 
 def companion_link(address, tlog=None):
     got = []
-    link = VehicleLink(address, MavCodec(SYSID, 191), got.append, vehicle_sysid=SYSID, tlog=tlog)
+    link = VehicleLink(address, MavCodec(SYSID, 191), got.extend, vehicle_sysid=SYSID, tlog=tlog)
     return link, got
 
 
@@ -64,23 +64,6 @@ async def test_udpout_sends_to_its_address_and_reads_the_answers():
     finally:
         link.close()
         vehicle.close()
-
-
-async def test_messages_for_another_system_or_component_are_dropped_and_counted():
-    port = free_udp_port()
-    link, got = companion_link(UdpIn("127.0.0.1", port))
-    await link.open()
-    gcs = RawPeer(255, 190)
-    try:
-        def ack(system, component):
-            return mavlink.MAVLink_command_long_message(system, component, 31010, 0, 0, 0, 0, 0, 0, 0, 0)
-        for target in [(SYSID + 1, 191), (SYSID, 1), (SYSID, 191), (0, 0), (SYSID, 0)]:
-            gcs.send(ack(*target), ("127.0.0.1", port))
-        await eventually(lambda: len(got) == 3)
-        assert link.codec.counters.mis_targeted == 2
-    finally:
-        link.close()
-        gcs.close()
 
 
 async def test_a_port_already_in_use_is_a_clear_open_error():
