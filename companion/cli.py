@@ -115,23 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     gc.freeze()  # what start-up made (modules, the dialect's classes) is never collected: short ticks
     try:
         runner(daemon.run())
-    except (VehicleUnreachable, LinkOpenError, BusOpenError, BaseExceptionGroup) as exc:
-        failure = _expected_failure(exc)
-        if failure is None:
-            raise
-        print(f"companion: error: {failure}", file=sys.stderr)
-        return EXIT_NO_VEHICLE if isinstance(failure, VehicleUnreachable) else EXIT_LINK
+    except (VehicleUnreachable, LinkOpenError, BusOpenError) as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return EXIT_NO_VEHICLE if isinstance(exc, VehicleUnreachable) else EXIT_LINK
     return 0
-
-
-def _expected_failure(exc: BaseException) -> BaseException | None:
-    """The start-up failure a user is to be told about, also from inside a task group."""
-    while isinstance(exc, BaseExceptionGroup):
-        sub = exc.subgroup((VehicleUnreachable, LinkOpenError, BusOpenError))
-        if sub is None:
-            return None
-        exc = sub.exceptions[0]
-    return exc
 
 
 if __name__ == "__main__":

@@ -1,1 +1,1 @@
-"""The swarm bus: wire format, socket, neighbour table, group leadership."""
+"""The swarm bus: wire format, socket, inbox, neighbour table, group leadership."""
