@@ -94,14 +94,14 @@ class Bench:
     def of(self, kind, where=lambda m: True):
         return [m for m in self.got if m.get_type() == kind and where(m)]
 
-    def up(self):
+    def up(self, params=VEHICLE_PARAMS):
         """The vehicle heard and its parameters answered."""
         self.send(vehicle_heartbeat())
         while self.core.supervisor.params is None:
             self.run_until(self.now - T0 + POLL_PERIOD_S)
             for req in self.of("PARAM_REQUEST_READ"):
                 self.send(mavlink.MAVLink_param_value_message(
-                    req.param_id.encode(), VEHICLE_PARAMS[req.param_id],
+                    req.param_id.encode(), params[req.param_id],
                     mavlink.MAV_PARAM_TYPE_REAL32, len(VEHICLE_PARAMS), 0))
             self.got.clear()
 
@@ -242,10 +242,10 @@ def test_the_node_is_built_once_the_parameters_are_known_and_afresh_when_the_veh
     b.send(vehicle_heartbeat())
     b.send(*tick(20))
     assert b.core.node is None, "no parameters yet: a neutral setpoint"
-    b.up()
+    b.up({**VEHICLE_PARAMS, "CT_OMEGA_MAX": 0.55})
     b.send(*tick(40))
     node = b.core.node
-    assert node is not None and node.params.limits is not None
+    assert node is not None and node.params.limits.omega_max_rps == pytest.approx(0.55, rel=1e-6), "float32 on the wire; the vehicle's own limits"
     b.send(*tick(60))
     assert b.core.node is node
     b.run_until(b.now - T0 + 0.4)  # it rebooted: silent, then back with its clock from zero
