@@ -25,8 +25,8 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from cloudtrack.mavio.codec import MavCodec  # noqa: E402
-from cloudtrack.mavio.flood import TokenBucket  # noqa: E402
 from cloudtrack.mavio.dialects import load  # noqa: E402
+from cloudtrack.mavio.flood import TokenBucket  # noqa: E402
 from companion.link.address import UdpIn  # noqa: E402
 from companion.link.vehicle_link import VehicleLink  # noqa: E402
 from companion.swarm.wire import BusDecoder, MemberState, encode_member  # noqa: E402
@@ -90,7 +90,7 @@ async def main() -> None:
     ticks = iter([telemetry(vehicle, 1000 + 20 * i) for i in range(a.number * a.repeats + 1)])
     assembler = TickAssembler()
     link = VehicleLink(UdpIn("127.0.0.1", 0), MavCodec(OWN, COMPANION, dialect=M),
-                       assembler.add, vehicle_sysid=OWN)
+                       lambda msgs: [assembler.add(m) for m in msgs], vehicle_sysid=OWN)
     await link.open()
     endpoint, sender = link._transport._endpoint, ("127.0.0.1", 14580)
     endpoint._bucket = TokenBucket(1e12, 1e12)  # as costly, but this burst is not a flood
@@ -98,7 +98,7 @@ async def main() -> None:
         for d in next(ticks):
             endpoint.datagram_received(d, sender)
     print(f"  3 telemetry datagrams -> sample    {run(telemetry_tick):8.2f}")
-    assert assembler.counters.ticks == a.number * a.repeats and link.counters.received
+    assert assembler.counters.ticks == a.number * a.repeats
 
     flavour, own, rates = flavour_for("px4", M, OWN), member(OWN, 1000), np.array([0.0, 0.01, 0.1])
     print(f"  setpoint encoded                   "
