@@ -112,7 +112,8 @@ class Daemon:
                         c.vehicle, c.bus.bind,
                         ", ".join(map(str, c.bus.peers + ((c.bus.group,) if c.bus.group else ()))))
             self._done = loop.create_future()
-            self._send(self.core.start(loop.time()), loop.time())
+            now = loop.time()
+            self._send(self.core.start(now), now)
             stopping = asyncio.ensure_future(stop.wait())
             await asyncio.wait([self._done, stopping], return_when=asyncio.FIRST_COMPLETED)
             if not self._done.done():
