@@ -83,14 +83,11 @@ async def test_in_real_time_a_stop_between_the_halves_of_a_tick_loses_nothing_an
                            bus_peer=[f"127.0.0.1:{bus.getsockname()[1]}"]) as h:
             h.send(vehicle_heartbeat())
             await h.receive("HEARTBEAT")
-            while h.daemon.core.supervisor.params is None:  # answer the parameter requests
-                request = await h.receive("PARAM_REQUEST_READ")
-                h.got.remove(request)
-                h.send(mavlink.MAVLink_param_value_message(
-                    request.param_id.encode(), VEHICLE_PARAMS[request.param_id],
-                    mavlink.MAV_PARAM_TYPE_REAL32, len(VEHICLE_PARAMS), 0))
-                await eventually(lambda: request.param_id in h.daemon.core.supervisor._requests.values
-                                 or h.daemon.core.supervisor.params is not None)
+            await h.receive("PARAM_REQUEST_READ")  # answered all at once
+            h.send(*(mavlink.MAVLink_param_value_message(name.encode(), value,
+                                                         mavlink.MAV_PARAM_TYPE_REAL32, 6, 0)
+                     for name, value in VEHICLE_PARAMS.items()))
+            await eventually(lambda: h.daemon.core.supervisor.params is not None)
             for t_ms in (20, 40, 60):
                 h.send(*tick(t_ms))
                 await h.receive("SET_ATTITUDE_TARGET", where=lambda m, t=t_ms: m.time_boot_ms == t)
