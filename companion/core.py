@@ -106,8 +106,10 @@ class Timing:
 class CoreCounters:
     ticks: int = 0
     overruns: int = 0
-    """Ticks whose second half began more than one control period after their telemetry
-    arrived (the process fell behind); in lockstep it follows in the same event."""
+    """Ticks whose second half began more than one wall period after their telemetry arrived:
+    its timer fired late or the next tick came first (the process fell behind). In lockstep
+    the second half runs in the setpoint's own event; there the SITL's answer timeout is what
+    notices a slow daemon."""
 
 
 class CompanionCore:
