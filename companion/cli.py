@@ -17,11 +17,11 @@ import sys
 
 from cloudtrack.scenario import ScenarioError
 from companion.config import ConfigError, build_config, read_config_file
+from companion.control.encoders import ENCODERS
 from companion.daemon import Daemon, VehicleUnreachable
 from companion.link.address import FORMS
 from companion.link.transports import LinkOpenError
 from companion.swarm.bus import BusOpenError
-from companion.vehicle.flavour import ENCODERS
 
 EXIT_CONFIG = 2
 EXIT_NO_VEHICLE = 3

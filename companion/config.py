@@ -26,8 +26,8 @@ from typing import Any
 from cloudtrack.errors import SettingError
 from cloudtrack.scenario import Scenario, load_scenario
 from cloudtrack.wire import BUS_PORT_BASE, COMPANION_PORT_BASE
+from companion.control.encoders import ENCODER_OF_AIRFRAME, ENCODERS
 from companion.link.address import LinkAddress, parse_address
-from companion.vehicle.flavour import ENCODERS
 
 
 
@@ -151,8 +151,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         neighbour_timeout_s=_positive(options, "neighbour_timeout", d.neighbour_timeout_s),
         leader_timeout_s=_positive(options, "leader_timeout", d.leader_timeout_s),
         event_loop=_event_loop(options, default_event_loop()),
-        encoder=_choice(options, "encoder", ENCODERS,
-                        "coordinated" if scenario.vehicle.airframe == "banked" else "paper"),
+        encoder=_choice(options, "encoder", ENCODERS, ENCODER_OF_AIRFRAME[scenario.vehicle.airframe]),
     )
 
 

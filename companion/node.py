@@ -5,8 +5,10 @@ swarm bus brought since the last one, and returns what to send: the setpoint (bo
 throttle), this UAV's state for the bus, the group states it broadcasts as a leader node, log
 lines and STATUSTEXT lines. The laws are those of `companion.control.tick`, the chain the
 offline simulation runs, split across nodes as DESIGN.md describes: the group's leader node
-(companion.swarm.groups) runs `group_tick` and broadcasts the leader's next state; every node
-runs `follower_command` for itself with the other UAVs as obstacles (companion.swarm.neighbours).
+(companion.swarm.groups) advances the group by the mission orchestration the offline simulation
+also runs (companion.control.orchestration: the first leader, the mission and leader step, the
+hand-off's split, the formed rule) and broadcasts the leader's next state; every node runs
+`follower_command` for itself with the other UAVs as obstacles (companion.swarm.neighbours).
 
 Timing, so that a lockstep run does not depend on scheduling: at the tick of time t every node
 flies the leader state for t that its leader node broadcast at the tick before, and uses the
@@ -22,19 +24,20 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cloudtrack.wire import format_formed, format_hold
-from companion.control import guidance, mission
+from companion.control import guidance, mission, orchestration
+from companion.control.encoders import PaperRates
 from companion.control.estimation import SampleWindow, add_samples
 from companion.control.formation import FormationTarget
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
-    ControlParams, FollowerCommand, Obstacles, OwnState, follower_command, formation_targets, group_tick,
+    ControlParams, FollowerCommand, Obstacles, OwnState, follower_command, formation_targets,
     leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
 from companion.swarm.neighbours import NeighbourObstacles, NeighbourTable
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
-from companion.vehicle.flavour import PaperRates, RateEncoder
+from companion.vehicle.flavour import SampleEncoder
 from companion.vehicle.telemetry import VehicleSample
 
 @dataclass(frozen=True)
@@ -70,7 +73,7 @@ class UavNode:
     n_uav: int
     neighbour_timeout_s: float
     leader_timeout_s: float
-    encoder: RateEncoder = field(default_factory=PaperRates)
+    encoder: SampleEncoder = field(default_factory=lambda: SampleEncoder(PaperRates()))
     """Eq. (34)'s velocity frame and the body rates of its command (companion.vehicle.flavour)."""
     neighbours: NeighbourTable = field(init=False)
     book: GroupBook = field(default_factory=GroupBook)
@@ -227,7 +230,8 @@ class UavNode:
                            leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, t, self.params))
         elif decision is Decision.START:
             self.leading = mission.initial_groups(self.n_uav)[0]
-            self.leader = self._first_leader(sample)
+            self.leader = orchestration.first_leader(self.uav, sample.pos_ned_m, sample.vel_ned_mps,
+                                                     t, self.params)
         else:
             self.leading = None
             self.leader = None
@@ -266,36 +270,33 @@ class UavNode:
 
     def _lead(self, sample: VehicleSample, leader: LeaderState, own_err: float, log: list[str],
               texts: list[str]) -> tuple[GroupBroadcast, ...]:
-        """group_tick for the group this node leads; the broadcasts of its successor(s)."""
+        """The orchestration's tick of the group this node leads; the broadcasts of its
+        successor(s)."""
         g, t = self.leading, sample.t_s
-        errors = [own_err]
+        errors = {self.uav: own_err}  # the members present: this node and the fresh neighbours
         requests = [self.handoff_pending]
         for sysid in g.members:
             s = self.neighbours.latest_before(sysid, t) if sysid != self.uav else None
             if s is not None and self.neighbours.alive(sysid, t):
-                errors.append(s.formation_error_m)
+                errors[sysid] = s.formation_error_m
                 requests.append(s.handoff_request or None)
-        # the mission converges on the members alive (a dead UAV does not hold it up); the
-        # formation has formed when every member is there and in its slot
-        err = max(e if math.isfinite(e) else math.inf for e in errors)
         request = next((r for r in requests if r is not None and r != g.requested_holder), None)
-        if not self._formed_sent and g.group_id == mission.FIRST_GROUP_ID and g.releases == 0 \
-                and len(errors) == len(g.members) and err < self.params.mission.converge_tol_m:
+        adv = orchestration.advance_group(g, leader, errors, t, self.params, self._window, request,
+                                          {self.uav: (sample.pos_ned_m, sample.vel_ned_mps)})
+        if adv.formed and not self._formed_sent:
             texts.append(format_formed(t))
             log.append(f"formation formed at t = {t:.1f} s")
             self._formed_sent = True
-        gt = group_tick(g, leader, err, self.params, self._window, request)
-        log.extend(f"t={ev.t_s:.1f} s {ev.text}" for ev in gt.step.events)
-        remaining, *split = gt.step.groups
-        out = [GroupBroadcast(self.uav, remaining, gt.leader, gt.leader.t_s, self._formed_sent)]
-        out += [GroupBroadcast(self.uav, s, None, gt.leader.t_s, self._formed_sent) for s in split]
-        mine = next((s for s in split if self.uav in s.members), None)
-        if mine is not None:  # this node stays: it leads its own holding group from its own state
-            self.leading = mine
-            self.leader = leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, t, self.params)
-            log.append(f"leaving group {remaining.group_id} to hold; leading group {mine.group_id}")
+        log.extend(f"t={ev.t_s:.1f} s {ev.text}" for ev in adv.events)
+        remaining, stamp_s = adv.remaining, adv.remaining.leader.t_s
+        out = [GroupBroadcast(self.uav, remaining.group, remaining.leader, stamp_s, self._formed_sent)]
+        out += [GroupBroadcast(self.uav, s.group, None, stamp_s, self._formed_sent) for s in adv.split]
+        mine = next((s for s in adv.split if self.uav in s.group.members), None)
+        if mine is not None:  # this node stays: it leads its own holding group
+            self.leading, self.leader = mine.group, mine.leader
+            log.append(f"leaving group {remaining.group.group_id} to hold; leading group {mine.group.group_id}")
         else:
-            self.leading, self.leader = remaining, gt.leader
+            self.leading, self.leader = remaining.group, remaining.leader
         return tuple(out)
 
     # ------------------------------------------------------------------ helpers
@@ -306,12 +307,6 @@ class UavNode:
         if dt <= 1e-9:
             return leader
         return guidance.leader_step(leader, leader.chi_dot, leader.gamma_dot, self.params.guidance, dt)
-
-    def _first_leader(self, sample: VehicleSample) -> LeaderState:
-        """Where this UAV's formation offset puts the leader (as the offline simulation)."""
-        leader = leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, sample.t_s, self.params)
-        offset_w = leader.R_lw() @ self.params.offsets_l_m[self.uav - 1]
-        return replace(leader, pos_w_m=leader.pos_w_m - offset_w)
 
     def _add_samples(self, sample: VehicleSample) -> None:
         """Measured gradients: every UAV's samples of the tick before, own included, into the

@@ -35,8 +35,8 @@ import numpy as np
 
 from cloudtrack.scenario import GRAVITY_MPS2
 from sitl import hold
-from sitl.vehicle_model import (VehicleCommand, VehicleParams, VehicleState, clip_rates,
-                                euler_rpy_from_R, initial_state, step)
+from sitl.vehicle_model import (PaperVehicle, VehicleCommand, VehicleModel, VehicleParams,
+                                VehicleState, clip_rates, euler_rpy_from_R, initial_state, step)
 
 SIDE_ACCEL_MAX_MPS2 = 1.0
 """The largest side force per unit mass the fuselage gives in a skid, m/s^2 (a small UAV at
@@ -73,6 +73,15 @@ class BankedVehicle:
 
     def step(self, state: VehicleState, command: VehicleCommand, dt_s: float) -> VehicleState:
         return banked_step(state, command, self.params, dt_s)
+
+
+def airframe_model(airframe: str, params: VehicleParams) -> VehicleModel:
+    """The vehicle model of a scenario's `[vehicle] airframe` ("paper": the paper's model,
+    sitl.vehicle_model; "banked": this one), with its parameters bound."""
+    models = {"paper": PaperVehicle, "banked": BankedVehicle}
+    if airframe not in models:
+        raise ValueError(f"unknown airframe {airframe!r}; one of {', '.join(models)}")
+    return models[airframe](params)
 
 
 def loiter_command(state: VehicleState, target: hold.HoldTarget, thrust_accel_mps2: np.ndarray,

@@ -1,16 +1,9 @@
 """How one autopilot flavour is flown: the setpoint encoders and the mode commands.
 
 The laws end in the velocity frame's rates [0, q_v, r_v] and a throttle (Eq. 34 and the speed
-loop). A `RateEncoder` turns those into the airframe's body rates, and says which velocity
-frame Eq. (34) is to use (`encoder_for`, the daemon's `--encoder`):
-
-- `PaperRates` ("paper"): the rates as they are, in the frame of the vehicle's attitude. Right
-  for the SITL's paper airframe, whose body frame is its velocity frame and turns with r alone.
-- `CoordinatedRates` ("coordinated"): the velocity frame built from the measured velocity
-  (wings level), its turn and climb flown as a coordinated turn from the measured attitude
-  (companion.control.coordinated). What a real plane needs (a PX4 fixed-wing in OFFBOARD passes
-  body rates straight to its rate controller and skids flat on a pure yaw rate), and the SITL's
-  banked airframe.
+loop). A rate encoder (companion.control.encoders: "paper" or "coordinated", the daemon's
+`--encoder`) turns those into the airframe's body rates and says which velocity frame Eq. (34)
+is to use; `SampleEncoder` applies it to this vehicle's samples (`encoder_for`).
 
 Then the setpoint message itself. `Px4BodyRates`
 is PX4's way: SET_ATTITUDE_TARGET with ATTITUDE_IGNORE, body rates in rad/s and `thrust` the
@@ -28,9 +21,8 @@ import numpy as np
 
 from cloudtrack.mavio import px4
 from cloudtrack.wire import VEHICLE_COMPONENT
+from companion.control import encoders
 from companion.control.allocation import Limits
-from companion.control.coordinated import (CoordinatedParams, coordinated_rates,
-                                           level_velocity_frame, path_rates)
 from companion.vehicle.telemetry import VehicleSample
 
 
@@ -93,67 +85,29 @@ class Px4BodyRates:
 FLAVOURS = {"px4": Px4BodyRates}
 
 
-class RateEncoder(Protocol):
+class SampleEncoder:
+    """A rate encoder of companion.control.encoders for this vehicle's own samples."""
+
+    def __init__(self, encoder: encoders.RateEncoder):
+        self.encoder = encoder
+
     def velocity_frame(self, sample: VehicleSample) -> np.ndarray:
         """R_v^n (3, 3) for Eq. (34) at this sample."""
+        return self.encoder.velocity_frame(sample.vel_ned_mps[None], sample.R_vn[None],
+                                           np.array([sample.speed_mps]))[0]
 
     def body_rates(self, sample: VehicleSample, rates_v_rps: np.ndarray) -> np.ndarray:
         """The body rates [p, q, r] (rad/s) that fly the velocity frame's rates [p_v, q_v, r_v]
         at this sample."""
+        return self.encoder.body_rates(sample.t_s, sample.vel_ned_mps[None], sample.R_vn[None],
+                                       np.array([sample.speed_mps]),
+                                       np.asarray(rates_v_rps, dtype=float)[None])[0]
 
 
-class PaperRates:
-    """The paper's kinematic encoder: body frame = velocity frame, rates passed as they are."""
-
-    def velocity_frame(self, sample: VehicleSample) -> np.ndarray:
-        return sample.R_vn
-
-    def body_rates(self, sample: VehicleSample, rates_v_rps: np.ndarray) -> np.ndarray:
-        return np.asarray(rates_v_rps, dtype=float)
-
-
-FEEDFORWARD_GAP_S = 0.5
-"""The bank's rate of change is fed forward only between samples closer than this."""
-DIRECTIONLESS_MPS = 0.5
-"""Below this ground speed the velocity has no usable direction (on the ground, before the
-launch): the velocity frame is then levelled about the nose."""
-
-
-class CoordinatedRates:
-    """A coordinated turn for planes that bank to turn; keeps the last commanded bank (for its
-    rate of change) and the time it was commanded at."""
-
-    def __init__(self, params: CoordinatedParams):
-        self.params = params
-        self._phi_d: np.ndarray | None = None
-        self._t_s = -np.inf
-
-    def velocity_frame(self, sample: VehicleSample) -> np.ndarray:
-        v = sample.vel_ned_mps if sample.speed_mps > DIRECTIONLESS_MPS else sample.R_vn[:, 0]
-        return level_velocity_frame(v[None])[0]
-
-    def body_rates(self, sample: VehicleSample, rates_v_rps: np.ndarray) -> np.ndarray:
-        R_v = self.velocity_frame(sample)
-        chi_dot, gamma_dot = path_rates(np.asarray(rates_v_rps, dtype=float)[None],
-                                        np.arcsin(np.clip(-R_v[None, 2, 0], -1.0, 1.0)))
-        dt = sample.t_s - self._t_s
-        previous = self._phi_d if 0.0 < dt < FEEDFORWARD_GAP_S else None
-        rates, self._phi_d = coordinated_rates(chi_dot, gamma_dot, np.array([sample.speed_mps]),
-                                               sample.R_vn[None], previous, dt, self.params)
-        self._t_s = sample.t_s
-        return rates[0]
-
-
-ENCODERS = ("paper", "coordinated")
-
-
-def encoder_for(name: str, limits: Limits) -> RateEncoder:
-    """The rate encoder called `name` (one of ENCODERS), within the vehicle's rate limit."""
-    if name == "paper":
-        return PaperRates()
-    if name == "coordinated":
-        return CoordinatedRates(CoordinatedParams(omega_max_rps=limits.omega_max_rps))
-    raise ValueError(f"unknown encoder {name!r}; one of {', '.join(ENCODERS)}")
+def encoder_for(name: str, limits: Limits) -> SampleEncoder:
+    """The rate encoder called `name` (one of companion.control.encoders.ENCODERS), within the
+    vehicle's rate limit."""
+    return SampleEncoder(encoders.encoder_for(name, limits.omega_max_rps))
 
 
 def flavour_for(name: str, mavlink: Any, vehicle_sysid: int) -> AutopilotFlavour:

@@ -2,15 +2,17 @@
 in one process, no MAVLink and no sockets (for tests, tuning and batch runs).
 
 It imports both packages, which never import each other (DESIGN.md): the laws through
-`companion.control.tick` — the very chain each daemon runs — and the airframe through
-`sitl.vehicle_model`. Everything is vectorised over the UAVs; groups (a formation and its
-virtual leader) are few and looped over.
+`companion.control.tick` — the very chain each daemon runs — and the mission orchestration
+through `companion.control.orchestration`, the one each leader node runs; the airframe the
+scenario's `[vehicle] airframe` names through `sitl.banked.airframe_model` (the SITL's models),
+flown with the rate encoder the daemon picks for it (`companion.control.encoders`).
+Everything is vectorised over the UAVs; groups (a formation and its virtual leader) are few and
+looped over.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -19,10 +21,11 @@ import numpy as np
 
 from companion.control import mission
 from companion.control.avoidance import neighbours_all_pairs
+from companion.control.encoders import ENCODER_OF_AIRFRAME, RateEncoder, encoder_for
 from companion.control.estimation import SampleWindow, add_samples
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
-from companion.control.leader import LeaderState
+from companion.control.orchestration import advance_group, first_leader
 from companion.control.speed_loop import SpeedLoopState
 from companion.control.tick import (
     ControlParams,
@@ -30,12 +33,11 @@ from companion.control.tick import (
     OwnState,
     follower_tick,
     formation_targets,
-    group_tick,
-    leader_from_vehicle,
     sample_window,
 )
 from ground.report.record import HolderRecord, RunRecord
 from sitl import vehicle_model
+from sitl.banked import airframe_model
 
 log = logging.getLogger("ground.offline")
 
@@ -56,18 +58,12 @@ Progress = Callable[[float, tuple[mission.GroupState, ...], int], None]
 """progress(t_s, groups, n_found): called about once per sim-time percent."""
 
 
-def _first_leader(own: OwnState, params: ControlParams, members: tuple[int, ...]) -> LeaderState:
-    """The initial virtual leader: where the first UAV's formation offset puts it."""
-    i = members[0] - 1
-    leader = leader_from_vehicle(own.pos_ned_m[i], own.vel_ned_mps[i], 0.0, params)
-    offset_w = leader.R_lw() @ params.offsets_l_m[i]
-    return LeaderState(**{**leader.__dict__, "pos_w_m": leader.pos_w_m - offset_w})
-
-
 def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
     """Fly `scenario` (cloudtrack.scenario.Scenario) for its run.duration_s."""
     params = ControlParams.from_scenario(scenario)
-    vparams = vehicle_model.VehicleParams.from_config(scenario.vehicle)
+    model = airframe_model(scenario.vehicle.airframe,
+                           vehicle_model.VehicleParams.from_config(scenario.vehicle))
+    encoder = encoder_for(ENCODER_OF_AIRFRAME[scenario.vehicle.airframe], params.limits.omega_max_rps)
     wind = WindFrame.from_config(scenario.wind)
     cloud = GaussianField.from_maxima(scenario.field.maxima, wind)
     rng = np.random.default_rng(scenario.run.seed)
@@ -84,7 +80,9 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
     )
     speed_state = SpeedLoopState.initial(state.speed_mps)
     groups = list(mission.initial_groups(n))
-    leaders = {groups[0].group_id: _first_leader(_own(state), params, groups[0].members)}
+    first = groups[0].members[0]
+    leaders = {groups[0].group_id: first_leader(first, state.pos_ned_m[first - 1],
+                                                state.vel_ned_mps[first - 1], 0.0, params)}
     window: SampleWindow | None = None
     if params.truth is None:
         window = sample_window(params, n)
@@ -101,7 +99,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
 
     for k in range(n_steps):
         t = k * dt
-        own = _own(state)
+        own = _own(state, encoder)
         if window is not None:
             pos_w = wind.pos_from_ned(own.pos_ned_m, t)
             values = cloud.density(pos_w) + rng.normal(0.0, noise_std, n) if noise_std > 0 else cloud.density(pos_w)
@@ -113,34 +111,28 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
         target = formation_targets([leaders[group_of[u].group_id] for u in ids], offsets, wind)
         err = np.linalg.norm(own.pos_ned_m - target.pos_ned_m, axis=1)
 
-        next_groups: list[mission.GroupState] = []
-        queue = list(groups)
-        while queue:
-            g = queue.pop(0)
-            members = np.asarray(g.members) - 1
-            gt = group_tick(g, leaders[g.group_id], float(err[members].max()), params, window)
-            events.extend(gt.step.events)
-            for ev in gt.step.events:
+        states = {u: (own.pos_ned_m[u - 1], own.vel_ned_mps[u - 1]) for u in ids}
+        advances = [advance_group(g, leaders[g.group_id], {u: err[u - 1] for u in g.members}, t,
+                                  params, window, states=states) for g in groups]
+        for adv in advances:
+            events.extend(adv.events)
+            for ev in adv.events:
                 log.info("t=%.1f s %s", ev.t_s, ev.text)
                 if ev.kind == "hold":
                     holders.append(HolderRecord(ev.uav, ev.patch.center_w_m, ev.t_s))
-            remaining, *split = gt.step.groups
-            next_groups.append(remaining)
-            leaders[remaining.group_id] = gt.leader
-            for new in split:  # a holder: its own leader from its own state, ticked now
-                i = new.members[0] - 1
-                leaders[new.group_id] = leader_from_vehicle(own.pos_ned_m[i], own.vel_ned_mps[i], t, params)
-                queue.append(new)
-        groups = next_groups
-        if formed_t is None and len(groups) == 1 and err.max() < params.mission.converge_tol_m:
+            for s in (adv.remaining, *adv.split):
+                leaders[s.group.group_id] = s.leader
+        groups = [a.remaining.group for a in advances] + [s.group for a in advances for s in a.split]
+        if formed_t is None and any(a.formed for a in advances):
             formed_t = t
 
         obs = Obstacles(*neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, acc_prev))
         cmd, speed_state = follower_tick(own, target, obs, speed_state, params)
         acc_prev = cmd.acc_achieved_ned_mps2
-        command = vehicle_model.VehicleCommand(cmd.body.rates_rps, cmd.throttle)
+        rates = encoder.body_rates(t, own.vel_ned_mps, state.R_vn, own.speed_mps, cmd.body.rates_rps)
+        command = vehicle_model.VehicleCommand(rates, cmd.throttle)
         for _ in range(PHYSICS_SUBSTEPS):
-            state = vehicle_model.step(state, command, vparams, dt / PHYSICS_SUBSTEPS)
+            state = model.step(state, command, dt / PHYSICS_SUBSTEPS)
         t_rec[k + 1] = (k + 1) * dt
         pos_rec[k + 1] = state.pos_ned_m
         if progress is not None and (k + 1) % report_every == 0:
@@ -151,5 +143,8 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
     return OfflineRun(record, events, tuple(groups))
 
 
-def _own(state: vehicle_model.VehicleState) -> OwnState:
-    return OwnState(state.pos_ned_m, state.vel_ned_mps, state.R_vn, state.speed_mps)
+def _own(state: vehicle_model.VehicleState, encoder: RateEncoder) -> OwnState:
+    """The followers' states, in the velocity frame the encoder gives Eq. (34)."""
+    vel = state.vel_ned_mps
+    return OwnState(state.pos_ned_m, vel, encoder.velocity_frame(vel, state.R_vn, state.speed_mps),
+                    state.speed_mps)

@@ -69,7 +69,7 @@ def test_the_coordinated_encoder_uses_the_velocity_not_the_attitude_as_the_veloc
     limits = Limits(10.0, 25.0, 0.7)
     level = encoder_for("coordinated", limits).velocity_frame(sample)
     np.testing.assert_allclose(level, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
-    assert encoder_for("paper", limits).velocity_frame(sample) is R_bn
+    np.testing.assert_array_equal(encoder_for("paper", limits).velocity_frame(sample), R_bn)
     # flying straight on, the coordinated encoder rolls the wings level; the paper one does not
     rates = encoder_for("coordinated", limits).body_rates(sample, np.zeros(3))
     assert rates[0] < -0.5
