@@ -6,8 +6,11 @@ import pytest
 
 from cloudtrack.scenario import load_scenario
 from companion import node as node_module
+from companion.control import mission, orchestration
 from companion.control.mission import Phase
+from companion.control.tick import leader_from_vehicle
 from companion.swarm.neighbours import NeighbourTable
+from companion.swarm.wire import GroupBroadcast
 from tests.companion.harness import Swarm
 
 TRIO = load_scenario("tests/companion/scenarios/trio.toml")
@@ -135,3 +138,53 @@ def test_a_tick_heard_ahead_evaluates_neither_the_neighbours_nor_the_formation_t
         monkeypatch.setattr(owner, name, lambda *a, f=original, n=name: again.append(n) or f(*a))
     swarm.step()  # nodes 2 and 3 hear node 1's state of this tick at their tick: not used in it
     assert all(swarm.outputs[k][-1].flying for k in (1, 2, 3)) and again == []
+
+
+def leading_node_at_a_hand_off(requested_holder):
+    """Node 1 leads group 0 of TRIO, converged, its leader on the release heading: the group
+    splits at this tick. Returns the node, its sample and the leader it leads."""
+    swarm = Swarm(TRIO)
+    node, sample = swarm.nodes[1], swarm.sample(0)
+    leader = orchestration.first_leader(1, sample.pos_ned_m, sample.vel_ned_mps, sample.t_s, swarm.params)
+    patch = mission.FoundPatch(np.array([0.0, 0.0, -100.0]), 100.0, 120.0, 3, 0.0)
+    node.leading, node.leader = mission.GroupState(
+        0, (1, 2, 3), Phase.TRACK, requested_holder=requested_holder,
+        pending=mission.PendingRelease(patch, leader.chi)), leader
+    return node, sample, leader
+
+
+@pytest.mark.parametrize("holder", [1, 3])
+def test_a_leader_node_makes_the_orchestrations_decisions_at_a_hand_off(holder):
+    node, sample, leader = leading_node_at_a_hand_off(holder)
+    group = node.leading
+    out = node.tick(sample, [], [])  # its neighbours unheard: only its own error counts
+    expected = orchestration.advance_group(
+        group, leader, {1: out.member.formation_error_m}, sample.t_s, node.params, None,
+        states={1: (sample.pos_ned_m, sample.vel_ned_mps)})
+    (held,) = expected.split
+    sent = {b.group.group_id: b for b in out.broadcasts}
+    assert sorted(sent) == [0, holder] and sent[holder].group.members == (holder,)
+    assert sent[0].group.members == expected.remaining.group.members
+    np.testing.assert_array_equal(sent[0].leader.pos_w_m, expected.remaining.leader.pos_w_m)
+    assert sent[holder].leader is None, "a holder's group is sent without a leader: its node leads it"
+    mine = held if holder == 1 else expected.remaining
+    assert node.leading.members == mine.group.members and node.leading.phase is mine.group.phase
+    np.testing.assert_array_equal(node.leader.pos_w_m, mine.leader.pos_w_m)
+    assert (node.leader.t_s, node.leader.chi) == (mine.leader.t_s, mine.leader.chi)
+    assert [f"t={e.t_s:.1f} s {e.text}" for e in expected.events] == \
+        [l for l in out.log if l.startswith("t=")]
+
+
+def test_a_holder_node_starts_its_own_leader_from_its_own_state_when_its_group_comes_without_one():
+    swarm = Swarm(TRIO)
+    swarm.run_until(4.0)
+    sample = swarm.sample(2)
+    swarm.restart(3)  # it hears only its new group's first broadcast (by node 1, which split it)
+    node3 = swarm.nodes[3]
+    hold = mission.GroupState(3, (3,), Phase.HOLD)
+    b = GroupBroadcast(1, hold, None, sample.t_s, True)
+    node3.tick(sample, [], [b])
+    assert node3.leading.members == (3,)
+    np.testing.assert_array_equal(node3.leader.pos_w_m, orchestration.advance_group(
+        hold, leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, sample.t_s, swarm.params),
+        {3: 0.0}, sample.t_s, swarm.params, None).remaining.leader.pos_w_m)
