@@ -58,12 +58,15 @@ Progress = Callable[[float, tuple[mission.GroupState, ...], int], None]
 """progress(t_s, groups, n_found): called about once per sim-time percent."""
 
 
-def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
-    """Fly `scenario` (cloudtrack.scenario.Scenario) for its run.duration_s."""
+def simulate(scenario: Any, progress: Progress | None = None, encoder: str | None = None) -> OfflineRun:
+    """Fly `scenario` (cloudtrack.scenario.Scenario) for its run.duration_s. `encoder`: the rate
+    encoder (one of companion.control.encoders.ENCODERS, the daemon's `--encoder`); default
+    the one the daemon picks for the scenario's airframe."""
     params = ControlParams.from_scenario(scenario)
     model = airframe_model(scenario.vehicle.airframe,
                            vehicle_model.VehicleParams.from_config(scenario.vehicle))
-    encoder = encoder_for(ENCODER_OF_AIRFRAME[scenario.vehicle.airframe], params.limits.omega_max_rps)
+    rate_encoder = encoder_for(encoder or ENCODER_OF_AIRFRAME[scenario.vehicle.airframe],
+                               params.limits.omega_max_rps)
     wind = WindFrame.from_config(scenario.wind)
     cloud = GaussianField.from_maxima(scenario.field.maxima, wind)
     rng = np.random.default_rng(scenario.run.seed)
@@ -99,7 +102,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
 
     for k in range(n_steps):
         t = k * dt
-        own = _own(state, encoder)
+        own = _own(state, rate_encoder)
         if window is not None:
             pos_w = wind.pos_from_ned(own.pos_ned_m, t)
             values = cloud.density(pos_w) + rng.normal(0.0, noise_std, n) if noise_std > 0 else cloud.density(pos_w)
@@ -129,7 +132,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
         obs = Obstacles(*neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, acc_prev))
         cmd, speed_state = follower_tick(own, target, obs, speed_state, params)
         acc_prev = cmd.acc_achieved_ned_mps2
-        rates = encoder.body_rates(t, own.vel_ned_mps, state.R_vn, own.speed_mps, cmd.body.rates_rps)
+        rates = rate_encoder.body_rates(t, own.vel_ned_mps, state.R_vn, own.speed_mps, cmd.body.rates_rps)
         command = vehicle_model.VehicleCommand(rates, cmd.throttle)
         for _ in range(PHYSICS_SUBSTEPS):
             state = model.step(state, command, dt / PHYSICS_SUBSTEPS)
