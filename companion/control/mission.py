@@ -22,8 +22,8 @@ patch is centred at the mean of the recent p_m estimates, its amplitude and sigm
 `guidance.patch_estimate` on the circle (Eq. 23-24). The holder gets a group of its own, phase
 HOLD, whose id is the holder's UAV id (unique: a UAV holds once and for good, UAV ids start at 1
 and the first group is 0; a group of one that converges keeps its id and holds itself). The
-caller gives it a leader of its own from the holder's vehicle state, and formation offset 0
-(DESIGN.md). The rest keep the group id, subtract `cancel_scale` times the patch from the field
+orchestration (companion.control.orchestration) gives it a leader of its own from the holder's
+vehicle state, and formation offset 0 (DESIGN.md). The rest keep the group id, subtract `cancel_scale` times the patch from the field
 they follow (Section 3.1's repulsive field; cancelling exactly the estimate leaves a residual
 that can trap them, 1.2x does not) and leave on a forced leg.
 

@@ -202,7 +202,8 @@ def group_tick(group: mission.GroupState, leader: LeaderState, formation_error_m
                params: ControlParams, window: SampleWindow | None,
                handoff_request: int | None = None) -> GroupTick:
     """One mission step and one leader step for a group. A holder split off by a hand-off gets
-    no leader here: the caller starts one from the holder's own state (`leader_from_vehicle`)."""
+    no leader here: companion.control.orchestration starts one from the holder's own state
+    (`leader_from_vehicle`)."""
     grad = group_gradient(group, leader, params, window)
     density = grad.density if math.isfinite(grad.density) else 0.0
     obs = mission.GroupObservation(leader.t_s, leader, grad, density, formation_error_m)

@@ -49,7 +49,8 @@ class RunRecord:
     r_o_m: float
     """Radius of the repulsive potential (Eq. 37)."""
     converged_t_s: float | None
-    """When the formation first converged; None if it never did."""
+    """When the formation first formed (companion.control.orchestration.formed, the daemons'
+    `ct:formed`); None if it never did."""
     wall_time_s: float | None
     """Wall-clock duration of the run; None if unknown."""
 
