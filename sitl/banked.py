@@ -36,7 +36,7 @@ import numpy as np
 from cloudtrack.geometry import GRAVITY_MPS2, euler_rpy_from_R
 from cloudtrack.scenario import VehicleConfig
 from sitl import hold
-from sitl.vehicle_model import (VehicleCommand, VehicleState, clip_rates,
+from sitl.vehicle_model import (PaperVehicle, VehicleCommand, VehicleModel, VehicleState, clip_rates,
                                 initial_state, step)
 
 SIDE_ACCEL_MAX_MPS2 = 1.0
@@ -74,6 +74,15 @@ class BankedVehicle:
 
     def step(self, state: VehicleState, command: VehicleCommand, dt_s: float) -> VehicleState:
         return banked_step(state, command, self.params, dt_s)
+
+
+def airframe_model(airframe: str, params: VehicleConfig) -> VehicleModel:
+    """The vehicle model of a scenario's `[vehicle] airframe` ("paper": the paper's model,
+    sitl.vehicle_model; "banked": this one), with its parameters bound."""
+    models = {"paper": PaperVehicle, "banked": BankedVehicle}
+    if airframe not in models:
+        raise ValueError(f"unknown airframe {airframe!r}; one of {', '.join(models)}")
+    return models[airframe](params)
 
 
 def loiter_command(state: VehicleState, target: hold.HoldTarget, thrust_accel_mps2: np.ndarray,
