@@ -15,10 +15,12 @@ import sys
 import time
 
 from cloudtrack.mavio.codec import SigningConfig, signing_timestamp
+from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
 from cloudtrack.scenario import ScenarioError, load_scenario
 from sitl import config as cfg
 from sitl.config import OptionsError, SitlOptions, message_id, plan_ports
+from sitl.guard import CONTROL_MESSAGES
 from sitl.server import SitlServer
 
 logger = logging.getLogger("sitl")
@@ -43,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--answer-timeout", type=float, default=1.0, metavar="S",
                    help="lockstep: wall seconds to wait for a companion's answer before "
                    "treating it as absent (default 1.0)")
+    g.add_argument("--resend-ticks", type=float, default=3.0, metavar="N",
+                   help="lockstep: send a tick's telemetry again to a companion that has not "
+                   "answered it within N telemetry periods of wall time (default 3)")
     g.add_argument("--startup-timeout", type=float, default=5.0, metavar="S",
                    help="lockstep: wall seconds to wait at start for every companion's first "
                    "message (default 5.0)")
@@ -94,7 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing: 32-byte key as 64 hex digits; sign everything and "
                    "refuse unsigned input")
     g.add_argument("--allow-unsigned", action="store_true",
-                   help="with --signing-key: accept unsigned input (badly signed is refused)")
+                   help="with --signing-key: accept unsigned input (badly signed is refused), "
+                   "but never unsigned setpoints, commands or PARAM_SET")
     p.add_argument("--uvloop", action="store_true", help="run on uvloop (faster sockets)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                    help="log threshold (default INFO); drops, mode changes and failsafes are "
@@ -132,8 +138,10 @@ def _signing(key_hex: str | None, allow_unsigned: bool, now_s: float) -> Signing
         return None
     try:
         key = bytes.fromhex(key_hex)
+        allow = (frozenset(ml.mavlink_map) - CONTROL_MESSAGES if allow_unsigned
+                 else frozenset())
         return SigningConfig(key, initial_timestamp=signing_timestamp(now_s),
-                             require_signed=not allow_unsigned)
+                             allow_unsigned=allow, clock_unix_s=time.time)
     except ValueError as exc:
         raise OptionsError("--signing-key", str(exc)) from None
 
@@ -157,6 +165,7 @@ def options_from_args(args: argparse.Namespace, now_s: float) -> SitlOptions:
         rate_overrides_hz=_rates(args.rate), bind_host=args.bind, home=_home(args.home),
         epoch_unix_us=int(round((now_s if args.epoch is None else args.epoch) * 1e6)),
         answer_timeout_s=args.answer_timeout, startup_timeout_s=args.startup_timeout,
+        resend_ticks=args.resend_ticks,
         max_datagrams_per_s=args.max_datagram_rate, flood_burst=args.flood_burst,
         signing=_signing(args.signing_key, args.allow_unsigned, now_s),
     )

@@ -4,9 +4,13 @@
   participating companion has answered it with a SET_ATTITUDE_TARGET whose time_boot_ms is the
   tick's (or later). `LockstepGate` decides whom to wait for: at start-up every companion until
   its first message or the start-up timeout; then the companions that have been heard, each
-  until it answers or the answer timeout passes in wall time. A companion that misses the
-  timeout is absent, and not waited for, until it answers a tick again; its vehicle meanwhile
-  fails safe in sim time like any vehicle whose setpoints stop.
+  until it answers or the answer timeout passes in wall time. A lost datagram costs a resend,
+  not the timeout: a companion that has not answered within `resend_after_s` of wall time is
+  sent the tick's telemetry again (`resend_due`), every `resend_after_s`, and answers a
+  repeated tick with its setpoint again. The sim never advances past an unanswered tick before
+  the answer timeout. A companion that misses the timeout is absent, and not waited for, until
+  it answers a tick again; its vehicle meanwhile fails safe in sim time like any vehicle whose
+  setpoints stop.
 - Real time: `RealtimeClock` maps sim time to wall time at a speed-up factor.
 - Free-running: no waiting at all (benchmarks).
 """
@@ -25,10 +29,13 @@ class Presence(Enum):
 
 class LockstepGate:
     def __init__(self, system_ids: tuple[int, ...], answer_timeout_s: float,
-                 startup_timeout_s: float):
+                 startup_timeout_s: float, resend_after_s: float):
         self.presence = {k: Presence.UNHEARD for k in system_ids}
         self.answer_timeout_s = answer_timeout_s
         self.startup_timeout_s = startup_timeout_s
+        self.resend_after_s = resend_after_s
+        self._sent_wall_s = {k: 0.0 for k in system_ids}
+        """When each companion was last sent the current tick (first or again)."""
         self._start_wall_s: float | None = None
         self._tick_ms = -1
         self._tick_wall_s = 0.0
@@ -47,6 +54,8 @@ class LockstepGate:
     def tick_sent(self, tick_ms: int, wall_s: float) -> None:
         self._tick_ms = tick_ms
         self._tick_wall_s = wall_s
+        for k in self._sent_wall_s:
+            self._sent_wall_s[k] = wall_s
 
     # ------------------------------------------------------------------ decisions
 
@@ -61,6 +70,21 @@ class LockstepGate:
 
     def answer_deadline_s(self) -> float:
         return self._tick_wall_s + self.answer_timeout_s
+
+    def next_deadline_s(self, answered_ms: Mapping[int, int]) -> float:
+        """The answer deadline or the next resend to a companion still waited for, whichever
+        comes first."""
+        sent = [self._sent_wall_s[k] for k in self.waiting_for(answered_ms)]
+        return min([self.answer_deadline_s()] + [t + self.resend_after_s for t in sent])
+
+    def resend_due(self, answered_ms: Mapping[int, int], wall_s: float) -> list[int]:
+        """Companions still waited for whose tick went out `resend_after_s` ago or longer; the
+        caller sends them the tick again now."""
+        due = [k for k in self.waiting_for(answered_ms)
+               if wall_s >= self._sent_wall_s[k] + self.resend_after_s]
+        for k in due:
+            self._sent_wall_s[k] = wall_s
+        return due
 
     def waiting_for(self, answered_ms: Mapping[int, int]) -> list[int]:
         """Present companions that have not answered the current tick."""

@@ -104,6 +104,10 @@ class SitlOptions:
     """Lockstep: wall time to wait for a companion's answer before marking it absent."""
     startup_timeout_s: float = 5.0
     """Lockstep: wall time to wait at start for companions to send their first message."""
+    resend_ticks: float = 3.0
+    """Lockstep: a tick not answered within this many telemetry periods of wall time goes out
+    again (so a lost datagram costs 60 ms at 50 Hz, not answer_timeout_s); a companion answers
+    within a fraction of a period when nothing is lost (DESIGN.md: 0.16 ms median)."""
     max_datagrams_per_s: float = 20_000.0
     """Per link; beyond it datagrams are dropped as `flood`."""
     flood_burst: float = 2_000.0
@@ -122,7 +126,8 @@ class SitlOptions:
         if self.clock not in ("lockstep", "realtime", "free"):
             raise OptionsError("--clock", f"must be lockstep, realtime or free, got {self.clock!r}")
         for name in ("speedup", "physics_hz", "telemetry_hz", "fast_hz", "gcs_telemetry_hz",
-                     "answer_timeout_s", "startup_timeout_s", "max_datagrams_per_s", "flood_burst"):
+                     "answer_timeout_s", "startup_timeout_s", "resend_ticks",
+                     "max_datagrams_per_s", "flood_burst"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise OptionsError(f"--{name.replace('_', '-')}", f"must be > 0, got {value}")
@@ -149,6 +154,11 @@ class SitlOptions:
     @property
     def tick_us(self) -> int:
         return self.tick_steps * self.dt_us
+
+    @property
+    def resend_after_s(self) -> float:
+        """Lockstep: wall time after which an unanswered tick goes out again."""
+        return self.resend_ticks * self.tick_us * 1e-6
 
     @property
     def duration_us(self) -> float:

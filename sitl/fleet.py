@@ -3,7 +3,7 @@
     fleet = Fleet.from_options(options)
     out = fleet.start()          # telemetry at t = 0
     out = fleet.step()           # one physics step of every vehicle, then their telemetry
-    out = fleet.receive(k, Link.COMPANION, datagram)   # at the current sim time
+    out = fleet.receive(k, Link.COMPANION, datagram, addr)   # at the current sim time
 
 `out` is a list of (system id, Link, datagram). Physics is the paper's model
 (`sitl.vehicle_model`, Eq. 27-33), or the airframe that banks to turn (`sitl.banked`) when
@@ -22,6 +22,7 @@ from cloudtrack.mavio.units import quat_from_R
 from sitl import banked
 from sitl.cloud import ParticleCloud
 from sitl.config import SitlOptions
+from sitl.guard import Address
 from sitl.hold import HoldTarget, loiter_command
 from sitl.params import ParamTable
 from sitl.routing import Link
@@ -79,6 +80,7 @@ class Fleet:
         for k, uav in zip(options.system_ids, uavs):
             cfg = EndpointConfig(
                 system_id=k, home=options.home, seed=sc.run.seed, tick_us=options.tick_us,
+                physics_step_us=options.dt_us,
                 companion_intervals_us=link_intervals_us(options, Link.COMPANION),
                 gcs_intervals_us=link_intervals_us(options, Link.GCS),
                 epoch_unix_us=options.epoch_unix_us, signing=options.signing)
@@ -131,14 +133,20 @@ class Fleet:
         self.t_us += self.dt_us
         return self._publish()
 
-    def receive(self, system_id: int, link: Link, datagram: bytes) -> Output:
-        """A datagram for vehicle `system_id` at the current sim time."""
-        return self._tag(system_id, self.by_system_id[system_id].receive(link, datagram, self.t_us))
+    def repeat_tick(self, system_id: int) -> Output:
+        """Vehicle `system_id`'s tick telemetry to its companion again (lockstep resend)."""
+        return self._tag(system_id, self.by_system_id[system_id].repeat_tick())
 
-    def receive_messages(self, system_id: int, link: Link, msgs: list) -> Output:
+    def receive(self, system_id: int, link: Link, datagram: bytes, source: Address) -> Output:
+        """A datagram from `source` for vehicle `system_id` at the current sim time."""
+        ep = self.by_system_id[system_id]
+        return self._tag(system_id, ep.receive(link, datagram, source, self.t_us))
+
+    def receive_messages(self, system_id: int, link: Link, msgs: list,
+                         source: Address) -> Output:
         """Messages decoded by the vehicle's own link codec (`endpoint.codecs[link]`)."""
         ep = self.by_system_id[system_id]
-        return self._tag(system_id, ep.receive_messages(link, msgs, self.t_us))
+        return self._tag(system_id, ep.receive_messages(link, msgs, source, self.t_us))
 
     # ------------------------------------------------------------------ internals
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import asyncio
 import logging
 
-from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.udp import Address, MavUdpEndpoint
 from sitl.clock import LockstepGate, Presence, RealtimeClock
 from sitl.config import SitlOptions
@@ -39,7 +38,10 @@ class SitlServer:
         self.links: dict[tuple[int, Link], MavUdpEndpoint] = {}
         self.gcs_peers: dict[int, list[Address]] = {}
         self.gate = LockstepGate(options.system_ids, options.answer_timeout_s,
-                                 options.startup_timeout_s)
+                                 options.startup_timeout_s, options.resend_after_s)
+        self.resent_ticks = 0
+        """Lockstep: how often a tick's telemetry went out again to a companion that had not
+        answered it within `options.resend_after_s`."""
         self._answer = asyncio.Event()
         self._wall0_s = 0.0
         self._next_progress_s = 0.0
@@ -87,11 +89,14 @@ class SitlServer:
                 if addr not in peers and len(peers) < MAX_GCS_PEERS:
                     peers.append(addr)
                     self.fleet.by_system_id[system_id].active[Link.GCS] = True
-            else:
-                answered = any(m.get_msgId() == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET for m in msgs)
-                self.gate.heard(system_id, answered)
+                self._send(self.fleet.receive_messages(system_id, link, msgs, addr))
+                return
+            ep = self.fleet.by_system_id[system_id]
+            heard, answered = ep.companion_heard, ep.answered_tick_ms
+            self._send(self.fleet.receive_messages(system_id, link, msgs, addr))
+            if ep.companion_heard != heard:  # only the bound companion is waited for
+                self.gate.heard(system_id, ep.answered_tick_ms != answered)
                 self._answer.set()
-            self._send(self.fleet.receive_messages(system_id, link, msgs))
         return on_messages
 
     def _send(self, out: Output) -> None:
@@ -177,7 +182,10 @@ class SitlServer:
                                    absent, self.fleet.t_us // 1000, gate.answer_timeout_s)
                 if ok:
                     break
-                await self._wait_answer(gate.answer_deadline_s() - loop.time())
+                for k in gate.resend_due(answered, loop.time()):
+                    self._send(self.fleet.repeat_tick(k))
+                    self.resent_ticks += 1
+                await self._wait_answer(gate.next_deadline_s(answered) - loop.time())
                 waited = True
             if self._done():
                 return

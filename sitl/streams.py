@@ -44,6 +44,10 @@ class MessageSchedule:
             self._due.pop(msg_id, None)
         self._next_us = min(self._due.values(), default=None)
 
+    def interval_us(self, msg_id: int) -> int:
+        """The interval a message streams at now (DISABLED: not streamed)."""
+        return self._interval[msg_id]
+
     def due(self, now_us: int) -> list[int]:
         """The message ids due at now_us, in the order of the defaults; advances them."""
         if self._next_us is None or now_us < self._next_us:

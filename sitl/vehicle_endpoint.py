@@ -2,7 +2,7 @@
 
     ep = VehicleEndpoint(config, params)
     out = ep.step(sample)                     # after each physics step: [(Link, datagram)]
-    out = ep.receive(Link.GCS, datagram, t_us)  # a datagram that arrived on a link
+    out = ep.receive(Link.GCS, datagram, addr, t_us)  # a datagram that arrived on a link
     ep.command()                              # the rate setpoint to fly, None: the hold
 
 Everything the vehicle says goes out as datagrams per link, several frames to a datagram.
@@ -10,27 +10,31 @@ Each link has its own sequence numbers and its own message rates (SET_MESSAGE_IN
 the link it came in on); both links share one `DropCounters`. What it does with what arrives:
 routing (`sitl.routing`), commands (`sitl.commands`), the parameter protocol (`sitl.params`),
 TIMESYNC, and SET_ATTITUDE_TARGET with ATTITUDE_IGNORE (body rates in rad/s, thrust a throttle
-0..1); a setpoint with any other mask, or with a value that is not finite, is refused and
-counted in `setpoints_refused`, never half-obeyed. Drops and refusals are reported in a log
-line and a STATUSTEXT at most once per status period, when they changed.
+0..1). Whom it obeys and what (`sitl.guard`): control messages on the companion link only from
+the companion bound at link-up (else `forged`), setpoints only from it and only in bounds (else
+`out_of_range`); a setpoint with any other mask is refused too, never half-obeyed; every refused
+setpoint is counted in `setpoints_refused`. Drops and refusals are reported in a log line and a
+STATUSTEXT at most once per status period, when they changed.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
-from cloudtrack.mavio.codec import DropCounters, MavCodec, SigningConfig, target_of
+from cloudtrack.mavio.codec import DropCounters, DropReason, MavCodec, SigningConfig, target_of
 from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
 from sitl import commands
+from sitl.guard import (CONTROL_MESSAGES, Address, CompanionBinding, interval_in_range,
+                        setpoint_in_bounds)
 from sitl.modes import CommandRefused, FlightModes, Mode, RateSetpoint, Transition
 from sitl.params import NAMES, ParamError, ParamTable
 from sitl.routing import VEHICLE_COMPONENT, Link, route
 from sitl.sensor import DensitySensor
 from sitl.streams import MessageSchedule
-from sitl.telemetry import ATTITUDE_IGNORE, BUILDERS, VehicleSample, build, statustext_messages
+from sitl.telemetry import (ATTITUDE_IGNORE, BUILDERS, TICK_MESSAGES, VehicleSample, build,
+                            statustext_messages)
 
 logger = logging.getLogger(__name__)
 
@@ -49,6 +53,8 @@ class EndpointConfig:
     """Scenario seed; the sensor noise of vehicle k is drawn from (seed, k)."""
     tick_us: int
     """Telemetry tick: the sensor is read every tick."""
+    physics_step_us: int
+    """The physics step: no stream can be faster."""
     companion_intervals_us: dict[int, int]
     gcs_intervals_us: dict[int, int]
     epoch_unix_us: int = 0
@@ -116,7 +122,10 @@ class VehicleEndpoint:
         self.hold_down_m: float | None = None
         """Altitude the hold keeps (NED down), set when the hold begins."""
         self.answered_tick_ms = -1
-        """time_boot_ms of the newest SET_ATTITUDE_TARGET from the companion link."""
+        """time_boot_ms of the newest SET_ATTITUDE_TARGET from the bound companion."""
+        self.binding = CompanionBinding()
+        self.companion_heard = 0
+        """Messages heard from the bound companion (the lockstep gate's sign of life)."""
         self.setpoints_refused = 0
         self.forwarded = 0
         self.log = _SysLog(logger, {"sysid": config.system_id})
@@ -134,6 +143,11 @@ class VehicleEndpoint:
     @property
     def setpoint_timeout_us(self) -> int:
         return int(round(self.params["COM_OF_LOSS_T"] * 1e6))
+
+    @property
+    def sample_ms(self) -> int:
+        """time_boot_ms of the newest telemetry (-1 before the first step)."""
+        return -1 if self.sample is None else self.sample.t_us // 1000
 
     def command(self) -> RateSetpoint | None:
         """The setpoint the vehicle flies in OFFBOARD; None when the autopilot holds."""
@@ -180,19 +194,43 @@ class VehicleEndpoint:
                     self._out.send(link, build(msg_id, self.codecs[link].mav, sample, self))
         return self._out.flush()
 
+    def repeat_tick(self) -> list[tuple[Link, bytes]]:
+        """The tick telemetry of the newest sample to the companion once more (lockstep: it has
+        not answered, a datagram may have been lost), encoded afresh: a signed copy of the first
+        would be refused as a replay."""
+        link = Link.COMPANION
+        if self.sample is not None and self.active[link]:
+            for msg_id in TICK_MESSAGES:
+                if self.schedules[link].interval_us(msg_id) > 0:
+                    self._out.send(link, build(msg_id, self.codecs[link].mav, self.sample, self))
+        return self._out.flush()
+
     # ------------------------------------------------------------------ input
 
-    def receive(self, link: Link, datagram: bytes, t_us: int) -> list[tuple[Link, bytes]]:
-        """A datagram from `link` at sim time t_us; returns what goes out because of it."""
-        return self.receive_messages(link, self.codecs[link].decode(datagram), t_us)
+    def receive(self, link: Link, datagram: bytes, source: Address,
+                t_us: int) -> list[tuple[Link, bytes]]:
+        """A datagram from `source` on `link` at sim time t_us; returns what goes out because
+        of it."""
+        return self.receive_messages(link, self.codecs[link].decode(datagram), source, t_us)
 
-    def receive_messages(self, link: Link, msgs: list, t_us: int) -> list[tuple[Link, bytes]]:
+    def receive_messages(self, link: Link, msgs: list, source: Address,
+                         t_us: int) -> list[tuple[Link, bytes]]:
         """Messages already decoded by `self.codecs[link]` (the UDP endpoint does that)."""
         for msg in msgs:
             r = route(link, self.system_id, (msg.get_srcSystem(), msg.get_srcComponent()),
                       target_of(msg))
             if r.drop is not None:
                 self.counters.add(r.drop)
+                continue
+            bound = link is Link.COMPANION and self.binding.hear(msg, source, t_us)
+            if bound:
+                self.companion_heard += 1
+            if r.process and msg.get_msgId() in CONTROL_MESSAGES and not (
+                    bound or (link is Link.GCS
+                              and msg.get_msgId() != ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET)):
+                self.counters.add(DropReason.FORGED)
+                if msg.get_msgId() == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+                    self.setpoints_refused += 1
                 continue
             if r.forward is not None:
                 self._out.raw(r.forward, msg.get_msgbuf())
@@ -204,7 +242,7 @@ class VehicleEndpoint:
     def _handle(self, msg, link: Link, t_us: int) -> None:
         msg_id = msg.get_msgId()
         if msg_id == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            self._on_setpoint(msg, link, t_us)
+            self._on_setpoint(msg, t_us)
         elif msg_id in (ml.MAVLINK_MSG_ID_COMMAND_LONG, ml.MAVLINK_MSG_ID_COMMAND_INT):
             result = commands.execute(self, msg, link, t_us)
             if result != ml.MAV_RESULT_ACCEPTED:
@@ -222,16 +260,21 @@ class VehicleEndpoint:
         elif msg_id == ml.MAVLINK_MSG_ID_TIMESYNC and msg.tc1 == 0:
             self._out.send(link, self.codecs[link].mav.timesync_encode(t_us * 1000, msg.ts1))
 
-    def _on_setpoint(self, msg, link: Link, t_us: int) -> None:
-        if link is Link.COMPANION:  # an answer to the tick even when refused below: lockstep
-            # waits for the companion, not for the companion to be right
+    def _on_setpoint(self, msg, t_us: int) -> None:
+        """A setpoint of the bound companion (`receive_messages` lets no other through)."""
+        if msg.time_boot_ms <= self.sample_ms:  # an answer to the tick even when refused
+            # below: lockstep waits for the companion, not for the companion to be right; a
+            # stamp from the future answers nothing (it would let the sim run ahead)
             self.answered_tick_ms = max(self.answered_tick_ms, msg.time_boot_ms)
-        values = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
-        if (msg.type_mask & _KNOWN_MASK_BITS) != ATTITUDE_IGNORE or not all(
-                math.isfinite(v) for v in values):
+        rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        if (msg.type_mask & _KNOWN_MASK_BITS) != ATTITUDE_IGNORE:
             self.setpoints_refused += 1
             return
-        self.modes.setpoint = RateSetpoint(values[:3], min(max(values[3], 0.0), 1.0), t_us)
+        if not setpoint_in_bounds(rates, msg.thrust, self.params["CT_OMEGA_MAX"]):
+            self.counters.add(DropReason.OUT_OF_RANGE)
+            self.setpoints_refused += 1
+            return
+        self.modes.setpoint = RateSetpoint(rates, msg.thrust, t_us)
 
     # ------------------------------------------------------------------ parameters
 
@@ -294,6 +337,9 @@ class VehicleEndpoint:
         return self._out.flush()
 
     def set_message_interval(self, msg_id: int, interval_us: int, link: Link, t_us: int) -> bool:
+        if not interval_in_range(interval_us, self.config.physics_step_us):
+            self.counters.add(DropReason.OUT_OF_RANGE)
+            return False
         try:
             self.schedules[link].set_interval(msg_id, interval_us, t_us)
         except KeyError:

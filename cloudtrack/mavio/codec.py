@@ -14,6 +14,14 @@ a link without signing) the codec decodes itself, into the very message objects 
 `MavCodec.encode(msg)` packs a pymavlink message object as MAVLink 2 from this codec's system
 and component id, with its own sequence counter, signed when `SigningConfig.sign_outgoing`.
 Build messages with the dialect's classes or the `codec.mav.<name>_encode(...)` helpers.
+
+Signing timestamps follow the MAVLink spec ("Timestamp handling"): 10 us units since
+2015-01-01 GMT, monotonic per link; with `SigningConfig.clock_unix_s` a signed frame is never
+stamped behind the wall clock, and a new stream is accepted only when it is at most one minute
+behind the receiver's own timestamp (itself never behind the wall clock), so a restarted
+receiver refuses old captures. A capture younger than that minute is refused by a receiver
+that restored its streams' newest timestamps (`signing_streams()`, `signing_timestamp`; saved
+and loaded with `cloudtrack.mavio.signing_store`) as the spec asks of a receiver's timestamp.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import struct
 from dataclasses import dataclass, field, fields
 from enum import StrEnum
 from types import ModuleType
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Mapping
 
 from cloudtrack.mavio.dialect import mavlink as _default_dialect
 
@@ -50,6 +58,10 @@ class DropReason(StrEnum):
     FLOOD = "flood"
     ECHO = "echo"
     """A message that claims to come from the receiver itself (a reflection or a routing loop)."""
+    FORGED = "forged"
+    """A control message from someone other than the peer bound at link-up."""
+    OUT_OF_RANGE = "out_of_range"
+    """A value that is not finite or outside its physical bounds (never used)."""
 
 
 @dataclass
@@ -65,6 +77,8 @@ class DropCounters:
     mis_targeted: int = 0
     flood: int = 0
     echo: int = 0
+    forged: int = 0
+    out_of_range: int = 0
 
     def add(self, reason: DropReason, n: int = 1) -> None:
         setattr(self, reason.value, getattr(self, reason.value) + n)
@@ -98,6 +112,13 @@ class SigningConfig:
     """Signing timestamp to start from (see `signing_timestamp`); it only ever increases, by one
     per signed message and up to the newest accepted incoming timestamp. A fixed value makes
     signed output reproducible; entry points pass `signing_timestamp(time.time())`."""
+    clock_unix_s: Callable[[], float] | None = None
+    """The wall clock (Unix seconds), e.g. `time.time`: the timestamp never falls behind it, so
+    that a receiver started later accepts this sender and refuses stale captures. None: the
+    timestamp only counts (reproducible output, for tests)."""
+    streams: Mapping[tuple[int, int, int], int] = field(default_factory=dict)
+    """Newest accepted timestamp per incoming stream (link id, system id, component id), as a
+    receiver saved it before a restart: older frames of those streams are replays."""
     sign_outgoing: bool = True
     require_signed: bool = True
     """Refuse unsigned incoming messages (`unsigned`), except the ids in `allow_unsigned`.
@@ -134,7 +155,8 @@ class MavCodec:
             s = self.mav.signing
             s.secret_key = signing.secret_key
             s.link_id = signing.link_id
-            s.timestamp = signing.initial_timestamp
+            s.timestamp = max([signing.initial_timestamp, *signing.streams.values()])
+            s.stream_timestamps = dict(signing.streams)
             s.sign_outgoing = signing.sign_outgoing
             s.allow_unsigned_callback = self._allow_unsigned
 
@@ -145,6 +167,21 @@ class MavCodec:
     @property
     def component_id(self) -> int:
         return self.mav.srcComponent
+
+    def signing_streams(self) -> dict[tuple[int, int, int], int]:
+        """Newest accepted timestamp per incoming stream (to save across a restart)."""
+        return dict(self.mav.signing.stream_timestamps)
+
+    @property
+    def signing_timestamp(self) -> int:
+        """The timestamp the next signed frame goes out with (to save across a restart)."""
+        return self.mav.signing.timestamp
+
+    def _follow_clock(self) -> None:
+        clock = self.signing.clock_unix_s if self.signing is not None else None
+        if clock is not None:
+            s = self.mav.signing
+            s.timestamp = max(s.timestamp, signing_timestamp(clock()))
 
     def _allow_unsigned(self, _mav: object, msg_id: int) -> bool:
         # pymavlink asks this for unsigned frames and for frames whose signature failed; a bad
@@ -230,6 +267,8 @@ class MavCodec:
 
     def _decode_frame(self, frame: bytearray, signed: bool, out: list) -> DropReason | None:
         self._frame_signed = signed
+        if signed:
+            self._follow_clock()  # a new stream may be one minute behind the wall clock at most
         # pymavlink records a stream's signing timestamp before it checks the signature; a
         # forged frame must not advance it (else it could lock the genuine sender out)
         stream = (frame[-13], frame[5], frame[6]) if signed and self.signing else None
@@ -260,6 +299,7 @@ class MavCodec:
 
     def encode(self, msg) -> bytes:
         """One message as a MAVLink 2 frame from this codec's ids (advances the sequence)."""
+        self._follow_clock()
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
         return buf

@@ -134,7 +134,7 @@ def test_streams_of_one_interval_stay_in_phase_whenever_each_was_asked_for():
 
 
 def test_lockstep_gate_waits_for_present_companions_and_gives_up_on_silent_ones():
-    g = LockstepGate((1, 2), answer_timeout_s=1.0, startup_timeout_s=5.0)
+    g = LockstepGate((1, 2), answer_timeout_s=1.0, startup_timeout_s=5.0, resend_after_s=0.06)
     g.start(0.0)
     g.heard(1, answered=False)
     assert not g.started(4.9) and g.started(5.0)  # 2 was never heard: start without it
@@ -150,3 +150,22 @@ def test_lockstep_gate_waits_for_present_companions_and_gives_up_on_silent_ones(
     g.heard(2, answered=False)  # a late starter's first message
     g.tick_sent(40, wall_s=13.0)
     assert g.waiting_for({1: 20, 2: -1}) == [1, 2]
+
+
+def test_lockstep_gate_resends_an_unanswered_tick_every_resend_period_and_never_advances_early():
+    # Given two companions, one of which answered tick 20 ms at once
+    g = LockstepGate((1, 2), answer_timeout_s=1.0, startup_timeout_s=5.0, resend_after_s=0.06)
+    g.heard(1, answered=True)
+    g.heard(2, answered=True)
+    g.tick_sent(20, wall_s=10.0)
+    answered = {1: 20, 2: 0}
+    # Then the other is sent the tick again after each resend period, not before
+    assert g.next_deadline_s(answered) == pytest.approx(10.06)
+    assert g.resend_due(answered, 10.05) == []
+    assert g.resend_due(answered, 10.06) == [2]
+    assert g.resend_due(answered, 10.07) == []
+    assert g.next_deadline_s(answered) == pytest.approx(10.12)
+    # And the sim waits for it until the answer timeout, however many resends that takes
+    assert g.ready(answered, 10.99) == (False, [])
+    assert g.ready({1: 20, 2: 20}, 10.99) == (True, [])
+    assert g.next_deadline_s({1: 20, 2: 20}) == pytest.approx(11.0)  # nobody to resend to

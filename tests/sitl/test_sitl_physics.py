@@ -32,9 +32,15 @@ def _fleet(ids=(1,)) -> Fleet:
 
 
 class _Companion:
+    """Vehicle k's companion, in memory from ADDRESS; its HEARTBEAT binds it at link-up."""
+
+    ADDRESS = ("127.0.0.1", 14540)
+
     def __init__(self, fleet: Fleet, k: int):
         self.fleet, self.k = fleet, k
         self.mav = ml.MAVLink(None, srcSystem=k, srcComponent=191)
+        self.send(self.mav.heartbeat_encode(ml.MAV_TYPE_ONBOARD_CONTROLLER,
+                                            ml.MAV_AUTOPILOT_INVALID, 0, 0, 0))
 
     def send(self, msg) -> list:
         """Deliver one message, return the messages the vehicle sent back."""
@@ -42,7 +48,7 @@ class _Companion:
         self.mav.seq = (self.mav.seq + 1) % 256
         parser = ml.MAVLink(None)
         out = []
-        for _, _, data in self.fleet.receive(self.k, Link.COMPANION, frame):
+        for _, _, data in self.fleet.receive(self.k, Link.COMPANION, frame, self.ADDRESS):
             out += parser.parse_buffer(data) or []
         return out
 
