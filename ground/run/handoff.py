@@ -11,9 +11,10 @@ from __future__ import annotations
 import argparse
 import asyncio
 import sys
+import time
 from dataclasses import dataclass
 
-from cloudtrack.mavio.codec import MavCodec, SigningConfig
+from cloudtrack.mavio.codec import MavCodec, SigningConfig, signing_timestamp
 from cloudtrack.mavio.dialect import mavlink
 from cloudtrack.mavio.udp import MavUdpEndpoint
 from cloudtrack.wire import (COMPANION_COMPONENT, GCS_COMPONENT_ID, GCS_SYSTEM_ID, HANDOFF_COMMAND,
@@ -120,7 +121,10 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError
         except ValueError:
             ap.error("--signing-key must be 64 hex digits (32 bytes)")
-        signing = SigningConfig(key)
+        # the MAVLink spec's timestamp: from the wall clock, or the swarm refuses it as a
+        # stream more than a minute old
+        signing = SigningConfig(key, initial_timestamp=signing_timestamp(time.time()),
+                                clock_unix_s=time.time)
     try:
         result = asyncio.run(request_handoff(args.uav, via, args.host, port, timeout_s=args.timeout,
                                              signing=signing))

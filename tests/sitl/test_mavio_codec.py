@@ -16,6 +16,8 @@ from cloudtrack.mavio.codec import (
     DropCounters, DropReason, MavCodec, SigningConfig, _frame_crc, target_of,
 )
 from cloudtrack.mavio.dialects import load
+from cloudtrack.mavio.signing_store import (SigningState, SigningStateError, load_signing_state,
+                                            save_signing_state)
 
 KEY = bytes(range(32))
 
@@ -175,3 +177,62 @@ def test_drop_counters_print_the_reasons_that_happened():
     c.add(DropReason.BAD_CRC, 3)
     c.add(DropReason.FLOOD)
     assert str(c) == "bad_crc=3 flood=1" and c.total() == 4
+
+
+class _Clock:
+    """A wall clock the test sets (Unix seconds)."""
+
+    def __init__(self, t_s: float):
+        self.t_s = t_s
+
+    def __call__(self) -> float:
+        return self.t_s
+
+
+def test_signing_timestamps_are_10_us_since_2015_and_never_behind_the_wall_clock():
+    clock = _Clock(1_700_000_000.0)
+    tx = MavCodec(1, 191, signing=SigningConfig(KEY, clock_unix_s=clock))
+    first = tx.encode(tx.mav.heartbeat_encode(18, 8, 0, 0, 0))
+    clock.t_s += 30.0  # half a minute later, after only one more message
+    second = tx.encode(tx.mav.heartbeat_encode(18, 8, 0, 0, 0))
+    stamps = [int.from_bytes(f[-12:-6], "little") for f in (first, second)]
+    assert stamps[0] == (1_700_000_000 - 1_420_070_400) * 100_000
+    assert stamps[1] == stamps[0] + 30 * 100_000  # the clock, not stamps[0] + 1
+
+
+def test_a_capture_replayed_25_s_later_to_a_restarted_receiver_is_refused(tmp_path):
+    # Given a sender and a receiver on the wall clock; the receiver saves its signing state
+    clock = _Clock(1_700_000_000.0)
+    tx = MavCodec(255, 190, signing=SigningConfig(KEY, clock_unix_s=clock))
+    rx = MavCodec(1, 191, signing=SigningConfig(KEY, clock_unix_s=clock))
+    capture = [tx.encode(tx.mav.command_long_encode(1, 191, 31010, i, 2, 0, 0, 0, 0, 0, 0))
+               for i in range(3)]
+    assert all(len(rx.decode(f)) == 1 for f in capture)
+    path = tmp_path / "signing.json"
+    save_signing_state(path, SigningState.of(rx))
+    # When the receiver restarts 25 s later and the capture is replayed to it
+    clock.t_s += 25.0
+    state = load_signing_state(path)
+    restarted = MavCodec(1, 191, signing=SigningConfig(
+        KEY, initial_timestamp=state.timestamp, streams=state.streams, clock_unix_s=clock))
+    # Then every frame of it is refused, and the live sender is still heard
+    assert [restarted.decode(f) for f in capture] == [[], [], []]
+    assert restarted.counters.bad_signature == 3
+    assert len(restarted.decode(tx.encode(tx.mav.heartbeat_encode(6, 8, 0, 0, 0)))) == 1
+
+
+def test_a_new_stream_more_than_a_minute_behind_the_receivers_clock_is_refused():
+    clock = _Clock(1_700_000_000.0)
+    tx = MavCodec(255, 190, signing=SigningConfig(KEY, clock_unix_s=clock))
+    old = tx.encode(tx.mav.heartbeat_encode(6, 8, 0, 0, 0))
+    clock.t_s += 61.0  # a receiver that knows nothing of the stream, started a minute later
+    rx = MavCodec(1, 191, signing=SigningConfig(KEY, clock_unix_s=clock))
+    assert rx.decode(old) == [] and rx.counters.bad_signature == 1
+
+
+def test_a_signing_state_file_that_is_not_one_is_refused_by_name(tmp_path):
+    path = tmp_path / "signing.json"
+    assert load_signing_state(path) is None
+    path.write_text('{"timestamp": -4, "streams": []}')
+    with pytest.raises(SigningStateError, match="signing.json.*bad timestamp"):
+        load_signing_state(path)
