@@ -4,8 +4,11 @@
 The SITL and one companion daemon per UAV run as processes (as `run_mission.py` starts them);
 between each vehicle and its daemon a seeded `LossProxy` loses `--loss` of the datagrams in the
 chosen directions. Each run flies `--duration` sim seconds of the scenario in lockstep; the
-figure is sim seconds per wall second, and `ratio` is that over the unimpaired run's, measured in
-the same process just before. The aim (issue 13): >= 1/3 at 5 % loss, >= 1/10 at 20 %.
+figure is the SITL's own (sim seconds per wall second from its first tick to its last, process
+start-up left out), and `ratio` is that over the unimpaired run's, measured in the same process
+just before. `timeouts` counts the ticks a companion did not answer within the answer timeout
+(the SITL then stops waiting for it: it ran ahead). The aim (issue 13): >= 1/3 at 5 % loss,
+>= 1/10 at 20 %, with no timeouts.
 
     .venv/bin/python scripts/bench_loss.py [--scenario FILE] [--duration S] [--loss 0.05 0.2]
                                            [--direction both|to-companion|to-vehicle]
@@ -16,6 +19,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -41,8 +45,8 @@ async def _wait_log(path: Path, text: str, proc: subprocess.Popen, timeout_s: fl
 
 
 async def run_once(scenario: str, n_uav: int, duration_s: float, loss: float, direction: str,
-                   seed: int, logs: Path) -> tuple[float, str]:
-    """Wall seconds of one lockstep run and the SITL's last lines."""
+                   seed: int, logs: Path) -> tuple[float, int]:
+    """Sim seconds per wall second of one lockstep run, and its answer timeouts."""
     base = free_port_block(4 * n_uav)
     vehicle, companion, bus = base, base + n_uav, base + 2 * n_uav
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -64,7 +68,6 @@ async def run_once(scenario: str, n_uav: int, duration_s: float, loss: float, di
                 to_companion=loss if direction in ("both", "to-companion") else 0.0,
                 to_vehicle=loss if direction in ("both", "to-vehicle") else 0.0))
         sitl_log = logs / f"sitl-{loss}.log"
-        t0 = time.monotonic()
         p = subprocess.Popen(
             [sys.executable, "-m", "sitl.cli", "--scenario", scenario, "--clock", "lockstep",
              "--duration", str(duration_s), "--listen-port-base", str(vehicle),
@@ -74,8 +77,11 @@ async def run_once(scenario: str, n_uav: int, duration_s: float, loss: float, di
         procs.append(p)
         while p.poll() is None:
             await asyncio.sleep(0.05)
-        wall = time.monotonic() - t0
-        return wall, sitl_log.read_text().strip().splitlines()[-1]
+        text = sitl_log.read_text()
+        done = re.search(r"done: ([0-9.]+) s sim in ([0-9.]+) s wall", text)
+        if done is None:
+            raise RuntimeError(f"the SITL did not finish:\n{text[-2000:]}")
+        return float(done[1]) / float(done[2]), text.count("did not answer")
     finally:
         for p in procs:
             if p.poll() is None:
@@ -91,15 +97,14 @@ async def main_async(args: argparse.Namespace) -> int:
         raise SystemExit(f"bench_loss.py flies one UAV; {args.scenario} has {n}")
     with tempfile.TemporaryDirectory() as tmp:
         logs = Path(tmp)
-        base_wall, _ = await run_once(args.scenario, n, args.duration, 0.0, args.direction,
-                                      args.seed, logs)
-        print(f"unimpaired: {args.duration:g} s sim in {base_wall:.2f} s wall "
-              f"({args.duration / base_wall:.2f}x real time)")
+        base, base_timeouts = await run_once(args.scenario, n, args.duration, 0.0,
+                                             args.direction, args.seed, logs)
+        print(f"unimpaired: {base:.2f}x real time, timeouts {base_timeouts}")
         for loss in args.loss:
-            wall, last = await run_once(args.scenario, n, args.duration, loss, args.direction,
-                                        args.seed, logs)
-            print(f"loss {loss:.0%} ({args.direction}): {wall:.2f} s wall, "
-                  f"ratio {base_wall / wall:.3f}  [{last}]")
+            speed, timeouts = await run_once(args.scenario, n, args.duration, loss,
+                                             args.direction, args.seed, logs)
+            print(f"loss {loss:.0%} ({args.direction}): {speed:.2f}x real time, "
+                  f"ratio {speed / base:.3f}, timeouts {timeouts}")
     return 0
 
 

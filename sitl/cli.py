@@ -13,8 +13,10 @@ import asyncio
 import logging
 import sys
 import time
+from pathlib import Path
 
 from cloudtrack.mavio.codec import SigningConfig, signing_timestamp
+from cloudtrack.mavio.signing_store import SigningStateError, load_signing_state
 from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
 from cloudtrack.scenario import ScenarioError, load_scenario
@@ -98,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--signing-key", metavar="HEX",
                    help="MAVLink 2 signing: 32-byte key as 64 hex digits; sign everything and "
                    "refuse unsigned input")
+    g.add_argument("--signing-state", metavar="FILE",
+                   help="with --signing-key: keep the signing timestamps in FILE across "
+                   "restarts, so that a restarted vehicle refuses replayed captures")
     g.add_argument("--allow-unsigned", action="store_true",
                    help="with --signing-key: accept unsigned input (badly signed is refused), "
                    "but never unsigned setpoints, commands or PARAM_SET")
@@ -133,14 +138,23 @@ def _rates(items: list[str]) -> dict[int, float]:
     return out
 
 
-def _signing(key_hex: str | None, allow_unsigned: bool, now_s: float) -> SigningConfig | None:
+def _signing(key_hex: str | None, allow_unsigned: bool, state_path: str | None,
+             now_s: float) -> SigningConfig | None:
     if key_hex is None:
+        if state_path is not None:
+            raise OptionsError("--signing-state", "needs --signing-key")
         return None
+    try:
+        state = load_signing_state(state_path) if state_path is not None else None
+    except SigningStateError as exc:
+        raise OptionsError("--signing-state", str(exc)) from None
     try:
         key = bytes.fromhex(key_hex)
         allow = (frozenset(ml.mavlink_map) - CONTROL_MESSAGES if allow_unsigned
                  else frozenset())
-        return SigningConfig(key, initial_timestamp=signing_timestamp(now_s),
+        return SigningConfig(key, initial_timestamp=max(signing_timestamp(now_s),
+                                                        state.timestamp if state else 0),
+                             streams=state.streams if state else {},
                              allow_unsigned=allow, clock_unix_s=time.time)
     except ValueError as exc:
         raise OptionsError("--signing-key", str(exc)) from None
@@ -167,7 +181,8 @@ def options_from_args(args: argparse.Namespace, now_s: float) -> SitlOptions:
         answer_timeout_s=args.answer_timeout, startup_timeout_s=args.startup_timeout,
         resend_ticks=args.resend_ticks,
         max_datagrams_per_s=args.max_datagram_rate, flood_burst=args.flood_burst,
-        signing=_signing(args.signing_key, args.allow_unsigned, now_s),
+        signing=_signing(args.signing_key, args.allow_unsigned, args.signing_state, now_s),
+        signing_state_path=Path(args.signing_state) if args.signing_state else None,
     )
 
 

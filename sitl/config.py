@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from cloudtrack.errors import SettingError
 from cloudtrack.mavio.codec import SigningConfig
@@ -113,6 +114,9 @@ class SitlOptions:
     flood_burst: float = 2_000.0
     """Datagrams a link takes at once above `max_datagrams_per_s` (token bucket depth)."""
     signing: SigningConfig | None = None
+    signing_state_path: Path | None = None
+    """With signing: where the signing timestamps are kept across restarts (saved every
+    SIGNING_SAVE_PERIOD_S of wall time and at the end; `cloudtrack.mavio.signing_store`)."""
 
     def __post_init__(self) -> None:
         n = self.scenario.n_uav

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import logging
 
+from cloudtrack.mavio.signing_store import SigningState, save_signing_state
 from cloudtrack.mavio.udp import Address, MavUdpEndpoint
 from sitl.clock import LockstepGate, Presence, RealtimeClock
 from sitl.config import SitlOptions
@@ -27,6 +28,9 @@ BEACON_PERIOD_S = 0.2
 """Wall seconds between the HEARTBEATs a lockstep start sends while it waits for companions."""
 PROGRESS_PERIOD_S = 10.0
 """Wall seconds between two progress log lines."""
+SIGNING_SAVE_PERIOD_S = 1.0
+"""Wall seconds between two saves of the signing state (the spec asks for at least one a
+minute; a capture younger than the last save can be replayed to a SITL killed before the next)."""
 BEHIND_WARNING_S = 1.0
 """Real-time clock: sim seconds behind the wall clock that are worth a warning."""
 
@@ -71,9 +75,21 @@ class SitlServer:
         return self.links[system_id, link].local_address[1]
 
     def close(self) -> None:
+        self.save_signing_state()
         for ep in self.links.values():
             ep.close()
         self.links.clear()
+
+    def save_signing_state(self) -> None:
+        """Every link's signing timestamps into `options.signing_state_path`, if there is one."""
+        path = self.options.signing_state_path
+        if path is None or self.options.signing is None:
+            return
+        state = SigningState(self.options.signing.initial_timestamp)
+        for ep in self.fleet.endpoints:
+            for codec in ep.codecs.values():
+                state = state.merged(SigningState.of(codec))
+        save_signing_state(path, state)
 
     async def __aenter__(self) -> "SitlServer":
         await self.open()
@@ -115,6 +131,7 @@ class SitlServer:
         loop = asyncio.get_running_loop()
         self._wall0_s = loop.time()
         self._next_progress_s = self._wall0_s + PROGRESS_PERIOD_S
+        self._next_save_s = self._wall0_s
         clock = self.options.clock
         if clock == "lockstep":
             await self._run_lockstep(loop)
@@ -130,6 +147,9 @@ class SitlServer:
         return self.fleet.t_us >= self.options.duration_us
 
     def _progress(self, wall_s: float) -> None:
+        if wall_s >= self._next_save_s:
+            self._next_save_s = wall_s + SIGNING_SAVE_PERIOD_S
+            self.save_signing_state()
         if wall_s >= self._next_progress_s:
             self._next_progress_s = wall_s + PROGRESS_PERIOD_S
             logger.info("sim time %.1f s, %.1fx real time", self.fleet.t_s,

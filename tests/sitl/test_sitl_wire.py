@@ -3,11 +3,14 @@ message rates, arming and modes in HEARTBEAT."""
 
 from __future__ import annotations
 
+import time
+
 import pytest
-from conftest import EPOCH_UNIX_US, TickAnswerer, arm_msg, mode_msg
+from conftest import EPOCH_UNIX_US, RawClient, TickAnswerer, arm_msg, mode_msg
 from pymavlink.dialects.v20 import common as ml
 
-from cloudtrack.mavio.codec import SigningConfig
+from cloudtrack.mavio.codec import SigningConfig, signing_timestamp
+from cloudtrack.mavio.signing_store import load_signing_state
 from cloudtrack.mavio.units import GeoPoint, geo_to_ned
 from sitl.routing import Link
 
@@ -242,3 +245,44 @@ async def test_with_signing_configured_only_signed_input_is_obeyed_and_output_is
     value = await gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE")
     assert value.param_id == "CT_OMEGA_MAX"
     assert sitl.endpoint(1).counters.unsigned == 1
+
+
+async def test_a_restarted_signed_vehicle_refuses_a_replayed_capture_and_hears_the_live_sender(
+        start_sitl, tmp_path):
+    # Given a signed vehicle keeping its signing state in a file, and a signed ground station
+    key, path = bytes(range(100, 132)), tmp_path / "signing.json"
+
+    def signing() -> SigningConfig:
+        state = load_signing_state(path)
+        return SigningConfig(key, initial_timestamp=signing_timestamp(time.time()),
+                             streams=state.streams if state else {}, clock_unix_s=time.time)
+
+    first = await start_sitl(clock="realtime", hello=False, signing=signing(),
+                             signing_state_path=path)
+    gcs = first.gcs
+    gcs.mav.signing.secret_key = key
+    gcs.mav.signing.sign_outgoing = True
+    gcs.mav.signing.timestamp = signing_timestamp(time.time())
+    capture = gcs.pack(gcs.mav.param_request_read_encode(1, 1, b"CT_DRAG_K", -1))
+    gcs.send_raw(capture, first.address(1, Link.GCS))
+    await gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE")
+    first.task.cancel()
+    first.server.close()  # saves the signing state
+    # When it restarts and the capture is replayed to it, then a live request follows
+    second = await start_sitl(clock="realtime", hello=False, signing=signing(), gcs=False)
+    client = await RawClient.open(255, 190)
+    client.mav.signing.secret_key = key
+    client.mav.signing.sign_outgoing = True
+    client.mav.signing.timestamp = gcs.mav.signing.timestamp + 1
+    client.mav.seq = gcs.mav.seq
+    try:
+        addr = second.address(1, Link.GCS)
+        client.send_raw(capture, addr)
+        client.send(client.mav.param_request_read_encode(1, 1, b"CT_OMEGA_MAX", -1), addr)
+        live = await client.wait_for(lambda m: m.get_type() == "PARAM_VALUE")
+    finally:
+        client.close()
+    # Then only the live one was answered: the capture was refused as a replay
+    assert live.param_id == "CT_OMEGA_MAX"
+    assert [m.param_id for m in client.of_type("PARAM_VALUE")] == ["CT_OMEGA_MAX"]
+    assert second.endpoint(1).counters.bad_signature == 1
