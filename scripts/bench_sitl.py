@@ -52,6 +52,7 @@ class _CompanionSocket(asyncio.DatagramProtocol):
     def __init__(self, k: int, answer: bool):
         self.k = k
         self.answer = answer
+        self.greeted = False
         self.mav = ml.MAVLink(None, srcSystem=k, srcComponent=191)
         self.transport = None
 
@@ -60,6 +61,12 @@ class _CompanionSocket(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr) -> None:
         for m in self.mav.parse_buffer(data) or []:
+            if self.answer and not self.greeted and m.get_msgId() == ml.MAVLINK_MSG_ID_HEARTBEAT:
+                self.greeted = True  # the vehicle obeys the companion its HEARTBEAT binds
+                hb = self.mav.heartbeat_encode(ml.MAV_TYPE_ONBOARD_CONTROLLER,
+                                               ml.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                self.transport.sendto(hb.pack(self.mav), addr)
+                self.mav.seq = (self.mav.seq + 1) & 0xFF
             if self.answer and m.get_msgId() == ml.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
                 sp = self.mav.set_attitude_target_encode(m.time_boot_ms, self.k, 1, 128,
                                                          [1, 0, 0, 0], 0.0, 0.0, 0.1, 0.5)
