@@ -73,6 +73,15 @@ class CompanionBinding:
         return False
 
 
+def may_control(on_companion_link: bool, bound: bool, msg_id: int) -> bool:
+    """Whether a message of CONTROL_MESSAGES is obeyed: on the companion link only from the
+    bound peer; on the ground-station link anything but a setpoint (commands and parameters
+    are a ground station's to send, with signing only signed ones; only the companion flies)."""
+    if on_companion_link:
+        return bound
+    return msg_id != ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+
+
 def setpoint_in_bounds(rates_rps: tuple[float, float, float], throttle: float,
                        omega_max_rps: float) -> bool:
     """Finite, |[p, q, r]| <= RATE_BOUND_FACTOR omega_max, throttle in 0..1."""

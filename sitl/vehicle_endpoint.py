@@ -27,7 +27,7 @@ from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
 from sitl import commands
 from sitl.guard import (CONTROL_MESSAGES, Address, CompanionBinding, interval_in_range,
-                        setpoint_in_bounds)
+                        may_control, setpoint_in_bounds)
 from sitl.modes import CommandRefused, FlightModes, Mode, RateSetpoint, Transition
 from sitl.params import NAMES, ParamError, ParamTable
 from sitl.routing import VEHICLE_COMPONENT, Link, route
@@ -225,11 +225,11 @@ class VehicleEndpoint:
             bound = link is Link.COMPANION and self.binding.hear(msg, source, t_us)
             if bound:
                 self.companion_heard += 1
-            if r.process and msg.get_msgId() in CONTROL_MESSAGES and not (
-                    bound or (link is Link.GCS
-                              and msg.get_msgId() != ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET)):
+            msg_id = msg.get_msgId()
+            if r.process and msg_id in CONTROL_MESSAGES and not may_control(
+                    link is Link.COMPANION, bound, msg_id):
                 self.counters.add(DropReason.FORGED)
-                if msg.get_msgId() == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+                if msg_id == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
                     self.setpoints_refused += 1
                 continue
             if r.forward is not None:

@@ -8,7 +8,10 @@ from conftest import PAPER, SCENARIO
 
 from cloudtrack.scenario import load_scenario
 
+from pymavlink.dialects.v20 import common as ml
+
 from sitl.cli import build_parser, main, options_from_args
+from sitl.guard import CONTROL_MESSAGES
 
 
 def test_help_explains_every_option(capsys):
@@ -46,6 +49,8 @@ def test_defaults_follow_the_scenario_and_px4_ports(scenario):
     (["--home", "95,8,400"], "--home"),
     (["--signing-key", "abcd"], "--signing-key"),
     (["--speedup", "0"], "--speedup"),
+    (["--resend-ticks", "0"], "--resend-ticks"),
+    (["--signing-state", "/tmp/x.json"], "--signing-state"),  # without a key
 ])
 def test_an_option_the_sitl_cannot_run_is_refused_by_name(argv, message, capsys):
     assert main(["--scenario", str(SCENARIO), *argv]) == 2
@@ -57,3 +62,21 @@ def test_a_bad_scenario_is_refused_with_its_key(tmp_path, capsys):
     bad.write_text(SCENARIO.read_text().replace("rate_hz = 50.0", "rate_hz = -1.0"))
     assert main(["--scenario", str(bad)]) == 2
     assert "run.rate_hz" in capsys.readouterr().err
+
+
+def test_allow_unsigned_never_lets_unsigned_setpoints_commands_or_param_set_in(tmp_path):
+    key = "ab" * 32
+    args = build_parser().parse_args(["--scenario", str(SCENARIO), "--signing-key", key,
+                                      "--allow-unsigned"])
+    signing = options_from_args(args, 1_700_000_000.0).signing
+    assert ml.MAVLINK_MSG_ID_HEARTBEAT in signing.allow_unsigned
+    assert not CONTROL_MESSAGES & signing.allow_unsigned
+    assert signing.initial_timestamp == (1_700_000_000 - 1_420_070_400) * 100_000
+
+
+def test_a_signing_state_file_that_is_not_one_is_refused_by_name(tmp_path, capsys):
+    state = tmp_path / "state.json"
+    state.write_text("not json")
+    assert main(["--scenario", str(SCENARIO), "--signing-key", "ab" * 32,
+                 "--signing-state", str(state)]) == 2
+    assert "--signing-state" in capsys.readouterr().err
