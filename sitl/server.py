@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 import logging
 
-from cloudtrack.mavio.dialect import mavlink as ml
+from cloudtrack.mavio.signing_store import SigningState, save_signing_state
 from cloudtrack.mavio.udp import Address, MavUdpEndpoint
 from sitl.clock import LockstepGate, Presence, RealtimeClock
 from sitl.config import SitlOptions
@@ -28,6 +28,9 @@ BEACON_PERIOD_S = 0.2
 """Wall seconds between the HEARTBEATs a lockstep start sends while it waits for companions."""
 PROGRESS_PERIOD_S = 10.0
 """Wall seconds between two progress log lines."""
+SIGNING_SAVE_PERIOD_S = 1.0
+"""Wall seconds between two saves of the signing state (the spec asks for at least one a
+minute; a capture younger than the last save can be replayed to a SITL killed before the next)."""
 BEHIND_WARNING_S = 1.0
 """Real-time clock: sim seconds behind the wall clock that are worth a warning."""
 
@@ -39,7 +42,10 @@ class SitlServer:
         self.links: dict[tuple[int, Link], MavUdpEndpoint] = {}
         self.gcs_peers: dict[int, list[Address]] = {}
         self.gate = LockstepGate(options.system_ids, options.answer_timeout_s,
-                                 options.startup_timeout_s)
+                                 options.startup_timeout_s, options.resend_after_s)
+        self.resent_ticks = 0
+        """Lockstep: how often a tick's telemetry went out again to a companion that had not
+        answered it within `options.resend_after_s`."""
         self._answer = asyncio.Event()
         self._wall0_s = 0.0
         self._next_progress_s = 0.0
@@ -69,9 +75,21 @@ class SitlServer:
         return self.links[system_id, link].local_address[1]
 
     def close(self) -> None:
+        self.save_signing_state()
         for ep in self.links.values():
             ep.close()
         self.links.clear()
+
+    def save_signing_state(self) -> None:
+        """Every link's signing timestamps into `options.signing_state_path`, if there is one."""
+        path = self.options.signing_state_path
+        if path is None or self.options.signing is None:
+            return
+        state = SigningState(self.options.signing.initial_timestamp)
+        for ep in self.fleet.endpoints:
+            for codec in ep.codecs.values():
+                state = state.merged(SigningState.of(codec))
+        save_signing_state(path, state)
 
     async def __aenter__(self) -> "SitlServer":
         await self.open()
@@ -87,11 +105,14 @@ class SitlServer:
                 if addr not in peers and len(peers) < MAX_GCS_PEERS:
                     peers.append(addr)
                     self.fleet.by_system_id[system_id].active[Link.GCS] = True
-            else:
-                answered = any(m.get_msgId() == ml.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET for m in msgs)
-                self.gate.heard(system_id, answered)
+                self._send(self.fleet.receive_messages(system_id, link, msgs, addr))
+                return
+            ep = self.fleet.by_system_id[system_id]
+            heard, answered = ep.companion_heard, ep.answered_tick_ms
+            self._send(self.fleet.receive_messages(system_id, link, msgs, addr))
+            if ep.companion_heard != heard:  # only the bound companion is waited for
+                self.gate.heard(system_id, ep.answered_tick_ms != answered)
                 self._answer.set()
-            self._send(self.fleet.receive_messages(system_id, link, msgs))
         return on_messages
 
     def _send(self, out: Output) -> None:
@@ -110,6 +131,7 @@ class SitlServer:
         loop = asyncio.get_running_loop()
         self._wall0_s = loop.time()
         self._next_progress_s = self._wall0_s + PROGRESS_PERIOD_S
+        self._next_save_s = self._wall0_s
         clock = self.options.clock
         if clock == "lockstep":
             await self._run_lockstep(loop)
@@ -125,6 +147,9 @@ class SitlServer:
         return self.fleet.t_us >= self.options.duration_us
 
     def _progress(self, wall_s: float) -> None:
+        if wall_s >= self._next_save_s:
+            self._next_save_s = wall_s + SIGNING_SAVE_PERIOD_S
+            self.save_signing_state()
         if wall_s >= self._next_progress_s:
             self._next_progress_s = wall_s + PROGRESS_PERIOD_S
             logger.info("sim time %.1f s, %.1fx real time", self.fleet.t_s,
@@ -177,7 +202,10 @@ class SitlServer:
                                    absent, self.fleet.t_us // 1000, gate.answer_timeout_s)
                 if ok:
                     break
-                await self._wait_answer(gate.answer_deadline_s() - loop.time())
+                for k in gate.resend_due(answered, loop.time()):
+                    self._send(self.fleet.repeat_tick(k))
+                    self.resent_ticks += 1
+                await self._wait_answer(gate.next_deadline_s(answered) - loop.time())
                 waited = True
             if self._done():
                 return
