@@ -41,6 +41,14 @@ def _label(uav: int) -> str:
 def plot_trajectories(record: RunRecord, path: str | Path) -> Path:
     """Fig. 4: each UAV's path in the wind frame's xy-plane, with the true and found maxima."""
     fig, ax = _new_figure()
+    draw_trajectories(ax, record)
+    ax.set_title("Flight paths in the wind frame (Fig. 4)")
+    ax.legend(loc="best", fontsize="small")
+    return _save(fig, path)
+
+
+def draw_trajectories(ax, record: RunRecord) -> None:
+    """Fig. 4's content on `ax` (a matplotlib Axes): paths, starts, ends, maxima, circles."""
     pos_w = record.pos_w_m()
     for k, uav in enumerate(record.uav_ids):
         p = pos_w[:, k]
@@ -61,11 +69,8 @@ def plot_trajectories(record: RunRecord, path: str | Path) -> Path:
                 label="estimated maximum" if i == 0 else None)
     ax.set_xlabel("y$^w$ (east) [m]")
     ax.set_ylabel("x$^w$ (north) [m]")
-    ax.set_title("Flight paths in the wind frame (Fig. 4)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, lw=0.3)
-    ax.legend(loc="best", fontsize="small")
-    return _save(fig, path)
 
 
 def plot_separation(record: RunRecord, path: str | Path) -> Path:

@@ -89,11 +89,14 @@ def holding_radius(record: RunRecord, pos_w: np.ndarray, holder: HolderRecord,
     }
 
 
-def min_separation(record: RunRecord, from_t_s: float | None = None) -> dict[str, Any] | None:
-    """Smallest distance between two UAVs (3-D) at t >= from_t_s: value, time and pair."""
+def min_separation(record: RunRecord, from_t_s: float | None = None,
+                   to_t_s: float | None = None) -> dict[str, Any] | None:
+    """Smallest distance between two UAVs (3-D) at from_t_s <= t < to_t_s (either bound None:
+    open): value, time and pair."""
     if record.n_uav < 2:
         return None
-    sel = record.t_s >= (-math.inf if from_t_s is None else from_t_s)
+    sel = ((record.t_s >= (-math.inf if from_t_s is None else from_t_s))
+           & (record.t_s < (math.inf if to_t_s is None else to_t_s)))
     dist, pairs = pair_distances(record)
     dist = dist[sel]
     if not np.any(np.isfinite(dist)):

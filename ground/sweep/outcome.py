@@ -1,0 +1,134 @@
+"""One world flown: the offline simulation on a Dask worker, and what the table keeps of it.
+
+`fly_world` is the task a worker runs. It takes the scenario file's text (workers on another
+machine share no files with the client), flies it with ground.offline.simulation.simulate,
+summarises it with ground.report.summary.summarize and returns an `Outcome`: the table's
+result columns and a Fig. 4 record thinned to about 1 Hz for the worst runs' thumbnails.
+
+Success (issue 9): every maximum held by a distinct UAV (so M <= N) with the mean holding radius
+within RADIUS_TOLERANCE of r_d.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from cloudtrack.scenario import parse_scenario
+from ground.report.record import RunRecord
+from ground.report.summary import min_separation, summarize
+
+RADIUS_TOLERANCE = 0.05
+"""|mean holding radius - r_d| / r_d of a held maximum for the run to succeed."""
+THUMBNAIL_RATE_HZ = 1.0
+"""Sample rate of the record kept for the thumbnails."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The result columns of one run (units in the names), and its thinned record."""
+
+    world: int
+    success: bool
+    maxima_held: int
+    holders_distinct: bool
+    unmatched_holders: int
+    """Hand-offs at a maximum already held (a patch found twice)."""
+    radius_error_worst: float
+    """max over maxima of |mean radius - r_d| / r_d; NaN when a maximum is not held or its
+    holder has not completed the measured orbit."""
+    radius_error_per_maximum: str
+    """Per maximum, in the scenario's order, ';'-separated; 'nan' where not measured."""
+    t_hold_s_per_maximum: str
+    """Per maximum, the hand-off time, ';'-separated; 'nan' where not held."""
+    t_last_hold_s: float
+    converged_t_s: float
+    """First convergence of the whole formation; NaN if never."""
+    min_separation_forming_m: float
+    """Closest pair before the formation converged (the whole run if it never did)."""
+    min_separation_after_m: float
+    """Closest pair from convergence on; NaN if it never converged."""
+    sim_time_s: float
+    wall_time_s: float
+    real_time_factor: float
+    error: str
+    """Why the run raised, '' if it did not (then everything else is NaN or 0)."""
+    record: RunRecord | None = None
+
+    def columns(self) -> dict[str, object]:
+        return {k: v for k, v in self.__dict__.items() if k != "record"}
+
+
+def fly_world(world: int, toml_text: str, path: str) -> Outcome:
+    """Fly one world's scenario (its text; `path` only names it) and judge the run."""
+    from ground.offline.simulation import simulate  # the heavy import happens on the worker
+
+    wall0 = time.perf_counter()
+    try:
+        scenario = parse_scenario(tomllib.loads(toml_text), Path(path))
+        run = simulate(scenario)
+    except Exception as exc:  # a run that raises is a result of the sweep, not its end
+        return failed_outcome(world, f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0)
+    return judge(world, run.record, time.perf_counter() - wall0)
+
+
+def judge(world: int, record: RunRecord, wall_time_s: float) -> Outcome:
+    """The Outcome of a flown run."""
+    s = summarize(record)
+    r_d = s["r_d_m"]
+    errors, t_holds, holders = [], [], []
+    for m in s["maxima"]:
+        hr = m["holding_radius_m"]
+        errors.append(math.nan if hr is None else abs(hr["mean_m"] - r_d) / r_d)
+        t_holds.append(math.nan if m["t_found_s"] is None else m["t_found_s"])
+        if m["holder"] is not None:
+            holders.append(m["holder"])
+    n_max = len(s["maxima"])
+    distinct = len(set(holders)) == len(holders)
+    worst = max(errors) if errors else math.nan
+    success = (s["maxima_found"] == n_max and distinct and n_max <= s["n_uav"]
+               and bool(np.all(np.array(errors) <= RADIUS_TOLERANCE)))
+    conv = s["converged_t_s"]
+    forming = min_separation(record, to_t_s=conv)
+    after = s["separation_after_converged"]
+    sim = s["sim_time_s"]
+    return Outcome(
+        world=world,
+        success=bool(success),
+        maxima_held=int(s["maxima_found"]),
+        holders_distinct=bool(distinct),
+        unmatched_holders=len(s["unmatched_holders"]),
+        radius_error_worst=float(worst),
+        radius_error_per_maximum=";".join(f"{e:.5f}" for e in errors),
+        t_hold_s_per_maximum=";".join(f"{t:.2f}" for t in t_holds),
+        t_last_hold_s=float(max(t_holds)) if t_holds else math.nan,
+        converged_t_s=math.nan if conv is None else float(conv),
+        min_separation_forming_m=math.nan if forming is None else forming["min_m"],
+        min_separation_after_m=math.nan if after is None else after["min_m"],
+        sim_time_s=float(sim),
+        wall_time_s=float(wall_time_s),
+        real_time_factor=float(sim / wall_time_s) if wall_time_s > 0 else math.nan,
+        error="",
+        record=thin(record, THUMBNAIL_RATE_HZ),
+    )
+
+
+def failed_outcome(world: int, error: str, wall_time_s: float) -> Outcome:
+    nan = math.nan
+    return Outcome(world, False, 0, False, 0, nan, "", "", nan, nan, nan, nan, nan,
+                   float(wall_time_s), nan, error)
+
+
+def thin(record: RunRecord, rate_hz: float) -> RunRecord:
+    """The record at about `rate_hz`, keeping the last sample."""
+    if record.t_s.size < 3:
+        return record
+    dt = float(np.median(np.diff(record.t_s)))
+    step = max(1, int(round(1.0 / (rate_hz * dt))))
+    keep = np.unique(np.append(np.arange(0, record.t_s.size, step), record.t_s.size - 1))
+    return replace(record, t_s=record.t_s[keep], pos_ned_m=record.pos_ned_m[keep])

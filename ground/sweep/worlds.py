@@ -1,0 +1,262 @@
+"""Drawing worlds: each one a complete scenario file, from a sweep spec and its base scenario.
+
+World i of a sweep is drawn from its own generator, seeded by (spec seed, i), so it does not
+depend on the count nor on the other worlds. Every drawn world is checked by the scenario
+reader itself (cloudtrack.scenario.parse_scenario); a world it refuses is drawn again from the
+same generator, and the number of such redraws is kept with the world.
+
+What is derived rather than drawn, and why:
+- L1 = L1_over_r_d r_d, raised to 2 V turn_rate_margin / omega_max where that is larger (the
+  leader's turn rate 2 V / L1 must stay below omega_max, README); L2 = L1 (paper.toml). Where
+  this exceeds 2 r_d the scenario check refuses the world and it is redrawn.
+- [vehicle] drag_coeff = thrust_accel / v_max^2: full throttle balances drag at v_max, as in
+  paper.toml.
+- The sensor's noise_std is noise_fraction_of_peak times the highest peak density, A / 2.
+- The duration: the straight tour from the centre of the starts to the nearest maximum, then
+  on to the nearest maximum not yet visited, and so on, flown at V, times travel_factor (forming
+  up and searching), plus per maximum mission.converge_time and orbits_per_maximum orbits of
+  2 pi r_d / V (converging on the circle; the summary measures the holding radius from one full
+  orbit after the hand-off), capped at max_s, rounded up to a whole second.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from cloudtrack.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from ground.sweep.formations import FORMATIONS
+from ground.sweep.spec import SweepSpec, SweepSpecError, smallest
+
+MAX_REDRAWS = 200
+"""A spec whose worlds the scenario check refuses this many times in a row is an error."""
+PLACEMENT_TRIES = 200
+"""Tries to place one maximum or one start position before the world is drawn again."""
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    """What was drawn for one world, as the table's world columns (units in the names)."""
+
+    world: int
+    seed: int
+    """run.seed of the world's scenario (its sensor noise)."""
+    redraws: int
+    """Draws of this world the scenario check refused (or that could not be placed)."""
+    n_uav: int
+    formation: str
+    slot_spacing_m: float
+    vertical_offset_m: float
+    """0 for a flat formation."""
+    n_maxima: int
+    sigma_min_m: float
+    sigma_mean_m: float
+    sigma_max_m: float
+    amplitude_max: float
+    altitude_offset_max_m: float
+    """Largest |altitude of a maximum - start altitude|."""
+    wind_speed_mps: float
+    wind_fraction_of_V: float
+    wind_direction_deg: float
+    sensor_model: str
+    noise_std: float
+    noise_fraction_of_peak: float
+    holding_radius_m: float
+    speed_mps: float
+    v_min_mps: float
+    v_max_mps: float
+    L1_m: float
+    start_spread_m: float
+    start_distance_m: float
+    """Centre of the starts to the first maximum, horizontal."""
+    tour_m: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class World:
+    params: WorldParams
+    toml_text: str
+    """The complete scenario file."""
+
+
+class WorldDrawer:
+    """Draws the worlds of one spec (the base scenario read once)."""
+
+    def __init__(self, spec: SweepSpec):
+        self.spec = spec
+        self.base: Scenario = load_scenario(spec.base)
+        self.base_data: dict[str, Any] = tomllib.loads(spec.base.read_text())
+
+    def draw(self, index: int, seed: int | None = None) -> World:
+        """World `index` of the sweep seeded `seed` (default: the spec's)."""
+        rng = np.random.default_rng([self.spec.seed if seed is None else seed, index])
+        last_error: Exception | None = None
+        for redraws in range(MAX_REDRAWS):
+            try:
+                data, params = self._draw_once(rng, index, redraws)
+                parse_scenario(data)
+            except (ScenarioError, _Unplaceable) as exc:
+                last_error = exc
+                continue
+            header = f"# World {index} of sweep {self.spec.path.name} (seed {seed if seed is not None else self.spec.seed}), drawn by ground.sweep from {self.spec.base.name}.\n"
+            header += "".join(f"# {k} = {v}\n" for k, v in asdict(params).items()) + "\n"
+            return World(params, header + tomli_w.dumps(data))
+        raise SweepSpecError(self.spec.path.name, f"world {index}: {MAX_REDRAWS} draws in a row "
+                             f"refused, the last because {last_error}")
+
+    def _draw_once(self, rng: np.random.Generator, index: int, redraws: int) -> tuple[dict, WorldParams]:
+        s, base = self.spec, self.base
+        n = int(s.uavs.n.draw(rng))
+        formation = s.uavs.formation.draw(rng)
+        if formation not in FORMATIONS:
+            raise SweepSpecError("uavs.formation", f"{formation!r} is not one of {', '.join(FORMATIONS)}")
+        spacing = float(s.uavs.slot_spacing_m.draw(rng))
+        vertical = float(s.uavs.vertical_offset_m.draw(rng)) if formation != "flat" else 0.0
+        offsets = FORMATIONS[formation](n, spacing, vertical)
+        m = self._draw_n_maxima(rng, n)
+
+        start_alt = float(s.uavs.start_altitude_m.draw(rng))
+        sigmas = np.array([s.maxima.sigma_m.draw(rng) for _ in range(m)], dtype=float)
+        amps = np.array([s.maxima.amplitude.draw(rng) for _ in range(m)], dtype=float)
+        alt_off = np.array([s.maxima.altitude_offset_m.draw(rng) for _ in range(m)], dtype=float)
+        xy = self._place_maxima(rng, sigmas)
+        maxima_ned = np.column_stack([xy, -(start_alt + alt_off)])
+
+        V = float(s.guidance.speed_mps.draw(rng))
+        r_d = float(s.guidance.holding_radius_m.draw(rng))
+        v_min = V * float(s.guidance.v_min_over_V.draw(rng))
+        v_max = V * float(s.guidance.v_max_over_V.draw(rng))
+        omega = base.vehicle.omega_max_rps
+        L1 = max(float(s.guidance.L1_over_r_d.draw(rng)) * r_d,
+                 2.0 * V * float(s.guidance.turn_rate_margin.draw(rng)) / omega)
+
+        spread = float(s.uavs.start_spread_m.draw(rng))
+        start_dist = float(s.uavs.start_distance_sigma.draw(rng)) * sigmas[0]
+        bearing = rng.uniform(0.0, 2.0 * math.pi)
+        centre = xy[0] + start_dist * np.array([math.cos(bearing), math.sin(bearing)])
+        starts = self._place_starts(rng, centre, spread / 2.0, n, 2.0 * base.avoidance.r_o)
+        headings = [float(s.uavs.start_heading_deg.draw(rng)) % 360.0 for _ in range(n)]
+
+        wind_frac = float(s.wind.speed_fraction_of_V.draw(rng))
+        wind_dir = float(s.wind.direction_deg.draw(rng)) % 360.0
+        wind = wind_frac * V * np.array([math.cos(math.radians(wind_dir)), math.sin(math.radians(wind_dir)), 0.0])
+        model = s.sensor.model.draw(rng)
+        noise_frac = float(s.sensor.noise_fraction_of_peak.draw(rng))
+        noise_std = noise_frac * float(amps.max()) / 2.0
+        seed = int(rng.integers(2**31 - 1))
+
+        start_ned = np.column_stack([starts, np.full(n, -start_alt)])
+        tour = _tour_m(np.append(centre, -start_alt), maxima_ned)
+        duration = self._duration_s(tour, m, V, r_d)
+
+        data = copy.deepcopy(self.base_data)
+        data["run"].update(duration_s=duration, seed=seed)
+        data["wind"]["velocity_ned"] = _floats(wind)
+        data["field"] = {"maximum": [
+            {"position": _floats(p), "amplitude": _r(a), "sigma": _r(sg)}
+            for p, a, sg in zip(maxima_ned, amps, sigmas)]}
+        data["formation"] = {"offsets": [_floats(o) for o in offsets]}
+        data["uav"] = [{"start_position": _floats(p), "start_heading_deg": _r(h), "speed": _r(V)}
+                       for p, h in zip(start_ned, headings)]
+        data["guidance"].update(holding_radius=_r(r_d), L1=_r(L1), L2=_r(L1), speed=_r(V))
+        data["sensor"] = _sensor_section(model, noise_std)
+        data.setdefault("vehicle", {}).update(
+            v_min=_r(v_min), v_max=_r(v_max),
+            drag_coeff=float(f"{base.vehicle.thrust_accel_mps2 / v_max ** 2:.6g}"))
+        params = WorldParams(
+            world=index, seed=seed, redraws=redraws, n_uav=n, formation=formation,
+            slot_spacing_m=_r(spacing), vertical_offset_m=_r(vertical), n_maxima=m,
+            sigma_min_m=_r(sigmas.min()), sigma_mean_m=_r(sigmas.mean()), sigma_max_m=_r(sigmas.max()),
+            amplitude_max=_r(amps.max()), altitude_offset_max_m=_r(np.abs(alt_off).max()),
+            wind_speed_mps=_r(wind_frac * V), wind_fraction_of_V=_r(wind_frac),
+            wind_direction_deg=_r(wind_dir), sensor_model=model, noise_std=_r(noise_std),
+            noise_fraction_of_peak=_r(noise_frac), holding_radius_m=_r(r_d), speed_mps=_r(V),
+            v_min_mps=_r(v_min), v_max_mps=_r(v_max), L1_m=_r(L1), start_spread_m=_r(spread),
+            start_distance_m=_r(start_dist), tour_m=_r(tour), duration_s=duration,
+        )
+        return data, params
+
+    def _draw_n_maxima(self, rng: np.random.Generator, n_uav: int) -> int:
+        for _ in range(PLACEMENT_TRIES):
+            m = int(self.spec.maxima.n.draw(rng))
+            if 1 <= m <= n_uav:
+                return m
+        raise _Unplaceable(f"maxima.n: no draw in 1..{n_uav} (the UAVs drawn)")
+
+    def _place_maxima(self, rng: np.random.Generator, sigmas: np.ndarray) -> np.ndarray:
+        """(M, 2) north, east: a random tree, each maximum spacing_sigma from one before it."""
+        min_spacing = smallest(self.spec.maxima.spacing_sigma)
+        xy = [np.zeros(2)]
+        for j in range(1, sigmas.size):
+            for _ in range(PLACEMENT_TRIES):
+                parent = int(rng.integers(j))
+                d = float(self.spec.maxima.spacing_sigma.draw(rng)) * max(sigmas[j], sigmas[parent])
+                b = rng.uniform(0.0, 2.0 * math.pi)
+                p = xy[parent] + d * np.array([math.cos(b), math.sin(b)])
+                if all(np.linalg.norm(p - q) >= min_spacing * max(sigmas[j], sigmas[k]) * (1 - 1e-9)
+                       for k, q in enumerate(xy)):
+                    xy.append(p)
+                    break
+            else:
+                raise _Unplaceable(f"maximum {j} could not be placed {min_spacing:g} sigma from the others")
+        return np.array(xy)
+
+    @staticmethod
+    def _place_starts(rng: np.random.Generator, centre: np.ndarray, radius_m: float, n: int,
+                      min_apart_m: float) -> np.ndarray:
+        """(N, 2) uniform in the disc, at least min_apart_m apart."""
+        pts: list[np.ndarray] = []
+        for _ in range(PLACEMENT_TRIES * n):
+            r, b = radius_m * math.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * math.pi)
+            p = centre + r * np.array([math.cos(b), math.sin(b)])
+            if all(np.linalg.norm(p - q) >= min_apart_m for q in pts):
+                pts.append(p)
+                if len(pts) == n:
+                    return np.array(pts)
+        raise _Unplaceable(f"{n} starts {min_apart_m:g} m apart do not fit in {2 * radius_m:g} m")
+
+    def _duration_s(self, tour_m: float, m: int, V: float, r_d: float) -> float:
+        d = self.spec.duration
+        t = (d.travel_factor * tour_m / V
+             + m * (self.base.mission.converge_time_s + d.orbits_per_maximum * 2.0 * math.pi * r_d / V))
+        if d.max_s is not None:
+            t = min(t, d.max_s)
+        return float(math.ceil(t))
+
+
+class _Unplaceable(Exception):
+    """A draw whose maxima or starts could not be placed; the world is drawn again."""
+
+
+def _sensor_section(model: str, noise_std: float) -> dict[str, Any]:
+    """[sensor] for a noise model of spec.SENSOR_MODELS."""
+    if model == "gaussian":
+        return {"noise_std": _r(noise_std)}
+    raise SweepSpecError("sensor.model", f"{model!r} has no [sensor] section yet")
+
+
+def _tour_m(start_ned: np.ndarray, maxima_ned: np.ndarray) -> float:
+    """Length of the nearest-neighbour tour from `start_ned` through every maximum."""
+    here, left, length = start_ned, list(range(len(maxima_ned))), 0.0
+    while left:
+        d = [float(np.linalg.norm(maxima_ned[j] - here)) for j in left]
+        k = int(np.argmin(d))
+        length += d[k]
+        here = maxima_ned[left.pop(k)]
+    return length
+
+
+def _r(x: float) -> float:
+    """Drawn values as written: to the millimetre (or 1e-3 of their unit)."""
+    return round(float(x), 3)
+
+
+def _floats(v) -> list[float]:
+    return [_r(x) for x in v]
