@@ -5,8 +5,11 @@
 """
 
 import sys
+from pathlib import Path
 
-from ground.sweep.cli import main
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages
+
+from ground.sweep.cli import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

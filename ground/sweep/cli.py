@@ -33,7 +33,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         format="%(asctime)s %(name)s %(message)s", datefmt="%H:%M:%S")
-    logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO is every comm event
     for name, value, least in (("--count", args.count, 1), ("--seed", args.seed, 0),
                                ("--workers", args.workers, 1), ("--worst", args.worst, 0)):
         if value is not None and value < least:
@@ -44,7 +43,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: sweep spec {args.spec}: {exc}", file=sys.stderr)
         return 2
 
+    import distributed  # noqa: F401  (dask sets its loggers' levels when imported)
+
     from ground.sweep.run import SweepOptions, run_sweep  # dask and the simulation after the checks
+
+    logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO is every comm event
 
     opts = SweepOptions(out=args.out, count=args.count, seed=args.seed, workers=args.workers,
                         scheduler=args.scheduler, worst=args.worst, progress=not args.quiet)

@@ -52,7 +52,7 @@ def plot_sweep(rows: list[dict[str, Any]], r_o_m: float, path: Path) -> Path:
         ax = axes[0, col]
         for centre, width, k, n in _bins(x, ok, integer=key == "n_uav"):
             lo, hi = wilson_interval(k, n)
-            ax.errorbar([centre], [k / n], yerr=[[k / n - lo], [hi - k / n]], fmt="o", color="C0",
+            ax.errorbar([centre], [k / n], yerr=[[max(0.0, k / n - lo)], [max(0.0, hi - k / n)]], fmt="o", color="C0",
                         capsize=3)
             ax.annotate(f"{n}", (centre, hi), textcoords="offset points", xytext=(0, 3),
                         ha="center", fontsize="x-small")

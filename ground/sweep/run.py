@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -57,8 +58,15 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             yield client
         return
     with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                      processes=True, dashboard_address=None) as cluster, Client(cluster) as client:
+                      processes=True, dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        client.run(_ignore_sigint)  # Ctrl-C reaches the whole process group: the client answers it
         yield client
+
+
+def _ignore_sigint() -> None:
+    """On an embedded cluster's worker: leave Ctrl-C to the client, which cancels and closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def draw_worlds(drawer: WorldDrawer, count: int, seed: int, worlds_dir: Path) -> list[tuple[World, Path]]:

@@ -169,7 +169,7 @@ class WorldDrawer:
         data["sensor"] = _sensor_section(model, noise_std)
         data.setdefault("vehicle", {}).update(
             v_min=_r(v_min), v_max=_r(v_max),
-            drag_coeff=float(f"{base.vehicle.thrust_accel_mps2 / v_max ** 2:.6g}"))
+            drag_coeff=float(f"{base.vehicle.thrust_accel_mps2 / _r(v_max) ** 2:.6g}"))
         params = WorldParams(
             world=index, seed=seed, redraws=redraws, n_uav=n, formation=formation,
             slot_spacing_m=_r(spacing), vertical_offset_m=_r(vertical), n_maxima=m,
