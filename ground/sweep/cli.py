@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 from pathlib import Path
 
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
 
     logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO is every comm event
 
+    signal.signal(signal.SIGTERM, _interrupt)  # a batch system's stop: as Ctrl-C, keep what finished
     opts = SweepOptions(out=args.out, count=args.count, seed=args.seed, workers=args.workers,
                         scheduler=args.scheduler, worst=args.worst, progress=not args.quiet)
     try:
@@ -57,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: sweep spec {args.spec}: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
+        if args.scheduler is None:
+            raise
         print(f"error: Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return 3
     rate = summary["success_rate"]
@@ -71,3 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted: the table holds the runs that finished", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt

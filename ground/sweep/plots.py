@@ -50,10 +50,10 @@ def plot_sweep(rows: list[dict[str, Any]], r_o_m: float, path: Path) -> Path:
     for col, (key, label) in enumerate(AXES):
         x = np.array([float(r[key]) for r in rows])
         ax = axes[0, col]
-        for centre, width, k, n in _bins(x, ok, integer=key == "n_uav"):
+        for centre, k, n in _bins(x, ok, integer=key == "n_uav"):
             lo, hi = wilson_interval(k, n)
-            ax.errorbar([centre], [k / n], yerr=[[max(0.0, k / n - lo)], [max(0.0, hi - k / n)]], fmt="o", color="C0",
-                        capsize=3)
+            yerr = [[max(0.0, k / n - lo)], [max(0.0, hi - k / n)]]
+            ax.errorbar([centre], [k / n], yerr=yerr, fmt="o", color="C0", capsize=3)
             ax.annotate(f"{n}", (centre, hi), textcoords="offset points", xytext=(0, 3),
                         ha="center", fontsize="x-small")
         ax.axhline(overall, color="grey", ls="--", lw=0.8)
@@ -73,32 +73,32 @@ def plot_sweep(rows: list[dict[str, Any]], r_o_m: float, path: Path) -> Path:
         ax2.grid(True, lw=0.3)
     axes[0, 0].set_ylabel("success rate (95 % Wilson interval)")
     axes[1, 0].set_ylabel("closest pair [m] (open: forming, filled: formed)")
-    fig.suptitle(f"{len(rows)} runs, {int(ok.sum())} succeeded; dashed: overall rate / r_o = {r_o_m:g} m")
+    fig.suptitle(f"{len(rows)} runs, {int(ok.sum())} succeeded; "
+                 f"dashed: overall rate / r_o = {r_o_m:g} m")
     fig.tight_layout()
     fig.savefig(path, format="png")
     return path
 
 
 def _bins(x: np.ndarray, ok: np.ndarray, integer: bool):
-    """(centre, width, successes, runs) per non-empty bin of x."""
+    """(centre, successes, runs) per non-empty bin of x."""
     finite = np.isfinite(x)
     x, ok = x[finite], ok[finite]
     if x.size == 0:
         return []
     if integer:
-        return [(float(v), 1.0, int(ok[x == v].sum()), int((x == v).sum())) for v in np.unique(x)]
+        return [(float(v), int(ok[x == v].sum()), int((x == v).sum())) for v in np.unique(x)]
     n_bins = max(1, min(MAX_BINS, x.size // RUNS_PER_BIN))
     lo, hi = float(x.min()), float(x.max())
     if hi <= lo:
-        return [(lo, 0.0, int(ok.sum()), int(x.size))]
+        return [(lo, int(ok.sum()), int(x.size))]
     edges = np.linspace(lo, hi, n_bins + 1)
     which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, n_bins - 1)
     out = []
     for b in range(n_bins):
         sel = which == b
         if sel.any():
-            out.append((float(edges[b:b + 2].mean()), float(edges[1] - edges[0]),
-                        int(ok[sel].sum()), int(sel.sum())))
+            out.append((float(edges[b:b + 2].mean()), int(ok[sel].sum()), int(sel.sum())))
     return out
 
 
@@ -125,9 +125,10 @@ def plot_worst(runs: list[tuple[dict[str, Any], RunRecord]], path: Path) -> Path
         ax = fig.add_subplot(rows_n, cols, i + 1)
         draw_trajectories(ax, record)
         ax.set_title(f"{Path(r['scenario']).name}: {r['maxima_held']}/{r['n_maxima']} held, "
-                     f"N={r['n_uav']} {r['formation']}\nradius error {_pct(r['radius_error_worst'])}, "
-                     f"wind {float(r['wind_fraction_of_V']):.0%} V, noise {float(r['noise_fraction_of_peak']):.1%}",
-                     fontsize="small")
+                     f"N={r['n_uav']} {r['formation']}\n"
+                     f"radius error {_pct(r['radius_error_worst'])}, "
+                     f"wind {float(r['wind_fraction_of_V']):.0%} V, "
+                     f"noise {float(r['noise_fraction_of_peak']):.1%}", fontsize="small")
         ax.tick_params(labelsize="x-small")
         ax.xaxis.label.set_size("x-small")
         ax.yaxis.label.set_size("x-small")

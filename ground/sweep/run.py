@@ -69,7 +69,8 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def draw_worlds(drawer: WorldDrawer, count: int, seed: int, worlds_dir: Path) -> list[tuple[World, Path]]:
+def draw_worlds(drawer: WorldDrawer, count: int, seed: int,
+                worlds_dir: Path) -> list[tuple[World, Path]]:
     """Draw and write every world's scenario file (DIR/worlds/world-NNNN.toml)."""
     worlds_dir.mkdir(parents=True, exist_ok=True)
     drawn = []
@@ -140,7 +141,8 @@ def run_sweep(spec: SweepSpec, opts: SweepOptions) -> dict[str, Any]:
     return summary
 
 
-def _keep_worst(runs: list[tuple[dict[str, Any], RunRecord]], k: int) -> list[tuple[dict[str, Any], RunRecord]]:
+def _keep_worst(runs: list[tuple[dict[str, Any], RunRecord]],
+                k: int) -> list[tuple[dict[str, Any], RunRecord]]:
     order = worst_first([r for r, _ in runs])
     by_world = {r["world"]: (r, rec) for r, rec in runs}
     return [by_world[r["world"]] for r in order[:k]]

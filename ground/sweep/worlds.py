@@ -105,18 +105,22 @@ class WorldDrawer:
             except (ScenarioError, _Unplaceable) as exc:
                 last_error = exc
                 continue
-            header = f"# World {index} of sweep {self.spec.path.name} (seed {seed if seed is not None else self.spec.seed}), drawn by ground.sweep from {self.spec.base.name}.\n"
+            header = (f"# World {index} of sweep {self.spec.path.name} (seed "
+                      f"{self.spec.seed if seed is None else seed}), drawn by ground.sweep from "
+                      f"{self.spec.base.name}.\n")
             header += "".join(f"# {k} = {v}\n" for k, v in asdict(params).items()) + "\n"
             return World(params, header + tomli_w.dumps(data))
         raise SweepSpecError(self.spec.path.name, f"world {index}: {MAX_REDRAWS} draws in a row "
                              f"refused, the last because {last_error}")
 
-    def _draw_once(self, rng: np.random.Generator, index: int, redraws: int) -> tuple[dict, WorldParams]:
+    def _draw_once(self, rng: np.random.Generator, index: int,
+                   redraws: int) -> tuple[dict, WorldParams]:
         s, base = self.spec, self.base
         n = int(s.uavs.n.draw(rng))
         formation = s.uavs.formation.draw(rng)
         if formation not in FORMATIONS:
-            raise SweepSpecError("uavs.formation", f"{formation!r} is not one of {', '.join(FORMATIONS)}")
+            raise SweepSpecError("uavs.formation",
+                                 f"{formation!r} is not one of {', '.join(FORMATIONS)}")
         spacing = float(s.uavs.slot_spacing_m.draw(rng))
         vertical = float(s.uavs.vertical_offset_m.draw(rng)) if formation != "flat" else 0.0
         offsets = FORMATIONS[formation](n, spacing, vertical)
@@ -146,7 +150,8 @@ class WorldDrawer:
 
         wind_frac = float(s.wind.speed_fraction_of_V.draw(rng))
         wind_dir = float(s.wind.direction_deg.draw(rng)) % 360.0
-        wind = wind_frac * V * np.array([math.cos(math.radians(wind_dir)), math.sin(math.radians(wind_dir)), 0.0])
+        wind = wind_frac * V * np.array([math.cos(math.radians(wind_dir)),
+                                         math.sin(math.radians(wind_dir)), 0.0])
         model = s.sensor.model.draw(rng)
         noise_frac = float(s.sensor.noise_fraction_of_peak.draw(rng))
         noise_std = noise_frac * float(amps.max()) / 2.0
@@ -175,9 +180,9 @@ class WorldDrawer:
             slot_spacing_m=_r(spacing), vertical_offset_m=_r(vertical), n_maxima=m,
             sigma_min_m=_r(sigmas.min()), sigma_mean_m=_r(sigmas.mean()), sigma_max_m=_r(sigmas.max()),
             amplitude_max=_r(amps.max()), altitude_offset_max_m=_r(np.abs(alt_off).max()),
-            wind_speed_mps=_r(wind_frac * V), wind_fraction_of_V=_r(wind_frac),
+            wind_speed_mps=_r(wind_frac * V), wind_fraction_of_V=_fraction(wind_frac),
             wind_direction_deg=_r(wind_dir), sensor_model=model, noise_std=_r(noise_std),
-            noise_fraction_of_peak=_r(noise_frac), holding_radius_m=_r(r_d), speed_mps=_r(V),
+            noise_fraction_of_peak=_fraction(noise_frac), holding_radius_m=_r(r_d), speed_mps=_r(V),
             v_min_mps=_r(v_min), v_max_mps=_r(v_max), L1_m=_r(L1), start_spread_m=_r(spread),
             start_distance_m=_r(start_dist), tour_m=_r(tour), duration_s=duration,
         )
@@ -256,6 +261,10 @@ def _tour_m(start_ned: np.ndarray, maxima_ned: np.ndarray) -> float:
 def _r(x: float) -> float:
     """Drawn values as written: to the millimetre (or 1e-3 of their unit)."""
     return round(float(x), 3)
+
+
+def _fraction(x: float) -> float:
+    return round(float(x), 5)
 
 
 def _floats(v) -> list[float]:
