@@ -120,3 +120,32 @@ def test_a_separate_scheduler_and_workers_give_the_same_table(local_sweep, dask_
         [p.read_text() for p in sorted((out / "worlds").iterdir())]
     assert "4/4 runs" in capsys.readouterr().out
 
+
+
+@pytest.mark.e2e
+def test_ctrl_c_stops_the_sweep_and_keeps_the_runs_that_finished(tmp_path):
+    import signal
+    import time
+
+    table = tmp_path / "runs.csv"
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "scripts" / "sweep.py"), str(SMOKE), "--out", str(tmp_path),
+         "--count", "40", "--workers", "1", "-q"],
+        start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + WORKERS_TIMEOUT_S
+        while not (table.exists() and len(table.read_text().splitlines()) >= 2):  # one run done
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole group
+        _, err = proc.communicate(timeout=WORKERS_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    rows = read_table(table)
+    assert summary["interrupted"] and summary["requested"] == 40
+    assert 1 <= summary["runs"] == len(rows) < 40
+    assert "Traceback" not in err
