@@ -11,6 +11,7 @@ everything that has: the table, the summary (marked interrupted) and the plots.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import signal
 import time
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from ground.report.record import RunRecord
-from ground.sweep.outcome import fly_world
+from ground.sweep.outcome import failed_outcome, fly_world
 from ground.sweep.plots import SWEEP_PLOT_FILE, WORST_PLOT_FILE, plot_sweep, plot_worst, worst_first
 from ground.sweep.spec import SweepSpec
 from ground.sweep.table import TABLE_FILE, TableWriter, row, sweep_summary, write_summary
@@ -106,18 +107,23 @@ def run_sweep(spec: SweepSpec, opts: SweepOptions) -> dict[str, Any]:
         n_workers = len(client.scheduler_info()["workers"])
         futures = [client.submit(fly_world, w.params.world, w.toml_text, str(p), pure=False)
                    for w, p in drawn]
+        world_of = {f.key: w.params.world for f, (w, _) in zip(futures, drawn)}
         bar = tqdm(total=count, unit="run", disable=not opts.progress, dynamic_ncols=True)
         try:
             for fut in as_completed(futures):
-                outcome = fut.result()
+                try:
+                    outcome = fut.result()
+                except Exception as exc:  # the worker died under it (e.g. KilledWorker)
+                    outcome = failed_outcome(world_of[fut.key], f"{type(exc).__name__}: {exc}",
+                                             math.nan)
                 wp, path = params[outcome.world]
                 r = row(wp, str(path), outcome)
                 table.write(r)
                 rows.append(r)
                 if not outcome.success and outcome.record is not None:
                     worst = _keep_worst(worst + [(r, outcome.record)], opts.worst)
-                bar.update(1)
                 bar.set_postfix_str(_counts(rows), refresh=False)
+                bar.update(1)
         except KeyboardInterrupt:
             interrupted = True
             log.warning("interrupted: cancelling the runs not finished, keeping %d", len(rows))
@@ -127,10 +133,11 @@ def run_sweep(spec: SweepSpec, opts: SweepOptions) -> dict[str, Any]:
             table.close()
 
     rows.sort(key=lambda r: r["world"])
-    table = TableWriter(out / TABLE_FILE)  # once more, in world order
+    ordered = TableWriter(out / (TABLE_FILE + ".part"))  # once more, in world order
     for r in rows:
-        table.write(r)
-    table.close()
+        ordered.write(r)
+    ordered.close()
+    ordered.path.replace(out / TABLE_FILE)
     summary = sweep_summary(rows, count, interrupted, time.perf_counter() - wall0, n_workers,
                             str(spec.path), seed)
     write_summary(summary, out)
