@@ -17,7 +17,7 @@ Sections and keys (scripts/sweeps/robustness.toml comments each one):
     [sensor]    model, noise_fraction_of_peak
     [guidance]  holding_radius_m, speed_mps, v_min_over_V, v_max_over_V, L1_over_r_d,
                 turn_rate_margin
-    [duration]  travel_factor, orbits_per_maximum, max_s (optional cap)
+    [duration]  travel_factor, orbits_per_maximum, forming_orbits, max_s (optional cap)
 
 Refused with the key's name (`SweepSpecError`), as scenario files are.
 """
@@ -152,6 +152,8 @@ class DurationSpec:
     orbits_per_maximum: float
     """Holding orbits allowed per maximum beyond mission.converge_time (converging on the circle
     and the orbit the summary measures the holding radius on)."""
+    forming_orbits: float
+    """Orbits (2 pi r_d / V) allowed once for forming up from the starts."""
     max_s: float | None
     """Cap on the duration (quick looks and tests; capped worlds mostly fall short)."""
 
@@ -234,8 +236,10 @@ def parse_spec(data: dict[str, Any], path: Path) -> SweepSpec:
         count=_integer(sweep.get("count", 1), "sweep.count", minimum=1),
         duration=DurationSpec(
             travel_factor=_positive(duration.get("travel_factor", 1.5), "duration.travel_factor"),
-            orbits_per_maximum=_positive(duration.get("orbits_per_maximum", 2.0),
+            orbits_per_maximum=_positive(duration.get("orbits_per_maximum", 3.0),
                                          "duration.orbits_per_maximum"),
+            forming_orbits=_nonnegative(duration.get("forming_orbits", 1.0),
+                                        "duration.forming_orbits"),
             max_s=(None if "max_s" not in duration
                    else _positive(duration["max_s"], "duration.max_s")),
         ),
@@ -305,4 +309,10 @@ def _integer(v: Any, key: str, minimum: int) -> int:
 def _positive(v: Any, key: str) -> float:
     if not _is_number(v) or v <= 0:
         raise SweepSpecError(key, f"must be a number > 0, got {v!r}")
+    return float(v)
+
+
+def _nonnegative(v: Any, key: str) -> float:
+    if not _is_number(v) or v < 0:
+        raise SweepSpecError(key, f"must be a number >= 0, got {v!r}")
     return float(v)

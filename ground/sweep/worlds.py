@@ -13,10 +13,13 @@ What is derived rather than drawn, and why:
   paper.toml.
 - The sensor's noise_std is noise_fraction_of_peak times the highest peak density, A / 2.
 - The duration: the straight tour from the centre of the starts to the nearest maximum, then
-  on to the nearest maximum not yet visited, and so on, flown at V, times travel_factor (forming
-  up and searching), plus per maximum mission.converge_time and orbits_per_maximum orbits of
-  2 pi r_d / V (converging on the circle; the summary measures the holding radius from one full
-  orbit after the hand-off), capped at max_s, rounded up to a whole second.
+  on to the nearest maximum not yet visited, and so on, flown at V, times travel_factor
+  (searching), plus forming_orbits orbits of 2 pi r_d / V (forming up from the starts), plus per
+  maximum mission.converge_time and orbits_per_maximum orbits (converging on the circle, then
+  the full orbit after the hand-off from which the summary measures the holding radius, and one
+  to spare), capped at max_s, rounded up to a whole second. In the paper's world (N = 3, a
+  patch 93 m from the starts) forming took 47 s and the hold came at 110 s: one orbit after it
+  needs 141 s, this rule gives 143 s.
 """
 
 from __future__ import annotations
@@ -229,8 +232,9 @@ class WorldDrawer:
 
     def _duration_s(self, tour_m: float, m: int, V: float, r_d: float) -> float:
         d = self.spec.duration
-        t = (d.travel_factor * tour_m / V
-             + m * (self.base.mission.converge_time_s + d.orbits_per_maximum * 2.0 * math.pi * r_d / V))
+        orbit_s = 2.0 * math.pi * r_d / V
+        t = (d.travel_factor * tour_m / V + d.forming_orbits * orbit_s
+             + m * (self.base.mission.converge_time_s + d.orbits_per_maximum * orbit_s))
         if d.max_s is not None:
             t = min(t, d.max_s)
         return float(math.ceil(t))

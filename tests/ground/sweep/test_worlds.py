@@ -85,12 +85,12 @@ def test_maxima_are_distinct_patches_spaced_by_their_width(worlds):
             assert d >= 2.5 * max(a.sigma_m, b.sigma_m) - 1e-2
 
 
-def test_the_duration_is_the_tour_at_V_plus_convergence_and_orbits_per_maximum(worlds):
+def test_the_duration_is_the_tour_at_V_plus_forming_convergence_and_orbits_per_maximum(worlds):
     for w, sc in worlds:
         p = w.params
-        expected = (1.5 * p.tour_m / p.speed_mps
-                    + p.n_maxima * (sc.mission.converge_time_s
-                                    + 2.0 * 2.0 * math.pi * p.holding_radius_m / p.speed_mps))
+        orbit_s = 2.0 * math.pi * p.holding_radius_m / p.speed_mps
+        expected = (1.5 * p.tour_m / p.speed_mps + 1.0 * orbit_s
+                    + p.n_maxima * (sc.mission.converge_time_s + 3.0 * orbit_s))
         assert sc.run.duration_s == pytest.approx(math.ceil(expected), abs=1.0)
         # the tour is at least the way to the nearest maximum from the starts' centre
         centre = np.mean([u.start_position_ned_m for u in sc.uavs], axis=0)
