@@ -166,6 +166,14 @@ class MissionConfig:
 
 
 @dataclass(frozen=True)
+class SafetyConfig:
+    """The safety layer (companion.control.safety) between Eq. (40) and the allocation."""
+
+    min_separation_m: float = 10.0
+    """d_s: no two UAVs closer than this, m; 0 turns the filter off (Eq. 40 alone)."""
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path | None
     run: RunConfig
@@ -178,6 +186,7 @@ class Scenario:
     sensor: SensorConfig
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     @property
     def n_uav(self) -> int:
@@ -297,6 +306,8 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         search_heading_deg=tuple(r.numbers("mission.search_heading_deg", default=())),
         search_leg_m=r.positive("mission.search_leg", default=m.search_leg_m),
     )
+    safety = SafetyConfig(min_separation_m=r.nonnegative(
+        "safety.min_separation", default=SafetyConfig().min_separation_m))
     r.refuse_unknown(_KNOWN_KEYS)
     return Scenario(
         path=path,
@@ -310,6 +321,7 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         sensor=sensor,
         vehicle=vehicle,
         mission=mission,
+        safety=safety,
     )
 
 
@@ -328,4 +340,5 @@ _KNOWN_KEYS = {
                 "airframe"},
     "mission": {"holder_policy", "converge_time", "converge_tol", "cancel_scale",
                 "search_heading_deg", "search_leg"},
+    "safety": {"min_separation"},
 }

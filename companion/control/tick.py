@@ -7,7 +7,8 @@ Two halves, because on the wire they run on different nodes:
   minus the group's cancelled patches) -> mission state machine -> the leader's next state
   (Eq. 11-26, or a search heading).
 - `follower_tick` (every UAV, vectorised over any number of them): desired p, v, a (Eq. 8-10)
-  -> Eq. (40) with the neighbours as obstacles -> Eq. (34) -> throttle from the speed loop
+  -> Eq. (40) with the neighbours as obstacles -> the safety filter (companion.control.safety:
+  unchanged unless a pair is at risk) -> Eq. (34) -> throttle from the speed loop
   (`follower_command`: the same, with the speed loop's next state left until asked for).
 
 Pure: no I/O, no clock; time comes in the states.
@@ -42,6 +43,7 @@ from companion.control.field import GaussianField
 from companion.control.formation import FormationTarget, desired_states
 from companion.control.frames import WindFrame, flight_path_angle
 from companion.control.leader import LeaderState
+from companion.control.safety import Rings, SafetyParams, SafetyResult, filter_acceleration
 from companion.control.speed_loop import (
     SpeedLoopParams,
     SpeedLoopState,
@@ -80,6 +82,8 @@ class ControlParams:
     """Control period."""
     noise_std: float = 0.0
     """The density sensor's noise (standard deviation, density units)."""
+    safety: SafetyParams | None = None
+    """The safety filter's constants; None: Eq. (40) alone."""
 
     @property
     def oracle_stderr(self) -> float:
@@ -98,17 +102,21 @@ class ControlParams:
         vehicle = scenario.vehicle if vehicle is None else vehicle
         wind = WindFrame.from_config(scenario.wind)
         oracle = scenario.guidance.gradient == "oracle"
+        limits, speed_loop = Limits.from_config(vehicle), SpeedLoopParams.from_config(vehicle)
+        dt_s = 1.0 / float(scenario.run.rate_hz)
+        d_s = float(scenario.safety.min_separation_m)
         return cls(
             guidance=guidance.GuidanceParams.from_config(scenario.guidance),
             gains=avoidance.AvoidanceGains.from_config(scenario.avoidance),
-            limits=Limits.from_config(vehicle),
-            speed_loop=SpeedLoopParams.from_config(vehicle),
+            limits=limits,
+            speed_loop=speed_loop,
             mission=mission.MissionParams.from_config(scenario.mission, scenario.guidance),
             wind=wind,
             offsets_l_m=np.asarray(scenario.formation.offsets_l_m, dtype=float),
             truth=GaussianField.from_maxima(scenario.field.maxima, wind) if oracle else None,
-            dt_s=1.0 / float(scenario.run.rate_hz),
+            dt_s=dt_s,
             noise_std=float(scenario.sensor.noise_std),
+            safety=SafetyParams.derive(d_s, limits, speed_loop, dt_s) if d_s > 0 else None,
         )
 
     def offsets_for(self, uav_ids: Sequence[int], holders: Sequence[bool]) -> np.ndarray:
@@ -251,19 +259,24 @@ class Obstacles:
     acc_ned_mps2: np.ndarray
     valid: np.ndarray
     """(N, M) bool: False entries are ignored (self, stale, unknown)."""
+    reach_m: np.ndarray | None = None
+    """(N, M) radius of each obstacle's worst-case reachable set around its position, m (a
+    stale neighbour: v_max x the time it was not extrapolated over); None: all 0."""
 
 
 @dataclass(frozen=True)
 class FollowerCommand:
     target: FormationTarget
     acc_ned_mps2: np.ndarray
-    """Eq. (40)'s a_i, (N, 3)."""
+    """Eq. (40)'s a_i as the safety filter passed it on, (N, 3)."""
     body: BodyRateCommand
     """Eq. (34): Vdot and [p, q, r]."""
     speed_loop: SpeedLoopStep
     """The speed loop's throttle, and its next state when asked."""
     own: OwnState
     """The states the command was computed for."""
+    safety: SafetyResult | None = None
+    """What the safety filter did (None: no filter); `acc_ned_mps2` is its output."""
 
     @property
     def throttle(self) -> np.ndarray:
@@ -294,23 +307,47 @@ def formation_targets(leaders: Sequence[LeaderState], offsets_l_m: np.ndarray,
     return FormationTarget(pos, vel, acc)
 
 
+def holding_rings(uav_ids: Sequence[int], groups: Sequence[mission.GroupState],
+                  params: ControlParams, t_s: float) -> Rings | None:
+    """The circles of the holding groups among `groups` as obstacles (safety.Rings) for the
+    followers `uav_ids`: centre (its estimate of the maximum, in NED at t_s, drifting with the
+    wind) and r_d, for everyone but the holder itself; None when nobody holds."""
+    held = [g for g in groups if g.phase is mission.Phase.HOLD and g.holding is not None]
+    if not held:
+        return None
+    ids = np.asarray(uav_ids, dtype=int)
+    centres = params.wind.pos_to_ned(np.array([g.holding.center_w_m for g in held]), t_s)
+    valid = np.array([[u not in g.members for g in held] for u in ids], dtype=bool)
+    shape = (len(ids), len(held))
+    return Rings(np.broadcast_to(centres, shape + (3,)),
+                 np.broadcast_to(params.wind.vel_ned_mps, shape + (3,)),
+                 np.full(shape, params.guidance.holding_radius_m), valid)
+
+
 def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacles,
-                     speed_state: SpeedLoopState, params: ControlParams) -> FollowerCommand:
-    """Eq. (40) -> Eq. (34) -> speed loop for N followers at once; the loop's next state is
-    computed when asked (`speed_loop.next_state`: a daemon asks after its setpoint is out)."""
+                     speed_state: SpeedLoopState, params: ControlParams,
+                     rings: Rings | None = None) -> FollowerCommand:
+    """Eq. (40) -> safety filter -> Eq. (34) -> speed loop for N followers at once; the loop's
+    next state is computed when asked (`speed_loop.next_state`: a daemon asks after its
+    setpoint is out). `rings`: the holders' circles the followers keep clear of."""
     a = avoidance.control(own.pos_ned_m, own.vel_ned_mps, target, obstacles.pos_ned_m,
                           obstacles.vel_ned_mps, obstacles.acc_ned_mps2, obstacles.valid,
                           params.gains)
+    filtered = None
+    if params.safety is not None:
+        filtered = filter_acceleration(own.pos_ned_m, own.vel_ned_mps, own.R_vn,
+                                              own.speed_mps, a, obstacles, params.safety, rings)
+        a = filtered.acc_ned_mps2
     body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s)
     gamma = flight_path_angle(own.R_vn)
     speed_loop = speed_loop_throttle(speed_state, params.speed_loop, body.vdot_mps2,
                                      own.speed_mps, gamma, params.dt_s)
-    return FollowerCommand(target, a, body, speed_loop, own)
+    return FollowerCommand(target, a, body, speed_loop, own, filtered)
 
 
 def follower_tick(own: OwnState, target: FormationTarget, obstacles: Obstacles,
-                  speed_state: SpeedLoopState, params: ControlParams
-                  ) -> tuple[FollowerCommand, SpeedLoopState]:
+                  speed_state: SpeedLoopState, params: ControlParams,
+                  rings: Rings | None = None) -> tuple[FollowerCommand, SpeedLoopState]:
     """`follower_command` and the speed loop's next state."""
-    cmd = follower_command(own, target, obstacles, speed_state, params)
+    cmd = follower_command(own, target, obstacles, speed_state, params, rings)
     return cmd, cmd.speed_loop.next_state

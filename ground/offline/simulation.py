@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from companion.control import mission
-from companion.control.avoidance import neighbours_all_pairs
+from companion.control.avoidance import min_pairwise_distance, neighbours_all_pairs
 from companion.control.estimation import SampleWindow, add_samples
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
@@ -31,6 +31,7 @@ from companion.control.tick import (
     follower_tick,
     formation_targets,
     group_tick,
+    holding_rings,
     leader_from_vehicle,
     sample_window,
 )
@@ -50,6 +51,12 @@ class OfflineRun:
     record: RunRecord
     events: list[mission.MissionEvent] = field(default_factory=list)
     groups: tuple[mission.GroupState, ...] = ()
+    min_separation_physics_m: float = math.inf
+    """The smallest distance of any pair at any physics step (the record is at the control rate)."""
+    safety_active_ticks: int = 0
+    """Follower ticks at which the safety filter changed the command."""
+    unsafe_events: int = 0
+    """Times a follower's filter became unable to keep d_s (each onset counted once)."""
 
 
 Progress = Callable[[float, tuple[mission.GroupState, ...], int], None]
@@ -96,6 +103,8 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
     t_rec = np.zeros(n_steps + 1)
     pos_rec = np.zeros((n_steps + 1, n, 3))
     pos_rec[0] = state.pos_ned_m
+    min_sep, active_ticks, unsafe_events = min_pairwise_distance(state.pos_ned_m), 0, 0
+    unsafe_prev = np.zeros(n, dtype=bool)
     wall0 = time.perf_counter()
     report_every = max(1, n_steps // 100)
 
@@ -136,11 +145,17 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
             formed_t = t
 
         obs = Obstacles(*neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, acc_prev))
-        cmd, speed_state = follower_tick(own, target, obs, speed_state, params)
+        rings = holding_rings(ids, groups, params, t)
+        cmd, speed_state = follower_tick(own, target, obs, speed_state, params, rings)
+        if cmd.safety is not None:
+            active_ticks += int(cmd.safety.active.sum())
+            unsafe_events += int((cmd.safety.unsafe & ~unsafe_prev).sum())
+            unsafe_prev = cmd.safety.unsafe
         acc_prev = cmd.acc_achieved_ned_mps2
         command = vehicle_model.VehicleCommand(cmd.body.rates_rps, cmd.throttle)
         for _ in range(PHYSICS_SUBSTEPS):
             state = vehicle_model.step(state, command, vparams, dt / PHYSICS_SUBSTEPS)
+            min_sep = min(min_sep, min_pairwise_distance(state.pos_ned_m))
         t_rec[k + 1] = (k + 1) * dt
         pos_rec[k + 1] = state.pos_ned_m
         if progress is not None and (k + 1) % report_every == 0:
@@ -148,7 +163,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
 
     record = RunRecord.for_scenario(scenario, t_rec, pos_rec, ids, holders, formed_t,
                                     time.perf_counter() - wall0)
-    return OfflineRun(record, events, tuple(groups))
+    return OfflineRun(record, events, tuple(groups), min_sep, active_ticks, unsafe_events)
 
 
 def _own(state: vehicle_model.VehicleState) -> OwnState:
