@@ -145,12 +145,14 @@ def _norm(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("...i,...i->...", x, x))
 
 
-def predict_paths(p: np.ndarray, v: np.ndarray, a: np.ndarray, prm: SafetyParams) -> np.ndarray:
-    """Positions at t = 0, step, ..., T under a constant velocity-frame acceleration a (a
-    constant turn, the speed held in [v_min, v_max] or where it is if outside); (..., 3) each
-    -> (..., K + 1, 3). A vehicle at rest (a stale neighbour) stays where it is."""
-    k = prm.n_steps
-    t = np.arange(k + 1) * prm.step_s
+def motion(p: np.ndarray, v: np.ndarray, a: np.ndarray, t_s: np.ndarray,
+           prm: SafetyParams) -> tuple[np.ndarray, np.ndarray]:
+    """(positions, velocities) at the times t_s (from 0, increasing; (T,)) under a constant
+    velocity-frame acceleration a: along-track dV/dt with the speed held in [v_min, v_max]
+    (or where it is if outside), and a constant turn at |a_perp| / V in the plane of v and
+    a_perp. (..., 3) each -> (..., T, 3) twice. A vehicle at rest (a stale neighbour) stays
+    where it is. Positions by the trapezoid rule over the given times."""
+    t = np.asarray(t_s, dtype=float)
     V = _norm(v)
     moving = V > 1e-9
     Vs = np.where(moving, V, 1.0)
@@ -159,19 +161,23 @@ def predict_paths(p: np.ndarray, v: np.ndarray, a: np.ndarray, prm: SafetyParams
     a_perp = a - a_t[..., None] * e_v
     lat = _norm(a_perp)
     e_y = a_perp / np.where(lat > 1e-12, lat, 1.0)[..., None]
-    omega = lat / Vs
+    th = (lat / Vs)[..., None] * t
     lo, hi = np.minimum(V, prm.v_min_mps), np.maximum(V, prm.v_max_mps)
-    speed = np.clip(V[..., None] + a_t[..., None] * t, lo[..., None], hi[..., None])  # (..., K+1)
+    speed = np.clip(V[..., None] + a_t[..., None] * t, lo[..., None], hi[..., None])
     speed = np.where(moving[..., None], speed, 0.0)
-    th = omega[..., None] * t
     vel = speed[..., None] * (np.cos(th)[..., None] * e_v[..., None, :]
                               + np.sin(th)[..., None] * e_y[..., None, :])
-    steps = 0.5 * prm.step_s * (vel[..., 1:, :] + vel[..., :-1, :])  # trapezoid
-    out = np.empty(vel.shape)
-    out[..., 0, :] = p
-    np.cumsum(steps, axis=-2, out=out[..., 1:, :])
-    out[..., 1:, :] += p[..., None, :]
-    return out
+    steps = (0.5 * np.diff(t))[:, None] * (vel[..., 1:, :] + vel[..., :-1, :])
+    pos = np.empty(vel.shape)
+    pos[..., 0, :] = p
+    np.cumsum(steps, axis=-2, out=pos[..., 1:, :])
+    pos[..., 1:, :] += p[..., None, :]
+    return pos, vel
+
+
+def horizon_times(prm: SafetyParams, t0_s: float = 0.0) -> np.ndarray:
+    """t0, t0 + step, ..., t0 + T."""
+    return t0_s + np.arange(prm.n_steps + 1) * prm.step_s
 
 
 def chord_min_distance(rel: np.ndarray) -> np.ndarray:
@@ -184,16 +190,16 @@ def chord_min_distance(rel: np.ndarray) -> np.ndarray:
 
 
 def _ring_distance(paths: np.ndarray, centres: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Distance of each sample to each circle: paths (N, C, 1, K+1, 3), centres (N, 1, R, K+1,
-    3), radius (N, 1, R, 1) -> (N, C, R, K+1). Horizontal circle: the torus distance."""
+    """Distance of points to horizontal circles (the torus distance: radial and vertical),
+    broadcast over paths (..., 3), centres (..., 3), radius (...)."""
     d = paths - centres
     rho = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
     return np.sqrt((rho - radius) ** 2 + d[..., 2] ** 2)
 
 
 def _limited(R_vn: np.ndarray, speed: np.ndarray, a: np.ndarray, prm: SafetyParams) -> np.ndarray:
-    """The acceleration Eq. (34) with the Section 4 limits turns `a` into (rates scaled to
-    omega_max, dV/dt to what the airframe can do at its speed), (N, 3)."""
+    """The acceleration Eq. (34) with the Section 4 limits makes of `a` (rates scaled to
+    omega_max, dV/dt to what the airframe can do at its speed), (n, 3)."""
     a_v = np.einsum("nji,nj->ni", R_vn, a)
     lat = a_v[:, 1:]
     scale = np.minimum(1.0, prm.omega_max_rps * speed / np.maximum(_norm(lat), 1e-300))
@@ -204,14 +210,15 @@ def _limited(R_vn: np.ndarray, speed: np.ndarray, a: np.ndarray, prm: SafetyPara
 
 def _candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray,
                 prm: SafetyParams) -> np.ndarray:
-    """Velocity-frame accelerations within the limits (module docstring, step 2), (N, C, 3) NED."""
+    """Velocity-frame accelerations within the limits (module docstring, step 2), (n, C, 3) NED."""
     w, V = prm.omega_max_rps, speed[:, None]
     a_v = np.einsum("nji,nj->ni", R_vn, a_nom)
-    r = w * np.linspace(-1.0, 1.0, N_TURN_RATES)[None, :]  # (1, T)
-    q_room = np.sqrt(np.maximum(w * w - r * r, 0.0)) * V  # |a_z| left by the turn, (N, T)
+    r = w * np.linspace(-1.0, 1.0, N_TURN_RATES)[None, :]
+    q_room = np.sqrt(np.maximum(w * w - r * r, 0.0)) * V  # |a_z| the turn leaves, (n, R)
     a_z = np.clip(a_v[:, 2:3], -q_room, q_room)
-    brake, push = prm.drag_coeff_per_m * speed**2, prm.thrust_accel_mps2 - prm.drag_coeff_per_m * speed**2
-    vdots = np.stack([np.clip(a_v[:, 0], -brake, push), -brake, push], 1)  # (N, 3)
+    brake = prm.drag_coeff_per_m * speed**2
+    push = prm.thrust_accel_mps2 - brake
+    vdots = np.stack([np.clip(a_v[:, 0], -brake, push), -brake, push], 1)  # (n, 3)
     n = len(speed)
     cand_v = np.empty((n, 3, N_TURN_RATES, 3))
     cand_v[..., 0] = vdots[:, :, None]
@@ -222,34 +229,47 @@ def _candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray,
 
 @dataclass(frozen=True)
 class _World:
-    """What the candidates are checked against, for the followers that need checking."""
+    """What own paths starting at t0 are checked against (rows: the followers checked)."""
 
     nb_paths: np.ndarray
-    """(n, 1, M, K+1, 3) the neighbours' predicted paths."""
+    """(n, 1, M, K+1, 3) the neighbours' predicted paths at t0 + k step."""
     reach: np.ndarray
     """(n, 1, M)"""
     pair_thr: np.ndarray
     """(n, 1, M) smallest allowed predicted separation per pair (minus reach); -inf: ignored."""
     ring_paths: np.ndarray | None
-    """(n, 1, R, K+1, 3) the rings' centres along the horizon."""
+    """(n, 1, R, K+1, 3) the rings' centres at t0 + k step."""
     ring_radius: np.ndarray | None
+    """(n, 1, R, 1)"""
     ring_thr: np.ndarray | None
     """(n, 1, R) smallest allowed distance to each circle; -inf: ignored."""
 
+    def rows(self, keep: np.ndarray) -> "_World":
+        return _World(*(None if x is None else x[keep] for x in self.__dict__.values()))
 
-def _evaluate(p: np.ndarray, v: np.ndarray, acc: np.ndarray, world: _World,
-              prm: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For candidate accelerations acc (n, C, 3): (pair slack (n, C): min over pairs of predicted
-    separation - threshold; ring slack (n, C); predicted separations (n, C, M))."""
-    own = predict_paths(np.broadcast_to(p[:, None], acc.shape), np.broadcast_to(v[:, None], acc.shape),
-                        acc, prm)  # (n, C, K+1, 3)
+
+TIERS = ("all", "pairs", "d_s", "least-bad")
+"""What a candidate is asked to meet, in order: every threshold (rings included); the pairs'
+thresholds; d_s on every pair (a pair already inside d_s: not closing); the largest d_s slack."""
+
+
+def _slacks(p: np.ndarray, v: np.ndarray, acc: np.ndarray, world: _World,
+            prm: SafetyParams) -> tuple[np.ndarray, np.ndarray]:
+    """Own paths from (p, v) (n, 3) under the accelerations acc (n, C, 3), against `world`:
+    (the slack of each tier, (n, C, len(TIERS)), >= 0 when met; the predicted separation from
+    each neighbour (n, C, M))."""
+    shape = acc.shape
+    own, _ = motion(np.broadcast_to(p[:, None], shape), np.broadcast_to(v[:, None], shape), acc,
+                    horizon_times(prm), prm)  # (n, C, K+1, 3)
     sep = chord_min_distance(own[:, :, None] - world.nb_paths) - world.reach  # (n, C, M)
     pair = (sep - world.pair_thr).min(axis=-1, initial=np.inf)
+    floor = np.minimum(world.pair_thr, prm.min_separation_m)  # -inf entries stay ignored
+    hard = (sep - floor).min(axis=-1, initial=np.inf)
     ring = np.full(pair.shape, np.inf)
     if world.ring_paths is not None:
-        dist = _ring_distance(own[:, :, None], world.ring_paths, world.ring_radius[..., None]).min(-1)
+        dist = _ring_distance(own[:, :, None], world.ring_paths, world.ring_radius).min(-1)
         ring = (dist - world.ring_thr).min(axis=-1, initial=np.inf)
-    return pair, ring, sep
+    return np.stack([np.minimum(pair, ring), pair, hard, hard], -1), sep
 
 
 def _threshold(now_m: np.ndarray, prm: SafetyParams) -> np.ndarray:
@@ -260,50 +280,55 @@ def _threshold(now_m: np.ndarray, prm: SafetyParams) -> np.ndarray:
 
 def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np.ndarray,
                         speed_mps: np.ndarray, a_nom: np.ndarray, obstacles: Any,
-                        prm: SafetyParams, rings: Rings | None = None) -> SafetyResult:
+                        prm: SafetyParams, rings: Rings | None = None,
+                        dt_s: float = 0.0) -> SafetyResult:
     """The filter (module docstring) for N followers: p, v, a_nom (N, 3), R_vn (N, 3, 3),
     speed (N,); `obstacles` with (N, M, ...) `pos_ned_m`, `vel_ned_mps`, `acc_ned_mps2`,
-    `valid` and optional `reach_m` (N, M) (a control.tick.Obstacles)."""
+    `valid` and optional `reach_m` (N, M) (a control.tick.Obstacles); dt_s the control period
+    over which the nominal command would be held before a backup manoeuvre."""
     p, v = np.asarray(pos_ned_m, dtype=float), np.asarray(vel_ned_mps, dtype=float)
     n = p.shape[0]
     none = np.zeros(n, dtype=bool)
     result = SafetyResult(a_nom, none, none, np.full(n, np.inf), np.full(n, -1))
-    reach = getattr(obstacles, "reach_m", None)
     valid = np.asarray(obstacles.valid, dtype=bool)
-    if valid.size == 0 and rings is None:
-        return result
-    o_p = np.asarray(obstacles.pos_ned_m, dtype=float)
+    reach = getattr(obstacles, "reach_m", None)
     reach = np.zeros(valid.shape) if reach is None else np.asarray(reach, dtype=float)
-    dist_now = _norm(p[:, None] - o_p)  # (N, M); NaN for invalid entries compares False
-    near = valid & (dist_now - reach < prm.reach_gate_m)
+    dist_now = _norm(p[:, None] - np.asarray(obstacles.pos_ned_m, dtype=float))
+    near = valid & (dist_now - reach < prm.reach_gate_m)  # NaN (masked entries) compares False
     ring_near = None
     if rings is not None:
         c_now = np.asarray(rings.centre_ned_m, dtype=float)
         d = p[:, None] - c_now
         rho = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-        ring_dist = np.sqrt((rho - rings.radius_m) ** 2 + d[..., 2] ** 2)
-        # a wall only for those outside it, and only within the distance one can fly over T
-        ring_near = (np.asarray(rings.valid, dtype=bool) & (rho >= rings.radius_m)
-                     & (ring_dist < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
+        # a wall for those at least d_s outside the circle (one nearer flew with the holder,
+        # or was let in by the pair constraints: the pair barrier keeps it), within what they
+        # can fly over the horizon
+        ring_near = (np.asarray(rings.valid, dtype=bool)
+                     & (rho >= rings.radius_m + prm.min_separation_m)
+                     & (_ring_distance(p[:, None], c_now, rings.radius_m)
+                        < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
     rows = near.any(axis=1) if ring_near is None else near.any(axis=1) | ring_near.any(axis=1)
     if not rows.any():
         return result
     idx = np.nonzero(rows)[0]
-    world = _world(idx, p, obstacles, near, reach, dist_now, rings, ring_near, prm)
-    pi, vi, Ri, si = p[idx], v[idx], np.asarray(R_vn, dtype=float)[idx], np.asarray(speed_mps, dtype=float)[idx]
+    Ri, si = np.asarray(R_vn, dtype=float)[idx], np.asarray(speed_mps, dtype=float)[idx]
     a0 = _limited(Ri, si, np.asarray(a_nom, dtype=float)[idx], prm)
-    pair0, ring0, sep0 = _evaluate(pi, vi, a0[:, None], world, prm)
-    ok = (pair0[:, 0] >= 0.0) & (ring0[:, 0] >= 0.0)
-    closest = result.closest_m.copy()
-    closest_nb = result.closest_neighbour.copy()
-    _record(closest, closest_nb, idx, sep0[:, 0], near[idx])
+    # the nominal command for one period, then the backup manoeuvres from where it leads
+    pos1, vel1 = motion(p[idx], v[idx], a0, np.array([0.0, dt_s]), prm)
+    p1, v1 = pos1[:, -1], vel1[:, -1]
+    ahead = _world(idx, p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
+    backup, sep1 = _slacks(p1, v1, _candidates(Ri, si, a0, prm), ahead, prm)
+    ok = (backup[..., 0] >= 0.0).any(axis=1)
+    closest, closest_nb = result.closest_m.copy(), result.closest_neighbour.copy()
+    best_backup = backup[..., 0].argmax(axis=1)
+    _record(closest, closest_nb, idx, sep1[np.arange(len(idx)), best_backup], near[idx])
     if ok.all():
         return SafetyResult(a_nom, none, none, closest, closest_nb)
     bad = ~ok
-    sub = _World(*(None if x is None else x[bad] for x in world.__dict__.values()))
-    chosen, unsafe, sep = _choose(pi[bad], vi[bad], Ri[bad], si[bad], a0[bad], sub, prm)
-    acc = np.array(a_nom, dtype=float, copy=True)
     rows_bad = idx[bad]
+    now = _world(rows_bad, p, obstacles, near, reach, dist_now, rings, ring_near, prm, 0.0)
+    chosen, unsafe, sep = _choose(p[rows_bad], v[rows_bad], Ri[bad], si[bad], a0[bad], now, prm)
+    acc = np.array(a_nom, dtype=float, copy=True)
     acc[rows_bad] = chosen
     active, flag = none.copy(), none.copy()
     active[rows_bad] = True
@@ -325,63 +350,54 @@ def _record(closest: np.ndarray, closest_nb: np.ndarray, rows: np.ndarray, sep: 
 
 def _world(idx: np.ndarray, p: np.ndarray, obstacles: Any, near: np.ndarray, reach: np.ndarray,
            dist_now: np.ndarray, rings: Rings | None, ring_near: np.ndarray | None,
-           prm: SafetyParams) -> _World:
-    """The neighbours' paths and every threshold, for the follower rows idx."""
+           prm: SafetyParams, t0_s: float) -> _World:
+    """The neighbours' paths from t0_s over the horizon and every threshold, for the rows idx."""
     sel = lambda x: np.nan_to_num(np.asarray(x, dtype=float)[idx])  # noqa: E731 (masked: NaN ok)
-    nb = predict_paths(sel(obstacles.pos_ned_m), sel(obstacles.vel_ned_mps),
-                       sel(obstacles.acc_ned_mps2), prm)  # (n, M, K+1, 3)
+    t = horizon_times(prm, t0_s)
+    if t0_s > 0.0:
+        t = np.concatenate([[0.0], t])
+    nb, _ = motion(sel(obstacles.pos_ned_m), sel(obstacles.vel_ned_mps), sel(obstacles.acc_ned_mps2),
+                   t, prm)
+    nb = nb[..., -(prm.n_steps + 1):, :]  # (n, M, K+1, 3)
     now = np.where(near[idx], dist_now[idx] - reach[idx], np.inf)
     thr = np.where(near[idx], _threshold(now, prm), -np.inf)
     ring_paths = ring_radius = ring_thr = None
     if rings is not None:
-        t = np.arange(prm.n_steps + 1) * prm.step_s
+        tr = horizon_times(prm, t0_s)
         c = np.nan_to_num(np.asarray(rings.centre_ned_m, dtype=float)[idx])
         w = np.nan_to_num(np.asarray(rings.vel_ned_mps, dtype=float)[idx])
-        ring_paths = (c[:, :, None] + w[:, :, None] * t[:, None])[:, None]  # (n, 1, R, K+1, 3)
-        ring_radius = np.asarray(rings.radius_m, dtype=float)[idx][:, None]  # (n, 1, R)
-        r_now = _ring_distance(p[idx][:, None, None, None], c[:, None, :, None], ring_radius[..., None])
-        ring_thr = np.where(ring_near[idx][:, None],
-                            np.minimum(prm.min_separation_m + prm.margin_m, r_now[..., 0]), -np.inf)
+        ring_paths = (c[:, :, None] + w[:, :, None] * tr[:, None])[:, None]  # (n, 1, R, K+1, 3)
+        radius = np.asarray(rings.radius_m, dtype=float)[idx]
+        ring_radius = radius[:, None, :, None]
+        r_now = _ring_distance(p[idx][:, None], c, radius)
+        ring_thr = np.where(ring_near[idx], np.minimum(prm.min_separation_m + prm.margin_m, r_now),
+                            -np.inf)[:, None]
     return _World(nb[:, None], reach[idx][:, None], thr[:, None], ring_paths, ring_radius, ring_thr)
 
 
 def _choose(p: np.ndarray, v: np.ndarray, R_vn: np.ndarray, speed: np.ndarray, a0: np.ndarray,
             world: _World, prm: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Steps 2 and 3 for followers whose nominal command fails: (the command (n, 3), unsafe
-    (n,), its predicted separations (n, M))."""
+    """Steps 2 and 3 for followers whose nominal command leaves no backup: (the command (n, 3),
+    unsafe (n,), its predicted separations (n, M))."""
     cand = _candidates(R_vn, speed, a0, prm)  # (n, C, 3)
-    slack = _slacks(*_evaluate(p, v, cand, world, prm), world, prm)
+    slack, sep = _slacks(p, v, cand, world, prm)
     rows = np.arange(len(p))
     best, tier = _pick(slack, _norm(cand - a0[:, None]))
-    chosen = cand[rows, best]
+    chosen, sep_out = cand[rows, best], sep[rows, best]
+    unsafe = slack[rows, best, TIERS.index("d_s")] < 0.0
     # refine: the nearest point on the segment from the nominal to the chosen candidate that
-    # meets the same tier (the nominal itself failed, so the segment is searched from it out)
+    # meets the same tier (the least-bad one is not refined)
     lam = np.arange(1, REFINE_POINTS + 1) / (REFINE_POINTS + 1)
     seg = a0[:, None] + lam[None, :, None] * (chosen - a0)[:, None]
-    seg_slack = _slacks(*_evaluate(p, v, seg, world, prm), world, prm)
-    fits = np.take_along_axis(seg_slack, tier[:, None, None], axis=2)[..., 0] >= 0.0
-    fits &= tier[:, None] < len(TIERS) - 1  # the least-bad one is not refined
-    first = fits.argmax(axis=1)
+    seg_slack, seg_sep = _slacks(p, v, seg, world, prm)
+    fits = np.take_along_axis(seg_slack, np.minimum(tier, 2)[:, None, None], axis=2)[..., 0] >= 0.0
+    fits &= (tier < len(TIERS) - 1)[:, None]
     take = fits.any(axis=1)
+    first = fits.argmax(axis=1)
     out = chosen.copy()
     out[take] = seg[rows[take], first[take]]
-    _, _, sep = _evaluate(p, v, out[:, None], world, prm)
-    unsafe = slack[rows, best, TIERS.index("d_s")] < 0.0
-    return out, unsafe, sep[:, 0]
-
-
-TIERS = ("all", "pairs", "d_s", "least-bad")
-"""What a candidate is asked to meet, in order: every threshold (rings included); the pairs'
-thresholds; d_s on every pair (a pair already inside d_s: not closing); the largest slack."""
-
-
-def _slacks(pair: np.ndarray, ring: np.ndarray, sep: np.ndarray, world: _World,
-            prm: SafetyParams) -> np.ndarray:
-    """Per candidate the slack of each tier (>= 0: met), (n, C, len(TIERS)); the last tier's
-    slack is the d_s slack again (it is met by the largest)."""
-    floor = np.minimum(world.pair_thr, prm.min_separation_m)  # -inf entries stay ignored
-    hard = (sep - floor).min(axis=-1, initial=np.inf)
-    return np.stack([np.minimum(pair, ring), pair, hard, hard], -1)
+    sep_out[take] = seg_sep[rows[take], first[take]]
+    return out, unsafe, sep_out
 
 
 def _pick(slack: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -335,8 +335,8 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
                           params.gains)
     filtered = None
     if params.safety is not None:
-        filtered = filter_acceleration(own.pos_ned_m, own.vel_ned_mps, own.R_vn,
-                                              own.speed_mps, a, obstacles, params.safety, rings)
+        filtered = filter_acceleration(own.pos_ned_m, own.vel_ned_mps, own.R_vn, own.speed_mps,
+                                       a, obstacles, params.safety, rings, params.dt_s)
         a = filtered.acc_ned_mps2
     body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s)
     gamma = flight_path_angle(own.R_vn)
