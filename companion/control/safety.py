@@ -273,9 +273,9 @@ def _slacks(p: np.ndarray, v: np.ndarray, acc: np.ndarray, world: _World,
 
 
 def _threshold(now_m: np.ndarray, prm: SafetyParams) -> np.ndarray:
-    """d_s + margin; a pair already inside it may close to d_s, one inside d_s not at all."""
-    ds = prm.min_separation_m
-    return np.where(now_m >= ds + prm.margin_m, ds + prm.margin_m, np.where(now_m >= ds, ds, now_m))
+    """d_s + margin; a pair already inside it may not close further (the margin is not spent
+    on the way in: the filter then slides along the pair's present distance)."""
+    return np.minimum(prm.min_separation_m + prm.margin_m, now_m)
 
 
 def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np.ndarray,
