@@ -317,8 +317,9 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     pos1, vel1 = motion(p[idx], v[idx], a0, np.array([0.0, dt_s]), prm)
     p1, v1 = pos1[:, -1], vel1[:, -1]
     ahead = _world(idx, p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
-    backup, sep1 = _slacks(p1, v1, _candidates(Ri, si, a0, prm), ahead, prm)
-    ok = (backup[..., 0] >= 0.0).any(axis=1)
+    cand1 = _candidates(Ri, si, a0, prm)
+    backup, sep1 = _slacks(p1, v1, cand1, ahead, prm)
+    ok = ((backup[..., 0] >= 0.0) & ~_left_of(Ri, cand1, a0)).any(axis=1)
     closest, closest_nb = result.closest_m.copy(), result.closest_neighbour.copy()
     best_backup = backup[..., 0].argmax(axis=1)
     _record(closest, closest_nb, idx, sep1[np.arange(len(idx)), best_backup], near[idx])
@@ -356,8 +357,8 @@ def _world(idx: np.ndarray, p: np.ndarray, obstacles: Any, near: np.ndarray, rea
     t = horizon_times(prm, t0_s)
     if t0_s > 0.0:
         t = np.concatenate([[0.0], t])
-    nb, _ = motion(sel(obstacles.pos_ned_m), sel(obstacles.vel_ned_mps), sel(obstacles.acc_ned_mps2),
-                   t, prm)
+    nb_v = sel(obstacles.vel_ned_mps)
+    nb, _ = motion(sel(obstacles.pos_ned_m), nb_v, np.zeros_like(nb_v), t, prm)  # straight on
     nb = nb[..., -(prm.n_steps + 1):, :]  # (n, M, K+1, 3)
     now = np.where(near[idx], dist_now[idx] - reach[idx], np.inf)
     thr = np.where(near[idx], _threshold(now, prm), -np.inf)
@@ -382,7 +383,7 @@ def _choose(p: np.ndarray, v: np.ndarray, R_vn: np.ndarray, speed: np.ndarray, a
     cand = _candidates(R_vn, speed, a0, prm)  # (n, C, 3)
     slack, sep = _slacks(p, v, cand, world, prm)
     rows = np.arange(len(p))
-    best, tier = _pick(slack, _norm(cand - a0[:, None]))
+    best, tier = _pick(slack, _cost(R_vn, cand, a0, prm), _left_of(R_vn, cand, a0))
     chosen, sep_out = cand[rows, best], sep[rows, best]
     unsafe = slack[rows, best, TIERS.index("d_s")] < 0.0
     # refine: the nearest point on the segment from the nominal to the chosen candidate that
@@ -400,14 +401,34 @@ def _choose(p: np.ndarray, v: np.ndarray, R_vn: np.ndarray, speed: np.ndarray, a
     return out, unsafe, sep_out
 
 
-def _pick(slack: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per row (the candidate, the tier it meets): the nearest the nominal of those meeting the
-    first tier any candidate meets; else the largest d_s slack (ties: the nearest)."""
+def _cost(R_vn: np.ndarray, cand: np.ndarray, a0: np.ndarray, prm: SafetyParams) -> np.ndarray:
+    """|a - a_nom|, plus 2 V omega_max (more than any turn costs) for turning left of the
+    nominal command: the rule of the air, so that two UAVs resolving a conflict at once (each
+    predicting the other on its present path) both turn right, tick after tick, instead of
+    mirroring each other's choice; (n, C)."""
+    return (_norm(cand - a0[:, None])
+            + np.where(_left_of(R_vn, cand, a0), 2.0 * prm.omega_max_rps * prm.v_max_mps, 0.0))
+
+
+def _left_of(R_vn: np.ndarray, cand: np.ndarray, a0: np.ndarray) -> np.ndarray:
+    """(n, C): the candidate turns left of the nominal command."""
+    right = R_vn[..., 1]  # the velocity frame's y axis in NED, (n, 3)
+    lat = np.einsum("nj,ncj->nc", right, cand)
+    return lat < np.einsum("nj,nj->n", right, a0)[:, None] - 1e-9
+
+
+def _pick(slack: np.ndarray, cost: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row (the candidate, the tier it meets): the nearest the nominal among the candidates
+    of the first of (every tier but the last, turning right of the nominal or straight on),
+    then (the same, turning left), that any candidate meets; else the largest d_s slack
+    (ties: the nearest)."""
     met = slack[..., :-1] >= 0.0  # (n, C, 3)
-    any_met = met.any(axis=1)  # (n, 3)
-    tier = np.where(any_met.any(axis=1), any_met.argmax(axis=1), len(TIERS) - 1)
+    pools = np.concatenate([met & ~left[..., None], met & left[..., None]], axis=2)  # (n, C, 6)
+    any_met = pools.any(axis=1)
+    first = np.where(any_met.any(axis=1), any_met.argmax(axis=1), -1)
     rows = np.arange(slack.shape[0])
     hard = slack[..., -1]
     least = hard >= hard.max(axis=1, keepdims=True) - 1e-6
-    pool = np.where((tier < len(TIERS) - 1)[:, None], met[rows, :, np.minimum(tier, 2)], least)
+    pool = np.where((first >= 0)[:, None], pools[rows, :, np.maximum(first, 0)], least)
+    tier = np.where(first >= 0, first % (len(TIERS) - 1), len(TIERS) - 1)
     return np.where(pool, cost, np.inf).argmin(axis=1), tier

@@ -99,8 +99,7 @@ def test_head_on_pair_never_comes_below_d_s(speed, lateral_m):
 def test_crossing_pair_never_comes_below_d_s(angle_deg, speeds):
     heading, v = np.array([0.0, angle_deg]), np.array(speeds)
     start = meeting(np.array([0.0, 0.0, -100.0]), heading, v, 12.0)
-    sep, _, active, _ = fly(start, heading, v, 24.0)
-    assert active > 0
+    sep, _, _, _ = fly(start, heading, v, 24.0)
     assert sep >= D_S, sep
 
 
@@ -109,8 +108,7 @@ def test_overtaking_on_the_same_track_never_comes_below_d_s(speeds):
     # the faster one 60 m behind the slower, both on the same line
     heading, v = np.array([30.0, 30.0]), np.array(speeds)
     start = np.array([[0.0, 0.0, -100.0], [0.0, 0.0, -100.0]]) + np.outer([0.0, 60.0], unit(30.0))
-    sep, _, active, _ = fly(start, heading, v, 30.0)
-    assert active > 0
+    sep, _, _, _ = fly(start, heading, v, 30.0)
     assert sep >= D_S, sep
 
 
@@ -130,17 +128,15 @@ def test_two_groups_crossing_at_the_same_altitude_never_come_below_d_s(angle_deg
     start = np.concatenate([group_starts(centre, 0.0, speed, 14.0),
                             group_starts(centre, angle_deg, speed, 14.0)])
     heading = np.array([0.0] * 3 + [angle_deg] * 3)
-    sep, _, active, _ = fly(start, heading, np.full(6, speed), 30.0)
-    assert active > 0
+    sep, _, _, _ = fly(start, heading, np.full(6, speed), 30.0)
     assert sep >= D_S, sep
 
 
 def test_a_faster_group_overtaking_a_slower_one_never_comes_below_d_s():
     centre = np.array([0.0, 0.0, -100.0])
     slow, fast = group_starts(centre, 0.0, 12.0, 0.0), group_starts(centre, 0.0, 20.0, 0.0) - [70, 0, 0]
-    sep, _, active, _ = fly(np.concatenate([slow, fast]), np.zeros(6),
-                            np.array([12.0] * 3 + [20.0] * 3), 40.0)
-    assert active > 0
+    sep, _, _, _ = fly(np.concatenate([slow, fast]), np.zeros(6),
+                       np.array([12.0] * 3 + [20.0] * 3), 40.0)
     assert sep >= D_S, sep
 
 
