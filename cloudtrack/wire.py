@@ -10,7 +10,10 @@ The mission events are STATUSTEXT lines, each well inside STATUSTEXT's 50 charac
 
 - `ct:hold K N E D T`: UAV K (its system id) holds the maximum estimated at (N, E, D), wind-frame
   axes x^w, y^w, z^w in metres with one decimal, found at sim time T seconds (one decimal);
-- `ct:formed T`: the formation first converged at sim time T seconds.
+- `ct:formed T`: the formation first converged at sim time T seconds;
+- `ct:unsafe K J D T`: UAV K's safety filter found no command within its limits keeping d_s
+  from UAV J (0: unknown) and took the least bad, predicted to pass at D m, at sim time T
+  (sent once at each onset, with severity WARNING).
 """
 
 from __future__ import annotations
@@ -101,6 +104,7 @@ STATUSTEXT_MAX_CHARS = 50
 """The text field of MAVLink's STATUSTEXT."""
 HOLD_TAG = "ct:hold"
 FORMED_TAG = "ct:formed"
+UNSAFE_TAG = "ct:unsafe"
 
 
 class EventTextError(ValueError):
@@ -163,5 +167,35 @@ def parse_formed(text: str) -> float | None:
         return None
     try:
         return float(parts[1])
+    except ValueError:
+        return None
+
+
+@dataclass(frozen=True)
+class UnsafeEvent:
+    uav: int
+    """System id of the UAV whose safety filter found no command keeping d_s."""
+    neighbour: int
+    """System id of the neighbour it passes closest to (0: unknown)."""
+    closest_m: float
+    """The smallest separation predicted under the command it took (the least bad), m."""
+    t_s: float
+    """Sim time."""
+
+
+def format_unsafe(uav: int, neighbour: int, closest_m: float, t_s: float) -> str:
+    """`ct:unsafe K J D T`: UAV K found no command within its limits keeping d_s from UAV J,
+    took the least bad one, predicted to pass at D m, at sim time T."""
+    _finite(float(closest_m), float(t_s))
+    return _fit(f"{UNSAFE_TAG} {int(uav)} {int(neighbour)} {float(closest_m):.1f} {float(t_s):.1f}")
+
+
+def parse_unsafe(text: str) -> UnsafeEvent | None:
+    """The unsafe event of a STATUSTEXT line, None if the line is not one (or is malformed)."""
+    parts = text.rstrip("\x00").split()
+    if len(parts) != 5 or parts[0] != UNSAFE_TAG:
+        return None
+    try:
+        return UnsafeEvent(int(parts[1]), int(parts[2]), float(parts[3]), float(parts[4]))
     except ValueError:
         return None

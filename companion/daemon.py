@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from cloudtrack.mavio.codec import MavCodec, SigningConfig, signing_timestamp
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.mavio.tlog import TlogWriter
-from cloudtrack.wire import COMPANION_COMPONENT
+from cloudtrack.wire import COMPANION_COMPONENT, UNSAFE_TAG
 from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.tick import ControlParams
@@ -177,7 +177,8 @@ class Daemon:
             self.link.send(reply)
         for text in out.statustext:
             logger.info("status: %s", text)
-            self.link.send(m.MAVLink_statustext_message(m.MAV_SEVERITY_NOTICE, text.encode()))
+            severity = m.MAV_SEVERITY_WARNING if text.startswith(UNSAFE_TAG) else m.MAV_SEVERITY_NOTICE
+            self.link.send(m.MAVLink_statustext_message(severity, text.encode()))
         self.counters.ticks += 1
         if time.monotonic() - started > self._wall_period_s:
             self.counters.overruns += 1

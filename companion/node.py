@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cloudtrack.wire import format_formed, format_hold
+from cloudtrack.wire import format_formed, format_hold, format_unsafe
 from companion.control import guidance, mission
 from companion.control.estimation import SampleWindow, add_samples
 from companion.control.formation import FormationTarget
@@ -29,7 +29,7 @@ from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
     ControlParams, FollowerCommand, Obstacles, OwnState, follower_command, formation_targets, group_tick,
-    leader_from_vehicle, sample_window,
+    holding_rings, leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
 from companion.swarm.neighbours import NeighbourObstacles, NeighbourTable
@@ -55,6 +55,9 @@ class TickOutput:
     handoff: tuple[int, bool] | None = None
     """A hand-off request of this node settled at this tick: (UAV, True when the group state
     now carries it, False when it expired unconfirmed)."""
+    unsafe: bool = False
+    """The safety filter found no command keeping d_s and flew the least bad one (a
+    `ct:unsafe` line and a log line are in `statustext` and `log` at each onset)."""
 
     @property
     def flying(self) -> bool:
@@ -91,6 +94,11 @@ class UavNode:
     _handoff_until_s: float = -math.inf
     _flown: tuple | None = None
     """What `fly` computed, for `finish`."""
+    unsafe_events: int = 0
+    """Onsets of `TickOutput.unsafe` so far."""
+    _unsafe: bool = False
+    _obstacle_ids: tuple[int, ...] = ()
+    """The system ids of the rows of the obstacles of the last command."""
     _offsets: dict[bool, np.ndarray] = field(init=False)
     """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
     _kept_target: tuple[LeaderState, bool, FormationTarget] | None = None
@@ -181,6 +189,7 @@ class UavNode:
             self._speed = cmd.speed_loop.next_state
         self._add_samples(sample)
         t, log, texts = sample.t_s, self._log, []
+        unsafe = self._check_unsafe(cmd, t, log, texts)
         broadcasts: tuple[GroupBroadcast, ...] = ()
         if self.leading is not None and leader is not None:
             broadcasts = self._lead(sample, leader, err, log, texts)
@@ -204,7 +213,22 @@ class UavNode:
             self.leading is not None, self.handoff_pending or 0)
         self._previous = _as_sent(member)
         return TickOutput(rates, throttle, member, broadcasts, tuple(log), tuple(texts), leader,
-                          handoff)
+                          handoff, unsafe)
+
+    def _check_unsafe(self, cmd: FollowerCommand | None, t_s: float, log: list[str],
+                      texts: list[str]) -> bool:
+        """Whether the safety filter flew the least-bad command; its onset counted and told."""
+        unsafe = cmd is not None and cmd.safety is not None and bool(cmd.safety.unsafe[0])
+        if unsafe and not self._unsafe:
+            self.unsafe_events += 1
+            j = int(cmd.safety.closest_neighbour[0])
+            other = self._obstacle_ids[j] if 0 <= j < len(self._obstacle_ids) else 0
+            closest = float(cmd.safety.closest_m[0])
+            texts.append(format_unsafe(self.uav, other, closest, t_s))
+            log.append(f"unsafe: no command within the limits keeps d_s from UAV {other}; the "
+                       f"least bad passes at {closest:.1f} m (event {self.unsafe_events})")
+        self._unsafe = unsafe
+        return unsafe
 
     def _decide(self, sample: VehicleSample, log: list[str]) -> tuple[mission.GroupState | None,
                                                                         LeaderState | None]:
@@ -247,11 +271,17 @@ class UavNode:
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         target = self._target(group, leader)
+        # a stale neighbour may be anywhere within v_max x the time it was not extrapolated over
+        reach = self.params.limits.v_max_mps * np.maximum(obstacles.age_s - self.neighbour_timeout_s, 0.0)
         obs = Obstacles(obstacles.pos_ned_m[None], obstacles.vel_ned_mps[None],
-                        obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool))
+                        obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool),
+                        reach[None])
+        self._obstacle_ids = obstacles.sysid
         if self._speed is None:
             self._speed = SpeedLoopState.initial(own.speed_mps)
-        cmd = follower_command(own, target, obs, self._speed, self.params)
+        rings = holding_rings([self.uav], [b.group for b in self.book.all_visible(sample.t_s)],
+                              self.params, sample.t_s)
+        cmd = follower_command(own, target, obs, self._speed, self.params, rings)
         rates = self.encoder.body_rates(sample, cmd.body.rates_rps[0])
         return rates, float(cmd.throttle[0]), cmd
 

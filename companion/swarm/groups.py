@@ -57,6 +57,11 @@ class GroupBook:
                 return b
         return None
 
+    def all_visible(self, t_s: float) -> list[GroupBroadcast]:
+        """The newest visible broadcast of every group known, by group id."""
+        seen = (self.visible(gid, t_s) for gid in sorted(self._kept))
+        return [b for b in seen if b is not None]
+
     def group_of(self, uav: int, t_s: float) -> GroupBroadcast | None:
         """The newest visible broadcast that lists `uav` as a member."""
         best = None

@@ -135,3 +135,27 @@ def test_a_tick_heard_ahead_evaluates_neither_the_neighbours_nor_the_formation_t
         monkeypatch.setattr(owner, name, lambda *a, f=original, n=name: again.append(n) or f(*a))
     swarm.step()  # nodes 2 and 3 hear node 1's state of this tick at their tick: not used in it
     assert all(swarm.outputs[k][-1].flying for k in (1, 2, 3)) and again == []
+
+
+def test_a_node_that_cannot_keep_d_s_flies_the_least_bad_command_and_says_so_once():
+    # Given UAVs 2 and 3 nose to nose 34 m apart at 16 m/s: once the nodes fly (after a short
+    # leader time-out) no turn within omega_max opens 10 m before they meet
+    from dataclasses import replace
+
+    from cloudtrack.wire import parse_unsafe
+    u2, u3 = TRIO.uavs[1], TRIO.uavs[2]
+    head_on = replace(TRIO, uavs=(TRIO.uavs[0],
+                                  replace(u2, start_heading_deg=0.0),
+                                  replace(u3, start_position_ned_m=u2.start_position_ned_m + [34.0, 0.0, 0.0],
+                                          start_heading_deg=180.0)))
+    swarm = Swarm(head_on, leader_timeout_s=0.1)
+    # When they fly two seconds
+    swarm.run_until(2.0)
+    # Then each of them took the least-bad command, counted it once and told the ground station
+    for k, other in ((2, 3), (3, 2)):
+        outs = swarm.outputs[k]
+        assert any(o.unsafe for o in outs)
+        events = [parse_unsafe(t) for o in outs for t in o.statustext if parse_unsafe(t)]
+        assert len(events) == swarm.nodes[k].unsafe_events >= 1
+        assert events[0].uav == k and events[0].neighbour == other and events[0].closest_m < 10.0
+        assert any(line.startswith("unsafe:") for o in outs for line in o.log)
