@@ -21,6 +21,10 @@ UAV: both variants make the same call, and its time is shown on its own. Both mu
 targets, accelerations, rates, throttles and speed-loop states to within 1e-6, else the run
 stops with BaselineMismatch. Times are the minimum over several runs of time.perf_counter.
 
+The safety filter (companion/control/safety.py) is left out of that comparison (the baseline
+does not have it) and timed on its own beside it: one daemon's follower tick without and with
+the filter, and the filter's call alone, for N - 1 neighbours (target: under 100 µs with 9).
+
 Then the offline simulation's real-time factor (sim seconds per wall second) on paper.toml and
 paper-measured.toml over a shortened run.
 
@@ -59,6 +63,7 @@ from companion.control.formation import desired_states  # noqa: E402
 from companion.control.frames import GRAVITY_MPS2, rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
+from companion.control.safety import filter_acceleration  # noqa: E402
 from companion.control.tick import (  # noqa: E402
     SAMPLE_WINDOW_S, ControlParams, FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick,
     formation_targets, group_tick,
@@ -145,7 +150,7 @@ def build_case(base: Scenario, n: int, seed: int = 7) -> Case:
     """N UAVs displaced from their V slots around a leader turning 150 m before the first patch."""
     rng = np.random.default_rng(seed)
     scenario = replace(base, formation=FormationConfig(v_offsets(n)))
-    params = ControlParams.from_scenario(scenario)
+    params = replace(ControlParams.from_scenario(scenario), safety=None)  # timed on its own
     wind = params.wind
     cloud = GaussianField.from_maxima(scenario.field.maxima, wind)
     centre_w = cloud.centers_w_m[0]
@@ -417,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
           f"window {WINDOW_S:g} s capped at {WINDOW_CAP_SAMPLES} samples; min of {RUNS[mode]} runs")
     print(f"{'N':>6} {'pairs<r_o':>9} {'samples':>7} {'group µs':>9} {'vector µs':>10} "
           f"{'loop µs':>11} {'loop/vec':>8} {'max|diff|':>9}")
-    vec_us, daemon_lines = {}, []
+    vec_us, filter_us, daemon_lines = {}, {}, []
     for n in sizes:
         case = build_case(base, n)
         loop = loop_step(case)
@@ -427,19 +432,34 @@ def main(argv: list[str] | None = None) -> int:
         if not max(diff, diff_daemon) < TOLERANCE:
             raise BaselineMismatch(f"N = {n}: vectorised (all, or UAV 1 alone) and loop differ by "
                                    f"{max(diff, diff_daemon):.3g} (> {TOLERANCE:g})")
+        safe_case = replace(case, params=ControlParams.from_scenario(
+            replace(base, formation=FormationConfig(v_offsets(n)))))
+        a_nom = daemon_step(case, daemon)[0].acc_ned_mps2
+        own = daemon.own
+        filter_call = lambda: filter_acceleration(  # noqa: E731
+            own.pos_ned_m, own.vel_ned_mps, own.R_vn, own.speed_mps, a_nom, daemon.obstacles,
+            safe_case.params.safety, None, safe_case.params.dt_s)
         us = us_per_call({"group": lambda: group_step(case, 0.0), "vec": lambda: vectorised_step(case),
-                          "loop": lambda: loop_step(case), "daemon": lambda: daemon_step(case, daemon)},
+                          "loop": lambda: loop_step(case), "daemon": lambda: daemon_step(case, daemon),
+                          "safe": lambda: daemon_step(safe_case, daemon), "filter": filter_call},
                          TARGET_RUN_S[mode], RUNS[mode])
         vec_us[n] = us["vec"]
+        filter_us[n] = us["filter"]
         # the loop's time includes the group step; its per-UAV share is measured without it
         loop_share = (us["loop"] - us["group"]) / n
         daemon_lines.append(f"one daemon, N = {n}: 1 follower with {n - 1} neighbours {us['daemon']:.0f} µs "
-                            f"(the loop's per-UAV share {loop_share:.0f} µs, x{us['daemon'] / loop_share:.1f})")
+                            f"(the loop's per-UAV share {loop_share:.0f} µs, x{us['daemon'] / loop_share:.1f}); "
+                            f"with the safety filter {us['safe']:.0f} µs, the filter alone {us['filter']:.0f} µs "
+                            f"(x{us['filter'] / us['daemon']:.2f} of the tick; it "
+                            f"{'changes' if filter_call().active[0] else 'keeps'} the command)")
         samples = 0 if case.params.truth is not None else min(case.window.n_samples + n, case.window.capacity)
         print(f"{n:>6} {close_pairs(case):>9} {samples:>7} "
               f"{us['group']:>9.0f} {us['vec']:>10.0f} {us['loop']:>11.0f} {us['loop'] / us['vec']:>8.2f} "
               f"{diff:>9.1e}", flush=True)
     print("\n".join(daemon_lines))
+    if 10 in filter_us:
+        verdict = "under" if filter_us[10] < 100.0 else "NOT under"
+        print(f"safety filter, 9 neighbours: {filter_us[10]:.0f} µs per follower tick, {verdict} the 100 µs target")
     if 100 in vec_us:
         verdict = "under" if vec_us[100] < 1000.0 else "NOT under"
         print(f"N = 100: {vec_us[100]:.0f} µs per vectorised step, {verdict} the 1 ms target")

@@ -65,6 +65,7 @@ import numpy as np
 
 N_TURN_RATES = 9
 """Candidate turn rates, evenly spaced over [-omega_max, omega_max] (0 and both limits in)."""
+_TURN_GRID = np.linspace(-1.0, 1.0, N_TURN_RATES)
 REFINE_POINTS = 4
 """Points tried on the segment from the nominal to the chosen candidate (step 2)."""
 
@@ -213,7 +214,7 @@ def _candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray,
     """Velocity-frame accelerations within the limits (module docstring, step 2), (n, C, 3) NED."""
     w, V = prm.omega_max_rps, speed[:, None]
     a_v = np.einsum("nji,nj->ni", R_vn, a_nom)
-    r = w * np.linspace(-1.0, 1.0, N_TURN_RATES)[None, :]
+    r = w * _TURN_GRID[None, :]
     q_room = np.sqrt(np.maximum(w * w - r * r, 0.0)) * V  # |a_z| the turn leaves, (n, R)
     a_z = np.clip(a_v[:, 2:3], -q_room, q_room)
     brake = prm.drag_coeff_per_m * speed**2
@@ -313,16 +314,21 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     idx = np.nonzero(rows)[0]
     Ri, si = np.asarray(R_vn, dtype=float)[idx], np.asarray(speed_mps, dtype=float)[idx]
     a0 = _limited(Ri, si, np.asarray(a_nom, dtype=float)[idx], prm)
-    # the nominal command for one period, then the backup manoeuvres from where it leads
-    pos1, vel1 = motion(p[idx], v[idx], a0, np.array([0.0, dt_s]), prm)
-    p1, v1 = pos1[:, -1], vel1[:, -1]
+    # the nominal command for one period, then a backup manoeuvre from where it leads: the
+    # nominal command held on (checked first: it almost always does), else any candidate
+    # turning right of it or straight on
+    v1 = v[idx] + a0 * dt_s
+    p1 = p[idx] + (v[idx] + 0.5 * a0 * dt_s) * dt_s
     ahead = _world(idx, p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
-    cand1 = _candidates(Ri, si, a0, prm)
-    backup, sep1 = _slacks(p1, v1, cand1, ahead, prm)
-    ok = ((backup[..., 0] >= 0.0) & ~_left_of(Ri, cand1, a0)).any(axis=1)
+    held, sep1 = _slacks(p1, v1, a0[:, None], ahead, prm)
+    ok = held[:, 0, 0] >= 0.0
     closest, closest_nb = result.closest_m.copy(), result.closest_neighbour.copy()
-    best_backup = backup[..., 0].argmax(axis=1)
-    _record(closest, closest_nb, idx, sep1[np.arange(len(idx)), best_backup], near[idx])
+    _record(closest, closest_nb, idx, sep1[:, 0], near[idx])
+    if not ok.all():
+        rest = np.nonzero(~ok)[0]
+        cand1 = _candidates(Ri[rest], si[rest], a0[rest], prm)
+        backup, _ = _slacks(p1[rest], v1[rest], cand1, ahead.rows(rest), prm)
+        ok[rest] = ((backup[..., 0] >= 0.0) & ~_left_of(Ri[rest], cand1, a0[rest])).any(axis=1)
     if ok.all():
         return SafetyResult(a_nom, none, none, closest, closest_nb)
     bad = ~ok
@@ -354,12 +360,8 @@ def _world(idx: np.ndarray, p: np.ndarray, obstacles: Any, near: np.ndarray, rea
            prm: SafetyParams, t0_s: float) -> _World:
     """The neighbours' paths from t0_s over the horizon and every threshold, for the rows idx."""
     sel = lambda x: np.nan_to_num(np.asarray(x, dtype=float)[idx])  # noqa: E731 (masked: NaN ok)
-    t = horizon_times(prm, t0_s)
-    if t0_s > 0.0:
-        t = np.concatenate([[0.0], t])
-    nb_v = sel(obstacles.vel_ned_mps)
-    nb, _ = motion(sel(obstacles.pos_ned_m), nb_v, np.zeros_like(nb_v), t, prm)  # straight on
-    nb = nb[..., -(prm.n_steps + 1):, :]  # (n, M, K+1, 3)
+    t = horizon_times(prm, t0_s)[:, None]
+    nb = sel(obstacles.pos_ned_m)[:, :, None] + sel(obstacles.vel_ned_mps)[:, :, None] * t  # straight on
     now = np.where(near[idx], dist_now[idx] - reach[idx], np.inf)
     thr = np.where(near[idx], _threshold(now, prm), -np.inf)
     ring_paths = ring_radius = ring_thr = None
