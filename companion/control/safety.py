@@ -360,8 +360,11 @@ def _world(idx: np.ndarray, p: np.ndarray, obstacles: Any, near: np.ndarray, rea
            prm: SafetyParams, t0_s: float) -> _World:
     """The neighbours' paths from t0_s over the horizon and every threshold, for the rows idx."""
     sel = lambda x: np.nan_to_num(np.asarray(x, dtype=float)[idx])  # noqa: E731 (masked: NaN ok)
-    t = horizon_times(prm, t0_s)[:, None]
-    nb = sel(obstacles.pos_ned_m)[:, :, None] + sel(obstacles.vel_ned_mps)[:, :, None] * t  # straight on
+    t = horizon_times(prm, t0_s)
+    if t0_s > 0.0:
+        t = np.concatenate([[0.0], t])
+    nb, _ = motion(sel(obstacles.pos_ned_m), sel(obstacles.vel_ned_mps), sel(obstacles.acc_ned_mps2), t, prm)
+    nb = nb[..., -(prm.n_steps + 1):, :]  # (n, M, K+1, 3)
     now = np.where(near[idx], dist_now[idx] - reach[idx], np.inf)
     thr = np.where(near[idx], _threshold(now, prm), -np.inf)
     ring_paths = ring_radius = ring_thr = None

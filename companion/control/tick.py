@@ -311,13 +311,23 @@ def holding_rings(uav_ids: Sequence[int], groups: Sequence[mission.GroupState],
                   params: ControlParams, t_s: float) -> Rings | None:
     """The circles of the holding groups among `groups` as obstacles (safety.Rings) for the
     followers `uav_ids`: centre (its estimate of the maximum, in NED at t_s, drifting with the
-    wind) and r_d, for everyone but the holder itself; None when nobody holds."""
+    wind) and r_d, for everyone but the holder itself and the group that released it (its
+    searchers start on the circle, and Section 3.1's cancelled patch already sends them away
+    from it; the pair barrier keeps them from the holder); None when nobody holds."""
     held = [g for g in groups if g.phase is mission.Phase.HOLD and g.holding is not None]
     if not held:
         return None
     ids = np.asarray(uav_ids, dtype=int)
     centres = params.wind.pos_to_ned(np.array([g.holding.center_w_m for g in held]), t_s)
-    valid = np.array([[u not in g.members for g in held] for u in ids], dtype=bool)
+    group_of = {m: g for g in groups for m in g.members}
+
+    def binds(u: int, h: mission.GroupState) -> bool:
+        own = group_of.get(u)
+        released = own is not None and any(np.array_equal(p.center_w_m, h.holding.center_w_m)
+                                           for p in own.cancelled)
+        return u not in h.members and not released
+
+    valid = np.array([[binds(int(u), g) for g in held] for u in ids], dtype=bool)
     shape = (len(ids), len(held))
     return Rings(np.broadcast_to(centres, shape + (3,)),
                  np.broadcast_to(params.wind.vel_ned_mps, shape + (3,)),
