@@ -24,33 +24,41 @@ constant turn:
   neighbours' states are a tick old and the command is held for a tick), and the sampling
   step keeps the chord error of both arcs (sagitta V step^2 omega / 8 each) below half of it.
 
-The filter (per follower, vectorised over followers, candidates, neighbours and samples):
+The filter (per follower, vectorised over followers, candidates, neighbours and samples), a
+backup ("gatekeeper") safety filter rather than a one-step barrier condition:
 
 1. Gate: if no valid neighbour is within d_s + reach + margin + 2 v_max T (the farthest two
-   UAVs can close over the horizon), nothing can be at risk: the nominal command is returned,
-   the very array. Otherwise the nominal command is predicted as flown (limited by Eq. 34's
-   limits); when every pair keeps its threshold (d_s + margin; a pair already closer than that
-   may not close below d_s; one already below d_s may not close at all) the nominal command
-   is returned unchanged, bit for bit. Eq. (40) stays the law whenever no pair is at risk.
-2. Otherwise the command is chosen from candidates within the limits: turn rates across
+   UAVs can close over the horizon) and no ring is within reach, the nominal command is
+   returned, the very array.
+2. Accept: the nominal command (as Eq. 34's limits make of it) flown for one control period,
+   then a backup manoeuvre from where it leads: first the nominal command held on, else any
+   candidate turning right of it or straight on. When one keeps every threshold (d_s + margin;
+   a pair already closer than that may not close further) the nominal command is returned
+   unchanged, bit for bit: Eq. (40) stays the law while an escape exists.
+3. Otherwise the command is chosen from candidates within the limits: turn rates across
    [-omega_max, omega_max] (the vertical part of the nominal command kept as far as the rate
    limit leaves room) times along-track accelerations {nominal, full brake, full thrust}
-   (the airframe's own: drag V^2 with the throttle closed, thrust - drag V^2 at full throttle).
-   Of the candidates that keep every threshold the one nearest the nominal acceleration
-   (|a - a_nom|) is taken, then refined towards the nominal on the segment between them
-   (the nearest safe point of a few): the QP "min |a - a_nom|^2 subject to h_j(a) >= 0",
-   solved by enumeration because h_j is not affine in a for a turning vehicle.
-3. When no candidate keeps every pair at d_s, the least-bad one (the largest smallest
+   (the airframe's own: drag V^2 with the throttle closed, thrust - drag V^2 at full throttle;
+   the speed floor v_min holds in the prediction: a fixed-wing cannot stop). Tiers in order:
+   every threshold (rings included), the pairs' thresholds, d_s on every pair; within a tier
+   right turns (relative to the nominal) before left ones, then the one nearest the nominal
+   acceleration, refined towards the nominal on the segment between them. This is the QP
+   "min |a - a_nom|^2 subject to h_j(a) >= 0", solved by enumeration because h_j is not
+   affine in a for a turning vehicle. The right-turn rule is the rule of the air: two UAVs
+   resolving one conflict at once, each predicting the other on its present path, would
+   otherwise mirror each other's last choice tick after tick (measured: a 135 deg crossing
+   at 16 m/s closed to 0.04 m; with the rule 11.5 m).
+4. When no candidate keeps every pair at d_s, the least-bad one (the largest smallest
    predicted separation, ties to the nearest the nominal) is returned and the follower is
    flagged `unsafe` (the caller counts, logs and reports it).
 
 Deconfliction by rule: a holder's circle (centre, r_d, drifting with the wind) is known to
-everyone (`Rings`). A UAV outside a ring treats its circle as a wall: it may not come nearer
-the circle than d_s + margin (the distance to the circle, not to its centre: above or below
-the circle's altitude band it may cross). It plans around the circle over the horizon instead
-of meeting the holder at the last second. A UAV inside the circle (the group a holder just
-left) may leave; the rings are a plan, so they never make a command `unsafe`: when only the
-pair constraints can be met, the rings give way to them.
+everyone (`Rings`). A UAV at least d_s outside a ring treats its circle as a wall: it may not
+come nearer the circle than d_s + margin (the distance to the circle, not to its centre: above
+or below the circle's altitude it may cross). It plans around the circle over the horizon
+instead of meeting the holder at the last second. The group that released the holder starts
+on the circle and is not bound by it (control.tick.holding_rings); the rings are a plan, so
+they never make a command `unsafe`: when only the pair constraints can be met, they give way.
 
 Pure numpy, no I/O, no clock.
 """

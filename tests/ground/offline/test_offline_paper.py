@@ -4,6 +4,7 @@ circle, and the separations of Fig. 5."""
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ground.offline.simulation import simulate
@@ -50,3 +51,19 @@ def test_separation_of_fig_5(paper_run):
     assert summary["separation"]["min_m"] >= 10.0, name
     print(f"\n{name}: min separation {summary['separation']['min_m']:.1f} m, "
           f"{summary['sim_time_s']:.0f} s sim at {summary['real_time_factor']:.1f}x real time")
+
+
+@pytest.mark.slow
+def test_the_safety_filter_never_acts_in_the_paper_run_and_leaves_it_bit_identical():
+    # Given paper.toml with the safety filter (d_s = 10 m, the default) and without it
+    from dataclasses import replace
+
+    from cloudtrack.scenario import SafetyConfig
+    scenario = load_scenario(SCENARIOS / "paper.toml")
+    on = simulate(scenario)
+    off = simulate(replace(scenario, safety=SafetyConfig(min_separation_m=0.0)))
+    # Then no pair is ever at risk: the filter never changes a command
+    assert on.safety_active_ticks == 0 and on.unsafe_events == 0
+    # and the run is the same to the bit, at every tick
+    np.testing.assert_array_equal(on.record.pos_ned_m, off.record.pos_ned_m)
+    assert on.min_separation_physics_m == off.min_separation_physics_m >= 20.0
