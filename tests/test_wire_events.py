@@ -31,3 +31,15 @@ def test_formed_round_trip_and_other_lines_are_not_events():
     assert parse_formed(format_formed(61.04)) == pytest.approx(61.0)
     for text in ["", "ct:hold 3 1 2", "ct:hold x 1 2 3 4", "ct:formed soon", "PreArm: ok"]:
         assert parse_hold(text) is None and parse_formed(text) is None
+
+
+def test_unsafe_round_trip_fits_statustext_and_other_lines_are_not_events():
+    from cloudtrack.wire import format_unsafe, parse_unsafe
+    text = format_unsafe(255, 254, -123.45, 99999.94)
+    assert len(text) <= STATUSTEXT_MAX_CHARS
+    ev = parse_unsafe(text)
+    assert (ev.uav, ev.neighbour, ev.closest_m, ev.t_s) == (255, 254, -123.5, 99999.9)
+    assert parse_unsafe("ct:hold 3 0.0 0.0 0.0 1.0") is None
+    assert parse_unsafe("ct:unsafe 3 x 1.0 2.0") is None
+    with pytest.raises(EventTextError):
+        format_unsafe(1, 2, float("inf"), 3.0)
