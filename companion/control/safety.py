@@ -53,7 +53,7 @@ backup ("gatekeeper") safety filter rather than a one-step barrier condition:
    flagged `unsafe` (the caller counts, logs and reports it).
 
 Deconfliction by rule: a holder's circle (centre, r_d, drifting with the wind) is known to
-everyone (`Rings`). A UAV at least d_s outside a ring treats its circle as a wall: it may not
+everyone (`Rings`). A UAV outside a ring treats its circle as a wall: it may not
 come nearer the circle than d_s + margin (the distance to the circle, not to its centre: above
 or below the circle's altitude it may cross). It plans around the circle over the horizon
 instead of meeting the holder at the last second. The group that released the holder starts
@@ -309,11 +309,8 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
         c_now = np.asarray(rings.centre_ned_m, dtype=float)
         d = p[:, None] - c_now
         rho = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-        # a wall for those at least d_s outside the circle (one nearer flew with the holder,
-        # or was let in by the pair constraints: the pair barrier keeps it), within what they
-        # can fly over the horizon
-        ring_near = (np.asarray(rings.valid, dtype=bool)
-                     & (rho >= rings.radius_m + prm.min_separation_m)
+        # a wall for those outside the circle, within what they can fly over the horizon
+        ring_near = (np.asarray(rings.valid, dtype=bool) & (rho >= rings.radius_m)
                      & (_ring_distance(p[:, None], c_now, rings.radius_m)
                         < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
     rows = near.any(axis=1) if ring_near is None else near.any(axis=1) | ring_near.any(axis=1)
