@@ -216,6 +216,15 @@ class MissionConfig(Section):
 
 
 @dataclass(frozen=True)
+class SafetyConfig(Section):
+    """The safety layer (companion.control.safety) between Eq. (40) and the allocation."""
+
+    TABLE = "safety"
+    min_separation_m: float = number("min_separation", "m", "d_s: no two UAVs closer than this; "
+                                     "0 turns the filter off (Eq. 40 alone)", 10.0, ge=0)
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path | None
     run: RunConfig = table(RunConfig, "The run")
@@ -228,6 +237,7 @@ class Scenario:
     sensor: SensorConfig = table(SensorConfig, "The density sensor")
     vehicle: VehicleConfig = table(VehicleConfig, "The airframe", optional=True)
     mission: MissionConfig = table(MissionConfig, "The mission", optional=True)
+    safety: SafetyConfig = table(SafetyConfig, "The safety layer", optional=True)
 
     def __post_init__(self) -> None:
         """The checks across tables."""

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.scenario import RunConfig
-from cloudtrack.wire import COMPANION_COMPONENT
+from cloudtrack.wire import COMPANION_COMPONENT, UNSAFE_TAG
 from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.speed_loop import SpeedLoopParams
@@ -334,7 +334,8 @@ class CompanionCore:
         replies = self.commands.settle(out.handoff)
         for text in out.statustext:
             logger.info("status: %s", text)
-            replies.append(m.MAVLink_statustext_message(m.MAV_SEVERITY_NOTICE, text.encode()))
+            severity = m.MAV_SEVERITY_WARNING if text.startswith(UNSAFE_TAG) else m.MAV_SEVERITY_NOTICE
+            replies.append(m.MAVLink_statustext_message(severity, text.encode()))
         for reply in replies:
             self._to_vehicle(reply)
         self.counters.ticks += 1
