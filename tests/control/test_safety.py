@@ -21,7 +21,7 @@ from sitl import vehicle_model
 SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
 SCENARIO = load_scenario(SCENARIOS / "paper.toml")
 PARAMS = ControlParams.from_scenario(SCENARIO)
-VPARAMS = vehicle_model.VehicleParams.from_config(SCENARIO.vehicle)
+VPARAMS = SCENARIO.vehicle
 D_S = SCENARIO.safety.min_separation_m
 SUBSTEPS = 4
 """Physics steps per control step here (the offline simulation takes 2): the separation is
