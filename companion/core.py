@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.scenario import RunConfig
-from cloudtrack.wire import COMPANION_COMPONENT
+from cloudtrack.wire import COMPANION_COMPONENT, VEHICLE_COMPONENT
 from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.speed_loop import SpeedLoopParams
@@ -48,7 +48,7 @@ from companion.swarm.inbox import BusInbox
 from companion.swarm.wire import encode_group, encode_member
 from companion.vehicle.flavour import encoder_for, flavour_for
 from companion.vehicle.supervisor import Stage, Supervisor
-from companion.vehicle.telemetry import TickAssembler, VehicleSample
+from companion.vehicle.telemetry import TelemetryLimits, TickAssembler, VehicleSample
 
 logger = logging.getLogger(__name__)
 
@@ -110,6 +110,13 @@ class CoreCounters:
     its timer fired late or the next tick came first (the process fell behind). In lockstep
     the second half runs in the setpoint's own event; there the SITL's answer timeout is what
     notices a slow daemon."""
+    foreign_telemetry: int = 0
+    """Telemetry messages from another system or component than the vehicle's autopilot."""
+    nonfinite_setpoints: int = 0
+    """Setpoints the laws gave with a NaN or infinite value: the last good one, or the neutral
+    one, went out instead."""
+    nonfinite_bus_states: int = 0
+    """This UAV's bus states or group broadcasts with a non-finite value: not sent."""
 
 
 class CompanionCore:
@@ -132,7 +139,10 @@ class CompanionCore:
         scenario = config.scenario
         self.supervisor = Supervisor(m, self.flavour, k, scenario.vehicle, scenario.run.rate_hz,
                                      config.link_timeout_s, arm=config.arm)
-        self.assembler = TickAssembler()
+        run = scenario.run
+        self.assembler = TickAssembler(limits=TelemetryLimits.of(
+            scenario.vehicle.v_max_mps, config.link_timeout_s,
+            run.speedup if run.clock == "realtime" else 1.0))
         self.commands = CommandHandler(m)
         self.node: UavNode | None = None
         self.timing = Timing.of(scenario.run)
@@ -144,6 +154,8 @@ class CompanionCore:
         self._flying = False
         self._stopping = False
         self._last_t_s = 0.0
+        self._last_good: tuple[int, tuple[float, float, float], float] | None = None
+        """The last finite setpoint sent: (its time_boot_ms, rates, throttle)."""
         self._unfinished: float | None = None
         """Wall time the tick whose second half is still due arrived."""
         self._out: list[Transmit] = []
@@ -285,6 +297,10 @@ class CompanionCore:
             if replies:
                 self._to_vehicle(*replies)
             return
+        if kind in TELEMETRY_KINDS and (msg.get_srcSystem(), msg.get_srcComponent()) != \
+                (self.config.uav, VEHICLE_COMPONENT):
+            self.counters.foreign_telemetry += 1
+            return
         sample = self.assembler.add(msg)
         if sample is not None and supervisor.link_up:
             self._tick(sample, now_s)
@@ -306,14 +322,38 @@ class CompanionCore:
         members, groups = self.inbox.take()
         if self.node is None:  # no vehicle parameters yet: level, speed held on the scenario's model
             throttle = neutral_throttle(sample, self._fallback_speed_loop)
-            self._to_vehicle(self.flavour.setpoint(sample.time_boot_ms, (0.0, 0.0, 0.0), throttle))
-            self.supervisor.note_setpoint()
+            self._setpoint(sample, (0.0, 0.0, 0.0), throttle)
             return
         rates, throttle = self.node.fly(sample, members, groups)
-        self._to_vehicle(self.flavour.setpoint(sample.time_boot_ms, rates, throttle))
-        self.supervisor.note_setpoint()
+        self._setpoint(sample, rates, throttle)
         self._unfinished = now_s
         self._finish_at = now_s + self.timing.defer_s
+
+    def _setpoint(self, sample: VehicleSample, rates, throttle: float) -> None:
+        """The setpoint for this tick; one with a non-finite value never goes out: the last
+        good one does while it is younger than the vehicle's setpoint timeout, else the
+        neutral one (level, the speed held), counted and logged."""
+        rates = tuple(float(r) for r in rates)
+        throttle = float(throttle)
+        if all(map(math.isfinite, rates)) and math.isfinite(throttle):
+            self._last_good = (sample.time_boot_ms, rates, throttle)
+        else:
+            c = self.counters
+            c.nonfinite_setpoints += 1
+            good = self._last_good
+            timeout_ms = 1000.0 * self.config.scenario.vehicle.setpoint_timeout_s
+            if good is not None and sample.time_boot_ms - good[0] <= timeout_ms:
+                rates, throttle, instead = good[1], good[2], "the last good one"
+            else:
+                speed_loop = (self.node.params.speed_loop if self.node is not None
+                              else self._fallback_speed_loop)
+                rates, throttle = (0.0, 0.0, 0.0), neutral_throttle(sample, speed_loop)
+                instead = "the neutral one"
+            if c.nonfinite_setpoints & (c.nonfinite_setpoints - 1) == 0:  # 1, 2, 4, ...: logged
+                logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",
+                               sample.t_s, c.nonfinite_setpoints, instead)
+        self._to_vehicle(self.flavour.setpoint(sample.time_boot_ms, rates, throttle))
+        self.supervisor.note_setpoint()
 
     def _finish_tick(self, now_s: float) -> None:
         """The second half of the last tick, if it has not run yet."""
@@ -323,11 +363,14 @@ class CompanionCore:
         self._finish_at = math.inf
         out = self.node.finish()
         m = self.mavlink
-        bus_msgs = [encode_member(m, out.member)]
+        bus_msgs = []
         for b in out.broadcasts:
             bus_msgs += encode_group(m, b)
-        data = self.inbox.codec.encode_all(bus_msgs)
-        self._out += [ToBus(data, peer) for peer in self._targets]
+        if out.member.finite and all(b.finite for b in out.broadcasts):
+            data = self.inbox.codec.encode_all([encode_member(m, out.member)] + bus_msgs)
+            self._out += [ToBus(data, peer) for peer in self._targets]
+        else:
+            self.counters.nonfinite_bus_states += 1
         self._flying = out.flying
         for line in out.log:
             logger.info("%s", line)
@@ -359,12 +402,22 @@ class CompanionCore:
                                                      m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
 
     def status_line(self) -> str:
-        a, c, n, i = self.assembler.counters, self.counters, self.node, self.inbox
+        c = self.counters
+        return (self._status_line() + f"; telemetry [{self.assembler.counters}] foreign "
+                f"{c.foreign_telemetry}; non-finite setpoints {c.nonfinite_setpoints} bus states "
+                f"{c.nonfinite_bus_states}")
+
+    def _status_line(self) -> str:
+        c, n, i = self.counters, self.node, self.inbox
         link, bus = self.link_counters, self.bus_counters
         return (f"stage {self.supervisor.stage.name}, t {self._last_t_s:.1f} s, ticks {c.ticks}, "
                 f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "
-                f"{link.unsent} drops [{self.codec.counters}] stale telemetry {a.stale} lost "
-                f"ticks {a.superseded}; bus in {i.counters.datagrams_in} (own echoes "
+                f"{link.unsent} drops [{self.codec.counters}]; bus in {i.counters.datagrams_in} (own echoes "
                 f"{i.counters.own_echoes}) out {bus.datagrams_out} send errors {bus.send_errors} "
                 f"drops [{i.codec.counters}] incomplete {i.decoder.incomplete}"
                 + (f" late {n.neighbours.late}" if n is not None else ""))
+
+
+TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT"})
+"""What the tick is assembled from (companion.vehicle.telemetry): only the autopilot's count."""
+

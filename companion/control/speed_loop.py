@@ -9,8 +9,10 @@ and corrects with PI feedback on the measured speed against an internal referenc
 that integrates the commanded Vdot; the integral (a Vdot bias) absorbs a wrong drag or thrust
 parameter. The reference is reset to the measurement when the two drift apart by more than
 `reset_mps`; it only integrates the part of the command the throttle range can deliver, and the
-bias stops integrating while the throttle is saturated (anti-windup). Pure and vectorised over
-N vehicles; time is dt_s.
+bias stops integrating while the throttle is saturated (anti-windup). A non-finite command or
+measurement never enters the state (`np.maximum(NaN, 0)` is NaN, and an integrator keeps it
+for good): where the next state would not be finite, the state is kept. Pure and vectorised
+over N vehicles; time is dt_s.
 """
 
 from __future__ import annotations
@@ -115,7 +117,9 @@ class SpeedLoopStep:
         bias_next = self.state.bias_mps2 + np.where(saturated, 0.0, self.params.ki_per_s2 * err * dt_s)
         lo, hi = _vdot_range(self.params, self.drag_and_gravity)
         v_ref_next = self.v_ref + np.minimum(np.maximum(self.vdot_cmd, lo), hi) * dt_s
-        return SpeedLoopState(v_ref_next, bias_next)
+        good = np.isfinite(bias_next) & np.isfinite(v_ref_next)
+        return SpeedLoopState(np.where(good, v_ref_next, self.state.v_ref_mps),
+                              np.where(good, bias_next, self.state.bias_mps2))
 
 
 def speed_loop_throttle(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,

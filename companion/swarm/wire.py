@@ -53,6 +53,16 @@ class MemberState:
     def t_s(self) -> float:
         return self.time_boot_ms / 1000.0
 
+    @property
+    def finite(self) -> bool:
+        """Position, velocity, acceleration and density finite, the formation error finite
+        or NaN (no leader yet), never infinite or negative: what may go on, and come off,
+        the bus."""
+        e = self.formation_error_m
+        return (bool(np.isfinite(self.pos_ned_m).all() and np.isfinite(self.vel_ned_mps).all()
+                     and np.isfinite(self.acc_cmd_ned_mps2).all()) and math.isfinite(self.density)
+                and (math.isnan(e) or 0.0 <= e < math.inf))
+
 
 @dataclass(frozen=True)
 class GroupBroadcast:
@@ -69,6 +79,14 @@ class GroupBroadcast:
     @property
     def time_boot_ms(self) -> int:
         return int(round(self.t_s * 1000.0))
+
+    @property
+    def finite(self) -> bool:
+        """Its time and its leader state (if any) finite."""
+        ld = self.leader
+        return math.isfinite(self.t_s) and (ld is None or bool(np.isfinite(ld.pos_w_m).all()) and all(
+            math.isfinite(x) for x in (ld.t_s, ld.chi, ld.gamma, ld.chi_dot, ld.gamma_dot,
+                                       ld.chi_ddot, ld.gamma_ddot, ld.speed_mps)))
 
 
 def encode_member(m: Any, s: MemberState) -> Any:

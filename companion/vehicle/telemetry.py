@@ -6,11 +6,22 @@ sim time). `TickAssembler.add(msg)` returns a `VehicleSample` when the message c
 each of the three has been received since the last tick and their stamps lie within
 `window_ms` of each other (0, exact, for the SITL; a few ms for an autopilot that stamps its
 streams separately). A message older than the last tick is dropped and counted, never used.
+
+Every tick is checked before it is used (`TelemetryLimits`), each refusal counted by reason:
+- its values: all finite, the quaternion of unit norm, the position within `max_distance_m`
+  of home and the ground speed within `max_speed_mps`;
+- its stamp: at most `max_step_ms` past the last tick's. A tick stamped further ahead (one
+  forged tick stamped 0xFFFFFF00 would otherwise make every real one stale for good) is held
+  as the start of another timeline and used only when JUMP_CONFIRM_TICKS ticks in a row
+  continue it, each within `max_step_ms` of the one before, while the current timeline brings
+  none (the vehicle's clock did jump). A stamp that goes back is stale here; a rebooted
+  vehicle is picked up through the link (its heartbeats after a silence reset this assembler).
 Pure: no I/O, no clock.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,6 +31,29 @@ from cloudtrack.mavio.units import R_from_quat
 
 DENSITY_NAME = "PDENS"
 """NAMED_VALUE_FLOAT name of the particle sensor reading."""
+JUMP_CONFIRM_TICKS = 3
+"""Ticks in a row that make a jump of the vehicle's clock real (module docstring)."""
+QUATERNION_NORM_TOL = 1e-3
+"""| |q| - 1 | allowed (float32 rounding is 1e-7; an autopilot normalises its attitude)."""
+MAX_DISTANCE_M = 1.0e6
+"""A local NED position beyond this (1000 km from home) is no local position."""
+
+
+@dataclass(frozen=True)
+class TelemetryLimits:
+    max_speed_mps: float
+    """Highest plausible ground speed, m/s."""
+    max_step_ms: int
+    """Largest plausible step of `time_boot_ms` from one tick to the next."""
+    max_distance_m: float = MAX_DISTANCE_M
+
+    @classmethod
+    def of(cls, v_max_mps: float, link_timeout_s: float, time_rate: float) -> "TelemetryLimits":
+        """A vehicle that flies at most v_max_mps through the air, in a wind slower than that
+        (else it could not fly a mission: twice v_max over the ground); its clock runs
+        `time_rate` times the wall clock's, and a link silent for link_timeout_s is lost
+        (the assembler is reset then), so no step between two ticks is longer."""
+        return cls(2.0 * v_max_mps, int(math.ceil(1000.0 * link_timeout_s * time_rate)))
 
 
 @dataclass(frozen=True)
@@ -55,21 +89,39 @@ class AssemblerCounters:
     """Messages older than the last assembled tick (reordered or duplicated datagrams)."""
     superseded: int = 0
     """Incomplete ticks overwritten by a newer message of the same kind (a lost datagram)."""
+    non_finite: int = 0
+    """Ticks with a NaN or infinite value."""
+    out_of_range: int = 0
+    """Ticks with a finite value no vehicle has (quaternion norm, position, speed)."""
+    implausible_step: int = 0
+    """Ticks stamped more than max_step_ms past the last one (held as another timeline)."""
+    clock_jumps: int = 0
+    """Jumps of the vehicle's clock confirmed by JUMP_CONFIRM_TICKS ticks and taken."""
+
+    def __str__(self) -> str:
+        return (f"stale {self.stale} lost {self.superseded} non-finite {self.non_finite} "
+                f"out of range {self.out_of_range} implausible step {self.implausible_step} "
+                f"clock jumps {self.clock_jumps}")
 
 
 @dataclass
 class TickAssembler:
     window_ms: int = 0
+    limits: TelemetryLimits | None = None
+    """None: values and stamps are not checked (tests of the assembly alone)."""
     counters: AssemblerCounters = field(default_factory=AssemblerCounters)
     _attitude: Any = None
     _position: Any = None
     _density: Any = None
     _last_tick_ms: int = -1
+    _jump: tuple[int, int] | None = None
+    """The other timeline: (its newest stamp, its ticks in a row)."""
 
     def reset(self) -> None:
         """Forget everything (the vehicle rebooted or the link was re-established)."""
         self._attitude = self._position = self._density = None
         self._last_tick_ms = -1
+        self._jump = None
 
     def add(self, msg: Any) -> VehicleSample | None:
         """Feed one decoded message; returns the sample it completes, if any."""
@@ -98,14 +150,45 @@ class TickAssembler:
         if max(stamps) - min(stamps) > self.window_ms:
             return None
         self._attitude = self._position = self._density = None
-        self._last_tick_ms = max(stamps)
-        self.counters.ticks += 1
+        stamp = max(stamps)
         q_wxyz = np.array([a.q1, a.q2, a.q3, a.q4], dtype=float)
-        return VehicleSample(
-            time_boot_ms=self._last_tick_ms,
-            pos_ned_m=np.array([p.x, p.y, p.z], dtype=float),
-            vel_ned_mps=np.array([p.vx, p.vy, p.vz], dtype=float),
-            q_wxyz=q_wxyz,
-            R_vn=R_from_quat(q_wxyz),
-            density=float(d.value),
-        )
+        pos = np.array([p.x, p.y, p.z], dtype=float)
+        vel = np.array([p.vx, p.vy, p.vz], dtype=float)
+        density = float(d.value)
+        if self.limits is not None and not (self._plausible(q_wxyz, pos, vel, density)
+                                            and self._in_step(stamp)):
+            return None
+        self._last_tick_ms = stamp
+        self.counters.ticks += 1
+        return VehicleSample(time_boot_ms=stamp, pos_ned_m=pos, vel_ned_mps=vel, q_wxyz=q_wxyz,
+                             R_vn=R_from_quat(q_wxyz), density=density)
+
+    def _plausible(self, q_wxyz: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+                   density: float) -> bool:
+        c, lim = self.counters, self.limits
+        if not (np.isfinite(q_wxyz).all() and np.isfinite(pos).all() and np.isfinite(vel).all()
+                and math.isfinite(density)):
+            c.non_finite += 1
+            return False
+        if (abs(float(np.linalg.norm(q_wxyz)) - 1.0) > QUATERNION_NORM_TOL
+                or float(np.linalg.norm(pos)) > lim.max_distance_m
+                or float(np.linalg.norm(vel)) > lim.max_speed_mps):
+            c.out_of_range += 1
+            return False
+        return True
+
+    def _in_step(self, stamp: int) -> bool:
+        """The stamp continues this timeline, or confirms a jump (module docstring)."""
+        step = self.limits.max_step_ms
+        if self._last_tick_ms < 0 or stamp - self._last_tick_ms <= step:
+            self._jump = None
+            return True
+        j = self._jump
+        n = j[1] + 1 if j is not None and 0 < stamp - j[0] <= step else 1
+        if n >= JUMP_CONFIRM_TICKS:
+            self._jump = None
+            self.counters.clock_jumps += 1
+            return True
+        self._jump = (stamp, n)
+        self.counters.implausible_step += 1
+        return False
