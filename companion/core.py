@@ -318,7 +318,8 @@ class CompanionCore:
             c = self.config
             control = ControlParams.from_scenario(c.scenario, params)
             self.node = UavNode(c.uav, control, c.scenario.n_uav, c.neighbour_timeout_s,
-                                c.leader_timeout_s, encoder=encoder_for(c.encoder, control.limits))
+                                c.leader_timeout_s, encoder=encoder_for(c.encoder, control.limits),
+                                loiter_radius_m=self.supervisor.loiter_radius_m)
         members, groups = self.inbox.take()
         if self.node is None:  # no vehicle parameters yet: level, speed held on the scenario's model
             throttle = neutral_throttle(sample, self._fallback_speed_loop)
@@ -415,7 +416,9 @@ class CompanionCore:
                 f"{link.unsent} drops [{self.codec.counters}]; bus in {i.counters.datagrams_in} (own echoes "
                 f"{i.counters.own_echoes}) out {bus.datagrams_out} send errors {bus.send_errors} "
                 f"drops [{i.codec.counters}] incomplete {i.decoder.incomplete}"
-                + (f" late {n.neighbours.late}" if n is not None else ""))
+                + (f" late {n.neighbours.late} non-finite {n.neighbours.non_finite} implausible "
+                   f"{n.neighbours.implausible} bad broadcasts {n.bad_broadcasts}"
+                   if n is not None else ""))
 
 
 TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT"})

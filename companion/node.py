@@ -35,7 +35,7 @@ from companion.control.tick import (
     leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
-from companion.swarm.neighbours import NeighbourObstacles, NeighbourTable
+from companion.swarm.neighbours import NeighbourLimits, NeighbourObstacles, NeighbourTable
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
 from companion.vehicle.flavour import SampleEncoder
 from companion.vehicle.telemetry import VehicleSample
@@ -75,6 +75,10 @@ class UavNode:
     leader_timeout_s: float
     encoder: SampleEncoder = field(default_factory=lambda: SampleEncoder(PaperRates()))
     """Eq. (34)'s velocity frame and the body rates of its command (companion.vehicle.flavour)."""
+    loiter_radius_m: float = 0.0
+    """The autopilots' failsafe loiter radius (NAV_LOITER_RAD): a dead neighbour's circle."""
+    bad_broadcasts: int = 0
+    """Group broadcasts heard with a non-finite value, dropped."""
     neighbours: NeighbourTable = field(init=False)
     book: GroupBook = field(default_factory=GroupBook)
     leading: mission.GroupState | None = None
@@ -103,7 +107,9 @@ class UavNode:
     """Log lines of what was heard since the last tick."""
 
     def __post_init__(self) -> None:
-        self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s)
+        self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s,
+                                         loiter_radius_m=self.loiter_radius_m,
+                                         limits=NeighbourLimits.of(self.params.limits))
         initial = mission.initial_groups(self.n_uav)[0]
         self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)
         if self.params.truth is None:
@@ -155,6 +161,9 @@ class UavNode:
         for m in members:
             self._heard_log += self.neighbours.add(m, t_s)
         for b in groups:
+            if not b.finite:
+                self.bad_broadcasts += 1
+                continue
             self.book.add(_in_own_clock(b, self.neighbours.offset_s(b.sender)))
 
     def fly(self, sample: VehicleSample, members: list[MemberState],
@@ -251,7 +260,7 @@ class UavNode:
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         target = self._target(group, leader)
-        obs = Obstacles(obstacles.pos_ned_m[None], obstacles.vel_ned_mps[None],
+        obs = Obstacles(obstacles.nearest_to(sample.pos_ned_m)[None], obstacles.vel_ned_mps[None],
                         obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool))
         if self._speed is None:
             self._speed = SpeedLoopState.initial(own.speed_mps)

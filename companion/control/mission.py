@@ -156,6 +156,8 @@ class GroupObservation:
     """Estimated density at the leader, minus the cancelled patches."""
     formation_error_m: float
     """max over members of |p - p_d|."""
+    present: frozenset[int] | None = None
+    """The members whose states are fresh (None: all): only they can be named holder."""
 
 
 @dataclass(frozen=True)
@@ -323,7 +325,7 @@ def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
                events: list[MissionEvent]) -> tuple[GroupState, ...]:
     t, w = obs.t_s, group.window
     patch = FoundPatch(_frozen(w.center_w_m()), float(w.amplitude.mean()),
-                       float(w.sigma_m.mean()), _holder(group, params), float(t))
+                       float(w.sigma_m.mean()), _holder(group, obs, params), float(t))
     _event(events, "converged", t, group.group_id, patch=patch,
            text=f"group {group.group_id} converged on a maximum at {_fmt(patch.center_w_m)} "
                 f"(A {patch.amplitude:.1f}, sigma {patch.sigma_m:.1f} m)")
@@ -340,7 +342,7 @@ def _split(group: GroupState, obs: GroupObservation, params: MissionParams,
            events: list[MissionEvent]) -> tuple[GroupState, GroupState]:
     """The hand-off: the holder gets a group of its own, the rest leave on the forced leg."""
     t, heading = obs.t_s, group.pending.heading_rad
-    holder = _holder(group, params)
+    holder = _holder(group, obs, params)
     patch = replace(group.pending.patch, holder=holder, t_found_s=float(t))
     hold = GroupState(group_id=holder, members=(holder,), phase=Phase.HOLD,
                       cancelled=group.cancelled, holding=patch)
@@ -377,10 +379,14 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
                         weave, params.weave_wavelength_m)
 
 
-def _holder(group: GroupState, params: MissionParams) -> int:
-    if group.requested_holder in group.members:
+def _holder(group: GroupState, obs: GroupObservation, params: MissionParams) -> int:
+    """The requested holder, else the policy's, of the members present (a UAV whose state is
+    stale, e.g. whose daemon died, is never named; the leader node itself is always present)."""
+    present = obs.present
+    members = [m for m in group.members if present is None or m in present] or list(group.members)
+    if group.requested_holder in members:
         return group.requested_holder
-    return group.members[-1] if params.holder_policy == "last" else group.members[0]
+    return members[-1] if params.holder_policy == "last" else members[0]
 
 
 def _release_heading(group: GroupState, patch: FoundPatch, obs: GroupObservation,

@@ -71,15 +71,18 @@ def first_leader(uav: int, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, t_s: 
 
 
 def group_error(errors_m: Mapping[int, float]) -> float:
-    """The group's formation error: max over the members given of |p - p_d| (NaN, a member
-    that flies no leader yet, counts as infinite)."""
-    return max(e if math.isfinite(e) else math.inf for e in errors_m.values())
+    """The group's formation error: max over the members given of their finite |p - p_d|;
+    a member's NaN (it flies no leader yet) or any other non-finite value is left out, so that
+    one member's bad state cannot hold up its group's convergence. Infinite when none is
+    finite."""
+    return max((e for e in errors_m.values() if math.isfinite(e)), default=math.inf)
 
 
 def formed(group: mission.GroupState, errors_m: Mapping[int, float], params: ControlParams) -> bool:
-    """The formed rule (module docstring): `errors_m` holds |p - p_d| of the members present."""
+    """The formed rule (module docstring): `errors_m` holds |p - p_d| of the members present,
+    every member's finite."""
     return (group.group_id == mission.FIRST_GROUP_ID and group.releases == 0
-            and all(m in errors_m for m in group.members)
+            and all(m in errors_m and math.isfinite(errors_m[m]) for m in group.members)
             and group_error(errors_m) < params.mission.converge_tol_m)
 
 
@@ -90,10 +93,11 @@ def advance_group(group: mission.GroupState, leader: LeaderState, errors_m: Mapp
     """One tick of `group`, whose leader is `leader`, at time t_s.
 
     errors_m: |p - p_d| (m) of the members present (at least one); the mission converges on
-    them (a missing UAV does not hold it up). states: the vehicle states the caller has, for
-    the holders' own leaders."""
+    them (a missing UAV does not hold it up) and names its holder among them. states: the
+    vehicle states the caller has, for the holders' own leaders."""
     is_formed = formed(group, errors_m, params)
-    gt = group_tick(group, leader, group_error(errors_m), params, window, handoff_request)
+    gt = group_tick(group, leader, group_error(errors_m), params, window, handoff_request,
+                    frozenset(errors_m))
     remaining, *split = gt.step.groups
     events = list(gt.step.events)
     holders = []

@@ -202,13 +202,15 @@ class GroupTick:
 
 def group_tick(group: mission.GroupState, leader: LeaderState, formation_error_m: float,
                params: ControlParams, window: SampleWindow | None,
-               handoff_request: int | None = None) -> GroupTick:
-    """One mission step and one leader step for a group. A holder split off by a hand-off gets
-    no leader here: companion.control.orchestration starts one from the holder's own state
+               handoff_request: int | None = None,
+               present: frozenset[int] | None = None) -> GroupTick:
+    """One mission step and one leader step for a group (`present`: the members whose states
+    are fresh, None: all). A holder split off by a hand-off gets no leader here:
+    companion.control.orchestration starts one from the holder's own state
     (`leader_from_vehicle`)."""
     grad = group_gradient(group, leader, params, window)
     density = grad.density if math.isfinite(grad.density) else 0.0
-    obs = mission.GroupObservation(leader.t_s, leader, grad, density, formation_error_m)
+    obs = mission.GroupObservation(leader.t_s, leader, grad, density, formation_error_m, present)
     step = mission.step_group(group, obs, params.mission, handoff_request)
     command = mission.leader_command(step.groups[0], obs, params.mission)
     if isinstance(command, mission.TrackGradient):

@@ -8,12 +8,24 @@ using the newest state older than T makes the run independent of event-loop sche
 What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
 - FRESH, age <= timeout_s: an obstacle of Eq. (40) where it will be now, extrapolated from its
   state with its commanded acceleration (p + v age + a age^2 / 2), and alive (it can lead).
-- STALE, timeout_s < age <= forget_s: never used as if fresh. It stays an obstacle, frozen where
-  the extrapolation put it at the timeout, with zero velocity and acceleration (a vehicle whose
-  daemon died loiters near where it was; its own velocity says nothing after a failsafe), it is
-  no longer alive (it cannot lead or be waited for) and its samples are not used.
-- FORGOTTEN, age > forget_s: dropped; the position is too old to mean anything.
+- STALE, timeout_s < age <= forget_s: never used as if fresh. It is no longer alive (it cannot
+  lead, hold or be waited for) and its samples are not used. A vehicle whose daemon died
+  fails safe into its autopilot's loiter, a right turn of radius `loiter_radius_m` (the
+  vehicle's NAV_LOITER_RAD) begun where it was: it stays an obstacle, that circle, centred
+  loiter_radius_m to the right of its horizontal velocity where the extrapolation put it at the
+  timeout, with zero velocity and acceleration (`NeighbourObstacles.nearest_to` puts the
+  row at the point of the circle nearest the UAV that avoids it).
+- FORGOTTEN, age > forget_s: dropped. By default forget_s is infinite: a dead member's loiter
+  is avoided for as long as the mission runs.
 Each change of a neighbour's standing is returned once as a log line. Pure: time is an argument.
+
+Plausible states only (`NeighbourLimits`, from the airframe): a state with a non-finite value
+(`MemberState.finite`) is dropped and counted `non_finite`; one whose ground speed is past
+twice v_max, or that does not follow from the sender's newest earlier state (its position off
+the trapezoid p + (v + v') dt / 2 by more than a_max dt^2 + POSITION_NOISE_M: a forged state
+of a real member's id 1 m away, a teleport) is dropped and counted `implausible`. A sender
+whose newest state is older than the timeout starts afresh (as after a restart), so a real
+vehicle whose estimate did jump is back within the timeout.
 
 Clocks. Stamps are the sender's vehicle time. With one clock for all (one SITL; autopilots on
 GPS time) they are used as they are, so a lockstep run stays exact: a state arrives at most a
@@ -34,14 +46,46 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cloudtrack.geometry import GRAVITY_MPS2
+from cloudtrack.scenario import VehicleConfig
 from companion.swarm.wire import MemberState
 
-FORGET_FACTOR = 30.0
-"""forget_s = FORGET_FACTOR x timeout_s unless given."""
 HISTORY = 3
 """States kept per neighbour (the newest older than the tick is the one used)."""
 OFFSET_WINDOW = 50
 """Arrivals over which a neighbour's clock offset is estimated."""
+
+
+POSITION_NOISE_M = 0.5
+"""What a vehicle's position estimate may step by between two states beyond its motion (an
+EKF's correction); a 1 m teleport is past it."""
+
+
+@dataclass(frozen=True)
+class NeighbourLimits:
+    max_speed_mps: float
+    """Ground speed: v_max in a wind slower than v_max."""
+    max_accel_mps2: float
+    """|a| bound: the turn at v_max and omega_max, full thrust and gravity."""
+
+    @classmethod
+    def of(cls, vehicle: VehicleConfig) -> "NeighbourLimits":
+        v = vehicle.v_max_mps
+        return cls(2.0 * v, v * vehicle.omega_max_rps + vehicle.thrust_accel_mps2 + GRAVITY_MPS2)
+
+    def follows(self, prev: MemberState | None, s: MemberState) -> bool:
+        """`s` is a vehicle's state, and where a vehicle in state `prev` (None: unknown) can
+        be (module docstring)."""
+        if float(np.linalg.norm(s.vel_ned_mps)) > self.max_speed_mps:
+            return False
+        if prev is None:
+            return True
+        dt = s.t_s - prev.t_s
+        if dt <= 0.0:
+            return True
+        predicted = prev.pos_ned_m + 0.5 * (prev.vel_ned_mps + s.vel_ned_mps) * dt
+        tol = self.max_accel_mps2 * dt * dt + POSITION_NOISE_M
+        return float(np.linalg.norm(s.pos_ned_m - predicted)) <= tol
 
 
 class Standing(enum.Enum):
@@ -64,18 +108,39 @@ class NeighbourObstacles:
     age_s: np.ndarray
     """(M,) age of the state each row comes from, s."""
     standing: tuple[Standing, ...]
+    loiter_radius_m: np.ndarray
+    """(M,) the radius of the loiter a stale row is the centre of (0: a fresh row, a point)."""
 
     def __len__(self) -> int:
         return len(self.sysid)
+
+    def nearest_to(self, pos_ned_m: np.ndarray) -> np.ndarray:
+        """(M, 3) the obstacles as seen from pos_ned_m: a fresh row where it is, a stale row at
+        the point of its loiter circle (horizontal, at its altitude) nearest pos_ned_m."""
+        c, r = self.pos_ned_m, self.loiter_radius_m
+        d = np.asarray(pos_ned_m, dtype=float)[None, :2] - c[:, :2]
+        n = np.linalg.norm(d, axis=1)
+        u = np.where((n > 1e-9)[:, None], d / np.maximum(n, 1e-9)[:, None], [1.0, 0.0])
+        out = c.copy()
+        out[:, :2] += r[:, None] * u
+        return out
 
 
 @dataclass
 class NeighbourTable:
     own_sysid: int
     timeout_s: float
-    forget_s: float | None = None
+    forget_s: float = float("inf")
+    loiter_radius_m: float = 0.0
+    """A stale neighbour's loiter radius (0: a point where it was)."""
+    limits: NeighbourLimits | None = None
+    """None: states are not checked for plausibility (only for finite values)."""
     late: int = 0
     """States that arrived older than one already held (reordered datagrams)."""
+    non_finite: int = 0
+    """States dropped for a NaN or infinite value."""
+    implausible: int = 0
+    """States dropped as too fast or not following from the sender's earlier state."""
     _states: dict[int, list[MemberState]] = field(default_factory=dict)
     """Per neighbour its last states, stamps in this vehicle's clock."""
     _standing: dict[int, Standing] = field(default_factory=dict)
@@ -86,14 +151,16 @@ class NeighbourTable:
     _prepared: tuple | None = None
     """`_evaluate` of a time ahead (`prepare`); dropped when a state arriving changes it."""
 
-    def __post_init__(self) -> None:
-        if self.forget_s is None:
-            self.forget_s = FORGET_FACTOR * self.timeout_s
-
     def add(self, s: MemberState, t_now_s: float) -> list[str]:
         """A state arrived (processed at this vehicle's time t_now_s); log lines of a clock
         offset found or gone, or a restart."""
         if s.sysid == self.own_sysid:
+            return []
+        if not s.finite:
+            self.non_finite += 1
+            return []
+        if not self._plausible(s, t_now_s):
+            self.implausible += 1
             return []
         used = self._used_prepared(s.sysid)
         log = []
@@ -120,6 +187,18 @@ class NeighbourTable:
         if used is not self._used_prepared(s.sysid):
             self._prepared = None
         return log
+
+    def _plausible(self, s: MemberState, t_now_s: float) -> bool:
+        """`s` (its stamp in its sender's clock) against its sender's newest earlier state
+        (ours: shifted by the offset known so far)."""
+        if self.limits is None:
+            return True
+        offset_ms = int(round(self._offset.get(s.sysid, 0.0) * 1000.0))
+        shifted = replace(s, time_boot_ms=s.time_boot_ms + offset_ms) if offset_ms else s
+        prev = _newest_before(self._states.get(s.sysid, ()), shifted.time_boot_ms + 1)
+        if prev is not None and t_now_s - prev.t_s > self.timeout_s:
+            prev = None  # silent past the timeout: it starts afresh
+        return self.limits.follows(prev, shifted)
 
     def offset_s(self, sysid: int) -> float:
         """What is added to `sysid`'s times to put them in this vehicle's clock."""
@@ -192,9 +271,16 @@ class NeighbourTable:
         age = np.array(ages, dtype=float)
         dt = np.minimum(age, self.timeout_s)[:, None]
         fresh = (age <= self.timeout_s)[:, None]
-        return NeighbourObstacles(tuple(s.sysid for s in used), p + v * dt + 0.5 * a * dt * dt,
-                                  np.where(fresh, v + a * dt, 0.0), np.where(fresh, a, 0.0), age,
-                                  standings)
+        pos, vel = p + v * dt + 0.5 * a * dt * dt, v + a * dt
+        speed_h = np.linalg.norm(vel[:, :2], axis=1)
+        right = np.zeros_like(vel)  # of the horizontal velocity: where a right turn's centre is
+        right[:, 0], right[:, 1] = -vel[:, 1], vel[:, 0]
+        right /= np.maximum(speed_h, 1e-9)[:, None]
+        radius = np.where(fresh[:, 0] | (speed_h < 1e-9), 0.0, self.loiter_radius_m)
+        return NeighbourObstacles(tuple(s.sysid for s in used),
+                                  np.where(fresh, pos, pos + radius[:, None] * right),
+                                  np.where(fresh, vel, 0.0), np.where(fresh, a, 0.0), age,
+                                  standings, radius)
 
     def alive(self, sysid: int, t_s: float) -> bool:
         """Itself, or a neighbour whose newest state before t_s is fresh."""

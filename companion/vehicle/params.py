@@ -27,6 +27,14 @@ PARAM_NAMES: dict[str, str] = {
     "COM_OF_LOSS_T": "setpoint_timeout_s",
 }
 """Vehicle parameter name -> the VehicleConfig field it fills."""
+LOITER_RADIUS_PARAM = "NAV_LOITER_RAD"
+"""The radius of the autopilot's hold and failsafe loiter (PX4's name): what a neighbour whose
+daemon died flies (companion.swarm.neighbours); no field of the scenario's airframe."""
+LOITER_RADIUS_RANGE_M = (10.0, 1000.0)
+PX4_LOITER_RADIUS_M = 80.0
+"""PX4's default NAV_LOITER_RAD, for an autopilot that does not have the parameter."""
+REQUESTED_PARAMS = (*PARAM_NAMES, LOITER_RADIUS_PARAM)
+"""Every name the daemon asks the vehicle for."""
 RETRY_S = 0.3
 """Wall time between requests for a parameter not yet answered."""
 ATTEMPTS = 5
@@ -45,15 +53,16 @@ class ParamRequests:
         """Names to request now (never asked, or unanswered for RETRY_S); gives up on a name
         after ATTEMPTS requests."""
         out = []
-        for name in PARAM_NAMES:
+        for name in REQUESTED_PARAMS:
             if name in self.values:
                 continue
             attempts, last = self._asked.get(name, (0, -float("inf")))
             if now_s - last < RETRY_S:
                 continue
             if attempts >= ATTEMPTS:
-                key = PARAM_NAMES[name]
-                value = float(getattr(self.fallback, key))
+                key = PARAM_NAMES.get(name, "PX4's default")
+                value = (float(getattr(self.fallback, key)) if name in PARAM_NAMES
+                         else PX4_LOITER_RADIUS_M)
                 logger.warning("vehicle has no parameter %s: using the scenario's %s = %g",
                                name, key, value)
                 self.values[name] = value
@@ -64,6 +73,14 @@ class ParamRequests:
 
     def answer(self, name: str, value: float) -> bool:
         """A PARAM_VALUE arrived; True when it was one of ours and in its key's range."""
+        if name == LOITER_RADIUS_PARAM:
+            lo, hi = LOITER_RADIUS_RANGE_M
+            if not lo <= value <= hi:  # NaN too
+                logger.warning("vehicle parameter refused: %s = %r is outside [%g, %g] m",
+                               name, value, lo, hi)
+                return False
+            self.values[name] = float(value)
+            return True
         if name not in PARAM_NAMES:
             return False
         try:
@@ -75,9 +92,15 @@ class ParamRequests:
 
     @property
     def complete(self) -> bool:
-        return len(self.values) == len(PARAM_NAMES)
+        return len(self.values) == len(REQUESTED_PARAMS)
+
+    @property
+    def loiter_radius_m(self) -> float:
+        """NAV_LOITER_RAD as the vehicle reports it, once `complete`."""
+        return self.values[LOITER_RADIUS_PARAM]
 
     def result(self) -> VehicleConfig:
         """The airframe as the vehicle reports it, once `complete` (the scenario's airframe
         choice, which is no vehicle parameter, kept)."""
-        return replace(self.fallback, **{PARAM_NAMES[n]: v for n, v in self.values.items()})
+        return replace(self.fallback, **{PARAM_NAMES[n]: v for n, v in self.values.items()
+                                         if n in PARAM_NAMES})

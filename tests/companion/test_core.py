@@ -20,11 +20,11 @@ from companion.config import build_config
 from companion.core import (DEFER_FRACTION, HEARTBEAT_PERIOD_S, HOLD_WAIT_S, POLL_PERIOD_S,
                             STATUS_PERIOD_S, CompanionCore, ToBus, ToVehicle, VehicleUnreachable)
 from companion.swarm.wire import BusDecoder, encode_member
-from companion.vehicle.params import PARAM_NAMES
+from companion.vehicle.params import REQUESTED_PARAMS
 from companion.vehicle.supervisor import Stage
 
 SCENARIO = Path("tests/companion/scenarios/single.toml")
-VEHICLE_PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7,
+VEHICLE_PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7, "NAV_LOITER_RAD": 100.0,
                   "CT_THR_ACC": 8.0, "CT_DRAG_K": 0.0128, "COM_OF_LOSS_T": 0.5}
 PEER = ("127.0.0.1", 45999)
 T0 = 1000.0
@@ -124,7 +124,7 @@ def test_heartbeats_once_a_second_as_an_onboard_controller_and_asks_for_the_para
     assert b.of("HEARTBEAT"), "the vehicle learns of its companion at once"
     b.run_until(3.5 + POLL_PERIOD_S)
     names = {m.param_id for m in b.of("PARAM_REQUEST_READ")}
-    assert names == set(PARAM_NAMES)
+    assert names == set(REQUESTED_PARAMS)
     assert all((m.target_system, m.target_component) == (1, 1) for m in b.of("PARAM_REQUEST_READ"))
 
 

@@ -1,6 +1,8 @@
 """The daemon's pure core, several nodes in memory on explicit time (tests/companion/harness):
 who leads, what a takeover does to the leader, determinism, hand-off requests."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,7 @@ from companion.control import mission, orchestration
 from companion.control.mission import Phase
 from companion.control.tick import leader_from_vehicle
 from companion.swarm.neighbours import NeighbourTable
-from companion.swarm.wire import GroupBroadcast
+from companion.swarm.wire import GroupBroadcast, MemberState
 from tests.companion.harness import Swarm
 
 TRIO = load_scenario("tests/companion/scenarios/trio.toml")
@@ -153,14 +155,21 @@ def leading_node_at_a_hand_off(requested_holder):
     return node, sample, leader
 
 
+def heard_neighbours(swarm, t_ms):
+    """Members 2 and 3 of TRIO as heard one tick before t_ms, flying no leader yet."""
+    return [MemberState(k, t_ms - 20, swarm.sample(k - 1).pos_ned_m, swarm.sample(k - 1).vel_ned_mps,
+                        np.zeros(3), 0.0, math.nan, 0, False) for k in (2, 3)]
+
+
 @pytest.mark.parametrize("holder", [1, 3])
 def test_a_leader_node_makes_the_orchestrations_decisions_at_a_hand_off(holder):
     node, sample, leader = leading_node_at_a_hand_off(holder)
     group = node.leading
-    out = node.tick(sample, [], [])  # its neighbours unheard: only its own error counts
+    swarm = Swarm(TRIO)
+    out = node.tick(sample, heard_neighbours(swarm, sample.time_boot_ms), [])
     expected = orchestration.advance_group(
-        group, leader, {1: out.member.formation_error_m}, sample.t_s, node.params, None,
-        states={1: (sample.pos_ned_m, sample.vel_ned_mps)})
+        group, leader, {1: out.member.formation_error_m, 2: math.nan, 3: math.nan}, sample.t_s,
+        node.params, None, states={1: (sample.pos_ned_m, sample.vel_ned_mps)})
     (held,) = expected.split
     sent = {b.group.group_id: b for b in out.broadcasts}
     assert sorted(sent) == [0, holder] and sent[holder].group.members == (holder,)
@@ -173,6 +182,14 @@ def test_a_leader_node_makes_the_orchestrations_decisions_at_a_hand_off(holder):
     assert (node.leader.t_s, node.leader.chi) == (mine.leader.t_s, mine.leader.chi)
     assert [f"t={e.t_s:.1f} s {e.text}" for e in expected.events] == \
         [l for l in out.log if l.startswith("t=")]
+
+
+def test_a_requested_holder_whose_state_is_not_fresh_is_never_named_holder():
+    node, sample, _ = leading_node_at_a_hand_off(3)
+    out = node.tick(sample, [], [])  # UAVs 2 and 3 unheard (dead): only node 1 is present
+    sent = {b.group.group_id: b for b in out.broadcasts}
+    assert sorted(sent) == [0, 1], "the leader node holds itself rather than name a dead UAV"
+    assert sent[0].group.members == (2, 3)
 
 
 def test_a_holder_node_starts_its_own_leader_from_its_own_state_when_its_group_comes_without_one():

@@ -7,7 +7,7 @@ from cloudtrack.mavio import px4
 from cloudtrack.mavio.dialects import load
 from cloudtrack.scenario import VehicleConfig
 from companion.vehicle.flavour import Px4BodyRates
-from companion.vehicle.params import ATTEMPTS, PARAM_NAMES, RETRY_S
+from companion.vehicle.params import ATTEMPTS, REQUESTED_PARAMS, RETRY_S
 from companion.vehicle.supervisor import Stage, Supervisor
 
 M = load()
@@ -38,7 +38,7 @@ class FromVehicle:
         return cls._stamp(M.MAVLink_command_ack_message(command, result, 0, 0, K, 191))
 
 
-VALUES = {"FW_AIRSPD_MIN": 11.0, "FW_AIRSPD_MAX": 24.0, "CT_OMEGA_MAX": 0.6,
+VALUES = {"FW_AIRSPD_MIN": 11.0, "FW_AIRSPD_MAX": 24.0, "CT_OMEGA_MAX": 0.6, "NAV_LOITER_RAD": 90.0,
           "CT_THR_ACC": 7.5, "CT_DRAG_K": 0.012, "COM_OF_LOSS_T": 0.4}
 
 
@@ -70,7 +70,7 @@ def test_waits_for_the_vehicles_heartbeat_then_asks_for_its_parameters_by_name()
     assert s.stage is Stage.WAIT_VEHICLE, "another system's vehicle is not ours"
     s.on_message(FromVehicle.heartbeat(), 0.1)
     sent = s.poll(0.1, True)
-    assert sorted(m.param_id for m in sent) == sorted(PARAM_NAMES)
+    assert sorted(m.param_id for m in sent) == sorted(REQUESTED_PARAMS)
     assert all((m.target_system, m.target_component, m.param_index) == (K, 1, -1) for m in sent)
     assert s.poll(0.1 + RETRY_S / 2, True) == [], "not asked again before the retry interval"
     for name, value in VALUES.items():
