@@ -15,9 +15,12 @@ Who leads (`Leadership.decide`), evaluated by every member at every tick:
   state is fresh); it continues from the last broadcast, its leader state propagated to now
   along its own turn and climb rates, so nothing jumps;
 - before any broadcast was heard, the lowest alive member of the initial group starts the
-  mission after `leader_timeout_s` of listening, unless an alive neighbour already flies in a
-  group (a restarted daemon waits for the running mission's broadcasts instead of starting a
-  second one).
+  mission once it has listened `leader_timeout_s` and every member of the initial group is
+  alive, or, with members missing, once it has listened START_WAIT_FACTOR x
+  `leader_timeout_s`; never while an alive neighbour already flies in a group (a restarted
+  daemon waits for the running mission's broadcasts instead of starting a second one). So who
+  starts the mission, and from whose state its first leader is built, depends on the ids, not
+  on which daemon came up first: a daemon started before UAV 1's waits for it.
 Pure: time is an argument.
 """
 
@@ -32,6 +35,9 @@ from companion.swarm.wire import GroupBroadcast
 
 HISTORY = 3
 """Broadcasts kept per group."""
+START_WAIT_FACTOR = 10.0
+"""Leader timeouts of listening after which the mission starts without the members not heard
+(a daemon that never came up)."""
 
 
 @dataclass
@@ -105,7 +111,10 @@ class Leadership:
             return Decision.LEAD, ""
         if heard is None:
             listened = t_s - self.first_tick_s
-            if (listened >= self.leader_timeout_s and not running()
+            everyone = all(m == self.own or alive(m) for m in self.initial_members)
+            waited = listened >= (self.leader_timeout_s if everyone else
+                                  START_WAIT_FACTOR * self.leader_timeout_s)
+            if (waited and not running()
                     and self._lowest_alive(self.initial_members, alive, None)):
                 return Decision.START, (f"no group heard for {listened:.1f} s: starting the mission "
                                         f"as leader node of group {FIRST_GROUP_ID}")

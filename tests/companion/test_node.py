@@ -11,6 +11,7 @@ from companion import node as node_module
 from companion.control import mission, orchestration
 from companion.control.mission import Phase
 from companion.control.tick import leader_from_vehicle
+from companion.swarm.groups import START_WAIT_FACTOR
 from companion.swarm.neighbours import NeighbourTable
 from companion.swarm.wire import GroupBroadcast, MemberState
 from tests.companion.harness import Swarm
@@ -31,6 +32,24 @@ def test_nobody_leads_while_listening_then_the_lowest_starts_the_mission():
     assert leader_nodes(swarm) == [1]
     assert all(swarm.outputs[k][-1].flying for k in (1, 2, 3))
     assert all(swarm.nodes[k].group.members == (1, 2, 3) for k in (1, 2, 3))
+
+
+def test_the_lowest_id_starts_the_mission_whichever_daemon_comes_up_first():
+    swarm = Swarm(TRIO, leader_timeout_s=1.0)
+    swarm.run_until(1.5, alive={2, 3})  # UAV 1's daemon comes up 1.5 s after the others'
+    assert leader_nodes(swarm) == [], "node 2 waits for UAV 1 rather than start the mission"
+    swarm.run_until(3.0)
+    assert leader_nodes(swarm) == [1]
+    assert not any(o.broadcasts for k in (2, 3) for o in swarm.outputs[k]), "only node 1 led"
+
+
+def test_without_a_member_ever_heard_the_lowest_alive_starts_after_the_start_wait():
+    swarm = Swarm(TRIO, leader_timeout_s=1.0)
+    wait_s = START_WAIT_FACTOR * 1.0
+    swarm.run_until(wait_s - 0.1, alive={2, 3})
+    assert leader_nodes(swarm) == []
+    swarm.run_until(wait_s + 0.2, alive={2, 3})
+    assert leader_nodes(swarm, alive={2, 3}) == [2]
 
 
 def test_the_same_run_whatever_order_the_nodes_tick_and_hear_each_other_in():
