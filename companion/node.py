@@ -14,6 +14,12 @@ Timing, so that a lockstep run does not depend on scheduling: at the tick of tim
 flies the leader state for t that its leader node broadcast at the tick before, and uses the
 other UAVs' states (as obstacles, samples, formation errors, hand-off relays) of the tick
 before. No I/O, no clock: time is the vehicle's, in the sample.
+
+Mission events (`ct:hold`, `ct:formed`) reach the ground station over two lossy hops (bus-less:
+this daemon to its vehicle, the vehicle to the ground station), so each is sent
+EVENT_REPEATS times, EVENT_REPEAT_S of vehicle time apart (the ground station counts each
+holder once and takes the earliest formed time): with 20 % loss on each hop all copies are lost
+with probability 0.36^10 = 4e-5.
 """
 
 from __future__ import annotations
@@ -39,6 +45,12 @@ from companion.swarm.neighbours import NeighbourLimits, NeighbourObstacles, Neig
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
 from companion.vehicle.flavour import SampleEncoder
 from companion.vehicle.telemetry import VehicleSample
+
+EVENT_REPEATS = 10
+"""Copies of each mission event sent (module docstring)."""
+EVENT_REPEAT_S = 2.0
+"""Vehicle time between two copies of a mission event."""
+
 
 @dataclass(frozen=True)
 class TickOutput:
@@ -102,6 +114,8 @@ class UavNode:
     """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
     _kept_target: tuple[LeaderState, bool, FormationTarget] | None = None
     """The last `_target` and what it was for."""
+    _repeats: list[tuple[str, float, int]] = field(default_factory=list)
+    """Mission events still to repeat: (text, when next, copies left)."""
     _log: list[str] = field(default_factory=list)
     _heard_log: list[str] = field(default_factory=list)
     """Log lines of what was heard since the last tick."""
@@ -199,8 +213,10 @@ class UavNode:
         self.group = self.leading if self.leading is not None else group
         if self.group is not None and self.group.phase is mission.Phase.HOLD and \
                 self.group.holding is not None and not self._hold_sent:
-            texts.append(format_hold(self.uav, self.group.holding.center_w_m, self.group.holding.t_found_s))
+            self._announce(format_hold(self.uav, self.group.holding.center_w_m,
+                                       self.group.holding.t_found_s), t, texts)
             self._hold_sent = True
+        self._repeat(t, texts)
         handoff = None
         if self.handoff_pending is not None:
             if self.group is not None and self.group.requested_holder == self.handoff_pending:
@@ -293,7 +309,7 @@ class UavNode:
         adv = orchestration.advance_group(g, leader, errors, t, self.params, self._window, request,
                                           {self.uav: (sample.pos_ned_m, sample.vel_ned_mps)})
         if adv.formed and not self._formed_sent:
-            texts.append(format_formed(t))
+            self._announce(format_formed(t), t, texts)
             log.append(f"formation formed at t = {t:.1f} s")
             self._formed_sent = True
         log.extend(f"t={ev.t_s:.1f} s {ev.text}" for ev in adv.events)
@@ -309,6 +325,22 @@ class UavNode:
         return tuple(out)
 
     # ------------------------------------------------------------------ helpers
+
+    def _announce(self, text: str, t_s: float, texts: list[str]) -> None:
+        """A mission event now, and its repeats later (module docstring)."""
+        texts.append(text)
+        self._repeats.append((text, t_s + EVENT_REPEAT_S, EVENT_REPEATS - 1))
+
+    def _repeat(self, t_s: float, texts: list[str]) -> None:
+        """The copies of mission events due at t_s."""
+        kept = []
+        for text, at, left in self._repeats:
+            if t_s >= at:
+                texts.append(text)
+                at, left = at + EVENT_REPEAT_S, left - 1
+            if left > 0:
+                kept.append((text, at, left))
+        self._repeats = kept
 
     def _propagate(self, leader: LeaderState, t_s: float) -> LeaderState:
         """The leader at t_s along its own turn and climb rates (no jump), when it is older."""

@@ -29,7 +29,9 @@ class GroundStation:
     """UAV id -> the hold line it sent."""
     formed_t_s: float | None = None
     notices: list[str] = field(default_factory=list)
-    """STATUSTEXT lines not yet shown, 'UAV k: text'."""
+    """STATUSTEXT lines not yet shown, 'UAV k: text'; each once (the daemons repeat their
+    mission events against loss)."""
+    _seen: set[str] = field(default_factory=set)
     messages: int = 0
 
     def on_messages(self, msgs: list, _addr) -> None:
@@ -56,7 +58,10 @@ class GroundStation:
         formed = parse_formed(text)
         if formed is not None and self.formed_t_s is None:
             self.formed_t_s = formed
-        self.notices.append(f"UAV {sysid}: {text}")
+        notice = f"UAV {sysid}: {text}"
+        if notice not in self._seen:
+            self._seen.add(notice)
+            self.notices.append(notice)
 
 
 async def open_ground_station(host: str, port: int, tlog_path: Path) -> tuple[GroundStation, MavUdpEndpoint]:

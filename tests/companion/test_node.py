@@ -8,6 +8,7 @@ import pytest
 
 from cloudtrack.scenario import load_scenario
 from companion import node as node_module
+from companion.node import EVENT_REPEAT_S, EVENT_REPEATS
 from companion.control import mission, orchestration
 from companion.control.mission import Phase
 from companion.control.tick import leader_from_vehicle
@@ -224,3 +225,18 @@ def test_a_holder_node_starts_its_own_leader_from_its_own_state_when_its_group_c
     np.testing.assert_array_equal(node3.leader.pos_w_m, orchestration.advance_group(
         hold, leader_from_vehicle(sample.pos_ned_m, sample.vel_ned_mps, sample.t_s, swarm.params),
         {3: 0.0}, sample.t_s, swarm.params, None).remaining.leader.pos_w_m)
+
+
+def test_a_hold_event_is_sent_again_every_repeat_period_until_all_its_copies_are_out():
+    swarm = Swarm(TRIO)
+    node, sample = swarm.nodes[1], swarm.sample(0)
+    leader = orchestration.first_leader(1, sample.pos_ned_m, sample.vel_ned_mps, sample.t_s, swarm.params)
+    patch = mission.FoundPatch(np.array([0.0, 0.0, -100.0]), 100.0, 120.0, 1, 0.0)
+    node.leading, node.leader = mission.GroupState(
+        0, (1, 2, 3), Phase.TRACK, requested_holder=1,
+        pending=mission.PendingRelease(patch, leader.chi)), leader
+    swarm.run_until(EVENT_REPEATS * EVENT_REPEAT_S + 1.0)
+    sent = [(o.leader.t_s, t) for o in swarm.outputs[1] for t in o.statustext if t.startswith("ct:hold")]
+    assert len(sent) == EVENT_REPEATS and len({t for _, t in sent}) == 1, "the same line each time"
+    gaps = np.diff([t for t, _ in sent])
+    np.testing.assert_allclose(gaps, EVENT_REPEAT_S, atol=swarm.params.dt_s)

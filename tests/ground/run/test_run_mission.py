@@ -78,7 +78,7 @@ def test_handoff_command_is_acknowledged_and_obeyed(run):
     assert ack.returncode == 0, ack.stderr
     positions, texts = read_tlog(out / "telemetry.tlog")
     holds = [t for sysid, comp, t in texts if comp == 191 and t.startswith("ct:hold")]
-    assert [h.split()[1] for h in holds] == ["2"], texts  # UAV 2 holds, not the policy's UAV 3
+    assert {h.split()[1] for h in holds} == {"2"}, texts  # UAV 2 holds (its copies against loss), not the policy's UAV 3
     # UAV 2 circles the first maximum (0, -200) at r_d in the wind frame, from the tlog alone
     sc = load_scenario(PAPER)
     t, xyz = positions[2][:, 0], positions[2][:, 1:]
