@@ -307,6 +307,7 @@ class CompanionCore:
 
     def _tick(self, sample: VehicleSample, now_s: float) -> None:
         self._finish_tick(now_s)
+        self.supervisor.note_telemetry(now_s)
         self._hear_at = math.inf  # the tick hears the bus itself
         if self.node is not None and sample.t_s < self._last_t_s:
             logger.warning("vehicle time went back from %.2f s to %.2f s: it restarted; "

@@ -15,6 +15,14 @@ stopped waiting for a slow daemon) is taken back: STANDBY, and OFFBOARD again as
 conditions hold. Leaving it otherwise while the link is up is an operator's decision and is
 not fought: stage OVERRIDDEN until the link is lost and found again or the daemon restarts.
 `shutdown()` asks for the hold mode.
+
+Telemetry that goes silent while the link is up (heartbeats still come; a stream was stopped,
+e.g. by someone's SET_MESSAGE_INTERVAL(-1)) is asked for again: after TELEMETRY_SILENCE_S
+without a tick (`note_telemetry`), once every COMMAND_RETRY_S, first by SET_MESSAGE_INTERVAL
+again (INTERVAL_TRIES times), then by MAV_CMD_REQUEST_MESSAGE of each message, the two in
+turn from then on. A vehicle flown in offboard that has had no tick for TELEMETRY_GIVE_UP_S
+cannot be fed setpoints: it is handed to its autopilot's hold (stage STARVED), and taken back
+(STANDBY, then OFFBOARD as above) once its telemetry flows again.
 """
 
 from __future__ import annotations
@@ -33,6 +41,14 @@ logger = logging.getLogger(__name__)
 COMMAND_RETRY_S = 1.0
 """Wall time between repeats of an arm or mode command that has not taken effect."""
 TELEMETRY_IDS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT")
+TELEMETRY_SILENCE_S = 1.0
+"""Wall time without a tick before it is asked for: a lockstep SITL waits up to its 1 s answer
+timeout for a slow daemon, sending nothing meanwhile."""
+INTERVAL_TRIES = 2
+"""SET_MESSAGE_INTERVAL repeats before REQUEST_MESSAGE is tried."""
+TELEMETRY_GIVE_UP_S = TELEMETRY_SILENCE_S + 2 * INTERVAL_TRIES * COMMAND_RETRY_S
+"""Wall time without a tick after which a vehicle in offboard goes to its own hold: every kind
+of request has been tried twice."""
 
 
 class Stage(enum.Enum):
@@ -42,6 +58,7 @@ class Stage(enum.Enum):
     ENGAGING = "switching to offboard"
     OFFBOARD = "offboard"
     OVERRIDDEN = "vehicle left offboard; not re-engaging"
+    STARVED = "no telemetry: vehicle handed to its own hold; asking for telemetry"
     HOLD = "hold requested"
 
 
@@ -73,6 +90,12 @@ class Supervisor:
     _waiting_logged: bool = False
     _pending: dict[int, str] = field(default_factory=dict)
     _outbox: list = field(default_factory=list)
+    _telemetry_s: float | None = None
+    """Wall time of the last tick (or since when one is expected)."""
+    _telemetry_asks: int = 0
+    _telemetry_asked_s: float = -float("inf")
+    telemetry_requests: int = 0
+    """Requests for silent telemetry sent (SET_MESSAGE_INTERVAL or REQUEST_MESSAGE rounds)."""
 
     # ------------------------------------------------------------------ input
 
@@ -86,6 +109,7 @@ class Supervisor:
                 return
             self.link_epoch += 1
             self.setpoints_since_up = 0
+            self._telemetry_s, self._telemetry_asks = None, 0
             self._requests = ParamRequests(self.fallback)
             self._enter(Stage.PARAMS, f"vehicle {self.vehicle_sysid} found (link epoch {self.link_epoch})")
         if kind == "HEARTBEAT" and msg.get_srcComponent() == VEHICLE_COMPONENT:
@@ -130,6 +154,13 @@ class Supervisor:
                                    f"m/s^2, drag {p.drag_coeff_per_m:g} 1/m, setpoint timeout "
                                    f"{p.setpoint_timeout_s:g} s")
 
+    def note_telemetry(self, now_s: float) -> None:
+        """A tick of telemetry was assembled."""
+        self._telemetry_s = now_s
+        self._telemetry_asks = 0
+        if self.stage is Stage.STARVED:
+            self._enter(Stage.STANDBY, "telemetry flows again: re-engaging")
+
     def note_setpoint(self) -> None:
         """The daemon sent a setpoint."""
         self.setpoints_since_up += 1
@@ -145,6 +176,8 @@ class Supervisor:
                                             f"{now_s - self._last_rx_s:.1f} s; setpoints stopped")
             return []
         out, self._outbox = self._outbox, []
+        if self.stage not in (Stage.PARAMS, Stage.OVERRIDDEN):
+            out += self._telemetry_watch(now_s)
         if self.stage is Stage.PARAMS:
             out += [self._param_request(n) for n in self._requests.due(now_s)]
             if self._requests.complete:  # the last ones fell back to the scenario
@@ -171,6 +204,34 @@ class Supervisor:
             return []
         self._enter(Stage.ENGAGING, "requesting offboard")
         return [self._command(now_s, self.flavour.offboard_command(), "offboard")]
+
+    def _telemetry_watch(self, now_s: float) -> list:
+        """Requests for silent telemetry, and the hand-back to the hold (module docstring)."""
+        if self._telemetry_s is None:
+            self._telemetry_s = now_s  # expected from now on
+        silent = now_s - self._telemetry_s
+        out = []
+        if self.stage in (Stage.ENGAGING, Stage.OFFBOARD) and silent >= TELEMETRY_GIVE_UP_S:
+            self._enter(Stage.STARVED, f"no telemetry for {silent:.1f} s: the vehicle cannot be "
+                                       f"fed setpoints; handing it to its own hold")
+            out.append(self._command(now_s, self.flavour.hold_command(), "hold"))
+        if silent < TELEMETRY_SILENCE_S or now_s - self._telemetry_asked_s < COMMAND_RETRY_S:
+            return out
+        self._telemetry_asked_s = now_s
+        self._telemetry_asks += 1
+        self.telemetry_requests += 1
+        by_interval = (self._telemetry_asks <= INTERVAL_TRIES
+                       or (self._telemetry_asks - INTERVAL_TRIES) % 2 == 0)
+        logger.warning("no telemetry for %.1f s: asking again (%s)", silent,
+                       "SET_MESSAGE_INTERVAL" if by_interval else "REQUEST_MESSAGE")
+        return out + (self._interval_requests() if by_interval else self._message_requests())
+
+    def _message_requests(self) -> list:
+        """MAV_CMD_REQUEST_MESSAGE for each tick telemetry message."""
+        m = self.mavlink
+        return [m.MAVLink_command_long_message(
+            self.vehicle_sysid, VEHICLE_COMPONENT, m.MAV_CMD_REQUEST_MESSAGE, 0,
+            getattr(m, f"MAVLINK_MSG_ID_{name}"), 0, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]
 
     def _interval_requests(self) -> list:
         """MAV_CMD_SET_MESSAGE_INTERVAL for the tick telemetry at `rate_hz`."""

@@ -8,7 +8,8 @@ from cloudtrack.mavio.dialects import load
 from cloudtrack.scenario import VehicleConfig
 from companion.vehicle.flavour import Px4BodyRates
 from companion.vehicle.params import ATTEMPTS, REQUESTED_PARAMS, RETRY_S
-from companion.vehicle.supervisor import Stage, Supervisor
+from companion.vehicle.supervisor import (COMMAND_RETRY_S, INTERVAL_TRIES, TELEMETRY_GIVE_UP_S,
+                                          TELEMETRY_SILENCE_S, Stage, Supervisor)
 
 M = load()
 K = 2
@@ -49,6 +50,12 @@ def supervisor(arm=True):
 
 def commands(msgs):
     return [(m.command, m.param1, m.param2, m.param3) for m in msgs if m.get_type() == "COMMAND_LONG"]
+
+
+def fed(s, now, ready):
+    """The poll of a vehicle whose telemetry flows (a tick just assembled)."""
+    s.note_telemetry(now)
+    return s.poll(now, ready)
 
 
 def ready_to_fly(s, now=0.0):
@@ -124,11 +131,11 @@ def test_a_parameter_outside_its_scenario_range_is_refused_and_asked_again(caplo
 def test_arms_then_switches_to_offboard_only_once_setpoints_stream_and_the_laws_are_ready():
     s = supervisor(arm=True)
     ready_to_fly(s)
-    assert commands(s.poll(1.0, ready=False)) == []
-    assert commands(s.poll(1.0, ready=True)) == [(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0)]
-    assert commands(s.poll(1.5, ready=True)) == [], "the arm command is repeated only after 1 s"
+    assert commands(fed(s, 1.0, ready=False)) == []
+    assert commands(fed(s, 1.0, ready=True)) == [(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0)]
+    assert commands(fed(s, 1.5, ready=True)) == [], "the arm command is repeated only after 1 s"
     s.on_message(FromVehicle.heartbeat(armed=True), 1.6)
-    assert commands(s.poll(1.6, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 1.6, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
     assert s.stage is Stage.ENGAGING
     s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD, status=M.MAV_STATE_ACTIVE), 1.7)
     assert s.stage is Stage.OFFBOARD
@@ -137,17 +144,17 @@ def test_arms_then_switches_to_offboard_only_once_setpoints_stream_and_the_laws_
 def test_without_arm_it_waits_for_someone_else_to_arm_the_vehicle():
     s = supervisor(arm=False)
     ready_to_fly(s)
-    assert commands(s.poll(1.0, ready=True)) == []
+    assert commands(fed(s, 1.0, ready=True)) == []
     assert s.stage is Stage.STANDBY
     s.on_message(FromVehicle.heartbeat(armed=True), 2.0)
-    assert commands(s.poll(2.0, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 2.0, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
 
 
 def flying():
     s = supervisor()
     ready_to_fly(s)
     s.on_message(FromVehicle.heartbeat(armed=True), 0.5)
-    s.poll(0.5, True)
+    fed(s, 0.5, True)
     s.on_message(FromVehicle.ack(M.MAV_CMD_DO_SET_MODE), 0.6)
     assert s.stage is Stage.OFFBOARD
     return s
@@ -157,20 +164,20 @@ def test_a_failsafe_out_of_offboard_is_taken_back_an_operators_mode_change_is_no
     s = flying()
     s.on_message(FromVehicle.heartbeat(armed=True, status=M.MAV_STATE_CRITICAL), 1.0)
     assert s.stage is Stage.STANDBY
-    assert commands(s.poll(1.0, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 1.0, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
 
     s = flying()
     s.on_message(FromVehicle.heartbeat(armed=True, status=M.MAV_STATE_ACTIVE), 1.0)
     assert s.stage is Stage.OVERRIDDEN
-    assert commands(s.poll(1.0, True)) == [] and commands(s.poll(5.0, True)) == []
+    assert commands(fed(s, 1.0, True)) == [] and commands(fed(s, 5.0, True)) == []
 
 
 def test_a_silent_vehicle_is_a_lost_link_and_its_return_a_new_epoch():
     s = flying()
     s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), 3.0)
-    s.poll(4.9, True)
+    fed(s, 4.9, True)
     assert s.link_up, "2 s of silence is not yet a lost link"
-    s.poll(5.1, True)
+    fed(s, 5.1, True)
     assert s.stage is Stage.WAIT_VEHICLE and not s.link_up
     s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), 9.0)
     assert s.link_epoch == 2 and s.stage is Stage.PARAMS
@@ -190,8 +197,44 @@ def test_a_refused_offboard_is_logged_and_retried(result, caplog):
     s = supervisor()
     ready_to_fly(s)
     s.on_message(FromVehicle.heartbeat(armed=True), 0.5)
-    s.poll(0.5, True)
+    fed(s, 0.5, True)
     s.on_message(FromVehicle.ack(M.MAV_CMD_DO_SET_MODE, result), 0.6)
     assert "vehicle refused offboard" in caplog.text
     assert s.stage is Stage.ENGAGING
-    assert commands(s.poll(1.6, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 1.6, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+
+
+def test_silent_telemetry_is_asked_for_again_then_the_vehicle_is_handed_to_its_hold():
+    s = flying()
+    s.note_telemetry(1.0)
+    assert commands(s.poll(1.0 + TELEMETRY_SILENCE_S - 0.05, True)) == []
+    asked = []
+    t = 1.0 + TELEMETRY_SILENCE_S
+    while s.stage is Stage.OFFBOARD:
+        s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), t)  # the link lives
+        asked.append((t, [c[0] for c in commands(s.poll(t, True))]))
+        t += 0.05
+    interval, request = M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE
+    rounds = [(at, kinds) for at, kinds in asked if interval in kinds or request in kinds]
+    assert [kinds for _, kinds in rounds[:INTERVAL_TRIES]] == [[interval] * 3] * INTERVAL_TRIES
+    assert rounds[INTERVAL_TRIES][1] == [request] * 3, "then REQUEST_MESSAGE of each message"
+    assert all(b - a >= COMMAND_RETRY_S - 1e-9 for (a, _), (b, _) in zip(rounds, rounds[1:]))
+    assert s.stage is Stage.STARVED and M.MAV_CMD_DO_SET_MODE in asked[-1][1]
+    assert asked[-1][0] - 1.0 >= TELEMETRY_GIVE_UP_S - 1e-9
+    hold = [c for c in commands(s.shutdown(t)) if c[0] == M.MAV_CMD_DO_SET_MODE]
+    assert hold == [] , "already in its own hold: nothing more to ask on the way out"
+
+
+def test_a_starved_vehicle_is_taken_back_once_its_telemetry_flows_again():
+    s = flying()
+    s.note_telemetry(1.0)
+    t = 1.0
+    while s.stage is not Stage.STARVED:
+        t += 0.05
+        s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), t)
+        s.poll(t, True)
+    s.on_message(FromVehicle.ack(M.MAV_CMD_DO_SET_MODE), t)
+    s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.AUTO_LOITER), t + 0.1)
+    s.note_telemetry(t + 0.2)
+    assert s.stage is Stage.STANDBY
+    assert commands(s.poll(t + 0.2, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
