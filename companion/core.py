@@ -404,23 +404,20 @@ class CompanionCore:
                                                      m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
 
     def status_line(self) -> str:
-        c = self.counters
-        return (self._status_line() + f"; telemetry [{self.assembler.counters}] foreign "
-                f"{c.foreign_telemetry}; non-finite setpoints {c.nonfinite_setpoints} bus states "
-                f"{c.nonfinite_bus_states}")
-
-    def _status_line(self) -> str:
         c, n, i = self.counters, self.node, self.inbox
         link, bus = self.link_counters, self.bus_counters
+        neighbours = "" if n is None else (
+            f"; neighbours late {n.neighbours.late} non-finite {n.neighbours.non_finite} "
+            f"implausible {n.neighbours.implausible}, bad broadcasts {n.bad_broadcasts}")
         return (f"stage {self.supervisor.stage.name}, t {self._last_t_s:.1f} s, ticks {c.ticks}, "
                 f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "
-                f"{link.unsent} drops [{self.codec.counters}]; bus in {i.counters.datagrams_in} (own echoes "
-                f"{i.counters.own_echoes}) out {bus.datagrams_out} send errors {bus.send_errors} "
-                f"drops [{i.codec.counters}] incomplete {i.decoder.incomplete}"
-                + (f" late {n.neighbours.late} non-finite {n.neighbours.non_finite} implausible "
-                   f"{n.neighbours.implausible} bad broadcasts {n.bad_broadcasts}"
-                   if n is not None else ""))
-
+                f"{link.unsent} foreign source {link.foreign_source} drops [{self.codec.counters}]; "
+                f"telemetry [{self.assembler.counters}] foreign {c.foreign_telemetry}, asked for "
+                f"again {self.supervisor.telemetry_requests}; non-finite setpoints "
+                f"{c.nonfinite_setpoints} bus states {c.nonfinite_bus_states}; bus in "
+                f"{i.counters.datagrams_in} (own echoes {i.counters.own_echoes}) out "
+                f"{bus.datagrams_out} send errors {bus.send_errors} drops [{i.codec.counters}] "
+                f"incomplete {i.decoder.incomplete}" + neighbours)
 
 TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT"})
 """What the tick is assembled from (companion.vehicle.telemetry): only the autopilot's count."""

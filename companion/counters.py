@@ -14,6 +14,9 @@ class LinkCounters:
     sent: int = 0
     unsent: int = 0
     """Messages that found the link down (nothing to send to) and were not sent."""
+    foreign_source: int = 0
+    """udpin: datagrams claiming to be the vehicle from another address than the one bound at
+    link-up (counted by the transport, dropped)."""
 
 
 @dataclass

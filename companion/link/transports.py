@@ -13,12 +13,14 @@ import abc
 import asyncio
 import logging
 import os
+import time
 from typing import Callable
 
 import serial
 
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.udp import Address, MavUdpEndpoint
+from companion.counters import LinkCounters
 from companion.link.address import LinkAddress, Serial, Tcp, UdpIn, UdpOut
 from companion.link.framing import StreamFramer
 
@@ -32,6 +34,10 @@ MAX_DATAGRAMS_PER_S = 20000.0
 flooding sender cannot starve the control loop; a lockstep SITL at 20x real time sends about
 7000 a second."""
 FLOOD_BURST = 2000.0
+REBIND_AFTER_S = 3.0
+"""udpin: wall time the bound vehicle address must be silent before frames claiming to be the
+vehicle from another address are believed (it restarted on another port); the daemon's default
+link timeout, after which it counts the vehicle lost anyway."""
 
 
 class LinkDown(ConnectionError):
@@ -43,11 +49,19 @@ class LinkOpenError(OSError):
 
 
 class UdpTransport:
-    """UDP: `udpin` answers the address the vehicle's (component 1's) frames come from;
-    `udpout` sends to a fixed address from an ephemeral port."""
+    """UDP: `udpin` answers the address the vehicle's (component 1's) frames come from, bound
+    to it at link-up: a datagram from another address whose frames claim to be the vehicle is
+    dropped and counted (`foreign_source`), so a forged frame cannot move the daemon's reply
+    address, unless the bound address has been silent for REBIND_AFTER_S (then it is the
+    vehicle's new address, logged); `udpout` sends to a fixed address from an ephemeral port."""
 
-    def __init__(self, address: UdpIn | UdpOut, codec: MavCodec, deliver: Deliver, vehicle_sysid: int):
+    def __init__(self, address: UdpIn | UdpOut, codec: MavCodec, deliver: Deliver, vehicle_sysid: int,
+                 counters: LinkCounters | None = None, clock: Callable[[], float] = time.monotonic):
         self.address = address
+        self.counters = counters if counters is not None else LinkCounters()
+        self._clock = clock
+        self._heard_s = -float("inf")
+        """When the bound address was last heard."""
         self._codec = codec
         self._deliver = deliver
         self._vehicle_sysid = vehicle_sysid
@@ -67,9 +81,19 @@ class UdpTransport:
 
     def _received(self, msgs: list, addr: Address) -> None:
         if self._listening:
-            first = msgs[0]
-            if first.get_srcSystem() == self._vehicle_sysid and first.get_srcComponent() == 1:
-                self._remote = addr
+            now = self._clock()
+            if addr == self._remote:
+                self._heard_s = now
+            elif any(m.get_srcSystem() == self._vehicle_sysid for m in msgs):
+                first = msgs[0]
+                if first.get_srcComponent() != 1 or now - self._heard_s <= REBIND_AFTER_S:
+                    self.counters.foreign_source += 1
+                    return
+                if self._remote is not None:
+                    logger.warning("%s: vehicle %d silent at %s:%d for %.1f s, now heard from "
+                                   "%s:%d: answering there", self.address, self._vehicle_sysid,
+                                   *self._remote, now - self._heard_s, *addr)
+                self._remote, self._heard_s = addr, now
         self._deliver(msgs)
 
     @property
@@ -202,10 +226,11 @@ class SerialTransport(_StreamTransport):
         return transport, (read_transport,)
 
 
-def make_transport(address: LinkAddress, codec: MavCodec, deliver: Deliver, vehicle_sysid: int):
+def make_transport(address: LinkAddress, codec: MavCodec, deliver: Deliver, vehicle_sysid: int,
+                   counters: LinkCounters | None = None):
     """The transport for a parsed connection string (not yet opened)."""
     if isinstance(address, (UdpIn, UdpOut)):
-        return UdpTransport(address, codec, deliver, vehicle_sysid)
+        return UdpTransport(address, codec, deliver, vehicle_sysid, counters)
     if isinstance(address, Tcp):
         return TcpTransport(address, codec, deliver)
     if isinstance(address, Serial):

@@ -37,7 +37,7 @@ class VehicleLink:
         self._on_messages = on_messages
         self._tlog = tlog
         self._wall = wall_clock
-        self._transport = make_transport(address, codec, self._deliver, vehicle_sysid)
+        self._transport = make_transport(address, codec, self._deliver, vehicle_sysid, self.counters)
 
     async def open(self) -> None:
         """Bind or connect; raises LinkOpenError when the link cannot be opened."""

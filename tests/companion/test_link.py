@@ -50,6 +50,31 @@ async def test_udpin_answers_the_address_the_vehicle_speaks_from():
         vehicle.close()
 
 
+async def test_udpin_keeps_the_address_bound_at_link_up_against_frames_claiming_to_be_the_vehicle():
+    port = free_udp_port()
+    link, got = companion_link(UdpIn("127.0.0.1", port))
+    await link.open()
+    vehicle, attacker = RawPeer(SYSID, 1), RawPeer(SYSID, 1)
+    try:
+        vehicle.send(heartbeat_from_vehicle(), ("127.0.0.1", port))
+        await eventually(lambda: got)
+        for _ in range(20):
+            attacker.send(heartbeat_from_vehicle(), ("127.0.0.1", port))
+        vehicle.send(statustext("still me"), ("127.0.0.1", port))
+        await eventually(lambda: any(m.get_type() == "STATUSTEXT" for m in got))
+        assert link.counters.foreign_source == 20
+        assert [m.get_type() for m in got] == ["HEARTBEAT", "STATUSTEXT"], "the forged ones dropped"
+        for i in range(5):
+            link.send(statustext(f"reply {i}"))
+        replies = await eventually(lambda: [m for m in vehicle.poll() if m.get_type() == "STATUSTEXT"])
+        # loopback delivers at sendto: a reply sent to the attacker would be in its socket now
+        assert len(replies) == 5 and attacker.poll() == [], "every reply to the vehicle, none to the attacker"
+    finally:
+        link.close()
+        vehicle.close()
+        attacker.close()
+
+
 async def test_udpout_sends_to_its_address_and_reads_the_answers():
     vehicle = RawPeer(SYSID, 1)
     link, got = companion_link(UdpOut("127.0.0.1", vehicle.port))
