@@ -2,10 +2,13 @@
 fresh (held as fixed obstacles, not alive), old ones forgotten; only states from before the
 tick count."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from companion.swarm.neighbours import NeighbourTable, Standing
+from cloudtrack.scenario import VehicleConfig
+from companion.swarm.neighbours import NeighbourLimits, NeighbourTable, Standing
 from companion.swarm.wire import MemberState
 
 
@@ -141,3 +144,43 @@ def test_an_update_at_another_time_than_prepared_is_evaluated_at_its_own():
     o, log = table.update(10.5)
     assert o.age_s == pytest.approx([0.5]) and log == ["neighbour 2: fresh (state 0.50 s old)"]
     assert table.update(10.6)[1] == [], "a standing is logged once"
+
+
+PAPER_LIMITS = NeighbourLimits.of(VehicleConfig())
+
+
+def test_non_finite_too_fast_and_teleported_states_are_dropped_and_counted():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0, limits=PAPER_LIMITS)
+    table.add(state(2, 10.0), 10.0)
+    nan = state(2, 10.02, pos=(0.32, float("nan"), -100.0))
+    table.add(nan, 10.02)
+    assert table.non_finite == 1
+    assert table.add(replace(state(2, 10.02), formation_error_m=float("inf")), 10.02) == []
+    assert table.non_finite == 2, "an infinite formation error is no error at all"
+    table.add(state(2, 10.02, pos=(0.32 + 1.0, 0.0, -100.0)), 10.02)  # 1 m off its own path
+    table.add(state(2, 10.02, pos=(0.32, 0.0, -100.0), vel=(60.0, 0.0, 0.0)), 10.02)  # past 2 v_max
+    assert table.implausible == 2
+    table.add(state(2, 10.02, pos=(0.32, 0.0, -100.0)), 10.02)  # where it really flew
+    assert table.latest_before(2, 10.03).t_s == 10.02 and table.implausible == 2
+    assert table.add(replace(state(2, 10.04, pos=(0.64, 0.0, -100.0)), formation_error_m=float("nan")),
+                     10.04) == [] and \
+        table.latest_before(2, 10.05).t_s == 10.04, "NaN (flies no leader yet) is a state"
+
+
+def test_a_sender_silent_past_the_timeout_starts_afresh_wherever_it_is():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0, limits=PAPER_LIMITS)
+    table.add(state(2, 10.0), 10.0)
+    table.add(state(2, 11.5, pos=(500.0, 0.0, -100.0)), 11.5)
+    assert table.implausible == 0 and table.latest_before(2, 11.6).pos_ned_m[0] == 500.0
+
+
+def test_a_dead_neighbour_is_avoided_as_its_failsafe_loiter_circle_and_never_forgotten():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0, loiter_radius_m=100.0)
+    table.add(state(2, 10.0, acc=(0.0, 0.0, 0.0)), 10.0)  # flying north at 16 m/s
+    o, _ = table.update(3600.0)
+    assert o.standing == (Standing.STALE,), "an hour later it is still there"
+    np.testing.assert_allclose(o.pos_ned_m, [[16.0, 100.0, -100.0]])  # right turn: centre east
+    np.testing.assert_allclose(o.loiter_radius_m, [100.0])
+    seen = o.nearest_to(np.array([16.0, 300.0, -110.0]))
+    np.testing.assert_allclose(seen, [[16.0, 200.0, -100.0]])  # the circle's nearest point
+    np.testing.assert_allclose(o.nearest_to(np.array([16.0, 0.0, -100.0])), [[16.0, 0.0, -100.0]])

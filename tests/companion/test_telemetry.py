@@ -3,7 +3,7 @@
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.vehicle.telemetry import TickAssembler
+from companion.vehicle.telemetry import JUMP_CONFIRM_TICKS, TelemetryLimits, TickAssembler
 
 SQ = 0.5 ** 0.5
 
@@ -49,3 +49,40 @@ def test_a_window_joins_streams_stamped_apart_and_a_reset_forgets():
     a.reset()
     *_, last = [a.add(m) for m in msgs(50)]
     assert last is not None and last.time_boot_ms == 50, "after a reset (vehicle restarted) old stamps count"
+
+
+def add_all(a, ms):
+    """The last sample the messages complete, if any."""
+    out = None
+    for m in ms:
+        out = a.add(m) or out
+    return out
+
+
+LIMITS = TelemetryLimits.of(v_max_mps=25.0, link_timeout_s=3.0, time_rate=1.0)
+
+
+def test_a_tick_with_a_non_finite_or_impossible_value_is_dropped_and_counted():
+    a = TickAssembler(limits=LIMITS)
+    assert add_all(a, msgs(20)) is not None
+    att, pos, dens = msgs(40, density=float("nan"))
+    assert add_all(a, [att, pos, dens]) is None and a.counters.non_finite == 1
+    fast = mavlink.MAVLink_local_position_ned_message(60, 1.0, 2.0, -100.0, 0.0, 51.0, 0.0)
+    assert add_all(a, [msgs(60)[0], fast, msgs(60)[2]]) is None and a.counters.out_of_range == 1
+    skew = mavlink.MAVLink_attitude_quaternion_message(80, 1.0, 0.0, 0.0, 0.5, 0, 0, 0)
+    assert add_all(a, [skew] + msgs(80)[1:]) is None and a.counters.out_of_range == 2
+    assert add_all(a, msgs(100)).time_boot_ms == 100, "good ticks still flow"
+
+
+def test_one_forged_tick_stamped_far_ahead_does_not_move_the_clock_a_real_jump_does():
+    a = TickAssembler(limits=LIMITS)
+    assert add_all(a, msgs(20)).time_boot_ms == 20
+    assert add_all(a, msgs(0xFFFFFF00)) is None and a.counters.implausible_step == 1
+    for t in (40, 60, 80):
+        assert add_all(a, msgs(t)).time_boot_ms == t, "the real ticks after it are not stale"
+    assert a.counters.stale == 0
+    jump = 80 + LIMITS.max_step_ms + 1000
+    out = [add_all(a, msgs(jump + 20 * i)) for i in range(JUMP_CONFIRM_TICKS)]
+    assert out[:-1] == [None] * (JUMP_CONFIRM_TICKS - 1)
+    assert out[-1].time_boot_ms == jump + 20 * (JUMP_CONFIRM_TICKS - 1) and a.counters.clock_jumps == 1
+    assert add_all(a, msgs(100)) is None and a.counters.stale == 3, "the old timeline is gone"

@@ -9,7 +9,7 @@ import pytest
 
 from cloudtrack.scenario import load_scenario
 from companion.control import mission
-from companion.control.orchestration import advance_group, first_leader, formed
+from companion.control.orchestration import advance_group, first_leader, formed, group_error
 from companion.control.tick import ControlParams, formation_targets, leader_from_vehicle
 
 TRIO = load_scenario("tests/companion/scenarios/trio.toml")
@@ -96,3 +96,10 @@ def test_the_requested_holder_stays_instead_of_the_policys():
     start = leader_from_vehicle(POS[1], VEL[1], T, PARAMS)
     step = np.linalg.norm(held.leader.pos_w_m - start.pos_w_m)
     assert step == pytest.approx(PARAMS.guidance.speed_mps * PARAMS.dt_s, rel=1e-6)
+
+
+def test_a_members_non_finite_error_cannot_hold_up_its_groups_convergence_but_it_has_not_formed():
+    assert group_error({1: 0.5, 2: math.nan, 3: 1.0}) == 1.0
+    assert group_error({1: 0.5, 2: math.inf}) == 0.5
+    assert group_error({2: math.nan}) == math.inf
+    assert not formed(FIRST, {1: 0.1, 2: math.inf, 3: 0.1}, PARAMS)

@@ -193,3 +193,17 @@ def test_speed_loop_resets_a_reference_far_from_the_measurement():
     loop, thr = speed_loop_step(loop, LOOP, np.array([0.0]), np.array([16.0]), np.array([0.0]), 0.02)
     assert loop.v_ref_mps[0] == pytest.approx(16.0)
     assert thr[0] == pytest.approx(throttle_feedforward(LOOP, 0.0, 16.0, 0.0))
+
+
+def test_a_non_finite_command_or_measurement_never_enters_the_speed_loops_state():
+    start = SpeedLoopState(np.array([16.0, 16.0, 16.0]), np.array([0.1, 0.1, 0.1]))
+    vdot = np.array([np.nan, 0.5, 0.0])
+    speed = np.array([16.0, 16.0, np.inf])
+    with np.errstate(invalid="ignore"):  # inf - inf: the NaN the state must not keep
+        loop, _ = speed_loop_step(start, LOOP, vdot, speed, np.zeros(3), 0.02)
+    assert np.isfinite(loop.v_ref_mps).all() and np.isfinite(loop.bias_mps2).all()
+    np.testing.assert_array_equal(loop.v_ref_mps[[0, 2]], 16.0)  # kept
+    np.testing.assert_array_equal(loop.bias_mps2[[0, 2]], 0.1)
+    assert loop.v_ref_mps[1] == pytest.approx(16.0 + 0.5 * 0.02), "the good vehicle integrates"
+    loop, thr = speed_loop_step(loop, LOOP, np.zeros(3), np.full(3, 16.0), np.zeros(3), 0.02)
+    assert np.isfinite(thr).all(), "the next good input gives a finite throttle again"
