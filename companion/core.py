@@ -407,8 +407,9 @@ class CompanionCore:
         c, n, i = self.counters, self.node, self.inbox
         link, bus = self.link_counters, self.bus_counters
         neighbours = "" if n is None else (
-            f"; neighbours late {n.neighbours.late} non-finite {n.neighbours.non_finite} "
-            f"implausible {n.neighbours.implausible}, bad broadcasts {n.bad_broadcasts}")
+            f"; neighbours late {n.neighbours.late} foreign {n.neighbours.foreign} non-finite "
+            f"{n.neighbours.non_finite} implausible {n.neighbours.implausible}, bad broadcasts "
+            f"{n.bad_broadcasts}")
         return (f"stage {self.supervisor.stage.name}, t {self._last_t_s:.1f} s, ticks {c.ticks}, "
                 f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "
                 f"{link.unsent} foreign source {link.foreign_source} drops [{self.codec.counters}]; "

@@ -122,7 +122,7 @@ class UavNode:
 
     def __post_init__(self) -> None:
         self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s,
-                                         loiter_radius_m=self.loiter_radius_m,
+                                         loiter_radius_m=self.loiter_radius_m, n_uav=self.n_uav,
                                          limits=NeighbourLimits.of(self.params.limits))
         initial = mission.initial_groups(self.n_uav)[0]
         self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)

@@ -19,7 +19,8 @@ What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
   is avoided for as long as the mission runs.
 Each change of a neighbour's standing is returned once as a log line. Pure: time is an argument.
 
-Plausible states only (`NeighbourLimits`, from the airframe): a state with a non-finite value
+Plausible states only: a state of an id that is no UAV of the swarm is dropped and counted
+`foreign`; with `NeighbourLimits` (from the airframe), a state with a non-finite value
 (`MemberState.finite`) is dropped and counted `non_finite`; one whose ground speed is past
 twice v_max, or that does not follow from the sender's newest earlier state (its position off
 the trapezoid p + (v + v') dt / 2 by more than a_max dt^2 + POSITION_NOISE_M: a forged state
@@ -135,6 +136,11 @@ class NeighbourTable:
     """A stale neighbour's loiter radius (0: a point where it was)."""
     limits: NeighbourLimits | None = None
     """None: states are not checked for plausibility (only for finite values)."""
+    n_uav: int | None = None
+    """The swarm's UAV ids are 1..n_uav: a state of another id is dropped (`foreign`); None:
+    any id."""
+    foreign: int = 0
+    """States of an id that is no UAV of the swarm."""
     late: int = 0
     """States that arrived older than one already held (reordered datagrams)."""
     non_finite: int = 0
@@ -155,6 +161,9 @@ class NeighbourTable:
         """A state arrived (processed at this vehicle's time t_now_s); log lines of a clock
         offset found or gone, or a restart."""
         if s.sysid == self.own_sysid:
+            return []
+        if self.n_uav is not None and not 1 <= s.sysid <= self.n_uav:
+            self.foreign += 1
             return []
         if not s.finite:
             self.non_finite += 1

@@ -45,9 +45,9 @@ def tick(t_ms: int):
             mavlink.MAVLink_named_value_float_message(t_ms, b"PDENS", 12.5)]
 
 
-def realtime_scenario(tmp_path: Path) -> str:
-    path = tmp_path / "single-realtime.toml"
-    path.write_text(SCENARIO.read_text().replace('clock = "lockstep"', 'clock = "realtime"'))
+def realtime_scenario(tmp_path: Path, source: Path = SCENARIO) -> str:
+    path = tmp_path / f"{source.stem}-realtime.toml"
+    path.write_text(source.read_text().replace('clock = "lockstep"', 'clock = "realtime"'))
     return str(path)
 
 
@@ -342,7 +342,7 @@ def test_a_vehicle_flown_in_offboard_is_put_in_hold_on_stop_and_the_core_closes_
 
 
 def test_in_real_time_the_bus_is_heard_between_ticks_for_the_coming_one(tmp_path):
-    b = Bench(scenario=realtime_scenario(tmp_path))
+    b = Bench(scenario=realtime_scenario(tmp_path, SCENARIO.with_name("duo.toml")))
     period = b.core.timing.wall_period_s
     b.up()
     b.send(*tick(40))
