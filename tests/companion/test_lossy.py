@@ -1,0 +1,43 @@
+"""The swarm over a lossy network, in one process (tests/companion/lossy): three daemons' cores
+and the SITL's fleet exchange their real datagrams with 20 % of them lost and the rest delayed
+50 +- 10 ms on every link (vehicle links both ways, the bus, the ground station), seeded."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.companion.lossy import LossyNet, LossySwarm, realtime
+
+TRIO = Path("tests/companion/scenarios/trio.toml")
+SEPARATION_FLOOR_M = 10.0
+"""r_a of the scenario: no pair closer (the acceptance of issue 13)."""
+
+
+def lossy(seed: int) -> LossyNet:
+    return LossyNet(seed, loss=0.2, delay_s=0.05, jitter_s=0.01)
+
+
+def test_under_20_percent_loss_the_mission_starts_and_flies_apart_with_finite_setpoints(tmp_path):
+    swarm = LossySwarm(realtime(TRIO, tmp_path), lossy(1), start_s={1: 0.5, 2: 0.0, 3: 0.2})
+    swarm.run_until(12.0)
+    assert swarm.net.lost > 0.15 * swarm.net.sent
+    assert all(c.supervisor.stage.name == "OFFBOARD" for c in swarm.cores.values())
+    leaders = [k for k, c in swarm.cores.items() if c.node is not None and c.node.leading is not None]
+    assert leaders == [1], "UAV 1 leads though its daemon came up last"
+    # a lost telemetry datagram is a tick not answered: about 80 % of them are
+    assert swarm.nonfinite_setpoints == 0 and swarm.setpoints > 0.7 * 3 * 11.5 * 25
+    assert swarm.min_separation_m > SEPARATION_FLOOR_M
+
+
+@pytest.mark.slow
+def test_under_loss_the_ground_station_gets_the_hold_and_start_order_does_not_change_the_holder(tmp_path):
+    holds = []
+    for start in ({1: 0.0, 2: 0.5, 3: 0.5}, {1: 0.5, 2: 0.0, 3: 0.2}):
+        swarm = LossySwarm(realtime(TRIO, tmp_path), lossy(2), start_s=start)
+        swarm.run_until(55.0)
+        assert swarm.nonfinite_setpoints == 0 and swarm.min_separation_m > SEPARATION_FLOOR_M
+        assert swarm.formed_t_s is not None, "the ground station has the formed event"
+        holds.append(sorted(swarm.holds))
+    assert holds[0] == holds[1] == [3], "UAV 3 holds (policy last) whichever daemon came up first"
