@@ -276,7 +276,7 @@ class UavNode:
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         target = self._target(group, leader)
-        obs = Obstacles(obstacles.nearest_to(sample.pos_ned_m)[None], obstacles.vel_ned_mps[None],
+        obs = Obstacles(obstacles.pos_ned_m[None], obstacles.vel_ned_mps[None],
                         obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool))
         if self._speed is None:
             self._speed = SpeedLoopState.initial(own.speed_mps)

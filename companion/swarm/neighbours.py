@@ -10,11 +10,13 @@ What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
   state with its commanded acceleration (p + v age + a age^2 / 2), and alive (it can lead).
 - STALE, timeout_s < age <= forget_s: never used as if fresh. It is no longer alive (it cannot
   lead, hold or be waited for) and its samples are not used. A vehicle whose daemon died
-  fails safe into its autopilot's loiter, a right turn of radius `loiter_radius_m` (the
-  vehicle's NAV_LOITER_RAD) begun where it was: it stays an obstacle, that circle, centred
-  loiter_radius_m to the right of its horizontal velocity where the extrapolation put it at the
-  timeout, with zero velocity and acceleration (`NeighbourObstacles.nearest_to` puts the
-  row at the point of the circle nearest the UAV that avoids it).
+  fails safe into its autopilot's loiter: a level right turn of radius `loiter_radius_m` (the
+  vehicle's NAV_LOITER_RAD) at its speed, begun from its state where the extrapolation put it
+  at the timeout (sitl.hold's loiter; PX4's holds a fixed ground circle too). It stays an
+  obstacle where that loiter puts it now, with the turn's velocity and centripetal
+  acceleration; with loiter_radius_m 0 (or no horizontal speed) it is held where it was, with
+  zero velocity and acceleration. The phase of the turn is a prediction: a speed off by 1 %
+  moves it 1 % of the distance flown since.
 - FORGOTTEN, age > forget_s: dropped. By default forget_s is infinite: a dead member's loiter
   is avoided for as long as the mission runs.
 Each change of a neighbour's standing is returned once as a log line. Pure: time is an argument.
@@ -109,22 +111,9 @@ class NeighbourObstacles:
     age_s: np.ndarray
     """(M,) age of the state each row comes from, s."""
     standing: tuple[Standing, ...]
-    loiter_radius_m: np.ndarray
-    """(M,) the radius of the loiter a stale row is the centre of (0: a fresh row, a point)."""
 
     def __len__(self) -> int:
         return len(self.sysid)
-
-    def nearest_to(self, pos_ned_m: np.ndarray) -> np.ndarray:
-        """(M, 3) the obstacles as seen from pos_ned_m: a fresh row where it is, a stale row at
-        the point of its loiter circle (horizontal, at its altitude) nearest pos_ned_m."""
-        c, r = self.pos_ned_m, self.loiter_radius_m
-        d = np.asarray(pos_ned_m, dtype=float)[None, :2] - c[:, :2]
-        n = np.linalg.norm(d, axis=1)
-        u = np.where((n > 1e-9)[:, None], d / np.maximum(n, 1e-9)[:, None], [1.0, 0.0])
-        out = c.copy()
-        out[:, :2] += r[:, None] * u
-        return out
 
 
 @dataclass
@@ -281,15 +270,16 @@ class NeighbourTable:
         dt = np.minimum(age, self.timeout_s)[:, None]
         fresh = (age <= self.timeout_s)[:, None]
         pos, vel = p + v * dt + 0.5 * a * dt * dt, v + a * dt
-        speed_h = np.linalg.norm(vel[:, :2], axis=1)
-        right = np.zeros_like(vel)  # of the horizontal velocity: where a right turn's centre is
-        right[:, 0], right[:, 1] = -vel[:, 1], vel[:, 0]
-        right /= np.maximum(speed_h, 1e-9)[:, None]
-        radius = np.where(fresh[:, 0] | (speed_h < 1e-9), 0.0, self.loiter_radius_m)
-        return NeighbourObstacles(tuple(s.sysid for s in used),
-                                  np.where(fresh, pos, pos + radius[:, None] * right),
-                                  np.where(fresh, vel, 0.0), np.where(fresh, a, 0.0), age,
-                                  standings, radius)
+        acc = np.where(fresh, a, 0.0)
+        stale = ~fresh[:, 0]
+        if self.loiter_radius_m > 0.0 and stale.any():
+            pos, vel, acc = pos.copy(), vel.copy(), acc.copy()
+            pos[stale], vel[stale], acc[stale] = _loiter(pos[stale], vel[stale],
+                                                         age[stale] - self.timeout_s,
+                                                         self.loiter_radius_m)
+        else:
+            vel = np.where(fresh, vel, 0.0)
+        return NeighbourObstacles(tuple(s.sysid for s in used), pos, vel, acc, age, standings)
 
     def alive(self, sysid: int, t_s: float) -> bool:
         """Itself, or a neighbour whose newest state before t_s is fresh."""
@@ -312,6 +302,25 @@ class NeighbourTable:
             return (f"neighbour {sysid}: stale, no state for {age:.2f} s: held as a fixed obstacle "
                     f"where it was extrapolated at {self.timeout_s:g} s, not alive")
         return f"neighbour {sysid}: forgotten after {age:.1f} s without a state"
+
+
+def _loiter(pos: np.ndarray, vel: np.ndarray, dt_s: np.ndarray,
+            radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where a level right turn of radius_m begun at (pos, vel) (K, 3) is dt_s (K,) later:
+    position, velocity and acceleration; a row without horizontal speed stays where it is."""
+    speed = np.hypot(vel[:, 0], vel[:, 1])
+    moving = speed > 1e-9
+    u = np.where(moving[:, None], vel[:, :2] / np.maximum(speed, 1e-9)[:, None], [1.0, 0.0])
+    centre = pos[:, :2] + radius_m * np.stack([-u[:, 1], u[:, 0]], -1)  # to the right
+    phi = np.arctan2(pos[:, 1] - centre[:, 1], pos[:, 0] - centre[:, 0]) + speed / radius_m * dt_s
+    c, s = np.cos(phi), np.sin(phi)
+    out_pos = np.where(moving[:, None], np.stack([centre[:, 0] + radius_m * c,
+                                                  centre[:, 1] + radius_m * s, pos[:, 2]], -1), pos)
+    zero = np.zeros_like(c)
+    out_vel = np.where(moving[:, None], np.stack([-speed * s, speed * c, zero], -1), 0.0)
+    w2r = speed * speed / radius_m
+    out_acc = np.where(moving[:, None], np.stack([-w2r * c, -w2r * s, zero], -1), 0.0)
+    return out_pos, out_vel, out_acc
 
 
 def _ms(t_s: float) -> int:

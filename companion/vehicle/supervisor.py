@@ -16,6 +16,10 @@ conditions hold. Leaving it otherwise while the link is up is an operator's deci
 not fought: stage OVERRIDDEN until the link is lost and found again or the daemon restarts.
 `shutdown()` asks for the hold mode.
 
+The telemetry rates are asked for (one SET_MESSAGE_INTERVAL per tick message) until the
+vehicle has acknowledged every one of them, again every COMMAND_RETRY_S: a lost request would
+leave a stream at the vehicle's default rate, and the laws step once per tick.
+
 Telemetry that goes silent while the link is up (heartbeats still come; a stream was stopped,
 e.g. by someone's SET_MESSAGE_INTERVAL(-1)) is asked for again: after TELEMETRY_SILENCE_S
 without a tick (`note_telemetry`), once every COMMAND_RETRY_S, first by SET_MESSAGE_INTERVAL
@@ -90,6 +94,12 @@ class Supervisor:
     _waiting_logged: bool = False
     _pending: dict[int, str] = field(default_factory=dict)
     _outbox: list = field(default_factory=list)
+    _interval_acks: int = 0
+    """SET_MESSAGE_INTERVAL acknowledged since the last requests went out."""
+    _interval_sent_s: float | None = None
+    _now_s: float = 0.0
+    """The time of the last poll or message (the rate requests are stamped with it)."""
+    """When the rate requests last went out (None: not yet due)."""
     _telemetry_s: float | None = None
     """Wall time of the last tick (or since when one is expected)."""
     _telemetry_asks: int = 0
@@ -102,7 +112,7 @@ class Supervisor:
     def on_message(self, msg: Any, now_s: float) -> None:
         if msg.get_srcSystem() != self.vehicle_sysid:
             return
-        self._last_rx_s = now_s
+        self._last_rx_s = self._now_s = now_s
         kind = msg.get_type()
         if self.stage is Stage.WAIT_VEHICLE:
             if kind != "HEARTBEAT" or msg.get_srcComponent() != VEHICLE_COMPONENT:
@@ -134,6 +144,9 @@ class Supervisor:
                 self._enter(Stage.OVERRIDDEN, f"{why}: not re-engaging")
 
     def _ack(self, ack: Any) -> None:
+        m = self.mavlink
+        if ack.command == m.MAV_CMD_SET_MESSAGE_INTERVAL and ack.result == m.MAV_RESULT_ACCEPTED:
+            self._interval_acks += 1
         what = self._pending.pop(ack.command, None)
         if what is None:
             return
@@ -169,6 +182,7 @@ class Supervisor:
 
     def poll(self, now_s: float, ready: bool) -> list:
         """The messages to send now; `ready`: the laws have what they need to fly."""
+        self._now_s = now_s
         if self.stage is Stage.WAIT_VEHICLE or self.stage is Stage.HOLD:
             return []
         if self._last_rx_s is not None and now_s - self._last_rx_s > self.link_timeout_s:
@@ -178,6 +192,10 @@ class Supervisor:
         out, self._outbox = self._outbox, []
         if self.stage not in (Stage.PARAMS, Stage.OVERRIDDEN):
             out += self._telemetry_watch(now_s)
+            if (self._interval_sent_s is not None and self._interval_acks < len(TELEMETRY_IDS)
+                    and now_s - self._interval_sent_s >= COMMAND_RETRY_S
+                    and now_s - self._telemetry_s < TELEMETRY_SILENCE_S):  # else asked for above
+                out += self._interval_requests()
         if self.stage is Stage.PARAMS:
             out += [self._param_request(n) for n in self._requests.due(now_s)]
             if self._requests.complete:  # the last ones fell back to the scenario
@@ -238,6 +256,7 @@ class Supervisor:
         m = self.mavlink
         interval_us = 1e6 / self.rate_hz
         self._pending[m.MAV_CMD_SET_MESSAGE_INTERVAL] = "telemetry rate"
+        self._interval_acks, self._interval_sent_s = 0, self._now_s
         return [m.MAVLink_command_long_message(
             self.vehicle_sysid, VEHICLE_COMPONENT, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
             getattr(m, f"MAVLINK_MSG_ID_{name}"), interval_us, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]

@@ -69,7 +69,8 @@ def realtime(scenario_path: Path, tmp_path: Path) -> Path:
 class LossySwarm:
     """Cores 1..n and their vehicles; `run_until(t_s)`; what the ground station saw."""
 
-    def __init__(self, scenario_path: Path, net: LossyNet, start_s: dict[int, float] | None = None):
+    def __init__(self, scenario_path: Path, net: LossyNet, start_s: dict[int, float] | None = None,
+                 kill_s: dict[int, float] | None = None):
         self.scenario: Scenario = load_scenario(scenario_path)
         n = self.scenario.n_uav
         ids = tuple(range(1, n + 1))
@@ -78,6 +79,9 @@ class LossySwarm:
         self.net = net
         self.start_s = start_s or {k: 0.0 for k in ids}
         """When each daemon comes up (sim time)."""
+        self.kill_s = kill_s or {}
+        """When a daemon dies (kill -9: it sends nothing more, its vehicle fails safe)."""
+        self.killed: set[int] = set()
         self.cores: dict[int, CompanionCore] = {}
         self._configs = {k: build_config({
             "scenario": str(scenario_path), "uav": k, "arm": True,
@@ -101,8 +105,12 @@ class LossySwarm:
     def run_until(self, t_s: float) -> None:
         while self.t_s < t_s - 1e-9:
             now = self.t_s
+            for k, at in self.kill_s.items():
+                if k in self.cores and now >= at:
+                    del self.cores[k]
+                    self.killed.add(k)
             for k, at in self.start_s.items():
-                if k not in self.cores and now >= at:
+                if k not in self.cores and k not in self.killed and now >= at:
                     self.cores[k] = core = CompanionCore(self._configs[k], unix_time_s=1.8e9)
                     self._transmit(k, core.start(now), now)
             for to, data in self.net.due(now):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from sitl.modes import Mode
 from tests.companion.lossy import LossyNet, LossySwarm, realtime
 
 TRIO = Path("tests/companion/scenarios/trio.toml")
@@ -41,3 +42,13 @@ def test_under_loss_the_ground_station_gets_the_hold_and_start_order_does_not_ch
         assert swarm.formed_t_s is not None, "the ground station has the formed event"
         holds.append(sorted(swarm.holds))
     assert holds[0] == holds[1] == [3], "UAV 3 holds (policy last) whichever daemon came up first"
+
+
+@pytest.mark.slow
+def test_a_follower_killed_mid_mission_is_never_named_holder_and_its_loiter_is_kept_clear(tmp_path):
+    swarm = LossySwarm(realtime(TRIO, tmp_path), lossy(3), kill_s={3: 20.0})
+    swarm.run_until(60.0)
+    vehicle = swarm.fleet.by_system_id[3]
+    assert vehicle.modes.mode is not Mode.OFFBOARD, "its vehicle failed safe into its own loiter"
+    assert sorted(swarm.holds) == [2], "the last member present holds, not the dead UAV 3"
+    assert swarm.min_separation_m > SEPARATION_FLOOR_M

@@ -63,7 +63,9 @@ def ready_to_fly(s, now=0.0):
     s.poll(now, False)
     for name, value in VALUES.items():
         s.on_message(FromVehicle.param(name, value), now)
-    s.poll(now, False)
+    rates = [m for m in s.poll(now, False) if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL]
+    for _ in rates:
+        s.on_message(FromVehicle.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL), now)
     for _ in range(s.min_setpoints):
         s.note_setpoint()
 
@@ -237,4 +239,25 @@ def test_a_starved_vehicle_is_taken_back_once_its_telemetry_flows_again():
     s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.AUTO_LOITER), t + 0.1)
     s.note_telemetry(t + 0.2)
     assert s.stage is Stage.STANDBY
-    assert commands(s.poll(t + 0.2, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    modes = [c for c in commands(s.poll(t + 0.2, True)) if c[0] == M.MAV_CMD_DO_SET_MODE]
+    assert modes == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)], "offboard again"
+
+
+def test_the_telemetry_rates_are_asked_for_again_until_every_request_is_acknowledged():
+    s = supervisor()
+    s.on_message(FromVehicle.heartbeat(), 0.0)
+    s.poll(0.0, False)
+    for name, value in VALUES.items():
+        s.on_message(FromVehicle.param(name, value), 0.0)
+    interval = M.MAV_CMD_SET_MESSAGE_INTERVAL
+    first = [c for c in commands(s.poll(0.0, False)) if c[0] == interval]
+    assert len(first) == 3
+    s.on_message(FromVehicle.ack(interval), 0.1)  # two of the three were lost
+    s.note_telemetry(0.5)
+    assert commands(s.poll(0.5, False)) == []
+    again = [c for c in commands(s.poll(1.0, False)) if c[0] == interval]
+    assert again == first, "all three asked for again after the retry interval"
+    for _ in range(3):
+        s.on_message(FromVehicle.ack(interval), 1.1)
+    s.note_telemetry(2.5)
+    assert commands(s.poll(2.5, False)) == [], "all acknowledged: no more"
