@@ -115,6 +115,8 @@ class CoreCounters:
     nonfinite_setpoints: int = 0
     """Setpoints the laws gave with a NaN or infinite value: the last good one, or the neutral
     one, went out instead."""
+    below_stall: int = 0
+    """Ticks slower than half v_min (the stall floor): the neutral setpoint, the laws not run."""
     nonfinite_bus_states: int = 0
     """This UAV's bus states or group broadcasts with a non-finite value: not sent."""
 
@@ -326,6 +328,12 @@ class CompanionCore:
             throttle = neutral_throttle(sample, self._fallback_speed_loop)
             self._setpoint(sample, (0.0, 0.0, 0.0), throttle)
             return
+        if sample.speed_mps < 0.5 * self.node.params.limits.v_min_mps:
+            # below the stall floor (on the ground, or a forged tick): Eq. (33)'s B is singular
+            # at V = 0, the laws cannot fly it; level, the speed held, and the node skips it
+            self.counters.below_stall += 1
+            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self.node.params.speed_loop))
+            return
         rates, throttle = self.node.fly(sample, members, groups)
         self._setpoint(sample, rates, throttle)
         self._unfinished = now_s
@@ -415,7 +423,8 @@ class CompanionCore:
                 f"{link.unsent} foreign source {link.foreign_source} drops [{self.codec.counters}]; "
                 f"telemetry [{self.assembler.counters}] foreign {c.foreign_telemetry}, asked for "
                 f"again {self.supervisor.telemetry_requests}; non-finite setpoints "
-                f"{c.nonfinite_setpoints} bus states {c.nonfinite_bus_states}; bus in "
+                f"{c.nonfinite_setpoints} bus states {c.nonfinite_bus_states}, below stall "
+                f"{c.below_stall}; bus in "
                 f"{i.counters.datagrams_in} (own echoes {i.counters.own_echoes}) out "
                 f"{bus.datagrams_out} send errors {bus.send_errors} drops [{i.codec.counters}] "
                 f"incomplete {i.decoder.incomplete}" + neighbours)

@@ -80,6 +80,24 @@ def test_the_vehicle_port_under_hostile_telemetry_answers_every_real_tick_with_a
     assert core.nonfinite_setpoints == 0 and b.core.node is not None
 
 
+def test_a_vehicle_at_a_standstill_gets_the_neutral_setpoint_not_a_crash():
+    b = Bench()
+    b.up()
+    for t_ms in range(20, 2000, 20):
+        b.send(*tick(t_ms))
+    assert b.core.node.leader is not None, "flying the laws"
+    b.got.clear()
+    still = tick(2000)
+    still[1] = mavlink.MAVLink_local_position_ned_message(2000, -118.0, -80.0, -100.0, 0.0, 0.0, 0.0)
+    b.send(*still)  # V = 0: Eq. (33)'s B is singular there
+    sp, = b.of("SET_ATTITUDE_TARGET")
+    assert (sp.time_boot_ms, sp.body_roll_rate, sp.body_pitch_rate, sp.body_yaw_rate) == (2000, 0, 0, 0)
+    assert math.isfinite(sp.thrust) and b.core.counters.below_stall == 1
+    b.got.clear()
+    b.send(*tick(2020))
+    assert [s.time_boot_ms for s in b.of("SET_ATTITUDE_TARGET")] == [2020] and setpoints_finite(b)
+
+
 def member(sysid, t_ms, pos, vel=(16.0, 0.0, 0.0), err=math.nan, acc=(0.0, 0.0, 0.0)):
     return MemberState(sysid, t_ms, np.array(pos, dtype=float), np.array(vel, dtype=float),
                        np.array(acc, dtype=float), 12.5, err, NO_GROUP, False)
