@@ -19,7 +19,8 @@ Mission events (`ct:hold`, `ct:formed`) reach the ground station over two lossy 
 this daemon to its vehicle, the vehicle to the ground station), so each is sent
 EVENT_REPEATS times, EVENT_REPEAT_S of vehicle time apart (the ground station counts each
 holder once and takes the earliest formed time): with 20 % loss on each hop all copies are lost
-with probability 0.36^10 = 4e-5.
+with probability 0.36^10 = 4e-5. For the same reason a leader node sends the group of a
+holder it split off again every tick until the holder's node is heard leading it.
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
 from companion.vehicle.flavour import SampleEncoder
 from companion.vehicle.telemetry import VehicleSample
 
+SPLIT_RELAY_FACTOR = 2.0
+"""A split holder group is sent again for this many leader timeouts at most (until its holder
+is heard leading it)."""
 EVENT_REPEATS = 10
 """Copies of each mission event sent (module docstring)."""
 EVENT_REPEAT_S = 2.0
@@ -114,6 +118,9 @@ class UavNode:
     """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
     _kept_target: tuple[LeaderState, bool, FormationTarget] | None = None
     """The last `_target` and what it was for."""
+    _splits: list[tuple[GroupBroadcast, float]] = field(default_factory=list)
+    """Holder groups split off by this leader node, sent again each tick until their holder's
+    own node is heard leading them or the time given passes: (broadcast, until)."""
     _repeats: list[tuple[str, float, int]] = field(default_factory=list)
     """Mission events still to repeat: (text, when next, copies left)."""
     _log: list[str] = field(default_factory=list)
@@ -122,7 +129,9 @@ class UavNode:
 
     def __post_init__(self) -> None:
         self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s,
-                                         loiter_radius_m=self.loiter_radius_m, n_uav=self.n_uav,
+                                         loiter_radius_m=self.loiter_radius_m,
+                                         failsafe_s=self.params.limits.setpoint_timeout_s,
+                                         n_uav=self.n_uav,
                                          limits=NeighbourLimits.of(self.params.limits))
         initial = mission.initial_groups(self.n_uav)[0]
         self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)
@@ -210,6 +219,7 @@ class UavNode:
         broadcasts: tuple[GroupBroadcast, ...] = ()
         if self.leading is not None and leader is not None:
             broadcasts = self._lead(sample, leader, err, log, texts)
+        broadcasts += self._relayed_splits(t)
         self.group = self.leading if self.leading is not None else group
         if self.group is not None and self.group.phase is mission.Phase.HOLD and \
                 self.group.holding is not None and not self._hold_sent:
@@ -315,7 +325,10 @@ class UavNode:
         log.extend(f"t={ev.t_s:.1f} s {ev.text}" for ev in adv.events)
         remaining, stamp_s = adv.remaining, adv.remaining.leader.t_s
         out = [GroupBroadcast(self.uav, remaining.group, remaining.leader, stamp_s, self._formed_sent)]
-        out += [GroupBroadcast(self.uav, s.group, None, stamp_s, self._formed_sent) for s in adv.split]
+        split = [GroupBroadcast(self.uav, s.group, None, stamp_s, self._formed_sent) for s in adv.split]
+        out += split
+        self._splits += [(b, t + SPLIT_RELAY_FACTOR * self.leader_timeout_s) for b in split
+                         if self.uav not in b.group.members]
         mine = next((s for s in adv.split if self.uav in s.group.members), None)
         if mine is not None:  # this node stays: it leads its own holding group
             self.leading, self.leader = mine.group, mine.leader
@@ -325,6 +338,18 @@ class UavNode:
         return tuple(out)
 
     # ------------------------------------------------------------------ helpers
+
+    def _relayed_splits(self, t_s: float) -> tuple[GroupBroadcast, ...]:
+        """The split holder groups to send again at t_s (`_splits`): one lost datagram must not
+        leave a holder without its group (it would fly no leader)."""
+        kept = []
+        for b, until in self._splits:
+            own = self.book.visible(b.group.group_id, t_s)
+            taken = own is not None and own.sender != self.uav and own.leader is not None
+            if t_s <= until and not taken:
+                kept.append((b, until))
+        self._splits = kept
+        return tuple(b for b, _ in kept)
 
     def _announce(self, text: str, t_s: float, texts: list[str]) -> None:
         """A mission event now, and its repeats later (module docstring)."""

@@ -9,14 +9,16 @@ What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
 - FRESH, age <= timeout_s: an obstacle of Eq. (40) where it will be now, extrapolated from its
   state with its commanded acceleration (p + v age + a age^2 / 2), and alive (it can lead).
 - STALE, timeout_s < age <= forget_s: never used as if fresh. It is no longer alive (it cannot
-  lead, hold or be waited for) and its samples are not used. A vehicle whose daemon died
-  fails safe into its autopilot's loiter: a level right turn of radius `loiter_radius_m` (the
-  vehicle's NAV_LOITER_RAD) at its speed, begun from its state where the extrapolation put it
-  at the timeout (sitl.hold's loiter; PX4's holds a fixed ground circle too). It stays an
-  obstacle where that loiter puts it now, with the turn's velocity and centripetal
-  acceleration; with loiter_radius_m 0 (or no horizontal speed) it is held where it was, with
-  zero velocity and acceleration. The phase of the turn is a prediction: a speed off by 1 %
-  moves it 1 % of the distance flown since.
+  lead, hold or be waited for) and its samples are not used; with loiter_radius_m 0 it is held
+  where the extrapolation put it at the timeout, with zero velocity and acceleration.
+- Failsafe. With `loiter_radius_m` (the vehicles' NAV_LOITER_RAD) a neighbour unheard for
+  longer than `failsafe_s` (their setpoint timeout: whether its daemon died or only its bus
+  states are lost, its vehicle flies on its last setpoint that long, and 0.5 s of states lost
+  in a row does not happen on a working bus) is where its autopilot's failsafe puts it: its
+  state extrapolated to failsafe_s, then a level right turn of that radius at its speed from
+  there (sitl.hold's loiter; PX4 too holds a fixed ground circle), with the turn's velocity and
+  centripetal acceleration, for as long as the mission runs. The phase of the turn is a
+  prediction: a speed off by 1 % moves it 1 % of the distance flown since.
 - FORGOTTEN, age > forget_s: dropped. By default forget_s is infinite: a dead member's loiter
   is avoided for as long as the mission runs.
 Each change of a neighbour's standing is returned once as a log line. Pure: time is an argument.
@@ -123,6 +125,9 @@ class NeighbourTable:
     forget_s: float = float("inf")
     loiter_radius_m: float = 0.0
     """A stale neighbour's loiter radius (0: a point where it was)."""
+    failsafe_s: float = float("inf")
+    """With a loiter radius: a neighbour unheard for this long (the vehicles' setpoint timeout,
+    COM_OF_LOSS_T) is flying its failsafe loiter (module docstring)."""
     limits: NeighbourLimits | None = None
     """None: states are not checked for plausibility (only for finite values)."""
     n_uav: int | None = None
@@ -269,14 +274,16 @@ class NeighbourTable:
         age = np.array(ages, dtype=float)
         dt = np.minimum(age, self.timeout_s)[:, None]
         fresh = (age <= self.timeout_s)[:, None]
+        if self.loiter_radius_m > 0.0:  # its own command until its failsafe, then the loiter
+            dt = np.minimum(age, self.failsafe_s)[:, None]
         pos, vel = p + v * dt + 0.5 * a * dt * dt, v + a * dt
         acc = np.where(fresh, a, 0.0)
-        stale = ~fresh[:, 0]
-        if self.loiter_radius_m > 0.0 and stale.any():
-            pos, vel, acc = pos.copy(), vel.copy(), acc.copy()
-            pos[stale], vel[stale], acc[stale] = _loiter(pos[stale], vel[stale],
-                                                         age[stale] - self.timeout_s,
-                                                         self.loiter_radius_m)
+        loitering = age > self.failsafe_s
+        if self.loiter_radius_m > 0.0 and loitering.any():
+            pos, vel, acc = pos.copy(), vel.copy(), np.where(loitering[:, None], 0.0, a)
+            pos[loitering], vel[loitering], acc[loitering] = _loiter(
+                pos[loitering], vel[loitering], age[loitering] - self.failsafe_s,
+                self.loiter_radius_m)
         else:
             vel = np.where(fresh, vel, 0.0)
         return NeighbourObstacles(tuple(s.sysid for s in used), pos, vel, acc, age, standings)

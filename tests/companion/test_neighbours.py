@@ -175,14 +175,16 @@ def test_a_sender_silent_past_the_timeout_starts_afresh_wherever_it_is():
 
 
 def test_a_dead_neighbour_is_avoided_where_its_failsafe_loiter_puts_it_and_never_forgotten():
-    table = NeighbourTable(own_sysid=1, timeout_s=1.0, loiter_radius_m=100.0)
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0, loiter_radius_m=100.0, failsafe_s=0.5)
     table.add(state(2, 10.0, acc=(0.0, 0.0, 0.0)), 10.0)  # flying north at 16 m/s
-    quarter_s = 0.5 * np.pi * 100.0 / 16.0  # a quarter of the right turn round (16, 100)
-    o, _ = table.update(11.0 + quarter_s)
+    o, _ = table.update(10.5)
+    np.testing.assert_allclose(o.pos_ned_m, [[8.0, 0.0, -100.0]])  # on its last command
+    quarter_s = 0.5 * np.pi * 100.0 / 16.0  # then a quarter of the right turn round (8, 100)
+    o, _ = table.update(10.5 + quarter_s)
     assert o.standing == (Standing.STALE,)
-    np.testing.assert_allclose(o.pos_ned_m, [[116.0, 100.0, -100.0]], atol=1e-9)
+    np.testing.assert_allclose(o.pos_ned_m, [[108.0, 100.0, -100.0]], atol=1e-9)
     np.testing.assert_allclose(o.vel_ned_mps, [[0.0, 16.0, 0.0]], atol=1e-9)  # heading east
     np.testing.assert_allclose(o.acc_ned_mps2, [[-2.56, 0.0, 0.0]], atol=1e-9)  # V^2 / R inwards
     o, _ = table.update(3600.0)
     assert o.standing == (Standing.STALE,), "an hour later it is still avoided"
-    assert np.hypot(*(o.pos_ned_m[0, :2] - [16.0, 100.0])) == pytest.approx(100.0)
+    assert np.hypot(*(o.pos_ned_m[0, :2] - [8.0, 100.0])) == pytest.approx(100.0)
