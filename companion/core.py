@@ -322,7 +322,7 @@ class CompanionCore:
             control = ControlParams.from_scenario(c.scenario, params)
             self.node = UavNode(c.uav, control, c.scenario.n_uav, c.neighbour_timeout_s,
                                 c.leader_timeout_s, encoder=encoder_for(c.encoder, control.limits),
-                                loiter_radius_m=self.supervisor.loiter_radius_m)
+                                loiter=self.supervisor.loiter)
         members, groups = self.inbox.take()
         if self.node is None:  # no vehicle parameters yet: level, speed held on the scenario's model
             throttle = neutral_throttle(sample, self._fallback_speed_loop)

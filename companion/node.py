@@ -91,8 +91,9 @@ class UavNode:
     leader_timeout_s: float
     encoder: SampleEncoder = field(default_factory=lambda: SampleEncoder(PaperRates()))
     """Eq. (34)'s velocity frame and the body rates of its command (companion.vehicle.flavour)."""
-    loiter_radius_m: float = 0.0
-    """The autopilots' failsafe loiter radius (NAV_LOITER_RAD): a dead neighbour's circle."""
+    loiter: tuple[float, float] = (0.0, 0.0)
+    """The autopilots' failsafe loiter (NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s): what a dead
+    neighbour flies (radius 0: held where it was)."""
     bad_broadcasts: int = 0
     """Group broadcasts heard with a non-finite value, dropped."""
     neighbours: NeighbourTable = field(init=False)
@@ -129,7 +130,8 @@ class UavNode:
 
     def __post_init__(self) -> None:
         self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s,
-                                         loiter_radius_m=self.loiter_radius_m,
+                                         loiter_radius_m=self.loiter[0],
+                                         loiter_speed_mps=self.loiter[1],
                                          failsafe_s=self.params.limits.setpoint_timeout_s,
                                          n_uav=self.n_uav,
                                          limits=NeighbourLimits.of(self.params.limits))

@@ -16,7 +16,8 @@ What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
   states are lost, its vehicle flies on its last setpoint that long, and 0.5 s of states lost
   in a row does not happen on a working bus) is where its autopilot's failsafe puts it: its
   state extrapolated to failsafe_s, then a level right turn of that radius at its speed from
-  there (sitl.hold's loiter; PX4 too holds a fixed ground circle), with the turn's velocity and
+  there, its speed settling on the loiter's airspeed `loiter_speed_mps` (FW_AIRSPD_TRIM)
+  (sitl.hold's loiter; PX4 too holds a fixed ground circle), with the turn's velocity and
   centripetal acceleration, for as long as the mission runs. The phase of the turn is a
   prediction: a speed off by 1 % moves it 1 % of the distance flown since.
 - FORGOTTEN, age > forget_s: dropped. By default forget_s is infinite: a dead member's loiter
@@ -125,6 +126,8 @@ class NeighbourTable:
     forget_s: float = float("inf")
     loiter_radius_m: float = 0.0
     """A stale neighbour's loiter radius (0: a point where it was)."""
+    loiter_speed_mps: float = 0.0
+    """The loiter's airspeed (FW_AIRSPD_TRIM; 0: the neighbour's own speed)."""
     failsafe_s: float = float("inf")
     """With a loiter radius: a neighbour unheard for this long (the vehicles' setpoint timeout,
     COM_OF_LOSS_T) is flying its failsafe loiter (module docstring)."""
@@ -283,7 +286,7 @@ class NeighbourTable:
             pos, vel, acc = pos.copy(), vel.copy(), np.where(loitering[:, None], 0.0, a)
             pos[loitering], vel[loitering], acc[loitering] = _loiter(
                 pos[loitering], vel[loitering], age[loitering] - self.failsafe_s,
-                self.loiter_radius_m)
+                self.loiter_radius_m, self.loiter_speed_mps)
         else:
             vel = np.where(fresh, vel, 0.0)
         return NeighbourObstacles(tuple(s.sysid for s in used), pos, vel, acc, age, standings)
@@ -311,15 +314,26 @@ class NeighbourTable:
         return f"neighbour {sysid}: forgotten after {age:.1f} s without a state"
 
 
-def _loiter(pos: np.ndarray, vel: np.ndarray, dt_s: np.ndarray,
-            radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where a level right turn of radius_m begun at (pos, vel) (K, 3) is dt_s (K,) later:
-    position, velocity and acceleration; a row without horizontal speed stays where it is."""
-    speed = np.hypot(vel[:, 0], vel[:, 1])
-    moving = speed > 1e-9
-    u = np.where(moving[:, None], vel[:, :2] / np.maximum(speed, 1e-9)[:, None], [1.0, 0.0])
+LOITER_SPEED_TAU_S = 2.0
+"""Time constant of the loiter's speed settling on its airspeed (sitl.hold's speed gain of
+0.5 /s; a PX4 TECS is of that order)."""
+
+
+def _loiter(pos: np.ndarray, vel: np.ndarray, dt_s: np.ndarray, radius_m: float,
+            speed_mps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where a level right turn of radius_m begun at (pos, vel) (K, 3) is dt_s (K,) later,
+    its speed settling from |v| on speed_mps (0: |v|) with LOITER_SPEED_TAU_S: position,
+    velocity and acceleration; a row without horizontal speed stays where it is."""
+    v0 = np.hypot(vel[:, 0], vel[:, 1])
+    moving = v0 > 1e-9
+    vt = v0 if speed_mps <= 0.0 else np.full_like(v0, speed_mps)
+    tau = LOITER_SPEED_TAU_S
+    decay = np.exp(-dt_s / tau)
+    flown = vt * dt_s + (v0 - vt) * tau * (1.0 - decay)
+    speed = vt + (v0 - vt) * decay
+    u = np.where(moving[:, None], vel[:, :2] / np.maximum(v0, 1e-9)[:, None], [1.0, 0.0])
     centre = pos[:, :2] + radius_m * np.stack([-u[:, 1], u[:, 0]], -1)  # to the right
-    phi = np.arctan2(pos[:, 1] - centre[:, 1], pos[:, 0] - centre[:, 0]) + speed / radius_m * dt_s
+    phi = np.arctan2(pos[:, 1] - centre[:, 1], pos[:, 0] - centre[:, 0]) + flown / radius_m
     c, s = np.cos(phi), np.sin(phi)
     out_pos = np.where(moving[:, None], np.stack([centre[:, 0] + radius_m * c,
                                                   centre[:, 1] + radius_m * s, pos[:, 2]], -1), pos)

@@ -27,13 +27,14 @@ PARAM_NAMES: dict[str, str] = {
     "COM_OF_LOSS_T": "setpoint_timeout_s",
 }
 """Vehicle parameter name -> the VehicleConfig field it fills."""
-LOITER_RADIUS_PARAM = "NAV_LOITER_RAD"
-"""The radius of the autopilot's hold and failsafe loiter (PX4's name): what a neighbour whose
-daemon died flies (companion.swarm.neighbours); no field of the scenario's airframe."""
-LOITER_RADIUS_RANGE_M = (10.0, 1000.0)
-PX4_LOITER_RADIUS_M = 80.0
-"""PX4's default NAV_LOITER_RAD, for an autopilot that does not have the parameter."""
-REQUESTED_PARAMS = (*PARAM_NAMES, LOITER_RADIUS_PARAM)
+LOITER_PARAMS: dict[str, tuple[float, float, float]] = {
+    "NAV_LOITER_RAD": (10.0, 1000.0, 80.0),
+    "FW_AIRSPD_TRIM": (1.0, 100.0, 15.0),
+}
+"""The autopilot's hold and failsafe loiter (PX4's names): its radius, m, and its airspeed,
+m/s, what a neighbour whose daemon died flies (companion.swarm.neighbours); no fields of the
+scenario's airframe. Name -> (lowest, highest, PX4's default for an autopilot that lacks it)."""
+REQUESTED_PARAMS = (*PARAM_NAMES, *LOITER_PARAMS)
 """Every name the daemon asks the vehicle for."""
 RETRY_S = 0.3
 """Wall time between requests for a parameter not yet answered."""
@@ -62,7 +63,7 @@ class ParamRequests:
             if attempts >= ATTEMPTS:
                 key = PARAM_NAMES.get(name, "PX4's default")
                 value = (float(getattr(self.fallback, key)) if name in PARAM_NAMES
-                         else PX4_LOITER_RADIUS_M)
+                         else LOITER_PARAMS[name][2])
                 logger.warning("vehicle has no parameter %s: using the scenario's %s = %g",
                                name, key, value)
                 self.values[name] = value
@@ -73,10 +74,10 @@ class ParamRequests:
 
     def answer(self, name: str, value: float) -> bool:
         """A PARAM_VALUE arrived; True when it was one of ours and in its key's range."""
-        if name == LOITER_RADIUS_PARAM:
-            lo, hi = LOITER_RADIUS_RANGE_M
+        if name in LOITER_PARAMS:
+            lo, hi, _ = LOITER_PARAMS[name]
             if not lo <= value <= hi:  # NaN too
-                logger.warning("vehicle parameter refused: %s = %r is outside [%g, %g] m",
+                logger.warning("vehicle parameter refused: %s = %r is outside [%g, %g]",
                                name, value, lo, hi)
                 return False
             self.values[name] = float(value)
@@ -95,9 +96,9 @@ class ParamRequests:
         return len(self.values) == len(REQUESTED_PARAMS)
 
     @property
-    def loiter_radius_m(self) -> float:
-        """NAV_LOITER_RAD as the vehicle reports it, once `complete`."""
-        return self.values[LOITER_RADIUS_PARAM]
+    def loiter(self) -> tuple[float, float]:
+        """(NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s) as the vehicle reports them, once `complete`."""
+        return self.values["NAV_LOITER_RAD"], self.values["FW_AIRSPD_TRIM"]
 
     def result(self) -> VehicleConfig:
         """The airframe as the vehicle reports it, once `complete` (the scenario's airframe

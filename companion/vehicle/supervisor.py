@@ -82,8 +82,9 @@ class Supervisor:
     """Setpoints streamed since the link came up before OFFBOARD is requested."""
     stage: Stage = Stage.WAIT_VEHICLE
     params: VehicleConfig | None = None
-    loiter_radius_m: float | None = None
-    """The vehicle's NAV_LOITER_RAD (companion.vehicle.params), with `params`."""
+    loiter: tuple[float, float] | None = None
+    """The vehicle's loiter (NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s; companion.vehicle.params),
+    with `params`."""
     armed: bool = False
     link_epoch: int = 0
     """Counts the times the link came up; the daemon resets its telemetry on a change."""
@@ -159,7 +160,7 @@ class Supervisor:
 
     def _params_done(self) -> None:
         self.params = self._requests.result()
-        self.loiter_radius_m = self._requests.loiter_radius_m
+        self.loiter = self._requests.loiter
         self._outbox.extend(self._interval_requests())
         p = self.params
         self._enter(Stage.STANDBY, f"vehicle parameters: V {p.v_min_mps:g}..{p.v_max_mps:g} m/s, "
