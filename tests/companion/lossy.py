@@ -95,6 +95,9 @@ class LossySwarm:
         self.setpoints = 0
         self.nonfinite_setpoints = 0
         self.min_separation_m = math.inf
+        self.min_to_dead_m = math.inf
+        """Closest approach of any UAV to a killed one's vehicle (its failsafe loiter), since
+        the kill."""
         self._reader = MavCodec(250, 191)
         self._route(self.fleet.start())
 
@@ -123,6 +126,10 @@ class LossySwarm:
             d = np.linalg.norm(p[:, None] - p[None], axis=2)[np.triu_indices(len(p), 1)]
             if d.size:
                 self.min_separation_m = min(self.min_separation_m, float(d.min()))
+            for k in self.killed:
+                others = np.delete(p, k - 1, axis=0)
+                to_dead = float(np.linalg.norm(others - p[k - 1], axis=1).min())
+                self.min_to_dead_m = min(self.min_to_dead_m, to_dead)
 
     def _route(self, out) -> None:
         for sysid, link, data in out:

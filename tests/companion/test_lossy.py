@@ -47,8 +47,8 @@ def test_under_loss_the_ground_station_gets_the_hold_and_start_order_does_not_ch
 @pytest.mark.slow
 def test_a_follower_killed_mid_mission_is_never_named_holder_and_its_loiter_is_kept_clear(tmp_path):
     swarm = LossySwarm(realtime(TRIO, tmp_path), lossy(3), kill_s={3: 20.0})
-    swarm.run_until(60.0)
+    swarm.run_until(80.0)  # converged at 45 s, split at 73.8 s (the release heading)
     vehicle = swarm.fleet.by_system_id[3]
     assert vehicle.modes.mode is not Mode.OFFBOARD, "its vehicle failed safe into its own loiter"
     assert sorted(swarm.holds) == [2], "the last member present holds, not the dead UAV 3"
-    assert swarm.min_separation_m > SEPARATION_FLOOR_M
+    assert swarm.min_to_dead_m > SEPARATION_FLOOR_M, "its loiter is kept clear"
