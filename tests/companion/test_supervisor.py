@@ -39,7 +39,8 @@ class FromVehicle:
         return cls._stamp(M.MAVLink_command_ack_message(command, result, 0, 0, K, 191))
 
 
-VALUES = {"FW_AIRSPD_MIN": 11.0, "FW_AIRSPD_MAX": 24.0, "CT_OMEGA_MAX": 0.6, "NAV_LOITER_RAD": 90.0, "FW_AIRSPD_TRIM": 16.0,
+VALUES = {"FW_AIRSPD_MIN": 11.0, "FW_AIRSPD_MAX": 24.0, "CT_OMEGA_MAX": 0.6,
+          "NAV_LOITER_RAD": 90.0, "FW_AIRSPD_TRIM": 16.0,
           "CT_THR_ACC": 7.5, "CT_DRAG_K": 0.012, "COM_OF_LOSS_T": 0.4}
 
 
