@@ -14,6 +14,13 @@ Timing, so that a lockstep run does not depend on scheduling: at the tick of tim
 flies the leader state for t that its leader node broadcast at the tick before, and uses the
 other UAVs' states (as obstacles, samples, formation errors, hand-off relays) of the tick
 before. No I/O, no clock: time is the vehicle's, in the sample.
+
+Mission events (`ct:hold`, `ct:formed`) reach the ground station over two lossy hops (bus-less:
+this daemon to its vehicle, the vehicle to the ground station), so each is sent
+EVENT_REPEATS times, EVENT_REPEAT_S of vehicle time apart (the ground station counts each
+holder once and takes the earliest formed time): with 20 % loss on each hop all copies are lost
+with probability 0.36^10 = 4e-5. For the same reason a leader node sends the group of a
+holder it split off again every tick until the holder's node is heard leading it.
 """
 
 from __future__ import annotations
@@ -35,10 +42,19 @@ from companion.control.tick import (
     holding_rings, leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
-from companion.swarm.neighbours import NeighbourObstacles, NeighbourTable
+from companion.swarm.neighbours import NeighbourLimits, NeighbourObstacles, NeighbourTable
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState
 from companion.vehicle.flavour import SampleEncoder
 from companion.vehicle.telemetry import VehicleSample
+
+SPLIT_RELAY_FACTOR = 2.0
+"""A split holder group is sent again for this many leader timeouts at most (until its holder
+is heard leading it)."""
+EVENT_REPEATS = 10
+"""Copies of each mission event sent (module docstring)."""
+EVENT_REPEAT_S = 2.0
+"""Vehicle time between two copies of a mission event."""
+
 
 @dataclass(frozen=True)
 class TickOutput:
@@ -78,6 +94,11 @@ class UavNode:
     leader_timeout_s: float
     encoder: SampleEncoder = field(default_factory=lambda: SampleEncoder(PaperRates()))
     """Eq. (34)'s velocity frame and the body rates of its command (companion.vehicle.flavour)."""
+    loiter: tuple[float, float] = (0.0, 0.0)
+    """The autopilots' failsafe loiter (NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s): what a dead
+    neighbour flies (radius 0: held where it was)."""
+    bad_broadcasts: int = 0
+    """Group broadcasts heard with a non-finite value, dropped."""
     neighbours: NeighbourTable = field(init=False)
     book: GroupBook = field(default_factory=GroupBook)
     leading: mission.GroupState | None = None
@@ -106,12 +127,22 @@ class UavNode:
     """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
     _kept_target: tuple[LeaderState, bool, FormationTarget] | None = None
     """The last `_target` and what it was for."""
+    _splits: list[tuple[GroupBroadcast, float]] = field(default_factory=list)
+    """Holder groups split off by this leader node, sent again each tick until their holder's
+    own node is heard leading them or the time given passes: (broadcast, until)."""
+    _repeats: list[tuple[str, float, int]] = field(default_factory=list)
+    """Mission events still to repeat: (text, when next, copies left)."""
     _log: list[str] = field(default_factory=list)
     _heard_log: list[str] = field(default_factory=list)
     """Log lines of what was heard since the last tick."""
 
     def __post_init__(self) -> None:
-        self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s)
+        self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s,
+                                         loiter_radius_m=self.loiter[0],
+                                         loiter_speed_mps=self.loiter[1],
+                                         failsafe_s=self.params.limits.setpoint_timeout_s,
+                                         n_uav=self.n_uav,
+                                         limits=NeighbourLimits.of(self.params.limits))
         initial = mission.initial_groups(self.n_uav)[0]
         self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)
         if self.params.truth is None:
@@ -163,6 +194,9 @@ class UavNode:
         for m in members:
             self._heard_log += self.neighbours.add(m, t_s)
         for b in groups:
+            if not b.finite:
+                self.bad_broadcasts += 1
+                continue
             self.book.add(_in_own_clock(b, self.neighbours.offset_s(b.sender)))
 
     def fly(self, sample: VehicleSample, members: list[MemberState],
@@ -196,11 +230,14 @@ class UavNode:
         broadcasts: tuple[GroupBroadcast, ...] = ()
         if self.leading is not None and leader is not None:
             broadcasts = self._lead(sample, leader, err, log, texts)
+        broadcasts += self._relayed_splits(t)
         self.group = self.leading if self.leading is not None else group
         if self.group is not None and self.group.phase is mission.Phase.HOLD and \
                 self.group.holding is not None and not self._hold_sent:
-            texts.append(format_hold(self.uav, self.group.holding.center_w_m, self.group.holding.t_found_s))
+            self._announce(format_hold(self.uav, self.group.holding.center_w_m,
+                                       self.group.holding.t_found_s), t, texts)
             self._hold_sent = True
+        self._repeat(t, texts)
         handoff = None
         if self.handoff_pending is not None:
             if self.group is not None and self.group.requested_holder == self.handoff_pending:
@@ -314,13 +351,16 @@ class UavNode:
         adv = orchestration.advance_group(g, leader, errors, t, self.params, self._window, request,
                                           {self.uav: (sample.pos_ned_m, sample.vel_ned_mps)})
         if adv.formed and not self._formed_sent:
-            texts.append(format_formed(t))
+            self._announce(format_formed(t), t, texts)
             log.append(f"formation formed at t = {t:.1f} s")
             self._formed_sent = True
         log.extend(f"t={ev.t_s:.1f} s {ev.text}" for ev in adv.events)
         remaining, stamp_s = adv.remaining, adv.remaining.leader.t_s
         out = [GroupBroadcast(self.uav, remaining.group, remaining.leader, stamp_s, self._formed_sent)]
-        out += [GroupBroadcast(self.uav, s.group, None, stamp_s, self._formed_sent) for s in adv.split]
+        split = [GroupBroadcast(self.uav, s.group, None, stamp_s, self._formed_sent) for s in adv.split]
+        out += split
+        self._splits += [(b, t + SPLIT_RELAY_FACTOR * self.leader_timeout_s) for b in split
+                         if self.uav not in b.group.members]
         mine = next((s for s in adv.split if self.uav in s.group.members), None)
         if mine is not None:  # this node stays: it leads its own holding group
             self.leading, self.leader = mine.group, mine.leader
@@ -330,6 +370,34 @@ class UavNode:
         return tuple(out)
 
     # ------------------------------------------------------------------ helpers
+
+    def _relayed_splits(self, t_s: float) -> tuple[GroupBroadcast, ...]:
+        """The split holder groups to send again at t_s (`_splits`): one lost datagram must not
+        leave a holder without its group (it would fly no leader)."""
+        kept = []
+        for b, until in self._splits:
+            own = self.book.visible(b.group.group_id, t_s)
+            taken = own is not None and own.sender != self.uav and own.leader is not None
+            if t_s <= until and not taken:
+                kept.append((b, until))
+        self._splits = kept
+        return tuple(b for b, _ in kept)
+
+    def _announce(self, text: str, t_s: float, texts: list[str]) -> None:
+        """A mission event now, and its repeats later (module docstring)."""
+        texts.append(text)
+        self._repeats.append((text, t_s + EVENT_REPEAT_S, EVENT_REPEATS - 1))
+
+    def _repeat(self, t_s: float, texts: list[str]) -> None:
+        """The copies of mission events due at t_s."""
+        kept = []
+        for text, at, left in self._repeats:
+            if t_s >= at:
+                texts.append(text)
+                at, left = at + EVENT_REPEAT_S, left - 1
+            if left > 0:
+                kept.append((text, at, left))
+        self._repeats = kept
 
     def _propagate(self, leader: LeaderState, t_s: float) -> LeaderState:
         """The leader at t_s along its own turn and climb rates (no jump), when it is older."""

@@ -8,12 +8,30 @@ using the newest state older than T makes the run independent of event-loop sche
 What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
 - FRESH, age <= timeout_s: an obstacle of Eq. (40) where it will be now, extrapolated from its
   state with its commanded acceleration (p + v age + a age^2 / 2), and alive (it can lead).
-- STALE, timeout_s < age <= forget_s: never used as if fresh. It stays an obstacle, frozen where
-  the extrapolation put it at the timeout, with zero velocity and acceleration (a vehicle whose
-  daemon died loiters near where it was; its own velocity says nothing after a failsafe), it is
-  no longer alive (it cannot lead or be waited for) and its samples are not used.
-- FORGOTTEN, age > forget_s: dropped; the position is too old to mean anything.
+- STALE, timeout_s < age <= forget_s: never used as if fresh. It is no longer alive (it cannot
+  lead, hold or be waited for) and its samples are not used; with loiter_radius_m 0 it is held
+  where the extrapolation put it at the timeout, with zero velocity and acceleration.
+- Failsafe. With `loiter_radius_m` (the vehicles' NAV_LOITER_RAD) a neighbour unheard for
+  longer than `failsafe_s` (their setpoint timeout: whether its daemon died or only its bus
+  states are lost, its vehicle flies on its last setpoint that long, and 0.5 s of states lost
+  in a row does not happen on a working bus) is where its autopilot's failsafe puts it: its
+  state extrapolated to failsafe_s, then a level right turn of that radius at its speed from
+  there, its speed settling on the loiter's airspeed `loiter_speed_mps` (FW_AIRSPD_TRIM)
+  (sitl.hold's loiter; PX4 too holds a fixed ground circle), with the turn's velocity and
+  centripetal acceleration, for as long as the mission runs. The phase of the turn is a
+  prediction: a speed off by 1 % moves it 1 % of the distance flown since.
+- FORGOTTEN, age > forget_s: dropped. By default forget_s is infinite: a dead member's loiter
+  is avoided for as long as the mission runs.
 Each change of a neighbour's standing is returned once as a log line. Pure: time is an argument.
+
+Plausible states only: a state of an id that is no UAV of the swarm is dropped and counted
+`foreign`; with `NeighbourLimits` (from the airframe), a state with a non-finite value
+(`MemberState.finite`) is dropped and counted `non_finite`; one whose ground speed is past
+twice v_max, or that does not follow from the sender's newest earlier state (its position off
+the trapezoid p + (v + v') dt / 2 by more than a_max dt^2 + POSITION_NOISE_M: a forged state
+of a real member's id 1 m away, a teleport) is dropped and counted `implausible`. A sender
+whose newest state is older than the timeout starts afresh (as after a restart), so a real
+vehicle whose estimate did jump is back within the timeout.
 
 Clocks. Stamps are the sender's vehicle time. With one clock for all (one SITL; autopilots on
 GPS time) they are used as they are, so a lockstep run stays exact: a state arrives at most a
@@ -34,14 +52,46 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cloudtrack.geometry import GRAVITY_MPS2
+from cloudtrack.scenario import VehicleConfig
 from companion.swarm.wire import MemberState
 
-FORGET_FACTOR = 30.0
-"""forget_s = FORGET_FACTOR x timeout_s unless given."""
 HISTORY = 3
 """States kept per neighbour (the newest older than the tick is the one used)."""
 OFFSET_WINDOW = 50
 """Arrivals over which a neighbour's clock offset is estimated."""
+
+
+POSITION_NOISE_M = 0.5
+"""What a vehicle's position estimate may step by between two states beyond its motion (an
+EKF's correction); a 1 m teleport is past it."""
+
+
+@dataclass(frozen=True)
+class NeighbourLimits:
+    max_speed_mps: float
+    """Ground speed: v_max in a wind slower than v_max."""
+    max_accel_mps2: float
+    """|a| bound: the turn at v_max and omega_max, full thrust and gravity."""
+
+    @classmethod
+    def of(cls, vehicle: VehicleConfig) -> "NeighbourLimits":
+        v = vehicle.v_max_mps
+        return cls(2.0 * v, v * vehicle.omega_max_rps + vehicle.thrust_accel_mps2 + GRAVITY_MPS2)
+
+    def follows(self, prev: MemberState | None, s: MemberState) -> bool:
+        """`s` is a vehicle's state, and where a vehicle in state `prev` (None: unknown) can
+        be (module docstring)."""
+        if float(np.linalg.norm(s.vel_ned_mps)) > self.max_speed_mps:
+            return False
+        if prev is None:
+            return True
+        dt = s.t_s - prev.t_s
+        if dt <= 0.0:
+            return True
+        predicted = prev.pos_ned_m + 0.5 * (prev.vel_ned_mps + s.vel_ned_mps) * dt
+        tol = self.max_accel_mps2 * dt * dt + POSITION_NOISE_M
+        return float(np.linalg.norm(s.pos_ned_m - predicted)) <= tol
 
 
 class Standing(enum.Enum):
@@ -73,9 +123,27 @@ class NeighbourObstacles:
 class NeighbourTable:
     own_sysid: int
     timeout_s: float
-    forget_s: float | None = None
+    forget_s: float = float("inf")
+    loiter_radius_m: float = 0.0
+    """A stale neighbour's loiter radius (0: a point where it was)."""
+    loiter_speed_mps: float = 0.0
+    """The loiter's airspeed (FW_AIRSPD_TRIM; 0: the neighbour's own speed)."""
+    failsafe_s: float = float("inf")
+    """With a loiter radius: a neighbour unheard for this long (the vehicles' setpoint timeout,
+    COM_OF_LOSS_T) is flying its failsafe loiter (module docstring)."""
+    limits: NeighbourLimits | None = None
+    """None: states are not checked for plausibility (only for finite values)."""
+    n_uav: int | None = None
+    """The swarm's UAV ids are 1..n_uav: a state of another id is dropped (`foreign`); None:
+    any id."""
+    foreign: int = 0
+    """States of an id that is no UAV of the swarm."""
     late: int = 0
     """States that arrived older than one already held (reordered datagrams)."""
+    non_finite: int = 0
+    """States dropped for a NaN or infinite value."""
+    implausible: int = 0
+    """States dropped as too fast or not following from the sender's earlier state."""
     _states: dict[int, list[MemberState]] = field(default_factory=dict)
     """Per neighbour its last states, stamps in this vehicle's clock."""
     _standing: dict[int, Standing] = field(default_factory=dict)
@@ -86,14 +154,19 @@ class NeighbourTable:
     _prepared: tuple | None = None
     """`_evaluate` of a time ahead (`prepare`); dropped when a state arriving changes it."""
 
-    def __post_init__(self) -> None:
-        if self.forget_s is None:
-            self.forget_s = FORGET_FACTOR * self.timeout_s
-
     def add(self, s: MemberState, t_now_s: float) -> list[str]:
         """A state arrived (processed at this vehicle's time t_now_s); log lines of a clock
         offset found or gone, or a restart."""
         if s.sysid == self.own_sysid:
+            return []
+        if self.n_uav is not None and not 1 <= s.sysid <= self.n_uav:
+            self.foreign += 1
+            return []
+        if not s.finite:
+            self.non_finite += 1
+            return []
+        if not self._plausible(s, t_now_s):
+            self.implausible += 1
             return []
         used = self._used_prepared(s.sysid)
         log = []
@@ -120,6 +193,18 @@ class NeighbourTable:
         if used is not self._used_prepared(s.sysid):
             self._prepared = None
         return log
+
+    def _plausible(self, s: MemberState, t_now_s: float) -> bool:
+        """`s` (its stamp in its sender's clock) against its sender's newest earlier state
+        (ours: shifted by the offset known so far)."""
+        if self.limits is None:
+            return True
+        offset_ms = int(round(self._offset.get(s.sysid, 0.0) * 1000.0))
+        shifted = replace(s, time_boot_ms=s.time_boot_ms + offset_ms) if offset_ms else s
+        prev = _newest_before(self._states.get(s.sysid, ()), shifted.time_boot_ms + 1)
+        if prev is not None and t_now_s - prev.t_s > self.timeout_s:
+            prev = None  # silent past the timeout: it starts afresh
+        return self.limits.follows(prev, shifted)
 
     def offset_s(self, sysid: int) -> float:
         """What is added to `sysid`'s times to put them in this vehicle's clock."""
@@ -192,9 +277,19 @@ class NeighbourTable:
         age = np.array(ages, dtype=float)
         dt = np.minimum(age, self.timeout_s)[:, None]
         fresh = (age <= self.timeout_s)[:, None]
-        return NeighbourObstacles(tuple(s.sysid for s in used), p + v * dt + 0.5 * a * dt * dt,
-                                  np.where(fresh, v + a * dt, 0.0), np.where(fresh, a, 0.0), age,
-                                  standings)
+        if self.loiter_radius_m > 0.0:  # its own command until its failsafe, then the loiter
+            dt = np.minimum(age, self.failsafe_s)[:, None]
+        pos, vel = p + v * dt + 0.5 * a * dt * dt, v + a * dt
+        acc = np.where(fresh, a, 0.0)
+        loitering = age > self.failsafe_s
+        if self.loiter_radius_m > 0.0 and loitering.any():
+            pos, vel, acc = pos.copy(), vel.copy(), np.where(loitering[:, None], 0.0, a)
+            pos[loitering], vel[loitering], acc[loitering] = _loiter(
+                pos[loitering], vel[loitering], age[loitering] - self.failsafe_s,
+                self.loiter_radius_m, self.loiter_speed_mps)
+        else:
+            vel = np.where(fresh, vel, 0.0)
+        return NeighbourObstacles(tuple(s.sysid for s in used), pos, vel, acc, age, standings)
 
     def alive(self, sysid: int, t_s: float) -> bool:
         """Itself, or a neighbour whose newest state before t_s is fresh."""
@@ -217,6 +312,36 @@ class NeighbourTable:
             return (f"neighbour {sysid}: stale, no state for {age:.2f} s: held as a fixed obstacle "
                     f"where it was extrapolated at {self.timeout_s:g} s, not alive")
         return f"neighbour {sysid}: forgotten after {age:.1f} s without a state"
+
+
+LOITER_SPEED_TAU_S = 2.0
+"""Time constant of the loiter's speed settling on its airspeed (sitl.hold's speed gain of
+0.5 /s; a PX4 TECS is of that order)."""
+
+
+def _loiter(pos: np.ndarray, vel: np.ndarray, dt_s: np.ndarray, radius_m: float,
+            speed_mps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where a level right turn of radius_m begun at (pos, vel) (K, 3) is dt_s (K,) later,
+    its speed settling from |v| on speed_mps (0: |v|) with LOITER_SPEED_TAU_S: position,
+    velocity and acceleration; a row without horizontal speed stays where it is."""
+    v0 = np.hypot(vel[:, 0], vel[:, 1])
+    moving = v0 > 1e-9
+    vt = v0 if speed_mps <= 0.0 else np.full_like(v0, speed_mps)
+    tau = LOITER_SPEED_TAU_S
+    decay = np.exp(-dt_s / tau)
+    flown = vt * dt_s + (v0 - vt) * tau * (1.0 - decay)
+    speed = vt + (v0 - vt) * decay
+    u = np.where(moving[:, None], vel[:, :2] / np.maximum(v0, 1e-9)[:, None], [1.0, 0.0])
+    centre = pos[:, :2] + radius_m * np.stack([-u[:, 1], u[:, 0]], -1)  # to the right
+    phi = np.arctan2(pos[:, 1] - centre[:, 1], pos[:, 0] - centre[:, 0]) + flown / radius_m
+    c, s = np.cos(phi), np.sin(phi)
+    out_pos = np.where(moving[:, None], np.stack([centre[:, 0] + radius_m * c,
+                                                  centre[:, 1] + radius_m * s, pos[:, 2]], -1), pos)
+    zero = np.zeros_like(c)
+    out_vel = np.where(moving[:, None], np.stack([-speed * s, speed * c, zero], -1), 0.0)
+    w2r = speed * speed / radius_m
+    out_acc = np.where(moving[:, None], np.stack([-w2r * c, -w2r * s, zero], -1), 0.0)
+    return out_pos, out_vel, out_acc
 
 
 def _ms(t_s: float) -> int:

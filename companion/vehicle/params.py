@@ -27,6 +27,15 @@ PARAM_NAMES: dict[str, str] = {
     "COM_OF_LOSS_T": "setpoint_timeout_s",
 }
 """Vehicle parameter name -> the VehicleConfig field it fills."""
+LOITER_PARAMS: dict[str, tuple[float, float, float]] = {
+    "NAV_LOITER_RAD": (10.0, 1000.0, 80.0),
+    "FW_AIRSPD_TRIM": (1.0, 100.0, 15.0),
+}
+"""The autopilot's hold and failsafe loiter (PX4's names): its radius, m, and its airspeed,
+m/s, what a neighbour whose daemon died flies (companion.swarm.neighbours); no fields of the
+scenario's airframe. Name -> (lowest, highest, PX4's default for an autopilot that lacks it)."""
+REQUESTED_PARAMS = (*PARAM_NAMES, *LOITER_PARAMS)
+"""Every name the daemon asks the vehicle for."""
 RETRY_S = 0.3
 """Wall time between requests for a parameter not yet answered."""
 ATTEMPTS = 5
@@ -45,15 +54,16 @@ class ParamRequests:
         """Names to request now (never asked, or unanswered for RETRY_S); gives up on a name
         after ATTEMPTS requests."""
         out = []
-        for name in PARAM_NAMES:
+        for name in REQUESTED_PARAMS:
             if name in self.values:
                 continue
             attempts, last = self._asked.get(name, (0, -float("inf")))
             if now_s - last < RETRY_S:
                 continue
             if attempts >= ATTEMPTS:
-                key = PARAM_NAMES[name]
-                value = float(getattr(self.fallback, key))
+                key = PARAM_NAMES.get(name, "PX4's default")
+                value = (float(getattr(self.fallback, key)) if name in PARAM_NAMES
+                         else LOITER_PARAMS[name][2])
                 logger.warning("vehicle has no parameter %s: using the scenario's %s = %g",
                                name, key, value)
                 self.values[name] = value
@@ -64,6 +74,14 @@ class ParamRequests:
 
     def answer(self, name: str, value: float) -> bool:
         """A PARAM_VALUE arrived; True when it was one of ours and in its key's range."""
+        if name in LOITER_PARAMS:
+            lo, hi, _ = LOITER_PARAMS[name]
+            if not lo <= value <= hi:  # NaN too
+                logger.warning("vehicle parameter refused: %s = %r is outside [%g, %g]",
+                               name, value, lo, hi)
+                return False
+            self.values[name] = float(value)
+            return True
         if name not in PARAM_NAMES:
             return False
         try:
@@ -75,9 +93,15 @@ class ParamRequests:
 
     @property
     def complete(self) -> bool:
-        return len(self.values) == len(PARAM_NAMES)
+        return len(self.values) == len(REQUESTED_PARAMS)
+
+    @property
+    def loiter(self) -> tuple[float, float]:
+        """(NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s) as the vehicle reports them, once `complete`."""
+        return self.values["NAV_LOITER_RAD"], self.values["FW_AIRSPD_TRIM"]
 
     def result(self) -> VehicleConfig:
         """The airframe as the vehicle reports it, once `complete` (the scenario's airframe
         choice, which is no vehicle parameter, kept)."""
-        return replace(self.fallback, **{PARAM_NAMES[n]: v for n, v in self.values.items()})
+        return replace(self.fallback, **{PARAM_NAMES[n]: v for n, v in self.values.items()
+                                         if n in PARAM_NAMES})

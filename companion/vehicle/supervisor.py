@@ -15,6 +15,18 @@ stopped waiting for a slow daemon) is taken back: STANDBY, and OFFBOARD again as
 conditions hold. Leaving it otherwise while the link is up is an operator's decision and is
 not fought: stage OVERRIDDEN until the link is lost and found again or the daemon restarts.
 `shutdown()` asks for the hold mode.
+
+The telemetry rates are asked for (one SET_MESSAGE_INTERVAL per tick message) until the
+vehicle has acknowledged every one of them, again every COMMAND_RETRY_S: a lost request would
+leave a stream at the vehicle's default rate, and the laws step once per tick.
+
+Telemetry that goes silent while the link is up (heartbeats still come; a stream was stopped,
+e.g. by someone's SET_MESSAGE_INTERVAL(-1)) is asked for again: after TELEMETRY_SILENCE_S
+without a tick (`note_telemetry`), once every COMMAND_RETRY_S, first by SET_MESSAGE_INTERVAL
+again (INTERVAL_TRIES times), then by MAV_CMD_REQUEST_MESSAGE of each message, the two in
+turn from then on. A vehicle flown in offboard that has had no tick for TELEMETRY_GIVE_UP_S
+cannot be fed setpoints: it is handed to its autopilot's hold (stage STARVED), and taken back
+(STANDBY, then OFFBOARD as above) once its telemetry flows again.
 """
 
 from __future__ import annotations
@@ -33,6 +45,14 @@ logger = logging.getLogger(__name__)
 COMMAND_RETRY_S = 1.0
 """Wall time between repeats of an arm or mode command that has not taken effect."""
 TELEMETRY_IDS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT")
+TELEMETRY_SILENCE_S = 1.0
+"""Wall time without a tick before it is asked for: a lockstep SITL waits up to its 1 s answer
+timeout for a slow daemon, sending nothing meanwhile."""
+INTERVAL_TRIES = 2
+"""SET_MESSAGE_INTERVAL repeats before REQUEST_MESSAGE is tried."""
+TELEMETRY_GIVE_UP_S = TELEMETRY_SILENCE_S + 2 * INTERVAL_TRIES * COMMAND_RETRY_S
+"""Wall time without a tick after which a vehicle in offboard goes to its own hold: every kind
+of request has been tried twice."""
 
 
 class Stage(enum.Enum):
@@ -42,6 +62,7 @@ class Stage(enum.Enum):
     ENGAGING = "switching to offboard"
     OFFBOARD = "offboard"
     OVERRIDDEN = "vehicle left offboard; not re-engaging"
+    STARVED = "no telemetry: vehicle handed to its own hold; asking for telemetry"
     HOLD = "hold requested"
 
 
@@ -61,6 +82,9 @@ class Supervisor:
     """Setpoints streamed since the link came up before OFFBOARD is requested."""
     stage: Stage = Stage.WAIT_VEHICLE
     params: VehicleConfig | None = None
+    loiter: tuple[float, float] | None = None
+    """The vehicle's loiter (NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s; companion.vehicle.params),
+    with `params`."""
     armed: bool = False
     link_epoch: int = 0
     """Counts the times the link came up; the daemon resets its telemetry on a change."""
@@ -71,19 +95,32 @@ class Supervisor:
     _waiting_logged: bool = False
     _pending: dict[int, str] = field(default_factory=dict)
     _outbox: list = field(default_factory=list)
+    _interval_acks: int = 0
+    """SET_MESSAGE_INTERVAL acknowledged since the last requests went out."""
+    _interval_sent_s: float | None = None
+    _now_s: float = 0.0
+    """The time of the last poll or message (the rate requests are stamped with it)."""
+    """When the rate requests last went out (None: not yet due)."""
+    _telemetry_s: float | None = None
+    """Wall time of the last tick (or since when one is expected)."""
+    _telemetry_asks: int = 0
+    _telemetry_asked_s: float = -float("inf")
+    telemetry_requests: int = 0
+    """Requests for silent telemetry sent (SET_MESSAGE_INTERVAL or REQUEST_MESSAGE rounds)."""
 
     # ------------------------------------------------------------------ input
 
     def on_message(self, msg: Any, now_s: float) -> None:
         if msg.get_srcSystem() != self.vehicle_sysid:
             return
-        self._last_rx_s = now_s
+        self._last_rx_s = self._now_s = now_s
         kind = msg.get_type()
         if self.stage is Stage.WAIT_VEHICLE:
             if kind != "HEARTBEAT" or msg.get_srcComponent() != VEHICLE_COMPONENT:
                 return
             self.link_epoch += 1
             self.setpoints_since_up = 0
+            self._telemetry_s, self._telemetry_asks = None, 0
             self._requests = ParamRequests(self.fallback)
             self._enter(Stage.PARAMS, f"vehicle {self.vehicle_sysid} found (link epoch {self.link_epoch})")
         if kind == "HEARTBEAT" and msg.get_srcComponent() == VEHICLE_COMPONENT:
@@ -108,6 +145,9 @@ class Supervisor:
                 self._enter(Stage.OVERRIDDEN, f"{why}: not re-engaging")
 
     def _ack(self, ack: Any) -> None:
+        m = self.mavlink
+        if ack.command == m.MAV_CMD_SET_MESSAGE_INTERVAL and ack.result == m.MAV_RESULT_ACCEPTED:
+            self._interval_acks += 1
         what = self._pending.pop(ack.command, None)
         if what is None:
             return
@@ -120,12 +160,20 @@ class Supervisor:
 
     def _params_done(self) -> None:
         self.params = self._requests.result()
+        self.loiter = self._requests.loiter
         self._outbox.extend(self._interval_requests())
         p = self.params
         self._enter(Stage.STANDBY, f"vehicle parameters: V {p.v_min_mps:g}..{p.v_max_mps:g} m/s, "
                                    f"omega_max {p.omega_max_rps:g} rad/s, thrust {p.thrust_accel_mps2:g} "
                                    f"m/s^2, drag {p.drag_coeff_per_m:g} 1/m, setpoint timeout "
                                    f"{p.setpoint_timeout_s:g} s")
+
+    def note_telemetry(self, now_s: float) -> None:
+        """A tick of telemetry was assembled."""
+        self._telemetry_s = now_s
+        self._telemetry_asks = 0
+        if self.stage is Stage.STARVED:
+            self._enter(Stage.STANDBY, "telemetry flows again: re-engaging")
 
     def note_setpoint(self) -> None:
         """The daemon sent a setpoint."""
@@ -135,6 +183,7 @@ class Supervisor:
 
     def poll(self, now_s: float, ready: bool) -> list:
         """The messages to send now; `ready`: the laws have what they need to fly."""
+        self._now_s = now_s
         if self.stage is Stage.WAIT_VEHICLE or self.stage is Stage.HOLD:
             return []
         if self._last_rx_s is not None and now_s - self._last_rx_s > self.link_timeout_s:
@@ -142,6 +191,12 @@ class Supervisor:
                                             f"{now_s - self._last_rx_s:.1f} s; setpoints stopped")
             return []
         out, self._outbox = self._outbox, []
+        if self.stage not in (Stage.PARAMS, Stage.OVERRIDDEN):
+            out += self._telemetry_watch(now_s)
+            if (self._interval_sent_s is not None and self._interval_acks < len(TELEMETRY_IDS)
+                    and now_s - self._interval_sent_s >= COMMAND_RETRY_S
+                    and now_s - self._telemetry_s < TELEMETRY_SILENCE_S):  # else asked for above
+                out += self._interval_requests()
         if self.stage is Stage.PARAMS:
             out += [self._param_request(n) for n in self._requests.due(now_s)]
             if self._requests.complete:  # the last ones fell back to the scenario
@@ -169,11 +224,40 @@ class Supervisor:
         self._enter(Stage.ENGAGING, "requesting offboard")
         return [self._command(now_s, self.flavour.offboard_command(), "offboard")]
 
+    def _telemetry_watch(self, now_s: float) -> list:
+        """Requests for silent telemetry, and the hand-back to the hold (module docstring)."""
+        if self._telemetry_s is None:
+            self._telemetry_s = now_s  # expected from now on
+        silent = now_s - self._telemetry_s
+        out = []
+        if self.stage in (Stage.ENGAGING, Stage.OFFBOARD) and silent >= TELEMETRY_GIVE_UP_S:
+            self._enter(Stage.STARVED, f"no telemetry for {silent:.1f} s: the vehicle cannot be "
+                                       f"fed setpoints; handing it to its own hold")
+            out.append(self._command(now_s, self.flavour.hold_command(), "hold"))
+        if silent < TELEMETRY_SILENCE_S or now_s - self._telemetry_asked_s < COMMAND_RETRY_S:
+            return out
+        self._telemetry_asked_s = now_s
+        self._telemetry_asks += 1
+        self.telemetry_requests += 1
+        by_interval = (self._telemetry_asks <= INTERVAL_TRIES
+                       or (self._telemetry_asks - INTERVAL_TRIES) % 2 == 0)
+        logger.warning("no telemetry for %.1f s: asking again (%s)", silent,
+                       "SET_MESSAGE_INTERVAL" if by_interval else "REQUEST_MESSAGE")
+        return out + (self._interval_requests() if by_interval else self._message_requests())
+
+    def _message_requests(self) -> list:
+        """MAV_CMD_REQUEST_MESSAGE for each tick telemetry message."""
+        m = self.mavlink
+        return [m.MAVLink_command_long_message(
+            self.vehicle_sysid, VEHICLE_COMPONENT, m.MAV_CMD_REQUEST_MESSAGE, 0,
+            getattr(m, f"MAVLINK_MSG_ID_{name}"), 0, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]
+
     def _interval_requests(self) -> list:
         """MAV_CMD_SET_MESSAGE_INTERVAL for the tick telemetry at `rate_hz`."""
         m = self.mavlink
         interval_us = 1e6 / self.rate_hz
         self._pending[m.MAV_CMD_SET_MESSAGE_INTERVAL] = "telemetry rate"
+        self._interval_acks, self._interval_sent_s = 0, self._now_s
         return [m.MAVLink_command_long_message(
             self.vehicle_sysid, VEHICLE_COMPONENT, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
             getattr(m, f"MAVLINK_MSG_ID_{name}"), interval_us, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]

@@ -1,16 +1,20 @@
 """The daemon's pure core, several nodes in memory on explicit time (tests/companion/harness):
 who leads, what a takeover does to the leader, determinism, hand-off requests."""
 
+import math
+
 import numpy as np
 import pytest
 
 from cloudtrack.scenario import load_scenario
 from companion import node as node_module
+from companion.node import EVENT_REPEAT_S, EVENT_REPEATS
 from companion.control import mission, orchestration
 from companion.control.mission import Phase
 from companion.control.tick import leader_from_vehicle
+from companion.swarm.groups import START_WAIT_FACTOR
 from companion.swarm.neighbours import NeighbourTable
-from companion.swarm.wire import GroupBroadcast
+from companion.swarm.wire import GroupBroadcast, MemberState
 from tests.companion.harness import Swarm
 
 TRIO = load_scenario("tests/companion/scenarios/trio.toml")
@@ -29,6 +33,24 @@ def test_nobody_leads_while_listening_then_the_lowest_starts_the_mission():
     assert leader_nodes(swarm) == [1]
     assert all(swarm.outputs[k][-1].flying for k in (1, 2, 3))
     assert all(swarm.nodes[k].group.members == (1, 2, 3) for k in (1, 2, 3))
+
+
+def test_the_lowest_id_starts_the_mission_whichever_daemon_comes_up_first():
+    swarm = Swarm(TRIO, leader_timeout_s=1.0)
+    swarm.run_until(1.5, alive={2, 3})  # UAV 1's daemon comes up 1.5 s after the others'
+    assert leader_nodes(swarm) == [], "node 2 waits for UAV 1 rather than start the mission"
+    swarm.run_until(3.0)
+    assert leader_nodes(swarm) == [1]
+    assert not any(o.broadcasts for k in (2, 3) for o in swarm.outputs[k]), "only node 1 led"
+
+
+def test_without_a_member_ever_heard_the_lowest_alive_starts_after_the_start_wait():
+    swarm = Swarm(TRIO, leader_timeout_s=1.0)
+    wait_s = START_WAIT_FACTOR * 1.0
+    swarm.run_until(wait_s - 0.1, alive={2, 3})
+    assert leader_nodes(swarm) == []
+    swarm.run_until(wait_s + 0.2, alive={2, 3})
+    assert leader_nodes(swarm, alive={2, 3}) == [2]
 
 
 def test_the_same_run_whatever_order_the_nodes_tick_and_hear_each_other_in():
@@ -153,14 +175,21 @@ def leading_node_at_a_hand_off(requested_holder):
     return node, sample, leader
 
 
+def heard_neighbours(swarm, t_ms):
+    """Members 2 and 3 of TRIO as heard one tick before t_ms, flying no leader yet."""
+    return [MemberState(k, t_ms - 20, swarm.sample(k - 1).pos_ned_m, swarm.sample(k - 1).vel_ned_mps,
+                        np.zeros(3), 0.0, math.nan, 0, False) for k in (2, 3)]
+
+
 @pytest.mark.parametrize("holder", [1, 3])
 def test_a_leader_node_makes_the_orchestrations_decisions_at_a_hand_off(holder):
     node, sample, leader = leading_node_at_a_hand_off(holder)
     group = node.leading
-    out = node.tick(sample, [], [])  # its neighbours unheard: only its own error counts
+    swarm = Swarm(TRIO)
+    out = node.tick(sample, heard_neighbours(swarm, sample.time_boot_ms), [])
     expected = orchestration.advance_group(
-        group, leader, {1: out.member.formation_error_m}, sample.t_s, node.params, None,
-        states={1: (sample.pos_ned_m, sample.vel_ned_mps)})
+        group, leader, {1: out.member.formation_error_m, 2: math.nan, 3: math.nan}, sample.t_s,
+        node.params, None, states={1: (sample.pos_ned_m, sample.vel_ned_mps)})
     (held,) = expected.split
     sent = {b.group.group_id: b for b in out.broadcasts}
     assert sorted(sent) == [0, holder] and sent[holder].group.members == (holder,)
@@ -173,6 +202,14 @@ def test_a_leader_node_makes_the_orchestrations_decisions_at_a_hand_off(holder):
     assert (node.leader.t_s, node.leader.chi) == (mine.leader.t_s, mine.leader.chi)
     assert [f"t={e.t_s:.1f} s {e.text}" for e in expected.events] == \
         [l for l in out.log if l.startswith("t=")]
+
+
+def test_a_requested_holder_whose_state_is_not_fresh_is_never_named_holder():
+    node, sample, _ = leading_node_at_a_hand_off(3)
+    out = node.tick(sample, [], [])  # UAVs 2 and 3 unheard (dead): only node 1 is present
+    sent = {b.group.group_id: b for b in out.broadcasts}
+    assert sorted(sent) == [0, 1], "the leader node holds itself rather than name a dead UAV"
+    assert sent[0].group.members == (2, 3)
 
 
 def test_a_holder_node_starts_its_own_leader_from_its_own_state_when_its_group_comes_without_one():
@@ -212,3 +249,18 @@ def test_a_node_that_cannot_keep_d_s_flies_the_least_bad_command_and_says_so_onc
         assert len(events) == swarm.nodes[k].unsafe_events >= 1
         assert events[0].uav == k and events[0].neighbour == other and events[0].closest_m < 10.0
         assert any(line.startswith("unsafe:") for o in outs for line in o.log)
+
+
+def test_a_hold_event_is_sent_again_every_repeat_period_until_all_its_copies_are_out():
+    swarm = Swarm(TRIO)
+    node, sample = swarm.nodes[1], swarm.sample(0)
+    leader = orchestration.first_leader(1, sample.pos_ned_m, sample.vel_ned_mps, sample.t_s, swarm.params)
+    patch = mission.FoundPatch(np.array([0.0, 0.0, -100.0]), 100.0, 120.0, 1, 0.0)
+    node.leading, node.leader = mission.GroupState(
+        0, (1, 2, 3), Phase.TRACK, requested_holder=1,
+        pending=mission.PendingRelease(patch, leader.chi)), leader
+    swarm.run_until(EVENT_REPEATS * EVENT_REPEAT_S + 1.0)
+    sent = [(o.leader.t_s, t) for o in swarm.outputs[1] for t in o.statustext if t.startswith("ct:hold")]
+    assert len(sent) == EVENT_REPEATS and len({t for _, t in sent}) == 1, "the same line each time"
+    gaps = np.diff([t for t, _ in sent])
+    np.testing.assert_allclose(gaps, EVENT_REPEAT_S, atol=swarm.params.dt_s)

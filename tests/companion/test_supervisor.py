@@ -7,8 +7,9 @@ from cloudtrack.mavio import px4
 from cloudtrack.mavio.dialects import load
 from cloudtrack.scenario import VehicleConfig
 from companion.vehicle.flavour import Px4BodyRates
-from companion.vehicle.params import ATTEMPTS, PARAM_NAMES, RETRY_S
-from companion.vehicle.supervisor import Stage, Supervisor
+from companion.vehicle.params import ATTEMPTS, REQUESTED_PARAMS, RETRY_S
+from companion.vehicle.supervisor import (COMMAND_RETRY_S, INTERVAL_TRIES, TELEMETRY_GIVE_UP_S,
+                                          TELEMETRY_SILENCE_S, Stage, Supervisor)
 
 M = load()
 K = 2
@@ -39,6 +40,7 @@ class FromVehicle:
 
 
 VALUES = {"FW_AIRSPD_MIN": 11.0, "FW_AIRSPD_MAX": 24.0, "CT_OMEGA_MAX": 0.6,
+          "NAV_LOITER_RAD": 90.0, "FW_AIRSPD_TRIM": 16.0,
           "CT_THR_ACC": 7.5, "CT_DRAG_K": 0.012, "COM_OF_LOSS_T": 0.4}
 
 
@@ -51,12 +53,20 @@ def commands(msgs):
     return [(m.command, m.param1, m.param2, m.param3) for m in msgs if m.get_type() == "COMMAND_LONG"]
 
 
+def fed(s, now, ready):
+    """The poll of a vehicle whose telemetry flows (a tick just assembled)."""
+    s.note_telemetry(now)
+    return s.poll(now, ready)
+
+
 def ready_to_fly(s, now=0.0):
     s.on_message(FromVehicle.heartbeat(), now)
     s.poll(now, False)
     for name, value in VALUES.items():
         s.on_message(FromVehicle.param(name, value), now)
-    s.poll(now, False)
+    rates = [m for m in s.poll(now, False) if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL]
+    for _ in rates:
+        s.on_message(FromVehicle.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL), now)
     for _ in range(s.min_setpoints):
         s.note_setpoint()
 
@@ -70,7 +80,7 @@ def test_waits_for_the_vehicles_heartbeat_then_asks_for_its_parameters_by_name()
     assert s.stage is Stage.WAIT_VEHICLE, "another system's vehicle is not ours"
     s.on_message(FromVehicle.heartbeat(), 0.1)
     sent = s.poll(0.1, True)
-    assert sorted(m.param_id for m in sent) == sorted(PARAM_NAMES)
+    assert sorted(m.param_id for m in sent) == sorted(REQUESTED_PARAMS)
     assert all((m.target_system, m.target_component, m.param_index) == (K, 1, -1) for m in sent)
     assert s.poll(0.1 + RETRY_S / 2, True) == [], "not asked again before the retry interval"
     for name, value in VALUES.items():
@@ -124,11 +134,11 @@ def test_a_parameter_outside_its_scenario_range_is_refused_and_asked_again(caplo
 def test_arms_then_switches_to_offboard_only_once_setpoints_stream_and_the_laws_are_ready():
     s = supervisor(arm=True)
     ready_to_fly(s)
-    assert commands(s.poll(1.0, ready=False)) == []
-    assert commands(s.poll(1.0, ready=True)) == [(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0)]
-    assert commands(s.poll(1.5, ready=True)) == [], "the arm command is repeated only after 1 s"
+    assert commands(fed(s, 1.0, ready=False)) == []
+    assert commands(fed(s, 1.0, ready=True)) == [(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0)]
+    assert commands(fed(s, 1.5, ready=True)) == [], "the arm command is repeated only after 1 s"
     s.on_message(FromVehicle.heartbeat(armed=True), 1.6)
-    assert commands(s.poll(1.6, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 1.6, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
     assert s.stage is Stage.ENGAGING
     s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD, status=M.MAV_STATE_ACTIVE), 1.7)
     assert s.stage is Stage.OFFBOARD
@@ -137,17 +147,17 @@ def test_arms_then_switches_to_offboard_only_once_setpoints_stream_and_the_laws_
 def test_without_arm_it_waits_for_someone_else_to_arm_the_vehicle():
     s = supervisor(arm=False)
     ready_to_fly(s)
-    assert commands(s.poll(1.0, ready=True)) == []
+    assert commands(fed(s, 1.0, ready=True)) == []
     assert s.stage is Stage.STANDBY
     s.on_message(FromVehicle.heartbeat(armed=True), 2.0)
-    assert commands(s.poll(2.0, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 2.0, ready=True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
 
 
 def flying():
     s = supervisor()
     ready_to_fly(s)
     s.on_message(FromVehicle.heartbeat(armed=True), 0.5)
-    s.poll(0.5, True)
+    fed(s, 0.5, True)
     s.on_message(FromVehicle.ack(M.MAV_CMD_DO_SET_MODE), 0.6)
     assert s.stage is Stage.OFFBOARD
     return s
@@ -157,20 +167,20 @@ def test_a_failsafe_out_of_offboard_is_taken_back_an_operators_mode_change_is_no
     s = flying()
     s.on_message(FromVehicle.heartbeat(armed=True, status=M.MAV_STATE_CRITICAL), 1.0)
     assert s.stage is Stage.STANDBY
-    assert commands(s.poll(1.0, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 1.0, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
 
     s = flying()
     s.on_message(FromVehicle.heartbeat(armed=True, status=M.MAV_STATE_ACTIVE), 1.0)
     assert s.stage is Stage.OVERRIDDEN
-    assert commands(s.poll(1.0, True)) == [] and commands(s.poll(5.0, True)) == []
+    assert commands(fed(s, 1.0, True)) == [] and commands(fed(s, 5.0, True)) == []
 
 
 def test_a_silent_vehicle_is_a_lost_link_and_its_return_a_new_epoch():
     s = flying()
     s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), 3.0)
-    s.poll(4.9, True)
+    fed(s, 4.9, True)
     assert s.link_up, "2 s of silence is not yet a lost link"
-    s.poll(5.1, True)
+    fed(s, 5.1, True)
     assert s.stage is Stage.WAIT_VEHICLE and not s.link_up
     s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), 9.0)
     assert s.link_epoch == 2 and s.stage is Stage.PARAMS
@@ -190,8 +200,65 @@ def test_a_refused_offboard_is_logged_and_retried(result, caplog):
     s = supervisor()
     ready_to_fly(s)
     s.on_message(FromVehicle.heartbeat(armed=True), 0.5)
-    s.poll(0.5, True)
+    fed(s, 0.5, True)
     s.on_message(FromVehicle.ack(M.MAV_CMD_DO_SET_MODE, result), 0.6)
     assert "vehicle refused offboard" in caplog.text
     assert s.stage is Stage.ENGAGING
-    assert commands(s.poll(1.6, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+    assert commands(fed(s, 1.6, True)) == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]
+
+
+def test_silent_telemetry_is_asked_for_again_then_the_vehicle_is_handed_to_its_hold():
+    s = flying()
+    s.note_telemetry(1.0)
+    assert commands(s.poll(1.0 + TELEMETRY_SILENCE_S - 0.05, True)) == []
+    asked = []
+    t = 1.0 + TELEMETRY_SILENCE_S
+    while s.stage is Stage.OFFBOARD:
+        s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), t)  # the link lives
+        asked.append((t, [c[0] for c in commands(s.poll(t, True))]))
+        t += 0.05
+    interval, request = M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE
+    rounds = [(at, kinds) for at, kinds in asked if interval in kinds or request in kinds]
+    assert [kinds for _, kinds in rounds[:INTERVAL_TRIES]] == [[interval] * 3] * INTERVAL_TRIES
+    assert rounds[INTERVAL_TRIES][1] == [request] * 3, "then REQUEST_MESSAGE of each message"
+    assert all(b - a >= COMMAND_RETRY_S - 1e-9 for (a, _), (b, _) in zip(rounds, rounds[1:]))
+    assert s.stage is Stage.STARVED and M.MAV_CMD_DO_SET_MODE in asked[-1][1]
+    assert asked[-1][0] - 1.0 >= TELEMETRY_GIVE_UP_S - 1e-9
+    hold = [c for c in commands(s.shutdown(t)) if c[0] == M.MAV_CMD_DO_SET_MODE]
+    assert hold == [] , "already in its own hold: nothing more to ask on the way out"
+
+
+def test_a_starved_vehicle_is_taken_back_once_its_telemetry_flows_again():
+    s = flying()
+    s.note_telemetry(1.0)
+    t = 1.0
+    while s.stage is not Stage.STARVED:
+        t += 0.05
+        s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.OFFBOARD), t)
+        s.poll(t, True)
+    s.on_message(FromVehicle.ack(M.MAV_CMD_DO_SET_MODE), t)
+    s.on_message(FromVehicle.heartbeat(armed=True, mode=px4.AUTO_LOITER), t + 0.1)
+    s.note_telemetry(t + 0.2)
+    assert s.stage is Stage.STANDBY
+    modes = [c for c in commands(s.poll(t + 0.2, True)) if c[0] == M.MAV_CMD_DO_SET_MODE]
+    assert modes == [(M.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)], "offboard again"
+
+
+def test_the_telemetry_rates_are_asked_for_again_until_every_request_is_acknowledged():
+    s = supervisor()
+    s.on_message(FromVehicle.heartbeat(), 0.0)
+    s.poll(0.0, False)
+    for name, value in VALUES.items():
+        s.on_message(FromVehicle.param(name, value), 0.0)
+    interval = M.MAV_CMD_SET_MESSAGE_INTERVAL
+    first = [c for c in commands(s.poll(0.0, False)) if c[0] == interval]
+    assert len(first) == 3
+    s.on_message(FromVehicle.ack(interval), 0.1)  # two of the three were lost
+    s.note_telemetry(0.5)
+    assert commands(s.poll(0.5, False)) == []
+    again = [c for c in commands(s.poll(1.0, False)) if c[0] == interval]
+    assert again == first, "all three asked for again after the retry interval"
+    for _ in range(3):
+        s.on_message(FromVehicle.ack(interval), 1.1)
+    s.note_telemetry(2.5)
+    assert commands(s.poll(2.5, False)) == [], "all acknowledged: no more"
