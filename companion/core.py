@@ -117,6 +117,9 @@ class CoreCounters:
     one, went out instead."""
     below_stall: int = 0
     """Ticks slower than half v_min (the stall floor): the neutral setpoint, the laws not run."""
+    answered_again: int = 0
+    """Repeated ticks (a lockstep SITL resends a tick whose answer it lost) answered with the
+    setpoint already sent for them, the laws not run again."""
     nonfinite_bus_states: int = 0
     """This UAV's bus states or group broadcasts with a non-finite value: not sent."""
 
@@ -158,6 +161,8 @@ class CompanionCore:
         self._last_t_s = 0.0
         self._last_good: tuple[int, tuple[float, float, float], float] | None = None
         """The last finite setpoint sent: (its time_boot_ms, rates, throttle)."""
+        self._last_setpoint = None
+        """The last SET_ATTITUDE_TARGET sent: the answer to its tick if that tick comes again."""
         self._unfinished: float | None = None
         """Wall time the tick whose second half is still due arrived."""
         self._out: list[Transmit] = []
@@ -291,6 +296,7 @@ class CompanionCore:
             self._epoch = supervisor.link_epoch
             self._vehicle_deadline = math.inf
             self.assembler.reset()
+            self._last_setpoint = None
             self._send_heartbeat()  # the vehicle learns of its companion at once
         kind = msg.get_type()
         if kind == "COMMAND_LONG" or kind == "COMMAND_INT":
@@ -302,6 +308,12 @@ class CompanionCore:
         if kind in TELEMETRY_KINDS and (msg.get_srcSystem(), msg.get_srcComponent()) != \
                 (self.config.uav, VEHICLE_COMPONENT):
             self.counters.foreign_telemetry += 1
+            return
+        if kind == REPEAT_KIND and self._last_setpoint is not None and \
+                msg.time_boot_ms == self._last_setpoint.time_boot_ms:
+            # the tick came again: its answer was lost on the way (a lockstep SITL resends)
+            self.counters.answered_again += 1
+            self._to_vehicle(self._last_setpoint)
             return
         sample = self.assembler.add(msg)
         if sample is not None and supervisor.link_up:
@@ -362,7 +374,8 @@ class CompanionCore:
             if c.nonfinite_setpoints & (c.nonfinite_setpoints - 1) == 0:  # 1, 2, 4, ...: logged
                 logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",
                                sample.t_s, c.nonfinite_setpoints, instead)
-        self._to_vehicle(self.flavour.setpoint(sample.time_boot_ms, rates, throttle))
+        self._last_setpoint = self.flavour.setpoint(sample.time_boot_ms, rates, throttle)
+        self._to_vehicle(self._last_setpoint)
         self.supervisor.note_setpoint()
 
     def _finish_tick(self, now_s: float) -> None:
@@ -425,11 +438,14 @@ class CompanionCore:
                 f"telemetry [{self.assembler.counters}] foreign {c.foreign_telemetry}, asked for "
                 f"again {self.supervisor.telemetry_requests}; non-finite setpoints "
                 f"{c.nonfinite_setpoints} bus states {c.nonfinite_bus_states}, below stall "
-                f"{c.below_stall}; bus in "
+                f"{c.below_stall}, answered again {c.answered_again}; bus in "
                 f"{i.counters.datagrams_in} (own echoes {i.counters.own_echoes}) out "
                 f"{bus.datagrams_out} send errors {bus.send_errors} drops [{i.codec.counters}] "
                 f"incomplete {i.decoder.incomplete}" + neighbours)
 
 TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT"})
 """What the tick is assembled from (companion.vehicle.telemetry): only the autopilot's count."""
+REPEAT_KIND = "NAMED_VALUE_FLOAT"
+"""The message of a tick that, arriving again with an answered tick's stamp, is answered again
+(the last of the SITL's tick; one answer per resent tick)."""
 

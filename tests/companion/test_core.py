@@ -356,3 +356,27 @@ def test_in_real_time_the_bus_is_heard_between_ticks_for_the_coming_one(tmp_path
     b.run_until(b.now - T0 + DEFER_FRACTION * period)  # heard while idle
     assert neighbours.latest_before(2, 1.0).time_boot_ms == 40
     assert b.core.inbox.take() == ([], [])
+
+
+def test_a_tick_that_comes_again_is_answered_with_its_setpoint_and_the_laws_do_not_run_again():
+    # Given a core flying the laws, its answer to the tick at 40 ms sent
+    b = Bench()
+    b.send(vehicle_heartbeat())
+    b.up()
+    b.send(*tick(20))
+    b.send(*tick(40))
+    first, = b.of("SET_ATTITUDE_TARGET", lambda m: m.time_boot_ms == 40)
+    ticks = b.core.counters.ticks
+    # When a lockstep SITL that lost that answer sends the tick again
+    b.got.clear()
+    b.send(*tick(40))
+    # Then the same setpoint goes out once more, and no tick is flown twice
+    again, = b.of("SET_ATTITUDE_TARGET")
+    assert (again.time_boot_ms, again.body_roll_rate, again.body_pitch_rate, again.body_yaw_rate,
+            again.thrust) == (first.time_boot_ms, first.body_roll_rate, first.body_pitch_rate,
+                              first.body_yaw_rate, first.thrust)
+    assert b.core.counters.ticks == ticks and b.core.counters.answered_again == 1
+    # and the next tick is flown as usual
+    b.got.clear()
+    b.send(*tick(60))
+    assert [m.time_boot_ms for m in b.of("SET_ATTITUDE_TARGET")] == [60]
