@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from cloudtrack.scenario_reader import ScenarioError, TomlReader, read_only
+from cloudtrack.sensor import DEFAULT_SAMPLE_VOLUME, SENSOR_MODELS
 
 GRAVITY_MPS2 = 9.80665  # the one gravity constant of the project
 AIRFRAMES = ("paper", "banked")
@@ -124,6 +125,11 @@ class AvoidanceConfig:
 class SensorConfig:
     noise_std: float
     """Standard deviation of the density sensor's additive Gaussian noise (density units)."""
+    model: str = "gaussian"
+    """"gaussian" (noise_std alone) or "counts" (Poisson counts in sample_volume, plus
+    noise_std): cloudtrack.sensor."""
+    sample_volume: float = DEFAULT_SAMPLE_VOLUME
+    """"counts": volume of air counted per reading, in the density's volume unit."""
 
 
 @dataclass(frozen=True)
@@ -267,7 +273,11 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         k=r.nonnegative("avoidance.k"),
         xi=r.positive("avoidance.xi"),
     )
-    sensor = SensorConfig(noise_std=r.nonnegative("sensor.noise_std"))
+    sensor = SensorConfig(
+        noise_std=r.nonnegative("sensor.noise_std"),
+        model=r.choice("sensor.model", SENSOR_MODELS, default="gaussian"),
+        sample_volume=r.positive("sensor.sample_volume", default=DEFAULT_SAMPLE_VOLUME),
+    )
     d = VehicleConfig()
     vehicle = VehicleConfig(
         v_min_mps=r.positive("vehicle.v_min", default=d.v_min_mps),
@@ -323,7 +333,7 @@ _KNOWN_KEYS = {
     "guidance": {"holding_radius", "L1", "L2", "T_chi", "T_gamma", "speed", "gradient",
                  "significance"},
     "avoidance": {"k_a", "r_a", "k_r", "r_o", "k", "xi"},
-    "sensor": {"noise_std"},
+    "sensor": {"noise_std", "model", "sample_volume"},
     "vehicle": {"v_min", "v_max", "omega_max", "thrust_accel", "drag_coeff", "setpoint_timeout",
                 "airframe"},
     "mission": {"holder_policy", "converge_time", "converge_tol", "cancel_scale",

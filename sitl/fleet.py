@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from cloudtrack.mavio.units import quat_from_R
+from cloudtrack.sensor import SensorNoise
 from sitl import banked
 from sitl.cloud import ParticleCloud
 from sitl.config import SitlOptions
@@ -81,7 +82,8 @@ class Fleet:
                 system_id=k, home=options.home, seed=sc.run.seed, tick_us=options.tick_us,
                 companion_intervals_us=link_intervals_us(options, Link.COMPANION),
                 gcs_intervals_us=link_intervals_us(options, Link.GCS),
-                epoch_unix_us=options.epoch_unix_us, signing=options.signing)
+                epoch_unix_us=options.epoch_unix_us, signing=options.signing,
+                sensor=SensorNoise.from_config(sc.sensor))
             params = ParamTable.from_config(sc.vehicle, sc.sensor, trim_speed_mps=uav.speed_mps)
             endpoints.append(VehicleEndpoint(cfg, params))
         state = initial_state(

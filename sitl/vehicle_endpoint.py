@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from cloudtrack.mavio.codec import DropCounters, MavCodec, SigningConfig, target_of
 from cloudtrack.mavio.dialect import mavlink as ml
 from cloudtrack.mavio.units import GeoPoint
+from cloudtrack.sensor import SensorNoise
 from sitl import commands
 from sitl.modes import CommandRefused, FlightModes, Mode, RateSetpoint, Transition
 from sitl.params import NAMES, ParamError, ParamTable
@@ -56,6 +57,8 @@ class EndpointConfig:
     status_period_us: int = 5_000_000
     """Shortest interval between two drop reports, sim time."""
     signing: SigningConfig | None = None
+    sensor: SensorNoise | None = None
+    """The sensor's noise model (its noise_std is CT_SENS_NOISE's); None: Gaussian."""
 
 
 class _SysLog(logging.LoggerAdapter):
@@ -120,7 +123,7 @@ class VehicleEndpoint:
         self.setpoints_refused = 0
         self.forwarded = 0
         self.log = _SysLog(logger, {"sysid": config.system_id})
-        self._sensor = DensitySensor(config.seed, config.system_id)
+        self._sensor = DensitySensor(config.seed, config.system_id, config.sensor)
         self._next_sensor_us = 0
         self._next_status_us = config.status_period_us
         self._reported = (0, 0)

@@ -13,15 +13,28 @@ centroid. A plane through three simultaneous samples gives the gradient at their
 DESIGN.md, 94 m in tests/control/test_estimation.py); the quadratic term is what lets the fit
 carry the gradient from where the samples are to where the leader is.
 
-What the samples cannot tell is not invented:
-- samples that span only a plane (a flat formation, all at one altitude) leave the gradient
-  along its normal unobservable: that direction's column is dropped, the gradient is reported
-  without it (0) and `vertical_observable` is False;
-- samples on a line (one UAV flying straight) leave the cross-track direction unknown, and
-  combinations the quadratic cannot separate (one UAV on a level circle of the field) are
-  detected from the fit's singular values: those components get an infinite standard error,
-  so the estimate is not `significant`.
-Standard errors come from the residuals (sensor noise and model misfit alike).
+What the samples cannot tell is not invented. The fit observes the gradient's components along
+the directions the samples span, minus any combination it cannot separate from the curvature
+(found from the fit's singular values). From those directional derivatives:
+- when they fix all three components (a formation spanning altitude at three levels or more, or
+  a leader climbing through the window), the 3-D gradient is reported, `vertical_observable`;
+- otherwise g_z is unobserved: it is reported 0 with an infinite standard error and the
+  horizontal gradient is solved from the directional derivatives under g_z = 0 (exact at the
+  maximum's altitude, where the leader settles): a flat formation, a formation tilted about its
+  track (slots at +-2 m), four UAVs on two altitudes (g_z inseparable from H_zz) all give the
+  horizontal gradient, not the gradient inside their plane with an invented vertical component.
+  A horizontal direction the solve reaches with gain < 1 / cos 45 deg (a plane steeper than
+  45 deg) counts as unknown;
+- a horizontal direction the samples do not fix (one UAV flying straight, one UAV on a level
+  circle of the field) gets an infinite standard error, so the estimate is not `significant`.
+`snr` and `significant` use the observed components only: the horizontal ones when the
+vertical is unobserved (Eq. 26 then gives gamma_d = 0: the leader keeps its altitude).
+
+The noise model is explicit: given each sample's variance (cloudtrack.sensor: noise_std^2, or
+the counting variance density / sample_volume), the fit weighs each sample by locality /
+variance and its standard errors follow from those variances, inflated by the residuals where
+the model misfits more than the noise explains (chi^2 per degree of freedom > 1). Without
+variances they come from the residuals alone.
 
 The fit is in density, not log-density: measured on the paper's triangle at the holding circle,
 a log fit is exact for a lone Gaussian where the quadratic has a bias (0.2 deg, +3 % over a 1 s
@@ -39,20 +52,105 @@ from dataclasses import dataclass
 import numpy as np
 
 DEFAULT_BANDWIDTH_M = 40.0
-"""Scale of the Gaussian locality weight exp(-|d|^2 / 2 h^2) around the query."""
-DEFAULT_MIN_EXTENT_M = 2.0
-"""Sample spread (weighted standard deviation) below which a direction counts as unsampled."""
+"""Bandwidth h of a fit called without settings: `FitSettings.derive` for the paper's world."""
+DEFAULT_MIN_EXTENT_M = 4.0
+"""Sample spread of a fit called without settings: a tenth of DEFAULT_BANDWIDTH_M (FitSettings)."""
 DEFAULT_RCOND = 1e-9
 """Relative singular value below which a combination of fit coefficients counts as unobservable."""
-DEFAULT_FORMATION_WINDOW_S = 1.0
-"""Sample age estimate_gradient fits by default (a formation's samples): longer windows average more noise but carry the quadratic's
-cubic-term bias further (paper triangle on its circle, noise-free: 0.2 deg at 1 s, 0.9 deg at
-2 s; closed loop with 1 % noise: radius +0.8 % at 1 s, +2.6 % at 2 s)."""
+DEFAULT_FORMATION_WINDOW_S = 1.25
+"""Sample age of a formation fit called without settings: h / 2 V for the paper (FitSettings)."""
 DEFAULT_LONE_WINDOW_S = 5.0
-"""Sample age estimate_gradient_patch fits by default (one UAV alone): its path must curve by more than the spread that
-`DEFAULT_MIN_EXTENT_M` asks for (80 m of a holding circle of 80 m bend by 10 m)."""
-_FLAT_NORMAL_MIN_Z = math.cos(math.radians(45.0))
-"""A dropped plane normal within 45 deg of vertical is 'flat formation', not 'unknown direction'."""
+"""Sample age of a lone fit called without settings (FitSettings.derive gives 4.7 s for r_d =
+80 m at 16 m/s)."""
+HORIZONTAL_MIN_GAIN = math.cos(math.radians(45.0))
+"""The g_z = 0 solve accepts a horizontal direction only where the observed directions reach it
+with a gain of at least cos 45 deg (a sample plane within 45 deg of level)."""
+LADDER_STEPS = 4
+"""A formation fit tries windows T0, 2 T0, 4 T0, 8 T0 (FitSettings)."""
+
+
+@dataclass(frozen=True)
+class FitLevel:
+    window_s: float
+    """Samples no older than this enter."""
+    bandwidth_m: float
+    """h of the locality weight exp(-|d|^2 / 2 h^2) around the query."""
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """The fit's windows, bandwidths and spread floor, derived from the scenario (`derive`).
+
+    - Bandwidth h0 = max(sigma / 3, R_f), R_f the formation's largest slot distance from the
+      leader: a Gaussian of width sigma departs from its local quadratic by its cubic Taylor
+      term, of relative size |d| / sigma, so within sigma / 3 the model holds to about a third
+      and the fit's bias (DESIGN.md: 0.2 deg at the paper's circle) stays small; and every slot
+      keeps a weight of exp(-1/2) or more. The paper's world: max(40, 28.3) = 40 m.
+    - Spread floor e = h0 / 10: a direction whose samples spread less gives a directional
+      slope with more than 10x the standard error of one spread over h0 (the slope's error
+      scales as 1 / spread): it carries no information worth the model's extra terms.
+    - Formation windows T_k = T0 2^k, k < LADDER_STEPS, T0 = h0 / 2V (the leader moves h0 / 2
+      in it, so the oldest samples keep a weight of exp(-1/8) = 0.88), each with bandwidth
+      max(h0, V T_k / 2) capped at sigma. The fit takes the shortest that makes the gradient
+      stand `target_snr` standard errors clear of zero, else the one that stands clearest
+      (`estimate_gradient_adaptive`): near a maximum a short window, the least bias; far out,
+      or with more noise, more samples over a wider patch of the cloud.
+    - target_snr = r_d / converge_tol: the bearing error 1 / snr then moves the maximum
+      estimate p_m = p_l + r_d grad / |grad| by at most converge_tol (paper: 16).
+    - Lone window (Remark 5): one UAV on its holding circle spreads its samples across its
+      track only by the circle's bend. Over an arc of half-angle theta of a circle of radius r
+      the cross-chord spread is r sqrt(1/2 + sin 2 theta / 4 theta - (sin theta / theta)^2);
+      the window is the arc 2 theta r / V whose spread is twice the floor e (the locality
+      weight and the fit's extra column take about half), with bandwidth the arc's length.
+      Paper: 4.7 s, 75 m of an 80 m circle; r_d = 300 m: 11 s.
+    """
+
+    levels: tuple[FitLevel, ...]
+    lone: FitLevel
+    min_extent_m: float
+    target_snr: float
+    rcond: float = DEFAULT_RCOND
+
+    @property
+    def max_window_s(self) -> float:
+        return max([lv.window_s for lv in self.levels] + [self.lone.window_s])
+
+    @classmethod
+    def derive(cls, sigma_m: float, holding_radius_m: float, speed_mps: float,
+               offsets_l_m: np.ndarray, converge_tol_m: float) -> "FitSettings":
+        """sigma_m: the narrowest patch width expected (the scenario's)."""
+        if not (sigma_m > 0 and holding_radius_m > 0 and speed_mps > 0 and converge_tol_m > 0):
+            raise ValueError("sigma, r_d, V and converge_tol must be > 0")
+        off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
+        h0 = max(sigma_m / 3.0, float(np.linalg.norm(off, axis=1).max()))
+        e = h0 / 10.0
+        T0 = h0 / (2.0 * speed_mps)
+        levels = tuple(FitLevel(T0 * 2**k, min(sigma_m, max(h0, speed_mps * T0 * 2**k / 2.0)))
+                       for k in range(LADDER_STEPS))
+        theta = _arc_half_angle(holding_radius_m, 2.0 * e)
+        arc_m = 2.0 * theta * holding_radius_m
+        lone = FitLevel(arc_m / speed_mps, max(h0, arc_m))
+        return cls(levels, lone, e, holding_radius_m / converge_tol_m)
+
+
+def _arc_spread_m(r: float, theta: float) -> float:
+    """Cross-chord standard deviation of points spread evenly over an arc of half-angle theta."""
+    if theta < 1e-4:
+        return r * theta**2 / (3.0 * math.sqrt(5.0))
+    var = 0.5 + math.sin(2 * theta) / (4 * theta) - (math.sin(theta) / theta) ** 2
+    return r * math.sqrt(max(var, 0.0))
+
+
+def _arc_half_angle(r: float, spread_m: float) -> float:
+    """The half-angle whose arc of radius r spreads by spread_m across its chord (bisection;
+    pi when even the whole circle does not)."""
+    lo, hi = 0.0, math.pi
+    if _arc_spread_m(r, hi) < spread_m:
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _arc_spread_m(r, mid) < spread_m else (lo, mid)
+    return hi
 
 
 # --------------------------------------------------------------------------- the samples
@@ -133,20 +231,23 @@ class GradientEstimate:
     grad_w: np.ndarray
     """(3,) gradient of the density at the query, wind axes, density units per m."""
     stderr_w: np.ndarray
-    """(3,) standard error of each component of grad_w; inf where the samples cannot tell; 0 for
-    the vertical of a flat sample set, which is not estimated (see vertical_observable)."""
+    """(3,) standard error of each component of grad_w; inf where the samples cannot tell (the
+    vertical too, when it is not observed)."""
     n_samples: int
     """Samples that entered the fit (0 for the oracle)."""
     vertical_observable: bool
-    """False when the samples span only a plane: the gradient along its normal is reported 0."""
+    """False when the samples do not fix g_z: it is reported 0 and grad_w[:2] is the horizontal
+    gradient solved under g_z = 0 (module docstring)."""
     density: float = math.nan
     """The fitted density at the query (the oracle's exact value)."""
 
     @property
     def snr(self) -> float:
-        """|grad| / |stderr|: how many standard errors the gradient stands clear of zero."""
-        se = float(np.linalg.norm(self.stderr_w))
-        g = float(np.linalg.norm(self.grad_w))
+        """|grad| / |stderr| over the observed components (the horizontal ones when the
+        vertical is not observed): how many standard errors the gradient stands clear of 0."""
+        k = 3 if self.vertical_observable else 2
+        se = float(np.linalg.norm(self.stderr_w[:k]))
+        g = float(np.linalg.norm(self.grad_w[:k]))
         if se == 0.0:
             return math.inf if g > 0.0 else 0.0
         return g / se
@@ -174,10 +275,14 @@ _QUAD_PAIRS = {
     3: (np.array([0, 0, 1, 2]), np.array([0, 1, 1, 2])),
 }
 """Hessian entries (i, j) of the local model for k spanned axes. In 3-D (world axes) H_xz and
-H_yz are left out: the UAVs that sample the vertical fly behind the leader, so over a short
-window those terms are barely separable from the vertical gradient at the leader (with them,
-1 % noise scattered g_z by 70 % of |grad| on a 5-UAV formation; without, by 1 %). They vanish at
-the maximum's altitude, where the leader settles, so leaving them out costs no final accuracy."""
+H_yz are left out. A formation samples the vertical with slots at some along-track offset D
+from the leader, and over a window T it moves V T; H_xz is seen only as the change of the
+vertical difference along the track, so including it leaves g_z at the leader with a variance
+about (D / V T)^2 times that of the vertical difference itself (D = 20 m, V T = 20 m: doubled
+at best, and far worse where the slots' own motion adds no along-track spread). Left out, it
+biases g_z by H_xz D, which vanishes at the maximum's altitude (H_xz = (2 P / sigma^2)
+2 d_x d_z / sigma^2 is proportional to d_z), where the leader settles: the bias costs no final
+accuracy, while the variance would scatter the climb command all the way."""
 
 
 def _quadratic_design(u: np.ndarray) -> np.ndarray:
@@ -188,11 +293,13 @@ def _quadratic_design(u: np.ndarray) -> np.ndarray:
 
 
 def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,
-                  rcond: float):
+                  rcond: float, known_variance: bool):
     """Weighted least squares min sum w (y - Phi theta)^2 with Var(y_i) = s^2 var_scale_i.
 
-    Returns theta, its covariance (s^2 from the residuals; inf when no degree of freedom is
-    left) and the rows of V^T spanning the coefficient combinations the data cannot separate.
+    known_variance: var_scale is the samples' variance itself, s^2 = max(1, chi^2 / dof) (the
+    residuals only ever inflate it, where the model misfits); else s^2 = chi^2 / dof. Returns
+    theta, its covariance (inf when s^2 cannot be told) and the rows of V^T spanning the
+    coefficient combinations the data cannot separate.
     """
     sw = np.sqrt(w)
     M = Phi * sw[:, None]
@@ -204,66 +311,79 @@ def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.n
     d = w * var_scale  # pinv(M) diag(d) pinv(M)^T is Cov(theta) / s^2
     leverage = np.einsum("ij,ij->i", U, U)
     dof = float(np.sum(d * (1.0 - leverage)))  # E[sum w r^2] = s^2 dof
-    s2 = float(np.sum(w * resid**2)) / dof if dof > 1e-9 else math.inf
+    chi2 = float(np.sum(w * resid**2))
+    if known_variance:
+        s2 = max(1.0, chi2 / dof) if dof > 1e-9 else 1.0
+    else:
+        s2 = chi2 / dof if dof > 1e-9 else math.inf
     Minv = Vt.T / s
     cov = Minv @ ((U * d[:, None]).T @ U) @ Minv.T
     return theta, (cov * s2 if math.isfinite(s2) else np.full_like(cov, math.inf)), Vt_null
 
 
 def _local_frame(d: np.ndarray, w: np.ndarray, min_extent_m: float):
-    """Principal axes of the weighted sample scatter: (spanned (3, k), unspanned (3, 3 - k))."""
+    """Principal axes of the weighted sample scatter spread by min_extent_m or more, (3, k)."""
     wn = w / w.sum()
     centred = d - wn @ d
     evals, evecs = np.linalg.eigh((centred * wn[:, None]).T @ centred)
     spanned = np.sqrt(np.maximum(evals, 0.0)) >= min_extent_m
-    return evecs[:, spanned], evecs[:, ~spanned]
+    return evecs[:, spanned]
 
 
-def _estimate(grad_k, cov_k, E, unspanned, g_null, n, density) -> GradientEstimate:
-    """Assemble the estimate from the gradient in the spanned axes E and its covariance.
+def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
+    """The 3-D estimate from the gradient along the spanned axes E (3, k), its covariance, and
+    g_null (m, k): the gradient parts of the coefficient combinations the fit cannot separate.
 
-    An unspanned direction within 45 deg of vertical with two spanned ones is the flat
-    formation: its component is reported 0. Any other unspanned direction, and the gradient
-    part of any inseparable coefficient combination, makes the components it reaches unknown.
+    The observed directional derivatives are b = B^T g, B = E Q^T with Q the directions of
+    k-space clear of g_null. Three of them fix g. Fewer leave g_z unobserved: g_z = 0 and the
+    horizontal gradient from B_h^T g_h = b (B_h the horizontal rows of B), each horizontal
+    direction the solve reaches with a gain below HORIZONTAL_MIN_GAIN unknown (module doc).
     """
     k = E.shape[1]
-    flat = k == 2 and abs(unspanned[2, 0]) >= _FLAT_NORMAL_MIN_Z
-    finite = np.all(np.isfinite(cov_k))
-    var_w = np.einsum("ik,kl,il->i", E, cov_k, E) if finite else np.full(3, math.inf)
-    stderr_w = np.sqrt(np.maximum(var_w, 0.0))
-    unknown = [] if flat or unspanned.size == 0 else [unspanned]
+    Q = np.eye(k)
     if g_null.size:
-        unknown.append(E @ g_null.T)
-    if unknown:
-        reach = np.abs(np.hstack(unknown)).max(axis=1)
-        stderr_w = np.where(reach > 1e-6, math.inf, stderr_w)
-    return GradientEstimate(
-        grad_w=E @ grad_k, stderr_w=stderr_w, n_samples=n, vertical_observable=k == 3,
-        density=density,
-    )
+        _, sn, Vn = np.linalg.svd(g_null, full_matrices=True)
+        Q = Vn[int(np.sum(sn > 1e-6)):]
+    if not np.all(np.isfinite(cov_k)) or Q.shape[0] == 0:
+        return _unknown(n, density)
+    b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
+    if B.shape[1] == 3:
+        g, cov = B @ b, B @ C @ B.T
+        return GradientEstimate(g, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, True, density)
+    U, sh, Vh_t = np.linalg.svd(B[:2].T, full_matrices=True)  # (q, 2) = U diag(sh) Vh_t
+    r = int(np.sum(sh >= HORIZONTAL_MIN_GAIN))  # singular values come sorted, largest first
+    P = (Vh_t[:r].T / sh[:r]) @ U[:, :r].T  # g_h = P b over the horizontal directions fixed
+    g_h = P @ b
+    se_h = np.sqrt(np.maximum(np.diag(P @ C @ P.T), 0.0))
+    blind = Vh_t[r:]
+    if blind.size:
+        se_h = np.where(np.abs(blind).max(axis=0) > 1e-6, math.inf, se_h)
+    return GradientEstimate(np.array([g_h[0], g_h[1], 0.0]),
+                            np.array([se_h[0], se_h[1], math.inf]), n, False, density)
 
 
 def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
-            bandwidth_m: float):
-    """Offsets from the query, values and locality weights of the samples no older than
-    max_age_s (nor the window's own max_age_s) at t_s."""
+            bandwidth_m: float, sample_var: np.ndarray | None):
+    """Offsets from the query, values, locality weights and variances (None: unknown) of the
+    samples no older than max_age_s (nor the window's own max_age_s) at t_s."""
     q = np.asarray(query_w, dtype=float).reshape(3)
     keep = (t_s - window.t_s) <= min(max_age_s, window.max_age_s)
     d = window.pos_w_m[keep] - q
     w = np.exp(-0.5 * np.einsum("ij,ij->i", d, d) / bandwidth_m**2)
-    return d, window.value[keep], w
+    var = None if sample_var is None else np.asarray(sample_var, dtype=float)[keep]
+    return d, window.value[keep], w, var
 
 
-def _unknown(n: int) -> GradientEstimate:
-    return GradientEstimate(np.zeros(3), np.full(3, math.inf), n, False)
+def _unknown(n: int, density: float = math.nan) -> GradientEstimate:
+    return GradientEstimate(np.zeros(3), np.full(3, math.inf), n, False, density)
 
 
 def _spanned(d: np.ndarray, w: np.ndarray, min_extent_m: float):
-    """(E, unspanned) of the weighted samples, or None when they carry no direction at all."""
+    """E (3, k) of the weighted samples, or None when they carry no direction at all."""
     if d.shape[0] == 0 or not np.sum(w) > 0.0:
         return None
-    E, unspanned = _local_frame(d, w, min_extent_m)
-    return None if E.shape[1] == 0 else (E, unspanned)
+    E = _local_frame(d, w, min_extent_m)
+    return None if E.shape[1] == 0 else E
 
 
 def estimate_gradient(
@@ -275,29 +395,47 @@ def estimate_gradient(
     bandwidth_m: float = DEFAULT_BANDWIDTH_M,
     min_extent_m: float = DEFAULT_MIN_EXTENT_M,
     rcond: float = DEFAULT_RCOND,
+    sample_var: np.ndarray | None = None,
 ) -> GradientEstimate:
     """Local weighted quadratic fit of the window's samples, evaluated at query_w (wind frame).
 
     P ~ c + g.d + 1/2 d^T H d in the directions the samples span (world axes when they span
     all three); only samples no older than max_age_s at t_s enter (the window may keep more,
-    for other uses), each weighted by exp(-|d|^2 / 2 bandwidth^2). Cost about 0.15 ms for 300
-    samples.
+    for other uses), each weighted by exp(-|d|^2 / 2 bandwidth^2) / variance. sample_var: the
+    variance of each of the window's samples (cloudtrack.sensor), None: unknown, from the
+    residuals. Cost about 0.15 ms for 300 samples.
     """
-    d, y, w = _recent(window, query_w, t_s, max_age_s, bandwidth_m)
-    frame = _spanned(d, w, min_extent_m)
-    if frame is None:
+    d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
+    E = _spanned(d, w, min_extent_m)
+    if E is None:
         return _unknown(int(y.shape[0]))
-    E, unspanned = frame
     k = E.shape[1]
     if k == 3:
         E = np.eye(3)  # world axes, so that _QUAD_PAIRS can single out the vertical
     u = (d @ E) / bandwidth_m  # scaled so that c, g and H coefficients are alike in size
-    theta, cov, Vt_null = _weighted_fit(_quadratic_design(u), y, w, np.ones_like(y), rcond)
+    known = var is not None
+    theta, cov, Vt_null = _weighted_fit(_quadratic_design(u), y, w / var if known else w,
+                                        var if known else np.ones_like(y), rcond, known)
     g = slice(1, 1 + k)
-    return _estimate(
-        theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E, unspanned, Vt_null[:, g],
-        int(y.shape[0]), float(theta[0]),
-    )
+    return _estimate(theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E, Vt_null[:, g],
+                     int(y.shape[0]), float(theta[0]))
+
+
+def estimate_gradient_adaptive(window: SampleWindow, query_w: np.ndarray, t_s: float,
+                               settings: FitSettings,
+                               sample_var: np.ndarray | None = None) -> GradientEstimate:
+    """`estimate_gradient` over settings.levels: the shortest window whose estimate stands
+    settings.target_snr clear of zero, else the one that stands clearest (FitSettings)."""
+    best = None
+    for level in settings.levels:
+        est = estimate_gradient(window, query_w, t_s, max_age_s=level.window_s,
+                                bandwidth_m=level.bandwidth_m, min_extent_m=settings.min_extent_m,
+                                rcond=settings.rcond, sample_var=sample_var)
+        if est.snr >= settings.target_snr:
+            return est
+        if best is None or est.snr > best.snr:
+            best = est
+    return best
 
 
 def estimate_gradient_patch(
@@ -310,34 +448,35 @@ def estimate_gradient_patch(
     bandwidth_m: float = DEFAULT_BANDWIDTH_M,
     min_extent_m: float = DEFAULT_MIN_EXTENT_M,
     rcond: float = DEFAULT_RCOND,
+    sample_var: np.ndarray | None = None,
 ) -> GradientEstimate:
     """The lone UAV's observer near a patch of known width sigma_m (Eq. 23, e.g. patch_estimate).
 
     A Gaussian's log is exactly quadratic with curvature -2/sigma^2 in every direction, so
     log P + |d|^2 / sigma^2 = c + (grad log P) . d is a plane: fitted over the samples (weights
-    P^2 for the sensor noise carried into the log), it gives grad P = P grad log P at the
-    query. Unlike the free quadratic this sees the gradient from samples along a level set of
-    the field (one UAV on its holding circle), where only the known curvature can tell how
-    steep the field is across the path. On a straight path the cross-track part stays unknown.
-    Only positive samples no older than max_age_s enter.
+    P^2 / variance for the sensor noise carried into the log), it gives grad P = P grad log P
+    at the query. Unlike the free quadratic this sees the gradient from samples along a level
+    set of the field (one UAV on its holding circle), where only the known curvature can tell
+    how steep the field is across the path. On a straight path the cross-track part stays
+    unknown. Only positive samples no older than max_age_s enter.
     """
     if not sigma_m > 0.0:
         raise ValueError(f"sigma_m must be > 0, got {sigma_m!r}")
-    d, y, w = _recent(window, query_w, t_s, max_age_s, bandwidth_m)
+    d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
     pos = y > 0.0
-    d, y, w = d[pos], y[pos], w[pos] * y[pos] ** 2
-    frame = _spanned(d, w, min_extent_m)
-    if frame is None:
+    known = var is not None
+    d, y = d[pos], y[pos]
+    var = var[pos] if known else np.ones_like(y)
+    w = w[pos] * y**2 / var
+    E = _spanned(d, w, min_extent_m)
+    if E is None:
         return _unknown(int(y.shape[0]))
-    E, unspanned = frame
     k = E.shape[1]
     u = (d @ E) / bandwidth_m
     z = np.log(y) + np.einsum("ij,ij->i", d, d) / sigma_m**2
     Phi = np.hstack([np.ones((u.shape[0], 1)), u])
-    theta, cov, Vt_null = _weighted_fit(Phi, z, w, 1.0 / y**2, rcond)
+    theta, cov, Vt_null = _weighted_fit(Phi, z, w, var / y**2, rcond, known)
     P = float(np.exp(theta[0]))
     g = slice(1, 1 + k)
-    return _estimate(
-        P * theta[g] / bandwidth_m, P**2 * cov[g, g] / bandwidth_m**2, E, unspanned,
-        Vt_null[:, g], int(y.shape[0]), P,
-    )
+    return _estimate(P * theta[g] / bandwidth_m, P**2 * cov[g, g] / bandwidth_m**2, E,
+                     Vt_null[:, g], int(y.shape[0]), P)

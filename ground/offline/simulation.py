@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cloudtrack.sensor import SensorNoise
 from companion.control import mission
 from companion.control.avoidance import neighbours_all_pairs
 from companion.control.estimation import SampleWindow, add_samples
@@ -71,7 +72,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
     wind = WindFrame.from_config(scenario.wind)
     cloud = GaussianField.from_maxima(scenario.field.maxima, wind)
     rng = np.random.default_rng(scenario.run.seed)
-    noise_std = scenario.sensor.noise_std
+    sensor = SensorNoise.from_config(scenario.sensor)
     n = scenario.n_uav
     ids = np.arange(1, n + 1)
     dt = params.dt_s
@@ -104,8 +105,7 @@ def simulate(scenario: Any, progress: Progress | None = None) -> OfflineRun:
         own = _own(state)
         if window is not None:
             pos_w = wind.pos_from_ned(own.pos_ned_m, t)
-            values = cloud.density(pos_w) + rng.normal(0.0, noise_std, n) if noise_std > 0 else cloud.density(pos_w)
-            window = add_samples(window, t, pos_w, values, ids)
+            window = add_samples(window, t, pos_w, sensor.read(cloud.density(pos_w), rng), ids)
 
         group_of = {m: g for g in groups for m in g.members}
         is_holder = np.array([group_of[u].phase is mission.Phase.HOLD for u in ids])

@@ -8,7 +8,7 @@ import pytest
 
 from companion.control.estimation import (
     DEFAULT_FORMATION_WINDOW_S,
-    DEFAULT_LONE_WINDOW_S,
+    FitSettings,
     add_samples,
     empty_window,
     estimate_gradient,
@@ -28,6 +28,10 @@ V, R_D = 16.0, 80.0
 PAPER = GuidanceParams(holding_radius_m=R_D, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=V)
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
 PLUS = np.vstack([TRIANGLE, [[-20.0, 0.0, -12.0], [-20.0, 0.0, 12.0]]])
+TILTED = TRIANGLE + [[0.0, 0.0, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, -2.0]]  # slots at +-2 m
+FOUR_TWO_LEVELS = np.vstack([TRIANGLE, [[-20.0, 0.0, -15.0]]])  # one UAV above: two altitudes
+SETTINGS = FitSettings.derive(120.0, R_D, V, TRIANGLE, 5.0)  # paper.toml's world
+LONE = SETTINGS.lone
 WIND = WindFrame(np.eye(3), np.array([1.0, 0.5, 0.0]))
 DT = 0.02
 STRAIGHT_END_S = 6.0
@@ -186,22 +190,40 @@ def test_flat_formation_drops_the_vertical_instead_of_inventing_it():
     est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
     assert FIELD.gradient(leader.pos_w_m)[2] < -0.01  # the maximum is above: a real g_z ...
     assert not est.vertical_observable and est.grad_w[2] == 0.0  # ... that a flat set cannot see
-    assert np.all(np.isfinite(est.grad_w)) and np.all(np.isfinite(est.stderr_w))
+    assert np.isinf(est.stderr_w[2]) and np.all(np.isfinite(est.stderr_w[:2]))
+    assert np.all(np.isfinite(est.grad_w))
+    assert est.significant(4.0)  # on the horizontal components it observes
+
+
+def test_tilted_formation_gives_the_horizontal_gradient_not_the_one_inside_its_plane():
+    """Defect 1 of issue 10: three UAVs are always coplanar; slots at +-2 m tilt their plane by
+    5.7 deg, and the gradient inside that plane has a vertical component the cloud does not
+    (the leader on its circle at the maximum's altitude: true g_z = 0)."""
+    window, leader = _sampled(_on_circle, TILTED, 40.0)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    g = FIELD.gradient(leader.pos_w_m)
+    assert not est.vertical_observable and est.grad_w[2] == 0.0
+    assert _bearing_err_deg(est.grad_w, g) < 0.5
+    assert np.linalg.norm(est.grad_w[:2]) == pytest.approx(np.linalg.norm(g[:2]), rel=0.05)
+    assert est.significant(10.0)
+
+
+def test_two_altitudes_leave_g_z_unobserved_and_the_horizontal_gradient_usable():
+    """Defect 1 of issue 10: with one UAV above a flat triangle (two altitudes) g_z cannot be
+    told from H_zz; the horizontal gradient still can, and it is what the leader follows."""
+    window, leader = _sampled(_straight, FOUR_TWO_LEVELS, STRAIGHT_END_S, noise=NOISE,
+                              rng=np.random.default_rng(2))
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
+    g = FIELD.gradient(leader.pos_w_m)
+    assert not est.vertical_observable and est.grad_w[2] == 0.0 and np.isinf(est.stderr_w[2])
+    assert _bearing_err_deg(est.grad_w, g) < 5.0
     assert est.significant(4.0)
 
 
-def test_two_altitudes_cannot_separate_vertical_gradient_from_curvature():
-    four = np.vstack([TRIANGLE, [[-20.0, 0.0, -15.0]]])  # one UAV above: only two altitudes
-    window, leader = _sampled(_straight, four, STRAIGHT_END_S)
-    est = estimate_gradient(window, leader.pos_w_m, leader.t_s)
-    assert np.isinf(est.stderr_w[2]) and not est.significant(1.0)
-    assert np.all(np.isfinite(est.grad_w))
-
-
 def test_one_uav_flying_straight_cannot_see_across_its_track():
-    window, leader = _sampled(_straight, TRIANGLE[:1], STRAIGHT_END_S, window_s=DEFAULT_LONE_WINDOW_S)
-    est = estimate_gradient(window, leader.pos_w_m, leader.t_s, max_age_s=DEFAULT_LONE_WINDOW_S)
-    patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
+    window, leader = _sampled(_straight, TRIANGLE[:1], STRAIGHT_END_S, window_s=LONE.window_s)
+    est = estimate_gradient(window, leader.pos_w_m, leader.t_s, **_lone_kw())
+    patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, 120.0, **_lone_kw())
     for e in (est, patch):
         assert np.all(np.isinf(e.stderr_w[:2])) and e.snr == 0.0 and not e.significant(0.1)
         assert np.all(np.isfinite(e.grad_w))
@@ -216,36 +238,50 @@ def test_empty_window_gives_no_direction_and_no_nan():
 
 
 def test_one_uav_on_a_level_circle_needs_the_patch_width_to_see_the_gradient():
-    window, leader = _sampled(_on_circle, TRIANGLE[:1], 40.0, window_s=DEFAULT_LONE_WINDOW_S)
+    window, leader = _sampled(_on_circle, TRIANGLE[:1], 40.0, window_s=LONE.window_s)
     g = FIELD.gradient(leader.pos_w_m)
-    free = estimate_gradient(window, leader.pos_w_m, leader.t_s, max_age_s=DEFAULT_LONE_WINDOW_S)
+    free = estimate_gradient(window, leader.pos_w_m, leader.t_s, **_lone_kw())
     assert not free.significant(1.0)  # constant density along a level set: no slope to see
-    patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
+    patch = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, 120.0, **_lone_kw())
     assert _bearing_err_deg(patch.grad_w, g) < 0.1
     assert np.linalg.norm(patch.grad_w) == pytest.approx(np.linalg.norm(g), rel=0.01)
-    wrong_width = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=150.0)
+    wrong_width = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, 150.0, **_lone_kw())
     assert _bearing_err_deg(wrong_width.grad_w, g) < 0.1  # a wrong width scales, never turns it
 
 
-def test_one_uav_holds_its_circle_with_its_own_samples():
-    """Started on a circle 10 m off the maximum, it moves onto the right one and keeps it."""
+@pytest.mark.parametrize("r_d", [80.0, 120.0, 200.0, 300.0])
+def test_one_uav_holds_its_circle_with_its_own_samples(r_d):
+    """Started on a circle 10 m off the maximum, it moves onto the right one and keeps it. The
+    observer's window and spread floor come from r_d and V (FitSettings); issue 10's defect 3:
+    a window reasoned from an 80 m circle left the observer blind from r_d = 120 m on."""
     rng = np.random.default_rng(5)
     dt = 0.04
+    sigma = max(120.0, 1.5 * r_d)  # a patch that still stands out of the noise at r_d
+    field = GaussianField(CENTRE[None], np.array([100.0]), np.array([sigma]))
+    params = GuidanceParams(holding_radius_m=r_d, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5,
+                            speed_mps=V)
+    lone = FitSettings.derive(sigma, r_d, V, TRIANGLE[:1], 5.0)
+    kw = _lone_kw(lone)
 
     def circle_at(t):
-        return _on_circle(t, centre=CENTRE + [10.0, 0.0, 0.0])
+        return _on_circle(t, radius_m=r_d, centre=CENTRE + [10.0, 0.0, 0.0])
 
-    window = empty_window(DEFAULT_LONE_WINDOW_S, 1000)
-    for t in np.arange(0.0, DEFAULT_LONE_WINDOW_S, dt):
+    window = empty_window(lone.lone.window_s, 5000)
+    for t in np.arange(0.0, lone.lone.window_s, dt):
         p = circle_at(t).pos_w_m[None]
-        window = add_samples(window, t, p, FIELD.density(p) + NOISE * rng.standard_normal(1))
-    leader, radii = circle_at(DEFAULT_LONE_WINDOW_S), []
-    for _ in range(int(120 / dt)):
+        window = add_samples(window, t, p, field.density(p) + NOISE * rng.standard_normal(1))
+    leader, radii = circle_at(lone.lone.window_s), []
+    for _ in range(int((3 * 2 * math.pi * r_d / V) / dt)):
         p = leader.pos_w_m[None]
-        window = add_samples(window, leader.t_s, p, FIELD.density(p) + NOISE * rng.standard_normal(1))
-        est = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma_m=120.0)
+        window = add_samples(window, leader.t_s, p, field.density(p) + NOISE * rng.standard_normal(1))
+        est = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, sigma, **kw)
         assert est.significant(4.0)
-        leader = track_gradient(leader, est.grad_w, PAPER, dt)
+        leader = track_gradient(leader, est.grad_w, params, dt)
         radii.append(np.linalg.norm(leader.pos_w_m[:2] - CENTRE[:2]))
-    last = np.array(radii[-int(40 / dt):])
-    assert np.all(np.abs(last - R_D) < 0.05 * R_D)
+    last = np.array(radii[-int(2 * math.pi * r_d / V / dt):])  # the last orbit
+    assert np.all(np.abs(last - r_d) < 0.05 * r_d)
+
+
+def _lone_kw(settings: FitSettings = SETTINGS) -> dict:
+    return dict(max_age_s=settings.lone.window_s, bandwidth_m=settings.lone.bandwidth_m,
+                min_extent_m=settings.min_extent_m)
