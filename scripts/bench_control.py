@@ -60,7 +60,7 @@ from companion.control.frames import GRAVITY_MPS2, rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
 from companion.control.tick import (  # noqa: E402
-    SAMPLE_WINDOW_S, ControlParams, FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick,
+    ControlParams, FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick,
     formation_targets, group_tick,
 )
 
@@ -165,20 +165,20 @@ def build_case(base: Scenario, n: int, seed: int = 7) -> Case:
     own = OwnState(pos, vel, R_vn, speed)
 
     dt, ids = params.dt_s, np.arange(1, n + 1)
-    window = empty_window(SAMPLE_WINDOW_S, min(WINDOW_CAP_SAMPLES, int(round(WINDOW_S / dt)) * n + n))
+    window = empty_window(params.fit.max_window_s, min(WINDOW_CAP_SAMPLES, int(round(WINDOW_S / dt)) * n + n))
     for k in range(int(round(WINDOW_S / dt)), 0, -1):  # the last second, straight-line back
         t = T_NOW_S - k * dt
         pos_w = wind.pos_from_ned(pos - k * dt * vel, t)
-        window = add_samples(window, t, pos_w, _measure(cloud, pos_w, params.noise_std, rng), ids)
+        window = add_samples(window, t, pos_w, _measure(cloud, pos_w, params.sensor, rng), ids)
     pos_w = wind.pos_from_ned(pos, T_NOW_S)
     return Case(params, mission.initial_groups(n)[0], leader, window, pos_w,
-                _measure(cloud, pos_w, params.noise_std, rng), own,
+                _measure(cloud, pos_w, params.sensor, rng), own,
                 SpeedLoopState(speed + rng.normal(0.0, 0.5, n), rng.normal(0.0, 0.1, n)),
                 rng.normal(0.0, 1.0, (n, 3)))
 
 
-def _measure(cloud: GaussianField, pos_w: np.ndarray, noise_std: float, rng) -> np.ndarray:
-    return cloud.density(pos_w) + rng.normal(0.0, noise_std, pos_w.shape[0])  # the sensor
+def _measure(cloud: GaussianField, pos_w: np.ndarray, sensor, rng) -> np.ndarray:
+    return sensor.read(cloud.density(pos_w), rng)  # the sensor (cloudtrack.sensor)
 
 
 def group_step(case: Case, formation_error_m: float) -> GroupTick:

@@ -29,12 +29,13 @@ from companion.control.allocation import (
     body_rate_commands,
     commanded_acceleration,
 )
+from cloudtrack.sensor import SensorNoise
 from companion.control.estimation import (
-    DEFAULT_BANDWIDTH_M,
+    FitSettings,
     GradientEstimate,
     SampleWindow,
     empty_window,
-    estimate_gradient,
+    estimate_gradient_adaptive,
     estimate_gradient_patch,
     oracle_gradient,
 )
@@ -50,13 +51,10 @@ from companion.control.speed_loop import (
 )
 
 
-ORACLE_BASELINE_M = DEFAULT_BANDWIDTH_M
-"""The spread of samples a gradient fit works over (the estimator's bandwidth)."""
-
-
 PATCH_MIN_DENSITY_SNR = 5.0
 """The patch observer's estimate counts only where the fitted density exceeds this many sensor
-noise standard deviations."""
+noise standard deviations (there: the log of a reading is biased by less than 1 / 2 x 5^2 = 2 %
+of its value, its noise Var / P^2 at most 4 %)."""
 FREE_FIT_MIN_UAVS = 3
 """A free quadratic fit needs three tracks across the path; smaller groups use the patch
 observer once a patch width is known."""
@@ -78,17 +76,10 @@ class ControlParams:
     """The cloud itself, for the oracle gradient; None: gradients are measured."""
     dt_s: float
     """Control period."""
-    noise_std: float = 0.0
-    """The density sensor's noise (standard deviation, density units)."""
-
-    @property
-    def oracle_stderr(self) -> float:
-        """Standard error given to each component of an oracle gradient, density units per m:
-        what the sensor's noise leaves of a gradient fitted over ORACLE_BASELINE_M. The oracle
-        is exact, but whether a gradient is *significant* is decided as for a measured one, so
-        that the leader searches where a real sensor could not tell a direction either (and
-        does not chase the far-field residue of a cancelled patch)."""
-        return self.noise_std / ORACLE_BASELINE_M
+    sensor: SensorNoise
+    """The density sensor's noise model: each sample's variance in the fit."""
+    fit: FitSettings
+    """Windows and bandwidths of the measured gradient (estimation.FitSettings.derive)."""
 
     @classmethod
     def from_scenario(cls, scenario: Any, vehicle: Any | None = None) -> "ControlParams":
@@ -108,7 +99,12 @@ class ControlParams:
             offsets_l_m=np.asarray(scenario.formation.offsets_l_m, dtype=float),
             truth=GaussianField.from_maxima(scenario.field.maxima, wind) if oracle else None,
             dt_s=1.0 / float(scenario.run.rate_hz),
-            noise_std=float(scenario.sensor.noise_std),
+            sensor=SensorNoise.from_config(scenario.sensor),
+            fit=FitSettings.derive(
+                min(float(m.sigma_m) for m in scenario.field.maxima),
+                float(scenario.guidance.holding_radius_m), float(scenario.guidance.speed_mps),
+                np.asarray(scenario.formation.offsets_l_m, dtype=float),
+                float(scenario.mission.converge_tol_m)),
         )
 
     def offsets_for(self, uav_ids: Sequence[int], holders: Sequence[bool]) -> np.ndarray:
@@ -122,14 +118,11 @@ class ControlParams:
 # --------------------------------------------------------------------------- group (leader node)
 
 
-SAMPLE_WINDOW_S = 8.0
-"""How far back the sample window of the measured gradient keeps samples (each fit then takes
-the age it needs: estimation.DEFAULT_FORMATION_WINDOW_S, DEFAULT_LONE_WINDOW_S)."""
-
-
 def sample_window(params: ControlParams, n_uav: int) -> SampleWindow:
-    """An empty window for the samples of n_uav UAVs over SAMPLE_WINDOW_S at the control rate."""
-    return empty_window(SAMPLE_WINDOW_S, int(round(SAMPLE_WINDOW_S / params.dt_s)) * n_uav + n_uav)
+    """An empty window for the samples of n_uav UAVs over the longest window a fit takes
+    (params.fit.max_window_s) at the control rate."""
+    age = params.fit.max_window_s
+    return empty_window(age, int(round(age / params.dt_s)) * n_uav + n_uav)
 
 
 def cancelled_field(group: mission.GroupState) -> GaussianField:
@@ -147,19 +140,20 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
                    window: SampleWindow | None) -> GradientEstimate:
     """The gradient the group follows, at its leader: the cloud minus its cancelled patches.
 
-    Oracle: analytic (the paper's own simulation). Measured: the local quadratic fit over the
-    group members' recent samples (estimation.py), each corrected by the cancelled patches'
-    modelled density at the sample.
+    Oracle: analytic, exact, standard error 0 (the paper's own simulation, Section 6: the
+    leader follows it from t = 0). Measured: the local quadratic fit over the group members'
+    recent samples (estimation.py), each weighted by its variance under the sensor's noise model
+    (taken at the raw reading) and corrected by the cancelled patches' modelled density.
     """
     cancel = cancelled_field(group)
     if params.truth is not None:
         seen = params.truth if not group.cancelled else _combined(params.truth, cancel)
-        exact = oracle_gradient(seen, leader.pos_w_m)
-        return replace(exact, stderr_w=np.full(3, params.oracle_stderr))
+        return oracle_gradient(seen, leader.pos_w_m)
     if window is None:
         raise ValueError("measured gradients need a sample window")
     mine = np.isin(window.uav_id, np.asarray(group.members))
     pos = window.pos_w_m[mine]
+    var = params.sensor.variance(window.value[mine])
     values = window.value[mine] + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches
     own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
                        window.max_age_s, window.capacity)
@@ -168,12 +162,16 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         # Remark 5's observer: one or two UAVs sample one or two tracks (a lone UAV on its
         # circle flies a level set of the field), along which a free quadratic cannot tell the
         # cross-track slope from the curvature; a known curvature (the patch width) can.
-        est = estimate_gradient_patch(own, leader.pos_w_m, leader.t_s, sigma)
-        if not est.density > PATCH_MIN_DENSITY_SNR * params.noise_std:
+        lone = params.fit.lone
+        est = estimate_gradient_patch(own, leader.pos_w_m, leader.t_s, sigma,
+                                      max_age_s=lone.window_s, bandwidth_m=lone.bandwidth_m,
+                                      min_extent_m=params.fit.min_extent_m, sample_var=var)
+        noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
+        if not est.density > PATCH_MIN_DENSITY_SNR * noise:
             # the log-density model holds only well above the noise; below it, no direction
             return replace(est, stderr_w=np.full(3, np.inf))
         return est
-    return estimate_gradient(own, leader.pos_w_m, leader.t_s)
+    return estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
 
 
 def _patch_width_prior(group: mission.GroupState) -> float | None:

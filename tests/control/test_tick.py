@@ -9,8 +9,8 @@ import pytest
 from cloudtrack.scenario import load_scenario
 from companion.control import mission
 from companion.control.estimation import add_samples, empty_window
-from companion.control.guidance import initial_leader
-from companion.control.tick import ControlParams, group_gradient
+from companion.control.guidance import initial_leader, track_gradient
+from companion.control.tick import ControlParams, group_gradient, group_tick
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
 FIRST = np.array([0.0, -200.0, -100.0])
@@ -45,3 +45,26 @@ def test_measured_gradient_of_the_field_minus_a_held_patch_matches_the_oracle(ra
     assert exact.density < 0 and exact.grad_w[:2] @ (lead - FIRST)[:2] > 0
     assert est.density == pytest.approx(exact.density, rel=0.1)
     assert abs((bearing_deg(est.grad_w) - bearing_deg(exact.grad_w) + 180) % 360 - 180) < 10.0
+
+
+@pytest.mark.parametrize("distance_m", [270.0, 600.0])
+def test_oracle_leader_follows_the_analytic_gradient_from_t_0(distance_m):
+    """Section 6 (issue 10, defect 4): with gradient = "oracle" the leader follows the analytic
+    gradient from the first tick, however weak it is there; an invented standard error made it
+    search first (270 m out, where paper.toml starts, the oracle stood 0.5 errors clear)."""
+    # Given paper.toml's oracle world and a group whose leader is far from every maximum
+    params = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper.toml"))
+    group = mission.initial_groups(3)[0]
+    bearing = np.radians(225.0)
+    start = FIRST + distance_m * np.array([np.cos(bearing), np.sin(bearing), 0.0])
+    leader = initial_leader(start, 0.0, 0.0, params.guidance.speed_mps, 0.0)
+    # When the group ticks at t = 0
+    tick = group_tick(group, leader, 0.0, params, None)
+    # Then it tracks the gradient at once, and the leader turns as Eq. (13) with it commands
+    assert tick.step.groups[0].phase is mission.Phase.TRACK
+    assert [e.kind for e in tick.step.events] == ["gradient_acquired"]
+    g = params.truth.gradient(start)
+    np.testing.assert_allclose(tick.grad.grad_w, g)
+    expected = track_gradient(leader, g, params.guidance, params.dt_s)
+    np.testing.assert_allclose(tick.leader.pos_w_m, expected.pos_w_m)
+    assert tick.leader.chi_dot == pytest.approx(expected.chi_dot)
