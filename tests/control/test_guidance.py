@@ -38,6 +38,10 @@ DESIGN_2D = GuidanceParams(holding_radius_m=60, L1_m=40, L2_m=40, T_chi_s=0.5, T
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
 """The paper's formation (Section 6): flat, so the vertical gradient is unobservable."""
 PLUS = np.vstack([TRIANGLE, [[-20.0, 0.0, -12.0], [-20.0, 0.0, 12.0]]])
+TILTED = TRIANGLE + [[0.0, 0.0, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, -2.0]]
+"""The triangle with its slots at +-2 m: three UAVs in a plane tilted 5.7 deg (issue 10, defect 1)."""
+TWO_LEVELS = np.vstack([TRIANGLE, [[-20.0, 0.0, -15.0]]])
+"""Four UAVs on two altitudes: g_z cannot be told from H_zz (issue 10, defect 1)."""
 """The triangle with a UAV above and one below: samples three altitudes, so the vertical too."""
 WIND = WindFrame(np.eye(3), np.array([1.0, 0.5, 0.0]))
 
@@ -260,7 +264,9 @@ def test_closed_loop_oracle_gradient_settles_on_r_d_at_the_maximums_altitude(par
 
 
 @pytest.mark.parametrize("noise_std", [0.0, 0.5], ids=["noise-free", "noise-1pct"])
-@pytest.mark.parametrize("offsets, alt_offset_m", [(TRIANGLE, 0.0), (PLUS, 40.0)], ids=["triangle", "plus"])
+@pytest.mark.parametrize("offsets, alt_offset_m",
+                         [(TRIANGLE, 0.0), (PLUS, 40.0), (TILTED, 0.0), (TWO_LEVELS, 0.0)],
+                         ids=["triangle", "plus", "tilted", "two-levels"])
 def test_closed_loop_formation_estimate_settles_on_r_d_from_300m(offsets, alt_offset_m, noise_std):
     centre = [0.0, -200.0, -100.0]
     field = _field(centre)  # paper.toml: A = 100, sigma = 120, noise 1 % of the peak
@@ -271,3 +277,5 @@ def test_closed_loop_formation_estimate_settles_on_r_d_from_300m(offsets, alt_of
     assert flight.followed[last].mean() > 0.95
     if offsets is PLUS:  # the vertical is observable: the leader reaches the maximum's altitude
         assert np.all(np.abs(flight.alt_err_m[last]) < 2.0)
+    else:  # unobserved (flat, tilted, two levels): the leader keeps its altitude, here the maximum's
+        assert np.all(np.abs(flight.alt_err_m) < 1.0)
