@@ -51,17 +51,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DEFAULT_BANDWIDTH_M = 40.0
-"""Bandwidth h of a fit called without settings: `FitSettings.derive` for the paper's world."""
-DEFAULT_MIN_EXTENT_M = 4.0
-"""Sample spread of a fit called without settings: a tenth of DEFAULT_BANDWIDTH_M (FitSettings)."""
 DEFAULT_RCOND = 1e-9
 """Relative singular value below which a combination of fit coefficients counts as unobservable."""
-DEFAULT_FORMATION_WINDOW_S = 1.25
-"""Sample age of a formation fit called without settings: h / 2 V for the paper (FitSettings)."""
-DEFAULT_LONE_WINDOW_S = 5.0
-"""Sample age of a lone fit called without settings (FitSettings.derive gives 4.7 s for r_d =
-80 m at 16 m/s)."""
 HORIZONTAL_MIN_GAIN = math.cos(math.radians(45.0))
 """The g_z = 0 solve accepts a horizontal direction only where the observed directions reach it
 with a gain of at least cos 45 deg (a sample plane within 45 deg of level)."""
@@ -102,7 +93,7 @@ class FitSettings:
       the cross-chord spread is r sqrt(1/2 + sin 2 theta / 4 theta - (sin theta / theta)^2);
       the window is the arc 2 theta r / V whose spread is twice the floor e (the locality
       weight and the fit's extra column take about half), with bandwidth the arc's length.
-      Paper: 4.7 s, 75 m of an 80 m circle; r_d = 300 m: 11 s.
+      Paper: 8.4 s, 134 m of its 80 m circle; r_d = 300 m with sigma = 450 m: 31 s.
     """
 
     levels: tuple[FitLevel, ...]
@@ -151,6 +142,15 @@ def _arc_half_angle(r: float, spread_m: float) -> float:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if _arc_spread_m(r, mid) < spread_m else (lo, mid)
     return hi
+
+
+PAPER_FIT = FitSettings.derive(120.0, 80.0, 16.0, np.array([[0, 0, 0], [-20, -20, 0], [-20, 20, 0]]), 5.0)
+"""The paper's world (paper.toml): the defaults of a fit called without settings."""
+DEFAULT_BANDWIDTH_M = PAPER_FIT.levels[0].bandwidth_m
+DEFAULT_MIN_EXTENT_M = PAPER_FIT.min_extent_m
+DEFAULT_FORMATION_WINDOW_S = PAPER_FIT.levels[0].window_s
+DEFAULT_LONE_WINDOW_S = PAPER_FIT.lone.window_s
+DEFAULT_LONE_BANDWIDTH_M = PAPER_FIT.lone.bandwidth_m
 
 
 # --------------------------------------------------------------------------- the samples
@@ -445,7 +445,7 @@ def estimate_gradient_patch(
     sigma_m: float,
     *,
     max_age_s: float = DEFAULT_LONE_WINDOW_S,
-    bandwidth_m: float = DEFAULT_BANDWIDTH_M,
+    bandwidth_m: float = DEFAULT_LONE_BANDWIDTH_M,
     min_extent_m: float = DEFAULT_MIN_EXTENT_M,
     rcond: float = DEFAULT_RCOND,
     sample_var: np.ndarray | None = None,

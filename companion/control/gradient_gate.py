@@ -14,11 +14,8 @@ def usable(grad: Any, leader_pos_w_m: np.ndarray, cancelled: Sequence[Any], para
     (the estimate is never exact) still pulls, and a searcher that follows it circles a maximum
     that is held already. "Leads to" means the found centre lies ahead within 2 r_d and within
     r_d of the gradient's line, so a found patch far beyond the maximum being circled does not
-    count. Nor is it followed where the density the group follows is negative: there the
-    cancelled patches' residue (-0.2 A with cancel_scale 1.2) outweighs every other patch, and
-    its ascent leads away from them to no maximum at all (the field rises towards 0 at
-    infinity); an exact gradient (the oracle's) would fly it for ever."""
-    if not grad.significant(params.significance) or grad.density < 0.0:
+    count."""
+    if not grad.significant(params.significance):
         return False
     g = np.asarray(grad.grad_w, dtype=float)[:2]
     norm = float(np.hypot(*g))

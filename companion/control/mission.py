@@ -140,11 +140,6 @@ class PendingRelease:
     """Release heading, wind frame."""
 
 
-RELEASE_HEADING_TOL_RAD = math.radians(3.0)
-"""The split happens when the leader's heading is this close to the release heading (at
-2 V / L1 = 0.4 rad/s the heading sweeps 0.46 deg per 50 Hz step, so it cannot be missed)."""
-
-
 @dataclass(frozen=True)
 class GroupObservation:
     t_s: float
@@ -292,7 +287,7 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
     pos, t = obs.leader.pos_w_m, obs.t_s
     if group.pending is not None:
         off = abs(wrap_pi(obs.leader.chi - group.pending.heading_rad))
-        return _split(group, obs, params, events) if off <= RELEASE_HEADING_TOL_RAD else (group,)
+        return _split(group, obs, params, events) if off <= params.release_heading_tol_rad else (group,)
     if not significant:  # no estimate this step; the window neither grows nor restarts
         lost_since = t if group.lost_since_s is None else group.lost_since_s
         if t - lost_since < params.lost_time_s:

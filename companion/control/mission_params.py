@@ -6,16 +6,42 @@ have defaults here that a mission config carrying the same names overrides.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 HOLDER_POLICIES = ("last", "first")
 LOST_TIME_S = 10.0
 """Default: TRACK -> SEARCH after the gradient has been insignificant this long."""
-LONE_WEAVE_DEG = 25.0
-WEAVE_WAVELENGTH_M = 160.0
-"""Default weave of a lone searcher (search.py): about +-11 m across its track, at most
-0.27 rad/s of turn rate at 16 m/s."""
+
+
+def lone_weave(min_extent_m: float, lone_window_s: float, speed_mps: float,
+               L1_m: float) -> tuple[float, float]:
+    """(weave amplitude deg, wavelength m) of a lone searcher (search.py), derived.
+
+    chi = leg + w cos(2 pi s / lambda) swings the UAV A = w lambda / 2 pi to either side, and
+    over a whole period its samples spread A / sqrt 2 across the leg. The lone observer sees a
+    direction once its window's samples spread twice the fit's floor e there
+    (estimation.FitSettings), so A = 2 sqrt 2 e and one period per lone window, lambda = V T_L;
+    the weave's peak turn rate (2 pi)^2 V A / lambda^2 must stay within half of Eq. (12)'s
+    2 V / L1, so lambda >= 2 pi sqrt(A L1). The paper's world (e = 4 m, T_L = 8.4 s, L1 =
+    80 m): 21.5 deg over 189 m."""
+    amp_m = 2.0 * math.sqrt(2.0) * min_extent_m
+    wavelength_m = max(speed_mps * lone_window_s, 2.0 * math.pi * math.sqrt(amp_m * L1_m))
+    return math.degrees(2.0 * math.pi * amp_m / wavelength_m), wavelength_m
+
+
+def release_tolerance_rad(speed_mps: float, L1_m: float, dt_s: float) -> float:
+    """The split's heading tolerance (mission.py): Eq. (12)-(13) turn the leader at most
+    2 V / L1, so its heading moves at most 2 V dt / L1 a control step, and a window of +- that
+    cannot be stepped over. The paper's world at 25 Hz: 0.92 deg."""
+    return 2.0 * speed_mps * dt_s / L1_m
+
+
+LONE_WEAVE_DEG, WEAVE_WAVELENGTH_M = lone_weave(4.0, 8.4, 16.0, 80.0)
+"""Defaults for a MissionParams made by hand: `lone_weave` for the paper's world."""
+RELEASE_HEADING_TOL_RAD = release_tolerance_rad(16.0, 80.0, 0.04)
+"""Default for a MissionParams made by hand: `release_tolerance_rad` for the paper's world."""
 
 
 class MissionParamsError(ValueError):
@@ -52,6 +78,8 @@ class MissionParams:
     """Heading weave of a group of one while it searches (0: straight legs)."""
     weave_wavelength_m: float = WEAVE_WAVELENGTH_M
     """Distance along a search leg of one weave period."""
+    release_heading_tol_rad: float = RELEASE_HEADING_TOL_RAD
+    """A converged group splits when its leader heads the release heading this closely."""
 
     def __post_init__(self) -> None:
         if self.holder_policy not in HOLDER_POLICIES:
@@ -59,7 +87,8 @@ class MissionParams:
                 "holder_policy", f"must be one of {', '.join(HOLDER_POLICIES)}; got {self.holder_policy!r}"
             )
         for name in ("converge_time_s", "converge_tol_m", "cancel_scale", "search_leg_m",
-                     "significance", "holding_radius_m", "lost_time_s", "weave_wavelength_m"):
+                     "significance", "holding_radius_m", "lost_time_s", "weave_wavelength_m",
+                     "release_heading_tol_rad"):
             if not getattr(self, name) > 0:
                 raise MissionParamsError(name, f"must be > 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.lone_weave_deg < 90.0:
@@ -69,10 +98,15 @@ class MissionParams:
         object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
 
     @classmethod
-    def from_config(cls, mission_cfg: Any, guidance_cfg: Any) -> "MissionParams":
+    def from_config(cls, mission_cfg: Any, guidance_cfg: Any, *, dt_s: float | None = None,
+                    fit: Any = None) -> "MissionParams":
         """From cloudtrack.scenario's MissionConfig and GuidanceConfig (duck-typed); a mission
         config that has `lost_time_s`, `leave_margin_m`, `lone_weave_deg` or
-        `weave_wavelength_m` overrides the defaults."""
+        `weave_wavelength_m` overrides the defaults. dt_s (control period) derives the release
+        tolerance, fit (estimation.FitSettings) the weave; without them, the paper world's."""
+        V, L1 = float(guidance_cfg.speed_mps), float(guidance_cfg.L1_m)
+        weave_deg, wavelength_m = (LONE_WEAVE_DEG, WEAVE_WAVELENGTH_M) if fit is None else \
+            lone_weave(fit.min_extent_m, fit.lone.window_s, V, L1)
         return cls(
             holder_policy=mission_cfg.holder_policy,
             converge_time_s=mission_cfg.converge_time_s,
@@ -84,6 +118,8 @@ class MissionParams:
             holding_radius_m=guidance_cfg.holding_radius_m,
             lost_time_s=getattr(mission_cfg, "lost_time_s", LOST_TIME_S),
             leave_margin_m=getattr(mission_cfg, "leave_margin_m", None),
-            lone_weave_deg=getattr(mission_cfg, "lone_weave_deg", LONE_WEAVE_DEG),
-            weave_wavelength_m=getattr(mission_cfg, "weave_wavelength_m", WEAVE_WAVELENGTH_M),
+            lone_weave_deg=getattr(mission_cfg, "lone_weave_deg", weave_deg),
+            weave_wavelength_m=getattr(mission_cfg, "weave_wavelength_m", wavelength_m),
+            release_heading_tol_rad=(RELEASE_HEADING_TOL_RAD if dt_s is None
+                                     else release_tolerance_rad(V, L1, dt_s)),
         )

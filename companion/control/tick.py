@@ -89,22 +89,25 @@ class ControlParams:
         vehicle = scenario.vehicle if vehicle is None else vehicle
         wind = WindFrame.from_config(scenario.wind)
         oracle = scenario.guidance.gradient == "oracle"
+        dt_s = 1.0 / float(scenario.run.rate_hz)
+        fit = FitSettings.derive(
+            min(float(m.sigma_m) for m in scenario.field.maxima),
+            float(scenario.guidance.holding_radius_m), float(scenario.guidance.speed_mps),
+            np.asarray(scenario.formation.offsets_l_m, dtype=float),
+            float(scenario.mission.converge_tol_m))
         return cls(
             guidance=guidance.GuidanceParams.from_config(scenario.guidance),
             gains=avoidance.AvoidanceGains.from_config(scenario.avoidance),
             limits=Limits.from_config(vehicle),
             speed_loop=SpeedLoopParams.from_config(vehicle),
-            mission=mission.MissionParams.from_config(scenario.mission, scenario.guidance),
+            mission=mission.MissionParams.from_config(scenario.mission, scenario.guidance,
+                                                      dt_s=dt_s, fit=fit),
             wind=wind,
             offsets_l_m=np.asarray(scenario.formation.offsets_l_m, dtype=float),
             truth=GaussianField.from_maxima(scenario.field.maxima, wind) if oracle else None,
-            dt_s=1.0 / float(scenario.run.rate_hz),
+            dt_s=dt_s,
             sensor=SensorNoise.from_config(scenario.sensor),
-            fit=FitSettings.derive(
-                min(float(m.sigma_m) for m in scenario.field.maxima),
-                float(scenario.guidance.holding_radius_m), float(scenario.guidance.speed_mps),
-                np.asarray(scenario.formation.offsets_l_m, dtype=float),
-                float(scenario.mission.converge_tol_m)),
+            fit=fit,
         )
 
     def offsets_for(self, uav_ids: Sequence[int], holders: Sequence[bool]) -> np.ndarray:
@@ -141,14 +144,18 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     """The gradient the group follows, at its leader: the cloud minus its cancelled patches.
 
     Oracle: analytic, exact, standard error 0 (the paper's own simulation, Section 6: the
-    leader follows it from t = 0). Measured: the local quadratic fit over the group members'
+    leader follows it from t = 0); once patches are cancelled, the standard error their
+    estimates leave (`_cancel_stderr`). Measured: the local quadratic fit over the group members'
     recent samples (estimation.py), each weighted by its variance under the sensor's noise model
     (taken at the raw reading) and corrected by the cancelled patches' modelled density.
     """
     cancel = cancelled_field(group)
     if params.truth is not None:
-        seen = params.truth if not group.cancelled else _combined(params.truth, cancel)
-        return oracle_gradient(seen, leader.pos_w_m)
+        if not group.cancelled:
+            return oracle_gradient(params.truth, leader.pos_w_m)
+        exact = oracle_gradient(_combined(params.truth, cancel), leader.pos_w_m)
+        return replace(exact, stderr_w=np.full(3, _cancel_stderr(cancel, leader.pos_w_m,
+                                                                   params.mission.cancel_scale)))
     if window is None:
         raise ValueError("measured gradients need a sample window")
     mine = np.isin(window.uav_id, np.asarray(group.members))
@@ -172,6 +179,17 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
             return replace(est, stderr_w=np.full(3, np.inf))
         return est
     return estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
+
+
+def _cancel_stderr(cancel: GaussianField, pos_w_m: np.ndarray, cancel_scale: float) -> float:
+    """Per-component standard error of a gradient that subtracts the found patches: what the
+    patches' own uncertainty leaves. They are estimates, subtracted cancel_scale times over
+    because they are known only so well (Section 3.1; mission.py), so the gradient of the
+    subtracted field is uncertain by the margin (1 - 1 / cancel_scale) of it: where that
+    outweighs the rest, an exact gradient leads into the residue of an imperfect cancellation
+    (a sigma 1 % short leaves a positive ring 400 m out), not to a maximum."""
+    margin = max(1.0 - 1.0 / cancel_scale, 0.0)
+    return margin * float(np.linalg.norm(cancel.gradient(pos_w_m))) / math.sqrt(3.0)
 
 
 def _patch_width_prior(group: mission.GroupState) -> float | None:

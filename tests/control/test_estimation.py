@@ -8,6 +8,8 @@ import pytest
 
 from companion.control.estimation import (
     DEFAULT_FORMATION_WINDOW_S,
+    PAPER_FIT,
+    FitLevel,
     FitSettings,
     add_samples,
     empty_window,
@@ -30,7 +32,7 @@ TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
 PLUS = np.vstack([TRIANGLE, [[-20.0, 0.0, -12.0], [-20.0, 0.0, 12.0]]])
 TILTED = TRIANGLE + [[0.0, 0.0, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, -2.0]]  # slots at +-2 m
 FOUR_TWO_LEVELS = np.vstack([TRIANGLE, [[-20.0, 0.0, -15.0]]])  # one UAV above: two altitudes
-SETTINGS = FitSettings.derive(120.0, R_D, V, TRIANGLE, 5.0)  # paper.toml's world
+SETTINGS = PAPER_FIT  # paper.toml's world: FitSettings.derive(120, 80, 16, TRIANGLE, 5)
 LONE = SETTINGS.lone
 WIND = WindFrame(np.eye(3), np.array([1.0, 0.5, 0.0]))
 DT = 0.02
@@ -173,6 +175,23 @@ def test_estimated_patch_at_the_hand_off_matches_the_true_one():
     amplitude, sigma = patch_estimate(est.density, est.grad_w, R_D)
     assert amplitude == pytest.approx(100.0, rel=0.1)
     assert sigma == pytest.approx(120.0, rel=0.05)
+
+
+def test_paper_fit_is_derived_from_the_paper_world():
+    assert PAPER_FIT == FitSettings.derive(120.0, R_D, V, TRIANGLE, 5.0)
+    assert PAPER_FIT.levels[0] == FitLevel(40.0 / (2 * V), 40.0)  # h0 = sigma / 3, T0 = h0 / 2V
+    assert PAPER_FIT.target_snr == R_D / 5.0
+
+
+def test_lone_window_bends_the_path_by_twice_the_spread_floor():
+    """Remark 5's window, derived (issue 10, defect 3): the arc of the lone window spreads its
+    samples across its chord by twice the fit's floor, whatever the circle."""
+    for r_d in (80.0, 120.0, 200.0, 300.0):
+        fit = FitSettings.derive(120.0, r_d, V, TRIANGLE[:1], 5.0)
+        arc = fit.lone.window_s * V
+        # points evenly along the arc: their spread normal to its chord
+        th = np.linspace(-arc / (2 * r_d), arc / (2 * r_d), 2001)
+        assert np.std(r_d * np.cos(th)) == pytest.approx(2 * fit.min_extent_m, rel=1e-3)
 
 
 def test_oracle_is_the_analytic_gradient_with_zero_stderr():
