@@ -102,6 +102,15 @@ class FitSettings:
     target_snr: float
     rcond: float = DEFAULT_RCOND
 
+    def patch_levels(self, offsets_l_m: np.ndarray) -> tuple[FitLevel, ...]:
+        """The windows of Remark 5's observer for a group flying these slots: the lone window
+        when the slots spread less than twice the floor across the track (one UAV: its path
+        must bend first), else the formation's own (two tracks 20 m apart spread at once, and a
+        short window keeps the bias of a wrong patch width, which grows with the samples'
+        distance from the query, small)."""
+        y = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 1]
+        return self.levels if float(np.std(y)) >= 2.0 * self.min_extent_m else (self.lone,)
+
     @property
     def max_window_s(self) -> float:
         return max([lv.window_s for lv in self.levels] + [self.lone.window_s])
@@ -431,6 +440,25 @@ def estimate_gradient_adaptive(window: SampleWindow, query_w: np.ndarray, t_s: f
         est = estimate_gradient(window, query_w, t_s, max_age_s=level.window_s,
                                 bandwidth_m=level.bandwidth_m, min_extent_m=settings.min_extent_m,
                                 rcond=settings.rcond, sample_var=sample_var)
+        if est.snr >= settings.target_snr:
+            return est
+        if best is None or est.snr > best.snr:
+            best = est
+    return best
+
+
+def estimate_gradient_patch_adaptive(window: SampleWindow, query_w: np.ndarray, t_s: float,
+                                     sigma_m: float, settings: FitSettings,
+                                     levels: tuple[FitLevel, ...],
+                                     sample_var: np.ndarray | None = None) -> GradientEstimate:
+    """`estimate_gradient_patch` over `levels` (FitSettings.patch_levels), chosen as
+    `estimate_gradient_adaptive` chooses."""
+    best = None
+    for level in levels:
+        est = estimate_gradient_patch(window, query_w, t_s, sigma_m, max_age_s=level.window_s,
+                                      bandwidth_m=level.bandwidth_m,
+                                      min_extent_m=settings.min_extent_m, rcond=settings.rcond,
+                                      sample_var=sample_var)
         if est.snr >= settings.target_snr:
             return est
         if best is None or est.snr > best.snr:

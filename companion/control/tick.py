@@ -36,7 +36,7 @@ from companion.control.estimation import (
     SampleWindow,
     empty_window,
     estimate_gradient_adaptive,
-    estimate_gradient_patch,
+    estimate_gradient_patch_adaptive,
     oracle_gradient,
 )
 from companion.control.field import GaussianField
@@ -169,10 +169,9 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         # Remark 5's observer: one or two UAVs sample one or two tracks (a lone UAV on its
         # circle flies a level set of the field), along which a free quadratic cannot tell the
         # cross-track slope from the curvature; a known curvature (the patch width) can.
-        lone = params.fit.lone
-        est = estimate_gradient_patch(own, leader.pos_w_m, leader.t_s, sigma,
-                                      max_age_s=lone.window_s, bandwidth_m=lone.bandwidth_m,
-                                      min_extent_m=params.fit.min_extent_m, sample_var=var)
+        levels = params.fit.patch_levels(params.offsets_l_m[np.asarray(group.members) - 1])
+        est = estimate_gradient_patch_adaptive(own, leader.pos_w_m, leader.t_s, sigma,
+                                               params.fit, levels, var)
         noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
         if not est.density > PATCH_MIN_DENSITY_SNR * noise:
             # the log-density model holds only well above the noise; below it, no direction
