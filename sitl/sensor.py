@@ -20,4 +20,5 @@ class DensitySensor:
 
     def read(self, true_density: float, noise_std: float) -> float:
         """One reading; noise_std is read on every call so that CT_SENS_NOISE acts at once."""
-        return float(self._noise.with_noise_std(noise_std).read(np.asarray(true_density), self._rng))
+        self._noise = self._noise.with_noise_std(noise_std)
+        return float(self._noise.read(np.asarray(true_density), self._rng))

@@ -173,10 +173,10 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         est = estimate_gradient_patch_adaptive(own, leader.pos_w_m, leader.t_s, sigma,
                                                params.fit, levels, var)
         noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
-        if not est.density > PATCH_MIN_DENSITY_SNR * noise:
-            # the log-density model holds only well above the noise; below it, no direction
-            return replace(est, stderr_w=np.full(3, np.inf))
-        return est
+        if est.density > PATCH_MIN_DENSITY_SNR * noise:
+            return est
+        # the log-density model holds only well above the noise; below it the density model
+        # does, as far as the samples' spread (a weaving searcher's) lets it see
     return estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
 
 
