@@ -86,8 +86,10 @@ class FitSettings:
       stand `target_snr` standard errors clear of zero, else the one that stands clearest
       (`estimate_gradient_adaptive`): near a maximum a short window, the least bias; far out,
       or with more noise, more samples over a wider patch of the cloud.
-    - target_snr = r_d / converge_tol: the bearing error 1 / snr then moves the maximum
-      estimate p_m = p_l + r_d grad / |grad| by at most converge_tol (paper: 16).
+    - target_snr = the mission's significance z: the shortest window in which the gradient is
+      significant, because every longer one carries more of the quadratic's bias over a turning
+      path (with r_d / converge_tol = 16 instead, 1.5 % noise picked 2.5-5 s windows on the
+      circle, which flew it at ~92 m for 80 and never converged).
     - Lone window (Remark 5): one UAV on its holding circle spreads its samples across its
       track only by the circle's bend. Over an arc of half-angle theta of a circle of radius r
       the cross-chord spread is r sqrt(1/2 + sin 2 theta / 4 theta - (sin theta / theta)^2);
@@ -117,10 +119,10 @@ class FitSettings:
 
     @classmethod
     def derive(cls, sigma_m: float, holding_radius_m: float, speed_mps: float,
-               offsets_l_m: np.ndarray, converge_tol_m: float) -> "FitSettings":
-        """sigma_m: the narrowest patch width expected (the scenario's)."""
-        if not (sigma_m > 0 and holding_radius_m > 0 and speed_mps > 0 and converge_tol_m > 0):
-            raise ValueError("sigma, r_d, V and converge_tol must be > 0")
+               offsets_l_m: np.ndarray, significance: float) -> "FitSettings":
+        """sigma_m: the narrowest patch width expected (the scenario's); significance: z."""
+        if not (sigma_m > 0 and holding_radius_m > 0 and speed_mps > 0 and significance > 0):
+            raise ValueError("sigma, r_d, V and significance must be > 0")
         off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
         h0 = max(sigma_m / 3.0, float(np.linalg.norm(off, axis=1).max()))
         e = h0 / 10.0
@@ -130,7 +132,7 @@ class FitSettings:
         theta = _arc_half_angle(holding_radius_m, 2.0 * e)
         arc_m = 2.0 * theta * holding_radius_m
         lone = FitLevel(arc_m / speed_mps, max(h0, arc_m))
-        return cls(levels, lone, e, holding_radius_m / converge_tol_m)
+        return cls(levels, lone, e, float(significance))
 
 
 def _arc_spread_m(r: float, theta: float) -> float:
@@ -153,7 +155,7 @@ def _arc_half_angle(r: float, spread_m: float) -> float:
     return hi
 
 
-PAPER_FIT = FitSettings.derive(120.0, 80.0, 16.0, np.array([[0, 0, 0], [-20, -20, 0], [-20, 20, 0]]), 5.0)
+PAPER_FIT = FitSettings.derive(120.0, 80.0, 16.0, np.array([[0, 0, 0], [-20, -20, 0], [-20, 20, 0]]), 4.0)
 """The paper's world (paper.toml): the defaults of a fit called without settings."""
 DEFAULT_BANDWIDTH_M = PAPER_FIT.levels[0].bandwidth_m
 DEFAULT_MIN_EXTENT_M = PAPER_FIT.min_extent_m

@@ -94,7 +94,7 @@ class ControlParams:
             min(float(m.sigma_m) for m in scenario.field.maxima),
             float(scenario.guidance.holding_radius_m), float(scenario.guidance.speed_mps),
             np.asarray(scenario.formation.offsets_l_m, dtype=float),
-            float(scenario.mission.converge_tol_m))
+            float(scenario.guidance.significance))
         return cls(
             guidance=guidance.GuidanceParams.from_config(scenario.guidance),
             gains=avoidance.AvoidanceGains.from_config(scenario.avoidance),

@@ -32,7 +32,7 @@ TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
 PLUS = np.vstack([TRIANGLE, [[-20.0, 0.0, -12.0], [-20.0, 0.0, 12.0]]])
 TILTED = TRIANGLE + [[0.0, 0.0, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, -2.0]]  # slots at +-2 m
 FOUR_TWO_LEVELS = np.vstack([TRIANGLE, [[-20.0, 0.0, -15.0]]])  # one UAV above: two altitudes
-SETTINGS = PAPER_FIT  # paper.toml's world: FitSettings.derive(120, 80, 16, TRIANGLE, 5)
+SETTINGS = PAPER_FIT  # paper.toml's world: FitSettings.derive(120, 80, 16, TRIANGLE, 4)
 LONE = SETTINGS.lone
 WIND = WindFrame(np.eye(3), np.array([1.0, 0.5, 0.0]))
 DT = 0.02
@@ -178,16 +178,16 @@ def test_estimated_patch_at_the_hand_off_matches_the_true_one():
 
 
 def test_paper_fit_is_derived_from_the_paper_world():
-    assert PAPER_FIT == FitSettings.derive(120.0, R_D, V, TRIANGLE, 5.0)
+    assert PAPER_FIT == FitSettings.derive(120.0, R_D, V, TRIANGLE, 4.0)
     assert PAPER_FIT.levels[0] == FitLevel(40.0 / (2 * V), 40.0)  # h0 = sigma / 3, T0 = h0 / 2V
-    assert PAPER_FIT.target_snr == R_D / 5.0
+    assert PAPER_FIT.target_snr == 4.0  # paper.toml's significance
 
 
 def test_lone_window_bends_the_path_by_twice_the_spread_floor():
     """Remark 5's window, derived (issue 10, defect 3): the arc of the lone window spreads its
     samples across its chord by twice the fit's floor, whatever the circle."""
     for r_d in (80.0, 120.0, 200.0, 300.0):
-        fit = FitSettings.derive(120.0, r_d, V, TRIANGLE[:1], 5.0)
+        fit = FitSettings.derive(120.0, r_d, V, TRIANGLE[:1], 4.0)
         arc = fit.lone.window_s * V
         # points evenly along the arc: their spread normal to its chord
         th = np.linspace(-arc / (2 * r_d), arc / (2 * r_d), 2001)
@@ -279,7 +279,7 @@ def test_one_uav_holds_its_circle_with_its_own_samples(r_d):
     field = GaussianField(CENTRE[None], np.array([100.0]), np.array([sigma]))
     params = GuidanceParams(holding_radius_m=r_d, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5,
                             speed_mps=V)
-    lone = FitSettings.derive(sigma, r_d, V, TRIANGLE[:1], 5.0)
+    lone = FitSettings.derive(sigma, r_d, V, TRIANGLE[:1], 4.0)
     kw = _lone_kw(lone)
 
     def circle_at(t):
