@@ -23,6 +23,8 @@ import numpy as np
 from cloudtrack.schema import (ScenarioError, Section, choice, integer, matrix, number, numbers,
                                read_only, read_table, reference, table, vector)
 
+from cloudtrack.sensor import DEFAULT_SAMPLE_VOLUME, SENSOR_MODELS
+
 __all__ = ["ScenarioError", "Scenario", "load_scenario", "parse_scenario"]
 
 AIRFRAMES = ("paper", "banked")
@@ -160,6 +162,12 @@ class SensorConfig(Section):
     noise_std: float = number("noise_std", "density",
                               "Standard deviation of the density sensor's Gaussian noise",
                               ge=0, le=1e6)
+    model: str = choice("model", SENSOR_MODELS, "The sensor's noise model: \"gaussian\" "
+                        "(noise_std alone) or \"counts\" (Poisson counts in sample_volume, plus "
+                        "noise_std; cloudtrack.sensor)", "gaussian")
+    sample_volume: float = number("sample_volume", "volume", "\"counts\": the volume of air "
+                                  "counted per reading, in the density's volume unit",
+                                  DEFAULT_SAMPLE_VOLUME, gt=0)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ import numpy as np
 
 from cloudtrack.geometry import euler_rpy_from_R
 from cloudtrack.mavio.units import quat_from_R
+from cloudtrack.sensor import SensorNoise
 from sitl import banked
 from sitl.cloud import ParticleCloud
 from sitl.config import SitlOptions
@@ -83,7 +84,8 @@ class Fleet:
                 physics_step_us=options.dt_us,
                 companion_intervals_us=link_intervals_us(options, Link.COMPANION),
                 gcs_intervals_us=link_intervals_us(options, Link.GCS),
-                epoch_unix_us=options.epoch_unix_us, signing=options.signing)
+                epoch_unix_us=options.epoch_unix_us, signing=options.signing,
+                sensor=SensorNoise.from_config(sc.sensor))
             params = ParamTable.from_config(sc.vehicle, sc.sensor, trim_speed_mps=uav.speed_mps)
             endpoints.append(VehicleEndpoint(cfg, params))
         state = initial_state(
