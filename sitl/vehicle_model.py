@@ -34,31 +34,36 @@ def expm_so3(theta: np.ndarray) -> np.ndarray:
 
     With a = |theta|, S^2 = theta theta^T - a^2 I gives
     exp(S) = (1 - h a^2) I + (sin a / a) S + h theta theta^T,  h = (1 - cos a) / a^2.
+    sin a / a and h are numpy's sinc(a / pi) and sinc(a / 2 pi)^2 / 2, computed in one call
+    (no cancellation near 0); the identity and S terms are added as one matrix.
     """
     theta = np.asarray(theta, dtype=float)
     a2 = np.einsum("...i,...i->...", theta, theta)
-    a = np.sqrt(a2)
-    s = np.sinc(a / np.pi)  # sin(a) / a
-    h = 0.5 * np.sinc(a / (2.0 * np.pi)) ** 2  # (1 - cos a) / a^2, no cancellation near 0
+    y = np.pi * (np.sqrt(a2)[..., None] / _PI_2PI)  # np.sinc's argument, for sinc(a / pi), sinc(a / 2 pi)
+    y = np.where(y, y, _EPS)
+    sinc = np.sin(y) / y
+    s, h = sinc[..., 0], 0.5 * sinc[..., 1] ** 2  # sin(a) / a, (1 - cos a) / a^2
     E = (h[..., None] * theta)[..., :, None] * theta[..., None, :]
-    c = 1.0 - h * a2
-    st = s[..., None] * theta
-    E[..., 0, 0] += c
-    E[..., 1, 1] += c
-    E[..., 2, 2] += c
-    E[..., 0, 1] -= st[..., 2]
-    E[..., 1, 0] += st[..., 2]
-    E[..., 0, 2] += st[..., 1]
-    E[..., 2, 0] -= st[..., 1]
-    E[..., 1, 2] -= st[..., 0]
-    E[..., 2, 1] += st[..., 0]
+    # (1 - h a^2) I + S(s theta), as a flat (..., 9): the identity's and S's entries
+    E += ((s[..., None] * theta) @ _SKEW_OF + (1.0 - h * a2)[..., None] * _EYE_FLAT).reshape(E.shape)
     return E
+
+
+_PI_2PI = np.array([np.pi, 2.0 * np.pi])
+_EPS = np.finfo(float).eps
+_EYE_FLAT = np.eye(3).reshape(9)
+_SKEW_OF = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0], [0, 0, 1, 0, 0, 0, -1, 0, 0],
+                     [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=float)
+"""v @ _SKEW_OF = S(v) flattened row by row (Eq. 1): each entry is one signed component."""
 
 
 def reorthonormalise(R: np.ndarray) -> np.ndarray:
     """One Newton step towards the nearest rotation, R (3 I - R^T R) / 2; removes the rounding
     drift of repeated products so R stays in SO(3) indefinitely."""
-    return 0.5 * R @ (3.0 * np.eye(3) - np.swapaxes(R, -1, -2) @ R)
+    return 0.5 * R @ (_THREE_EYE - np.swapaxes(R, -1, -2) @ R)
+
+
+_THREE_EYE = 3.0 * np.eye(3)
 
 
 def integrate_attitude(R: np.ndarray, omega_body_rps: np.ndarray, dt_s: float) -> np.ndarray:
@@ -151,16 +156,21 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
     with the half-step attitude and speed, second-order accurate.
     """
     rates = clip_rates(command.rates_rps, params.omega_max_rps)
-    throttle = np.clip(np.asarray(command.throttle, dtype=float), 0.0, 1.0)
+    throttle = np.minimum(np.maximum(np.asarray(command.throttle, dtype=float), 0.0), 1.0)
     V0 = state.speed_mps
-    R_half = state.R_vn @ expm_so3(rates * (0.5 * dt_s))
+    # R exp(S(omega dt / 2)) and R exp(S(omega dt)) as one stack (2, ..., 3, 3)
+    R_half, R_full = state.R_vn @ expm_so3(rates * _half_and_full(dt_s, rates.ndim))
     V_half = V0 + 0.5 * dt_s * speed_accel_mps2(params, V0, throttle, state.sin_gamma)
     vdot_half = speed_accel_mps2(params, V_half, throttle, -R_half[..., 2, 0])
     floor = STALL_FLOOR_FRACTION * params.v_min_mps
     V1 = np.maximum(V0 + dt_s * vdot_half, floor)
     pos = state.pos_ned_m + R_half[..., :, 0] * (np.maximum(V_half, floor) * dt_s)[..., None]
-    return VehicleState(pos_ned_m=pos, R_vn=integrate_attitude(state.R_vn, rates, dt_s),
-                        speed_mps=V1)
+    return VehicleState(pos_ned_m=pos, R_vn=reorthonormalise(R_full), speed_mps=V1)
+
+
+def _half_and_full(dt_s: float, ndim: int) -> np.ndarray:
+    """[dt / 2, dt] shaped (2, 1, ..., 1) to scale rates (..., 3) into both steps at once."""
+    return np.array([0.5 * dt_s, dt_s]).reshape((2,) + (1,) * ndim)
 
 
 class VehicleModel(Protocol):

@@ -1,0 +1,123 @@
+#!/usr/bin/env python3
+"""Benchmark of the offline simulation against the code of a base commit, in the same run.
+
+The base commit's tree is unpacked (`git archive`) into a cache folder and each variant runs in
+its own subprocess, with its own tree first on sys.path, so that both import their own code.
+The two take turns, run by run, so that a change in the machine's load falls on both alike;
+per scenario the minimum wall time over the runs is kept. Printed: the real-time factor (sim
+seconds per wall second) of each, their ratio, and missions per hour on one core (the
+scenario's full duration at that real-time factor). Numbers depend on the machine and its load
+(printed): compare the ratios, not the times.
+
+Both variants must fly the same positions (a digest of every recorded position is compared);
+if they do not, the run stops with VariantsDiffer.
+
+    .venv/bin/python scripts/bench_sweep.py [--base REV] [--sim-seconds S] [--runs K] [SCENARIO ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scripts" / "scenarios"
+DEFAULT_SCENARIOS = (SCENARIOS / "paper.toml", SCENARIOS / "paper-measured.toml")
+DEFAULT_BASE = "a707c92"
+"""The merge before the offline simulation was made fast (issue 9)."""
+CACHE = Path(tempfile.gettempdir()) / "cloudtrack-bench-base"
+
+CHILD = r"""
+import hashlib, json, sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from cloudtrack.scenario import load_scenario
+from ground.offline.simulation import simulate
+import ground.offline.simulation as sim_module
+scenario = load_scenario(sys.argv[2]).with_duration(float(sys.argv[3]))
+t0 = time.perf_counter()
+run = simulate(scenario)
+wall = time.perf_counter() - t0
+pos = np.ascontiguousarray(run.record.pos_ned_m)
+print(json.dumps({"wall_s": wall, "digest": hashlib.sha256(pos.tobytes()).hexdigest(),
+                  "module": sim_module.__file__}))
+"""
+
+
+class VariantsDiffer(RuntimeError):
+    """The base and the current code flew different positions: the speed-up changed the results."""
+
+
+def base_tree(rev: str) -> Path:
+    """The base commit's files, unpacked once per commit."""
+    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", rev], check=True, capture_output=True,
+                         text=True).stdout.strip()
+    tree = CACHE / sha
+    if not (tree / "ground").is_dir():
+        tree.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", sha], check=True,
+                                 capture_output=True).stdout
+        with tempfile.TemporaryFile() as f:
+            f.write(archive)
+            f.seek(0)
+            with tarfile.open(fileobj=f) as tar:
+                tar.extractall(tree, filter="data")
+    return tree
+
+
+def run_once(tree: Path, scenario: Path, sim_s: float) -> dict:
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    out = subprocess.run([sys.executable, "-c", CHILD, str(tree), str(scenario), str(sim_s)],
+                         check=True, capture_output=True, text=True, cwd=tree, env=env).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    if not Path(result["module"]).resolve().is_relative_to(tree.resolve()):
+        raise RuntimeError(f"{tree}: imported {result['module']} instead of its own code")
+    return result
+
+
+def _load() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scenarios", type=Path, nargs="*", default=list(DEFAULT_SCENARIOS))
+    ap.add_argument("--base", default=DEFAULT_BASE, help="the commit to compare with (default %(default)s)")
+    ap.add_argument("--sim-seconds", type=float, default=60.0, help="sim time per run (default %(default)s)")
+    ap.add_argument("--runs", type=int, default=3, help="runs per variant and scenario (default %(default)s)")
+    args = ap.parse_args(argv)
+    if not args.sim_seconds > 0 or args.runs < 1:
+        ap.error("--sim-seconds must be > 0 and --runs >= 1")
+    from cloudtrack.scenario import load_scenario
+
+    base = base_tree(args.base)
+    print(f"{os.cpu_count()} CPUs, load average {_load()} (1/5/15 min); base {args.base} in {base}; "
+          f"{args.sim_seconds:g} sim s per run, min of {args.runs} runs, variants taking turns")
+    for path in args.scenarios:
+        best = {"base": float("inf"), "current": float("inf")}
+        digests = set()
+        for _ in range(args.runs):
+            for name, tree in (("base", base), ("current", ROOT)):
+                r = run_once(tree, path, args.sim_seconds)
+                best[name] = min(best[name], r["wall_s"])
+                digests.add(r["digest"])
+        if len(digests) != 1:
+            raise VariantsDiffer(f"{path.name}: base and current fly different positions")
+        duration_s = load_scenario(path).run.duration_s
+        rtf = {k: args.sim_seconds / v for k, v in best.items()}
+        print(f"{path.name}: real-time factor base {rtf['base']:.1f}, current {rtf['current']:.1f}, "
+              f"ratio x{rtf['current'] / rtf['base']:.2f}; missions of {duration_s:g} s per hour on one "
+              f"core: base {3600 * rtf['base'] / duration_s:.0f}, current "
+              f"{3600 * rtf['current'] / duration_s:.0f} (same positions: yes)", flush=True)
+    print(f"load average at the end {_load()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
