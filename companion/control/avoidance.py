@@ -147,8 +147,11 @@ def neighbours_all_pairs(p: np.ndarray, v: np.ndarray,
     n = np.asarray(p).shape[0]
 
     def others(x: np.ndarray) -> np.ndarray:
-        doubled = np.concatenate([x, x])[1:2 * n - 1]
-        return np.lib.stride_tricks.sliding_window_view(doubled, n - 1, axis=0).swapaxes(1, 2)
+        doubled = np.concatenate([x[1:], x[:-1]])  # rows 1..N-1, 0..N-2; row i's window starts at i
+        step = doubled.strides[0]
+        view = np.ndarray((n, n - 1, 3), float, doubled, 0, (step, step, doubled.strides[1]))
+        view.flags.writeable = False
+        return view
 
     if n < 2:
         empty = np.zeros((n, 0, 3))

@@ -42,8 +42,9 @@ class GaussianField:
 
     @classmethod
     def empty(cls) -> "GaussianField":
-        """A field without patches (density 0 everywhere)."""
-        return cls(np.zeros((0, 3)), np.zeros(0), np.ones(0))
+        """A field without patches (density 0 everywhere); one shared instance (it is frozen
+        and its arrays read-only)."""
+        return _EMPTY
 
     @classmethod
     def from_maxima(cls, maxima: Iterable[Maximum], wind_frame: WindFrame) -> "GaussianField":
@@ -96,3 +97,6 @@ class GaussianField:
         s2 = self.sigmas_m**2
         outer = np.einsum("...m,...mi,...mj->...ij", 2.0 * e / s2**2, d, d)
         return outer - (e / s2).sum(-1)[..., None, None] * np.eye(3)
+
+
+_EMPTY = GaussianField(np.zeros((0, 3)), np.zeros(0), np.ones(0))

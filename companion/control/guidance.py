@@ -16,6 +16,8 @@ that flies exactly r_d.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cloudtrack.geometry import wrap_pi
@@ -72,18 +74,13 @@ def a_gamma(gamma, gamma_d, params: GuidanceConfig):
 # --------------------------------------------------------------------------- the leader's motion
 
 
-def _filtered_angle(angle0: float, rate0: float, rate_r: float, T_s: float, t_s):
+def _filtered_angle(angle0: float, rate0: float, rate_r: float, T_s: float, t_s: float
+                    ) -> tuple[float, float]:
     """Exact solution of Eq. (16)/(17) with rate_r held: (angle(t), rate(t))."""
-    decay = np.exp(-np.asarray(t_s) / T_s)
+    decay = math.exp(-t_s / T_s)
     rate = rate_r + (rate0 - rate_r) * decay
     angle = angle0 + rate_r * t_s + (rate0 - rate_r) * T_s * (1.0 - decay)
     return angle, rate
-
-
-def _vel_w(chi, gamma, speed_mps: float) -> np.ndarray:
-    """Eq. (20), vectorised over the arrays chi, gamma: shape (..., 3)."""
-    cg = np.cos(gamma)
-    return speed_mps * np.stack([np.cos(chi) * cg, np.sin(chi) * cg, -np.sin(gamma)], axis=-1)
 
 
 def leader_step(
@@ -95,33 +92,34 @@ def leader_step(
     exact angle trajectories uses Simpson's rule (error O(dt^5) a step, so the holding circle
     closes). gamma is held within +-gamma_max: at the bound its rate is zeroed while the
     reference pushes outward. The returned state carries chi_ddot and gamma_ddot of (16)-(17)
-    at the new time, as Eq. (19) needs.
+    at the new time, as Eq. (19) needs. Scalar arithmetic: one leader, three Simpson nodes.
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
-    g_max = params.gamma_max_rad
-    taus = np.array([0.0, 0.5 * dt_s, dt_s])
-    chi, chi_dot = _filtered_angle(leader.chi, leader.chi_dot, chi_dot_r, params.T_chi_s, taus)
-    gamma, gamma_dot = _filtered_angle(
-        leader.gamma, leader.gamma_dot, gamma_dot_r, params.T_gamma_s, taus
-    )
-    gamma = np.clip(gamma, -g_max, g_max)
-    v = _vel_w(chi, gamma, leader.speed_mps)
-    pos = leader.pos_w_m + dt_s / 6.0 * (v[0] + 4.0 * v[1] + v[2])
+    g_max, V = params.gamma_max_rad, leader.speed_mps
+    v = []  # Eq. (20) at the Simpson nodes 0, dt/2, dt
+    for tau in (0.0, 0.5 * dt_s, dt_s):
+        chi, chi_dot = _filtered_angle(leader.chi, leader.chi_dot, chi_dot_r, params.T_chi_s, tau)
+        gamma, gamma_dot = _filtered_angle(leader.gamma, leader.gamma_dot, gamma_dot_r,
+                                           params.T_gamma_s, tau)
+        gamma = min(max(gamma, -g_max), g_max)
+        cg = math.cos(gamma)
+        v.append((V * (math.cos(chi) * cg), V * (math.sin(chi) * cg), V * -math.sin(gamma)))
+    v_sum = [a + 4.0 * b + c for a, b, c in zip(*v)]
+    pos = leader.pos_w_m + dt_s / 6.0 * np.array(v_sum)
 
-    gamma_end, gamma_dot_end = float(gamma[2]), float(gamma_dot[2])
-    gamma_ddot_end = -(gamma_dot_end - gamma_dot_r) / params.T_gamma_s  # Eq. (17)
-    if abs(gamma_end) >= g_max and gamma_dot_r * gamma_end > 0.0:
-        gamma_dot_end = gamma_ddot_end = 0.0
+    gamma_ddot = -(gamma_dot - gamma_dot_r) / params.T_gamma_s  # Eq. (17)
+    if abs(gamma) >= g_max and gamma_dot_r * gamma > 0.0:
+        gamma_dot = gamma_ddot = 0.0
     return LeaderState(
         t_s=leader.t_s + dt_s,
         pos_w_m=pos,
-        chi=float(wrap_pi(chi[2])),
-        gamma=gamma_end,
-        chi_dot=float(chi_dot[2]),
-        gamma_dot=gamma_dot_end,
-        chi_ddot=float(-(chi_dot[2] - chi_dot_r) / params.T_chi_s),  # Eq. (16)
-        gamma_ddot=gamma_ddot_end,
+        chi=float(wrap_pi(chi)),
+        gamma=gamma,
+        chi_dot=chi_dot,
+        gamma_dot=gamma_dot,
+        chi_ddot=-(chi_dot - chi_dot_r) / params.T_chi_s,  # Eq. (16)
+        gamma_ddot=gamma_ddot,
         speed_mps=leader.speed_mps,
     )
 

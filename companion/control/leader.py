@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 
@@ -33,12 +35,12 @@ class LeaderState:
 
     def vel_w(self) -> np.ndarray:
         """v_{w,l}^w, Eq. (20)."""
-        V, c, s, cg, sg = self.speed_mps, np.cos(self.chi), np.sin(self.chi), np.cos(self.gamma), np.sin(self.gamma)
+        V, c, s, cg, sg = self.speed_mps, math.cos(self.chi), math.sin(self.chi), math.cos(self.gamma), math.sin(self.gamma)
         return np.array([V * c * cg, V * s * cg, -V * sg])
 
     def acc_w(self) -> np.ndarray:
         """a_{w,l}^w, Eq. (21) (V constant)."""
-        V, c, s, cg, sg = self.speed_mps, np.cos(self.chi), np.sin(self.chi), np.cos(self.gamma), np.sin(self.gamma)
+        V, c, s, cg, sg = self.speed_mps, math.cos(self.chi), math.sin(self.chi), math.cos(self.gamma), math.sin(self.gamma)
         cd, gd = self.chi_dot, self.gamma_dot
         return np.array(
             [
@@ -50,18 +52,18 @@ class LeaderState:
 
     def R_lw(self) -> np.ndarray:
         """R_l^w = Rz(chi) Ry(gamma), Eq. (22)."""
-        c, s, cg, sg = np.cos(self.chi), np.sin(self.chi), np.cos(self.gamma), np.sin(self.gamma)
+        c, s, cg, sg = math.cos(self.chi), math.sin(self.chi), math.cos(self.gamma), math.sin(self.gamma)
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         Ry = np.array([[cg, 0.0, sg], [0.0, 1.0, 0.0], [-sg, 0.0, cg]])
         return Rz @ Ry
 
     def omega_l(self) -> np.ndarray:
         """omega_{w,l}^l, Eq. (18)."""
-        sg, cg = np.sin(self.gamma), np.cos(self.gamma)
+        sg, cg = math.sin(self.gamma), math.cos(self.gamma)
         return np.array([-self.chi_dot * sg, self.gamma_dot, self.chi_dot * cg])
 
     def omega_dot_l(self) -> np.ndarray:
         """d/dt omega_{w,l}^l: Eq. (19) with the middle row the print lost (DESIGN.md)."""
-        sg, cg = np.sin(self.gamma), np.cos(self.gamma)
+        sg, cg = math.sin(self.gamma), math.cos(self.gamma)
         cd, cdd, gd, gdd = self.chi_dot, self.chi_ddot, self.gamma_dot, self.gamma_ddot
         return np.array([-cdd * sg - cd * gd * cg, gdd, cdd * cg - cd * gd * sg])
