@@ -3,6 +3,8 @@ control laws and the SITL's airframes. Pure numpy, vectorised over leading axes.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 GRAVITY_MPS2 = 9.80665
@@ -10,7 +12,10 @@ GRAVITY_MPS2 = 9.80665
 
 
 def wrap_pi(angle_rad):
-    """The same angle in [-pi, pi), rad; scalars or arrays."""
+    """The same angle in [-pi, pi), rad; scalars or arrays (a float stays a float, computed in
+    float arithmetic: the same IEEE operations, without numpy's per-call cost)."""
+    if isinstance(angle_rad, float):
+        return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
 
 

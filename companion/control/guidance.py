@@ -32,43 +32,42 @@ class UndefinedDirectionError(ValueError):
 # --------------------------------------------------------------------------- the laws
 
 
-def los_angles(grad_w: np.ndarray) -> tuple:
-    """(lambda, gamma_d) from the gradient, shape (..., 3): Eq. (25) with atan2, Eq. (26).
+def los_angles(grad_w: np.ndarray) -> tuple[float, float]:
+    """(lambda, gamma_d) from the gradient at one leader, shape (3,): Eq. (25) with atan2, Eq. (26).
 
     lambda = atan2(dP/dy, dP/dx) - pi is the bearing of the leader seen from the maximum;
     gamma_d = -asin(dP/dz / |grad P|) climbs towards a maximum above (z down).
     """
-    g = np.asarray(grad_w, dtype=float)
-    norm = np.linalg.norm(g, axis=-1)
-    if np.any(norm == 0.0) or not np.all(np.isfinite(norm)):
-        raise UndefinedDirectionError(f"gradient {g!r} has no direction")
-    u = g / norm[..., None]
-    lam = wrap_pi(np.arctan2(u[..., 1], u[..., 0]) - np.pi)  # Eq. (25)
-    gamma_d = -np.arcsin(np.clip(u[..., 2], -1.0, 1.0))  # Eq. (26)
+    gx, gy, gz = (float(c) for c in np.asarray(grad_w, dtype=float).reshape(3))
+    norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if norm == 0.0 or not math.isfinite(norm):
+        raise UndefinedDirectionError(f"gradient {grad_w!r} has no direction")
+    lam = wrap_pi(math.atan2(gy / norm, gx / norm) - math.pi)  # Eq. (25)
+    gamma_d = -math.asin(min(max(gz / norm, -1.0), 1.0))  # Eq. (26)
     return lam, gamma_d
 
 
-def a_chi_circle(chi, lam, params: GuidanceConfig):
+def a_chi_circle(chi: float, lam: float, params: GuidanceConfig) -> float:
     """Eq. (13), sign corrected: lateral acceleration (m/s^2) onto the holding circle."""
     V = params.speed_mps
-    return 2.0 * V**2 * np.cos(np.asarray(chi) - lam - params.phi_rad) / params.L1_m
+    return 2.0 * V**2 * math.cos(chi - lam - params.phi_rad) / params.L1_m
 
 
-def a_chi_heading(chi, chi_d, params: GuidanceConfig):
+def a_chi_heading(chi: float, chi_d: float, params: GuidanceConfig) -> float:
     """Eq. (12): lateral acceleration (m/s^2) towards the commanded heading chi_d.
 
     The error is wrapped to [-pi, pi); beyond +-90 deg the command saturates at 2 V^2 / L1
     (where sin would fall back towards its unstable zero at 180 deg), so that a commanded
     reversal turns at the full rate instead of resting on the wrong heading.
     """
-    e = wrap_pi(np.asarray(chi) - chi_d)
-    s = np.where(np.abs(e) > np.pi / 2, np.sign(e), np.sin(e))
+    e = wrap_pi(chi - chi_d)
+    s = math.copysign(1.0, e) if abs(e) > math.pi / 2 else math.sin(e)
     return -2.0 * params.speed_mps**2 * s / params.L1_m
 
 
-def a_gamma(gamma, gamma_d, params: GuidanceConfig):
+def a_gamma(gamma: float, gamma_d: float, params: GuidanceConfig) -> float:
     """Eq. (14): acceleration (m/s^2) normal to the path in the vertical plane towards gamma_d."""
-    return -2.0 * params.speed_mps**2 * np.sin(np.asarray(gamma) - gamma_d) / params.L2_m
+    return -2.0 * params.speed_mps**2 * math.sin(gamma - gamma_d) / params.L2_m
 
 
 # --------------------------------------------------------------------------- the leader's motion
@@ -114,7 +113,7 @@ def leader_step(
     return LeaderState(
         t_s=leader.t_s + dt_s,
         pos_w_m=pos,
-        chi=float(wrap_pi(chi)),
+        chi=wrap_pi(chi),
         gamma=gamma,
         chi_dot=chi_dot,
         gamma_dot=gamma_dot,
@@ -129,7 +128,7 @@ def track_gradient(
 ) -> LeaderState:
     """One step of gradient following into the holding circle: (25)-(26) -> (13), (14) -> (15)."""
     lam, gamma_d = los_angles(grad_w)
-    gamma_d = np.clip(gamma_d, -params.gamma_max_rad, params.gamma_max_rad)
+    gamma_d = min(max(gamma_d, -params.gamma_max_rad), params.gamma_max_rad)
     a_chi = a_chi_circle(leader.chi, lam, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps
@@ -140,7 +139,7 @@ def fly_heading(
     leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceConfig, dt_s: float
 ) -> LeaderState:
     """One step towards a commanded heading and flight-path angle: (12), (14) -> (15)."""
-    gamma_d = float(np.clip(gamma_d, -params.gamma_max_rad, params.gamma_max_rad))
+    gamma_d = min(max(float(gamma_d), -params.gamma_max_rad), params.gamma_max_rad)
     a_chi = a_chi_heading(leader.chi, chi_d, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps
@@ -154,7 +153,7 @@ def initial_leader(
     return LeaderState(
         t_s=float(t_s),
         pos_w_m=np.array(pos_w_m, dtype=float).reshape(3),
-        chi=float(wrap_pi(chi)),
+        chi=wrap_pi(chi),
         gamma=float(gamma),
         chi_dot=0.0,
         gamma_dot=0.0,
