@@ -17,11 +17,12 @@ from cloudtrack.scenario import WindConfig
 def skew(v: np.ndarray) -> np.ndarray:
     """S(v) of Eq. (1), so that S(v1) v2 = v1 x v2; (..., 3) -> (..., 3, 3)."""
     v = np.asarray(v, dtype=float)
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
+    return (v @ _SKEW_OF).reshape(v.shape[:-1] + (3, 3))
+
+
+_SKEW_OF = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0], [0, 0, 1, 0, 0, 0, -1, 0, 0],
+                     [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=float)
+"""v @ _SKEW_OF = S(v) flattened row by row: each entry one signed component of v, exactly."""
 
 
 def rot_z(a: np.ndarray | float) -> np.ndarray:

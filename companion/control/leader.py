@@ -53,9 +53,7 @@ class LeaderState:
     def R_lw(self) -> np.ndarray:
         """R_l^w = Rz(chi) Ry(gamma), Eq. (22)."""
         c, s, cg, sg = math.cos(self.chi), math.sin(self.chi), math.cos(self.gamma), math.sin(self.gamma)
-        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        Ry = np.array([[cg, 0.0, sg], [0.0, 1.0, 0.0], [-sg, 0.0, cg]])
-        return Rz @ Ry
+        return np.array([[c * cg, -s, c * sg], [s * cg, c, s * sg], [-sg, 0.0, cg]])  # written out
 
     def omega_l(self) -> np.ndarray:
         """omega_{w,l}^l, Eq. (18)."""

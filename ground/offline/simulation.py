@@ -89,6 +89,7 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
     if params.truth is None:
         window = sample_window(params, n)
     acc_prev = np.zeros((n, 3))
+    offsets_of: dict[tuple[bool, ...], np.ndarray] = {}
     holders: list[HolderRecord] = []
     events: list[mission.MissionEvent] = []
     formed_t: float | None = None
@@ -108,10 +109,12 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
             window = add_samples(window, t, pos_w, values, ids)
 
         group_of = {m: g for g in groups for m in g.members}
-        is_holder = np.array([group_of[u].phase is mission.Phase.HOLD for u in ids])
-        offsets = params.offsets_for(ids, is_holder)
-        target = formation_targets([leaders[group_of[u].group_id] for u in ids], offsets, wind)
-        err = np.linalg.norm(own.pos_ned_m - target.pos_ned_m, axis=1)
+        holding = tuple(group_of[u].phase is mission.Phase.HOLD for u in ids)
+        if holding not in offsets_of:  # the holders change a few times a mission
+            offsets_of[holding] = params.offsets_for(ids, np.array(holding))
+        target = formation_targets([leaders[group_of[u].group_id] for u in ids], offsets_of[holding], wind)
+        dp = own.pos_ned_m - target.pos_ned_m
+        err = np.sqrt(np.add.reduce(dp * dp, axis=1))  # |p - p_d| per UAV, as np.linalg.norm
 
         states = {u: (own.pos_ned_m[u - 1], own.vel_ned_mps[u - 1]) for u in ids}
         advances = [advance_group(g, leaders[g.group_id], {u: err[u - 1] for u in g.members}, t,
