@@ -143,7 +143,7 @@ def initial_state(pos_ned_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.
 def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
     """Scale each rate vector so that |[p, q, r]| <= omega_max (Section 4), keeping its axis."""
     rates = np.asarray(rates_rps, dtype=float)
-    norm = np.linalg.norm(rates, axis=-1, keepdims=True)
+    norm = np.sqrt(np.add.reduce(rates * rates, axis=-1, keepdims=True))  # np.linalg.norm's own sum
     return rates * np.minimum(1.0, omega_max_rps / np.maximum(norm, 1e-300))
 
 

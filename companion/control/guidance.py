@@ -170,8 +170,8 @@ def maximum_estimate(pos_w: np.ndarray, grad_w: np.ndarray, r_d: float) -> np.nd
     Vectorised: pos_w and grad_w of shape (..., 3).
     """
     g = np.asarray(grad_w, dtype=float)
-    norm = np.linalg.norm(g, axis=-1, keepdims=True)
-    if np.any(norm == 0.0):
+    norm = np.sqrt(np.add.reduce(g * g, axis=-1, keepdims=True))  # np.linalg.norm's own sum
+    if (norm == 0.0).any():
         raise UndefinedDirectionError("a zero gradient points at no maximum")
     return np.asarray(pos_w, dtype=float) + r_d * g / norm
 

@@ -72,6 +72,7 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
     noise_std = scenario.sensor.noise_std
     n = scenario.n_uav
     ids = np.arange(1, n + 1)
+    uav_ids = ids.tolist()  # the same ids as Python ints, for the per-UAV dictionaries
     dt = params.dt_s
     n_steps = int(round(scenario.run.duration_s / dt))
 
@@ -109,14 +110,14 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
             window = add_samples(window, t, pos_w, values, ids)
 
         group_of = {m: g for g in groups for m in g.members}
-        holding = tuple(group_of[u].phase is mission.Phase.HOLD for u in ids)
+        holding = tuple(group_of[u].phase is mission.Phase.HOLD for u in uav_ids)
         if holding not in offsets_of:  # the holders change a few times a mission
             offsets_of[holding] = params.offsets_for(ids, np.array(holding))
-        target = formation_targets([leaders[group_of[u].group_id] for u in ids], offsets_of[holding], wind)
+        target = formation_targets([leaders[group_of[u].group_id] for u in uav_ids], offsets_of[holding], wind)
         dp = own.pos_ned_m - target.pos_ned_m
         err = np.sqrt(np.add.reduce(dp * dp, axis=1))  # |p - p_d| per UAV, as np.linalg.norm
 
-        states = {u: (own.pos_ned_m[u - 1], own.vel_ned_mps[u - 1]) for u in ids}
+        states = dict(zip(uav_ids, zip(own.pos_ned_m, own.vel_ned_mps)))  # rows of UAVs 1..n
         advances = [advance_group(g, leaders[g.group_id], {u: err[u - 1] for u in g.members}, t,
                                   params, window, states=states) for g in groups]
         for adv in advances:
