@@ -16,6 +16,8 @@ that flies exactly r_d.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cloudtrack.geometry import wrap_pi
@@ -30,60 +32,54 @@ class UndefinedDirectionError(ValueError):
 # --------------------------------------------------------------------------- the laws
 
 
-def los_angles(grad_w: np.ndarray) -> tuple:
-    """(lambda, gamma_d) from the gradient, shape (..., 3): Eq. (25) with atan2, Eq. (26).
+def los_angles(grad_w: np.ndarray) -> tuple[float, float]:
+    """(lambda, gamma_d) from the gradient at one leader, shape (3,): Eq. (25) with atan2, Eq. (26).
 
     lambda = atan2(dP/dy, dP/dx) - pi is the bearing of the leader seen from the maximum;
     gamma_d = -asin(dP/dz / |grad P|) climbs towards a maximum above (z down).
     """
-    g = np.asarray(grad_w, dtype=float)
-    norm = np.linalg.norm(g, axis=-1)
-    if np.any(norm == 0.0) or not np.all(np.isfinite(norm)):
-        raise UndefinedDirectionError(f"gradient {g!r} has no direction")
-    u = g / norm[..., None]
-    lam = wrap_pi(np.arctan2(u[..., 1], u[..., 0]) - np.pi)  # Eq. (25)
-    gamma_d = -np.arcsin(np.clip(u[..., 2], -1.0, 1.0))  # Eq. (26)
+    gx, gy, gz = (float(c) for c in np.asarray(grad_w, dtype=float).reshape(3))
+    norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if norm == 0.0 or not math.isfinite(norm):
+        raise UndefinedDirectionError(f"gradient {grad_w!r} has no direction")
+    lam = wrap_pi(math.atan2(gy / norm, gx / norm) - math.pi)  # Eq. (25)
+    gamma_d = -math.asin(min(max(gz / norm, -1.0), 1.0))  # Eq. (26)
     return lam, gamma_d
 
 
-def a_chi_circle(chi, lam, params: GuidanceConfig):
+def a_chi_circle(chi: float, lam: float, params: GuidanceConfig) -> float:
     """Eq. (13), sign corrected: lateral acceleration (m/s^2) onto the holding circle."""
     V = params.speed_mps
-    return 2.0 * V**2 * np.cos(np.asarray(chi) - lam - params.phi_rad) / params.L1_m
+    return 2.0 * V**2 * math.cos(chi - lam - params.phi_rad) / params.L1_m
 
 
-def a_chi_heading(chi, chi_d, params: GuidanceConfig):
+def a_chi_heading(chi: float, chi_d: float, params: GuidanceConfig) -> float:
     """Eq. (12): lateral acceleration (m/s^2) towards the commanded heading chi_d.
 
     The error is wrapped to [-pi, pi); beyond +-90 deg the command saturates at 2 V^2 / L1
     (where sin would fall back towards its unstable zero at 180 deg), so that a commanded
     reversal turns at the full rate instead of resting on the wrong heading.
     """
-    e = wrap_pi(np.asarray(chi) - chi_d)
-    s = np.where(np.abs(e) > np.pi / 2, np.sign(e), np.sin(e))
+    e = wrap_pi(chi - chi_d)
+    s = math.copysign(1.0, e) if abs(e) > math.pi / 2 else math.sin(e)
     return -2.0 * params.speed_mps**2 * s / params.L1_m
 
 
-def a_gamma(gamma, gamma_d, params: GuidanceConfig):
+def a_gamma(gamma: float, gamma_d: float, params: GuidanceConfig) -> float:
     """Eq. (14): acceleration (m/s^2) normal to the path in the vertical plane towards gamma_d."""
-    return -2.0 * params.speed_mps**2 * np.sin(np.asarray(gamma) - gamma_d) / params.L2_m
+    return -2.0 * params.speed_mps**2 * math.sin(gamma - gamma_d) / params.L2_m
 
 
 # --------------------------------------------------------------------------- the leader's motion
 
 
-def _filtered_angle(angle0: float, rate0: float, rate_r: float, T_s: float, t_s):
+def _filtered_angle(angle0: float, rate0: float, rate_r: float, T_s: float, t_s: float
+                    ) -> tuple[float, float]:
     """Exact solution of Eq. (16)/(17) with rate_r held: (angle(t), rate(t))."""
-    decay = np.exp(-np.asarray(t_s) / T_s)
+    decay = math.exp(-t_s / T_s)
     rate = rate_r + (rate0 - rate_r) * decay
     angle = angle0 + rate_r * t_s + (rate0 - rate_r) * T_s * (1.0 - decay)
     return angle, rate
-
-
-def _vel_w(chi, gamma, speed_mps: float) -> np.ndarray:
-    """Eq. (20), vectorised over the arrays chi, gamma: shape (..., 3)."""
-    cg = np.cos(gamma)
-    return speed_mps * np.stack([np.cos(chi) * cg, np.sin(chi) * cg, -np.sin(gamma)], axis=-1)
 
 
 def leader_step(
@@ -95,33 +91,34 @@ def leader_step(
     exact angle trajectories uses Simpson's rule (error O(dt^5) a step, so the holding circle
     closes). gamma is held within +-gamma_max: at the bound its rate is zeroed while the
     reference pushes outward. The returned state carries chi_ddot and gamma_ddot of (16)-(17)
-    at the new time, as Eq. (19) needs.
+    at the new time, as Eq. (19) needs. Scalar arithmetic: one leader, three Simpson nodes.
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
-    g_max = params.gamma_max_rad
-    taus = np.array([0.0, 0.5 * dt_s, dt_s])
-    chi, chi_dot = _filtered_angle(leader.chi, leader.chi_dot, chi_dot_r, params.T_chi_s, taus)
-    gamma, gamma_dot = _filtered_angle(
-        leader.gamma, leader.gamma_dot, gamma_dot_r, params.T_gamma_s, taus
-    )
-    gamma = np.clip(gamma, -g_max, g_max)
-    v = _vel_w(chi, gamma, leader.speed_mps)
-    pos = leader.pos_w_m + dt_s / 6.0 * (v[0] + 4.0 * v[1] + v[2])
+    g_max, V = params.gamma_max_rad, leader.speed_mps
+    v = []  # Eq. (20) at the Simpson nodes 0, dt/2, dt
+    for tau in (0.0, 0.5 * dt_s, dt_s):
+        chi, chi_dot = _filtered_angle(leader.chi, leader.chi_dot, chi_dot_r, params.T_chi_s, tau)
+        gamma, gamma_dot = _filtered_angle(leader.gamma, leader.gamma_dot, gamma_dot_r,
+                                           params.T_gamma_s, tau)
+        gamma = min(max(gamma, -g_max), g_max)
+        cg = math.cos(gamma)
+        v.append((V * (math.cos(chi) * cg), V * (math.sin(chi) * cg), V * -math.sin(gamma)))
+    v_sum = [a + 4.0 * b + c for a, b, c in zip(*v)]
+    pos = leader.pos_w_m + dt_s / 6.0 * np.array(v_sum)
 
-    gamma_end, gamma_dot_end = float(gamma[2]), float(gamma_dot[2])
-    gamma_ddot_end = -(gamma_dot_end - gamma_dot_r) / params.T_gamma_s  # Eq. (17)
-    if abs(gamma_end) >= g_max and gamma_dot_r * gamma_end > 0.0:
-        gamma_dot_end = gamma_ddot_end = 0.0
+    gamma_ddot = -(gamma_dot - gamma_dot_r) / params.T_gamma_s  # Eq. (17)
+    if abs(gamma) >= g_max and gamma_dot_r * gamma > 0.0:
+        gamma_dot = gamma_ddot = 0.0
     return LeaderState(
         t_s=leader.t_s + dt_s,
         pos_w_m=pos,
-        chi=float(wrap_pi(chi[2])),
-        gamma=gamma_end,
-        chi_dot=float(chi_dot[2]),
-        gamma_dot=gamma_dot_end,
-        chi_ddot=float(-(chi_dot[2] - chi_dot_r) / params.T_chi_s),  # Eq. (16)
-        gamma_ddot=gamma_ddot_end,
+        chi=wrap_pi(chi),
+        gamma=gamma,
+        chi_dot=chi_dot,
+        gamma_dot=gamma_dot,
+        chi_ddot=-(chi_dot - chi_dot_r) / params.T_chi_s,  # Eq. (16)
+        gamma_ddot=gamma_ddot,
         speed_mps=leader.speed_mps,
     )
 
@@ -131,7 +128,7 @@ def track_gradient(
 ) -> LeaderState:
     """One step of gradient following into the holding circle: (25)-(26) -> (13), (14) -> (15)."""
     lam, gamma_d = los_angles(grad_w)
-    gamma_d = np.clip(gamma_d, -params.gamma_max_rad, params.gamma_max_rad)
+    gamma_d = min(max(gamma_d, -params.gamma_max_rad), params.gamma_max_rad)
     a_chi = a_chi_circle(leader.chi, lam, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps
@@ -142,7 +139,7 @@ def fly_heading(
     leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceConfig, dt_s: float
 ) -> LeaderState:
     """One step towards a commanded heading and flight-path angle: (12), (14) -> (15)."""
-    gamma_d = float(np.clip(gamma_d, -params.gamma_max_rad, params.gamma_max_rad))
+    gamma_d = min(max(float(gamma_d), -params.gamma_max_rad), params.gamma_max_rad)
     a_chi = a_chi_heading(leader.chi, chi_d, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps
@@ -156,7 +153,7 @@ def initial_leader(
     return LeaderState(
         t_s=float(t_s),
         pos_w_m=np.array(pos_w_m, dtype=float).reshape(3),
-        chi=float(wrap_pi(chi)),
+        chi=wrap_pi(chi),
         gamma=float(gamma),
         chi_dot=0.0,
         gamma_dot=0.0,
@@ -173,8 +170,8 @@ def maximum_estimate(pos_w: np.ndarray, grad_w: np.ndarray, r_d: float) -> np.nd
     Vectorised: pos_w and grad_w of shape (..., 3).
     """
     g = np.asarray(grad_w, dtype=float)
-    norm = np.linalg.norm(g, axis=-1, keepdims=True)
-    if np.any(norm == 0.0):
+    norm = np.sqrt(np.add.reduce(g * g, axis=-1, keepdims=True))  # np.linalg.norm's own sum
+    if (norm == 0.0).any():
         raise UndefinedDirectionError("a zero gradient points at no maximum")
     return np.asarray(pos_w, dtype=float) + r_d * g / norm
 
