@@ -103,5 +103,10 @@ class ParamRequests:
     def result(self) -> VehicleConfig:
         """The airframe as the vehicle reports it, once `complete` (the scenario's airframe
         choice, which is no vehicle parameter, kept)."""
-        return replace(self.fallback, **{PARAM_NAMES[n]: v for n, v in self.values.items()
-                                         if n in PARAM_NAMES})
+        reported = {PARAM_NAMES[n]: v for n, v in self.values.items() if n in PARAM_NAMES}
+        try:
+            return replace(self.fallback, **reported)
+        except ScenarioError as exc:  # each in range, together not (e.g. FW_AIRSPD_MIN >= MAX)
+            logger.warning("vehicle parameters refused together: %s; flying the scenario's "
+                           "[vehicle] instead", exc)
+            return self.fallback

@@ -131,6 +131,18 @@ def test_a_parameter_outside_its_scenario_range_is_refused_and_asked_again(caplo
     assert s.params.airframe == VehicleConfig().airframe
 
 
+def test_parameters_in_range_each_but_contradicting_are_refused_together(caplog):
+    # Given a vehicle whose stall speed is above its top speed, each within its own range
+    s = supervisor()
+    s.on_message(FromVehicle.heartbeat(), 0.0)
+    for name, value in {**VALUES, "FW_AIRSPD_MIN": 30.0, "FW_AIRSPD_MAX": 20.0}.items():
+        s.on_message(FromVehicle.param(name, value), 0.0)
+    # Then the supervisor does not crash: the laws fly the scenario's airframe, and it says why
+    assert s.stage is not Stage.PARAMS
+    assert (s.params.v_min_mps, s.params.v_max_mps) == (VehicleConfig().v_min_mps, VehicleConfig().v_max_mps)
+    assert "vehicle parameters refused together" in caplog.text
+
+
 def test_arms_then_switches_to_offboard_only_once_setpoints_stream_and_the_laws_are_ready():
     s = supervisor(arm=True)
     ready_to_fly(s)
