@@ -5,9 +5,13 @@
   tick's (or later). `LockstepGate` decides whom to wait for: at start-up every companion until
   its first message or the start-up timeout; then the companions that have been heard, each
   until it answers or the answer timeout passes in wall time. A lost datagram costs a resend,
-  not the timeout: a companion that has not answered within `resend_after_s` of wall time is
-  sent the tick's telemetry again (`resend_due`), every `resend_after_s`, and answers a
-  repeated tick with its setpoint again. The sim never advances past an unanswered tick before
+  not the timeout: a companion that has not answered within its resend interval is sent the
+  tick's telemetry again (`resend_due`), and answers a repeated tick with its setpoint again.
+  The interval is TCP's retransmission timeout (RFC 6298) on the companion's own answer times:
+  srtt + 4 rttvar, at least MIN_RESEND_S, at most `resend_after_s` (and that until the first
+  answer times are in); a tick that was resent gives no sample (Karn's rule), since which copy
+  it answers is unknown. On this machine an answer takes a few milliseconds, so a lost datagram
+  costs that, not three telemetry periods. The sim never advances past an unanswered tick before
   the answer timeout. A companion that misses the timeout is absent, and not waited for, until
   it answers a tick again; its vehicle meanwhile fails safe in sim time like any vehicle whose
   setpoints stop.
@@ -27,6 +31,14 @@ class Presence(Enum):
     ABSENT = "absent"
 
 
+MIN_RESEND_S = 0.002
+"""The floor of the resend interval: a few loopback round trips and an event-loop wake-up."""
+RTT_GAIN = 1.0 / 8.0
+"""RFC 6298's alpha: the weight of a new answer time in the smoothed one."""
+RTTVAR_GAIN = 1.0 / 4.0
+"""RFC 6298's beta: the weight of a new deviation in the smoothed deviation."""
+
+
 class LockstepGate:
     def __init__(self, system_ids: tuple[int, ...], answer_timeout_s: float,
                  startup_timeout_s: float, resend_after_s: float):
@@ -36,6 +48,12 @@ class LockstepGate:
         self.resend_after_s = resend_after_s
         self._sent_wall_s = {k: 0.0 for k in system_ids}
         """When each companion was last sent the current tick (first or again)."""
+        self._unanswered: set[int] = set()
+        """Companions that have not answered the current tick yet (for the answer times)."""
+        self._resent: set[int] = set()
+        """Companions the current tick went out to again (their answer gives no time sample)."""
+        self._srtt_s: dict[int, float] = {}
+        self._rttvar_s: dict[int, float] = {}
         self._start_wall_s: float | None = None
         self._tick_ms = -1
         self._tick_wall_s = 0.0
@@ -56,6 +74,23 @@ class LockstepGate:
         self._tick_wall_s = wall_s
         for k in self._sent_wall_s:
             self._sent_wall_s[k] = wall_s
+        self._unanswered = {k for k, p in self.presence.items() if p is Presence.PRESENT}
+        self._resent = set()
+
+    def _answer_time(self, k: int, rtt_s: float) -> None:
+        """RFC 6298's smoothing of one answer time."""
+        if k not in self._srtt_s:
+            self._srtt_s[k], self._rttvar_s[k] = rtt_s, rtt_s / 2.0
+            return
+        self._rttvar_s[k] += RTTVAR_GAIN * (abs(self._srtt_s[k] - rtt_s) - self._rttvar_s[k])
+        self._srtt_s[k] += RTT_GAIN * (rtt_s - self._srtt_s[k])
+
+    def resend_interval_s(self, k: int) -> float:
+        """How long companion k is given to answer before the tick goes out to it again."""
+        if k not in self._srtt_s:
+            return self.resend_after_s
+        rto = self._srtt_s[k] + 4.0 * self._rttvar_s[k]
+        return min(max(rto, MIN_RESEND_S), self.resend_after_s)
 
     # ------------------------------------------------------------------ decisions
 
@@ -74,16 +109,17 @@ class LockstepGate:
     def next_deadline_s(self, answered_ms: Mapping[int, int]) -> float:
         """The answer deadline or the next resend to a companion still waited for, whichever
         comes first."""
-        sent = [self._sent_wall_s[k] for k in self.waiting_for(answered_ms)]
-        return min([self.answer_deadline_s()] + [t + self.resend_after_s for t in sent])
+        return min([self.answer_deadline_s()] + [self._sent_wall_s[k] + self.resend_interval_s(k)
+                                                  for k in self.waiting_for(answered_ms)])
 
     def resend_due(self, answered_ms: Mapping[int, int], wall_s: float) -> list[int]:
-        """Companions still waited for whose tick went out `resend_after_s` ago or longer; the
-        caller sends them the tick again now."""
+        """Companions still waited for whose tick went out their resend interval ago or longer;
+        the caller sends them the tick again now."""
         due = [k for k in self.waiting_for(answered_ms)
-               if wall_s >= self._sent_wall_s[k] + self.resend_after_s]
+               if wall_s >= self._sent_wall_s[k] + self.resend_interval_s(k)]
         for k in due:
             self._sent_wall_s[k] = wall_s
+            self._resent.add(k)
         return due
 
     def waiting_for(self, answered_ms: Mapping[int, int]) -> list[int]:
@@ -93,6 +129,10 @@ class LockstepGate:
 
     def ready(self, answered_ms: Mapping[int, int], wall_s: float) -> tuple[bool, list[int]]:
         """(may the sim advance, companions just marked absent)."""
+        for k in [k for k in self._unanswered if answered_ms[k] >= self._tick_ms]:
+            self._unanswered.discard(k)
+            if k not in self._resent:
+                self._answer_time(k, wall_s - self._tick_wall_s)
         waiting = self.waiting_for(answered_ms)
         if not waiting:
             return True, []

@@ -8,7 +8,7 @@ from pymavlink.dialects.v20 import common as ml
 
 from cloudtrack.mavio.codec import DropReason
 from cloudtrack.scenario import SensorConfig, VehicleConfig
-from sitl.clock import LockstepGate, Presence
+from sitl.clock import MIN_RESEND_S, LockstepGate, Presence
 from sitl.modes import CommandRefused, FlightModes, Mode, RateSetpoint
 from sitl.params import NAMES, ParamError, ParamTable
 from sitl.routing import Link, Route, route
@@ -169,3 +169,36 @@ def test_lockstep_gate_resends_an_unanswered_tick_every_resend_period_and_never_
     assert g.ready(answered, 10.99) == (False, [])
     assert g.ready({1: 20, 2: 20}, 10.99) == (True, [])
     assert g.next_deadline_s({1: 20, 2: 20}) == pytest.approx(11.0)  # nobody to resend to
+
+
+def test_lockstep_resends_after_the_companions_own_answer_time_not_after_a_fixed_period():
+    # Given a companion that answers each tick 3 ms after it went out
+    g = LockstepGate((1,), answer_timeout_s=1.0, startup_timeout_s=5.0, resend_after_s=0.06)
+    g.heard(1, answered=True)
+    assert g.resend_interval_s(1) == pytest.approx(0.06), "no answer time yet: the cap"
+    t = 10.0
+    for tick_ms in range(20, 420, 20):
+        g.tick_sent(tick_ms, wall_s=t)
+        assert g.ready({1: tick_ms}, t + 0.003) == (True, [])
+        t += 0.01
+    # Then a lost answer is resent after RFC 6298's srtt + 4 rttvar, some milliseconds, not 60 ms
+    assert 0.003 <= g.resend_interval_s(1) < 0.01
+    g.tick_sent(420, wall_s=t)
+    assert g.resend_due({1: 400}, t + 0.002) == []
+    assert g.resend_due({1: 400}, t + 0.01) == [1]
+    # And the answer to a resent tick is no time sample (which copy it answers is unknown)
+    before = g.resend_interval_s(1)
+    assert g.ready({1: 420}, t + 0.9) == (True, [])
+    assert g.resend_interval_s(1) == before
+    # And the interval never goes below the floor, nor above the configured cap
+    slow = LockstepGate((1,), answer_timeout_s=1.0, startup_timeout_s=5.0, resend_after_s=0.06)
+    slow.heard(1, answered=True)
+    slow.tick_sent(20, wall_s=0.0)
+    slow.ready({1: 20}, 0.5)
+    assert slow.resend_interval_s(1) == pytest.approx(0.06)
+    fast = LockstepGate((1,), answer_timeout_s=1.0, startup_timeout_s=5.0, resend_after_s=0.06)
+    fast.heard(1, answered=True)
+    for i in range(50):
+        fast.tick_sent(20 * (i + 1), wall_s=float(i))
+        fast.ready({1: 20 * (i + 1)}, float(i) + 1e-6)
+    assert fast.resend_interval_s(1) == pytest.approx(MIN_RESEND_S)
