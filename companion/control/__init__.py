@@ -1,1 +1,3 @@
-"""The paper's laws, pure numpy: may import numpy and the bottom layer's types, no I/O, no clock."""
+"""Middle layer (companion): the paper's laws, pure numpy; may import numpy and cloudtrack's types,
+no I/O, no clock.
+"""

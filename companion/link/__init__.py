@@ -1,1 +1,3 @@
-"""The vehicle link: connection strings, transports (UDP in/out, TCP, serial), framing."""
+"""Middle layer (companion), I/O: the vehicle link; may import cloudtrack. Connection strings,
+transports (UDP in/out, TCP, serial), framing.
+"""

@@ -1,1 +1,3 @@
-"""The swarm bus: wire format, socket, inbox, neighbour table, group leadership."""
+"""Middle layer (companion): the swarm bus; may import cloudtrack and companion.control. Wire
+format, socket, inbox, neighbour table, group leadership.
+"""

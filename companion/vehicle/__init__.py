@@ -1,1 +1,3 @@
-"""The autopilot side: telemetry ticks, parameters, autopilot flavour, supervisor."""
+"""Middle layer (companion), pure: the autopilot side; may import cloudtrack and companion.control.
+Telemetry ticks, parameters, autopilot flavour, supervisor.
+"""

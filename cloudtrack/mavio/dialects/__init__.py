@@ -1,4 +1,4 @@
-"""cloudtrack's own MAVLink dialect, generated from its XML with pymavlink's mavgen.
+"""cloudtrack's own MAVLink dialect, generated from its XML with pymavlink's mavgen (bottom layer).
 
 `cloudtrack.xml` (beside this file) includes common.xml and adds the swarm-bus messages that have
 no standard home. `load()` returns the generated pymavlink dialect module (the same kind of
