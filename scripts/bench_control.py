@@ -150,7 +150,8 @@ def v_offsets(n: int) -> np.ndarray:
 def build_case(base: Scenario, n: int, seed: int = 7) -> Case:
     """N UAVs displaced from their V slots around a leader turning 150 m before the first patch."""
     rng = np.random.default_rng(seed)
-    scenario = replace(base, formation=FormationConfig(v_offsets(n)))
+    scenario = replace(base, formation=FormationConfig(v_offsets(n)),
+                       uavs=tuple(base.uavs[i % len(base.uavs)] for i in range(n)))
     params = replace(ControlParams.from_scenario(scenario), safety=None)  # timed on its own
     wind = params.wind
     cloud = GaussianField.from_maxima(scenario.field.maxima, wind)

@@ -1,6 +1,7 @@
-"""The offline simulation computes what it computed before it was made fast (issue 9): the same
+"""A change meant to make the offline simulation fast (issue 9) keeps what it computes: the same
 positions, hand-offs and formation time for the same seed, against values recorded from the code
-before the speed-up (reference_runs.json).
+(reference_runs.json, which says from which commit; recorded again only by a change that is meant
+to change the laws).
 
 Positions must agree to 1e-9 m (bit-identical where the arithmetic is unchanged; 1e-9 leaves room
 for a reordered sum, never for a different law), found times and the formed time to 1e-9 s."""
