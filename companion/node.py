@@ -312,8 +312,13 @@ class UavNode:
         own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
                        self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
         target = self._target(group, leader)
-        # a stale neighbour may be anywhere within v_max x the time it was not extrapolated over
-        reach = self.params.limits.v_max_mps * np.maximum(obstacles.age_s - self.neighbour_timeout_s, 0.0)
+        # a stale neighbour may be anywhere within v_max x the time it was not extrapolated over:
+        # until its failsafe, where the table predicts its loiter (then the set stops growing)
+        unseen_s = obstacles.age_s - self.neighbour_timeout_s
+        table = self.neighbours
+        if table.loiter_radius_m > 0.0:
+            unseen_s = np.minimum(unseen_s, table.failsafe_s - self.neighbour_timeout_s)
+        reach = self.params.limits.v_max_mps * np.maximum(unseen_s, 0.0)
         obs = Obstacles(obstacles.pos_ned_m[None], obstacles.vel_ned_mps[None],
                         obstacles.acc_ned_mps2[None], np.ones((1, len(obstacles)), dtype=bool),
                         reach[None])

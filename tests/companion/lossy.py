@@ -18,7 +18,7 @@ import numpy as np
 
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.scenario import Scenario, load_scenario
-from cloudtrack.wire import BUS_PORT_BASE, parse_formed, parse_hold
+from cloudtrack.wire import BUS_PORT_BASE, COMPANION_PORT_BASE, parse_formed, parse_hold
 from companion.config import build_config
 from companion.core import CompanionCore, ToVehicle
 from sitl.config import SitlOptions, plan_ports
@@ -146,7 +146,9 @@ class LossySwarm:
             if core is not None:
                 core.bus_datagram(data, now)
         elif kind == "vehicle":
-            self._route(self.fleet.receive(to[1], Link.COMPANION, data))
+            # each companion from an address of its own, as over UDP (the SITL binds it)
+            source = ("127.0.0.1", COMPANION_PORT_BASE + to[1] - 1)
+            self._route(self.fleet.receive(to[1], Link.COMPANION, data, source))
         else:
             self._ground_station(data)
 

@@ -278,7 +278,7 @@ def test_one_uav_holds_its_circle_with_its_own_samples(r_d):
     dt = 0.04
     sigma = max(120.0, 1.5 * r_d)  # a patch that still stands out of the noise at r_d
     field = GaussianField(CENTRE[None], np.array([100.0]), np.array([sigma]))
-    params = GuidanceParams(holding_radius_m=r_d, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5,
+    params = GuidanceConfig(holding_radius_m=r_d, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5,
                             speed_mps=V)
     lone = FitSettings.derive(sigma, r_d, V, TRIANGLE[:1], 4.0)
     kw = _lone_kw(lone)
