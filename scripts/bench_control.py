@@ -147,11 +147,16 @@ def v_offsets(n: int) -> np.ndarray:
     return np.array(rows[:n])
 
 
+def with_n_uavs(base: Scenario, n: int) -> Scenario:
+    """The base scenario flown by n UAVs in a filled V (its [[uav]] tables repeated)."""
+    return replace(base, formation=FormationConfig(v_offsets(n)),
+                   uavs=tuple(base.uavs[i % len(base.uavs)] for i in range(n)))
+
+
 def build_case(base: Scenario, n: int, seed: int = 7) -> Case:
     """N UAVs displaced from their V slots around a leader turning 150 m before the first patch."""
     rng = np.random.default_rng(seed)
-    scenario = replace(base, formation=FormationConfig(v_offsets(n)),
-                       uavs=tuple(base.uavs[i % len(base.uavs)] for i in range(n)))
+    scenario = with_n_uavs(base, n)
     params = replace(ControlParams.from_scenario(scenario), safety=None)  # timed on its own
     wind = params.wind
     cloud = GaussianField.from_maxima(scenario.field.maxima, wind)
@@ -435,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
             raise BaselineMismatch(f"N = {n}: vectorised (all, or UAV 1 alone) and loop differ by "
                                    f"{max(diff, diff_daemon):.3g} (> {TOLERANCE:g})")
         safe_case = replace(case, params=ControlParams.from_scenario(
-            replace(base, formation=FormationConfig(v_offsets(n)))))
+            with_n_uavs(base, n)))
         a_nom = daemon_step(case, daemon)[0].acc_ned_mps2
         own = daemon.own
         filter_call = lambda: filter_acceleration(  # noqa: E731
