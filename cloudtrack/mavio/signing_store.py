@@ -19,16 +19,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
+from cloudtrack.errors import SettingError
 from cloudtrack.mavio.codec import MavCodec
 
 _MAX_TIMESTAMP = (1 << 48) - 1
 
 
-class SigningStateError(ValueError):
+class SigningStateError(SettingError):
     """A signing-state file that cannot be read back (`path` names it)."""
 
     def __init__(self, path: Path, why: str):
-        super().__init__(f"{path}: {why}")
+        super().__init__(str(path), why)
         self.path = path
 
 
