@@ -15,6 +15,7 @@ import gc
 import logging
 import sys
 
+from cloudtrack.mavio.signing_store import SigningStateError
 from cloudtrack.scenario import ScenarioError
 from companion.config import ConfigError, build_config, read_config_file
 from companion.control.encoders import ENCODERS
@@ -53,7 +54,12 @@ def parser() -> argparse.ArgumentParser:
                                                   "ways, as a tlog")
     p.add_argument("--signing-key", metavar="KEY",
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256 of it, as "
-                        "MAVProxy); signs what is sent, requires signed commands and bus traffic")
+                        "MAVProxy); signs what is sent, requires everything heard (telemetry, "
+                        "commands, bus) signed")
+    p.add_argument("--signing-state", metavar="FILE",
+                   help="keep the signing timestamps in FILE across restarts (read at start, "
+                        "written every 10 s, after each command and at the end), so that a "
+                        "restarted daemon refuses a replayed capture; needs --signing-key")
     bus = p.add_argument_group("swarm bus (MAVLink 2 over UDP)")
     bus.add_argument("--bus-bind", metavar="HOST:PORT",
                      help="local address of the bus socket (default 0.0.0.0:14600+K-1)")
@@ -111,7 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     if config.event_loop == "uvloop":
         import uvloop
         runner = uvloop.run
-    daemon = Daemon(config)
+    try:
+        daemon = Daemon(config)
+    except SigningStateError as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
     gc.freeze()  # what start-up made (modules, the dialect's classes) is never collected: short ticks
     try:
         runner(daemon.run())

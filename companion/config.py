@@ -88,7 +88,9 @@ class DaemonConfig:
     tlog_path: Path | None = None
     """Record every message of the vehicle link (both ways) as a tlog."""
     signing_key: bytes | None = None
-    """MAVLink 2 signing key (32 bytes): sign what is sent, require signed commands and bus."""
+    """MAVLink 2 signing key (32 bytes): sign what is sent, require everything heard signed."""
+    signing_state_path: Path | None = None
+    """Where the signing state is kept across restarts (needs signing_key)."""
     vehicle_wait_s: float = 10.0
     """Wall time to wait for the vehicle's first heartbeat at start-up before giving up."""
     link_timeout_s: float = 3.0
@@ -125,7 +127,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
     defaults of DaemonConfig. Raises ConfigError, or ScenarioError for a bad scenario.
     """
     known = {"scenario", "uav", "vehicle", "bus_bind", "bus_peer", "bus_group", "arm", "tlog",
-             "signing_key", "vehicle_wait", "link_timeout", "neighbour_timeout",
+             "signing_key", "signing_state", "vehicle_wait", "link_timeout", "neighbour_timeout",
              "leader_timeout", "event_loop", "encoder", "log_level"}
     for key in options:
         if key not in known:
@@ -143,6 +145,10 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         raise ConfigError("--vehicle", str(exc)) from None
     d = DaemonConfig
     tlog = options.get("tlog")
+    signing_key = _signing_key(options.get("signing_key"))
+    signing_state = options.get("signing_state")
+    if signing_state and signing_key is None:
+        raise ConfigError("--signing-state", "needs --signing-key (it keeps that key's timestamps)")
     return DaemonConfig(
         scenario=scenario,
         uav=uav,
@@ -150,7 +156,8 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         bus=_bus(options, uav, scenario.n_uav),
         arm=bool(options.get("arm") or False),
         tlog_path=Path(tlog) if tlog else None,
-        signing_key=_signing_key(options.get("signing_key")),
+        signing_key=signing_key,
+        signing_state_path=Path(signing_state) if signing_state else None,
         vehicle_wait_s=_positive(options, "vehicle_wait", d.vehicle_wait_s),
         link_timeout_s=_positive(options, "link_timeout", d.link_timeout_s),
         neighbour_timeout_s=_positive(options, "neighbour_timeout", d.neighbour_timeout_s),

@@ -5,6 +5,7 @@
     out = core.vehicle_datagram(data, now_s)    # a datagram of the vehicle link (or its messages,
     out = core.vehicle_messages(msgs, now_s)    #   decoded by `core.codec`, as a transport does)
     core.bus_datagram(data, now_s)              # a datagram read from the swarm bus
+                                                # (KeepSigningState: the shell writes it down)
     out = core.timer(now_s)                     # at core.next_timer_s (None: no timer)
     out = core.stop(now_s)                      # SIGINT/SIGTERM: hold, then `core.closed`
 
@@ -23,6 +24,12 @@ the bus is heard again DEFER_FRACTION after that, for the coming tick (`UavNode.
 it: the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 191, and at once when the link
 comes up), the supervisor's 20 Hz poll (parameters, telemetry rates, arming, OFFBOARD, link
 loss), a status line every STATUS_PERIOD_S, and the wait for the vehicle at start-up.
+With a signing key every message in must be signed (telemetry, commands and the bus, as an
+autopilot with signing required), and the signing state (the timestamp this end signs with and
+the newest accepted timestamp of every incoming stream) goes out, when the config names a
+signing-state file, as KeepSigningState every
+SIGNING_KEEP_PERIOD_S, after every accepted command and at the close: a daemon restarted from
+it refuses a capture replayed to it (the MAVLink spec's "Timestamp handling").
 `stop` runs what is due, asks for the hold and closes once the vehicle acknowledges it or
 HOLD_WAIT_S passes; a closed core does nothing and has no timer, so no half of a tick can run
 after the daemon closed its sockets.
@@ -36,6 +43,7 @@ from dataclasses import dataclass
 
 from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
+from cloudtrack.mavio.signing_store import SigningState
 from cloudtrack.scenario import RunConfig
 from cloudtrack.wire import COMPANION_COMPONENT, UNSAFE_TAG, VEHICLE_COMPONENT
 from companion.commands import CommandHandler
@@ -56,6 +64,8 @@ HEARTBEAT_PERIOD_S = 1.0
 POLL_PERIOD_S = 0.05
 STATUS_PERIOD_S = 10.0
 DEFER_FRACTION = 0.25
+SIGNING_KEEP_PERIOD_S = 10.0
+"""The spec asks for the signing timestamp to be stored at least once a minute."""
 """In real time, the second half of a tick runs this fraction of a period after the setpoint."""
 HOLD_WAIT_S = 1.0
 """Wall time to wait for the vehicle to acknowledge hold on the way out."""
@@ -82,7 +92,13 @@ class ToBus:
     peer: Address
 
 
-Transmit = ToVehicle | ToBus
+@dataclass(frozen=True, slots=True)
+class KeepSigningState:
+    """The signing state to store (the shell writes it to the daemon's signing-state file)."""
+    state: SigningState
+
+
+Transmit = ToVehicle | ToBus | KeepSigningState
 
 
 @dataclass(frozen=True)
@@ -125,16 +141,18 @@ class CoreCounters:
 
 
 class CompanionCore:
-    def __init__(self, config: DaemonConfig, unix_time_s: float):
-        """`unix_time_s`: the wall clock now, for the signing timestamps only."""
+    def __init__(self, config: DaemonConfig, unix_time_s: float,
+                 signing_state: SigningState | None = None):
+        """`unix_time_s`: the wall clock now, for the signing timestamps only;
+        `signing_state`: the one kept before a restart (None: none yet)."""
         self.config = config
         self.mavlink = m = load_dialect()
         k = config.uav
         self.codec = MavCodec(k, COMPANION_COMPONENT, dialect=m,
-                              signing=self._signing(True, unix_time_s))
+                              signing=self._signing(0, unix_time_s, signing_state))
         """The vehicle link's codec (its transports decode with it)."""
         self.inbox = BusInbox(MavCodec(k, COMPANION_COMPONENT, dialect=m,
-                                       signing=self._signing(False, unix_time_s)))
+                                       signing=self._signing(1, unix_time_s, signing_state)))
         self.counters = CoreCounters()
         self.link_counters = LinkCounters()
         """Messages in (counted here) and sent / unsent (counted by the link that sends)."""
@@ -169,18 +187,32 @@ class CompanionCore:
         inf = math.inf
         self._finish_at = self._hear_at = self._heartbeat_at = self._poll_at = inf
         self._status_at = self._vehicle_deadline = self._hold_deadline = inf
+        self._keeps_signing = config.signing_state_path is not None
+        self._keep_signing_at = 0.0 if self._keeps_signing else inf
 
-    def _signing(self, vehicle_link: bool, unix_time_s: float) -> SigningConfig | None:
+    def _signing(self, link_id: int, unix_time_s: float,
+                 kept: SigningState | None) -> SigningConfig | None:
+        """Everything in must be signed; the timestamp starts from the larger of the clock
+        and the kept one, and the kept streams' older frames are replays."""
         key = self.config.signing_key
         if key is None:
             return None
-        # On the vehicle link only commands must be signed (telemetry from an autopilot that
-        # does not sign stays usable); on the bus everything must be.
-        m = self.mavlink
-        allow = frozenset(m.mavlink_map) - {m.MAVLINK_MSG_ID_COMMAND_LONG, m.MAVLINK_MSG_ID_COMMAND_INT}
-        return SigningConfig(key, link_id=0 if vehicle_link else 1,
-                             initial_timestamp=signing_timestamp(unix_time_s),
-                             allow_unsigned=allow if vehicle_link else frozenset())
+        start = signing_timestamp(unix_time_s)
+        if kept is None:
+            return SigningConfig(key, link_id=link_id, initial_timestamp=start)
+        return SigningConfig(key, link_id=link_id, initial_timestamp=max(start, kept.timestamp),
+                             streams=kept.streams)
+
+    def signing_state(self) -> SigningState | None:
+        """Both links' signing state in one (None without a key)."""
+        if self.config.signing_key is None:
+            return None
+        return SigningState.of(self.codec).merged(SigningState.of(self.inbox.codec))
+
+    def _keep_signing(self, now_s: float) -> None:
+        if self._keeps_signing:
+            self._keep_signing_at = now_s + SIGNING_KEEP_PERIOD_S
+            self._out.append(KeepSigningState(self.signing_state()))
 
     # ------------------------------------------------------------------ events
 
@@ -197,7 +229,8 @@ class CompanionCore:
         if self.closed:
             return None
         return min(self._finish_at, self._hear_at, self._heartbeat_at, self._poll_at,
-                   self._status_at, self._vehicle_deadline, self._hold_deadline)
+                   self._status_at, self._vehicle_deadline, self._hold_deadline,
+                   self._keep_signing_at)
 
     def bus_datagram(self, data: bytes, now_s: float) -> None:
         """A datagram read from the swarm bus (it is heard at the next tick; nothing to send)."""
@@ -253,6 +286,8 @@ class CompanionCore:
         if now_s >= self._status_at:
             self._status_at = now_s + STATUS_PERIOD_S
             logger.info("status: %s", self.status_line())
+        if now_s >= self._keep_signing_at:
+            self._keep_signing(now_s)
         if now_s >= self._hold_deadline:
             logger.warning("vehicle did not acknowledge hold within %.1f s", HOLD_WAIT_S)
             self._close(now_s)
@@ -277,6 +312,7 @@ class CompanionCore:
 
     def _close(self, now_s: float) -> None:
         self._finish_tick(now_s)  # its bus state is not lost
+        self._keep_signing(now_s)
         self.closed = True
 
     def _flush(self) -> list[Transmit]:
@@ -304,6 +340,7 @@ class CompanionCore:
             replies = self.commands.handle(msg, self.node, self._last_t_s)
             if replies:
                 self._to_vehicle(*replies)
+            self._keep_signing(now_s)  # a replay of this command is refused after a restart
             return
         if kind in TELEMETRY_KINDS and (msg.get_srcSystem(), msg.get_srcComponent()) != \
                 (self.config.uav, VEHICLE_COMPONENT):

@@ -7,7 +7,8 @@ it), and one `loop.call_at` timer runs the core's `timer` at `core.next_timer_s`
 already when an event's output has been sent (the rest of a lockstep tick) runs in the same
 callback. SIGINT or SIGTERM stop the core (the vehicle is put in hold) and end the daemon once
 the core has closed; the timer is cancelled then and the sockets closed, so nothing of the
-core runs after them.
+core runs after them. With `--signing-state FILE` the signing state is read from FILE at
+start and written to it whenever the core hands one out (KeepSigningState), atomically.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import logging
 import signal
 import time
 
+from cloudtrack.mavio.signing_store import load_signing_state, save_signing_state
 from cloudtrack.mavio.tlog import TlogWriter
 from companion.config import DaemonConfig
-from companion.core import CompanionCore, ToVehicle, Transmit
+from companion.core import CompanionCore, KeepSigningState, ToVehicle, Transmit
 from companion.link.vehicle_link import VehicleLink
 from companion.swarm.bus import BusSocket
 
@@ -28,8 +30,11 @@ logger = logging.getLogger(__name__)
 
 class Daemon:
     def __init__(self, config: DaemonConfig):
+        """Raises SigningStateError when the signing-state file cannot be read back."""
         self.config = config
-        self.core = CompanionCore(config, unix_time_s=time.time())
+        path = config.signing_state_path
+        kept = load_signing_state(path) if path is not None else None
+        self.core = CompanionCore(config, unix_time_s=time.time(), signing_state=kept)
         tlog = TlogWriter(config.tlog_path) if config.tlog_path else None
         self.link = VehicleLink(config.vehicle, self.core.codec, self._on_vehicle,
                                 vehicle_sysid=config.uav, tlog=tlog, counters=self.core.link_counters)
@@ -70,8 +75,11 @@ class Daemon:
         set the one timer to when it is."""
         link, bus = self.link, self.bus
         for d in out:
-            if type(d) is ToVehicle:
+            kind = type(d)
+            if kind is ToVehicle:
                 link.send_frames(d.frames)
+            elif kind is KeepSigningState:
+                save_signing_state(self.config.signing_state_path, d.state)
             else:
                 bus.send(d.data, d.peer)
         core = self.core

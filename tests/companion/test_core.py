@@ -18,7 +18,8 @@ from cloudtrack.mavio.dialects import load
 from cloudtrack.wire import HANDOFF_COMMAND
 from companion.config import build_config
 from companion.core import (DEFER_FRACTION, HEARTBEAT_PERIOD_S, HOLD_WAIT_S, POLL_PERIOD_S,
-                            STATUS_PERIOD_S, CompanionCore, ToBus, ToVehicle, VehicleUnreachable)
+                            SIGNING_KEEP_PERIOD_S, STATUS_PERIOD_S, CompanionCore, KeepSigningState,
+                            ToBus, ToVehicle, VehicleUnreachable)
 from companion.swarm.wire import BusDecoder, encode_member
 from companion.vehicle.params import REQUESTED_PARAMS
 from companion.vehicle.supervisor import Stage
@@ -55,10 +56,10 @@ def realtime_scenario(tmp_path: Path, source: Path = SCENARIO) -> str:
 class Bench:
     """One core, a pymavlink vehicle and ground station, and a clock that only moves when told."""
 
-    def __init__(self, **options):
+    def __init__(self, kept_signing=None, **options):
         self.config = build_config({"scenario": str(SCENARIO), "uav": 1,
                                     "bus_peer": [f"{PEER[0]}:{PEER[1]}"], **options})
-        self.core = CompanionCore(self.config, unix_time_s=1.8e9)
+        self.core = CompanionCore(self.config, unix_time_s=1.8e9, signing_state=kept_signing)
         self.now = T0
         self.vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -69,6 +70,8 @@ class Bench:
         self.datagrams = 0
         self.bus = []
         """Every ToBus the core returned, in order."""
+        self.kept = []
+        """Every signing state the core handed out to be kept, in order."""
         self.take(self.core.start(self.now))
 
     def take(self, out):
@@ -76,6 +79,8 @@ class Bench:
             if isinstance(d, ToVehicle):
                 self.datagrams += 1
                 self.got += self._reader.parse_buffer(b"".join(d.frames)) or []
+            elif isinstance(d, KeepSigningState):
+                self.kept.append(d.state)
             else:
                 assert isinstance(d, ToBus)
                 self.bus.append(d)
@@ -194,28 +199,82 @@ def test_garbage_and_messages_for_others_are_dropped_and_counted_and_the_core_ke
     assert len(acks) == 3 and {a.result for a in acks} == {mavlink.MAV_RESULT_UNSUPPORTED}
 
 
-@pytest.mark.parametrize("signed", [False, True])
-def test_with_a_signing_key_only_signed_commands_are_answered(signed):
-    key = "ab" * 32
-    b = Bench(signing_key=key)
-    b.send(vehicle_heartbeat())  # unsigned telemetry from the autopilot stays usable
+KEY_HEX = "ab" * 32
+
+
+def signer(mav, link_id, unix_time_s=1.8e9):
+    """`mav` signs from now on with KEY_HEX, its timestamp from `unix_time_s`."""
+    mav.signing.secret_key = bytes.fromhex(KEY_HEX)
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = signing_timestamp(unix_time_s)
+    return mav
+
+
+def handoff_command():
+    return mavlink.MAVLink_command_long_message(1, 191, HANDOFF_COMMAND, 0, 1, 0, 0, 0, 0, 0, 0)
+
+
+def test_with_a_signing_key_unsigned_telemetry_and_commands_are_refused_and_signed_ones_answered():
+    b = Bench(signing_key=KEY_HEX)
+    # Given unsigned telemetry, as a forger who does not have the key sends it
+    b.send(vehicle_heartbeat())
+    assert not b.core.supervisor.link_up and b.core.codec.counters.unsigned == 1
+    # When the autopilot signs (signing required, as on PX4 or ArduPilot with a key)
+    signer(b.vehicle, 0)
+    b.send(vehicle_heartbeat())
     assert b.core.supervisor.link_up
-    if signed:
-        b.gcs.signing.secret_key = bytes.fromhex(key)
-        b.gcs.signing.sign_outgoing = True
-        b.gcs.signing.link_id = 3
-        b.gcs.signing.timestamp = signing_timestamp(1.8e9)
     b.got.clear()
-    b.send(mavlink.MAVLink_command_long_message(1, 191, HANDOFF_COMMAND, 0, 1, 0, 0, 0, 0, 0, 0),
-           sender=b.gcs)
-    acks = b.of("COMMAND_ACK")
-    if signed:  # not flying yet: refused, but answered
-        assert [(a.result, a.target_system) for a in acks] == [(mavlink.MAV_RESULT_DENIED, 255)]
-    else:
-        assert acks == [] and b.core.codec.counters.unsigned == 1
+    b.send(handoff_command(), sender=b.gcs)
+    assert b.of("COMMAND_ACK") == [] and b.core.codec.counters.unsigned == 2
+    signer(b.gcs, 3)
+    b.send(handoff_command(), sender=b.gcs)
+    acks = b.of("COMMAND_ACK")  # not flying yet: refused, but answered
+    assert [(a.result, a.target_system) for a in acks] == [(mavlink.MAV_RESULT_DENIED, 255)]
     b.run_until(b.now - T0 + HEARTBEAT_PERIOD_S)
     hb = b.of("HEARTBEAT")[-1]
     assert hb.get_msgbuf()[2] & 0x01, "what the core sends is signed"
+
+
+def test_a_core_restarted_from_its_kept_signing_state_refuses_a_replayed_command(tmp_path):
+    # Given a signed core that answered a signed command, and the capture of that command
+    keeping = {"signing_key": KEY_HEX, "signing_state": str(tmp_path / "signing.json")}
+    b = Bench(**keeping)
+    signer(b.vehicle, 0)
+    b.send(vehicle_heartbeat())
+    gcs = signer(b.gcs, 3)
+    capture = handoff_command().pack(gcs)
+    b.take(b.core.vehicle_datagram(capture, b.now))
+    assert len(b.of("COMMAND_ACK")) == 1
+    kept = b.kept[-1]
+    assert kept.streams[3, 255, 190] >= signing_timestamp(1.8e9), "kept right after the command"
+    # When the daemon restarts 25 s later from what it kept, and hears the capture again
+    again = Bench(kept_signing=kept, **keeping)
+    signer(again.vehicle, 0, 1.8e9 + 25)
+    again.send(vehicle_heartbeat())
+    again.got.clear()
+    again.take(again.core.vehicle_datagram(capture, again.now))
+    # Then it is refused as a replay, unanswered
+    assert again.of("COMMAND_ACK") == []
+    assert again.core.codec.counters.bad_signature == 1
+    # While a core restarted without it would have obeyed the same capture
+    forgetful = Bench(signing_key=KEY_HEX)
+    signer(forgetful.vehicle, 0, 1.8e9 + 25)
+    forgetful.send(vehicle_heartbeat())
+    forgetful.take(forgetful.core.vehicle_datagram(capture, forgetful.now))
+    assert len(forgetful.of("COMMAND_ACK")) == 1
+
+
+def test_the_signing_state_is_handed_out_to_be_kept_at_least_every_keep_period_and_at_the_stop(
+        tmp_path):
+    b = Bench(signing_key=KEY_HEX, signing_state=str(tmp_path / "signing.json"), vehicle_wait=60.0)
+    assert len(b.kept) == 1, "at start"
+    b.run_until(3 * SIGNING_KEEP_PERIOD_S)
+    assert len(b.kept) == 4
+    b.take(b.core.stop(b.now))
+    assert b.core.closed and len(b.kept) == 5
+    assert b.kept[-1].timestamp >= b.kept[0].timestamp + 1, "it signed heartbeats since"
+    assert Bench(signing_key=KEY_HEX, vehicle_wait=60.0).kept == [], "nowhere to keep it"
 
 
 def test_a_lost_vehicle_link_stops_setpoints_and_is_picked_up_again_with_fresh_parameters(caplog):
