@@ -65,13 +65,13 @@ async def run_once(scenario: str, n_uav: int, duration_s: float, loss: float, di
             await _wait_log(log, "companion of UAV", p, 20.0)
             proxies.append(await LossProxy.open(
                 (HOST, companion + k - 1), seed=seed * 100 + k,
-                to_companion=loss if direction in ("both", "to-companion") else 0.0,
-                to_vehicle=loss if direction in ("both", "to-vehicle") else 0.0))
+                to_target=loss if direction in ("both", "to-companion") else 0.0,
+                to_client=loss if direction in ("both", "to-vehicle") else 0.0))
         sitl_log = logs / f"sitl-{loss}.log"
         p = subprocess.Popen(
             [sys.executable, "-m", "sitl.cli", "--scenario", scenario, "--clock", "lockstep",
              "--duration", str(duration_s), "--listen-port-base", str(vehicle),
-             "--companion-port-base", str(proxies[0].vehicle_side[1]),
+             "--companion-port-base", str(proxies[0].listen_address[1]),
              "--gcs-port", "0", "--startup-timeout", "5", "--epoch", "0", "--bind", HOST],
             cwd=ROOT, env=env, stdout=sitl_log.open("w"), stderr=subprocess.STDOUT)
         procs.append(p)

@@ -1,15 +1,18 @@
-"""A UDP proxy that loses and delays datagrams, deterministically (seeded), for loss tests and
-benchmarks: a bad radio link between a vehicle and its companion.
+"""A UDP relay that loses and delays datagrams, deterministically (seeded): a bad radio link, for
+loss tests, benchmarks and `run_mission.py --loss`.
 
-    proxy = await LossProxy.open(("127.0.0.1", 14540), to_companion=0.05, to_vehicle=0.05, seed=1)
-    # the vehicle sends to proxy.vehicle_side (as its companion), the daemon answers the proxy
+    proxy = await LossProxy.open(("127.0.0.1", 14540), to_target=0.05, to_client=0.05, seed=1)
+    # a vehicle sends to proxy.listen_address instead of to its companion at 14540
 
-Two sockets: `vehicle_side` is where the vehicle sends what is meant for the companion; the
-proxy passes it on from `companion_side` to the daemon's address, and what the daemon sends back
-there (a `udpin` daemon answers whoever wrote to it) goes to the vehicle from `vehicle_side`, to
-the address the vehicle last wrote from. Each direction draws its losses and delays from its own
-generator seeded from (seed, direction), so a run's k-th datagram each way always meets the
-same fate. Delays are `delay_s` +- `jitter_s` (uniform), datagrams may overtake each other.
+The relay listens on one address for its clients (whoever writes to it) and passes what each
+sends on to the `target` from a socket of that client's own (as a NAT does), so the target sees
+every client at a distinct address and its answers, to that address, go back to the right
+client. One relay can so stand in a vehicle-companion link (the daemon answers whoever wrote),
+a swarm-bus peer (every daemon that sends to it gets its own source address) or the ground
+station's port (every vehicle of the SITL its own). Each direction draws its losses and delays
+from its own generator seeded from (seed, direction), one draw per datagram, so that the k-th
+datagram each way always meets the same fate. Delays are `delay_s` +- `jitter_s` (uniform);
+datagrams may overtake each other.
 """
 
 from __future__ import annotations
@@ -42,6 +45,10 @@ class _Side(asyncio.DatagramProtocol):
     def address(self) -> Address:
         return self.transport.get_extra_info("sockname")[:2]
 
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+
 
 class _Direction:
     def __init__(self, loss: float, delay_s: float, jitter_s: float, seed: int, index: int):
@@ -61,37 +68,38 @@ class _Direction:
 
 
 class LossProxy:
-    def __init__(self, daemon: Address, to_companion: float, to_vehicle: float, delay_s: float,
+    def __init__(self, target: Address, to_target: float, to_client: float, delay_s: float,
                  jitter_s: float, seed: int):
-        if not (0.0 <= to_companion < 1.0 and 0.0 <= to_vehicle < 1.0 and delay_s >= 0
+        if not (0.0 <= to_target < 1.0 and 0.0 <= to_client < 1.0 and delay_s >= 0
                 and 0 <= jitter_s <= delay_s):
             raise ValueError(f"losses must be in [0, 1), 0 <= jitter <= delay; got "
-                             f"{to_companion}, {to_vehicle}, {delay_s}, {jitter_s}")
-        self.daemon = daemon
-        self.to_companion = _Direction(to_companion, delay_s, jitter_s, seed, 0)
-        self.to_vehicle = _Direction(to_vehicle, delay_s, jitter_s, seed, 1)
-        self._vehicle: Address | None = None
-        self._vside: _Side | None = None
-        self._cside: _Side | None = None
+                             f"{to_target}, {to_client}, {delay_s}, {jitter_s}")
+        self.target = target
+        self.to_target = _Direction(to_target, delay_s, jitter_s, seed, 0)
+        self.to_client = _Direction(to_client, delay_s, jitter_s, seed, 1)
+        self._listen: _Side | None = None
+        self._upstream: dict[Address, _Side] = {}
+        self._pending: dict[Address, list[bytes]] = {}
+        self._host = "127.0.0.1"
         self._loop: asyncio.AbstractEventLoop | None = None
 
     @classmethod
-    async def open(cls, daemon: Address, *, to_companion: float, to_vehicle: float,
+    async def open(cls, target: Address, *, to_target: float, to_client: float,
                    delay_s: float = 0.0, jitter_s: float = 0.0, seed: int = 0,
-                   host: str = "127.0.0.1") -> "LossProxy":
-        """`to_companion`, `to_vehicle`: the fraction of datagrams lost each way."""
-        proxy = cls(daemon, to_companion, to_vehicle, delay_s, jitter_s, seed)
+                   listen: Address = ("127.0.0.1", 0)) -> "LossProxy":
+        """`to_target`, `to_client`: the fraction of datagrams lost each way; `listen`: where
+        the clients write (port 0: any free one, see `listen_address`)."""
+        proxy = cls(target, to_target, to_client, delay_s, jitter_s, seed)
+        proxy._host = listen[0]
         loop = proxy._loop = asyncio.get_running_loop()
-        _, proxy._vside = await loop.create_datagram_endpoint(
-            lambda: _Side(proxy._from_vehicle), local_addr=(host, 0))
-        _, proxy._cside = await loop.create_datagram_endpoint(
-            lambda: _Side(proxy._from_companion), local_addr=(host, 0))
+        _, proxy._listen = await loop.create_datagram_endpoint(
+            lambda: _Side(proxy._from_client), local_addr=listen)
         return proxy
 
     @property
-    def vehicle_side(self) -> Address:
-        """Where the vehicle sends what is meant for its companion."""
-        return self._vside.address
+    def listen_address(self) -> Address:
+        """Where the clients send what is meant for the target."""
+        return self._listen.address
 
     def _pass(self, direction: _Direction, side: _Side, data: bytes, to: Address) -> None:
         delay = direction.fate()
@@ -107,15 +115,32 @@ class LossProxy:
         if side.transport is not None and not side.transport.is_closing():
             side.transport.sendto(data, to)
 
-    def _from_vehicle(self, data: bytes, addr: Address) -> None:
-        self._vehicle = addr
-        self._pass(self.to_companion, self._cside, data, self.daemon)
+    def _from_client(self, data: bytes, client: Address) -> None:
+        side = self._upstream.get(client)
+        if side is None:  # the client's own socket to the target, opened on its first datagram
+            if client not in self._pending:
+                self._pending[client] = []
+                self._loop.create_task(self._open_upstream(client))
+            self._pending[client].append(data)
+            return
+        self._pass(self.to_target, side, data, self.target)
 
-    def _from_companion(self, data: bytes, addr: Address) -> None:
-        if self._vehicle is not None:
-            self._pass(self.to_vehicle, self._vside, data, self._vehicle)
+    async def _open_upstream(self, client: Address) -> None:
+        _, side = await self._loop.create_datagram_endpoint(
+            lambda: _Side(lambda data, _addr: self._from_target(data, client)),
+            local_addr=(self._host, 0))
+        if self._listen is None or self._listen.transport.is_closing():
+            side.close()
+            return
+        self._upstream[client] = side
+        for data in self._pending.pop(client):
+            self._pass(self.to_target, side, data, self.target)
+
+    def _from_target(self, data: bytes, client: Address) -> None:
+        self._pass(self.to_client, self._listen, data, client)
 
     def close(self) -> None:
-        for side in (self._vside, self._cside):
-            if side is not None and side.transport is not None:
-                side.transport.close()
+        for side in (self._listen, *self._upstream.values()):
+            if side is not None:
+                side.close()
+        self._upstream.clear()

@@ -1,7 +1,10 @@
 """A whole mission over real MAVLink: the SITL and one companion daemon per UAV as separate
 processes, a ground station recording the SITL's ground-station link, then the report.
 
-`scripts/run_mission.py` is the command; this module does the work.
+`scripts/run_mission.py` is the command; this module does the work. For trying a swarm on a
+bad radio link and with failures, a run can also put a seeded `LossProxy` in every link (each
+vehicle and its companion, every daemon to every bus peer, every vehicle to the ground station;
+`LinkImpairment`), start the daemons in another order, and kill a daemon mid-mission (`Kill`).
 """
 
 from __future__ import annotations
@@ -19,28 +22,85 @@ from pathlib import Path
 from ground.report.outputs import write_report
 from ground.report.tlog import TlogError, record_from_tlog
 from ground.run.gcs import GroundStation, open_ground_station
+from ground.run.loss_proxy import LossProxy
 from ground.run.plot import RUN_SCENARIO, RUN_TLOG
 from cloudtrack.wire import Ports
 from ground.run.processes import Child, ProcessFailed, entry_point, stop_all
+from cloudtrack.errors import SettingError
 from cloudtrack.scenario import Scenario, ScenarioError, load_scenario
 
 log = logging.getLogger("ground.run")
 
 GCS_TELEMETRY_HZ = 25.0
 """Rate of the positions the ground station records (and the report is made from)."""
+RELAY_PORT_SHIFT = 1000
+"""An impaired run's relays listen on the run's ports + this (its vehicles' companion ports,
+its bus ports, its ground-station port)."""
 
 
-def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str) -> list[str]:
+@dataclasses.dataclass(frozen=True)
+class LinkImpairment:
+    """Every link of the run loses `loss` of its datagrams each way, and delays the others by
+    `delay_s` +- `jitter_s`."""
+    loss: float
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.loss < 1.0 and self.delay_s >= 0.0 and 0.0 <= self.jitter_s <= self.delay_s):
+            raise ValueError(f"need 0 <= loss < 1 and 0 <= jitter <= delay; got loss {self.loss:g}, "
+                             f"delay {self.delay_s:g} s, jitter {self.jitter_s:g} s")
+
+
+@dataclasses.dataclass(frozen=True)
+class Kill:
+    """SIGKILL UAV `uav`'s daemon once the sim time reaches `at_s` (a companion that crashes)."""
+    uav: int
+    at_s: float
+
+
+async def open_relays(sc: Scenario, ports: Ports, relays: Ports,
+                      impairment: LinkImpairment) -> list[LossProxy]:
+    """One relay in front of every daemon's vehicle port and bus port and the ground station."""
+    out = []
+
+    async def relay(listen: int, target: int) -> None:
+        out.append(await LossProxy.open(
+            ("127.0.0.1", target), to_target=impairment.loss, to_client=impairment.loss,
+            delay_s=impairment.delay_s, jitter_s=impairment.jitter_s,
+            seed=impairment.seed * 1000 + len(out), listen=("127.0.0.1", listen)))
+
+    try:
+        for k in range(1, sc.n_uav + 1):
+            await relay(relays.companion(k), ports.companion(k))
+            await relay(relays.bus(k), ports.bus(k))
+        await relay(relays.gcs, ports.gcs)
+    except OSError:
+        for r in out:
+            r.close()
+        raise
+    return out
+
+
+def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str,
+              reach: Ports | None = None) -> list[str]:
+    """`reach`: where the vehicles send to their companions and the ground station (a relay's
+    ports; default `ports`)."""
+    reach = reach or ports
     return entry_point("sitl") + [
         "--scenario", str(scenario_path), "--clock", clock, "--duration", f"{sc.run.duration_s:g}",
         "--listen-port-base", str(ports.vehicle(1)), "--companion-host", "127.0.0.1",
-        "--companion-port-base", str(ports.companion(1)), "--gcs-host", "127.0.0.1",
-        "--gcs-port", str(ports.gcs), "--gcs-local-port-base", str(ports.vehicle_gcs(1)),
+        "--companion-port-base", str(reach.companion(1)), "--gcs-host", "127.0.0.1",
+        "--gcs-port", str(reach.gcs), "--gcs-local-port-base", str(ports.vehicle_gcs(1)),
         "--gcs-telemetry-hz", f"{GCS_TELEMETRY_HZ:g}",
     ]
 
 
-def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int) -> list[str]:
+def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int,
+                   reach: Ports | None = None) -> list[str]:
+    """`reach`: where the bus peers are sent to (a relay's ports; default `ports`)."""
+    reach = reach or ports
     argv = entry_point("companion") + [
         "--scenario", str(scenario_path), "--uav", str(k), "--arm",
         "--vehicle", f"udpin://127.0.0.1:{ports.companion(k)}",
@@ -48,7 +108,7 @@ def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int) -> l
     ]
     for j in range(1, sc.n_uav + 1):
         if j != k:
-            argv += ["--bus-peer", f"127.0.0.1:{ports.bus(j)}"]
+            argv += ["--bus-peer", f"127.0.0.1:{reach.bus(j)}"]
     return argv
 
 
@@ -87,20 +147,27 @@ class Progress:
 
 
 async def supervise(children: list[Child], station: GroundStation, progress: Progress,
-                    wall_timeout_s: float, stall_timeout_s: float) -> None:
-    """Until the SITL ends its run (children[0], exit 0): any early exit, a stall or the wall
-    timeout fails the run."""
+                    wall_timeout_s: float, stall_timeout_s: float,
+                    kills: tuple[Kill, ...] = ()) -> None:
+    """Until the SITL ends its run (children[0], exit 0): any early exit (but a planned kill's),
+    a stall or the wall timeout fails the run. children[k] is UAV k's daemon."""
     sitl = children[0]
     start = time.monotonic()
+    due = sorted(kills, key=lambda kill: kill.at_s)
     while True:
         await asyncio.sleep(0.25)
         progress.update(station)
+        while due and station.sim_time_s >= due[0].at_s:
+            kill = due.pop(0)
+            children[kill.uav].kill()
+            station.notices.append(f"killed UAV {kill.uav}'s daemon (SIGKILL) at sim time "
+                                   f"{station.sim_time_s:.1f} s")
         if not sitl.running:
             if sitl.proc.returncode != 0:
                 raise sitl.failure(f"exited with status {sitl.proc.returncode}")
             return
         for c in children[1:]:
-            if not c.running:
+            if not c.running and not c.expected_exit:
                 raise c.failure(f"exited early with status {c.proc.returncode}")
         now = time.monotonic()
         if now - start > wall_timeout_s:
@@ -114,32 +181,61 @@ async def supervise(children: list[Child], station: GroundStation, progress: Pro
 async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = None,
                       duration_s: float | None = None, port_offset: int = 0,
                       wall_timeout_s: float = 900.0, stall_timeout_s: float = 30.0,
-                      quiet: bool = False) -> dict[str, Path]:
+                      quiet: bool = False, impairment: LinkImpairment | None = None,
+                      start_order: tuple[int, ...] | None = None, start_gap_s: float = 0.0,
+                      kills: tuple[Kill, ...] = ()) -> dict[str, Path]:
+    """`start_order`: the daemons' order of start (UAV ids, default 1..N), `start_gap_s` of
+    wall time apart; raises ScenarioError, SettingError (a start order or a kill that does not
+    fit the scenario), OSError, ProcessFailed or TlogError."""
     sc = load_scenario(scenario_path)
     if duration_s is not None:
         sc = sc.with_duration(duration_s)
     clock = clock or sc.run.clock
+    uavs = tuple(range(1, sc.n_uav + 1))
+    order = tuple(start_order) if start_order is not None else uavs
+    if sorted(order) != list(uavs):
+        raise SettingError("--start-order", f"{','.join(map(str, order))} is not an order of "
+                                            f"the scenario's UAVs 1..{sc.n_uav}")
+    for kill in kills:
+        if kill.uav not in uavs:
+            raise SettingError("--kill", f"cannot kill UAV {kill.uav}: the scenario has UAVs "
+                                         f"1..{sc.n_uav}")
     ports = Ports(port_offset)
+    relays = Ports(port_offset + RELAY_PORT_SHIFT) if impairment is not None else None
     out.mkdir(parents=True, exist_ok=True)
     tlog_path = out / RUN_TLOG
     tlog_path.unlink(missing_ok=True)
     shutil.copyfile(scenario_path, out / RUN_SCENARIO)  # plot_run.py reads the run alone later
     station, endpoint = await open_ground_station("127.0.0.1", ports.gcs, tlog_path)
-    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock), out / "logs" / "sitl.log")]
-    children += [Child(f"companion UAV {k}", companion_argv(scenario_path, sc, ports, k),
-                       out / "logs" / f"companion-{k}.log") for k in range(1, sc.n_uav + 1)]
+    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock, relays),
+                      out / "logs" / "sitl.log")]
+    children += [Child(f"companion UAV {k}", companion_argv(scenario_path, sc, ports, k, relays),
+                       out / "logs" / f"companion-{k}.log") for k in uavs]
     progress = Progress(sc, quiet)
     wall0 = time.monotonic()
     asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
+    proxies: list[LossProxy] = []
     try:
-        for c in children:
-            await c.start()
+        if impairment is not None:
+            proxies = await open_relays(sc, ports, relays, impairment)
+        await children[0].start()
+        for i, k in enumerate(order):
+            if i and start_gap_s > 0.0:
+                await asyncio.sleep(start_gap_s)
+            await children[k].start()
         station.last_advance_wall_s = time.monotonic()
-        await supervise(children, station, progress, wall_timeout_s, stall_timeout_s)
+        await supervise(children, station, progress, wall_timeout_s, stall_timeout_s, kills)
     finally:
         await stop_all(children)
+        for proxy in proxies:
+            proxy.close()
         endpoint.close()
         station.tlog.close()
+    if proxies and not quiet:
+        lost = sum(p.to_target.counters.lost + p.to_client.counters.lost for p in proxies)
+        passed = sum(p.to_target.counters.passed + p.to_client.counters.passed for p in proxies)
+        print(f"links: {lost} of {lost + passed} datagrams lost ({lost / max(1, lost + passed):.1%})",
+              file=sys.stderr)
     wall = time.monotonic() - wall0
     progress.update(station, final=True)
     record = dataclasses.replace(record_from_tlog(tlog_path, sc), wall_time_s=wall)
@@ -168,19 +264,65 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stall-timeout", type=float, default=30.0, metavar="S",
                     help="fail the run when sim time does not advance for S wall seconds (default %(default)g)")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    bad = ap.add_argument_group(
+        "a bad radio link and failures (a seeded relay in every link listens on the run's "
+        f"ports + {RELAY_PORT_SHIFT})")
+    bad.add_argument("--loss", type=float, metavar="P",
+                     help="lose this fraction of the datagrams each way on every link: vehicle-"
+                     "companion, bus, ground station (e.g. 0.2)")
+    bad.add_argument("--delay", type=float, default=0.0, metavar="MS",
+                     help="with --loss: delay every datagram by MS milliseconds (default 0)")
+    bad.add_argument("--jitter", type=float, default=0.0, metavar="MS",
+                     help="with --loss: +- MS milliseconds around --delay, uniform (default 0)")
+    bad.add_argument("--loss-seed", type=int, default=1, metavar="N",
+                     help="seed of the losses and delays (default %(default)s)")
+    bad.add_argument("--start-order", metavar="K,K,...",
+                     help="start the daemons in this order of UAV ids (default 1..N)")
+    bad.add_argument("--start-gap", type=float, default=0.0, metavar="S",
+                     help="wall seconds between two daemons' starts (default 0)")
+    bad.add_argument("--kill", action="append", default=[], metavar="K@T",
+                     help="SIGKILL UAV K's daemon when the sim time reaches T s (repeatable)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     if args.duration is not None and not args.duration > 0:
         ap.error(f"--duration must be > 0, got {args.duration:g}")
     if not 0 <= args.port_offset <= 40000:
         ap.error(f"--port-offset must be within 0..40000, got {args.port_offset}")
+    impairment = None
+    if args.loss is not None:
+        try:
+            impairment = LinkImpairment(args.loss, args.delay / 1000.0, args.jitter / 1000.0,
+                                        args.loss_seed)
+        except ValueError as exc:
+            ap.error(f"--loss/--delay/--jitter: {exc}")
+    elif args.delay or args.jitter:
+        ap.error("--delay and --jitter need --loss (0 for delay alone)")
+    order = None
+    if args.start_order is not None:
+        try:
+            order = tuple(int(k) for k in args.start_order.split(","))
+        except ValueError:
+            ap.error(f"--start-order must be UAV ids separated by commas, got {args.start_order!r}")
+    if not args.start_gap >= 0.0:
+        ap.error(f"--start-gap must be >= 0, got {args.start_gap:g}")
+    kills = []
+    for text in args.kill:
+        uav, sep, at = text.partition("@")
+        try:
+            kills.append(Kill(int(uav), float(at)))
+        except ValueError:
+            ap.error(f"--kill must be K@T (a UAV id and a sim time in s), got {text!r}")
     try:
         paths = asyncio.run(run_mission(
             args.scenario, args.out, clock=args.clock, duration_s=args.duration,
             port_offset=args.port_offset, wall_timeout_s=args.wall_timeout,
-            stall_timeout_s=args.stall_timeout, quiet=args.quiet))
+            stall_timeout_s=args.stall_timeout, quiet=args.quiet, impairment=impairment,
+            start_order=order, start_gap_s=args.start_gap, kills=tuple(kills)))
     except ScenarioError as exc:
         print(f"error: scenario {args.scenario}: {exc}", file=sys.stderr)
+        return 2
+    except SettingError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"error: {exc} (is another swarm using these ports? try --port-offset)", file=sys.stderr)

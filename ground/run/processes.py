@@ -75,6 +75,15 @@ class Child:
     def failure(self, why: str) -> ProcessFailed:
         return ProcessFailed(f"{self.name} {why}; last lines of {self.log_path}:\n{self.tail()}")
 
+    def kill(self) -> None:
+        """SIGKILL, at once (a crash, as `kill -9` makes it); its exit is expected."""
+        if self.running:
+            self.expected_exit = True
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
     async def stop(self) -> None:
         """SIGTERM (the daemon then puts its vehicle in hold), then SIGKILL after the grace."""
         if not self.running:

@@ -24,10 +24,9 @@ SIM_S = 2.0
 async def test_twenty_percent_loss_each_way_costs_resends_and_every_tick_is_answered(caplog):
     # Given a companion behind a link that loses 20 % of the datagrams each way
     companion = await RawClient.open(1, 191)
-    proxy = await LossProxy.open((HOST, companion.port), to_companion=LOSS, to_vehicle=LOSS,
-                                 seed=3)
+    proxy = await LossProxy.open((HOST, companion.port), to_target=LOSS, to_client=LOSS, seed=3)
     opts = SitlOptions(scenario=load_scenario(SCENARIO), system_ids=(1,),
-                       ports={1: VehiclePorts(0, proxy.vehicle_side, 0, None)}, clock="lockstep",
+                       ports={1: VehiclePorts(0, proxy.listen_address, 0, None)}, clock="lockstep",
                        duration_s=SIM_S, bind_host=HOST, answer_timeout_s=1.0)
     answerer = TickAnswerer(companion, 1, lambda t: (0.0, 0.0, 0.1, 0.5))
     try:
@@ -47,18 +46,18 @@ async def test_twenty_percent_loss_each_way_costs_resends_and_every_tick_is_answ
             ticks = list(range(0, int(SIM_S * 1000) + 1, 20))
             assert sorted(set(answerer.ticks)) == ticks
             # And what was lost was made good by resends
-            assert proxy.to_companion.counters.lost > 0 and proxy.to_vehicle.counters.lost > 0
-            assert server.resent_ticks >= proxy.to_vehicle.counters.lost // 2
+            assert proxy.to_target.counters.lost > 0 and proxy.to_client.counters.lost > 0
+            assert server.resent_ticks >= proxy.to_client.counters.lost // 2
     finally:
         proxy.close()
         companion.close()
 
 
 async def test_one_seed_gives_one_sequence_of_losses():
-    a = await LossProxy.open((HOST, 9), to_companion=0.3, to_vehicle=0.3, seed=5)
-    b = await LossProxy.open((HOST, 9), to_companion=0.3, to_vehicle=0.3, seed=5)
+    a = await LossProxy.open((HOST, 9), to_target=0.3, to_client=0.3, seed=5)
+    b = await LossProxy.open((HOST, 9), to_target=0.3, to_client=0.3, seed=5)
     try:
-        fates = [[p.to_companion.fate() is None for _ in range(200)] for p in (a, b)]
+        fates = [[p.to_target.fate() is None for _ in range(200)] for p in (a, b)]
         assert fates[0] == fates[1] and 30 < sum(fates[0]) < 90
     finally:
         a.close()
