@@ -352,7 +352,7 @@ class CompanionCore:
             self.counters.answered_again += 1
             self._to_vehicle(self._last_setpoint)
             return
-        sample = self.assembler.add(msg)
+        sample = self.assembler.add(msg, now_s)
         if sample is not None and supervisor.link_up:
             self._tick(sample, now_s)
 

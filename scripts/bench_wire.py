@@ -90,7 +90,7 @@ async def main() -> None:
     ticks = iter([telemetry(vehicle, 1000 + 20 * i) for i in range(a.number * a.repeats + 1)])
     assembler = TickAssembler()
     link = VehicleLink(UdpIn("127.0.0.1", 0), MavCodec(OWN, COMPANION, dialect=M),
-                       lambda msgs: [assembler.add(m) for m in msgs], vehicle_sysid=OWN)
+                       lambda msgs: [assembler.add(m, 0.0) for m in msgs], vehicle_sysid=OWN)
     await link.open()
     endpoint, sender = link._transport._endpoint, ("127.0.0.1", 14580)
     endpoint._bucket = TokenBucket(1e12, 1e12)  # as costly, but this burst is not a flood

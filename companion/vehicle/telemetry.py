@@ -2,7 +2,7 @@
 
 The vehicle sends, per tick, ATTITUDE_QUATERNION, LOCAL_POSITION_NED and NAMED_VALUE_FLOAT
 "PDENS" (the particle sensor), all stamped with one `time_boot_ms` (its clock; in lockstep the
-sim time). `TickAssembler.add(msg)` returns a `VehicleSample` when the message completes a tick:
+sim time). `TickAssembler.add(msg, now_s)` returns a `VehicleSample` when the message completes a tick:
 each of the three has been received since the last tick and their stamps lie within
 `window_ms` of each other (0, exact, for the SITL; a few ms for an autopilot that stamps its
 streams separately). A message older than the last tick is dropped and counted, never used.
@@ -12,11 +12,12 @@ Every tick is checked before it is used (`TelemetryLimits`), each refusal counte
   of home and the ground speed within `max_speed_mps`;
 - its stamp: at most `max_step_ms` past the last tick's. A tick stamped further ahead (one
   forged tick stamped 0xFFFFFF00 would otherwise make every real one stale for good) is held
-  as the start of another timeline and used only when JUMP_CONFIRM_TICKS ticks in a row
-  continue it, each within `max_step_ms` of the one before, while the current timeline brings
-  none (the vehicle's clock did jump). A stamp that goes back is stale here; a rebooted
-  vehicle is picked up through the link (its heartbeats after a silence reset this assembler).
-Pure: no I/O, no clock.
+  as the start of another timeline, used only once that timeline has gone on for
+  JUMP_CONFIRM_S of the caller's wall time, each tick within `max_step_ms` of the one before,
+  and the current timeline brought no tick meanwhile (the vehicle's clock did jump). A stamp
+  that goes back is stale here; a rebooted vehicle is picked up through the link (its
+  heartbeats after a silence reset this assembler).
+Pure: no I/O; the wall time comes with each message.
 """
 
 from __future__ import annotations
@@ -31,8 +32,11 @@ from cloudtrack.mavio.units import R_from_quat
 
 DENSITY_NAME = "PDENS"
 """NAMED_VALUE_FLOAT name of the particle sensor reading."""
-JUMP_CONFIRM_TICKS = 3
-"""Ticks in a row that make a jump of the vehicle's clock real (module docstring)."""
+JUMP_CONFIRM_S = 1.0
+"""Wall time another timeline must go on, with no tick of the current one, before it is taken
+(module docstring): longer than any period of the tick streams a daemon asks for (1 Hz or
+faster), so that while the vehicle still feeds its own ticks a forger's, however many and
+however fast, never take over."""
 QUATERNION_NORM_TOL = 1e-3
 """| |q| - 1 | allowed (float32 rounding is 1e-7; an autopilot normalises its attitude)."""
 MAX_DISTANCE_M = 1.0e6
@@ -96,7 +100,7 @@ class AssemblerCounters:
     implausible_step: int = 0
     """Ticks stamped more than max_step_ms past the last one (held as another timeline)."""
     clock_jumps: int = 0
-    """Jumps of the vehicle's clock confirmed by JUMP_CONFIRM_TICKS ticks and taken."""
+    """Jumps of the vehicle's clock confirmed (JUMP_CONFIRM_S) and taken."""
 
     def __str__(self) -> str:
         return (f"stale {self.stale} lost {self.superseded} non-finite {self.non_finite} "
@@ -114,8 +118,8 @@ class TickAssembler:
     _position: Any = None
     _density: Any = None
     _last_tick_ms: int = -1
-    _jump: tuple[int, int] | None = None
-    """The other timeline: (its newest stamp, its ticks in a row)."""
+    _jump: tuple[int, float] | None = None
+    """The other timeline: (its newest stamp, the wall time of its first tick)."""
 
     def reset(self) -> None:
         """Forget everything (the vehicle rebooted or the link was re-established)."""
@@ -123,8 +127,9 @@ class TickAssembler:
         self._last_tick_ms = -1
         self._jump = None
 
-    def add(self, msg: Any) -> VehicleSample | None:
-        """Feed one decoded message; returns the sample it completes, if any."""
+    def add(self, msg: Any, now_s: float) -> VehicleSample | None:
+        """Feed one decoded message, heard at the caller's wall time `now_s`; returns the
+        sample it completes, if any."""
         kind = msg.get_type()
         if kind == "ATTITUDE_QUATERNION":
             slot = "_attitude"
@@ -140,9 +145,9 @@ class TickAssembler:
         if getattr(self, slot) is not None:
             self.counters.superseded += 1
         setattr(self, slot, msg)
-        return self._complete()
+        return self._complete(now_s)
 
-    def _complete(self) -> VehicleSample | None:
+    def _complete(self, now_s: float) -> VehicleSample | None:
         a, p, d = self._attitude, self._position, self._density
         if a is None or p is None or d is None:
             return None
@@ -156,7 +161,7 @@ class TickAssembler:
         vel = np.array([p.vx, p.vy, p.vz], dtype=float)
         density = float(d.value)
         if self.limits is not None and not (self._plausible(q_wxyz, pos, vel, density)
-                                            and self._in_step(stamp)):
+                                            and self._in_step(stamp, now_s)):
             return None
         self._last_tick_ms = stamp
         self.counters.ticks += 1
@@ -177,18 +182,18 @@ class TickAssembler:
             return False
         return True
 
-    def _in_step(self, stamp: int) -> bool:
+    def _in_step(self, stamp: int, now_s: float) -> bool:
         """The stamp continues this timeline, or confirms a jump (module docstring)."""
         step = self.limits.max_step_ms
         if self._last_tick_ms < 0 or stamp - self._last_tick_ms <= step:
             self._jump = None
             return True
         j = self._jump
-        n = j[1] + 1 if j is not None and 0 < stamp - j[0] <= step else 1
-        if n >= JUMP_CONFIRM_TICKS:
+        since_s = j[1] if j is not None and 0 < stamp - j[0] <= step else now_s
+        if now_s - since_s >= JUMP_CONFIRM_S:
             self._jump = None
             self.counters.clock_jumps += 1
             return True
-        self._jump = (stamp, n)
+        self._jump = (stamp, since_s)
         self.counters.implausible_step += 1
         return False
