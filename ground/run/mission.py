@@ -4,7 +4,8 @@ processes, a ground station recording the SITL's ground-station link, then the r
 `scripts/run_mission.py` is the command; this module does the work. For trying a swarm on a
 bad radio link and with failures, a run can also put a seeded `LossProxy` in every link (each
 vehicle and its companion, every daemon to every bus peer, every vehicle to the ground station;
-`LinkImpairment`), start the daemons in another order, and kill a daemon mid-mission (`Kill`).
+`LinkImpairment`), start the daemons in another order, kill a daemon mid-mission (`Kill`), and
+flood every port with hostile datagrams (ground.run.hostile).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from pathlib import Path
 from ground.report.outputs import write_report
 from ground.report.tlog import TlogError, record_from_tlog
 from ground.run.gcs import GroundStation, open_ground_station
+from ground.run.hostile import attacker
 from ground.run.loss_proxy import LossProxy
 from ground.run.plot import RUN_SCENARIO, RUN_TLOG
 from cloudtrack.wire import Ports
@@ -183,9 +185,11 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
                       wall_timeout_s: float = 900.0, stall_timeout_s: float = 30.0,
                       quiet: bool = False, impairment: LinkImpairment | None = None,
                       start_order: tuple[int, ...] | None = None, start_gap_s: float = 0.0,
-                      kills: tuple[Kill, ...] = ()) -> dict[str, Path]:
+                      kills: tuple[Kill, ...] = (), hostile_rate_hz: float = 0.0,
+                      hostile_seed: int = 1, signing_key: str | None = None) -> dict[str, Path]:
     """`start_order`: the daemons' order of start (UAV ids, default 1..N), `start_gap_s` of
-    wall time apart; raises ScenarioError, SettingError (a start order or a kill that does not
+    wall time apart; `signing_key` (64 hex digits): the SITL and every daemon sign and require
+    signed input, each keeping its signing state in DIR/logs/; raises ScenarioError, SettingError (a start order or a kill that does not
     fit the scenario), OSError, ProcessFailed or TlogError."""
     sc = load_scenario(scenario_path)
     if duration_s is not None:
@@ -207,14 +211,25 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     tlog_path.unlink(missing_ok=True)
     shutil.copyfile(scenario_path, out / RUN_SCENARIO)  # plot_run.py reads the run alone later
     station, endpoint = await open_ground_station("127.0.0.1", ports.gcs, tlog_path)
-    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock, relays),
-                      out / "logs" / "sitl.log")]
-    children += [Child(f"companion UAV {k}", companion_argv(scenario_path, sc, ports, k, relays),
-                       out / "logs" / f"companion-{k}.log") for k in uavs]
+    logs = out / "logs"
+
+    def signing(name: str) -> list[str]:
+        if signing_key is None:
+            return []
+        return ["--signing-key", signing_key, "--signing-state", str(logs / f"signing-{name}.json")]
+
+    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock, relays) + signing("sitl"),
+                      logs / "sitl.log")]
+    children += [Child(f"companion UAV {k}",
+                       companion_argv(scenario_path, sc, ports, k, relays) + signing(f"companion-{k}"),
+                       logs / f"companion-{k}.log") for k in uavs]
     progress = Progress(sc, quiet)
     wall0 = time.monotonic()
     asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
     proxies: list[LossProxy] = []
+    attack = attacker(sc.n_uav, ports, hostile_rate_hz, lambda: station.sim_time_s,
+                      operator_commands=signing_key is not None) if hostile_rate_hz > 0.0 else None
+    attacking = None
     try:
         if impairment is not None:
             proxies = await open_relays(sc, ports, relays, impairment)
@@ -224,13 +239,21 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
                 await asyncio.sleep(start_gap_s)
             await children[k].start()
         station.last_advance_wall_s = time.monotonic()
+        if attack is not None:
+            attacking = asyncio.ensure_future(attack.run(hostile_seed))
         await supervise(children, station, progress, wall_timeout_s, stall_timeout_s, kills)
     finally:
+        if attacking is not None:
+            attacking.cancel()
         await stop_all(children)
         for proxy in proxies:
             proxy.close()
         endpoint.close()
         station.tlog.close()
+    if attack is not None and not quiet:
+        fewest = min(attack.targets, key=lambda t: t.sent)
+        print(f"hostile: {attack.sent} datagrams to {len(attack.targets)} ports, at least "
+              f"{fewest.sent} each ({fewest.name})", file=sys.stderr)
     if proxies and not quiet:
         lost = sum(p.to_target.counters.lost + p.to_client.counters.lost for p in proxies)
         passed = sum(p.to_target.counters.passed + p.to_client.counters.passed for p in proxies)
@@ -282,6 +305,15 @@ def main(argv: list[str] | None = None) -> int:
                      help="wall seconds between two daemons' starts (default 0)")
     bad.add_argument("--kill", action="append", default=[], metavar="K@T",
                      help="SIGKILL UAV K's daemon when the sim time reaches T s (repeatable)")
+    bad.add_argument("--hostile", type=float, default=0.0, metavar="RATE",
+                     help="flood every port of the run (vehicles, daemons, bus) with RATE "
+                     "datagrams/s each of garbage and valid hostile MAVLink (ground/run/hostile.py)")
+    bad.add_argument("--hostile-seed", type=int, default=1, metavar="N",
+                     help="seed of the hostile traffic (default %(default)s)")
+    ap.add_argument("--signing-key", metavar="HEX",
+                    help="MAVLink 2 signing on every link: 64 hex digits; the SITL and the daemons "
+                    "sign and accept only signed input, keeping their signing state in DIR/logs/ "
+                    "(scripts/handoff.py --signing-key with the same key)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     if args.duration is not None and not args.duration > 0:
@@ -303,6 +335,14 @@ def main(argv: list[str] | None = None) -> int:
             order = tuple(int(k) for k in args.start_order.split(","))
         except ValueError:
             ap.error(f"--start-order must be UAV ids separated by commas, got {args.start_order!r}")
+    if args.signing_key is not None:
+        try:
+            if len(bytes.fromhex(args.signing_key)) != 32:
+                raise ValueError
+        except ValueError:
+            ap.error("--signing-key must be 64 hex digits (32 bytes)")
+    if not 0.0 <= args.hostile <= 100_000.0:
+        ap.error(f"--hostile must be within 0..100000 datagrams/s, got {args.hostile:g}")
     if not args.start_gap >= 0.0:
         ap.error(f"--start-gap must be >= 0, got {args.start_gap:g}")
     kills = []
@@ -317,7 +357,9 @@ def main(argv: list[str] | None = None) -> int:
             args.scenario, args.out, clock=args.clock, duration_s=args.duration,
             port_offset=args.port_offset, wall_timeout_s=args.wall_timeout,
             stall_timeout_s=args.stall_timeout, quiet=args.quiet, impairment=impairment,
-            start_order=order, start_gap_s=args.start_gap, kills=tuple(kills)))
+            start_order=order, start_gap_s=args.start_gap, kills=tuple(kills),
+            hostile_rate_hz=args.hostile, hostile_seed=args.hostile_seed,
+            signing_key=args.signing_key))
     except ScenarioError as exc:
         print(f"error: scenario {args.scenario}: {exc}", file=sys.stderr)
         return 2
