@@ -27,6 +27,7 @@ and loaded with `cloudtrack.mavio.signing_store`) as the spec asks of a receiver
 from __future__ import annotations
 
 import functools
+import logging
 import operator
 import struct
 from dataclasses import dataclass, field, fields
@@ -152,6 +153,9 @@ class MavCodec:
         self._lean = signing is None and not dialect.MAVLINK_IGNORE_CRC
         """Unsigned MAVLink 2 frames take `_decode_lean`; everything else pymavlink's decode."""
         if signing is not None:
+            # pymavlink logs every frame it refuses for its signature at INFO ("old timestamp"
+            # for each one a link reordered); this codec counts them (`bad_signature`) instead
+            logging.getLogger(dialect.__name__).setLevel(logging.WARNING)
             s = self.mav.signing
             s.secret_key = signing.secret_key
             s.link_id = signing.link_id

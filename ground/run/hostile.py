@@ -10,9 +10,10 @@ time, else valid MAVLink 2 with hostile content, chosen for what listens on the 
   from forged ids, hand-off commands, heartbeats claiming to be the autopilot;
 - a vehicle's ports: finite and non-finite rate setpoints, stream commands that stop the
   telemetry (SET_MESSAGE_INTERVAL -1), heartbeats claiming to be the companion; and on a signed
-  swarm (`operator_commands`) also mode, forced-disarm and PARAM_SET commands, which a vehicle
-  without signing obeys from any ground station (as PX4 and ArduPilot do: that is what signing
-  is for), so they are not sent to an unsigned one;
+  swarm (`operator_commands`) also mode, forced-disarm and PARAM_SET commands. A vehicle
+  without signing obeys a ground station's commands from anyone on its ground-station link (as
+  PX4 and ArduPilot do: that is what signing is for), so an unsigned swarm's ground-station
+  ports get no commands, its companion ports stream commands only (they are forged there);
 - a bus port: member states of real ids teleported next to a real UAV or too fast, NaN fields
   and formation errors, members that do not exist, group broadcasts with a NaN leader.
 What must hold (the README's figures): no non-finite setpoint reaches a vehicle, no forged
@@ -100,9 +101,10 @@ def attacker(n_uav: int, ports: Ports, rate_hz: float, sim_time_s: Callable[[], 
     targets = []
     for k in range(1, n_uav + 1):
         targets += [Target(f"daemon {k} vehicle port", ports.companion(k), forge.to_daemon(k)),
-                    Target(f"vehicle {k} companion port", ports.vehicle(k), forge.to_vehicle(k)),
+                    Target(f"vehicle {k} companion port", ports.vehicle(k),
+                           forge.to_vehicle(k, gcs_link=False)),
                     Target(f"vehicle {k} ground-station port", ports.vehicle_gcs(k),
-                           forge.to_vehicle(k)),
+                           forge.to_vehicle(k, gcs_link=True)),
                     Target(f"bus {k}", ports.bus(k), forge.to_bus(k))]
     return Attacker(targets, rate_hz, sim_time_s)
 
@@ -149,9 +151,12 @@ class _Forge:
             return self._garbage_or(rng, frame)
         return make
 
-    def to_vehicle(self, k: int):
+    def to_vehicle(self, k: int, gcs_link: bool):
         m = self.m
-        kinds = (0, 1, 2, 3, 4, 5) if self.operator_commands else (0, 1, 2, 5)
+        if self.operator_commands:
+            kinds = (0, 1, 2, 3, 4, 5)
+        else:
+            kinds = (0, 1, 5) if gcs_link else (0, 1, 2, 5)
 
         def make(rng: random.Random, t_s: float) -> bytes:
             t_ms = int(1000 * t_s)

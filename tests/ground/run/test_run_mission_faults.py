@@ -1,7 +1,10 @@
-"""run_mission.py on a bad radio link and with a crash: a seeded relay in every link (each
-vehicle and its daemon, the bus, the ground station) loses datagrams each way, the daemons start
-in another order, one is killed with SIGKILL mid-run; the run completes and its tlog shows the
-killed UAV's vehicle failing safe while the other flies on. Bad fault options are refused."""
+"""run_mission.py on a bad radio link, under attack and with a crash, all in one signed run: a
+seeded relay in every link (each vehicle and its daemon, the bus, the ground station) loses
+datagrams each way, an attacker floods every port with garbage and hostile MAVLink (forged
+setpoints, mode and disarm commands among it), the daemons start in another order, one is
+killed with SIGKILL mid-run; the run completes, its tlog shows the killed UAV's vehicle failing
+safe while the other flies on in OFFBOARD (no forged command obeyed), and the SITL counted the
+unsigned input it refused. Bad fault options are refused."""
 
 import os
 import subprocess
@@ -18,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[3]
 DUO = ROOT / "tests" / "companion" / "scenarios" / "duo.toml"
 PORT_OFFSET = 4300
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+KEY_HEX = bytes(range(100, 132)).hex()
 KILL_AT_S = 12.0
 SIM_S = 20.0
 
@@ -44,13 +48,17 @@ def test_a_lossy_run_in_reverse_start_order_survives_a_killed_daemon(tmp_path):
         [sys.executable, str(ROOT / "scripts" / "run_mission.py"), str(DUO), "--out", str(tmp_path),
          "--clock", "lockstep", "--duration", str(SIM_S), "--port-offset", str(PORT_OFFSET),
          "--loss", "0.05", "--delay", "2", "--jitter", "1", "--start-order", "2,1",
-         "--kill", f"2@{KILL_AT_S}"],
+         "--kill", f"2@{KILL_AT_S}", "--hostile", "100", "--signing-key", KEY_HEX],
         capture_output=True, text=True, env=ENV, timeout=300)
     assert done.returncode == 0, done.stderr
     assert f"killed UAV 2's daemon (SIGKILL) at sim time" in done.stderr
     words = next(line for line in done.stderr.splitlines() if line.startswith("links:")).split()
     lost, total = int(words[1]), int(words[3])  # "links: L of T datagrams lost (P %)"
     assert 0.03 * total < lost < 0.07 * total, "5 % of every link's datagrams were lost"
+    words = next(line for line in done.stderr.splitlines() if line.startswith("hostile:")).split()
+    assert int(words[1]) > 0 and words[4:6] == ["8", "ports,"] and int(words[8]) > 0
+    sitl_log = (tmp_path / "logs" / "sitl.log").read_text()
+    assert "unsigned=" in sitl_log and "forged" not in sitl_log.split("Dropped")[0]
     assert (tmp_path / "summary.json").exists()
     seen = modes(tmp_path / "telemetry.tlog")
     offboard = px4.MainMode.OFFBOARD
