@@ -50,10 +50,12 @@ class LinkOpenError(OSError):
 
 class UdpTransport:
     """UDP: `udpin` answers the address the vehicle's (component 1's) frames come from, bound
-    to it at link-up: a datagram from another address whose frames claim to be the vehicle is
-    dropped and counted (`foreign_source`), so a forged frame cannot move the daemon's reply
-    address, unless the bound address has been silent for REBIND_AFTER_S (then it is the
-    vehicle's new address, logged); `udpout` sends to a fixed address from an ephemeral port."""
+    to it at link-up, and hears only that address: a datagram from any other is dropped and
+    counted (`foreign_source`), so a forged frame can neither move the daemon's reply address
+    nor reach the daemon (a ground station's commands come routed by the vehicle, from its
+    address), unless it carries the vehicle's frames and the bound address has been silent for
+    REBIND_AFTER_S (then it is the vehicle's new address, logged); `udpout` sends to a fixed
+    address from an ephemeral port."""
 
     def __init__(self, address: UdpIn | UdpOut, codec: MavCodec, deliver: Deliver, vehicle_sysid: int,
                  counters: LinkCounters | None = None, clock: Callable[[], float] = time.monotonic):
@@ -84,9 +86,10 @@ class UdpTransport:
             now = self._clock()
             if addr == self._remote:
                 self._heard_s = now
-            elif any(m.get_srcSystem() == self._vehicle_sysid for m in msgs):
-                first = msgs[0]
-                if first.get_srcComponent() != 1 or now - self._heard_s <= REBIND_AFTER_S:
+            else:
+                vehicle = any(m.get_srcSystem() == self._vehicle_sysid and m.get_srcComponent() == 1
+                              for m in msgs)
+                if not vehicle or now - self._heard_s <= REBIND_AFTER_S:
                     self.counters.foreign_source += 1
                     return
                 if self._remote is not None:

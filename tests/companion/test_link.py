@@ -50,19 +50,22 @@ async def test_udpin_answers_the_address_the_vehicle_speaks_from():
         vehicle.close()
 
 
-async def test_udpin_keeps_the_address_bound_at_link_up_against_frames_claiming_to_be_the_vehicle():
+async def test_udpin_hears_only_the_address_bound_at_link_up():
     port = free_udp_port()
     link, got = companion_link(UdpIn("127.0.0.1", port))
     await link.open()
-    vehicle, attacker = RawPeer(SYSID, 1), RawPeer(SYSID, 1)
+    vehicle, attacker, stranger = RawPeer(SYSID, 1), RawPeer(SYSID, 1), RawPeer(255, 190)
     try:
         vehicle.send(heartbeat_from_vehicle(), ("127.0.0.1", port))
         await eventually(lambda: got)
         for _ in range(20):
             attacker.send(heartbeat_from_vehicle(), ("127.0.0.1", port))
+        for _ in range(10):  # a ground station's command not routed by the vehicle
+            stranger.send(mavlink.MAVLink_command_long_message(SYSID, 191, 31010, 0, 1, 0, 0, 0, 0,
+                                                               0, 0), ("127.0.0.1", port))
         vehicle.send(statustext("still me"), ("127.0.0.1", port))
         await eventually(lambda: any(m.get_type() == "STATUSTEXT" for m in got))
-        assert link.counters.foreign_source == 20
+        assert link.counters.foreign_source == 30
         assert [m.get_type() for m in got] == ["HEARTBEAT", "STATUSTEXT"], "the forged ones dropped"
         for i in range(5):
             link.send(statustext(f"reply {i}"))
@@ -73,6 +76,7 @@ async def test_udpin_keeps_the_address_bound_at_link_up_against_frames_claiming_
         link.close()
         vehicle.close()
         attacker.close()
+        stranger.close()
 
 
 async def test_udpout_sends_to_its_address_and_reads_the_answers():
