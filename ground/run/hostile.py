@@ -147,7 +147,7 @@ class _Forge:
                 frame = sender.encode(m.MAVLink_heartbeat_message(
                     m.MAV_TYPE_FIXED_WING, m.MAV_AUTOPILOT_PX4, 0, rng.getrandbits(32), 0, 3))
             else:
-                frame = sender.encode_all(_hostile_tick(m, rng, t_ms, plausible=kind == 3))
+                frame = sender.encode_all(hostile_tick(m, rng, t_ms, plausible=kind == 3))
             return self._garbage_or(rng, frame)
         return make
 
@@ -228,8 +228,9 @@ class _Forge:
         return make
 
 
-def _hostile_tick(m, rng: random.Random, t_ms: int, plausible: bool) -> list:
-    """A whole tick of telemetry that no vehicle sends (or a plausible one, for forged ids)."""
+def hostile_tick(m, rng: random.Random, t_ms: int, plausible: bool = False) -> list:
+    """A whole tick of telemetry stamped near t_ms that no vehicle sends (or a plausible one,
+    for forged ids); `m` the dialect."""
     stamp = t_ms + 10
     q = [1.0, 0.0, 0.0, 0.0]
     pos, vel, dens = [rng.uniform(-300, 300), rng.uniform(-300, 300), -100.0], [16.0, 0, 0], 12.5

@@ -8,6 +8,7 @@ still answered with its setpoint."""
 from __future__ import annotations
 
 import math
+import random
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from cloudtrack.mavio.dialects import load
 from companion.control import mission
 from companion.control.guidance import initial_leader
 from companion.swarm.wire import NO_GROUP, GroupBroadcast, MemberState, encode_group, encode_member
+from ground.run.hostile import hostile_tick
 from tests.companion.test_core import Bench, bus_states, tick
 
 TRIO = Path("tests/companion/scenarios/trio.toml")
@@ -32,32 +34,8 @@ def setpoints_finite(bench: Bench) -> bool:
                                                         sp.body_yaw_rate, sp.thrust))
 
 
-def hostile_tick(rng, t_ms: int) -> list:
-    """One whole tick of telemetry that no vehicle sends."""
-    kind = rng.integers(7)
-    stamp = t_ms + 10
-    q, pos, vel, dens = [1.0, 0.0, 0.0, 0.0], [-150.0 + 0.016 * t_ms, -80.0, -100.0], [16.0, 0, 0], 12.5
-    if kind == 0:
-        pos[rng.integers(3)] = math.nan
-    elif kind == 1:
-        vel[rng.integers(3)] = rng.choice([math.inf, -math.inf])
-    elif kind == 2:
-        dens = math.nan
-    elif kind == 3:
-        stamp = int(rng.choice([0xFFFFFF00, rng.integers(10_000_000, 2**32 - 1)]))
-    elif kind == 4:
-        stamp = max(0, t_ms - int(rng.integers(1, 100_000)))
-    elif kind == 5:
-        pos[0] = float(rng.choice([1e9, -3e7]))
-    else:
-        q = [2.0, 0.3, 0.0, 0.0]
-    return [mavlink.MAVLink_attitude_quaternion_message(stamp, *q, 0.0, 0.0, 0.0),
-            mavlink.MAVLink_local_position_ned_message(stamp, *pos, *vel),
-            mavlink.MAVLink_named_value_float_message(stamp, b"PDENS", dens)]
-
-
 def test_the_vehicle_port_under_hostile_telemetry_answers_every_real_tick_with_a_finite_setpoint():
-    rng = np.random.default_rng(13)
+    rng = random.Random(13)
     b = Bench()
     b.up()
     forged_ids = [mavlink.MAVLink(None, srcSystem=1, srcComponent=2),
@@ -68,8 +46,8 @@ def test_the_vehicle_port_under_hostile_telemetry_answers_every_real_tick_with_a
         b.got.clear()
         b.send(*tick(t_ms))
         answered.append([sp.time_boot_ms for sp in b.of("SET_ATTITUDE_TARGET")])
-        for _ in range(int(rng.integers(1, 5))):
-            b.send(*hostile_tick(rng, t_ms))
+        for _ in range(rng.randint(1, 4)):
+            b.send(*hostile_tick(mavlink, rng, t_ms))
         # plausible telemetry, stamped a tick ahead, but not from the autopilot's ids
         b.send(*tick(t_ms + 10), sender=forged_ids[k % 2])
         assert setpoints_finite(b)
