@@ -41,7 +41,10 @@ neighbour's offset is estimated from when its states arrive: m = the smallest ap
 (own tick time minus stamp) of its last OFFSET_WINDOW states. When m < 0 (its clock runs ahead)
 or m > timeout_s / 2 (behind by more than a shared clock and a sane network explain), its
 stamps are shifted by m into this vehicle's clock, which is logged; otherwise by nothing. A
-neighbour whose stamps jump back by more than the timeout has restarted: its history is reset.
+neighbour whose stamps jump back by more than the timeout has restarted, but only once its
+old timeline has gone silent for the timeout (it is stale by then): its history is reset. A
+state stamped that far back while the sender's own states still arrive is a forgery (counted
+`implausible`): it would otherwise wipe a live member's history with a single datagram.
 """
 
 from __future__ import annotations
@@ -172,6 +175,10 @@ class NeighbourTable:
         log = []
         newest = self._raw_newest.get(s.sysid)
         if newest is not None and s.time_boot_ms < newest - 1000.0 * self.timeout_s:
+            kept = self._states.get(s.sysid)
+            if kept and t_now_s - kept[-1].t_s <= self.timeout_s:
+                self.implausible += 1  # its own timeline is alive: no restart
+                return []
             log.append(f"neighbour {s.sysid}: its time went back from {newest / 1000:.2f} s to "
                        f"{s.t_s:.2f} s: it restarted")
             for table in (self._states, self._ages, self._offset):

@@ -82,13 +82,25 @@ def test_a_neighbour_with_a_clock_of_its_own_is_put_in_ours_and_stays_usable(ske
     assert logs == [f"neighbour 2: its clock is {skew_s:+.3f} s from ours; its times are shifted into ours"]
 
 
-def test_a_neighbour_whose_time_jumps_back_has_restarted():
+def test_a_neighbour_whose_time_jumps_back_once_its_old_timeline_is_silent_has_restarted():
     table = NeighbourTable(own_sysid=1, timeout_s=1.0)
     table.add(state(2, 50.0), 50.0)
-    log = table.add(state(2, 0.04), 50.02)
-    assert log[0] == "neighbour 2: its time went back from 50.00 s to 0.04 s: it restarted"
-    o, _ = table.update(50.04)
+    assert table.add(state(2, 0.04), 50.02) == [] and table.implausible == 1, \
+        "while its own states still arrive, a state stamped far back is no restart"
+    log = table.add(state(2, 1.1), 51.1)
+    assert log[0] == "neighbour 2: its time went back from 50.00 s to 1.10 s: it restarted"
+    o, _ = table.update(51.12)
     assert o.standing == (Standing.FRESH,), "its new clock is put into ours"
+
+
+def test_forged_states_stamped_far_back_never_wipe_a_live_neighbours_history():
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0, limits=PAPER_LIMITS)
+    for i in range(100):
+        t = 10.0 + 0.02 * i
+        table.add(state(2, t, pos=(16.0 * (t - 10.0), 0.0, -100.0)), t)
+        assert table.add(state(2, t - 2.5, pos=(900.0, 50.0, -100.0)), t) == []
+    assert table.implausible == 100 and table.offset_s(2) == 0.0
+    assert table.latest_before(2, 12.0).pos_ned_m[0] == pytest.approx(16.0 * 1.98)
 
 
 def test_fresh_and_stale_neighbours_come_as_rows_by_system_id_each_extrapolated_by_its_own_age():
