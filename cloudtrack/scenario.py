@@ -23,7 +23,7 @@ import numpy as np
 from cloudtrack.schema import (ScenarioError, Section, choice, integer, matrix, number, numbers,
                                read_only, read_table, reference, table, vector)
 
-from cloudtrack.sensor import DEFAULT_SAMPLE_VOLUME, SENSOR_MODELS
+from cloudtrack.sensor import DEFAULT_SAMPLE_VOLUME, SENSOR_DEVICES, SENSOR_MODELS, SENSOR_SOURCES
 
 __all__ = ["ScenarioError", "Scenario", "load_scenario", "parse_scenario"]
 
@@ -168,6 +168,11 @@ class SensorConfig(Section):
     sample_volume: float = number("sample_volume", "volume", "\"counts\": the volume of air "
                                   "counted per reading, in the density's volume unit",
                                   DEFAULT_SAMPLE_VOLUME, gt=0)
+    source: str = choice("source", SENSOR_SOURCES, "Where each daemon's density comes from: "
+                         "\"vehicle\" (its NAMED_VALUE_FLOAT PDENS), \"synthetic\" (this scenario's "
+                         "cloud at the vehicle through this noise model, in the daemon), "
+                         "\"sps30:PORT\" (a Sensirion SPS30 on a serial port; companion --sensor "
+                         "overrides)", "vehicle", prefixes=SENSOR_DEVICES)
 
 
 @dataclass(frozen=True)

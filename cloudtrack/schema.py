@@ -48,11 +48,13 @@ class Key:
     lt: float | None = None
     le: float | None = None
     choices: tuple[str, ...] = ()
+    prefixes: tuple[str, ...] = ()
+    """"choice": choices that take an argument, written "prefix:ARG" (e.g. "sps30:/dev/ttyUSB0")."""
 
     def bounds_text(self) -> str:
         """The range as the README shows it: "> 0", "[1, 100]", "(0, 90)", or ""."""
         if self.choices:
-            return " | ".join(f'"{c}"' for c in self.choices)
+            return " | ".join([f'"{c}"' for c in self.choices] + [f'"{p}:ARG"' for p in self.prefixes])
         lo = (f"[{self.ge:g}" if self.ge is not None
               else f"({self.gt:g}" if self.gt is not None else None)
         hi = (f"{self.le:g}]" if self.le is not None
@@ -82,8 +84,10 @@ class Key:
                 raise ScenarioError(where, f"must be an integer, got {v!r}")
             return int(v)
         if self.kind == "choice":
-            if v not in self.choices:
-                raise ScenarioError(where, f"must be one of {', '.join(self.choices)}; got {v!r}")
+            prefix, sep, arg = v.partition(":") if isinstance(v, str) else ("", "", "")
+            if v not in self.choices and not (sep and arg and prefix in self.prefixes):
+                names = list(self.choices) + [f"{p}:ARG" for p in self.prefixes]
+                raise ScenarioError(where, f"must be one of {', '.join(names)}; got {v!r}")
             return v
         if self.kind == "numbers":
             if not isinstance(v, (list, tuple, np.ndarray)) or not all(_is_number(x) for x in v):
@@ -134,8 +138,10 @@ def integer(name: str, doc: str, default: Any = MISSING) -> Any:
     return _key("integer", name, "", doc, default)
 
 
-def choice(name: str, choices: tuple[str, ...], doc: str, default: Any = MISSING) -> Any:
-    return _key("choice", name, "", doc, default, choices=tuple(choices))
+def choice(name: str, choices: tuple[str, ...], doc: str, default: Any = MISSING, *,
+           prefixes: tuple[str, ...] = ()) -> Any:
+    """One of `choices`, or "prefix:ARG" for one of `prefixes` (a non-empty ARG)."""
+    return _key("choice", name, "", doc, default, choices=tuple(choices), prefixes=tuple(prefixes))
 
 
 def numbers(name: str, unit: str, doc: str, default: Any = MISSING) -> Any:

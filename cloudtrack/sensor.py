@@ -28,6 +28,18 @@ from typing import Any
 import numpy as np
 
 SENSOR_MODELS = ("gaussian", "counts")
+SENSOR_SOURCES = ("vehicle", "synthetic")
+"""Where a daemon's density comes from ([sensor] source, --sensor): the vehicle's
+NAMED_VALUE_FLOAT "PDENS" (the built-in SITL), or the scenario's cloud sampled at the vehicle
+inside the daemon through this noise model (PX4/ArduPilot SITL, HITL, a virtual cloud)."""
+SENSOR_DEVICES = ("sps30",)
+"""Particle sensors on the companion computer, "NAME:PORT" (companion.sensor.devices)."""
+
+
+def split_source(source: str) -> tuple[str, str]:
+    """("vehicle" | "synthetic" | a device name, its port or "")."""
+    name, _, arg = source.partition(":")
+    return name, arg
 DEFAULT_SAMPLE_VOLUME = 20.0
 """Volume of air per reading in the density's volume unit (module docstring)."""
 

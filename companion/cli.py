@@ -80,6 +80,15 @@ def parser() -> argparse.ArgumentParser:
                         "alone) or 'coordinated' (banks into a coordinated turn; a real PX4 "
                         "plane needs this). Default: coordinated when the scenario's [vehicle] "
                         "airframe is banked, else paper")
+    p.add_argument("--sensor", metavar="SOURCE",
+                   help="where the particle density comes from: 'vehicle' (its NAMED_VALUE_FLOAT "
+                        "PDENS), 'synthetic' (the scenario's cloud at the vehicle, through its "
+                        "noise model), 'sps30:PORT' (a Sensirion SPS30 on a serial port). "
+                        "Default: the scenario's [sensor] source")
+    p.add_argument("--mission-epoch", metavar="UNIX_S", type=float,
+                   help="the swarm's agreed start of mission time, Unix seconds (give every "
+                        "daemon of a swarm the same; each vehicle's SYSTEM_TIME maps its boot "
+                        "time onto it). Default: the vehicle's boot time is mission time")
     p.add_argument("--event-loop", choices=("asyncio", "uvloop"),
                    help="event loop (default: uvloop where it is installed, else asyncio's)")
     p.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), default=None,

@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from cloudtrack.errors import SettingError
-from cloudtrack.scenario import Scenario, load_scenario
+from cloudtrack.scenario import Scenario, SensorConfig, load_scenario
+from cloudtrack.schema import ScenarioError, key_of
 from cloudtrack.wire import BUS_PORT_BASE, COMPANION_PORT_BASE
 from companion.control.encoders import ENCODER_OF_AIRFRAME, ENCODERS
 from companion.link.address import LinkAddress, parse_address
@@ -100,6 +101,11 @@ class DaemonConfig:
     event_loop: str = field(default_factory=default_event_loop)
     """"asyncio" (the standard loop) or "uvloop"; uvloop where it is installed."""
     encoder: str = "paper"
+    sensor: str = "vehicle"
+    """Where the particle density comes from ([sensor] source; companion.sensor.sources)."""
+    mission_epoch_unix_s: float | None = None
+    """The swarm's agreed epoch of mission time, Unix seconds (companion.vehicle.mission_clock);
+    None: the vehicle's boot time is mission time."""
     """How Eq. (34)'s command becomes body rates (companion.vehicle.flavour): "paper" for the
     SITL's paper airframe, "coordinated" for a plane that banks to turn (a real PX4 plane, the
     SITL's banked airframe). Default: "coordinated" when the scenario's [vehicle] airframe is
@@ -126,7 +132,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
     """
     known = {"scenario", "uav", "vehicle", "bus_bind", "bus_peer", "bus_group", "arm", "tlog",
              "signing_key", "vehicle_wait", "link_timeout", "neighbour_timeout",
-             "leader_timeout", "event_loop", "encoder", "log_level"}
+             "leader_timeout", "event_loop", "encoder", "log_level", "sensor", "mission_epoch"}
     for key in options:
         if key not in known:
             raise ConfigError(key, "unknown option")
@@ -157,7 +163,27 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         leader_timeout_s=_positive(options, "leader_timeout", d.leader_timeout_s),
         event_loop=_event_loop(options, default_event_loop()),
         encoder=_choice(options, "encoder", ENCODERS, ENCODER_OF_AIRFRAME[scenario.vehicle.airframe]),
+        sensor=_sensor(options.get("sensor"), scenario),
+        mission_epoch_unix_s=_epoch(options.get("mission_epoch")),
     )
+
+
+def _sensor(text: Any, scenario: Scenario) -> str:
+    """--sensor, checked by the scenario's own [sensor] source key; default the scenario's."""
+    if text is None or text == "":
+        return scenario.sensor.source
+    try:
+        return key_of(SensorConfig, "source").value("--sensor", text)
+    except ScenarioError as exc:
+        raise ConfigError("--sensor", exc.why) from None
+
+
+def _epoch(v: Any) -> float | None:
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1e11:
+        raise ConfigError("--mission-epoch", f"must be Unix seconds >= 0, got {v!r}")
+    return float(v)
 
 
 def parse_host_port(option: str, text: str) -> HostPort:

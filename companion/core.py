@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
@@ -48,6 +48,8 @@ from companion.swarm.inbox import BusInbox
 from companion.swarm.wire import encode_group, encode_member
 from companion.vehicle.flavour import encoder_for, flavour_for
 from companion.vehicle.supervisor import Stage, Supervisor
+from companion.sensor.sources import SensorFeed, source_for
+from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.telemetry import TelemetryLimits, TickAssembler, VehicleSample
 
 logger = logging.getLogger(__name__)
@@ -142,12 +144,21 @@ class CompanionCore:
         """Filled by the bus socket that sends."""
         self.flavour = flavour_for("px4", m, k)
         scenario = config.scenario
+        self.sensor = SensorFeed(source_for(config.sensor, scenario, k))
+        """The particle density (companion.sensor.sources): the vehicle's, synthetic or a device's."""
         self.supervisor = Supervisor(m, self.flavour, k, scenario.vehicle, scenario.run.rate_hz,
-                                     config.link_timeout_s, arm=config.arm)
+                                     config.link_timeout_s, arm=config.arm,
+                                     density_stream=self.sensor.source.asks_vehicle)
         run = scenario.run
-        self.assembler = TickAssembler(limits=TelemetryLimits.of(
+        self._time_rate = run.speedup if run.clock == "realtime" else 0.0
+        """Mission seconds per wall second (0: lockstep, time stands still between ticks)."""
+        self.assembler = TickAssembler(1000.0 / run.rate_hz, limits=TelemetryLimits.of(
             scenario.vehicle.v_max_mps, config.link_timeout_s,
             run.speedup if run.clock == "realtime" else 1.0))
+        self.mission_clock = MissionClock(config.mission_epoch_unix_s)
+        self._tick_wall: tuple[float, int] | None = None
+        """The newest tick's (wall time, mission ms): a device reading's stamp is taken from it."""
+        self._measured_gradient = scenario.guidance.gradient == "measured"
         self.commands = CommandHandler(m)
         self.node: UavNode | None = None
         self.timing = Timing.of(scenario.run)
@@ -296,6 +307,10 @@ class CompanionCore:
             self._epoch = supervisor.link_epoch
             self._vehicle_deadline = math.inf
             self.assembler.reset()
+            self.sensor.reset()
+            self.mission_clock.reset()
+            self.assembler.offset_ms = self.mission_clock.offset_ms or 0
+            self._tick_wall = None
             self._last_setpoint = None
             self._send_heartbeat()  # the vehicle learns of its companion at once
         kind = msg.get_type()
@@ -315,14 +330,36 @@ class CompanionCore:
             self.counters.answered_again += 1
             self._to_vehicle(self._last_setpoint)
             return
+        if kind == "NAMED_VALUE_FLOAT":
+            self.sensor.add(self.sensor.source.on_message(msg, self.assembler.offset_ms))
+            return
+        if kind == "SYSTEM_TIME":
+            if self.mission_clock.on_system_time(msg):
+                self.assembler.offset_ms = self.mission_clock.offset_ms
+            return
         sample = self.assembler.add(msg)
         if sample is not None and supervisor.link_up:
             self._tick(sample, now_s)
+
+    def sensor_reading(self, value: float, now_s: float) -> None:
+        """A reading of the particle sensor on this computer (companion.sensor.devices), made
+        at wall time now_s; stamped on the mission clock from the newest tick."""
+        if not self.closed:
+            self.sensor.add(self.sensor.source.on_device(value, now_s, self._tick_wall,
+                                                         self._time_rate))
 
     def _tick(self, sample: VehicleSample, now_s: float) -> None:
         self._finish_tick(now_s)
         self.supervisor.note_telemetry(now_s)
         self._hear_at = math.inf  # the tick hears the bus itself
+        if not self.mission_clock.known:  # no mission time yet: level, the speed held
+            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop))
+            return
+        self._tick_wall = (now_s, sample.t_ms)
+        sensor = self.sensor
+        sensor.add(sensor.source.on_tick(sample))
+        sample = replace(sample, density=sensor.for_tick(sample.t_ms))
+        self.supervisor.sensor_stale = sensor.stale and self._measured_gradient and self._alone()
         if self.node is not None and sample.t_s < self._last_t_s:
             logger.warning("vehicle time went back from %.2f s to %.2f s: it restarted; "
                            "starting afresh", self._last_t_s, sample.t_s)
@@ -358,13 +395,13 @@ class CompanionCore:
         rates = tuple(float(r) for r in rates)
         throttle = float(throttle)
         if all(map(math.isfinite, rates)) and math.isfinite(throttle):
-            self._last_good = (sample.time_boot_ms, rates, throttle)
+            self._last_good = (sample.stamp_ms, rates, throttle)
         else:
             c = self.counters
             c.nonfinite_setpoints += 1
             good = self._last_good
             timeout_ms = 1000.0 * self.config.scenario.vehicle.setpoint_timeout_s
-            if good is not None and sample.time_boot_ms - good[0] <= timeout_ms:
+            if good is not None and sample.stamp_ms - good[0] <= timeout_ms:
                 rates, throttle, instead = good[1], good[2], "the last good one"
             else:
                 speed_loop = (self.node.params.speed_loop if self.node is not None
@@ -374,7 +411,7 @@ class CompanionCore:
             if c.nonfinite_setpoints & (c.nonfinite_setpoints - 1) == 0:  # 1, 2, 4, ...: logged
                 logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",
                                sample.t_s, c.nonfinite_setpoints, instead)
-        self._last_setpoint = self.flavour.setpoint(sample.time_boot_ms, rates, throttle)
+        self._last_setpoint = self.flavour.setpoint(sample.stamp_ms, rates, throttle)
         self._to_vehicle(self._last_setpoint)
         self.supervisor.note_setpoint()
 
@@ -425,6 +462,14 @@ class CompanionCore:
         self._to_vehicle(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
                                                      m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
 
+    def _alone(self) -> bool:
+        """No other UAV's samples reach this one's estimator: its group is itself alone (or
+        it has none yet, in a swarm of one)."""
+        n = self.node
+        if n is None or n.group is None:
+            return self.config.scenario.n_uav == 1
+        return len(n.group.members) == 1
+
     def status_line(self) -> str:
         c, n, i = self.counters, self.node, self.inbox
         link, bus = self.link_counters, self.bus_counters
@@ -436,16 +481,27 @@ class CompanionCore:
                 f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "
                 f"{link.unsent} foreign source {link.foreign_source} drops [{self.codec.counters}]; "
                 f"telemetry [{self.assembler.counters}] foreign {c.foreign_telemetry}, asked for "
-                f"again {self.supervisor.telemetry_requests}; non-finite setpoints "
+                f"again {self.supervisor.telemetry_requests}, {self._rates_text()}; sensor "
+                f"[{self.sensor.counters}]{' STALE' if self.sensor.stale else ''}; non-finite setpoints "
                 f"{c.nonfinite_setpoints} bus states {c.nonfinite_bus_states}, below stall "
                 f"{c.below_stall}, answered again {c.answered_again}; bus in "
                 f"{i.counters.datagrams_in} (own echoes {i.counters.own_echoes}) out "
                 f"{bus.datagrams_out} send errors {bus.send_errors} drops [{i.codec.counters}] "
                 f"incomplete {i.decoder.incomplete}" + neighbours)
 
-TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT"})
-"""What the tick is assembled from (companion.vehicle.telemetry): only the autopilot's count."""
-REPEAT_KIND = "NAMED_VALUE_FLOAT"
+    def _rates_text(self) -> str:
+        rates = self.assembler.rates
+        parts = []
+        for kind, name in (("ATTITUDE_QUATERNION", "attitude"), ("LOCAL_POSITION_NED", "position")):
+            ms = rates.interval_ms(kind)
+            parts.append(f"{name} {1000.0 / ms:.1f} Hz" if ms else f"{name} -")
+        return "rates " + ", ".join(parts) + f" (asked {self.config.scenario.run.rate_hz:g} Hz)"
+
+
+TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT",
+                             "SYSTEM_TIME"})
+"""What the tick, the density and the mission time come from: only the autopilot's count."""
+REPEAT_KIND = "LOCAL_POSITION_NED"
 """The message of a tick that, arriving again with an answered tick's stamp, is answered again
-(the last of the SITL's tick; one answer per resent tick)."""
+(the one that closes a tick; one answer per resent tick)."""
 

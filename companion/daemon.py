@@ -21,6 +21,7 @@ from cloudtrack.mavio.tlog import TlogWriter
 from companion.config import DaemonConfig
 from companion.core import CompanionCore, ToVehicle, Transmit
 from companion.link.vehicle_link import VehicleLink
+from companion.sensor.devices import DEVICES, DeviceReader
 from companion.swarm.bus import BusSocket
 
 logger = logging.getLogger(__name__)
@@ -34,6 +35,9 @@ class Daemon:
         self.link = VehicleLink(config.vehicle, self.core.codec, self._on_vehicle,
                                 vehicle_sysid=config.uav, tlog=tlog, counters=self.core.link_counters)
         self.bus = BusSocket(config.bus, self.core.bus_counters)
+        name, _, port = config.sensor.partition(":")
+        self.device = DeviceReader(DEVICES[name](port), self._on_device_thread) if port else None
+        """The particle sensor on this computer, read in a thread (None: the vehicle's or synthetic)."""
         self._loop: asyncio.AbstractEventLoop | None = None
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at: float | None = None
@@ -45,6 +49,16 @@ class Daemon:
         now = self._loop.time()
         self._read_bus(now)
         self._send(self.core.vehicle_messages(msgs, now), now)
+
+    def _on_device_thread(self, value: float) -> None:
+        """A reading, in the device's thread: handed to the loop."""
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._on_device, value)
+
+    def _on_device(self, value: float) -> None:
+        if self._done is not None and not self._done.done():
+            self.core.sensor_reading(value, self._loop.time())
 
     def _on_timer(self) -> None:
         self._timer = self._timer_at = None
@@ -112,6 +126,8 @@ class Daemon:
                         c.vehicle, c.bus.bind,
                         ", ".join(map(str, c.bus.peers + ((c.bus.group,) if c.bus.group else ()))))
             self._done = loop.create_future()
+            if self.device is not None:
+                self.device.start()
             now = loop.time()
             self._send(self.core.start(now), now)
             stopping = asyncio.ensure_future(stop.wait())
@@ -122,6 +138,8 @@ class Daemon:
             await self._done
         finally:
             self._end(None)
+            if self.device is not None:
+                self.device.stop()
             if stopping is not None:
                 stopping.cancel()
             logger.info("status: %s", self.core.status_line())

@@ -248,7 +248,7 @@ class UavNode:
             if handoff is not None:
                 self.handoff_pending = None
         member = MemberState(
-            self.uav, sample.time_boot_ms, sample.pos_ned_m, sample.vel_ned_mps, acc,
+            self.uav, sample.t_ms, sample.pos_ned_m, sample.vel_ned_mps, acc,
             sample.density, err, NO_GROUP if self.group is None else self.group.group_id,
             self.leading is not None, self.handoff_pending or 0)
         self._previous = _as_sent(member)
@@ -416,14 +416,14 @@ class UavNode:
         window (the same window on every node, whoever leads)."""
         if self._window is None:
             return
-        new = self.neighbours.states_between(self._samples_through_ms, sample.time_boot_ms)
+        new = self.neighbours.states_between(self._samples_through_ms, sample.t_ms)
         if self._previous is not None and self._previous.time_boot_ms > self._samples_through_ms:
             new.append(self._previous)
         new.sort(key=lambda s: (s.time_boot_ms, s.sysid))
         wind = self.params.wind
         for s in new:
-            if self._window.n_samples and s.t_s < self._window.t_s[-1]:
-                continue
+            if self._window.n_samples and s.t_s < self._window.t_s[-1] or math.isnan(s.density):
+                continue  # (NaN: no new reading of that UAV's sensor at that tick)
             pos_w = wind.pos_from_ned(s.pos_ned_m, s.t_s)
             self._window = add_samples(self._window, s.t_s, pos_w[None], np.array([s.density]),
                                        np.array([s.sysid]))

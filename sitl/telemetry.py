@@ -149,13 +149,15 @@ BUILDERS: dict[int, Builder] = {
     ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _global_position_int,
     ml.MAVLINK_MSG_ID_VFR_HUD: _vfr_hud,
     ml.MAVLINK_MSG_ID_ATTITUDE_TARGET: _attitude_target,
-    # the lockstep tick telemetry, last and in this order (DESIGN.md "Time")
+    # the lockstep tick telemetry, last and in this order (DESIGN.md "Time"): the position
+    # closes a companion's tick (companion.vehicle.telemetry), so the attitude and the sensor
+    # reading of its stamp come before it
     ml.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,
-    ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position_ned,
     ml.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _named_value_float,
+    ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position_ned,
 }
-TICK_MESSAGES = (ml.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                 ml.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)
+TICK_MESSAGES = (ml.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, ml.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+                 ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 SLOW_MESSAGES = (ml.MAVLINK_MSG_ID_HEARTBEAT, ml.MAVLINK_MSG_ID_SYS_STATUS,
                  ml.MAVLINK_MSG_ID_SYSTEM_TIME, ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
 """1 Hz on every link."""

@@ -55,13 +55,13 @@ class MemberState:
 
     @property
     def finite(self) -> bool:
-        """Position, velocity, acceleration and density finite, the formation error finite
-        or NaN (no leader yet), never infinite or negative: what may go on, and come off,
-        the bus."""
-        e = self.formation_error_m
+        """Position, velocity and acceleration finite, the density finite or NaN (no new
+        reading at this tick), the formation error finite or NaN (no leader yet), never
+        infinite or negative: what may go on, and come off, the bus."""
+        e, d = self.formation_error_m, self.density
         return (bool(np.isfinite(self.pos_ned_m).all() and np.isfinite(self.vel_ned_mps).all()
-                     and np.isfinite(self.acc_cmd_ned_mps2).all()) and math.isfinite(self.density)
-                and (math.isnan(e) or 0.0 <= e < math.inf))
+                     and np.isfinite(self.acc_cmd_ned_mps2).all())
+                and not math.isinf(d) and (math.isnan(e) or 0.0 <= e < math.inf))
 
 
 @dataclass(frozen=True)

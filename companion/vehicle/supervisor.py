@@ -44,7 +44,10 @@ logger = logging.getLogger(__name__)
 
 COMMAND_RETRY_S = 1.0
 """Wall time between repeats of an arm or mode command that has not taken effect."""
-TELEMETRY_IDS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT")
+TICK_IDS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED")
+"""The streams a tick is made of (companion.vehicle.telemetry)."""
+DENSITY_ID = "NAMED_VALUE_FLOAT"
+"""The vehicle's particle sensor stream, asked for when the daemon's sensor is the vehicle's."""
 TELEMETRY_SILENCE_S = 1.0
 """Wall time without a tick before it is asked for: a lockstep SITL waits up to its 1 s answer
 timeout for a slow daemon, sending nothing meanwhile."""
@@ -63,6 +66,7 @@ class Stage(enum.Enum):
     OFFBOARD = "offboard"
     OVERRIDDEN = "vehicle left offboard; not re-engaging"
     STARVED = "no telemetry: vehicle handed to its own hold; asking for telemetry"
+    NO_SENSOR = "particle sensor stale, flying alone: vehicle handed to its own hold"
     HOLD = "hold requested"
 
 
@@ -78,6 +82,12 @@ class Supervisor:
     """Telemetry rate to ask for."""
     link_timeout_s: float
     arm: bool = False
+    density_stream: bool = True
+    """Ask for the vehicle's NAMED_VALUE_FLOAT stream too (the sensor is the vehicle's)."""
+    sensor_stale: bool = False
+    """Set by the daemon: the particle sensor is stale and no other UAV's samples reach this
+    one (companion.sensor.sources): a vehicle in offboard is handed to its own hold (stage
+    NO_SENSOR) and taken back once the sensor reads again."""
     min_setpoints: int = 10
     """Setpoints streamed since the link came up before OFFBOARD is requested."""
     stage: Stage = Stage.WAIT_VEHICLE
@@ -175,6 +185,11 @@ class Supervisor:
         if self.stage is Stage.STARVED:
             self._enter(Stage.STANDBY, "telemetry flows again: re-engaging")
 
+    @property
+    def telemetry_ids(self) -> tuple[str, ...]:
+        """The streams whose rates are asked for."""
+        return TICK_IDS + ((DENSITY_ID,) if self.density_stream else ())
+
     def note_setpoint(self) -> None:
         """The daemon sent a setpoint."""
         self.setpoints_since_up += 1
@@ -193,17 +208,23 @@ class Supervisor:
         out, self._outbox = self._outbox, []
         if self.stage not in (Stage.PARAMS, Stage.OVERRIDDEN):
             out += self._telemetry_watch(now_s)
-            if (self._interval_sent_s is not None and self._interval_acks < len(TELEMETRY_IDS)
+            if (self._interval_sent_s is not None and self._interval_acks < len(self.telemetry_ids)
                     and now_s - self._interval_sent_s >= COMMAND_RETRY_S
                     and now_s - self._telemetry_s < TELEMETRY_SILENCE_S):  # else asked for above
                 out += self._interval_requests()
+        if self.sensor_stale and self.stage in (Stage.ENGAGING, Stage.OFFBOARD):
+            self._enter(Stage.NO_SENSOR, "the particle sensor is stale and no other UAV's samples "
+                                         "reach this one: handing the vehicle to its own hold")
+            out.append(self._command(now_s, self.flavour.hold_command(), "hold"))
+        elif self.stage is Stage.NO_SENSOR and not self.sensor_stale:
+            self._enter(Stage.STANDBY, "the particle sensor reads again: re-engaging")
         if self.stage is Stage.PARAMS:
             out += [self._param_request(n) for n in self._requests.due(now_s)]
             if self._requests.complete:  # the last ones fell back to the scenario
                 self._params_done()
                 out += self._outbox
                 self._outbox = []
-        elif self.stage is Stage.STANDBY:
+        elif self.stage is Stage.STANDBY and not self.sensor_stale:
             out += self._standby(now_s, ready)
         elif self.stage is Stage.ENGAGING and now_s - self._last_command_s >= COMMAND_RETRY_S:
             out.append(self._command(now_s, self.flavour.offboard_command(), "offboard"))
@@ -250,7 +271,7 @@ class Supervisor:
         m = self.mavlink
         return [m.MAVLink_command_long_message(
             self.vehicle_sysid, VEHICLE_COMPONENT, m.MAV_CMD_REQUEST_MESSAGE, 0,
-            getattr(m, f"MAVLINK_MSG_ID_{name}"), 0, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]
+            getattr(m, f"MAVLINK_MSG_ID_{name}"), 0, 0, 0, 0, 0, 0) for name in self.telemetry_ids]
 
     def _interval_requests(self) -> list:
         """MAV_CMD_SET_MESSAGE_INTERVAL for the tick telemetry at `rate_hz`."""
@@ -260,7 +281,7 @@ class Supervisor:
         self._interval_acks, self._interval_sent_s = 0, self._now_s
         return [m.MAVLink_command_long_message(
             self.vehicle_sysid, VEHICLE_COMPONENT, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-            getattr(m, f"MAVLINK_MSG_ID_{name}"), interval_us, 0, 0, 0, 0, 0) for name in TELEMETRY_IDS]
+            getattr(m, f"MAVLINK_MSG_ID_{name}"), interval_us, 0, 0, 0, 0, 0) for name in self.telemetry_ids]
 
     def shutdown(self, now_s: float) -> list:
         """Leave the vehicle to itself: the hold mode, when it was ours."""

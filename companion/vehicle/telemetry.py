@@ -1,11 +1,21 @@
-"""One control tick's worth of vehicle telemetry, assembled from MAVLink messages.
+"""A control tick out of the vehicle's telemetry, as any autopilot streams it.
 
-The vehicle sends, per tick, ATTITUDE_QUATERNION, LOCAL_POSITION_NED and NAMED_VALUE_FLOAT
-"PDENS" (the particle sensor), all stamped with one `time_boot_ms` (its clock; in lockstep the
-sim time). `TickAssembler.add(msg)` returns a `VehicleSample` when the message completes a tick:
-each of the three has been received since the last tick and their stamps lie within
-`window_ms` of each other (0, exact, for the SITL; a few ms for an autopilot that stamps its
-streams separately). A message older than the last tick is dropped and counted, never used.
+A tick runs on each LOCAL_POSITION_NED, with the newest ATTITUDE_QUATERNION aligned to the
+position's stamp: the attitude is turned on by its own body rates over the stamps' difference
+(exactly itself when the two share a stamp, as in the built-in SITL's lockstep tick). An
+autopilot stamps its streams separately and at rates of its own (PX4 sends the attitude and the
+position from different modules), so the attitude may be older or newer than the position by up
+to `attitude_bound_ms`: ATTITUDE_BOUND_INTERVALS intervals of the attitude stream, the interval
+asked for (SET_MESSAGE_INTERVAL) or the one measured from its stamps, whichever is longer (one
+lost attitude datagram is tolerated; a position with no attitude that close is no tick, counted
+`no_attitude`). The particle density is not part of the tick (companion.sensor).
+
+`TickAssembler.add(msg)` returns a `VehicleSample` when the message completes a tick. Its times:
+`vehicle_ms`, the position's own `time_boot_ms` (what the setpoint is stamped with: the lockstep
+answer), and `t_ms`, the mission's time, `vehicle_ms - offset_ms` (companion.vehicle.mission_clock:
+0 while mission time is the vehicle's own). A message older than the last tick is dropped and
+counted, never used. `rates` measures each stream's interval from its stamps (the asked rates
+are checked against it).
 
 Every tick is checked before it is used (`TelemetryLimits`), each refusal counted by reason:
 - its values: all finite, the quaternion of unit norm, the position within `max_distance_m`
@@ -22,6 +32,7 @@ Pure: no I/O, no clock.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,14 +40,20 @@ import numpy as np
 
 from cloudtrack.mavio.units import R_from_quat
 
-DENSITY_NAME = "PDENS"
-"""NAMED_VALUE_FLOAT name of the particle sensor reading."""
 JUMP_CONFIRM_TICKS = 3
 """Ticks in a row that make a jump of the vehicle's clock real (module docstring)."""
 QUATERNION_NORM_TOL = 1e-3
 """| |q| - 1 | allowed (float32 rounding is 1e-7; an autopilot normalises its attitude)."""
 MAX_DISTANCE_M = 1.0e6
 """A local NED position beyond this (1000 km from home) is no local position."""
+ATTITUDE_BOUND_INTERVALS = 2
+"""How many attitude intervals apart the attitude and the position of a tick may be stamped."""
+RATE_WINDOW = 9
+"""Stamps of a stream over which its interval is measured."""
+ATTITUDE_KIND = "ATTITUDE_QUATERNION"
+POSITION_KIND = "LOCAL_POSITION_NED"
+TICK_KINDS = (ATTITUDE_KIND, POSITION_KIND)
+"""The telemetry a tick is made of, the position last."""
 
 
 @dataclass(frozen=True)
@@ -58,23 +75,31 @@ class TelemetryLimits:
 
 @dataclass(frozen=True)
 class VehicleSample:
-    time_boot_ms: int
-    """The vehicle's stamp of this tick (the latest of the three messages)."""
+    t_ms: int
+    """Mission time of this tick, ms (the control's clock; module docstring)."""
     pos_ned_m: np.ndarray
     """Position, NED, (3,), m."""
     vel_ned_mps: np.ndarray
     """Velocity, NED, (3,), m/s."""
     q_wxyz: np.ndarray
-    """Attitude quaternion w, x, y, z (body = velocity frame for the paper's model)."""
+    """Attitude quaternion w, x, y, z at the position's stamp (body = velocity frame for the
+    paper's model)."""
     R_vn: np.ndarray
     """R_v^n, (3, 3): velocity (body) frame to NED."""
-    density: float
-    """Particle density at the vehicle (sensor units)."""
+    density: float = math.nan
+    """The particle sensor's reading this tick carries (companion.sensor), NaN: none new."""
+    vehicle_ms: int | None = None
+    """The vehicle's `time_boot_ms` of the position (the setpoint's stamp); None: t_ms."""
 
     @property
     def t_s(self) -> float:
-        """The vehicle's time in seconds: the control's clock."""
-        return self.time_boot_ms / 1000.0
+        """Mission time in seconds: the control's clock."""
+        return self.t_ms / 1000.0
+
+    @property
+    def stamp_ms(self) -> int:
+        """The vehicle's own stamp of this tick: what its setpoint answers."""
+        return self.t_ms if self.vehicle_ms is None else self.vehicle_ms
 
     @property
     def speed_mps(self) -> float:
@@ -87,8 +112,8 @@ class AssemblerCounters:
     ticks: int = 0
     stale: int = 0
     """Messages older than the last assembled tick (reordered or duplicated datagrams)."""
-    superseded: int = 0
-    """Incomplete ticks overwritten by a newer message of the same kind (a lost datagram)."""
+    no_attitude: int = 0
+    """Positions with no attitude stamped within the bound of them (a lost or late stream)."""
     non_finite: int = 0
     """Ticks with a NaN or infinite value."""
     out_of_range: int = 0
@@ -99,75 +124,120 @@ class AssemblerCounters:
     """Jumps of the vehicle's clock confirmed by JUMP_CONFIRM_TICKS ticks and taken."""
 
     def __str__(self) -> str:
-        return (f"stale {self.stale} lost {self.superseded} non-finite {self.non_finite} "
+        return (f"stale {self.stale} no attitude {self.no_attitude} non-finite {self.non_finite} "
                 f"out of range {self.out_of_range} implausible step {self.implausible_step} "
                 f"clock jumps {self.clock_jumps}")
 
 
+class StreamRates:
+    """Each stream's interval measured from its last RATE_WINDOW stamps (vehicle time)."""
+
+    def __init__(self) -> None:
+        self._stamps: dict[str, deque] = {}
+
+    def note(self, kind: str, stamp_ms: int) -> None:
+        q = self._stamps.get(kind)
+        if q is None:
+            q = self._stamps[kind] = deque(maxlen=RATE_WINDOW)
+        if not q or stamp_ms > q[-1]:
+            q.append(stamp_ms)
+
+    def interval_ms(self, kind: str) -> float | None:
+        """The mean interval over the window; None until 3 stamps are in."""
+        q = self._stamps.get(kind)
+        if q is None or len(q) < 3:
+            return None
+        return (q[-1] - q[0]) / (len(q) - 1)
+
+    def reset(self) -> None:
+        self._stamps.clear()
+
+
+def align_attitude(q_wxyz: np.ndarray, rates_rps: np.ndarray, dt_s: float) -> np.ndarray:
+    """The attitude dt_s later, turned at the constant body rates [p, q, r]:
+    q (x) [cos(|w| dt / 2), w / |w| sin(|w| dt / 2)]."""
+    if dt_s == 0.0:
+        return q_wxyz
+    w = float(np.linalg.norm(rates_rps))
+    if w * abs(dt_s) < 1e-12:
+        return q_wxyz
+    half = 0.5 * w * dt_s
+    bw, (bx, by, bz) = math.cos(half), (math.sin(half) / w) * np.asarray(rates_rps, dtype=float)
+    aw, ax, ay, az = q_wxyz
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
 @dataclass
 class TickAssembler:
-    window_ms: int = 0
+    attitude_interval_ms: float = 0.0
+    """The attitude stream's interval asked for (0: the stamps must be equal until measured)."""
     limits: TelemetryLimits | None = None
     """None: values and stamps are not checked (tests of the assembly alone)."""
+    offset_ms: int = 0
+    """Vehicle time minus mission time (companion.vehicle.mission_clock)."""
     counters: AssemblerCounters = field(default_factory=AssemblerCounters)
+    rates: StreamRates = field(default_factory=StreamRates)
     _attitude: Any = None
-    _position: Any = None
-    _density: Any = None
     _last_tick_ms: int = -1
     _jump: tuple[int, int] | None = None
     """The other timeline: (its newest stamp, its ticks in a row)."""
 
     def reset(self) -> None:
         """Forget everything (the vehicle rebooted or the link was re-established)."""
-        self._attitude = self._position = self._density = None
+        self._attitude = None
         self._last_tick_ms = -1
         self._jump = None
+        self.rates.reset()
+
+    @property
+    def attitude_bound_ms(self) -> float:
+        """How far apart a tick's attitude and position may be stamped (module docstring)."""
+        measured = self.rates.interval_ms(ATTITUDE_KIND) or 0.0
+        return ATTITUDE_BOUND_INTERVALS * max(self.attitude_interval_ms, measured)
 
     def add(self, msg: Any) -> VehicleSample | None:
         """Feed one decoded message; returns the sample it completes, if any."""
         kind = msg.get_type()
-        if kind == "ATTITUDE_QUATERNION":
-            slot = "_attitude"
-        elif kind == "LOCAL_POSITION_NED":
-            slot = "_position"
-        elif kind == "NAMED_VALUE_FLOAT" and msg.name == DENSITY_NAME:
-            slot = "_density"
-        else:
+        if kind == ATTITUDE_KIND:
+            if msg.time_boot_ms <= self._last_tick_ms - self.attitude_bound_ms:
+                self.counters.stale += 1
+                return None
+            self.rates.note(kind, msg.time_boot_ms)
+            a = self._attitude  # the newest one, unless the held one is a forged stamp ahead
+            if (a is None or msg.time_boot_ms >= a.time_boot_ms or self.limits is not None
+                    and a.time_boot_ms - msg.time_boot_ms > self.limits.max_step_ms):
+                self._attitude = msg
+            return None
+        if kind != POSITION_KIND:
             return None
         if msg.time_boot_ms <= self._last_tick_ms:
             self.counters.stale += 1
             return None
-        if getattr(self, slot) is not None:
-            self.counters.superseded += 1
-        setattr(self, slot, msg)
-        return self._complete()
+        self.rates.note(kind, msg.time_boot_ms)
+        return self._complete(msg)
 
-    def _complete(self) -> VehicleSample | None:
-        a, p, d = self._attitude, self._position, self._density
-        if a is None or p is None or d is None:
+    def _complete(self, p: Any) -> VehicleSample | None:
+        a, stamp = self._attitude, p.time_boot_ms
+        if a is None or abs(stamp - a.time_boot_ms) > self.attitude_bound_ms:
+            self.counters.no_attitude += 1
             return None
-        stamps = (a.time_boot_ms, p.time_boot_ms, d.time_boot_ms)
-        if max(stamps) - min(stamps) > self.window_ms:
-            return None
-        self._attitude = self._position = self._density = None
-        stamp = max(stamps)
         q_wxyz = np.array([a.q1, a.q2, a.q3, a.q4], dtype=float)
+        q_wxyz = align_attitude(q_wxyz, np.array([a.rollspeed, a.pitchspeed, a.yawspeed], dtype=float),
+                                (stamp - a.time_boot_ms) / 1000.0)
         pos = np.array([p.x, p.y, p.z], dtype=float)
         vel = np.array([p.vx, p.vy, p.vz], dtype=float)
-        density = float(d.value)
-        if self.limits is not None and not (self._plausible(q_wxyz, pos, vel, density)
+        if self.limits is not None and not (self._plausible(q_wxyz, pos, vel)
                                             and self._in_step(stamp)):
             return None
         self._last_tick_ms = stamp
         self.counters.ticks += 1
-        return VehicleSample(time_boot_ms=stamp, pos_ned_m=pos, vel_ned_mps=vel, q_wxyz=q_wxyz,
-                             R_vn=R_from_quat(q_wxyz), density=density)
+        return VehicleSample(t_ms=stamp - self.offset_ms, pos_ned_m=pos, vel_ned_mps=vel,
+                             q_wxyz=q_wxyz, R_vn=R_from_quat(q_wxyz), vehicle_ms=stamp)
 
-    def _plausible(self, q_wxyz: np.ndarray, pos: np.ndarray, vel: np.ndarray,
-                   density: float) -> bool:
+    def _plausible(self, q_wxyz: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> bool:
         c, lim = self.counters, self.limits
-        if not (np.isfinite(q_wxyz).all() and np.isfinite(pos).all() and np.isfinite(vel).all()
-                and math.isfinite(density)):
+        if not (np.isfinite(q_wxyz).all() and np.isfinite(pos).all() and np.isfinite(vel).all()):
             c.non_finite += 1
             return False
         if (abs(float(np.linalg.norm(q_wxyz)) - 1.0) > QUATERNION_NORM_TOL

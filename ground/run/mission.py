@@ -30,8 +30,14 @@ GCS_TELEMETRY_HZ = 25.0
 """Rate of the positions the ground station records (and the report is made from)."""
 
 
-def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str) -> list[str]:
-    return entry_point("sitl") + [
+def mission_epoch_text(unix_s: float) -> str:
+    """The run's mission epoch as given to the SITL and to every daemon: whole milliseconds,
+    so that the vehicles' SYSTEM_TIME maps their boot onto it exactly (mission time = sim time)."""
+    return f"{unix_s:.3f}"
+
+
+def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str, epoch: str) -> list[str]:
+    return entry_point("sitl") + ["--epoch", epoch,
         "--scenario", str(scenario_path), "--clock", clock, "--duration", f"{sc.run.duration_s:g}",
         "--listen-port-base", str(ports.vehicle(1)), "--companion-host", "127.0.0.1",
         "--companion-port-base", str(ports.companion(1)), "--gcs-host", "127.0.0.1",
@@ -40,9 +46,9 @@ def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str) -> li
     ]
 
 
-def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int) -> list[str]:
+def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int, epoch: str) -> list[str]:
     argv = entry_point("companion") + [
-        "--scenario", str(scenario_path), "--uav", str(k), "--arm",
+        "--scenario", str(scenario_path), "--uav", str(k), "--arm", "--mission-epoch", epoch,
         "--vehicle", f"udpin://127.0.0.1:{ports.companion(k)}",
         "--bus-bind", f"127.0.0.1:{ports.bus(k)}",
     ]
@@ -125,8 +131,9 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     tlog_path.unlink(missing_ok=True)
     shutil.copyfile(scenario_path, out / RUN_SCENARIO)  # plot_run.py reads the run alone later
     station, endpoint = await open_ground_station("127.0.0.1", ports.gcs, tlog_path)
-    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock), out / "logs" / "sitl.log")]
-    children += [Child(f"companion UAV {k}", companion_argv(scenario_path, sc, ports, k),
+    epoch = mission_epoch_text(time.time())  # the run's start: one mission time for the swarm
+    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock, epoch), out / "logs" / "sitl.log")]
+    children += [Child(f"companion UAV {k}", companion_argv(scenario_path, sc, ports, k, epoch),
                        out / "logs" / f"companion-{k}.log") for k in range(1, sc.n_uav + 1)]
     progress = Progress(sc, quiet)
     wall0 = time.monotonic()

@@ -39,11 +39,12 @@ def vehicle_heartbeat(mode=px4.AUTO_LOITER, armed=False):
 
 
 def tick(t_ms: int):
-    """One tick of telemetry, as the SITL sends it: level flight north at 16 m/s."""
+    """One tick of telemetry, as the SITL sends it: level flight north at 16 m/s (the
+    position closes the tick)."""
     return [mavlink.MAVLink_attitude_quaternion_message(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            mavlink.MAVLink_named_value_float_message(t_ms, b"PDENS", 12.5),
             mavlink.MAVLink_local_position_ned_message(t_ms, -150.0 + 16.0 * t_ms / 1000, -80.0,
-                                                       -100.0, 16.0, 0.0, 0.0),
-            mavlink.MAVLink_named_value_float_message(t_ms, b"PDENS", 12.5)]
+                                                       -100.0, 16.0, 0.0, 0.0)]
 
 
 def realtime_scenario(tmp_path: Path, source: Path = SCENARIO) -> str:
@@ -154,11 +155,11 @@ def test_answers_each_tick_with_a_setpoint_stamped_with_the_ticks_time_even_befo
         assert sp.time_boot_ms == t_ms and sp.type_mask == mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
         assert (sp.target_system, sp.target_component) == (1, 1)
     b.got.clear()
-    b.send(*tick(80)[:2])  # a tick without its density reading is not answered
+    b.send(*tick(80)[:2])  # no position, no tick (the density is not part of it)
     assert not b.of("SET_ATTITUDE_TARGET")
     b.send(*tick(100))
     assert [m.time_boot_ms for m in b.of("SET_ATTITUDE_TARGET")] == [100]
-    assert b.core.assembler.counters.superseded == 2
+    assert b.core.assembler.counters.ticks == 4
 
 
 def test_before_the_vehicle_is_heard_telemetry_is_not_answered_and_it_must_be_heard_in_time():

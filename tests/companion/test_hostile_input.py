@@ -52,8 +52,8 @@ def hostile_tick(rng, t_ms: int) -> list:
     else:
         q = [2.0, 0.3, 0.0, 0.0]
     return [mavlink.MAVLink_attitude_quaternion_message(stamp, *q, 0.0, 0.0, 0.0),
-            mavlink.MAVLink_local_position_ned_message(stamp, *pos, *vel),
-            mavlink.MAVLink_named_value_float_message(stamp, b"PDENS", dens)]
+            mavlink.MAVLink_named_value_float_message(stamp, b"PDENS", dens),
+            mavlink.MAVLink_local_position_ned_message(stamp, *pos, *vel)]
 
 
 def test_the_vehicle_port_under_hostile_telemetry_answers_every_real_tick_with_a_finite_setpoint():
@@ -88,7 +88,7 @@ def test_a_vehicle_at_a_standstill_gets_the_neutral_setpoint_not_a_crash():
     assert b.core.node.leader is not None, "flying the laws"
     b.got.clear()
     still = tick(2000)
-    still[1] = mavlink.MAVLink_local_position_ned_message(2000, -118.0, -80.0, -100.0, 0.0, 0.0, 0.0)
+    still[2] = mavlink.MAVLink_local_position_ned_message(2000, -118.0, -80.0, -100.0, 0.0, 0.0, 0.0)
     b.send(*still)  # V = 0: Eq. (33)'s B is singular there
     sp, = b.of("SET_ATTITUDE_TARGET")
     assert (sp.time_boot_ms, sp.body_roll_rate, sp.body_pitch_rate, sp.body_yaw_rate) == (2000, 0, 0, 0)

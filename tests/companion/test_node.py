@@ -186,7 +186,7 @@ def test_a_leader_node_makes_the_orchestrations_decisions_at_a_hand_off(holder):
     node, sample, leader = leading_node_at_a_hand_off(holder)
     group = node.leading
     swarm = Swarm(TRIO)
-    out = node.tick(sample, heard_neighbours(swarm, sample.time_boot_ms), [])
+    out = node.tick(sample, heard_neighbours(swarm, sample.t_ms), [])
     expected = orchestration.advance_group(
         group, leader, {1: out.member.formation_error_m, 2: math.nan, 3: math.nan}, sample.t_s,
         node.params, None, states={1: (sample.pos_ned_m, sample.vel_ned_mps)})
