@@ -171,11 +171,16 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
 def _sensor(text: Any, scenario: Scenario) -> str:
     """--sensor, checked by the scenario's own [sensor] source key; default the scenario's."""
     if text is None or text == "":
-        return scenario.sensor.source
-    try:
-        return key_of(SensorConfig, "source").value("--sensor", text)
-    except ScenarioError as exc:
-        raise ConfigError("--sensor", exc.why) from None
+        source = scenario.sensor.source
+    else:
+        try:
+            source = key_of(SensorConfig, "source").value("--sensor", text)
+        except ScenarioError as exc:
+            raise ConfigError("--sensor", exc.why) from None
+    if ":" in source and scenario.run.clock != "realtime":
+        raise ConfigError("--sensor", f"{source} measures on the wall clock: it needs run.clock = "
+                                      f"\"realtime\", not {scenario.run.clock!r}")
+    return source
 
 
 def _epoch(v: Any) -> float | None:

@@ -126,7 +126,8 @@ def source_for(source: str, scenario: Scenario, uav: int) -> SensorSource:
         return VehicleDensity(tick_s)
     if name == "synthetic":
         return SyntheticDensity(scenario, uav, tick_s)
-    return DeviceDensity(DEVICE_PERIODS_S[name])
+    # a device measures on the wall clock: its period in mission time is that times the speed-up
+    return DeviceDensity(DEVICE_PERIODS_S[name] * scenario.run.speedup)
 
 
 @dataclass

@@ -70,12 +70,16 @@ class LossySwarm:
     """Cores 1..n and their vehicles; `run_until(t_s)`; what the ground station saw."""
 
     def __init__(self, scenario_path: Path, net: LossyNet, start_s: dict[int, float] | None = None,
-                 kill_s: dict[int, float] | None = None):
+                 kill_s: dict[int, float] | None = None, mission_epoch_s: float | None = None):
+        """`mission_epoch_s`: the SITL's epoch and every daemon's --mission-epoch (None: the
+        daemons take the vehicles' boot time as mission time)."""
         self.scenario: Scenario = load_scenario(scenario_path)
         n = self.scenario.n_uav
         ids = tuple(range(1, n + 1))
+        epoch_us = 0 if mission_epoch_s is None else int(round(mission_epoch_s * 1e6))
         self.fleet = Fleet.from_options(SitlOptions(self.scenario, ids, plan_ports(ids),
-                                                    clock="realtime", duration_s=math.inf))
+                                                    clock="realtime", duration_s=math.inf,
+                                                    epoch_unix_us=epoch_us))
         self.net = net
         self.start_s = start_s or {k: 0.0 for k in ids}
         """When each daemon comes up (sim time)."""
@@ -84,7 +88,7 @@ class LossySwarm:
         self.killed: set[int] = set()
         self.cores: dict[int, CompanionCore] = {}
         self._configs = {k: build_config({
-            "scenario": str(scenario_path), "uav": k, "arm": True,
+            "scenario": str(scenario_path), "uav": k, "arm": True, "mission_epoch": mission_epoch_s,
             "bus_peer": [f"127.0.0.1:{BUS_PORT_BASE + j - 1}" for j in ids if j != k]})
             for k in ids}
         self.gcs = MavCodec(255, 190)

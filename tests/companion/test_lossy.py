@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sitl.modes import Mode
@@ -52,3 +53,20 @@ def test_a_follower_killed_mid_mission_is_never_named_holder_and_its_loiter_is_k
     assert vehicle.modes.mode is not Mode.OFFBOARD, "its vehicle failed safe into its own loiter"
     assert sorted(swarm.holds) == [2], "the last member present holds, not the dead UAV 3"
     assert swarm.min_to_dead_m > SEPARATION_FLOOR_M, "its loiter is kept clear"
+
+
+def test_mission_time_from_an_agreed_epoch_flies_the_built_in_sitl_bit_for_bit_as_before(tmp_path):
+    """The vehicles' SYSTEM_TIME maps their boot onto the epoch the SITL and every daemon were
+    given (as run_mission gives them): mission time is sim time, the run unchanged."""
+    scenario = realtime(TRIO, tmp_path)
+    runs = []
+    for epoch in (None, 1_800_000_000.0):
+        swarm = LossySwarm(scenario, LossyNet(1), mission_epoch_s=epoch)
+        track = []
+        for i in range(1, 251):
+            swarm.run_until(0.04 * i)
+            track.append(swarm.fleet.state.pos_ned_m.copy())
+        assert all(c.mission_clock.offset_ms == 0 for c in swarm.cores.values())
+        runs.append(np.array(track))
+    assert np.abs(runs[0][-1] - runs[0][0]).max() > 100.0, "they flew"
+    assert np.array_equal(runs[0], runs[1])

@@ -81,7 +81,8 @@ def test_mission_time_comes_from_the_agreed_epoch_through_system_time_not_the_bo
 def test_the_sensor_option_is_checked_by_the_scenarios_own_key():
     base = {"scenario": str(SCENARIO), "uav": 1}
     assert build_config(base).sensor == "vehicle"
-    assert build_config({**base, "sensor": "sps30:/dev/ttyUSB0"}).sensor == "sps30:/dev/ttyUSB0"
+    with pytest.raises(ConfigError, match="--sensor: sps30:/dev/ttyUSB0 measures on the wall clock"):
+        build_config({**base, "sensor": "sps30:/dev/ttyUSB0"})  # single.toml is lockstep
     with pytest.raises(ConfigError, match="--sensor: must be one of vehicle, synthetic, sps30:ARG"):
         build_config({**base, "sensor": "sps31:/dev/x"})
     with pytest.raises(ConfigError, match="--sensor"):
