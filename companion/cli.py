@@ -80,6 +80,8 @@ def parser() -> argparse.ArgumentParser:
                         "alone) or 'coordinated' (banks into a coordinated turn; a real PX4 "
                         "plane needs this). Default: coordinated when the scenario's [vehicle] "
                         "airframe is banked, else paper")
+    p.add_argument("--force-encoder", action="store_true", default=None,
+                   help="fly --encoder paper on a real fixed-wing (refused otherwise: it skids)")
     p.add_argument("--sensor", metavar="SOURCE",
                    help="where the particle density comes from: 'vehicle' (its NAMED_VALUE_FLOAT "
                         "PDENS), 'synthetic' (the scenario's cloud at the vehicle, through its "

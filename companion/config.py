@@ -101,6 +101,8 @@ class DaemonConfig:
     event_loop: str = field(default_factory=default_event_loop)
     """"asyncio" (the standard loop) or "uvloop"; uvloop where it is installed."""
     encoder: str = "paper"
+    force_encoder: bool = False
+    """Fly the paper encoder on a real fixed-wing all the same (companion.core refuses it)."""
     sensor: str = "vehicle"
     """Where the particle density comes from ([sensor] source; companion.sensor.sources)."""
     mission_epoch_unix_s: float | None = None
@@ -132,7 +134,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
     """
     known = {"scenario", "uav", "vehicle", "bus_bind", "bus_peer", "bus_group", "arm", "tlog",
              "signing_key", "vehicle_wait", "link_timeout", "neighbour_timeout",
-             "leader_timeout", "event_loop", "encoder", "log_level", "sensor", "mission_epoch"}
+             "leader_timeout", "event_loop", "encoder", "log_level", "sensor", "mission_epoch", "force_encoder"}
     for key in options:
         if key not in known:
             raise ConfigError(key, "unknown option")
@@ -163,6 +165,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         leader_timeout_s=_positive(options, "leader_timeout", d.leader_timeout_s),
         event_loop=_event_loop(options, default_event_loop()),
         encoder=_choice(options, "encoder", ENCODERS, ENCODER_OF_AIRFRAME[scenario.vehicle.airframe]),
+        force_encoder=bool(options.get("force_encoder") or False),
         sensor=_sensor(options.get("sensor"), scenario),
         mission_epoch_unix_s=_epoch(options.get("mission_epoch")),
     )

@@ -50,6 +50,7 @@ from companion.vehicle.flavour import encoder_for, flavour_for
 from companion.vehicle.supervisor import Stage, Supervisor
 from companion.sensor.sources import SensorFeed, source_for
 from companion.vehicle.mission_clock import MissionClock
+from companion.vehicle.params import CLOUDTRACK_PARAM
 from companion.vehicle.telemetry import TelemetryLimits, TickAssembler, VehicleSample
 
 logger = logging.getLogger(__name__)
@@ -59,6 +60,8 @@ POLL_PERIOD_S = 0.05
 STATUS_PERIOD_S = 10.0
 DEFER_FRACTION = 0.25
 """In real time, the second half of a tick runs this fraction of a period after the setpoint."""
+RATE_TOLERANCE = 1.5
+"""A telemetry stream whose measured interval exceeds the asked one by this factor is logged."""
 HOLD_WAIT_S = 1.0
 """Wall time to wait for the vehicle to acknowledge hold on the way out."""
 
@@ -159,6 +162,7 @@ class CompanionCore:
         self._tick_wall: tuple[float, int] | None = None
         """The newest tick's (wall time, mission ms): a device reading's stamp is taken from it."""
         self._measured_gradient = scenario.guidance.gradient == "measured"
+        self._refusal_logged = False
         self.commands = CommandHandler(m)
         self.node: UavNode | None = None
         self.timing = Timing.of(scenario.run)
@@ -263,6 +267,7 @@ class CompanionCore:
                 self._to_vehicle(*msgs)
         if now_s >= self._status_at:
             self._status_at = now_s + STATUS_PERIOD_S
+            self._check_rates()
             logger.info("status: %s", self.status_line())
         if now_s >= self._hold_deadline:
             logger.warning("vehicle did not acknowledge hold within %.1f s", HOLD_WAIT_S)
@@ -366,7 +371,7 @@ class CompanionCore:
             self.node = None
         self._last_t_s = sample.t_s
         params = self.supervisor.params
-        if self.node is None and params is not None:
+        if self.node is None and params is not None and not self._encoder_refused():
             c = self.config
             control = ControlParams.from_scenario(c.scenario, params)
             self.node = UavNode(c.uav, control, c.scenario.n_uav, c.neighbour_timeout_s,
@@ -462,6 +467,21 @@ class CompanionCore:
         self._to_vehicle(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
                                                      m.MAV_AUTOPILOT_INVALID, 0, 0, state, 3))
 
+    def _encoder_refused(self) -> bool:
+        """The paper encoder on a real fixed-wing (a MAV_TYPE_FIXED_WING that is not the
+        built-in SITL): its body rates without roll skid a plane that banks to turn (README);
+        refused, logged once, unless --force-encoder. The vehicle is then streamed the neutral
+        setpoint and never taken into offboard."""
+        c, s = self.config, self.supervisor
+        refused = (c.encoder == "paper" and not c.force_encoder and not s.cloudtrack_vehicle
+                   and s.vehicle_type == self.mavlink.MAV_TYPE_FIXED_WING)
+        if refused and not self._refusal_logged:
+            self._refusal_logged = True
+            logger.error("refusing --encoder paper on a real fixed-wing (it has no %s: not the "
+                         "built-in SITL): it would skid; use --encoder coordinated, or "
+                         "--force-encoder", CLOUDTRACK_PARAM)
+        return refused
+
     def _alone(self) -> bool:
         """No other UAV's samples reach this one's estimator: its group is itself alone (or
         it has none yet, in a swarm of one)."""
@@ -488,6 +508,17 @@ class CompanionCore:
                 f"{i.counters.datagrams_in} (own echoes {i.counters.own_echoes}) out "
                 f"{bus.datagrams_out} send errors {bus.send_errors} drops [{i.codec.counters}] "
                 f"incomplete {i.decoder.incomplete}" + neighbours)
+
+    def _check_rates(self) -> None:
+        """The rates asked for (SET_MESSAGE_INTERVAL), checked against the stamps: a stream
+        slower than RATE_TOLERANCE times its interval is logged (the laws then step at the
+        position's own rate, the attitude bound widens with the attitude's)."""
+        asked_ms = 1000.0 / self.config.scenario.run.rate_hz
+        for kind in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+            ms = self.assembler.rates.interval_ms(kind)
+            if ms is not None and ms > RATE_TOLERANCE * asked_ms:
+                logger.warning("the vehicle streams %s at %.1f Hz, %g Hz asked for", kind,
+                               1000.0 / ms, self.config.scenario.run.rate_hz)
 
     def _rates_text(self) -> str:
         rates = self.assembler.rates

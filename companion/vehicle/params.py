@@ -35,6 +35,8 @@ LOITER_PARAMS: dict[str, tuple[float, float, float]] = {
 m/s, what a neighbour whose daemon died flies (companion.swarm.neighbours); no fields of the
 scenario's airframe. Name -> (lowest, highest, PX4's default for an autopilot that lacks it)."""
 REQUESTED_PARAMS = (*PARAM_NAMES, *LOITER_PARAMS)
+CLOUDTRACK_PARAM = "CT_THR_ACC"
+"""Only the built-in SITL has it (the paper airframe's longitudinal model)."""
 """Every name the daemon asks the vehicle for."""
 RETRY_S = 0.3
 """Wall time between requests for a parameter not yet answered."""
@@ -48,6 +50,8 @@ class ParamRequests:
     """Where a parameter the vehicle does not have comes from."""
     values: dict[str, float] = field(default_factory=dict)
     """Answers so far, by parameter name."""
+    answered: set[str] = field(default_factory=set)
+    """The names the vehicle itself answered (the others fell back)."""
     _asked: dict[str, tuple[int, float]] = field(default_factory=dict)
 
     def due(self, now_s: float) -> list[str]:
@@ -81,6 +85,7 @@ class ParamRequests:
                                name, value, lo, hi)
                 return False
             self.values[name] = float(value)
+            self.answered.add(name)
             return True
         if name not in PARAM_NAMES:
             return False
@@ -89,7 +94,13 @@ class ParamRequests:
         except ScenarioError as exc:
             logger.warning("vehicle parameter refused: %s", exc)
             return False
+        self.answered.add(name)
         return True
+
+    @property
+    def cloudtrack_vehicle(self) -> bool:
+        """The vehicle has the paper model's own parameters: it is the built-in SITL."""
+        return CLOUDTRACK_PARAM in self.answered
 
     @property
     def complete(self) -> bool:

@@ -96,6 +96,10 @@ class Supervisor:
     """The vehicle's loiter (NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s; companion.vehicle.params),
     with `params`."""
     armed: bool = False
+    vehicle_type: int | None = None
+    """MAV_TYPE of the vehicle's HEARTBEAT."""
+    cloudtrack_vehicle: bool = False
+    """The vehicle answered the paper model's own parameters: the built-in SITL."""
     link_epoch: int = 0
     """Counts the times the link came up; the daemon resets its telemetry on a change."""
     setpoints_since_up: int = 0
@@ -143,6 +147,7 @@ class Supervisor:
 
     def _heartbeat(self, hb: Any) -> None:
         self.armed = bool(hb.base_mode & self.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.vehicle_type = hb.type
         offboard = self.flavour.in_offboard(hb)
         if offboard and self.stage is Stage.ENGAGING:
             self._enter(Stage.OFFBOARD, "vehicle in offboard: flying the laws")
@@ -171,6 +176,7 @@ class Supervisor:
     def _params_done(self) -> None:
         self.params = self._requests.result()
         self.loiter = self._requests.loiter
+        self.cloudtrack_vehicle = self._requests.cloudtrack_vehicle
         self._outbox.extend(self._interval_requests())
         p = self.params
         self._enter(Stage.STANDBY, f"vehicle parameters: V {p.v_min_mps:g}..{p.v_max_mps:g} m/s, "

@@ -22,7 +22,8 @@ from companion.sensor.sources import (STALE_PERIODS, DensityReading, SensorFeed,
 from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.supervisor import Stage
 from companion.vehicle.telemetry import VehicleSample
-from tests.companion.test_core import SCENARIO, T0, Bench, bus_states, vehicle_heartbeat
+from companion.core import STATUS_PERIOD_S
+from tests.companion.test_core import SCENARIO, T0, VEHICLE_PARAMS, Bench, bus_states, vehicle_heartbeat
 
 SCENARIO_TEXT = SCENARIO.read_text()
 
@@ -158,3 +159,40 @@ def tick_without_density(t_ms):
     return [mavlink.MAVLink_attitude_quaternion_message(t_ms, 1.0, 0.0, 0.0, 0.0, 0, 0, 0),
             mavlink.MAVLink_local_position_ned_message(t_ms, -150.0 + 16.0 * t_ms / 1000, -80.0,
                                                        -100.0, 16.0, 0.0, 0.0)]
+
+
+def up_as_px4(b: Bench, heartbeat_type=mavlink.MAV_TYPE_FIXED_WING):
+    """The vehicle heard as PX4 is: a fixed-wing without the paper model's CT_* parameters."""
+    px4_params = {k: v for k, v in VEHICLE_PARAMS.items() if not k.startswith("CT_")}
+    b.send(mavlink.MAVLink_heartbeat_message(heartbeat_type, mavlink.MAV_AUTOPILOT_PX4,
+                                             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                             px4.AUTO_LOITER, mavlink.MAV_STATE_STANDBY, 3))
+    while b.core.supervisor.params is None:
+        b.run_until(b.now - T0 + 0.05)
+        for req in b.of("PARAM_REQUEST_READ"):
+            if req.param_id in px4_params:
+                b.send(mavlink.MAVLink_param_value_message(
+                    req.param_id.encode(), px4_params[req.param_id],
+                    mavlink.MAV_PARAM_TYPE_REAL32, len(px4_params), 0))
+        b.got.clear()
+
+
+@pytest.mark.parametrize("options, refused", [({}, True), ({"force_encoder": True}, False),
+                                              ({"encoder": "coordinated"}, False)])
+def test_the_paper_encoder_is_refused_on_a_real_fixed_wing_unless_forced(options, refused, caplog):
+    b = Bench(**options)
+    up_as_px4(b)
+    for t in range(20, 400, 40):
+        b.send(*tick_without_density(t))
+    assert (b.core.node is None) is refused
+    assert ("refusing --encoder paper on a real fixed-wing" in caplog.text) is refused
+    assert len(b.of("SET_ATTITUDE_TARGET")) == 10, "streamed all the same (neutral when refused)"
+
+
+def test_a_stream_slower_than_asked_is_logged(caplog):
+    b = Bench()
+    b.up()
+    for t in range(20, 2000, 100):  # 10 Hz where 25 Hz was asked for
+        b.send(*tick_without_density(t))
+    b.run_until(b.now - T0 + STATUS_PERIOD_S)
+    assert "the vehicle streams LOCAL_POSITION_NED at 10.0 Hz, 25 Hz asked for" in caplog.text
