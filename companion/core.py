@@ -145,12 +145,11 @@ class CompanionCore:
         """Messages in (counted here) and sent / unsent (counted by the link that sends)."""
         self.bus_counters = BusSendCounters()
         """Filled by the bus socket that sends."""
-        self.flavour = flavour_for("px4", m, k)
         scenario = config.scenario
         self.sensor = SensorFeed(source_for(config.sensor, scenario, k))
         """The particle density (companion.sensor.sources): the vehicle's, synthetic or a device's."""
-        self.supervisor = Supervisor(m, self.flavour, k, scenario.vehicle, scenario.run.rate_hz,
-                                     config.link_timeout_s, arm=config.arm,
+        self.supervisor = Supervisor(m, flavour_for("px4", m, k), k, scenario.vehicle,
+                                     scenario.run.rate_hz, config.link_timeout_s, arm=config.arm,
                                      density_stream=self.sensor.source.asks_vehicle)
         run = scenario.run
         self._time_rate = run.speedup if run.clock == "realtime" else 0.0
@@ -416,7 +415,8 @@ class CompanionCore:
             if c.nonfinite_setpoints & (c.nonfinite_setpoints - 1) == 0:  # 1, 2, 4, ...: logged
                 logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",
                                sample.t_s, c.nonfinite_setpoints, instead)
-        self._last_setpoint = self.flavour.setpoint(sample.stamp_ms, rates, throttle)
+        self._last_setpoint = self.supervisor.flavour.setpoint(sample.stamp_ms, rates, throttle,
+                                                               sample.q_wxyz)
         self._to_vehicle(self._last_setpoint)
         self.supervisor.note_setpoint()
 

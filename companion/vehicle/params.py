@@ -35,6 +35,31 @@ LOITER_PARAMS: dict[str, tuple[float, float, float]] = {
 m/s, what a neighbour whose daemon died flies (companion.swarm.neighbours); no fields of the
 scenario's airframe. Name -> (lowest, highest, PX4's default for an autopilot that lacks it)."""
 REQUESTED_PARAMS = (*PARAM_NAMES, *LOITER_PARAMS)
+"""Every name the daemon asks a PX4 vehicle (or the built-in SITL) for."""
+
+
+@dataclass(frozen=True)
+class ParamSet:
+    """One autopilot's names: `fields` as PARAM_NAMES, `loiter` as LOITER_PARAMS (its radius
+    first, its airspeed second)."""
+
+    fields: dict[str, str]
+    loiter: dict[str, tuple[float, float, float]]
+
+    @property
+    def requested(self) -> tuple[str, ...]:
+        return (*self.fields, *self.loiter)
+
+
+PX4_PARAMS = ParamSet(PARAM_NAMES, LOITER_PARAMS)
+ARDUPLANE_PARAMS = ParamSet(
+    {"AIRSPEED_MIN": "v_min_mps", "AIRSPEED_MAX": "v_max_mps", "CT_OMEGA_MAX": "omega_max_rps",
+     "CT_THR_ACC": "thrust_accel_mps2", "CT_DRAG_K": "drag_coeff_per_m",
+     "GUID_TIMEOUT": "setpoint_timeout_s"},
+    {"WP_LOITER_RAD": (10.0, 1000.0, 60.0), "AIRSPEED_CRUISE": (1.0, 100.0, 12.0)})
+"""ArduPlane's names (4.5 and later: AIRSPEED_MIN/MAX, AIRSPEED_CRUISE; GUID_TIMEOUT, the
+time GUIDED holds an external attitude target, 3 s by default), its defaults for the loiter
+(config.h: LOITER_RADIUS_DEFAULT 60 m, AIRSPEED_CRUISE 12 m/s)."""
 CLOUDTRACK_PARAM = "CT_THR_ACC"
 """Only the built-in SITL has it (the paper airframe's longitudinal model)."""
 """Every name the daemon asks the vehicle for."""
@@ -48,6 +73,8 @@ ATTEMPTS = 5
 class ParamRequests:
     fallback: VehicleConfig
     """Where a parameter the vehicle does not have comes from."""
+    names: ParamSet = PX4_PARAMS
+    """The autopilot's parameter names (companion.vehicle.flavour)."""
     values: dict[str, float] = field(default_factory=dict)
     """Answers so far, by parameter name."""
     answered: set[str] = field(default_factory=set)
@@ -58,16 +85,17 @@ class ParamRequests:
         """Names to request now (never asked, or unanswered for RETRY_S); gives up on a name
         after ATTEMPTS requests."""
         out = []
-        for name in REQUESTED_PARAMS:
+        fields, loiter = self.names.fields, self.names.loiter
+        for name in self.names.requested:
             if name in self.values:
                 continue
             attempts, last = self._asked.get(name, (0, -float("inf")))
             if now_s - last < RETRY_S:
                 continue
             if attempts >= ATTEMPTS:
-                key = PARAM_NAMES.get(name, "PX4's default")
-                value = (float(getattr(self.fallback, key)) if name in PARAM_NAMES
-                         else LOITER_PARAMS[name][2])
+                key = fields.get(name, "the autopilot's default")
+                value = (float(getattr(self.fallback, key)) if name in fields
+                         else loiter[name][2])
                 logger.warning("vehicle has no parameter %s: using the scenario's %s = %g",
                                name, key, value)
                 self.values[name] = value
@@ -78,8 +106,9 @@ class ParamRequests:
 
     def answer(self, name: str, value: float) -> bool:
         """A PARAM_VALUE arrived; True when it was one of ours and in its key's range."""
-        if name in LOITER_PARAMS:
-            lo, hi, _ = LOITER_PARAMS[name]
+        fields, loiter = self.names.fields, self.names.loiter
+        if name in loiter:
+            lo, hi, _ = loiter[name]
             if not lo <= value <= hi:  # NaN too
                 logger.warning("vehicle parameter refused: %s = %r is outside [%g, %g]",
                                name, value, lo, hi)
@@ -87,10 +116,10 @@ class ParamRequests:
             self.values[name] = float(value)
             self.answered.add(name)
             return True
-        if name not in PARAM_NAMES:
+        if name not in fields:
             return False
         try:
-            self.values[name] = key_of(VehicleConfig, PARAM_NAMES[name]).value(name, value)
+            self.values[name] = key_of(VehicleConfig, fields[name]).value(name, value)
         except ScenarioError as exc:
             logger.warning("vehicle parameter refused: %s", exc)
             return False
@@ -104,17 +133,19 @@ class ParamRequests:
 
     @property
     def complete(self) -> bool:
-        return len(self.values) == len(REQUESTED_PARAMS)
+        return len(self.values) == len(self.names.requested)
 
     @property
     def loiter(self) -> tuple[float, float]:
         """(NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s) as the vehicle reports them, once `complete`."""
-        return self.values["NAV_LOITER_RAD"], self.values["FW_AIRSPD_TRIM"]
+        radius, speed = self.names.loiter
+        return self.values[radius], self.values[speed]
 
     def result(self) -> VehicleConfig:
         """The airframe as the vehicle reports it, once `complete` (the scenario's airframe
         choice, which is no vehicle parameter, kept)."""
-        reported = {PARAM_NAMES[n]: v for n, v in self.values.items() if n in PARAM_NAMES}
+        fields = self.names.fields
+        reported = {fields[n]: v for n, v in self.values.items() if n in fields}
         try:
             return replace(self.fallback, **reported)
         except ScenarioError as exc:  # each in range, together not (e.g. FW_AIRSPD_MIN >= MAX)

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cloudtrack.scenario import VehicleConfig
-from companion.vehicle.flavour import VEHICLE_COMPONENT, AutopilotFlavour
+from companion.vehicle.flavour import VEHICLE_COMPONENT, AutopilotFlavour, flavour_for_heartbeat
 from companion.vehicle.params import ParamRequests
 
 logger = logging.getLogger(__name__)
@@ -135,7 +135,8 @@ class Supervisor:
             self.link_epoch += 1
             self.setpoints_since_up = 0
             self._telemetry_s, self._telemetry_asks = None, 0
-            self._requests = ParamRequests(self.fallback)
+            self.flavour = flavour_for_heartbeat(msg, self.mavlink, self.vehicle_sysid)
+            self._requests = ParamRequests(self.fallback, self.flavour.params)
             self._enter(Stage.PARAMS, f"vehicle {self.vehicle_sysid} found (link epoch {self.link_epoch})")
         if kind == "HEARTBEAT" and msg.get_srcComponent() == VEHICLE_COMPONENT:
             self._heartbeat(msg)
