@@ -2,8 +2,8 @@
 """Benchmark of the companion daemon: telemetry-in to setpoint-out latency, in real time.
 
 This process plays N vehicles at 50 Hz over loopback UDP: every 20 ms it sends each daemon one
-tick of telemetry (ATTITUDE_QUATERNION, LOCAL_POSITION_NED, NAMED_VALUE_FLOAT PDENS, one
-time_boot_ms), answers their parameter requests and heartbeats, and times from sending the
+tick of telemetry (ATTITUDE_QUATERNION, NAMED_VALUE_FLOAT PDENS, LOCAL_POSITION_NED, one
+time_boot_ms; the position closes a daemon's tick), answers their parameter requests and heartbeats, and times from sending the
 tick's last message to receiving the SET_ATTITUDE_TARGET stamped with that tick. The daemons are
 real `companion` processes flying the laws (a group of N, each with its N-1 neighbours on the
 swarm bus), on the standard asyncio loop and on uvloop.
@@ -98,7 +98,7 @@ def echo(port: int) -> None:
     while True:
         data, addr = sock.recvfrom(4096)
         for msg in mav.parse_buffer(data) or []:
-            if msg.get_type() == "NAMED_VALUE_FLOAT":
+            if msg.get_type() == "LOCAL_POSITION_NED":  # the last of the tick, as for the daemons
                 sp = ml.MAVLink_set_attitude_target_message(msg.time_boot_ms, 1, 1, 128,
                                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5)
                 sock.sendto(sp.pack(mav), addr)
@@ -132,8 +132,8 @@ class Vehicles:
             x = -300.0 + 16.0 * t_ms / 1000.0
             y = 40.0 * i
             self._send(i, ml.MAVLink_attitude_quaternion_message(t_ms, 1.0, 0, 0, 0, 0, 0, 0))
-            self._send(i, ml.MAVLink_local_position_ned_message(t_ms, x, y, -100.0, 16.0, 0, 0))
             self._send(i, ml.MAVLink_named_value_float_message(t_ms, b"PDENS", 10.0))
+            self._send(i, ml.MAVLink_local_position_ned_message(t_ms, x, y, -100.0, 16.0, 0, 0))
             if record:
                 self.sent_at[(i, t_ms)] = time.perf_counter()
 

@@ -47,7 +47,7 @@ FLOOR_ROUNDS = 300
 
 
 class _CompanionSocket(asyncio.DatagramProtocol):
-    """Vehicle k's minimal companion: answers each PDENS (the end of a tick) with a setpoint."""
+    """Vehicle k's minimal companion: answers each PDENS (one per tick, stamped with it) with a setpoint."""
 
     def __init__(self, k: int, answer: bool):
         self.k = k

@@ -93,11 +93,12 @@ class ParamRequests:
             if now_s - last < RETRY_S:
                 continue
             if attempts >= ATTEMPTS:
-                key = fields.get(name, "the autopilot's default")
-                value = (float(getattr(self.fallback, key)) if name in fields
-                         else loiter[name][2])
-                logger.warning("vehicle has no parameter %s: using the scenario's %s = %g",
-                               name, key, value)
+                if name in fields:
+                    value = float(getattr(self.fallback, fields[name]))
+                    source = f"the scenario's {fields[name]}"
+                else:
+                    value, source = loiter[name][2], "the autopilot's default"
+                logger.warning("vehicle has no parameter %s: using %s = %g", name, source, value)
                 self.values[name] = value
                 continue
             self._asked[name] = (attempts + 1, now_s)
