@@ -9,9 +9,11 @@
     out = core.stop(now_s)                      # SIGINT/SIGTERM: hold, then `core.closed`
 
 `now_s` is the caller's monotonic wall time (the link and the real-time split are wall-time
-things); the laws run on the vehicle's time, in its telemetry. Every decision of the daemon is
+things); the laws run on mission time, from the vehicle's telemetry. Every decision of the daemon is
 here: telemetry drives the loop, each complete tick (companion.vehicle.telemetry) answered in
-the same event: the bus heard, the node built when the vehicle's parameters are known (and
+the same event: the particle density's newest reading taken (companion.sensor.sources), the
+mission time known (companion.vehicle.mission_clock: until then the neutral setpoint), the bus
+heard, the node built when the vehicle's parameters are known (and
 built afresh when the vehicle's time goes back: it restarted), the node's `fly`, the
 SET_ATTITUDE_TARGET stamped with the tick's time_boot_ms (the lockstep answer). The rest of the
 tick (the node's `finish`: the leader node's mission and guidance step, this UAV's state onto
@@ -44,13 +46,13 @@ from companion.control.speed_loop import SpeedLoopParams
 from companion.control.tick import ControlParams
 from companion.counters import BusSendCounters, LinkCounters
 from companion.node import UavNode, neutral_throttle
+from companion.sensor.sources import SensorFeed, source_for
 from companion.swarm.inbox import BusInbox
 from companion.swarm.wire import encode_group, encode_member
 from companion.vehicle.flavour import encoder_for, flavour_for
-from companion.vehicle.supervisor import Stage, Supervisor
-from companion.sensor.sources import SensorFeed, source_for
 from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.params import CLOUDTRACK_PARAM
+from companion.vehicle.supervisor import Stage, Supervisor
 from companion.vehicle.telemetry import TelemetryLimits, TickAssembler, VehicleSample
 
 logger = logging.getLogger(__name__)
