@@ -251,5 +251,5 @@ def hostile_tick(m, rng: random.Random, t_ms: int, plausible: bool = False) -> l
         else:
             q = [2.0, 0.3, 0.0, 0.0]
     return [m.MAVLink_attitude_quaternion_message(stamp, *q, 0.0, 0.0, 0.0),
-            m.MAVLink_local_position_ned_message(stamp, *pos, *vel),
-            m.MAVLink_named_value_float_message(stamp, b"PDENS", dens)]
+            m.MAVLink_named_value_float_message(stamp, b"PDENS", dens),
+            m.MAVLink_local_position_ned_message(stamp, *pos, *vel)]

@@ -35,12 +35,20 @@ log = logging.getLogger("ground.run")
 
 GCS_TELEMETRY_HZ = 25.0
 """Rate of the positions the ground station records (and the report is made from)."""
-def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str,
+
+
+def mission_epoch_text(unix_s: float) -> str:
+    """The run's mission epoch as given to the SITL and to every daemon: whole milliseconds,
+    so that the vehicles' SYSTEM_TIME maps their boot onto it exactly (mission time = sim time)."""
+    return f"{unix_s:.3f}"
+
+
+def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str, epoch: str,
               reach: Ports | None = None) -> list[str]:
     """`reach`: where the vehicles send to their companions and the ground station (a relay's
     ports; default `ports`)."""
     reach = reach or ports
-    return entry_point("sitl") + [
+    return entry_point("sitl") + ["--epoch", epoch,
         "--scenario", str(scenario_path), "--clock", clock, "--duration", f"{sc.run.duration_s:g}",
         "--listen-port-base", str(ports.vehicle(1)), "--companion-host", "127.0.0.1",
         "--companion-port-base", str(reach.companion(1)), "--gcs-host", "127.0.0.1",
@@ -49,12 +57,12 @@ def sitl_argv(scenario_path: Path, sc: Scenario, ports: Ports, clock: str,
     ]
 
 
-def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int,
+def companion_argv(scenario_path: Path, sc: Scenario, ports: Ports, k: int, epoch: str,
                    reach: Ports | None = None) -> list[str]:
     """`reach`: where the bus peers are sent to (a relay's ports; default `ports`)."""
     reach = reach or ports
     argv = entry_point("companion") + [
-        "--scenario", str(scenario_path), "--uav", str(k), "--arm",
+        "--scenario", str(scenario_path), "--uav", str(k), "--arm", "--mission-epoch", epoch,
         "--vehicle", f"udpin://127.0.0.1:{ports.companion(k)}",
         "--bus-bind", f"127.0.0.1:{ports.bus(k)}",
     ]
@@ -157,10 +165,12 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
             return []
         return ["--signing-key", signing_key, "--signing-state", str(logs / f"signing-{name}.json")]
 
-    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock, relays) + signing("sitl"),
-                      logs / "sitl.log")]
+    epoch = mission_epoch_text(time.time())  # the run's start: one mission time for the swarm
+    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock, epoch, relays)
+                      + signing("sitl"), logs / "sitl.log")]
     children += [Child(f"companion UAV {k}",
-                       companion_argv(scenario_path, sc, ports, k, relays) + signing(f"companion-{k}"),
+                       companion_argv(scenario_path, sc, ports, k, epoch, relays)
+                       + signing(f"companion-{k}"),
                        logs / f"companion-{k}.log") for k in range(1, sc.n_uav + 1)]
     progress = Progress(sc, quiet)
     wall0 = time.monotonic()

@@ -66,7 +66,7 @@ def test_a_vehicle_at_a_standstill_gets_the_neutral_setpoint_not_a_crash():
     assert b.core.node.leader is not None, "flying the laws"
     b.got.clear()
     still = tick(2000)
-    still[1] = mavlink.MAVLink_local_position_ned_message(2000, -118.0, -80.0, -100.0, 0.0, 0.0, 0.0)
+    still[2] = mavlink.MAVLink_local_position_ned_message(2000, -118.0, -80.0, -100.0, 0.0, 0.0, 0.0)
     b.send(*still)  # V = 0: Eq. (33)'s B is singular there
     sp, = b.of("SET_ATTITUDE_TARGET")
     assert (sp.time_boot_ms, sp.body_roll_rate, sp.body_pitch_rate, sp.body_yaw_rate) == (2000, 0, 0, 0)
