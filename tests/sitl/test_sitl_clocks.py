@@ -21,6 +21,15 @@ def _scripted_setpoints(t_ms: int) -> tuple[float, float, float, float]:
     return (0.05 * math.sin(t_ms / 700), 0.1 * math.cos(t_ms / 300), 0.3, 0.4 + 0.3 * math.sin(t_ms / 500))
 
 
+def first_copies(datagrams: list[bytes]) -> list[tuple[int, bytes]]:
+    """Every message of the datagrams as (id, payload), each only where it first came: a tick
+    resent after a late answer (the lockstep resend) repeats its messages with new sequence
+    numbers, and when that happens depends on the machine's load, not on the sim."""
+    parser = mavlink.MAVLink(None)
+    msgs = [m for d in datagrams for m in parser.parse_buffer(d) or []]
+    return list(dict.fromkeys((m.get_msgId(), bytes(m.get_payload())) for m in msgs))
+
+
 async def _lockstep_run(start_sitl, seed: int) -> tuple[list[bytes], list[bytes]]:
     sitl = await start_sitl(seed=seed, duration_s=3.0)
     c = sitl.companions[1]
@@ -36,15 +45,16 @@ async def test_two_lockstep_runs_with_one_seed_and_one_setpoint_sequence_are_byt
     companion_a, gcs_a = await _lockstep_run(start_sitl, seed=7)
     companion_b, gcs_b = await _lockstep_run(start_sitl, seed=7)
     assert len(companion_a) > 150  # 3 s of 50 Hz ticks
-    assert companion_a == companion_b
+    assert first_copies(companion_a) == first_copies(companion_b)
     assert gcs_a == gcs_b
 
 
 async def test_another_seed_gives_other_sensor_readings(start_sitl):
     companion_a, _ = await _lockstep_run(start_sitl, seed=7)
     companion_b, _ = await _lockstep_run(start_sitl, seed=8)
-    assert len(companion_a) == len(companion_b)
-    assert companion_a != companion_b
+    a, b = first_copies(companion_a), first_copies(companion_b)
+    assert len(a) == len(b)
+    assert a != b
 
 
 async def test_a_companion_that_stops_answering_is_given_up_and_its_vehicle_fails_safe(start_sitl):
@@ -118,6 +128,7 @@ async def test_lockstep_waits_at_start_for_a_companion_that_starts_late(start_si
     assert len(heard) >= 2 and {m.get_type() for m in heard} == {"HEARTBEAT"}
     answerer = TickAnswerer(c, 1, lambda t: (0.0, 0.0, 0.0, 0.5))
     c.send(c.mav.heartbeat_encode(18, 8, 0, 0, 0), sitl.address(1, Link.COMPANION))
-    await c.wait_for(lambda m: len(answerer.ticks) >= 50)
-    assert answerer.ticks[:50] == list(range(0, 1000, 20))  # it joined from t = 0
+    await c.wait_for(lambda m: len(set(answerer.ticks)) >= 50)
+    ticks = list(dict.fromkeys(answerer.ticks))  # a tick resent after a late answer comes twice
+    assert ticks[:50] == list(range(0, 1000, 20))  # it joined from t = 0
     assert sitl.server.gate.presence[1] is Presence.PRESENT
