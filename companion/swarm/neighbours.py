@@ -47,6 +47,7 @@ neighbour whose stamps jump back by more than the timeout has restarted: its his
 from __future__ import annotations
 
 import enum
+import math
 from collections import deque
 from dataclasses import dataclass, field, replace
 
@@ -81,17 +82,24 @@ class NeighbourLimits:
 
     def follows(self, prev: MemberState | None, s: MemberState) -> bool:
         """`s` is a vehicle's state, and where a vehicle in state `prev` (None: unknown) can
-        be (module docstring)."""
-        if float(np.linalg.norm(s.vel_ned_mps)) > self.max_speed_mps:
+        be (module docstring). Plain floats: it runs for every state heard (9 a tick with 9
+        neighbours), where numpy's per-call cost on 3-vectors was most of it."""
+        vn, ve, vd = s.vel_ned_mps.tolist()
+        if math.sqrt(vn * vn + ve * ve + vd * vd) > self.max_speed_mps:
             return False
         if prev is None:
             return True
         dt = s.t_s - prev.t_s
         if dt <= 0.0:
             return True
-        predicted = prev.pos_ned_m + 0.5 * (prev.vel_ned_mps + s.vel_ned_mps) * dt
+        (pn, pe, pd), (qn, qe, qd) = prev.pos_ned_m.tolist(), prev.vel_ned_mps.tolist()
+        un, ue, ud = s.pos_ned_m.tolist()
+        # off the trapezoid p + (v + v') dt / 2
+        en = un - (pn + 0.5 * (qn + vn) * dt)
+        ee = ue - (pe + 0.5 * (qe + ve) * dt)
+        ed = ud - (pd + 0.5 * (qd + vd) * dt)
         tol = self.max_accel_mps2 * dt * dt + POSITION_NOISE_M
-        return float(np.linalg.norm(s.pos_ned_m - predicted)) <= tol
+        return math.sqrt(en * en + ee * ee + ed * ed) <= tol
 
 
 class Standing(enum.Enum):

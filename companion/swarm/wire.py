@@ -59,8 +59,9 @@ class MemberState:
         or NaN (no leader yet), never infinite or negative: what may go on, and come off,
         the bus."""
         e = self.formation_error_m
-        return (bool(np.isfinite(self.pos_ned_m).all() and np.isfinite(self.vel_ned_mps).all()
-                     and np.isfinite(self.acc_cmd_ned_mps2).all()) and math.isfinite(self.density)
+        isfinite = math.isfinite  # plain floats: checked for every state sent and heard
+        return (all(map(isfinite, self.pos_ned_m.tolist())) and all(map(isfinite, self.vel_ned_mps.tolist()))
+                and all(map(isfinite, self.acc_cmd_ned_mps2.tolist())) and isfinite(self.density)
                 and (math.isnan(e) or 0.0 <= e < math.inf))
 
 
