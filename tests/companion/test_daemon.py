@@ -95,6 +95,8 @@ async def test_in_real_time_a_stop_between_the_halves_of_a_tick_loses_nothing_an
         d = h.daemon
         assert d.core.closed and d._timer is None and d.bus._sock is None
         d._on_timer()  # a stray timer after the sockets closed (issue 14's crash) does nothing
+        d._on_vehicle(tick(80))  # nor a tick delivered late: no half of it runs, no send on the
+        assert d.core.counters.ticks == 3 and d._timer is None  # closed bus (BusClosed) or link
         codec, decoder, sent = MavCodec(250, 191, dialect=load()), BusDecoder(), []
         with contextlib.suppress(BlockingIOError):
             while True:
