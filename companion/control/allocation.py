@@ -4,11 +4,20 @@ The follower's acceleration is a^n = R_v^n B u^v with u^v = [Vdot, q, r] (Eq. 32
 u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is commanded 0.
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
 (the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
+
+Each law is here twice, for a reason: `body_rate_commands` and `commanded_acceleration` take N
+followers at once (the offline simulation, the sweep, a test), `body_rate_command_one` and
+`commanded_acceleration_one` one follower in plain floats (a daemon's tick, where numpy's
+per-call cost on (1, 3) arrays is most of the vectorised functions' time). The control tick
+(companion.control.tick) takes the second for N = 1; tests/control/test_allocation.py checks
+the two agree to 1e-12 over random inputs.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
 import numpy as np
 
 from cloudtrack.scenario import VehicleConfig
@@ -70,3 +79,32 @@ def commanded_acceleration(R_vn: np.ndarray, speed: np.ndarray, command: BodyRat
     output can be far beyond what the airframe delivers)."""
     u = np.stack([command.vdot_mps2, command.rates_rps[..., 1], command.rates_rps[..., 2]], -1)
     return np.einsum("...ij,...jk,...k->...i", np.asarray(R_vn, dtype=float), B(speed), u)
+
+
+def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
+                          limits: VehicleConfig, dt_s: float) -> tuple[float, float, float]:
+    """`body_rate_commands` for one follower in plain floats (the module docstring says why
+    both exist): R_vn (3, 3), speed m/s, a_ned (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn.tolist()
+    an, ae, ad = a_ned.tolist()
+    speed = float(speed_mps)
+    if speed <= 0.0:
+        raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {speed}")
+    ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
+    ay = r01 * an + r11 * ae + r21 * ad
+    az = r02 * an + r12 * ae + r22 * ad
+    q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
+    scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
+    vdot = min(max(ax, (limits.v_min_mps - speed) / dt_s), (limits.v_max_mps - speed) / dt_s)
+    return vdot, q * scale, r * scale
+
+
+def commanded_acceleration_one(R_vn: np.ndarray, speed_mps: float, vdot_mps2: float, q_rps: float,
+                               r_rps: float) -> np.ndarray:
+    """`commanded_acceleration` for one follower in plain floats (the module docstring says
+    why both exist): R_v^n B u^v (Eq. 32), (3,) m/s^2."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn.tolist()
+    V = float(speed_mps)
+    bx, by, bz = vdot_mps2, V * r_rps, -V * q_rps  # B u^v (Eq. 33)
+    return np.array([r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
+                     r20 * bx + r21 * by + r22 * bz])

@@ -28,8 +28,10 @@ from cloudtrack.sensor import SensorNoise
 from companion.control import avoidance, guidance, mission
 from companion.control.allocation import (
     BodyRateCommand,
+    body_rate_command_one,
     body_rate_commands,
     commanded_acceleration,
+    commanded_acceleration_one,
 )
 from companion.control.estimation import (
     FitSettings,
@@ -307,6 +309,11 @@ class FollowerCommand:
         """The acceleration the limited command produces, (N, 3): what neighbours are told as
         a_o,j. The raw a_i fed back through the neighbours' Eq. (40) amplifies near a close
         pass. Computed when first asked (a daemon's tick does not)."""
+        if self.own.speed_mps.shape == (1,):  # one follower: plain floats (allocation's docstring)
+            b = self.body
+            _, q, r = b.rates_rps[0].tolist()
+            return commanded_acceleration_one(self.own.R_vn[0], self.own.speed_mps[0],
+                                              float(b.vdot_mps2[0]), q, r)[None]
         return commanded_acceleration(self.own.R_vn, self.own.speed_mps, self.body)
 
 
@@ -367,7 +374,12 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
         filtered = filter_acceleration(own.pos_ned_m, own.vel_ned_mps, own.R_vn, own.speed_mps,
                                        a, obstacles, params.safety, rings, params.dt_s)
         a = filtered.acc_ned_mps2
-    body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s)
+    if own.speed_mps.shape == (1,):  # one follower (a daemon): plain floats, allocation's docstring
+        vdot, q, r = body_rate_command_one(own.R_vn[0], own.speed_mps[0], a[0], params.limits,
+                                           params.dt_s)
+        body = BodyRateCommand(np.array([vdot]), np.array([[0.0, q, r]]))
+    else:
+        body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s)
     gamma = flight_path_angle(own.R_vn)
     speed_loop = speed_loop_throttle(speed_state, params.speed_loop, body.vdot_mps2,
                                      own.speed_mps, gamma, params.dt_s)

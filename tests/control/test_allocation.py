@@ -6,7 +6,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from cloudtrack.scenario import VehicleConfig
-from companion.control.allocation import B, B_inv, body_rate_commands
+from companion.control.allocation import (
+    B, B_inv, body_rate_command_one, body_rate_commands, commanded_acceleration,
+    commanded_acceleration_one,
+)
 from companion.control.frames import rot_y, rot_z
 
 LIMITS = VehicleConfig()
@@ -73,3 +76,22 @@ def test_vdot_keeps_the_speed_within_v_min_v_max():
     a = np.array([[5.0, 0, 0], [-5.0, 0, 0], [-5.0, 0, 0]])
     cmd = body_rate_commands(R, V, a, LIMITS, DT)
     np.testing.assert_allclose(cmd.vdot_mps2, [0.0, -0.5, -5.0])
+
+
+def test_eq34_for_one_follower_in_plain_floats_equals_the_vectorised_law():
+    """The daemon's one-follower path (plain floats) and the offline simulation's vectorised one
+    are the same law: Eq. (34) with the limits, and Eq. (32) back to NED, agree to 1e-12 over
+    random frames, speeds and accelerations, clipped ones included."""
+    rng = np.random.default_rng(14)
+    n = 2000
+    R = _random_frames(rng, n)
+    V = rng.uniform(LIMITS.v_min_mps - 2.0, LIMITS.v_max_mps + 2.0, n)  # past the speed limits too
+    a = rng.normal(0.0, 15.0, (n, 3))  # rates up to several omega_max: the scaling acts
+    vec = body_rate_commands(R, V, a, LIMITS, DT)
+    one = np.array([body_rate_command_one(R[i], V[i], a[i], LIMITS, DT) for i in range(n)])
+    np.testing.assert_allclose(one[:, 0], vec.vdot_mps2, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(one[:, 1:], vec.rates_rps[:, 1:], rtol=0.0, atol=1e-12)
+    assert np.mean(np.linalg.norm(vec.rates_rps, axis=1) >= LIMITS.omega_max_rps - 1e-9) > 0.2
+    acc = commanded_acceleration(R, V, vec)
+    acc_one = np.array([commanded_acceleration_one(R[i], V[i], *one[i]) for i in range(n)])
+    np.testing.assert_allclose(acc_one, acc, rtol=0.0, atol=1e-12)
