@@ -17,7 +17,11 @@ one's setpoint waits for the CPU the others spend before theirs: that column is 
 push down.
 
     .venv/bin/python scripts/bench_latency.py [--daemons 1 3 10] [--seconds 10] [--loops asyncio uvloop]
-                                              [--repeat N]
+                                              [--repeat N] [--base DIR]
+
+`--base DIR` also runs the daemons of another checkout (e.g. `git worktree add ../base <commit>`
+with its `.venv` linked) against the same floor, right after this tree's, so that the two
+compare in one run (`tree` column: this / base).
 """
 
 from __future__ import annotations
@@ -246,21 +250,23 @@ def run_floor(n: int, seconds: float) -> Result:
             p.wait()
 
 
-def run_daemons(n: int, seconds: float, loop: str, workdir: Path) -> Result:
+def run_daemons(n: int, seconds: float, loop: str, workdir: Path, tree: Path = ROOT) -> Result:
+    """n daemons of `tree`'s code (run in its root, with its venv's interpreter)."""
     scenario = workdir / f"bench{n}.toml"
     scenario.write_text(scenario_text(n))
     ports = free_ports(2 * n)
     vehicle_ports, bus_ports = ports[:n], ports[n:]
     procs = []
     for k in range(1, n + 1):
-        args = [sys.executable, "-m", "companion.cli", "--scenario", str(scenario), "--uav", str(k),
+        python = sys.executable if tree == ROOT else str(tree / ".venv" / "bin" / "python")
+        args = [python, "-m", "companion.cli", "--scenario", str(scenario), "--uav", str(k),
                 "--vehicle", f"udpin://{HOST}:{vehicle_ports[k - 1]}",
                 "--bus-bind", f"{HOST}:{bus_ports[k - 1]}", "--event-loop", loop,
                 "--log-level", LOG_LEVEL]
         for j in range(n):
             if j != k - 1:
                 args += ["--bus-peer", f"{HOST}:{bus_ports[j]}"]
-        procs.append(subprocess.Popen(args, cwd=ROOT))
+        procs.append(subprocess.Popen(args, cwd=tree))
     try:
         return measure(vehicle_ports, seconds, [p.pid for p in procs])
     finally:
@@ -285,6 +291,7 @@ def main() -> None:
                    help="measure each size this many times, floor and daemons again each time, "
                         "and end with the median ratio per size and loop (the floor's own p99 "
                         "moves by tens of percent from run to run)")
+    p.add_argument("--base", type=Path, help="also run this checkout's daemons (see above)")
     p.add_argument("--echo", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.echo:
@@ -293,26 +300,34 @@ def main() -> None:
     print(f"telemetry-in to setpoint-out at {RATE_HZ:g} Hz, real time, {args.seconds:g} s each "
           "(ms; floor: bare pymavlink echo, same UDP path, same run)")
     print("cpu: CPU time per process and tick (ms), floor's / daemons'")
-    print(f"{'daemons':>7} {'loop':>8} {'floor med':>9} {'floor p99':>9} {'med':>7} {'p99':>7} "
-          f"{'p99/floor':>9} {'cpu':>11} {'unanswered':>10}")
-    ratios: dict[tuple[int, str], list[float]] = {}
+    trees = [("this", ROOT)] + ([("base", args.base.resolve())] if args.base else [])
+    print(f"{'daemons':>7} {'loop':>8} {'tree':>4} {'floor med':>9} {'floor p99':>9} {'med':>7} "
+          f"{'p99':>7} {'p99/floor':>9} {'cpu':>11} {'cpu/floor':>9} {'unanswered':>10}")
+    ratios: dict[tuple[int, str, str], list[float]] = {}
+    cpu_ratios: dict[tuple[int, str, str], list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.daemons:
             for _ in range(args.repeat):
                 floor = run_floor(n, args.seconds)
                 floor_med, floor_p99 = stats(floor.latencies_s)
                 for loop in args.loops:
-                    r = run_daemons(n, args.seconds, loop, Path(tmp))
-                    med, p99 = stats(r.latencies_s)
-                    ratios.setdefault((n, loop), []).append(p99 / floor_p99)
-                    cpu = f"{floor.cpu_per_tick_ms:.2f}/{r.cpu_per_tick_ms:.2f}"
-                    print(f"{n:>7} {loop:>8} {floor_med:>9.3f} {floor_p99:>9.3f} {med:>7.3f} "
-                          f"{p99:>7.3f} {p99 / floor_p99:>9.2f} {cpu:>11} {r.unanswered:>10}",
-                          flush=True)
+                    for name, tree in trees:
+                        r = run_daemons(n, args.seconds, loop, Path(tmp), tree)
+                        med, p99 = stats(r.latencies_s)
+                        cpu_ratio = r.cpu_per_tick_ms / floor.cpu_per_tick_ms
+                        ratios.setdefault((n, loop, name), []).append(p99 / floor_p99)
+                        cpu_ratios.setdefault((n, loop, name), []).append(cpu_ratio)
+                        cpu = f"{floor.cpu_per_tick_ms:.2f}/{r.cpu_per_tick_ms:.2f}"
+                        print(f"{n:>7} {loop:>8} {name:>4} {floor_med:>9.3f} {floor_p99:>9.3f} "
+                              f"{med:>7.3f} {p99:>7.3f} {p99 / floor_p99:>9.2f} {cpu:>11} "
+                              f"{cpu_ratio:>9.2f} {r.unanswered:>10}", flush=True)
     if args.repeat > 1:
-        print("p99/floor over the repeats: median (min..max)")
-        for (n, loop), values in ratios.items():
-            print(f"{n:>7} {loop:>8} {np.median(values):.2f} ({min(values):.2f}..{max(values):.2f})")
+        print("over the repeats: median (min..max) of p99/floor and of cpu/floor")
+        for key, values in ratios.items():
+            n, loop, name = key
+            c = cpu_ratios[key]
+            print(f"{n:>7} {loop:>8} {name:>4} {np.median(values):.2f} ({min(values):.2f}.."
+                  f"{max(values):.2f})  {np.median(c):.2f} ({min(c):.2f}..{max(c):.2f})")
 
 
 if __name__ == "__main__":
