@@ -60,7 +60,8 @@ class MemberState:
         the bus."""
         e = self.formation_error_m
         isfinite = math.isfinite  # plain floats: checked for every state sent and heard
-        return (all(map(isfinite, self.pos_ned_m.tolist())) and all(map(isfinite, self.vel_ned_mps.tolist()))
+        return (all(map(isfinite, self.pos_ned_m.tolist()))
+                and all(map(isfinite, self.vel_ned_mps.tolist()))
                 and all(map(isfinite, self.acc_cmd_ned_mps2.tolist())) and isfinite(self.density)
                 and (math.isnan(e) or 0.0 <= e < math.inf))
 
