@@ -21,7 +21,7 @@ UAV: both variants make the same call, and its time is shown on its own. Both mu
 targets, accelerations, rates, throttles and speed-loop states to within 1e-6, else the run
 stops with BaselineMismatch. Times are the minimum over several runs of time.perf_counter.
 
-The safety filter (companion/control/safety.py) is left out of that comparison (the baseline
+The safety filter (companion.control.safety) is left out of that comparison (the baseline
 does not have it) and timed on its own beside it: one daemon's follower tick without and with
 the filter, and the filter's call alone, for N - 1 neighbours (target: under 100 µs with 9).
 

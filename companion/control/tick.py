@@ -7,7 +7,8 @@ Two halves, because on the wire they run on different nodes:
   minus the group's cancelled patches) -> mission state machine -> the leader's next state
   (Eq. 11-26, or a search heading).
 - `follower_tick` (every UAV, vectorised over any number of them): desired p, v, a (Eq. 8-10)
-  -> Eq. (40) with the neighbours as obstacles -> the safety filter (companion.control.safety:
+  -> Eq. (40) with the neighbours as obstacles -> around holders' circles by rule
+  (companion.control.safety.roundabout) -> the safety filter (companion.control.safety:
   unchanged unless a pair is at risk) -> Eq. (34) -> throttle from the speed loop
   (`follower_command`: the same, with the speed loop's next state left until asked for).
 
@@ -45,6 +46,7 @@ from companion.control.formation import FormationTarget, desired_states
 from companion.control.frames import WindFrame, flight_path_angle
 from companion.control.leader import LeaderState
 from companion.control.safety import Rings, SafetyParams, SafetyResult, filter_acceleration
+from companion.control.safety.roundabout import route_around_rings
 from companion.control.speed_loop import (
     SpeedLoopParams,
     SpeedLoopState,
@@ -364,6 +366,8 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
                           params.gains)
     filtered = None
     if params.safety is not None:
+        a = route_around_rings(own.pos_ned_m, own.vel_ned_mps, own.speed_mps, target.pos_ned_m,
+                               target.vel_ned_mps, a, rings, params.safety)
         filtered = filter_acceleration(own.pos_ned_m, own.vel_ned_mps, own.R_vn, own.speed_mps,
                                        a, obstacles, params.safety, rings, params.dt_s)
         a = filtered.acc_ned_mps2

@@ -57,6 +57,10 @@ class OfflineRun:
     groups: tuple[mission.GroupState, ...] = ()
     min_separation_physics_m: float = math.inf
     """The smallest distance of any pair at any physics step (the record is at the control rate)."""
+    min_separation_physics_pair: tuple[int, int] | None = None
+    """The UAV ids of that pair (None: fewer than two UAVs)."""
+    min_separation_physics_t_s: float = math.nan
+    """When, s."""
     safety_active_ticks: int = 0
     """Follower ticks at which the safety filter changed the command."""
     unsafe_events: int = 0
@@ -107,7 +111,8 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
     t_rec = np.zeros(n_steps + 1)
     pos_rec = np.zeros((n_steps + 1, n, 3))
     pos_rec[0] = state.pos_ned_m
-    min_sep, active_ticks, unsafe_events = min_pairwise_distance(state.pos_ned_m), 0, 0
+    closest = _Closest.start(state.pos_ned_m)
+    active_ticks, unsafe_events = 0, 0
     unsafe_prev = np.zeros(n, dtype=bool)
     wall0 = time.perf_counter()
     report_every = max(1, n_steps // 100)
@@ -152,9 +157,9 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
         acc_prev = cmd.acc_achieved_ned_mps2
         rates = rate_encoder.body_rates(t, own.vel_ned_mps, state.R_vn, own.speed_mps, cmd.body.rates_rps)
         command = vehicle_model.VehicleCommand(rates, cmd.throttle)
-        for _ in range(PHYSICS_SUBSTEPS):
+        for sub in range(PHYSICS_SUBSTEPS):
             state = model.step(state, command, dt / PHYSICS_SUBSTEPS)
-            min_sep = min(min_sep, min_pairwise_distance(state.pos_ned_m))
+            closest.update(state.pos_ned_m, t + (sub + 1) * dt / PHYSICS_SUBSTEPS)
         t_rec[k + 1] = (k + 1) * dt
         pos_rec[k + 1] = state.pos_ned_m
         if progress is not None and (k + 1) % report_every == 0:
@@ -162,7 +167,34 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
 
     record = RunRecord.for_scenario(scenario, t_rec, pos_rec, ids, holders, formed_t,
                                     time.perf_counter() - wall0)
-    return OfflineRun(record, events, tuple(groups), min_sep, active_ticks, unsafe_events)
+    pair = None if closest.i < 0 else (int(ids[closest.i]), int(ids[closest.j]))
+    return OfflineRun(record, events, tuple(groups), closest.dist_m, pair, closest.t_s,
+                      active_ticks, unsafe_events)
+
+
+@dataclass
+class _Closest:
+    """The closest pair so far at the physics rate: distance, rows i < j, time."""
+
+    dist_m: float
+    i: int
+    j: int
+    t_s: float
+
+    @classmethod
+    def start(cls, pos_ned_m: np.ndarray) -> "_Closest":
+        c = cls(math.inf, -1, -1, math.nan)
+        c.update(pos_ned_m, 0.0)
+        return c
+
+    def update(self, pos_ned_m: np.ndarray, t_s: float) -> None:
+        d = min_pairwise_distance(pos_ned_m)
+        if d < self.dist_m:  # rare: find which pair
+            diff = pos_ned_m[:, None, :] - pos_ned_m[None, :, :]
+            dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+            dist[np.tril_indices(len(dist))] = np.inf
+            i, j = np.unravel_index(int(dist.argmin()), dist.shape)
+            self.dist_m, self.i, self.j, self.t_s = d, int(i), int(j), float(t_s)
 
 
 def _own(state: vehicle_model.VehicleState, encoder: RateEncoder) -> OwnState:

@@ -16,12 +16,16 @@ import time
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cloudtrack.scenario import parse_scenario
 from ground.report.record import RunRecord
 from ground.report.summary import min_separation, summarize
+
+if TYPE_CHECKING:  # the simulation is imported on the worker only
+    from ground.offline.simulation import OfflineRun
 
 RADIUS_TOLERANCE = 0.05
 """|mean holding radius - r_d| / r_d of a held maximum for the run to succeed."""
@@ -53,6 +57,17 @@ class Outcome:
     """Closest pair before the formation converged (the whole run if it never did)."""
     min_separation_after_m: float
     """Closest pair from convergence on; NaN if it never converged."""
+    min_separation_physics_m: float
+    """Closest pair at any physics step (the two above are at the control rate); NaN when the
+    record was not flown here."""
+    min_separation_physics_pair: str
+    """Its UAV ids, 'i-j' ('' when not known)."""
+    min_separation_physics_t_s: float
+    """When it was, s."""
+    safety_active_ticks: int
+    """Follower ticks at which the safety filter changed Eq. (40)'s command."""
+    unsafe_events: int
+    """Times a follower's filter found no command keeping d_s (each onset once)."""
     sim_time_s: float
     wall_time_s: float
     real_time_factor: float
@@ -74,11 +89,13 @@ def fly_world(world: int, toml_text: str, path: str) -> Outcome:
         run = simulate(scenario)
     except Exception as exc:  # a run that raises is a result of the sweep, not its end
         return failed_outcome(world, f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0)
-    return judge(world, run.record, time.perf_counter() - wall0)
+    return judge(world, run.record, time.perf_counter() - wall0, run)
 
 
-def judge(world: int, record: RunRecord, wall_time_s: float) -> Outcome:
-    """The Outcome of a flown run."""
+def judge(world: int, record: RunRecord, wall_time_s: float,
+          run: "OfflineRun | None" = None) -> Outcome:
+    """The Outcome of a flown run; `run` (the simulation's own result) adds what the record at
+    the control rate does not have: the closest pair at the physics rate, the filter's counts."""
     s = summarize(record)
     r_d = s["r_d_m"]
     errors, t_holds, holders = [], [], []
@@ -110,6 +127,12 @@ def judge(world: int, record: RunRecord, wall_time_s: float) -> Outcome:
         converged_t_s=math.nan if conv is None else float(conv),
         min_separation_forming_m=math.nan if forming is None else forming["min_m"],
         min_separation_after_m=math.nan if after is None else after["min_m"],
+        min_separation_physics_m=math.nan if run is None else float(run.min_separation_physics_m),
+        min_separation_physics_pair=("" if run is None or run.min_separation_physics_pair is None
+                                     else "-".join(map(str, run.min_separation_physics_pair))),
+        min_separation_physics_t_s=math.nan if run is None else float(run.min_separation_physics_t_s),
+        safety_active_ticks=0 if run is None else int(run.safety_active_ticks),
+        unsafe_events=0 if run is None else int(run.unsafe_events),
         sim_time_s=float(sim),
         wall_time_s=float(wall_time_s),
         real_time_factor=float(sim / wall_time_s) if wall_time_s > 0 else math.nan,
@@ -120,8 +143,8 @@ def judge(world: int, record: RunRecord, wall_time_s: float) -> Outcome:
 
 def failed_outcome(world: int, error: str, wall_time_s: float) -> Outcome:
     nan = math.nan
-    return Outcome(world, False, 0, False, 0, nan, "", "", nan, nan, nan, nan, nan,
-                   float(wall_time_s), nan, error)
+    return Outcome(world, False, 0, False, 0, nan, "", "", nan, nan, nan, nan, nan, "", nan, 0, 0,
+                   nan, float(wall_time_s), nan, error)
 
 
 def thin(record: RunRecord, rate_hz: float) -> RunRecord:

@@ -1,4 +1,4 @@
-"""The safety layer (companion/control/safety.py) closed around the SITL's vehicle model: two
+"""The safety layer (companion.control.safety) closed around the SITL's vehicle model: two
 UAVs, or two groups of three, on collision courses at the same altitude never come closer than
 d_s, measured at every physics step; the filter leaves Eq. (40)'s command alone when nothing is
 at risk, treats a stale neighbour by its reachable set, says when it cannot keep d_s, and keeps
@@ -77,7 +77,12 @@ def meeting(point, heading_deg, speed, time_s):
 # --------------------------------------------------------------------------- two UAVs
 
 
-@pytest.mark.parametrize("speed", [12.0, 16.0, 22.0])
+V_MIN, V_MAX = VPARAMS.v_min_mps, VPARAMS.v_max_mps
+SPEEDS = (V_MIN, 0.5 * (V_MIN + V_MAX), V_MAX)
+"""The encounters are flown at the airframe's slowest, middle and fastest commanded speeds."""
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
 @pytest.mark.parametrize("lateral_m", [0.0, 4.0])
 def test_head_on_pair_never_comes_below_d_s(speed, lateral_m):
     # Given two UAVs on the same line (or 4 m apart), nose to nose, 12 s from meeting
@@ -95,7 +100,7 @@ def test_head_on_pair_never_comes_below_d_s(speed, lateral_m):
 
 
 @pytest.mark.parametrize("angle_deg", [45.0, 90.0, 135.0])
-@pytest.mark.parametrize("speeds", [(16.0, 16.0), (12.0, 22.0)])
+@pytest.mark.parametrize("speeds", [(SPEEDS[1], SPEEDS[1]), (V_MIN, V_MAX)])
 def test_crossing_pair_never_comes_below_d_s(angle_deg, speeds):
     heading, v = np.array([0.0, angle_deg]), np.array(speeds)
     start = meeting(np.array([0.0, 0.0, -100.0]), heading, v, 12.0)
@@ -103,7 +108,7 @@ def test_crossing_pair_never_comes_below_d_s(angle_deg, speeds):
     assert sep >= D_S, sep
 
 
-@pytest.mark.parametrize("speeds", [(22.0, 12.0), (25.0, 10.0), (18.0, 14.0)])
+@pytest.mark.parametrize("speeds", [(V_MAX, V_MIN), (V_MAX, SPEEDS[1]), (SPEEDS[1], V_MIN)])
 def test_overtaking_on_the_same_track_never_comes_below_d_s(speeds):
     # the faster one 60 m behind the slower, both on the same line
     heading, v = np.array([30.0, 30.0]), np.array(speeds)
@@ -121,22 +126,41 @@ def group_starts(centre, heading_deg, speed, time_s):
     return np.array([lead + f * unit(heading_deg) + r * right_of(heading_deg) for f, r in TRIANGLE])
 
 
-@pytest.mark.parametrize("angle_deg,speed", [(180.0, 16.0), (90.0, 16.0), (135.0, 20.0), (45.0, 12.0)])
-def test_two_groups_crossing_at_the_same_altitude_never_come_below_d_s(angle_deg, speed):
-    # Given two triangles of three whose leaders meet at the same point and altitude
+@pytest.mark.parametrize("speed", SPEEDS)
+@pytest.mark.parametrize("angle_deg", [180.0, 135.0, 90.0, 45.0])
+def test_two_groups_meeting_at_the_same_altitude_never_come_below_d_s(angle_deg, speed):
+    # Given two triangles of three whose leaders meet at the same point and altitude, head-on
+    # (180 deg) or crossing, both at the same speed
     centre = np.array([0.0, 0.0, -100.0])
     start = np.concatenate([group_starts(centre, 0.0, speed, 14.0),
                             group_starts(centre, angle_deg, speed, 14.0)])
     heading = np.array([0.0] * 3 + [angle_deg] * 3)
-    sep, _, _, _ = fly(start, heading, np.full(6, speed), 30.0)
+    # When every UAV flies Eq. (40) to its slot through the filter
+    sep, _, _, unsafe = fly(start, heading, np.full(6, speed), 30.0)
+    # Then no pair comes below d_s at any physics step
+    assert sep >= D_S, sep
+    assert unsafe == 0
+
+
+def test_a_slow_and_a_fast_group_crossing_never_come_below_d_s():
+    centre = np.array([0.0, 0.0, -100.0])
+    start = np.concatenate([group_starts(centre, 0.0, V_MIN, 14.0),
+                            group_starts(centre, 90.0, V_MAX, 14.0)])
+    heading = np.array([0.0] * 3 + [90.0] * 3)
+    sep, _, _, _ = fly(start, heading, np.array([V_MIN] * 3 + [V_MAX] * 3), 30.0)
     assert sep >= D_S, sep
 
 
-def test_a_faster_group_overtaking_a_slower_one_never_comes_below_d_s():
+@pytest.mark.parametrize("slow,fast", [(V_MIN, V_MAX), (V_MIN, SPEEDS[1]), (SPEEDS[1], V_MAX)])
+def test_a_faster_group_overtaking_a_slower_one_never_comes_below_d_s(slow, fast):
+    # Given a group 70 m behind another on the same track, faster by (fast - slow)
     centre = np.array([0.0, 0.0, -100.0])
-    slow, fast = group_starts(centre, 0.0, 12.0, 0.0), group_starts(centre, 0.0, 20.0, 0.0) - [70, 0, 0]
-    sep, _, _, _ = fly(np.concatenate([slow, fast]), np.zeros(6),
-                       np.array([12.0] * 3 + [20.0] * 3), 40.0)
+    lead, chase = group_starts(centre, 0.0, slow, 0.0), group_starts(centre, 0.0, fast, 0.0) - [70, 0, 0]
+    # When it catches up and passes (150 m relative: the 70 m, both triangles' 20 m depth, and
+    # 40 m beyond; at most 40 s)
+    duration = min(40.0, 150.0 / (fast - slow))
+    sep, _, _, _ = fly(np.concatenate([lead, chase]), np.zeros(6),
+                       np.array([slow] * 3 + [fast] * 3), duration)
     assert sep >= D_S, sep
 
 
@@ -241,14 +265,12 @@ def fly_across_a_holders_circle():
     return sep, np.hypot(track[:, 1, 0] - centre[0], track[:, 1, 1] - centre[1]), active, unsafe
 
 
-def test_a_searcher_crossing_a_holders_circle_keeps_d_s_from_the_holder():
-    sep, rho, active, unsafe = fly_across_a_holders_circle()
-    assert sep >= D_S, sep
-    assert active > 0 and unsafe == 0
-
-
-@pytest.mark.xfail(strict=True, reason="known gap: met head-on by the holder at the circle, the "
-                   "pair constraint (which the ring gives way to) turns the searcher into the disc")
 def test_a_searcher_plans_around_a_holders_circle_instead_of_crossing_it():
-    _, rho, _, _ = fly_across_a_holders_circle()
-    assert rho.min() >= PARAMS.guidance.holding_radius_m + D_S - 0.5, rho.min()
+    # Given a searcher whose slot runs straight through a holder's circle, and the holder on it
+    sep, rho, active, unsafe = fly_across_a_holders_circle()
+    # Then it flies around the circle by rule (the roundabout, 2 (d_s + margin) outside it),
+    # never nearer the circle than the filter's wall, and the filter never has to act
+    assert rho.min() >= PARAMS.guidance.holding_radius_m + D_S + PARAMS.safety.margin_m, rho.min()
+    assert active == 0 and unsafe == 0
+    # and keeps d_s from the holder
+    assert sep >= D_S, sep

@@ -1,0 +1,86 @@
+"""The candidate commands of the safety filter and the rule that picks one
+(companion.control.safety, steps 2-3): turn rates over [-omega_max, omega_max] times
+along-track accelerations within the airframe's limits, ranked by tier, side and distance from
+the nominal command."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.control.safety.params import SafetyParams
+from companion.control.safety.prediction import norm
+
+N_TURN_RATES = 9
+"""Candidate turn rates, evenly spaced over [-omega_max, omega_max] (0 and both limits in)."""
+_TURN_GRID = np.linspace(-1.0, 1.0, N_TURN_RATES)
+REFINE_POINTS = 4
+"""Points tried on the segment from the nominal to the chosen candidate (step 2)."""
+
+
+
+def limited(R_vn: np.ndarray, speed: np.ndarray, a: np.ndarray, prm: SafetyParams) -> np.ndarray:
+    """The acceleration Eq. (34) with the Section 4 limits makes of `a` (rates scaled to
+    omega_max, dV/dt to what the airframe can do at its speed), (n, 3)."""
+    a_v = np.einsum("nji,nj->ni", R_vn, a)
+    lat = a_v[:, 1:]
+    scale = np.minimum(1.0, prm.omega_max_rps * speed / np.maximum(norm(lat), 1e-300))
+    vdot = np.clip(a_v[:, 0], -prm.drag_coeff_per_m * speed**2,
+                   prm.thrust_accel_mps2 - prm.drag_coeff_per_m * speed**2)
+    return np.einsum("nij,nj->ni", R_vn, np.concatenate([vdot[:, None], lat * scale[:, None]], 1))
+
+
+def candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray,
+                prm: SafetyParams) -> np.ndarray:
+    """Velocity-frame accelerations within the limits (module docstring, step 2), (n, C, 3) NED."""
+    w, V = prm.omega_max_rps, speed[:, None]
+    a_v = np.einsum("nji,nj->ni", R_vn, a_nom)
+    r = w * _TURN_GRID[None, :]
+    q_room = np.sqrt(np.maximum(w * w - r * r, 0.0)) * V  # |a_z| the turn leaves, (n, R)
+    a_z = np.clip(a_v[:, 2:3], -q_room, q_room)
+    brake = prm.drag_coeff_per_m * speed**2
+    push = prm.thrust_accel_mps2 - brake
+    vdots = np.stack([np.clip(a_v[:, 0], -brake, push), -brake, push], 1)  # (n, 3)
+    n = len(speed)
+    cand_v = np.empty((n, 3, N_TURN_RATES, 3))
+    cand_v[..., 0] = vdots[:, :, None]
+    cand_v[..., 1] = (V * r)[:, None, :]
+    cand_v[..., 2] = a_z[:, None, :]
+    return np.einsum("nij,ncj->nci", R_vn, cand_v.reshape(n, -1, 3))
+
+
+TIERS = ("all", "pairs", "d_s", "least-bad")
+"""What a candidate is asked to meet, in order: every threshold (rings included); the pairs'
+thresholds; d_s on every pair (a pair already inside d_s: not closing); the largest d_s slack."""
+
+
+def cost(R_vn: np.ndarray, cand: np.ndarray, a0: np.ndarray, prm: SafetyParams) -> np.ndarray:
+    """|a - a_nom|, plus 2 V omega_max (more than any turn costs) for turning left of the
+    nominal command: the rule of the air, so that two UAVs resolving a conflict at once (each
+    predicting the other on its present path) both turn right, tick after tick, instead of
+    mirroring each other's choice; (n, C)."""
+    return (norm(cand - a0[:, None])
+            + np.where(left_of(R_vn, cand, a0), 2.0 * prm.omega_max_rps * prm.v_max_mps, 0.0))
+
+
+def left_of(R_vn: np.ndarray, cand: np.ndarray, a0: np.ndarray) -> np.ndarray:
+    """(n, C): the candidate turns left of the nominal command."""
+    right = R_vn[..., 1]  # the velocity frame's y axis in NED, (n, 3)
+    lat = np.einsum("nj,ncj->nc", right, cand)
+    return lat < np.einsum("nj,nj->n", right, a0)[:, None] - 1e-9
+
+
+def pick(slack: np.ndarray, cost: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row (the candidate, the tier it meets): the nearest the nominal among the candidates
+    of the first of (every tier but the last, turning right of the nominal or straight on),
+    then (the same, turning left), that any candidate meets; else the largest d_s slack
+    (ties: the nearest)."""
+    met = slack[..., :-1] >= 0.0  # (n, C, 3)
+    pools = np.concatenate([met & ~left[..., None], met & left[..., None]], axis=2)  # (n, C, 6)
+    any_met = pools.any(axis=1)
+    first = np.where(any_met.any(axis=1), any_met.argmax(axis=1), -1)
+    rows = np.arange(slack.shape[0])
+    hard = slack[..., -1]
+    least = hard >= hard.max(axis=1, keepdims=True) - 1e-6
+    pool = np.where((first >= 0)[:, None], pools[rows, :, np.maximum(first, 0)], least)
+    tier = np.where(first >= 0, first % (len(TIERS) - 1), len(TIERS) - 1)
+    return np.where(pool, cost, np.inf).argmin(axis=1), tier

@@ -1,0 +1,205 @@
+"""The safety filter (companion.control.safety): the accept check, the backup manoeuvre and the
+choice among the candidates, vectorised over followers, candidates, neighbours and samples.
+
+Pure numpy, no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from companion.control.safety.candidates import (
+    REFINE_POINTS,
+    TIERS,
+    candidates,
+    cost,
+    left_of,
+    limited,
+    pick,
+)
+from companion.control.safety.params import Rings, SafetyParams, SafetyResult
+from companion.control.safety.prediction import (
+    chord_min_distance,
+    horizon_times,
+    motion,
+    norm,
+    ring_distance,
+)
+
+if TYPE_CHECKING:  # tick imports this package
+    from companion.control.tick import Obstacles
+
+
+@dataclass(frozen=True)
+class _World:
+    """What own paths starting at t0 are checked against (rows: the followers checked)."""
+
+    nb_paths: np.ndarray
+    """(n, 1, M, K+1, 3) the neighbours' predicted paths at t0 + k step."""
+    reach: np.ndarray
+    """(n, 1, M)"""
+    pair_thr: np.ndarray
+    """(n, 1, M) smallest allowed predicted separation per pair (minus reach); -inf: ignored."""
+    ring_paths: np.ndarray | None
+    """(n, 1, R, K+1, 3) the rings' centres at t0 + k step."""
+    ring_radius: np.ndarray | None
+    """(n, 1, R, 1)"""
+    ring_thr: np.ndarray | None
+    """(n, 1, R) smallest allowed distance to each circle; -inf: ignored."""
+
+    def rows(self, keep: np.ndarray) -> "_World":
+        return _World(*(None if x is None else x[keep] for x in self.__dict__.values()))
+
+
+
+def _slacks(p: np.ndarray, v: np.ndarray, acc: np.ndarray, world: _World,
+            prm: SafetyParams) -> tuple[np.ndarray, np.ndarray]:
+    """Own paths from (p, v) (n, 3) under the accelerations acc (n, C, 3), against `world`:
+    (the slack of each tier, (n, C, len(TIERS)), >= 0 when met; the predicted separation from
+    each neighbour (n, C, M))."""
+    shape = acc.shape
+    own, _ = motion(np.broadcast_to(p[:, None], shape), np.broadcast_to(v[:, None], shape), acc,
+                    horizon_times(prm), prm)  # (n, C, K+1, 3)
+    sep = chord_min_distance(own[:, :, None] - world.nb_paths) - world.reach  # (n, C, M)
+    pair = (sep - world.pair_thr).min(axis=-1, initial=np.inf)
+    floor = np.minimum(world.pair_thr, prm.min_separation_m)  # -inf entries stay ignored
+    hard = (sep - floor).min(axis=-1, initial=np.inf)
+    ring = np.full(pair.shape, np.inf)
+    if world.ring_paths is not None:
+        dist = ring_distance(own[:, :, None], world.ring_paths, world.ring_radius).min(-1)
+        ring = (dist - world.ring_thr).min(axis=-1, initial=np.inf)
+    return np.stack([np.minimum(pair, ring), pair, hard, hard], -1), sep
+
+
+def _threshold(now_m: np.ndarray, prm: SafetyParams) -> np.ndarray:
+    """d_s + margin; a pair already inside it may not close further (the margin is not spent
+    on the way in: the filter then slides along the pair's present distance)."""
+    return np.minimum(prm.min_separation_m + prm.margin_m, now_m)
+
+
+def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np.ndarray,
+                        speed_mps: np.ndarray, a_nom: np.ndarray, obstacles: Obstacles,
+                        prm: SafetyParams, rings: Rings | None = None,
+                        dt_s: float = 0.0) -> SafetyResult:
+    """The filter (module docstring) for N followers: p, v, a_nom (N, 3), R_vn (N, 3, 3),
+    speed (N,); `obstacles` with (N, M, ...) `pos_ned_m`, `vel_ned_mps`, `acc_ned_mps2`,
+    `valid` and optional `reach_m` (N, M) (a control.tick.Obstacles); dt_s the control period
+    over which the nominal command would be held before a backup manoeuvre."""
+    p, v = np.asarray(pos_ned_m, dtype=float), np.asarray(vel_ned_mps, dtype=float)
+    n = p.shape[0]
+    none = np.zeros(n, dtype=bool)
+    result = SafetyResult(a_nom, none, none, np.full(n, np.inf), np.full(n, -1))
+    valid = np.asarray(obstacles.valid, dtype=bool)
+    reach = getattr(obstacles, "reach_m", None)
+    reach = np.zeros(valid.shape) if reach is None else np.asarray(reach, dtype=float)
+    dist_now = norm(p[:, None] - np.asarray(obstacles.pos_ned_m, dtype=float))
+    near = valid & (dist_now - reach < prm.reach_gate_m)  # NaN (masked entries) compares False
+    ring_near = None
+    if rings is not None:
+        c_now = np.asarray(rings.centre_ned_m, dtype=float)
+        d = p[:, None] - c_now
+        rho = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+        # a wall for those outside the circle, within what they can fly over the horizon
+        ring_near = (np.asarray(rings.valid, dtype=bool) & (rho >= rings.radius_m)
+                     & (ring_distance(p[:, None], c_now, rings.radius_m)
+                        < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
+    rows = near.any(axis=1) if ring_near is None else near.any(axis=1) | ring_near.any(axis=1)
+    if not rows.any():
+        return result
+    idx = np.nonzero(rows)[0]
+    Ri, si = np.asarray(R_vn, dtype=float)[idx], np.asarray(speed_mps, dtype=float)[idx]
+    a0 = limited(Ri, si, np.asarray(a_nom, dtype=float)[idx], prm)
+    # the nominal command for one period, then a backup manoeuvre from where it leads: the
+    # nominal command held on (checked first: it almost always does), else any candidate
+    # turning right of it or straight on
+    v1 = v[idx] + a0 * dt_s
+    p1 = p[idx] + (v[idx] + 0.5 * a0 * dt_s) * dt_s
+    ahead = _world(idx, p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
+    held, sep1 = _slacks(p1, v1, a0[:, None], ahead, prm)
+    ok = held[:, 0, 0] >= 0.0
+    closest, closest_nb = result.closest_m.copy(), result.closest_neighbour.copy()
+    _record(closest, closest_nb, idx, sep1[:, 0], near[idx])
+    if not ok.all():
+        rest = np.nonzero(~ok)[0]
+        cand1 = candidates(Ri[rest], si[rest], a0[rest], prm)
+        backup, _ = _slacks(p1[rest], v1[rest], cand1, ahead.rows(rest), prm)
+        ok[rest] = ((backup[..., 0] >= 0.0) & ~left_of(Ri[rest], cand1, a0[rest])).any(axis=1)
+    if ok.all():
+        return SafetyResult(a_nom, none, none, closest, closest_nb)
+    bad = ~ok
+    rows_bad = idx[bad]
+    now = _world(rows_bad, p, obstacles, near, reach, dist_now, rings, ring_near, prm, 0.0)
+    chosen, unsafe, sep = _choose(p[rows_bad], v[rows_bad], Ri[bad], si[bad], a0[bad], now, prm)
+    acc = np.array(a_nom, dtype=float, copy=True)
+    acc[rows_bad] = chosen
+    active, flag = none.copy(), none.copy()
+    active[rows_bad] = True
+    flag[rows_bad] = unsafe
+    _record(closest, closest_nb, rows_bad, sep, near[rows_bad])
+    return SafetyResult(acc, active, flag, closest, closest_nb)
+
+
+def _record(closest: np.ndarray, closest_nb: np.ndarray, rows: np.ndarray, sep: np.ndarray,
+            near: np.ndarray) -> None:
+    """The smallest predicted separation over the neighbours in reach, per follower row."""
+    if sep.shape[-1] == 0:
+        return
+    s = np.where(near, sep, np.inf)
+    j = s.argmin(axis=-1)
+    closest[rows] = s[np.arange(len(rows)), j]
+    closest_nb[rows] = np.where(np.isfinite(closest[rows]), j, -1)
+
+
+def _world(idx: np.ndarray, p: np.ndarray, obstacles: Obstacles, near: np.ndarray, reach: np.ndarray,
+           dist_now: np.ndarray, rings: Rings | None, ring_near: np.ndarray | None,
+           prm: SafetyParams, t0_s: float) -> _World:
+    """The neighbours' paths from t0_s over the horizon and every threshold, for the rows idx."""
+    sel = lambda x: np.nan_to_num(np.asarray(x, dtype=float)[idx])  # noqa: E731 (masked: NaN ok)
+    t = horizon_times(prm, t0_s)
+    if t0_s > 0.0:
+        t = np.concatenate([[0.0], t])
+    nb, _ = motion(sel(obstacles.pos_ned_m), sel(obstacles.vel_ned_mps), sel(obstacles.acc_ned_mps2), t, prm)
+    nb = nb[..., -(prm.n_steps + 1):, :]  # (n, M, K+1, 3)
+    now = np.where(near[idx], dist_now[idx] - reach[idx], np.inf)
+    thr = np.where(near[idx], _threshold(now, prm), -np.inf)
+    ring_paths = ring_radius = ring_thr = None
+    if rings is not None:
+        tr = horizon_times(prm, t0_s)
+        c = np.nan_to_num(np.asarray(rings.centre_ned_m, dtype=float)[idx])
+        w = np.nan_to_num(np.asarray(rings.vel_ned_mps, dtype=float)[idx])
+        ring_paths = (c[:, :, None] + w[:, :, None] * tr[:, None])[:, None]  # (n, 1, R, K+1, 3)
+        radius = np.asarray(rings.radius_m, dtype=float)[idx]
+        ring_radius = radius[:, None, :, None]
+        r_now = ring_distance(p[idx][:, None], c, radius)
+        ring_thr = np.where(ring_near[idx], np.minimum(prm.min_separation_m + prm.margin_m, r_now),
+                            -np.inf)[:, None]
+    return _World(nb[:, None], reach[idx][:, None], thr[:, None], ring_paths, ring_radius, ring_thr)
+
+
+def _choose(p: np.ndarray, v: np.ndarray, R_vn: np.ndarray, speed: np.ndarray, a0: np.ndarray,
+            world: _World, prm: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 2 and 3 for followers whose nominal command leaves no backup: (the command (n, 3),
+    unsafe (n,), its predicted separations (n, M))."""
+    cand = candidates(R_vn, speed, a0, prm)  # (n, C, 3)
+    slack, sep = _slacks(p, v, cand, world, prm)
+    rows = np.arange(len(p))
+    best, tier = pick(slack, cost(R_vn, cand, a0, prm), left_of(R_vn, cand, a0))
+    chosen, sep_out = cand[rows, best], sep[rows, best]
+    unsafe = slack[rows, best, TIERS.index("d_s")] < 0.0
+    # refine: the nearest point on the segment from the nominal to the chosen candidate that
+    # meets the same tier (the least-bad one is not refined)
+    lam = np.arange(1, REFINE_POINTS + 1) / (REFINE_POINTS + 1)
+    seg = a0[:, None] + lam[None, :, None] * (chosen - a0)[:, None]
+    seg_slack, seg_sep = _slacks(p, v, seg, world, prm)
+    fits = np.take_along_axis(seg_slack, np.minimum(tier, 2)[:, None, None], axis=2)[..., 0] >= 0.0
+    fits &= (tier < len(TIERS) - 1)[:, None]
+    take = fits.any(axis=1)
+    first = fits.argmax(axis=1)
+    out = chosen.copy()
+    out[take] = seg[rows[take], first[take]]
+    sep_out[take] = seg_sep[rows[take], first[take]]
+    return out, unsafe, sep_out
+
