@@ -23,7 +23,8 @@ stops with BaselineMismatch. Times are the minimum over several runs of time.per
 
 The safety filter (companion.control.safety) is left out of that comparison (the baseline
 does not have it) and timed on its own beside it: one daemon's follower tick without and with
-the filter, and the filter's call alone, for N - 1 neighbours (target: under 100 µs with 9).
+the filter, and the filter's call alone, for N - 1 neighbours (target: under 100 µs with 9),
+with how many of those pairs the filter's cheap bound clears without predicting them.
 
 Then the offline simulation's real-time factor (sim seconds per wall second) on paper.toml and
 paper-measured.toml over a shortened run.
@@ -65,6 +66,8 @@ from companion.control.frames import rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
 from companion.control.safety import filter_acceleration  # noqa: E402
+from companion.control.safety.filter import _threshold  # noqa: E402
+from companion.control.safety.prediction import cleared_pairs, own_accel_bound  # noqa: E402
 from companion.control.tick import (  # noqa: E402
     ControlParams, FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick,
     formation_targets, group_tick,
@@ -452,12 +455,18 @@ def main(argv: list[str] | None = None) -> int:
                          TARGET_RUN_S[mode], RUNS[mode])
         vec_us[n] = us["vec"]
         filter_us[n] = us["filter"]
+        prm, obs = safe_case.params.safety, daemon.obstacles
+        dist = np.linalg.norm(obs.pos_ned_m - own.pos_ned_m[:, None], axis=-1)
+        n_cleared = int((obs.valid & cleared_pairs(
+            own.pos_ned_m, own.vel_ned_mps, own.speed_mps, own_accel_bound(a_nom, own.speed_mps, prm),
+            obs, np.zeros(dist.shape), _threshold(dist, prm), prm, safe_case.params.dt_s)).sum())
         # the loop's time includes the group step; its per-UAV share is measured without it
         loop_share = (us["loop"] - us["group"]) / n
         daemon_lines.append(f"one daemon, N = {n}: 1 follower with {n - 1} neighbours {us['daemon']:.0f} µs "
                             f"(the loop's per-UAV share {loop_share:.0f} µs, x{us['daemon'] / loop_share:.1f}); "
                             f"with the safety filter {us['safe']:.0f} µs, the filter alone {us['filter']:.0f} µs "
-                            f"(x{us['filter'] / us['daemon']:.2f} of the tick; it "
+                            f"(x{us['filter'] / us['daemon']:.2f} of the tick; the cheap bound clears "
+                            f"{n_cleared} of {n - 1} pairs, the rest are predicted; it "
                             f"{'changes' if filter_call().active[0] else 'keeps'} the command)")
         samples = 0 if case.params.truth is not None else min(case.window.n_samples + n, case.window.capacity)
         print(f"{n:>6} {close_pairs(case):>9} {samples:>7} "

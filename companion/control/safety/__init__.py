@@ -17,9 +17,13 @@ constant turn:
   sampled every `step_s` and the minimum over each chord is taken exactly;
   reach_j is the radius of neighbour j's worst-case reachable set beyond its extrapolation
   (a stale neighbour: v_max x the time it was not extrapolated over; 0 for a fresh one);
-- the horizon T = pi / omega_max is the time of a half-turn at the rate limit: whatever the
-  geometry, a fixed-wing's escape (turning onto the reverse heading, or away from a crossing
-  track) is complete within it; a longer horizon only constrains on less certain predictions;
+- the horizon T = pi / (2 omega_max) is the time of a quarter turn at the rate limit: whatever
+  the geometry, a quarter turn takes a fixed-wing off any track it was on (the escape from a
+  head-on or a crossing is a heading change of at most 90 deg); a longer horizon only
+  constrains on less certain predictions. Measured: with a half-turn horizon every UAV of a
+  group predicted its right turn bringing it back across its own formation behind it, so it
+  turned left into the other group's right turn (two groups meeting at 135 deg at v_min
+  closed to 0.1 m); with the quarter turn 10.4 m;
 - the acceptance margin is 2 v_max dt (one control period of the worst closing speed: the
   neighbours' states are a tick old and the command is held for a tick), and the sampling
   step keeps the chord error of both arcs (sagitta V step^2 omega / 8 each) below half of it.
@@ -30,6 +34,10 @@ backup ("gatekeeper") safety filter rather than a one-step barrier condition:
 1. Gate: if no valid neighbour is within d_s + reach + margin + 2 v_max T (the farthest two
    UAVs can close over the horizon) and no ring is within reach, the nominal command is
    returned, the very array.
+   Then the cheap bound (prediction.cleared_pairs): a pair whose straight relative line, less
+   what the two accelerations can bend the sampled paths by over dt + T ((A_i + A_j) t^2 / 2),
+   stays outside its threshold cannot fail step 2's first check and is not predicted; when
+   every pair is cleared (and no ring is near) the nominal command is returned as it is.
 2. Accept: the nominal command (as Eq. 34's limits make of it) flown for one control period,
    then a backup manoeuvre from where it leads: first the nominal command held on, else any
    candidate turning right of it or straight on. When one keeps every threshold (d_s + margin;
@@ -51,6 +59,14 @@ backup ("gatekeeper") safety filter rather than a one-step barrier condition:
 4. When no candidate keeps every pair at d_s, the least-bad one (the largest smallest
    predicted separation, ties to the nearest the nominal) is returned and the follower is
    flagged `unsafe` (the caller counts, logs and reports it).
+
+Deconfliction by rule: a holder's circle (centre, r_d, drifting with the wind) is known to
+everyone (`Rings`). Before the filter, `roundabout` routes a searcher whose way enters the disc
+r_d + 2 (d_s + margin) around it, clockwise as every holder flies; in the filter the circle is a
+wall for those outside it (d_s + margin from the circle, the torus distance: above or below the
+circle's altitude it may be crossed). The group that released the holder starts on the circle
+and is not bound by it (control.tick.holding_rings); the rings are a plan, so they never make a
+command `unsafe`: when only the pair constraints can be met, the wall gives way.
 
 Modules: `params` (the constants, derived from the airframe; the rings; the result),
 `prediction` (the predicted paths and the closest approach), `candidates` (the commands tried

@@ -21,12 +21,13 @@ REFINE_POINTS = 4
 def limited(R_vn: np.ndarray, speed: np.ndarray, a: np.ndarray, prm: SafetyParams) -> np.ndarray:
     """The acceleration Eq. (34) with the Section 4 limits makes of `a` (rates scaled to
     omega_max, dV/dt to what the airframe can do at its speed), (n, 3)."""
-    a_v = np.einsum("nji,nj->ni", R_vn, a)
+    a_v = (R_vn * a[:, :, None]).sum(1)  # R^T a
     lat = a_v[:, 1:]
     scale = np.minimum(1.0, prm.omega_max_rps * speed / np.maximum(norm(lat), 1e-300))
     vdot = np.clip(a_v[:, 0], -prm.drag_coeff_per_m * speed**2,
                    prm.thrust_accel_mps2 - prm.drag_coeff_per_m * speed**2)
-    return np.einsum("nij,nj->ni", R_vn, np.concatenate([vdot[:, None], lat * scale[:, None]], 1))
+    return (R_vn[:, :, 0] * vdot[:, None] + R_vn[:, :, 1] * (lat[:, 0] * scale)[:, None]
+            + R_vn[:, :, 2] * (lat[:, 1] * scale)[:, None])
 
 
 def candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray,

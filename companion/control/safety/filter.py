@@ -23,9 +23,11 @@ from companion.control.safety.candidates import (
 from companion.control.safety.params import Rings, SafetyParams, SafetyResult
 from companion.control.safety.prediction import (
     chord_min_distance,
+    cleared_pairs,
     horizon_times,
     motion,
     norm,
+    own_accel_bound,
     ring_distance,
 )
 
@@ -106,26 +108,44 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
         ring_near = (np.asarray(rings.valid, dtype=bool) & (rho >= rings.radius_m)
                      & (ring_distance(p[:, None], c_now, rings.radius_m)
                         < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
-    rows = near.any(axis=1) if ring_near is None else near.any(axis=1) | ring_near.any(axis=1)
+    # pairs the cheap bound clears cannot fail the check of the nominal command: only the
+    # others are predicted (the same answer, at a fraction of the cost)
+    speed = np.asarray(speed_mps, dtype=float)
+    a_nom_arr = np.asarray(a_nom, dtype=float)
+    check = near.copy()
+    if near.any():
+        check[near] &= ~cleared_pairs(p, v, speed, own_accel_bound(a_nom_arr, speed, prm),
+                                      obstacles, reach, _threshold(dist_now - reach, prm), prm,
+                                      dt_s)[near]
+    ring_rows = np.zeros(n, dtype=bool) if ring_near is None else ring_near.any(axis=1)
+    rows = check.any(axis=1) | ring_rows
     if not rows.any():
         return result
     idx = np.nonzero(rows)[0]
-    Ri, si = np.asarray(R_vn, dtype=float)[idx], np.asarray(speed_mps, dtype=float)[idx]
-    a0 = limited(Ri, si, np.asarray(a_nom, dtype=float)[idx], prm)
+    Ri, si = np.asarray(R_vn, dtype=float)[idx], speed[idx]
+    a0 = limited(Ri, si, a_nom_arr[idx], prm)
     # the nominal command for one period, then a backup manoeuvre from where it leads: the
     # nominal command held on (checked first: it almost always does), else any candidate
     # turning right of it or straight on
     v1 = v[idx] + a0 * dt_s
     p1 = p[idx] + (v[idx] + 0.5 * a0 * dt_s) * dt_s
-    ahead = _world(idx, p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
-    held, sep1 = _slacks(p1, v1, a0[:, None], ahead, prm)
-    ok = held[:, 0, 0] >= 0.0
     closest, closest_nb = result.closest_m.copy(), result.closest_neighbour.copy()
-    _record(closest, closest_nb, idx, sep1[:, 0], near[idx])
+    cols = np.nonzero(check[idx].any(axis=0))[0]
+    if ring_near is None:
+        ok, sep1 = _held_pairs(p[idx], v[idx], a0, _Columns.of(obstacles, cols, idx),
+                               reach[idx][:, cols], dist_now[idx][:, cols], check[idx][:, cols],
+                               prm, dt_s)
+    else:
+        ahead = _world(idx, p, _Columns.of(obstacles, cols), check[:, cols], reach[:, cols],
+                       dist_now[:, cols], rings, ring_near, prm, dt_s)
+        held, sep1 = _slacks(p1, v1, a0[:, None], ahead, prm)
+        ok, sep1 = held[:, 0, 0] >= 0.0, sep1[:, 0]
+    _record(closest, closest_nb, idx, sep1, check[idx][:, cols], cols)
     if not ok.all():
         rest = np.nonzero(~ok)[0]
+        ahead = _world(idx[rest], p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
         cand1 = candidates(Ri[rest], si[rest], a0[rest], prm)
-        backup, _ = _slacks(p1[rest], v1[rest], cand1, ahead.rows(rest), prm)
+        backup, _ = _slacks(p1[rest], v1[rest], cand1, ahead, prm)
         ok[rest] = ((backup[..., 0] >= 0.0) & ~left_of(Ri[rest], cand1, a0[rest])).any(axis=1)
     if ok.all():
         return SafetyResult(a_nom, none, none, closest, closest_nb)
@@ -143,14 +163,48 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
 
 
 def _record(closest: np.ndarray, closest_nb: np.ndarray, rows: np.ndarray, sep: np.ndarray,
-            near: np.ndarray) -> None:
-    """The smallest predicted separation over the neighbours in reach, per follower row."""
+            near: np.ndarray, cols: np.ndarray | None = None) -> None:
+    """The smallest predicted separation over the neighbours predicted, per follower row;
+    `cols`: the neighbours' columns in the obstacles when sep has only those."""
     if sep.shape[-1] == 0:
         return
     s = np.where(near, sep, np.inf)
     j = s.argmin(axis=-1)
     closest[rows] = s[np.arange(len(rows)), j]
-    closest_nb[rows] = np.where(np.isfinite(closest[rows]), j, -1)
+    closest_nb[rows] = np.where(np.isfinite(closest[rows]), j if cols is None else cols[j], -1)
+
+
+@dataclass(frozen=True)
+class _Columns:
+    """Some neighbours' columns of an Obstacles (the ones the bound does not clear)."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    acc_ned_mps2: np.ndarray
+
+    @classmethod
+    def of(cls, obstacles: Obstacles, cols: np.ndarray, rows: np.ndarray | None = None) -> "_Columns":
+        pick = (lambda x: x[:, cols]) if rows is None else (lambda x: x[rows][:, cols])  # noqa: E731
+        return cls(*(pick(np.asarray(x, dtype=float)) for x in
+                     (obstacles.pos_ned_m, obstacles.vel_ned_mps, obstacles.acc_ned_mps2)))
+
+
+def _held_pairs(p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb: _Columns, reach: np.ndarray,
+                dist_now: np.ndarray, check: np.ndarray, prm: SafetyParams,
+                dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The check of the nominal command held (step 2's first backup) against the pairs `check`
+    (n, M'), no rings: own and neighbours' paths in one prediction from now over
+    [0, dt, dt + step, ..., dt + T], compared from dt on. (ok (n,), predicted separations
+    (n, M'))."""
+    n, m = check.shape
+    t = np.concatenate([[0.0], horizon_times(prm, dt_s)])
+    paths, _ = motion(np.concatenate([p[:, None], np.nan_to_num(nb.pos_ned_m)], 1),
+                      np.concatenate([v[:, None], np.nan_to_num(nb.vel_ned_mps)], 1),
+                      np.concatenate([a0[:, None], np.nan_to_num(nb.acc_ned_mps2)], 1), t, prm)
+    rel = paths[:, 1:, 1:] - paths[:, :1, 1:]  # (n, M', K+1, 3)
+    sep = chord_min_distance(rel) - reach
+    thr = np.where(check, _threshold(dist_now - reach, prm), -np.inf)
+    return (sep - thr).min(axis=-1, initial=np.inf) >= 0.0, sep
 
 
 def _world(idx: np.ndarray, p: np.ndarray, obstacles: Obstacles, near: np.ndarray, reach: np.ndarray,

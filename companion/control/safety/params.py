@@ -35,7 +35,7 @@ class SafetyParams:
         """The constants from the physics (module docstring): `limits` the airframe's speed and
         rate limits, `speed_loop` its thrust and drag, dt_s the control period."""
         w, v_max = float(limits.omega_max_rps), float(limits.v_max_mps)
-        horizon = math.pi / w
+        horizon = 0.5 * math.pi / w
         margin = 2.0 * v_max * dt_s
         step_max = math.sqrt(2.0 * margin / (v_max * w))  # each sagitta <= margin / 4
         n = max(1, math.ceil(horizon / step_max))

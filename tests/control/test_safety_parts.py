@@ -1,0 +1,107 @@
+"""The safety layer's parts (companion/control/safety/): the cheap bound that skips a pair never
+skips one the prediction would find at risk, and the roundabout rule binds only a searcher
+whose way enters a holder's circle at its altitude."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cloudtrack.scenario import load_scenario
+from companion.control.safety import Rings
+from companion.control.safety.candidates import limited
+from companion.control.safety.filter import _threshold
+from companion.control.safety.prediction import (
+    chord_min_distance,
+    cleared_pairs,
+    horizon_times,
+    motion,
+    own_accel_bound,
+)
+from companion.control.safety.roundabout import route_around_rings
+from companion.control.tick import ControlParams, Obstacles
+from sitl import vehicle_model
+
+SCENARIO = load_scenario(Path(__file__).resolve().parents[2] / "scripts" / "scenarios" / "paper.toml")
+PARAMS = ControlParams.from_scenario(SCENARIO)
+PRM, DT = PARAMS.safety, PARAMS.dt_s
+
+
+def random_pairs(rng, n_cases):
+    """Seeded states of one follower and 9 neighbours within 150 m, at any heading and speed in
+    [v_min, v_max], with accelerations up to a few m/s^2 (and some far beyond the limits)."""
+    for _ in range(n_cases):
+        chi, V = rng.uniform(-np.pi, np.pi, 1), rng.uniform(PRM.v_min_mps, PRM.v_max_mps, 1)
+        own = vehicle_model.initial_state(np.array([[0.0, 0.0, -100.0]]), chi, V)
+        nb_p = rng.normal(0.0, rng.choice([20.0, 60.0, 150.0]), (1, 9, 3))
+        nb_p[..., 2] = -100.0 + rng.normal(0.0, 3.0, (1, 9))
+        nb_chi = rng.uniform(-np.pi, np.pi, (1, 9))
+        nb_v = np.stack([np.cos(nb_chi), np.sin(nb_chi), 0 * nb_chi], -1) \
+            * rng.uniform(PRM.v_min_mps, PRM.v_max_mps, (1, 9, 1))
+        nb_a = rng.normal(0.0, rng.choice([0.1, 1.0, 5.0]), (1, 9, 3))
+        a_nom = rng.normal(0.0, rng.choice([0.1, 1.0, 5.0, 50.0]), (1, 3))
+        yield own, Obstacles(nb_p, nb_v, nb_a, np.ones((1, 9), bool)), a_nom
+
+
+def test_a_pair_the_bound_clears_is_kept_clear_by_the_prediction_too():
+    # Given 300 seeded encounters (2 700 pairs)
+    rng = np.random.default_rng(11)
+    cleared_total = 0
+    for own, obs, a_nom in random_pairs(rng, 300):
+        a0 = limited(own.R_vn, own.speed_mps, a_nom, PRM)
+        # (the bound on the own acceleration holds)
+        assert np.linalg.norm(a0) <= own_accel_bound(a_nom, own.speed_mps, PRM)[0] + 1e-12
+        dist = np.linalg.norm(obs.pos_ned_m - own.pos_ned_m[:, None], axis=-1)
+        thr = _threshold(dist, PRM)
+        # When the bound clears a pair
+        cleared = cleared_pairs(own.pos_ned_m, own.vel_ned_mps, own.speed_mps,
+                                own_accel_bound(a_nom, own.speed_mps, PRM), obs,
+                                np.zeros((1, 9)), thr, PRM, DT)
+        # Then the predicted paths (the nominal command for a period, then held) keep it clear
+        t = np.concatenate([[0.0], horizon_times(PRM, DT)])
+        p1 = own.pos_ned_m + (own.vel_ned_mps + 0.5 * a0 * DT) * DT
+        mine, _ = motion(p1, own.vel_ned_mps + a0 * DT, a0, horizon_times(PRM), PRM)
+        theirs, _ = motion(obs.pos_ned_m, obs.vel_ned_mps, obs.acc_ned_mps2, t, PRM)
+        sep = chord_min_distance(theirs[..., 1:, :] - mine[:, None])
+        assert (sep[cleared] >= thr[cleared]).all()
+        cleared_total += int(cleared.sum())
+    # and it clears a good share of them (else it would be no use)
+    assert cleared_total > 0.3 * 2700
+
+
+# --------------------------------------------------------------------------- the roundabout
+
+
+def searcher_towards(centre_down_m, target_north_m=300.0):
+    """A searcher 200 m south of a holder's circle (r_d 80 m about the origin, at 100 m
+    altitude), flying north at 16 m/s to a slot straight across the circle; its command with
+    the rule applied, and Eq. (40)'s own (a small pull to the right)."""
+    p = np.array([[-200.0, 0.0, -100.0]])
+    v = np.array([[16.0, 0.0, 0.0]])
+    a = np.array([[0.0, 0.3, 0.0]])
+    rings = Rings(np.array([[[0.0, 0.0, centre_down_m]]]), np.zeros((1, 1, 3)), np.full((1, 1), 80.0),
+                  np.ones((1, 1), bool))
+    target = np.array([[target_north_m, 0.0, -100.0]])
+    return a, route_around_rings(p, v, np.array([16.0]), target, v, a, rings, PRM)
+
+
+def test_a_searcher_whose_way_crosses_a_holders_circle_turns_onto_its_clockwise_tangent():
+    a, routed = searcher_towards(-100.0)
+    # it turns left, so that the circle is on its right (the sense every holder flies)
+    assert routed[0, 1] < 0.0
+    # at most the rate limit, its along-track and vertical command kept
+    assert abs(routed[0, 1]) <= 16.0 * PRM.omega_max_rps + 1e-9
+    assert routed[0, 0] == a[0, 0] and routed[0, 2] == a[0, 2]
+
+
+@pytest.mark.parametrize("centre_down_m", [-100.0 - 30.0, -100.0 + 30.0])
+def test_a_searcher_at_another_altitude_band_is_not_routed(centre_down_m):
+    # 30 m above or below the circle: more than 2 (d_s + margin) away, the ring does not bind
+    a, routed = searcher_towards(centre_down_m)
+    assert routed is a
+
+
+def test_a_searcher_whose_way_stays_clear_of_the_circle_is_not_routed():
+    # its slot 120 m short of the keep-out disc, ahead of it by less than a horizon's flight
+    a, routed = searcher_towards(-100.0, target_north_m=-190.0)
+    assert routed is a
