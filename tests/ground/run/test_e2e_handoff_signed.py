@@ -28,14 +28,15 @@ def test_a_signed_handoff_is_accepted_by_a_signed_swarm_and_an_unsigned_one_refu
         # Given a signed swarm flying (the ground station reads its signed telemetry)
         gcs.mav.signing.secret_key = bytes.fromhex(KEY_HEX)
         gcs.wait_for(lambda: gcs.mode(1) == px4.MainMode.OFFBOARD, 20, "offboard")
-        # When a hand-off goes out unsigned, it is never answered
-        with pytest.raises(HandoffError, match="no COMMAND_ACK") as unsigned:
-            asyncio.run(request_handoff(1, 1, "127.0.0.1", gcs_local, timeout_s=2.0, retry_s=0.5))
-        assert not unsigned.value.answered
-        # And signed by scripts/handoff.py, it is accepted
+        # When a hand-off is signed by scripts/handoff.py (at once: before the lone UAV holds
+        # and a hand-off can no longer be taken), it is accepted
         status = main(["1", "--port", str(gcs_local), "--signing-key", KEY_HEX, "--timeout", "10"])
         assert status == 0, capsys.readouterr().err
         assert "accepted: UAV 1 stays" in capsys.readouterr().out
+        # And one that goes out unsigned is never answered
+        with pytest.raises(HandoffError, match="no COMMAND_ACK") as unsigned:
+            asyncio.run(request_handoff(1, 1, "127.0.0.1", gcs_local, timeout_s=2.0, retry_s=0.5))
+        assert not unsigned.value.answered
     finally:
         daemon.stop()
         vehicle.stop()
