@@ -72,11 +72,17 @@ class FitLevel:
 class FitSettings:
     """The fit's windows, bandwidths and spread floor, derived from the scenario (`derive`).
 
-    - Bandwidth h0 = max(sigma / 3, R_f), R_f the formation's largest slot distance from the
-      leader: a Gaussian of width sigma departs from its local quadratic by its cubic Taylor
-      term, of relative size |d| / sigma, so within sigma / 3 the model holds to about a third
-      and the fit's bias (DESIGN.md: 0.2 deg at the paper's circle) stays small; and every slot
-      keeps a weight of exp(-1/2) or more. The paper's world: max(40, 28.3) = 40 m.
+    - Bandwidth h0 = max(sigma / 3, R_f), R_f the distance from the leader of the third
+      nearest slot (the leader's own counts): a Gaussian of width sigma departs from its local
+      quadratic by its cubic Taylor term, of relative size |d| / sigma, so within sigma / 3 the
+      model holds to about a third and the fit's bias (DESIGN.md: 0.2 deg at the paper's
+      circle) stays small; and the three slots nearest the leader, which alone span a plane
+      through it, keep a weight of exp(-1/2) or more. The paper's world: max(40, 28.3) = 40 m.
+    - Fitted slots (`fitted_slots`): only the slots within h0 of the leader (at least the three
+      nearest). Farther ones sample where the quadratic no longer holds: the sweep's eight-UAV
+      column reaches 105 m behind its leader, and even at h0 = 40 m its far rows bent the
+      gradient on the paper's circle by 8 deg (17 deg with h0 widened to the column's length;
+      the triangle alone: 0.4 deg), and such a formation circled 17 % wide of r_d.
     - Spread floor e = h0 / 10: a direction whose samples spread less gives a directional
       slope with more than 10x the standard error of one spread over h0 (the slope's error
       scales as 1 / spread): it carries no information worth the model's extra terms.
@@ -113,6 +119,12 @@ class FitSettings:
         y = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 1]
         return self.levels if float(np.std(y)) >= 2.0 * self.min_extent_m else (self.lone,)
 
+    def fitted_slots(self, offsets_l_m: np.ndarray) -> np.ndarray:
+        """(K,) bool: which of these slots (a group's, leader frame) enter the fit: those
+        within h0 of the leader, and the three nearest whatever their distance (class doc)."""
+        dist = np.linalg.norm(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3), axis=1)
+        return dist <= max(self.levels[0].bandwidth_m, _third_nearest_m(offsets_l_m)) * (1.0 + 1e-9)
+
     @property
     def max_window_s(self) -> float:
         return max([lv.window_s for lv in self.levels] + [self.lone.window_s])
@@ -124,7 +136,7 @@ class FitSettings:
         if not (sigma_m > 0 and holding_radius_m > 0 and speed_mps > 0 and significance > 0):
             raise ValueError("sigma, r_d, V and significance must be > 0")
         off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
-        h0 = max(sigma_m / 3.0, float(np.linalg.norm(off, axis=1).max()))
+        h0 = max(sigma_m / 3.0, _third_nearest_m(off))
         e = h0 / 10.0
         T0 = h0 / (2.0 * speed_mps)
         levels = tuple(FitLevel(T0 * 2**k, min(sigma_m, max(h0, speed_mps * T0 * 2**k / 2.0)))
@@ -133,6 +145,12 @@ class FitSettings:
         arc_m = 2.0 * theta * holding_radius_m
         lone = FitLevel(arc_m / speed_mps, max(h0, arc_m))
         return cls(levels, lone, e, float(significance))
+
+
+def _third_nearest_m(offsets_l_m: np.ndarray) -> float:
+    """Distance from the leader of the third nearest slot (the nearest, if fewer)."""
+    dist = np.sort(np.linalg.norm(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3), axis=1))
+    return float(dist[min(2, dist.size - 1)])
 
 
 def _arc_spread_m(r: float, theta: float) -> float:

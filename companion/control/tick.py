@@ -167,7 +167,9 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
                                                                    params.mission.cancel_scale)))
     if window is None:
         raise ValueError("measured gradients need a sample window")
-    mine = np.isin(window.uav_id, np.asarray(group.members))
+    members = np.asarray(group.members)
+    fitted = members[params.fit.fitted_slots(params.offsets_l_m[members - 1])]
+    mine = np.isin(window.uav_id, fitted)
     pos = window.pos_w_m[mine]
     var = params.sensor.variance(window.value[mine])
     values = window.value[mine] + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches

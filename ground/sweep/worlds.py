@@ -14,12 +14,18 @@ What is derived rather than drawn, and why:
 - The sensor's noise_std is noise_fraction_of_peak times the highest peak density, A / 2.
 - The duration: the straight tour from the centre of the starts to the nearest maximum, then
   on to the nearest maximum not yet visited, and so on, flown at V, times travel_factor
-  (searching), plus forming_orbits orbits of 2 pi r_d / V (forming up from the starts), plus per
+  (searching), plus the time to form up (below), plus per
   maximum mission.converge_time and orbits_per_maximum orbits (converging on the circle, then
   the full orbit after the hand-off from which the summary measures the holding radius, and one
   to spare), capped at max_s, rounded up to a whole second. In the paper's world (N = 3, a
   patch 93 m from the starts) forming took 47 s and the hold came at 110 s: one orbit after it
   needs 141 s, this rule gives 143 s.
+- Forming up: the larger of forming_orbits orbits and the way a follower may have to close
+  (the starts' diameter plus the formation's largest slot distance) at the speed Eq. (40)
+  closes it with: far from its slot the cone pulls with k_a r_a and the velocity feedback
+  xi (v - v_d) balances it at k_a r_a / xi faster than the slot moves (2.5 m/s with the
+  paper's gains). Worlds of 300 m starts formed up after 85-112 s where one orbit gave
+  25-50 s, and were cut short before the hold.
 """
 
 from __future__ import annotations
@@ -162,7 +168,8 @@ class WorldDrawer:
 
         start_ned = np.column_stack([starts, np.full(n, -start_alt)])
         tour = _tour_m(np.append(centre, -start_alt), maxima_ned)
-        duration = self._duration_s(tour, m, V, r_d)
+        closing_m = spread + float(np.linalg.norm(offsets, axis=1).max())
+        duration = self._duration_s(tour, m, V, r_d, closing_m)
 
         data = copy.deepcopy(self.base_data)
         data["run"].update(duration_s=duration, seed=seed)
@@ -230,14 +237,21 @@ class WorldDrawer:
                     return np.array(pts)
         raise _Unplaceable(f"{n} starts {min_apart_m:g} m apart do not fit in {2 * radius_m:g} m")
 
-    def _duration_s(self, tour_m: float, m: int, V: float, r_d: float) -> float:
+    def _duration_s(self, tour_m: float, m: int, V: float, r_d: float, closing_m: float) -> float:
         d = self.spec.duration
         orbit_s = 2.0 * math.pi * r_d / V
-        t = (d.travel_factor * tour_m / V + d.forming_orbits * orbit_s
+        t = (d.travel_factor * tour_m / V + forming_s(self.base, closing_m, d.forming_orbits * orbit_s)
              + m * (self.base.mission.converge_time_s + d.orbits_per_maximum * orbit_s))
         if d.max_s is not None:
             t = min(t, d.max_s)
         return float(math.ceil(t))
+
+
+def forming_s(base: Scenario, closing_m: float, orbits_s: float) -> float:
+    """Time allowed to form up (module doc): the larger of `orbits_s` and `closing_m` at
+    Eq. (40)'s closing speed k_a r_a / xi."""
+    av = base.avoidance
+    return max(orbits_s, closing_m * av.xi / (av.k_a * av.r_a))
 
 
 class _Unplaceable(Exception):

@@ -14,6 +14,7 @@ from companion.control.estimation import (
     add_samples,
     empty_window,
     estimate_gradient,
+    estimate_gradient_adaptive,
     estimate_gradient_patch,
     oracle_gradient,
 )
@@ -305,3 +306,28 @@ def test_one_uav_holds_its_circle_with_its_own_samples(r_d):
 def _lone_kw(settings: FitSettings = SETTINGS) -> dict:
     return dict(max_age_s=settings.lone.window_s, bandwidth_m=settings.lone.bandwidth_m,
                 min_extent_m=settings.min_extent_m)
+
+
+
+COLUMN = np.array([[0.0, 0.0, 0.0]] + [[-20.0 - ((k + 1) // 2 - 1) * 28.284, (-1.0 if k % 2 else 1.0) * 20.0, 0.0]
+                                       for k in range(1, 8)])
+"""The sweep's eight-UAV flat formation: the triangle, then rows 28.3 m apart, 105 m long."""
+
+
+@pytest.mark.parametrize("sigma, r_d", [(90.0, 180.0), (120.0, 80.0), (150.0, 150.0)])
+def test_far_slots_of_a_long_column_stay_out_of_the_fit(sigma, r_d):
+    """A long formation's far rows sample where the local quadratic no longer holds: fitted
+    with them the gradient on the circle bends by 3-8 deg (a formation circled 17 % wide of
+    r_d). The fit takes the slots within h0 (and the three nearest): as good as the triangle."""
+    field = GaussianField(CENTRE[None], np.array([100.0]), np.array([sigma]))
+    fit = FitSettings.derive(sigma, r_d, V, COLUMN, 4.0)
+    assert fit.levels == FitSettings.derive(sigma, r_d, V, TRIANGLE, 4.0).levels
+    fitted = fit.fitted_slots(COLUMN)
+    assert fitted[:3].all() and fitted.sum() == 3
+    window = empty_window(fit.max_window_s, 20000)
+    for t in np.arange(60.0 - fit.max_window_s, 60.0 + DT / 2, DT):
+        pos_w = WIND.pos_from_ned(desired_states(_on_circle(t, r_d), COLUMN[fitted], WIND).pos_ned_m, t)
+        window = add_samples(window, t, pos_w, field.density(pos_w))
+    leader = _on_circle(60.0, r_d)
+    est = estimate_gradient_adaptive(window, leader.pos_w_m, leader.t_s, fit)
+    assert _bearing_err_deg(est.grad_w, field.gradient(leader.pos_w_m)) < 0.5

@@ -89,7 +89,11 @@ def test_the_duration_is_the_tour_at_V_plus_forming_convergence_and_orbits_per_m
     for w, sc in worlds:
         p = w.params
         orbit_s = 2.0 * math.pi * p.holding_radius_m / p.speed_mps
-        expected = (1.5 * p.tour_m / p.speed_mps + 1.0 * orbit_s
+        # forming up: the starts' diameter plus the slots, closed at k_a r_a / xi (Eq. 40)
+        extent = max(np.linalg.norm(o) for o in sc.formation.offsets_l_m)
+        av = sc.avoidance
+        forming = max(1.0 * orbit_s, (p.start_spread_m + extent) * av.xi / (av.k_a * av.r_a))
+        expected = (1.5 * p.tour_m / p.speed_mps + forming
                     + p.n_maxima * (sc.mission.converge_time_s + 3.0 * orbit_s))
         assert sc.run.duration_s == pytest.approx(math.ceil(expected), abs=1.0)
         # the tour is at least the way to the nearest maximum from the starts' centre
