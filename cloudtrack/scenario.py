@@ -264,6 +264,28 @@ class Scenario:
                     f"[{v.v_min_mps:g}, {v.v_max_mps:g}]"
                 )
 
+        self._check_slot_airspeeds()
+
+    def _check_slot_airspeeds(self) -> None:
+        """Every slot can fly the holding circle within [v_min, v_max] airspeed.
+
+        The formation is rigid in the leader frame (Eq. 5-10). On the holding circle, flown in
+        the wind frame (the cloud's: airspeed is wind-frame speed) at V with the centre r_d to
+        the leader's right (Eq. 13 turns chi_dot > 0), the whole formation turns at V / r_d
+        about the centre, so slot (x, y) flies V sqrt(x^2 + (r_d - y)^2) / r_d: the paper's
+        triangle 12.6 and 20.4 m/s around 16. A slot outside the limits cannot keep its place
+        and the group never converges."""
+        g, v = self.guidance, self.vehicle
+        r_d = g.holding_radius_m
+        for k, (x, y, _z) in enumerate(self.formation.offsets_l_m):
+            airspeed = g.speed_mps * math.hypot(x, r_d - y) / r_d
+            if not v.v_min_mps <= airspeed <= v.v_max_mps:
+                raise ScenarioError(
+                    f"formation.offsets[{k}]",
+                    f"slot [{x:g}, {y:g}] flies {airspeed:.1f} m/s on the {r_d:g} m holding "
+                    f"circle at guidance.speed {g.speed_mps:g} m/s, outside [vehicle.v_min, "
+                    f"vehicle.v_max] = [{v.v_min_mps:g}, {v.v_max_mps:g}]")
+
     @property
     def n_uav(self) -> int:
         return len(self.uavs)

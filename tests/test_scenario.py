@@ -1,5 +1,6 @@
 """Scenario files: the shipped ones load; ones the program cannot run are refused by key."""
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -68,6 +69,22 @@ def test_L1_above_twice_holding_radius_is_refused():
     d = paper_dict()
     d["guidance"]["L1"] = 2 * d["guidance"]["holding_radius"] + 1
     _refused(d, "guidance.L1", "exceeds 2 r_d")
+
+
+def test_paper_triangle_flies_12_6_and_20_4_m_s_on_its_circle_and_passes():
+    # DESIGN.md: the inner slot 12.6, the outer 20.4 m/s around 16 on the 80 m circle
+    sc = parse_scenario(paper_dict())
+    assert sc.vehicle.v_min_mps <= 16.0 * math.hypot(20, 60) / 80 <= 16.0 * math.hypot(20, 100) / 80 \
+        <= sc.vehicle.v_max_mps
+
+
+@pytest.mark.parametrize("offset, speed", [([-20.0, 40.0, 0.0], "8.9"), ([-120.0, 0.0, 0.0], "28.8")])
+def test_a_slot_that_cannot_keep_its_airspeed_on_the_holding_circle_is_refused(offset, speed):
+    """Issue 10, defect 2: the inner slot 40 m to the circle's side flies 8.9 m/s (below
+    v_min = 10), a slot 120 m behind 28.8 m/s (above v_max = 25); the check names the slot."""
+    d = paper_dict()
+    d["formation"]["offsets"][2] = offset
+    _refused(d, "formation.offsets[2]", f"flies {speed} m/s on the 80 m holding circle")
 
 
 @pytest.mark.parametrize("speed", [0.0, -3.0])

@@ -119,13 +119,20 @@ def test_a_world_the_scenario_check_refuses_is_drawn_again_and_counted(tmp_path)
 
 @pytest.mark.parametrize("n", [3, 4, 7, 10])
 @pytest.mark.parametrize("name", sorted(FORMATIONS))
-def test_formations_keep_slots_apart_and_narrow(name, n):
+def test_formations_keep_slots_apart(name, n):
     s = 28.284
     offsets = FORMATIONS[name](n, s, 15.0)
     assert offsets.shape == (n, 3) and np.all(offsets[0] == 0.0)
     for a, b in combinations(offsets, 2):
         assert np.linalg.norm(a - b) >= s - 1e-9
-    assert np.abs(offsets[:, 1]).max() <= s / math.sqrt(2.0) + 1e-9
+
+
+@pytest.mark.parametrize("n", range(1, 11))
+@pytest.mark.parametrize("name", sorted(FORMATIONS))
+def test_every_slot_keeps_its_airspeed_on_the_sweeps_tightest_circle(name, n):
+    """r_d = 60 m, [0.625, 1.5625] V (robustness.toml's corner): the scenario check passes."""
+    for x, y, _ in FORMATIONS[name](n, 28.284, 15.0):
+        assert 0.625 <= math.hypot(x, 60.0 - y) / 60.0 <= 1.5625
 
 
 def test_flat_three_is_the_papers_triangle():
