@@ -309,11 +309,27 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
     if not (np.isfinite(amplitude) and np.isfinite(sigma)):  # no Gaussian patch fits here
         return (replace(group, window=None),)
     window = add_estimate(group.window, t, group.estimate_w_m, amplitude, sigma,
-                          params.converge_tol_m, params.converge_time_s)
+                          estimate_tolerance_m(obs.grad, params), params.converge_time_s)
     group = replace(group, window=window)
     if window.stable_for_s() < params.converge_time_s:
         return (group,)
     return _converged(group, obs, params, events)
+
+
+def estimate_tolerance_m(grad: GradientEstimate, params: MissionParams) -> float:
+    """How far the maximum estimates p_m = p_l + r_d grad / |grad| may scatter and still
+    agree: converge_tol, or two standard errors of one estimate where that is wider. A
+    gradient `snr` standard errors clear of zero points within about 1 / snr rad, so p_m
+    scatters by r_d / snr: 20 m for a 117 m circle read at snr 6 (3 % noise), where bins held
+    to 5 m never agreed for 40 s and the group circled till the end. The oracle (snr
+    infinite) and a clear measured gradient keep converge_tol."""
+    snr = grad.snr
+    spread = params.holding_radius_m / snr if snr > 0.0 else math.inf
+    return max(params.converge_tol_m, ESTIMATE_AGREEMENT_SE * spread)
+
+
+ESTIMATE_AGREEMENT_SE = 2.0
+"""Estimates within this many of their standard errors of each other are not told apart."""
 
 
 def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
