@@ -213,6 +213,29 @@ def test_noisy_estimates_of_a_fixed_maximum_converge():
     np.testing.assert_allclose(groups[1].holding.center_w_m, CENTER, atol=1.0)
 
 
+def test_estimates_as_noisy_as_their_standard_error_says_converge():
+    # Given a gradient read at snr 6 (3 % noise on a wide circle): its direction scatters by
+    # about 1 / 6 rad, the estimates p_m by r_d / 6 = 13 m, bin means of correlated estimates
+    # by several metres -- and the estimate says so through its standard error
+    snr = 6.0
+
+    def noisy(t):
+        obs = circle_obs(t)
+        g0 = obs.grad.grad_w
+        along = np.array([math.cos(obs.leader.chi), math.sin(obs.leader.chi), 0.0])  # across grad
+        # one direction error per 4 s (the fit's longest window: its samples share the error)
+        err = np.random.default_rng([11, int(t / 4.0)]).normal() / snr
+        se = np.full(3, np.linalg.norm(g0) / snr / math.sqrt(3.0))
+        return replace(obs, grad=replace(obs.grad, grad_w=g0 + np.linalg.norm(g0) * err * along,
+                                         stderr_w=se))
+
+    groups, events, _ = run(initial_groups(3)[0], noisy, params(), t1=120.0)
+    # Then the group converges (estimates within two standard errors agree), on the centre
+    # within a fraction of the scatter of one estimate
+    assert "converged" in kinds(events) and converged_at(events) < 60.0
+    np.testing.assert_allclose(groups[1].holding.center_w_m, CENTER, atol=R_D / snr / 2)
+
+
 def test_forced_leg_after_release_ignores_the_gradient_then_tracks():
     # Given a hand-off with a release heading of 90 deg (east) and the gradient significant
     p = params(search_heading_deg=(90.0,))
