@@ -27,7 +27,7 @@ def test_measured_gradient_of_the_field_minus_a_held_patch_matches_the_oracle(ra
     oracle = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper.toml"))
     measured = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper-measured.toml"))
     held = mission.FoundPatch(FIRST, 1.2 * 100.0, 120.0, 3, 0.0)
-    group = mission.GroupState(0, (1, 2, 4), mission.Phase.SEARCH, cancelled=(held,))
+    group = mission.GroupState(0, (1, 2, 3), mission.Phase.SEARCH, cancelled=(held,))
     cloud = oracle.truth
     # and their samples of the cloud over the last second, flying north-east out of the circle
     window, heading = empty_window(8.0, 1000), np.radians(45.0)
@@ -36,7 +36,7 @@ def test_measured_gradient_of_the_field_minus_a_held_patch_matches_the_oracle(ra
     for k in range(26):
         t, lead = k * 0.04, start + 16.0 * k * 0.04 * fwd
         pos = np.stack([lead, lead - 20 * fwd - 20 * right, lead - 20 * fwd + 20 * right])
-        window = add_samples(window, t, pos, cloud.density(pos), np.array([1, 2, 4]))
+        window = add_samples(window, t, pos, cloud.density(pos), np.array([1, 2, 3]))
     leader = initial_leader(lead, heading, 0.0, 16.0, t)
     # When both estimate the gradient the group follows
     exact = group_gradient(group, leader, oracle, None)
