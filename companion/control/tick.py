@@ -343,18 +343,23 @@ def holding_rings(uav_ids: Sequence[int], groups: Sequence[mission.GroupState],
     followers `uav_ids`: centre (its estimate of the maximum, in NED at t_s, drifting with the
     wind) and r_d, for everyone but the holder itself and the group that released it (its
     searchers start on the circle, and Section 3.1's cancelled patch already sends them away
-    from it; the pair barrier keeps them from the holder); None when nobody holds."""
+    from it; the pair barrier keeps them from the holder). A patch the group cancelled is the
+    holder's when the two estimates of its centre lie within converge_tol of each other, the
+    mission's own "same maximum" (on the daemons they come over the bus as float32, so they are
+    not bit-equal); None when nobody holds."""
     held = [g for g in groups if g.phase is mission.Phase.HOLD and g.holding is not None]
     if not held:
         return None
     ids = np.asarray(uav_ids, dtype=int)
     centres = params.wind.pos_to_ned(np.array([g.holding.center_w_m for g in held]), t_s)
     group_of = {m: g for g in groups for m in g.members}
+    tol_m = params.mission.converge_tol_m
 
     def binds(u: int, h: mission.GroupState) -> bool:
         own = group_of.get(u)
-        released = own is not None and any(np.array_equal(p.center_w_m, h.holding.center_w_m)
-                                           for p in own.cancelled)
+        released = own is not None and any(
+            float(np.linalg.norm(np.asarray(p.center_w_m) - h.holding.center_w_m)) <= tol_m
+            for p in own.cancelled)
         return u not in h.members and not released
 
     valid = np.array([[binds(int(u), g) for g in held] for u in ids], dtype=bool)

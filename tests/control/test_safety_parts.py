@@ -105,3 +105,17 @@ def test_a_searcher_whose_way_stays_clear_of_the_circle_is_not_routed():
     # its slot 120 m short of the keep-out disc, ahead of it by less than a horizon's flight
     a, routed = searcher_towards(-100.0, target_north_m=-190.0)
     assert routed is a
+
+
+def test_a_searcher_released_on_the_circle_and_leaving_it_is_not_routed():
+    # just outside the holder's 80 m circle (inside the keep-out), its slot and the slot's way
+    # leading away east: a searcher its group has just released; turning it onto the tangent
+    # would keep it beside the holder
+    p = np.array([[0.0, 90.0, -100.0]])
+    v = np.array([[0.0, 16.0, 0.0]])
+    a = np.array([[0.0, 0.0, 0.0]])
+    rings = Rings(np.zeros((1, 1, 3)) + [0.0, 0.0, -100.0], np.zeros((1, 1, 3)),
+                  np.full((1, 1), 80.0), np.ones((1, 1), bool))
+    slot = np.array([[-20.0, 70.0, -100.0]])  # its slot behind the new leader, still near the circle
+    routed = route_around_rings(p, v, np.array([16.0]), slot, v, a, rings, PRM)
+    assert routed is a

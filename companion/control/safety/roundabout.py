@@ -18,7 +18,11 @@ it) that is outside the circle and within its altitude band:
   for the rate limit: a_lat = V omega_max sin(e) (saturated beyond 90 deg); the along-track and
   vertical parts of Eq. (40)'s command are kept;
 - once the way clears the disc, Eq. (40) flies alone again: at the tangent the heading to the
-  slot and the tangent agree, so nothing jumps.
+  slot and the tangent agree, so nothing jumps;
+- a follower inside the keep-out whose way ends farther from the centre than it is (a searcher
+  just released on the circle, leaving) is left to Eq. (40): turning it onto the tangent would
+  keep it beside the holder (over MAVLink, where its own group's release of the patch may come
+  a tick after the holder's circle, that brought a searcher to 13.4 m of the new holder).
 
 Why these choices. One sense for everyone (the holder's) makes the ring a roundabout: two
 searchers going around the same ring never meet head-on on it, and a searcher on the ring only
@@ -78,7 +82,9 @@ def route_around_rings(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, speed_mps
     ahead = pd + (np.asarray(target_vel_ned_mps, dtype=float)[:, None] - w) * prm.horizon_s
     gap = np.minimum(_segment_distance(np.broadcast_to(p, c.shape), np.broadcast_to(pd, c.shape), c),
                      _segment_distance(np.broadcast_to(pd, c.shape), np.broadcast_to(ahead, c.shape), c))
-    enters = bound & (gap < r_k)
+    rho_ahead = np.hypot(ahead[..., 0] - c[..., 0], ahead[..., 1] - c[..., 1])
+    leaving = (rho < r_k) & (rho_ahead > rho)  # a searcher released on the circle, going away
+    enters = bound & (gap < r_k) & ~leaving
     rows = enters.any(axis=1)
     if not rows.any():
         return a_nom
