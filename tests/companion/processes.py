@@ -1,5 +1,5 @@
-"""The SITL and companion daemons as separate processes on free local ports, and a raw
-pymavlink ground station that watches them (what a mission script sees)."""
+"""The SITL and companion daemons as separate processes on free local ports, a raw pymavlink
+ground station that watches them (what a mission script sees), and a listener on the swarm bus."""
 
 from __future__ import annotations
 
@@ -15,6 +15,9 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from cloudtrack.mavio import px4
+from cloudtrack.mavio.codec import MavCodec
+from cloudtrack.mavio.dialects import load
+from companion.swarm.wire import BusDecoder
 from tests.companion.peers import RawPeer
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -171,3 +174,27 @@ class GroundStation(RawPeer):
 
     def text_starting(self, prefix: str) -> str | None:
         return next((t for _, _, t in self.texts if t.startswith(prefix)), None)
+
+
+class BusListener:
+    """The test on the swarm bus (every daemon lists it as a peer): the newest member states."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.setblocking(False)
+        self.codec = MavCodec(250, 191, dialect=load())
+        self.decoder = BusDecoder()
+        self.members = {}
+        self.history = []
+
+    def poll(self) -> None:
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except BlockingIOError:
+                return
+            members, _ = self.decoder.decode(self.codec.decode(data))
+            for m in members:
+                self.members[m.sysid] = m
+                self.history.append(m)

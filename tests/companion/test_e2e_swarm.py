@@ -3,17 +3,13 @@ vehicle fails safe, the others fly on, a member takes over as leader node), take
 back when it restarts, and obeys a mission script's hand-off command."""
 
 import signal
-import socket
 from pathlib import Path
 
 import pytest
 
 from cloudtrack.mavio import px4
-from cloudtrack.mavio.codec import MavCodec
-from cloudtrack.mavio.dialects import load
 from cloudtrack.wire import HANDOFF_COMMAND
-from companion.swarm.wire import BusDecoder
-from tests.companion.processes import LISTENING, GroundStation, Ports, companion, sitl
+from tests.companion.processes import BusListener, LISTENING, GroundStation, Ports, companion, sitl
 
 TRIO = Path("tests/companion/scenarios/trio.toml")
 # The hold must come after the killed daemon is back in its slot, and the SITL runs free while a
@@ -28,30 +24,6 @@ def trio_scenario(tmp_path: Path) -> str:
     path = tmp_path / "trio.toml"
     path.write_text(text.replace("converge_time = 10.0", f"converge_time = {CONVERGE_TIME_S}"))
     return str(path)
-
-
-class BusListener:
-    """The test on the swarm bus (every daemon lists it as a peer): the newest member states."""
-
-    def __init__(self, port: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.setblocking(False)
-        self.codec = MavCodec(250, 191, dialect=load())
-        self.decoder = BusDecoder()
-        self.members = {}
-        self.history = []
-
-    def poll(self) -> None:
-        while True:
-            try:
-                data = self.sock.recv(65536)
-            except BlockingIOError:
-                return
-            members, _ = self.decoder.decode(self.codec.decode(data))
-            for m in members:
-                self.members[m.sysid] = m
-                self.history.append(m)
 
 
 @pytest.mark.e2e

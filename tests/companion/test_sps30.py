@@ -5,20 +5,16 @@ the emulator answering with the cloud's density at the vehicle."""
 from __future__ import annotations
 
 import math
-import socket
 
 import numpy as np
 import pytest
 
 from cloudtrack.mavio import px4
-from cloudtrack.mavio.codec import MavCodec
-from cloudtrack.mavio.dialects import load
 from cloudtrack.scenario import load_scenario
 from companion.sensor.devices import Sps30Uart
-from companion.swarm.wire import BusDecoder
 from sitl.cloud import ParticleCloud
 from sitl.sps30 import PERIOD_S, PtySps30, Sps30Protocol, checksum, stuff
-from tests.companion.processes import LISTENING, GroundStation, Ports, companion, sitl
+from tests.companion.processes import BusListener, LISTENING, GroundStation, Ports, companion, sitl
 
 SCENARIO = "tests/companion/scenarios/single.toml"
 
@@ -49,23 +45,6 @@ def test_a_frame_with_a_bad_checksum_is_not_answered_and_stuffed_bytes_are_undon
     assert p.feed(bad) == b"" and p.bad_frames == 1
     # the checksum of a 0x7E-valued content byte is escaped on the wire
     assert stuff(bytes([0x7E])) == bytes([0x7E, 0x7D, 0x5E, 0x7E])
-
-
-class BusListener:
-    def __init__(self, port: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.setblocking(False)
-        self.codec, self.decoder = MavCodec(250, 191, dialect=load()), BusDecoder()
-        self.history = []
-
-    def poll(self) -> None:
-        while True:
-            try:
-                data = self.sock.recv(65536)
-            except BlockingIOError:
-                return
-            self.history += self.decoder.decode(self.codec.decode(data))[0]
 
 
 @pytest.mark.e2e
