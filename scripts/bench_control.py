@@ -151,8 +151,17 @@ def v_offsets(n: int) -> np.ndarray:
 
 
 def with_n_uavs(base: Scenario, n: int) -> Scenario:
-    """The base scenario flown by n UAVs in a filled V (its [[uav]] tables repeated)."""
-    return replace(base, formation=FormationConfig(v_offsets(n)),
+    """The base scenario flown by n UAVs in a filled V (its [[uav]] tables repeated), on a
+    holding circle wide enough for every slot to keep its airspeed on it (the scenario check):
+    a slot e from the leader flies V (1 +- e / r_d), within [v_min, v_max] once
+    r_d >= e / min(v_max / V - 1, 1 - v_min / V)."""
+    offsets = v_offsets(n)
+    g, veh = base.guidance, base.vehicle
+    margin = min(veh.v_max_mps / g.speed_mps - 1.0, 1.0 - veh.v_min_mps / g.speed_mps)
+    extent = float(np.linalg.norm(offsets[:, :2], axis=1).max())
+    r_d = max(g.holding_radius_m, 1.01 * extent / margin)
+    return replace(base, formation=FormationConfig(offsets),
+                   guidance=replace(g, holding_radius_m=r_d),
                    uavs=tuple(base.uavs[i % len(base.uavs)] for i in range(n)))
 
 

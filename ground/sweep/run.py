@@ -58,8 +58,11 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         with Client(scheduler, timeout=CONNECT_TIMEOUT_S) as client:
             yield client
         return
+    # the workers' own logs only above ERROR: a run's failure comes back as its future's
+    # exception (and into the table), while at a Ctrl-C the workers' heartbeats to the closing
+    # scheduler fail and dask logs each with a traceback at ERROR
     with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                      processes=True, dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+                      processes=True, dashboard_address=":0", silence_logs=logging.CRITICAL) as cluster, \
             Client(cluster) as client:
         client.run(_ignore_sigint)  # Ctrl-C reaches the whole process group: the client answers it
         yield client
