@@ -53,6 +53,8 @@ class RunRecord:
     `ct:formed`); None if it never did."""
     wall_time_s: float | None
     """Wall-clock duration of the run; None if unknown."""
+    d_s_m: float = 0.0
+    """The safety layer's minimum separation d_s (scenario `[safety] min_separation`); 0: off."""
 
     def __post_init__(self) -> None:
         arrays = {
@@ -97,6 +99,7 @@ class RunRecord:
             r_o_m=scenario.avoidance.r_o,
             converged_t_s=converged_t_s,
             wall_time_s=wall_time_s,
+            d_s_m=scenario.safety.min_separation_m,
         )
 
     @property
