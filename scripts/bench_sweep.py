@@ -29,8 +29,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scripts" / "scenarios"
 DEFAULT_SCENARIOS = (SCENARIOS / "paper.toml", SCENARIOS / "paper-measured.toml")
-DEFAULT_BASE = "a707c92"
-"""The merge before the offline simulation was made fast (issue 9)."""
+DEFAULT_BASE = "73e747f"
+"""The branch point of the second pass at the offline simulation's speed (issue 9)."""
 CACHE = Path(tempfile.gettempdir()) / "cloudtrack-bench-base"
 
 CHILD = r"""

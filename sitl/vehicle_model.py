@@ -12,6 +12,7 @@ Quaternions are MAVLink's order (w, x, y, z) and rotate body (velocity-frame) ve
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -30,31 +31,38 @@ fly slower than v_min with the throttle closed, so v_min itself is not enforced 
 
 
 def expm_so3(theta: np.ndarray) -> np.ndarray:
-    """exp(S(theta)) by Rodrigues' formula, (..., 3) -> (..., 3, 3); stable at theta -> 0.
+    """exp(S(theta)) by Rodrigues' formula, (..., 3) -> (..., 3, 3); stable at theta -> 0
+    (row by row in plain floats, `_expm_one`)."""
+    theta = np.asarray(theta, dtype=float)
+    flat = [x for t in theta.reshape(-1, 3).tolist() for x in _expm_one(*t)]
+    return np.array(flat, dtype=float).reshape(theta.shape + (3,))
+
+
+def _expm_one(t0: float, t1: float, t2: float) -> tuple[float, ...]:
+    """exp(S(theta)) of one theta, its 9 entries row by row in plain floats.
 
     With a = |theta|, S^2 = theta theta^T - a^2 I gives
     exp(S) = (1 - h a^2) I + (sin a / a) S + h theta theta^T,  h = (1 - cos a) / a^2.
-    sin a / a and h are numpy's sinc(a / pi) and sinc(a / 2 pi)^2 / 2, computed in one call
-    (no cancellation near 0); the identity and S terms are added as one matrix.
-    """
-    theta = np.asarray(theta, dtype=float)
-    a2 = np.einsum("...i,...i->...", theta, theta)
-    y = np.pi * (np.sqrt(a2)[..., None] / _PI_2PI)  # np.sinc's argument, for sinc(a / pi), sinc(a / 2 pi)
-    y = np.where(y, y, _EPS)
-    sinc = np.sin(y) / y
-    s, h = sinc[..., 0], 0.5 * sinc[..., 1] ** 2  # sin(a) / a, (1 - cos a) / a^2
-    E = (h[..., None] * theta)[..., :, None] * theta[..., None, :]
-    # (1 - h a^2) I + S(s theta), as a flat (..., 9): the identity's and S's entries
-    E += ((s[..., None] * theta) @ _SKEW_OF + (1.0 - h * a2)[..., None] * _EYE_FLAT).reshape(E.shape)
-    return E
+    sin a / a and h are sin(y) / y at y = a and y = a / 2 (h = (sin(a/2) / (a/2))^2 / 2: no
+    cancellation near 0). The order of every operation is the one numpy's vectorised form of
+    this formula took (its contraction summed a2 as (t0^2 + t2^2) + t1^2), so the two agree bit
+    for bit."""
+    a2 = (t0 * t0 + t2 * t2) + t1 * t1
+    a = math.sqrt(a2)
+    y0, y1 = math.pi * (a / math.pi), math.pi * (a / _TWO_PI)
+    y0, y1 = y0 if y0 else _EPS, y1 if y1 else _EPS
+    s, sinc1 = math.sin(y0) / y0, math.sin(y1) / y1
+    h = 0.5 * (sinc1 * sinc1)  # sin(a) / a, (1 - cos a) / a^2
+    c = 1.0 - h * a2
+    h0, h1, h2 = h * t0, h * t1, h * t2
+    s0, s1, s2 = s * t0, s * t1, s * t2
+    return (h0 * t0 + c, h0 * t1 - s2, h0 * t2 + s1,
+            h1 * t0 + s2, h1 * t1 + c, h1 * t2 - s0,
+            h2 * t0 - s1, h2 * t1 + s0, h2 * t2 + c)
 
 
-_PI_2PI = np.array([np.pi, 2.0 * np.pi])
-_EPS = np.finfo(float).eps
-_EYE_FLAT = np.eye(3).reshape(9)
-_SKEW_OF = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0], [0, 0, 1, 0, 0, 0, -1, 0, 0],
-                     [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=float)
-"""v @ _SKEW_OF = S(v) flattened row by row (Eq. 1): each entry is one signed component."""
+_TWO_PI = 2.0 * math.pi
+_EPS = float(np.finfo(float).eps)
 
 
 def reorthonormalise(R: np.ndarray) -> np.ndarray:
@@ -78,7 +86,7 @@ def integrate_attitude(R: np.ndarray, omega_body_rps: np.ndarray, dt_s: float) -
 def speed_accel_mps2(params: VehicleConfig, speed_mps: np.ndarray, throttle: np.ndarray,
                      sin_gamma: np.ndarray) -> np.ndarray:
     """The longitudinal model: Vdot = T throttle - c V^2 - g sin(gamma)."""
-    return (params.thrust_accel_mps2 * throttle - params.drag_coeff_per_m * speed_mps**2
+    return (params.thrust_accel_mps2 * throttle - params.drag_coeff_per_m * (speed_mps * speed_mps)
             - GRAVITY_MPS2 * sin_gamma)
 
 
@@ -143,8 +151,25 @@ def initial_state(pos_ned_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.
 def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
     """Scale each rate vector so that |[p, q, r]| <= omega_max (Section 4), keeping its axis."""
     rates = np.asarray(rates_rps, dtype=float)
-    norm = np.sqrt(np.add.reduce(rates * rates, axis=-1, keepdims=True))  # np.linalg.norm's own sum
-    return rates * np.minimum(1.0, omega_max_rps / np.maximum(norm, 1e-300))
+    rows = [_clip_one(*r, omega_max_rps) for r in rates.reshape(-1, 3).tolist()]
+    return np.array(rows, dtype=float).reshape(rates.shape)
+
+
+def _clip_one(p: float, q: float, r: float, omega_max_rps: float) -> tuple[float, float, float]:
+    """`clip_rates` of one rate vector in plain floats."""
+    norm = math.sqrt((p * p + q * q) + r * r)
+    scale = _minimum(1.0, omega_max_rps / _maximum(norm, 1e-300))
+    return p * scale, q * scale, r * scale
+
+
+def _minimum(a: float, b: float) -> float:
+    """np.minimum of two floats: NaN if either is."""
+    return b if b < a or b != b else a
+
+
+def _maximum(a: float, b: float) -> float:
+    """np.maximum of two floats: NaN if either is."""
+    return b if b > a or b != b else a
 
 
 def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
@@ -154,23 +179,35 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
     Attitude: exact exponential map of the clipped rates (Eq. 29). Speed: the longitudinal model,
     midpoint rule (gamma taken at the half-step attitude). Position: Eq. (30) by the midpoint rule
     with the half-step attitude and speed, second-order accurate.
+
+    Per vehicle in plain floats (numpy's cost per call on (N, 3) arrays was most of the step's
+    time); the rotations' products stay numpy's, two stacked calls for all vehicles.
     """
-    rates = clip_rates(command.rates_rps, params.omega_max_rps)
-    throttle = np.minimum(np.maximum(np.asarray(command.throttle, dtype=float), 0.0), 1.0)
-    V0 = state.speed_mps
-    # R exp(S(omega dt / 2)) and R exp(S(omega dt)) as one stack (2, ..., 3, 3)
-    R_half, R_full = state.R_vn @ expm_so3(rates * _half_and_full(dt_s, rates.ndim))
-    V_half = V0 + 0.5 * dt_s * speed_accel_mps2(params, V0, throttle, state.sin_gamma)
-    vdot_half = speed_accel_mps2(params, V_half, throttle, -R_half[..., 2, 0])
-    floor = STALL_FLOOR_FRACTION * params.v_min_mps
-    V1 = np.maximum(V0 + dt_s * vdot_half, floor)
-    pos = state.pos_ned_m + R_half[..., :, 0] * (np.maximum(V_half, floor) * dt_s)[..., None]
-    return VehicleState(pos_ned_m=pos, R_vn=reorthonormalise(R_full), speed_mps=V1)
-
-
-def _half_and_full(dt_s: float, ndim: int) -> np.ndarray:
-    """[dt / 2, dt] shaped (2, 1, ..., 1) to scale rates (..., 3) into both steps at once."""
-    return np.array([0.5 * dt_s, dt_s]).reshape((2,) + (1,) * ndim)
+    n = state.speed_mps.shape[0]
+    rates = np.asarray(command.rates_rps, dtype=float).reshape(n * 3).tolist()
+    throttle = np.broadcast_to(np.asarray(command.throttle, dtype=float), (n,)).tolist()
+    half, floor = 0.5 * dt_s, STALL_FLOOR_FRACTION * params.v_min_mps
+    E_half: list[float] = []
+    E_full: list[float] = []
+    for i in range(0, 3 * n, 3):
+        p, q, r = _clip_one(rates[i], rates[i + 1], rates[i + 2], params.omega_max_rps)
+        E_half.extend(_expm_one(p * half, q * half, r * half))
+        E_full.extend(_expm_one(p * dt_s, q * dt_s, r * dt_s))
+    # R exp(S(omega dt / 2)) and R exp(S(omega dt)) as one stack (2, N, 3, 3)
+    R_both = state.R_vn @ np.array(E_half + E_full, dtype=float).reshape(2, n, 3, 3)
+    x_half = R_both[0, :, :, 0].ravel().tolist()  # the half-step attitude's x axes, (N, 3)
+    sin_gamma = (-state.R_vn[:, 2, 0]).tolist()
+    pos, V1 = state.pos_ned_m.ravel().tolist(), []
+    for i, (V0, th) in enumerate(zip(state.speed_mps.tolist(), throttle)):
+        th = _minimum(_maximum(th, 0.0), 1.0)
+        V_half = V0 + half * speed_accel_mps2(params, V0, th, sin_gamma[i])
+        vdot_half = speed_accel_mps2(params, V_half, th, -x_half[3 * i + 2])
+        V1.append(_maximum(V0 + dt_s * vdot_half, floor))
+        ds = _maximum(V_half, floor) * dt_s
+        for k in range(3 * i, 3 * i + 3):
+            pos[k] = pos[k] + x_half[k] * ds
+    return VehicleState(pos_ned_m=np.array(pos, dtype=float).reshape(n, 3),
+                        R_vn=reorthonormalise(R_both[1]), speed_mps=np.array(V1, dtype=float))
 
 
 class VehicleModel(Protocol):

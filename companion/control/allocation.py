@@ -5,12 +5,13 @@ u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is co
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
 (the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
 
-Each law is here twice, for a reason: `body_rate_commands` and `commanded_acceleration` take N
-followers at once (the offline simulation, the sweep, a test), `body_rate_command_one` and
-`commanded_acceleration_one` one follower in plain floats (a daemon's tick, where numpy's
-per-call cost on (1, 3) arrays is most of the vectorised functions' time). The control tick
-(companion.control.tick) takes the second for N = 1; tests/control/test_allocation.py checks
-the two agree to 1e-12 over random inputs.
+Both laws take N followers in plain floats, follower by follower (numpy's per-call cost on
+(N, 3) arrays was most of the vectorised functions' time): `body_rate_commands` and, for one
+follower (a daemon's tick), `body_rate_command_one` share `_body_rate`. The commanded
+acceleration is here twice, `commanded_acceleration` (N followers, in the order of the
+contraction the offline simulation's recorded runs were flown with) and
+`commanded_acceleration_one` (the daemon's); they differ by rounding only, and
+tests/control/test_allocation.py checks they agree to 1e-12 over random inputs.
 """
 
 from __future__ import annotations
@@ -55,39 +56,47 @@ def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray,
 
     R_vn (N, 3, 3) velocity frame -> NED, speed (N,) m/s, a_ned (N, 3) m/s^2; dt_s is the step
     over which the command is held (for the speed clip); `limits`: the vehicle's v_min, v_max and
-    omega_max.
+    omega_max. Follower by follower in plain floats (`_body_rate`).
     """
-    R_vn = np.asarray(R_vn, dtype=float)
-    speed = np.asarray(speed, dtype=float)
-    a_v = np.einsum("...ji,...j->...i", R_vn, np.asarray(a_ned, dtype=float))  # R_n^v a
-    if (speed <= 0).any():
-        raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {speed}")
-    # u^v = B^-1 a^v with B^-1 = [[1, 0, 0], [0, 0, -1/V], [0, 1/V, 0]] (Eq. 33-34), written out
-    rates = np.zeros_like(a_v)
-    rates[..., 1] = -a_v[..., 2] / speed
-    rates[..., 2] = a_v[..., 1] / speed
-    norm = np.sqrt((rates * rates).sum(-1, keepdims=True))  # |[p, q, r]| with p = 0
-    rates *= np.minimum(1.0, limits.omega_max_rps / np.maximum(norm, 1e-300))
-    vdot = np.minimum(np.maximum(a_v[..., 0], (limits.v_min_mps - speed) / dt_s),
-                      (limits.v_max_mps - speed) / dt_s)
-    return BodyRateCommand(vdot_mps2=vdot, rates_rps=rates)
+    R = np.asarray(R_vn, dtype=float)
+    n = R.shape[0]
+    Rf = R.reshape(n * 9).tolist()
+    af = np.asarray(a_ned, dtype=float).reshape(n * 3).tolist()
+    Vf = np.asarray(speed, dtype=float).reshape(n).tolist()
+    vdot, rates = [], []
+    for i in range(n):
+        vd, q, r = _body_rate(Rf[9 * i:9 * i + 9], Vf[i], af[3 * i:3 * i + 3], limits, dt_s)
+        vdot.append(vd)
+        rates.extend((0.0, q, r))
+    return BodyRateCommand(vdot_mps2=np.array(vdot, dtype=float),
+                           rates_rps=np.array(rates, dtype=float).reshape(n, 3))
 
 
 def commanded_acceleration(R_vn: np.ndarray, speed: np.ndarray, command: BodyRateCommand) -> np.ndarray:
     """The NED acceleration the limited command asks of the vehicle, R_v^n B u^v (Eq. 32),
     (N, 3) m/s^2: what a follower should tell its neighbours it is doing (the raw Eq. (40)
-    output can be far beyond what the airframe delivers)."""
-    u = np.stack([command.vdot_mps2, command.rates_rps[..., 1], command.rates_rps[..., 2]], -1)
-    return np.einsum("...ij,...jk,...k->...i", np.asarray(R_vn, dtype=float), B(speed), u)
+    output can be far beyond what the airframe delivers). Plain floats, in the order of
+    numpy's three-operand contraction sum_jk (R_ij B_jk) u_k that this was first written as."""
+    R = np.asarray(R_vn, dtype=float)
+    n = R.shape[0]
+    Rf = R.reshape(n * 9).tolist()
+    Vf = np.asarray(speed, dtype=float).reshape(n).tolist()
+    vdot = np.asarray(command.vdot_mps2, dtype=float).reshape(n).tolist()
+    rates = np.asarray(command.rates_rps, dtype=float).reshape(n * 3).tolist()
+    out = []
+    for i in range(n):
+        V, vd, q, r = Vf[i], vdot[i], rates[3 * i + 1], rates[3 * i + 2]
+        for row in range(9 * i, 9 * i + 9, 3):  # B u^v = [Vdot, V r, -V q] (Eq. 33)
+            out.append((0.0 + Rf[row] * vd + (Rf[row + 1] * V) * r) + (Rf[row + 2] * -V) * q)
+    return np.array(out, dtype=float).reshape(n, 3)
 
 
-def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
-                          limits: VehicleConfig, dt_s: float) -> tuple[float, float, float]:
-    """`body_rate_commands` for one follower in plain floats (the module docstring says why
-    both exist): R_vn (3, 3), speed m/s, a_ned (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn.tolist()
-    an, ae, ad = a_ned.tolist()
-    speed = float(speed_mps)
+def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConfig,
+               dt_s: float) -> tuple[float, float, float]:
+    """Eq. (34) with Section 4's limits for one follower in plain floats: R_v^n's 9 entries row
+    by row, V m/s, a^n (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    an, ae, ad = a
     if speed <= 0.0:
         raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {speed}")
     ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
@@ -97,6 +106,13 @@ def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
     scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
     vdot = min(max(ax, (limits.v_min_mps - speed) / dt_s), (limits.v_max_mps - speed) / dt_s)
     return vdot, q * scale, r * scale
+
+
+def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
+                          limits: VehicleConfig, dt_s: float) -> tuple[float, float, float]:
+    """`body_rate_commands` for one follower (a daemon's tick): R_vn (3, 3), speed m/s,
+    a_ned (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
+    return _body_rate(R_vn.reshape(9).tolist(), float(speed_mps), a_ned.tolist(), limits, dt_s)
 
 
 def commanded_acceleration_one(R_vn: np.ndarray, speed_mps: float, vdot_mps2: float, q_rps: float,

@@ -8,6 +8,8 @@ follower (arrays (N, M, 3) with a validity mask (N, M)), with no Python loop ove
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cloudtrack.scenario import AvoidanceConfig
@@ -104,20 +106,48 @@ def control(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.nda
     obs_a: each follower's M obstacles (N, M, 3); obs_valid (N, M) False for entries to ignore
     (self, stale, unknown; their values may be anything, NaN included).
     xi_i = gains.xi outside every valid obstacle's r_o and 0 inside Omega_o (Eq. 42).
+
+    Plain floats follower by follower (numpy's cost per call on (N, 3) arrays was most of the
+    time), in the order of the vectorised form's contractions; the repulsive sums of the (few)
+    close pairs stay vectorised (`_repulsion`).
     """
     g = gains
     p, v = np.asarray(p, dtype=float), np.asarray(v, dtype=float)
-    p_d, v_d, a_d = (np.asarray(x, dtype=float) for x in (target.pos_ned_m, target.vel_ned_mps, target.acc_ned_mps2))
-    d_all = p[:, None, :] - np.asarray(obs_p, dtype=float)  # p_i - p_o,j, (N, M, 3)
-    dist2 = np.einsum("nmi,nmi->nm", d_all, d_all)  # NaN (masked entries) compares False
-    inside = np.asarray(obs_valid, dtype=bool) & (dist2 <= g.r_o**2)  # the pairs in Omega_o
-    acc, xi_i = a_d, g.xi
-    if inside.any():
-        close = inside & (dist2 < g.r_o**2)  # where the repulsive terms are nonzero
-        if close.any():
-            acc = a_d - _repulsion(close, d_all, v, v_d, a_d, obs_v, obs_a, g)
-        xi_i = np.where(inside.any(axis=1), 0.0, g.xi)[:, None]  # Eq. (42)
-    return acc - xi_i * (v - v_d) - attractive_gradient(p - p_d, g.k_a, g.r_a)  # Eq. (40)
+    n = p.shape[0]
+    pf, vf = p.reshape(n * 3).tolist(), v.reshape(n * 3).tolist()
+    pd, vd, ad = (np.asarray(x, dtype=float).reshape(n * 3).tolist()
+                  for x in (target.pos_ned_m, target.vel_ned_mps, target.acc_ned_mps2))
+    obs = np.asarray(obs_p, dtype=float)
+    m = obs.shape[1]
+    of, valid = obs.reshape(n * m * 3).tolist(), np.asarray(obs_valid, dtype=bool).reshape(n * m).tolist()
+    r_o2 = g.r_o**2
+    xi = [g.xi] * n
+    close = False
+    for i in range(n):
+        x, y, z = pf[3 * i:3 * i + 3]
+        for k in range(3 * m * i, 3 * m * (i + 1), 3):
+            if valid[k // 3]:
+                dx, dy, dz = x - of[k], y - of[k + 1], z - of[k + 2]
+                d2 = (dx * dx + dz * dz) + dy * dy  # the order of the contraction
+                if d2 <= r_o2:  # in Omega_o: Eq. (42)
+                    xi[i] = 0.0
+                    close = close or d2 < r_o2
+    acc = ad
+    if close:
+        d_all = p[:, None, :] - obs  # p_i - p_o,j, (N, M, 3)
+        dist2 = np.einsum("nmi,nmi->nm", d_all, d_all)
+        pairs = np.asarray(obs_valid, dtype=bool) & (dist2 < r_o2)
+        a_d = np.asarray(target.acc_ned_mps2, dtype=float)
+        acc = (a_d - _repulsion(pairs, d_all, v, np.asarray(target.vel_ned_mps, dtype=float), a_d,
+                                obs_v, obs_a, g)).reshape(n * 3).tolist()
+    out = []
+    for i in range(n):  # Eq. (40) with the attractive gradient of Eq. (36), as generalised above
+        e0, e1, e2 = pf[3 * i] - pd[3 * i], pf[3 * i + 1] - pd[3 * i + 1], pf[3 * i + 2] - pd[3 * i + 2]
+        norm = math.sqrt((e0 * e0 + e2 * e2) + e1 * e1)
+        pull = g.r_a / (norm if not g.r_a > norm else g.r_a)  # r_a / r_a = 1 inside
+        for c, e in zip(range(3 * i, 3 * i + 3), (e0, e1, e2)):
+            out.append((acc[c] - xi[i] * (vf[c] - vd[c])) - g.k_a * e * pull)
+    return np.array(out, dtype=float).reshape(n, 3)
 
 
 def _repulsion(close: np.ndarray, d_all: np.ndarray, v: np.ndarray, v_d: np.ndarray,
@@ -162,8 +192,22 @@ def neighbours_all_pairs(p: np.ndarray, v: np.ndarray,
 
 def min_pairwise_distance(p: np.ndarray) -> float:
     """Smallest distance between any two of the positions p (N, 3), m (inf for N < 2)."""
-    p = np.asarray(p, dtype=float)
-    if p.shape[0] < 2:
-        return float("inf")
-    dist = _norm(p[:, None, :] - p[None, :, :])
-    return float(dist[np.triu_indices(p.shape[0], 1)].min())
+    return closest_pair(p)[0]
+
+
+def closest_pair(p: np.ndarray) -> tuple[float, int, int]:
+    """The smallest distance between any two of the positions p (N, 3), m, and their rows
+    i < j (the first such pair; inf, -1, -1 for N < 2; NaN if a position is). Plain floats:
+    the simulation asks at every physics step, for a few UAVs."""
+    rows = np.asarray(p, dtype=float).reshape(-1, 3).tolist()
+    best, bi, bj = math.inf, -1, -1
+    for i, (x, y, z) in enumerate(rows):
+        for j in range(i + 1, len(rows)):
+            u, v, w = rows[j]
+            dx, dy, dz = x - u, y - v, z - w
+            d2 = (dx * dx + dz * dz) + dy * dy  # the order of _norm's contraction
+            if d2 < best:
+                best, bi, bj = d2, i, j
+            elif d2 != d2:
+                return math.nan, i, j
+    return math.sqrt(best), bi, bj

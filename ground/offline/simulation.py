@@ -22,7 +22,7 @@ import numpy as np
 
 from cloudtrack.sensor import SensorNoise
 from companion.control import mission
-from companion.control.avoidance import min_pairwise_distance, neighbours_all_pairs
+from companion.control.avoidance import closest_pair, neighbours_all_pairs
 from companion.control.encoders import ENCODER_OF_AIRFRAME, RateEncoder, encoder_for
 from companion.control.estimation import SampleWindow, add_samples
 from companion.control.field import GaussianField
@@ -188,13 +188,9 @@ class _Closest:
         return c
 
     def update(self, pos_ned_m: np.ndarray, t_s: float) -> None:
-        d = min_pairwise_distance(pos_ned_m)
-        if d < self.dist_m:  # rare: find which pair
-            diff = pos_ned_m[:, None, :] - pos_ned_m[None, :, :]
-            dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-            dist[np.tril_indices(len(dist))] = np.inf
-            i, j = np.unravel_index(int(dist.argmin()), dist.shape)
-            self.dist_m, self.i, self.j, self.t_s = d, int(i), int(j), float(t_s)
+        d, i, j = closest_pair(pos_ned_m)
+        if d < self.dist_m:
+            self.dist_m, self.i, self.j, self.t_s = d, i, j, float(t_s)
 
 
 def _own(state: vehicle_model.VehicleState, encoder: RateEncoder) -> OwnState:
