@@ -6,13 +6,15 @@ its own subprocess, with its own tree first on sys.path, so that both import the
 The two take turns, run by run, so that a change in the machine's load falls on both alike;
 per scenario the minimum wall time over the runs is kept. Printed: the real-time factor (sim
 seconds per wall second) of each, their ratio, and missions per hour on one core (the
-scenario's full duration at that real-time factor). Numbers depend on the machine and its load
-(printed): compare the ratios, not the times.
+scenario's full duration at that real-time factor). Then, with `--workers K` (default: one per
+CPU; 0: skip), missions per hour on this machine: K runs of each variant at once, in turns,
+the slowest one's simulation wall time giving K x 3600 / (wall x duration / sim seconds). Numbers depend on the
+machine and its load (printed): compare the ratios, not the times.
 
 Both variants must fly the same positions (a digest of every recorded position is compared);
 if they do not, the run stops with VariantsDiffer.
 
-    .venv/bin/python scripts/bench_sweep.py [--base REV] [--sim-seconds S] [--runs K] [SCENARIO ...]
+    .venv/bin/python scripts/bench_sweep.py [--base REV] [--sim-seconds S] [--runs K] [--workers K] [SCENARIO ...]
 """
 
 from __future__ import annotations
@@ -72,13 +74,25 @@ def base_tree(rev: str) -> Path:
 
 
 def run_once(tree: Path, scenario: Path, sim_s: float) -> dict:
+    return run_many(tree, scenario, sim_s, 1)[0]
+
+
+def run_many(tree: Path, scenario: Path, sim_s: float, k: int) -> list[dict]:
+    """k runs of the variant at `tree` at once, each in its own process: their results."""
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-    out = subprocess.run([sys.executable, "-c", CHILD, str(tree), str(scenario), str(sim_s)],
-                         check=True, capture_output=True, text=True, cwd=tree, env=env).stdout
-    result = json.loads(out.strip().splitlines()[-1])
-    if not Path(result["module"]).resolve().is_relative_to(tree.resolve()):
-        raise RuntimeError(f"{tree}: imported {result['module']} instead of its own code")
-    return result
+    procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(tree), str(scenario), str(sim_s)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tree,
+                              env=env) for _ in range(k)]
+    outs = [p.communicate() for p in procs]
+    results = []
+    for p, (out, err) in zip(procs, outs):
+        if p.returncode != 0:
+            raise subprocess.CalledProcessError(p.returncode, p.args, out, err)
+        result = json.loads(out.strip().splitlines()[-1])
+        if not Path(result["module"]).resolve().is_relative_to(tree.resolve()):
+            raise RuntimeError(f"{tree}: imported {result['module']} instead of its own code")
+        results.append(result)
+    return results
 
 
 def _load() -> str:
@@ -91,9 +105,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", default=DEFAULT_BASE, help="the commit to compare with (default %(default)s)")
     ap.add_argument("--sim-seconds", type=float, default=60.0, help="sim time per run (default %(default)s)")
     ap.add_argument("--runs", type=int, default=3, help="runs per variant and scenario (default %(default)s)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="runs at once for missions per hour on this machine (default: one per CPU, "
+                         "%(default)s; 0: skip)")
     args = ap.parse_args(argv)
-    if not args.sim_seconds > 0 or args.runs < 1:
-        ap.error("--sim-seconds must be > 0 and --runs >= 1")
+    if not args.sim_seconds > 0 or args.runs < 1 or args.workers < 0:
+        ap.error("--sim-seconds must be > 0, --runs >= 1 and --workers >= 0")
     from cloudtrack.scenario import load_scenario
 
     base = base_tree(args.base)
@@ -115,6 +132,19 @@ def main(argv: list[str] | None = None) -> int:
               f"ratio x{rtf['current'] / rtf['base']:.2f}; missions of {duration_s:g} s per hour on one "
               f"core: base {3600 * rtf['base'] / duration_s:.0f}, current "
               f"{3600 * rtf['current'] / duration_s:.0f} (same positions: yes)", flush=True)
+        if args.workers:
+            batch = {"base": float("inf"), "current": float("inf")}
+            for _ in range(args.runs):
+                for name, tree in (("base", base), ("current", ROOT)):
+                    results = run_many(tree, path, args.sim_seconds, args.workers)
+                    batch[name] = min(batch[name], max(r["wall_s"] for r in results))  # the slowest
+                    digests.update(r["digest"] for r in results)
+            if len(digests) != 1:
+                raise VariantsDiffer(f"{path.name}: runs at once fly different positions")
+            per_hour = {k: args.workers * 3600 * args.sim_seconds / (v * duration_s) for k, v in batch.items()}
+            print(f"{path.name}: {args.workers} runs at once, missions of {duration_s:g} s per hour on this "
+                  f"machine: base {per_hour['base']:.0f}, current {per_hour['current']:.0f} "
+                  f"(x{per_hour['current'] / per_hour['base']:.2f}; load average {_load()})", flush=True)
     print(f"load average at the end {_load()}")
     return 0
 

@@ -158,18 +158,10 @@ def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
 def _clip_one(p: float, q: float, r: float, omega_max_rps: float) -> tuple[float, float, float]:
     """`clip_rates` of one rate vector in plain floats."""
     norm = math.sqrt((p * p + q * q) + r * r)
-    scale = _minimum(1.0, omega_max_rps / _maximum(norm, 1e-300))
-    return p * scale, q * scale, r * scale
-
-
-def _minimum(a: float, b: float) -> float:
-    """np.minimum of two floats: NaN if either is."""
-    return b if b < a or b != b else a
-
-
-def _maximum(a: float, b: float) -> float:
-    """np.maximum of two floats: NaN if either is."""
-    return b if b > a or b != b else a
+    scale = omega_max_rps / (1e-300 if 1e-300 > norm else norm)  # np.maximum: NaN stays NaN
+    if scale < 1.0 or scale != scale:  # np.minimum(1, scale)
+        return p * scale, q * scale, r * scale
+    return p, q, r
 
 
 def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
@@ -185,27 +177,33 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
     """
     n = state.speed_mps.shape[0]
     rates = np.asarray(command.rates_rps, dtype=float).reshape(n * 3).tolist()
-    throttle = np.broadcast_to(np.asarray(command.throttle, dtype=float), (n,)).tolist()
-    half, floor = 0.5 * dt_s, STALL_FLOOR_FRACTION * params.v_min_mps
-    E_half: list[float] = []
+    throttle = np.asarray(command.throttle, dtype=float)
+    throttle = throttle.reshape(n).tolist() if throttle.ndim else [float(throttle)] * n
+    half, floor, omega_max = 0.5 * dt_s, STALL_FLOOR_FRACTION * params.v_min_mps, params.omega_max_rps
+    E: list[float] = []  # exp(S(omega dt / 2)) of every vehicle, then exp(S(omega dt)) of every vehicle
     E_full: list[float] = []
     for i in range(0, 3 * n, 3):
-        p, q, r = _clip_one(rates[i], rates[i + 1], rates[i + 2], params.omega_max_rps)
-        E_half.extend(_expm_one(p * half, q * half, r * half))
+        p, q, r = _clip_one(rates[i], rates[i + 1], rates[i + 2], omega_max)
+        E.extend(_expm_one(p * half, q * half, r * half))
         E_full.extend(_expm_one(p * dt_s, q * dt_s, r * dt_s))
+    E.extend(E_full)
     # R exp(S(omega dt / 2)) and R exp(S(omega dt)) as one stack (2, N, 3, 3)
-    R_both = state.R_vn @ np.array(E_half + E_full, dtype=float).reshape(2, n, 3, 3)
+    R_both = state.R_vn @ np.array(E, dtype=float).reshape(2, n, 3, 3)
     x_half = R_both[0, :, :, 0].ravel().tolist()  # the half-step attitude's x axes, (N, 3)
     sin_gamma = (-state.R_vn[:, 2, 0]).tolist()
     pos, V1 = state.pos_ned_m.ravel().tolist(), []
-    for i, (V0, th) in enumerate(zip(state.speed_mps.tolist(), throttle)):
-        th = _minimum(_maximum(th, 0.0), 1.0)
+    for i, V0 in enumerate(state.speed_mps.tolist()):
+        th = throttle[i]
+        th = 0.0 if 0.0 > th else th  # np.maximum / np.minimum: NaN stays NaN
+        th = 1.0 if 1.0 < th else th
         V_half = V0 + half * speed_accel_mps2(params, V0, th, sin_gamma[i])
         vdot_half = speed_accel_mps2(params, V_half, th, -x_half[3 * i + 2])
-        V1.append(_maximum(V0 + dt_s * vdot_half, floor))
-        ds = _maximum(V_half, floor) * dt_s
-        for k in range(3 * i, 3 * i + 3):
-            pos[k] = pos[k] + x_half[k] * ds
+        V = V0 + dt_s * vdot_half
+        V1.append(floor if floor > V else V)
+        ds = (floor if floor > V_half else V_half) * dt_s
+        k = 3 * i
+        pos[k], pos[k + 1], pos[k + 2] = (pos[k] + x_half[k] * ds, pos[k + 1] + x_half[k + 1] * ds,
+                                          pos[k + 2] + x_half[k + 2] * ds)
     return VehicleState(pos_ned_m=np.array(pos, dtype=float).reshape(n, 3),
                         R_vn=reorthonormalise(R_both[1]), speed_mps=np.array(V1, dtype=float))
 

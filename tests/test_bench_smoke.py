@@ -1,5 +1,6 @@
 """scripts/bench_control.py runs: its per-UAV loop baseline agrees with the vectorised chain and
-it reports every size and the offline simulation's real-time factor (no timing asserted)."""
+it reports every size and the offline simulation's real-time factor; scripts/bench_sweep.py runs
+a base commit beside the current code and reports missions per hour (no timing asserted)."""
 
 import re
 import subprocess
@@ -32,3 +33,20 @@ def test_help_explains_the_flags():
     assert out.returncode == 0
     for flag in ("--quick", "--sizes", "--sim-seconds", "--scenario"):
         assert flag in out.stdout
+
+
+SWEEP_BENCH = SCRIPT.parent / "bench_sweep.py"
+SCENARIOS = SCRIPT.parent / "scenarios"
+
+
+def test_sweep_benchmark_flies_base_and_current_alike_and_reports_missions_per_hour():
+    """bench_sweep.py against HEAD (the same code): both fly the same positions, and it prints
+    the real-time factors, their ratio and missions per hour on one core and on the machine."""
+    out = subprocess.run([sys.executable, str(SWEEP_BENCH), "--base", "HEAD", "--sim-seconds", "2",
+                          "--runs", "1", "--workers", "2", str(SCENARIOS / "paper.toml")],
+                         capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr
+    assert re.search(r"paper\.toml: real-time factor base [\d.]+, current [\d.]+, ratio x[\d.]+; missions "
+                     r"of 420 s per hour on one core: base \d+, current \d+ \(same positions: yes\)", out.stdout)
+    assert re.search(r"paper\.toml: 2 runs at once, missions of 420 s per hour on this machine: base \d+, "
+                     r"current \d+ \(x[\d.]+; load average", out.stdout), out.stdout

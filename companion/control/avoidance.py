@@ -8,6 +8,7 @@ follower (arrays (N, M, 3) with a validity mask (N, M)), with no Python loop ove
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -170,24 +171,23 @@ def _repulsion(close: np.ndarray, d_all: np.ndarray, v: np.ndarray, v_d: np.ndar
 def neighbours_all_pairs(p: np.ndarray, v: np.ndarray,
                          a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Everyone else as obstacles: (obs_p, obs_v, obs_a) of shape (N, N-1, 3) and an all-True
-    obs_valid (N, N-1), row i holding UAVs i+1, ..., N-1, 0, ..., i-1.
-
-    The three arrays are read-only views (sliding windows over the doubled input), not copies:
-    O(N) memory for the batch simulation's N^2 pairs."""
+    obs_valid (N, N-1), row i holding UAVs i+1, ..., N-1, 0, ..., i-1."""
     n = np.asarray(p).shape[0]
-
-    def others(x: np.ndarray) -> np.ndarray:
-        doubled = np.concatenate([x[1:], x[:-1]])  # rows 1..N-1, 0..N-2; row i's window starts at i
-        step = doubled.strides[0]
-        view = np.ndarray((n, n - 1, 3), float, doubled, 0, (step, step, doubled.strides[1]))
-        view.flags.writeable = False
-        return view
-
     if n < 2:
         empty = np.zeros((n, 0, 3))
         return empty, empty, empty, np.zeros((n, 0), dtype=bool)
-    return (others(np.asarray(p, dtype=float)), others(np.asarray(v, dtype=float)),
-            others(np.asarray(a, dtype=float)), np.ones((n, n - 1), dtype=bool))
+    rows, valid = _others(n)
+    return (np.asarray(p, dtype=float)[rows], np.asarray(v, dtype=float)[rows],
+            np.asarray(a, dtype=float)[rows], valid)
+
+
+@functools.lru_cache(maxsize=64)
+def _others(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row i: i+1, ..., n-1, 0, ..., i-1, (n, n-1); and an all-True (n, n-1) mask (both read-only)."""
+    rows = (np.arange(n)[:, None] + np.arange(1, n)[None, :]) % n
+    valid = np.ones((n, n - 1), dtype=bool)
+    rows.flags.writeable = valid.flags.writeable = False
+    return rows, valid
 
 
 def min_pairwise_distance(p: np.ndarray) -> float:

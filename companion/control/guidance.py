@@ -38,7 +38,7 @@ def los_angles(grad_w: np.ndarray) -> tuple[float, float]:
     lambda = atan2(dP/dy, dP/dx) - pi is the bearing of the leader seen from the maximum;
     gamma_d = -asin(dP/dz / |grad P|) climbs towards a maximum above (z down).
     """
-    gx, gy, gz = (float(c) for c in np.asarray(grad_w, dtype=float).reshape(3))
+    gx, gy, gz = np.asarray(grad_w, dtype=float).reshape(3).tolist()
     norm = math.sqrt(gx * gx + gy * gy + gz * gz)
     if norm == 0.0 or not math.isfinite(norm):
         raise UndefinedDirectionError(f"gradient {grad_w!r} has no direction")
@@ -104,8 +104,9 @@ def leader_step(
         gamma = min(max(gamma, -g_max), g_max)
         cg = math.cos(gamma)
         v.append((V * (math.cos(chi) * cg), V * (math.sin(chi) * cg), V * -math.sin(gamma)))
-    v_sum = [a + 4.0 * b + c for a, b, c in zip(*v)]
-    pos = leader.pos_w_m + dt_s / 6.0 * np.array(v_sum)
+    h = dt_s / 6.0
+    pos = np.array([p + h * (a + 4.0 * b + c)
+                    for p, a, b, c in zip(np.asarray(leader.pos_w_m, dtype=float).tolist(), *v)])
 
     gamma_ddot = -(gamma_dot - gamma_dot_r) / params.T_gamma_s  # Eq. (17)
     if abs(gamma) >= g_max and gamma_dot_r * gamma > 0.0:

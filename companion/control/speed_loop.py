@@ -11,14 +11,16 @@ parameter. The reference is reset to the measurement when the two drift apart by
 `reset_mps`; it only integrates the part of the command the throttle range can deliver, and the
 bias stops integrating while the throttle is saturated (anti-windup). A non-finite command or
 measurement never enters the state (`np.maximum(NaN, 0)` is NaN, and an integrator keeps it
-for good): where the next state would not be finite, the state is kept. Pure and vectorised
-over N vehicles; time is dt_s.
+for good): where the next state would not be finite, the state is kept. Pure, over N vehicles (each in
+plain floats); time is dt_s.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from functools import cached_property
+
 import numpy as np
 
 from cloudtrack.geometry import GRAVITY_MPS2
@@ -92,19 +94,20 @@ def _vdot_range(params: SpeedLoopParams, drag_and_gravity: np.ndarray) -> tuple[
 
 @dataclass(frozen=True)
 class SpeedLoopStep:
-    """One step of the loop: the throttle, and what the next state is computed from."""
+    """One step of the loop: the throttle, and what the next state is computed from (per
+    vehicle, plain floats: numpy's cost per call on (N,) arrays was most of the loop's time)."""
 
     throttle: np.ndarray
     """(N,) in [0, 1], to hold for dt_s."""
     state: SpeedLoopState
     params: SpeedLoopParams
-    vdot_cmd: np.ndarray
-    drag_and_gravity: np.ndarray
-    v_ref: np.ndarray
+    vdot_cmd: tuple[float, ...]
+    drag_and_gravity: tuple[float, ...]
+    v_ref: tuple[float, ...]
     """The reference speed of this step (after a reset)."""
-    err: np.ndarray
+    err: tuple[float, ...]
     """v_ref - V."""
-    throttle_raw: np.ndarray
+    throttle_raw: tuple[float, ...]
     """The throttle before the clip to [0, 1]."""
     dt_s: float
 
@@ -112,28 +115,47 @@ class SpeedLoopStep:
     def next_state(self) -> SpeedLoopState:
         """The bias integrates unless the throttle is saturated in the error's direction
         (anti-windup); v_ref integrates the part of the command the throttle range delivers."""
-        err, raw, dt_s = self.err, self.throttle_raw, self.dt_s
-        saturated = ((raw > 1.0) & (err > 0)) | ((raw < 0.0) & (err < 0))
-        bias_next = self.state.bias_mps2 + np.where(saturated, 0.0, self.params.ki_per_s2 * err * dt_s)
-        lo, hi = _vdot_range(self.params, self.drag_and_gravity)
-        v_ref_next = self.v_ref + np.minimum(np.maximum(self.vdot_cmd, lo), hi) * dt_s
-        good = np.isfinite(bias_next) & np.isfinite(v_ref_next)
-        return SpeedLoopState(np.where(good, v_ref_next, self.state.v_ref_mps),
-                              np.where(good, bias_next, self.state.bias_mps2))
+        p, dt_s = self.params, self.dt_s
+        v_ref_kept, bias_kept = self.state.v_ref_mps.tolist(), self.state.bias_mps2.tolist()
+        v_ref_next, bias_next = [], []
+        for i, (err, raw) in enumerate(zip(self.err, self.throttle_raw)):
+            saturated = (raw > 1.0 and err > 0) or (raw < 0.0 and err < 0)
+            bias = bias_kept[i] + (0.0 if saturated else p.ki_per_s2 * err * dt_s)
+            lo = -self.drag_and_gravity[i]
+            hi = lo + p.thrust_accel_mps2  # the throttle range's Vdot, 0 to 1
+            vdot = self.vdot_cmd[i]
+            vdot = lo if lo > vdot else vdot  # np.maximum / np.minimum: NaN stays NaN
+            vdot = hi if hi < vdot else vdot
+            v_ref = self.v_ref[i] + vdot * dt_s
+            good = math.isfinite(bias) and math.isfinite(v_ref)
+            v_ref_next.append(v_ref if good else v_ref_kept[i])
+            bias_next.append(bias if good else bias_kept[i])
+        return SpeedLoopState(np.array(v_ref_next, dtype=float), np.array(bias_next, dtype=float))
 
 
 def speed_loop_throttle(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,
                         speed_meas: np.ndarray, gamma: np.ndarray, dt_s: float) -> SpeedLoopStep:
     """`speed_loop_step` with the next state computed when asked (a daemon asks after its
     setpoint is out)."""
-    vdot_cmd = np.asarray(vdot_cmd, dtype=float)
-    speed_meas = np.asarray(speed_meas, dtype=float)
-    drag = _drag_and_gravity(params, speed_meas, gamma)
-    v_ref = np.where(np.abs(state.v_ref_mps - speed_meas) > params.reset_mps, speed_meas, state.v_ref_mps)
-    err = v_ref - speed_meas
-    throttle_raw = _throttle(params, vdot_cmd + params.kp_per_s * err + state.bias_mps2, drag)
-    throttle = np.minimum(np.maximum(throttle_raw, 0.0), 1.0)
-    return SpeedLoopStep(throttle, state, params, vdot_cmd, drag, v_ref, err, throttle_raw, dt_s)
+    speed = np.asarray(speed_meas, dtype=float)
+    n = speed.size
+    vdot_l = np.broadcast_to(np.asarray(vdot_cmd, dtype=float), (n,)).tolist()
+    gamma_l = np.broadcast_to(np.asarray(gamma, dtype=float), (n,)).tolist()
+    v_ref0, bias0 = state.v_ref_mps.reshape(n).tolist(), state.bias_mps2.reshape(n).tolist()
+    drag, v_ref, err, raw, throttle = [], [], [], [], []
+    for V, vdot, gam, vr, bias in zip(speed.reshape(n).tolist(), vdot_l, gamma_l, v_ref0, bias0):
+        d = params.drag_coeff_per_m * (V * V) + GRAVITY_MPS2 * math.sin(gam)
+        vr = V if abs(vr - V) > params.reset_mps else vr
+        e = vr - V
+        th = (vdot + params.kp_per_s * e + bias + d) / params.thrust_accel_mps2
+        drag.append(d)
+        v_ref.append(vr)
+        err.append(e)
+        raw.append(th)
+        th = 0.0 if 0.0 > th else th  # np.maximum / np.minimum: NaN stays NaN
+        throttle.append(1.0 if 1.0 < th else th)
+    return SpeedLoopStep(np.array(throttle, dtype=float).reshape(speed.shape), state, params,
+                         tuple(vdot_l), tuple(drag), tuple(v_ref), tuple(err), tuple(raw), dt_s)
 
 
 def speed_loop_step(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,
