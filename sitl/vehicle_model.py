@@ -68,7 +68,7 @@ _EPS = float(np.finfo(float).eps)
 def reorthonormalise(R: np.ndarray) -> np.ndarray:
     """One Newton step towards the nearest rotation, R (3 I - R^T R) / 2; removes the rounding
     drift of repeated products so R stays in SO(3) indefinitely."""
-    return 0.5 * R @ (_THREE_EYE - np.swapaxes(R, -1, -2) @ R)
+    return 0.5 * R @ (_THREE_EYE - R.mT @ R)
 
 
 _THREE_EYE = 3.0 * np.eye(3)

@@ -8,6 +8,7 @@ Positions are wind-frame metres, evaluated for any number of points (..., 3) at 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Iterable
 
 import numpy as np
@@ -76,8 +77,13 @@ class GaussianField:
     def _terms(self, pos_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """d = p - p_i, (..., M, 3), and A_i exp(-|d|^2 / sigma_i^2), (..., M)."""
         d = np.asarray(pos_w, dtype=float)[..., None, :] - self.centers_w_m
-        e = self.amplitudes * np.exp(-np.einsum("...i,...i->...", d, d) / self.sigmas_m**2)
+        e = self.amplitudes * np.exp(-np.einsum("...i,...i->...", d, d) / self._sigmas2)
         return d, e
+
+    @cached_property
+    def _sigmas2(self) -> np.ndarray:
+        """sigma_i^2, (M,), m^2 (once per field: a tick evaluates it a few times)."""
+        return self.sigmas_m**2
 
     def density(self, pos_w: np.ndarray) -> np.ndarray:
         """P_m = sum_i P_{m,i} (Eq. 23); (..., 3) -> (...)."""
@@ -88,7 +94,7 @@ class GaussianField:
         """grad P_m = sum_i -A_i / sigma_i^2 (p - p_i) exp(...) (Eq. 24); (..., 3) -> (..., 3),
         wind axes, density units per m."""
         d, e = self._terms(pos_w)
-        return -np.einsum("...m,...mi->...i", e / self.sigmas_m**2, d)
+        return -np.einsum("...m,...mi->...i", e / self._sigmas2, d)
 
     def hessian(self, pos_w: np.ndarray) -> np.ndarray:
         """Derivative of Eq. (24): sum_i A_i exp(...) (2 d d^T / sigma^4 - I / sigma^2);

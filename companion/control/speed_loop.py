@@ -139,8 +139,7 @@ def speed_loop_throttle(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd
     setpoint is out)."""
     speed = np.asarray(speed_meas, dtype=float)
     n = speed.size
-    vdot_l = np.broadcast_to(np.asarray(vdot_cmd, dtype=float), (n,)).tolist()
-    gamma_l = np.broadcast_to(np.asarray(gamma, dtype=float), (n,)).tolist()
+    vdot_l, gamma_l = _per_vehicle(vdot_cmd, n), _per_vehicle(gamma, n)
     v_ref0, bias0 = state.v_ref_mps.reshape(n).tolist(), state.bias_mps2.reshape(n).tolist()
     drag, v_ref, err, raw, throttle = [], [], [], [], []
     for V, vdot, gam, vr, bias in zip(speed.reshape(n).tolist(), vdot_l, gamma_l, v_ref0, bias0):
@@ -156,6 +155,12 @@ def speed_loop_throttle(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd
         throttle.append(1.0 if 1.0 < th else th)
     return SpeedLoopStep(np.array(throttle, dtype=float).reshape(speed.shape), state, params,
                          tuple(vdot_l), tuple(drag), tuple(v_ref), tuple(err), tuple(raw), dt_s)
+
+
+def _per_vehicle(x: np.ndarray | float, n: int) -> list[float]:
+    """x (one value, or one per vehicle) as n plain floats."""
+    x = np.asarray(x, dtype=float)
+    return x.reshape(n).tolist() if x.size == n else np.broadcast_to(x, (n,)).tolist()
 
 
 def speed_loop_step(state: SpeedLoopState, params: SpeedLoopParams, vdot_cmd: np.ndarray,
