@@ -2,8 +2,9 @@
 
 Every follower i is pulled to its desired trajectory by an attractive potential and pushed away
 from each other UAV j (an obstacle p_{o,j}) inside the obstacle's radius r_o. The controller of
-Eq. (40) returns the NED acceleration a_i; it is vectorised over N followers and M obstacles per
-follower (arrays (N, M, 3) with a validity mask (N, M)), with no Python loop over UAVs.
+Eq. (40) returns the NED acceleration a_i of N followers with M obstacles each (arrays (N, M, 3)
+with a validity mask (N, M)): the pairs and the attraction in plain floats per follower, the
+repulsive sums of the close pairs vectorised.
 """
 
 from __future__ import annotations
