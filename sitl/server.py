@@ -116,13 +116,20 @@ class SitlServer:
         return on_messages
 
     def _send(self, out: Output) -> None:
+        """Every companion's datagrams first, then the ground station's: in lockstep the
+        companions are what the next step waits for, and each send may hand the CPU to the
+        process it wakes (each link keeps its own order)."""
+        links = self.links
+        gcs = []
         for k, link, data in out:
-            ep = self.links[k, link]
             if link is Link.COMPANION:
-                ep.send_bytes(data)
+                links[k, link].send_bytes(data)
             else:
-                for peer in self.gcs_peers[k]:
-                    ep.send_bytes(data, peer)
+                gcs.append((k, data))
+        for k, data in gcs:
+            ep = links[k, Link.GCS]
+            for peer in self.gcs_peers[k]:
+                ep.send_bytes(data, peer)
 
     # ------------------------------------------------------------------ clocks
 
@@ -140,8 +147,8 @@ class SitlServer:
         else:
             await self._run_free(loop)
         wall = loop.time() - self._wall0_s
-        logger.info("done: %.1f s sim in %.1f s wall (%.1fx real time)", self.fleet.t_s, wall,
-                    self.fleet.t_s / max(wall, 1e-9))
+        logger.info("done: %.1f s sim in %.1f s wall (%.1fx real time), %d ticks resent",
+                    self.fleet.t_s, wall, self.fleet.t_s / max(wall, 1e-9), self.resent_ticks)
 
     def _done(self) -> bool:
         return self.fleet.t_us >= self.options.duration_us

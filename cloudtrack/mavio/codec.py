@@ -13,6 +13,8 @@ a link without signing) the codec decodes itself, into the very message objects 
 
 `MavCodec.encode(msg)` packs a pymavlink message object as MAVLink 2 from this codec's system
 and component id, with its own sequence counter, signed when `SigningConfig.sign_outgoing`.
+On a link without signing the codec lays out the frame itself, byte for byte pymavlink's
+`pack` (the same payload struct, trailing zeros cut, CRC), at a third of its cost.
 Build messages with the dialect's classes or the `codec.mav.<name>_encode(...)` helpers.
 
 Signing timestamps follow the MAVLink spec ("Timestamp handling"): 10 us units since
@@ -44,6 +46,7 @@ _SIGNATURE_LEN = 13
 _V2_OVERHEAD = 12  # 10 header + 2 CRC
 _V1_OVERHEAD = 8  # 6 header + 2 CRC
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
 SIGNING_EPOCH_UNIX_S = 1_420_070_400
 """2015-01-01T00:00:00Z, the zero of MAVLink 2 signing timestamps (units of 10 us)."""
 
@@ -148,6 +151,7 @@ class MavCodec:
         self._error = dialect.MAVError
         self._unknown_type = dialect.MAVLink_unknown
         self._layouts = _layouts(dialect)
+        self._packers = _packers(dialect)
         self._crc = _frame_crc(dialect)
         self._header = dialect.MAVLink_header
         self._lean = signing is None and not dialect.MAVLINK_IGNORE_CRC
@@ -303,10 +307,42 @@ class MavCodec:
 
     def encode(self, msg) -> bytes:
         """One message as a MAVLink 2 frame from this codec's ids (advances the sequence)."""
-        self._follow_clock()
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        mav = self.mav
+        if self._lean:
+            buf = self._encode_lean(msg)
+        else:
+            self._follow_clock()
+            buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
         return buf
+
+    def _encode_lean(self, msg) -> bytes:
+        """An unsigned MAVLink 2 frame, byte for byte pymavlink's `msg.pack(mav)` (the payload's
+        trailing zeros cut, CRC-16/MCRF4XX with the CRC extra) and the same `_header`, `_payload`,
+        `_msgbuf` and `_crc` left on the message, without its generic per-frame work."""
+        msg_id = msg.get_msgId()  # not msg.id: some messages have a field of that name
+        p = self._packers[msg_id]
+        values = p.values(msg)
+        if p.arrays:
+            flat = []
+            for k, v in enumerate(values):
+                if k in p.arrays:
+                    flat.extend(v)
+                else:
+                    flat.append(v)
+            values = flat
+        payload = p.packer.pack(*values)
+        payload = payload.rstrip(b"\x00") or payload[:1]
+        mav = self.mav
+        mlen, seq, sysid, compid = len(payload), mav.seq, mav.srcSystem, mav.srcComponent
+        frame = _V2_HEADER.pack(STX_V2, mlen, 0, 0, seq, sysid, compid, p.id_low, p.id_high) + payload
+        crc = self._crc(frame[1:], p.crc_extra)
+        frame += _CRC.pack(crc)
+        msg._header = self._header(msg_id, 0, 0, mlen, seq, sysid, compid)
+        msg._payload = payload
+        msg._msgbuf = bytearray(frame)
+        msg._crc = crc
+        return frame
 
     def encode_all(self, msgs: Iterable) -> bytes:
         """Several messages back to back, to travel in one datagram."""
@@ -349,6 +385,42 @@ class _Layout:
             pick = lambda values, one=pick: (one(values),)  # noqa: E731
         return cls(msg_cls, msg_cls.unpacker, bytes((msg_cls.crc_extra,)), pick, tuple(arrays),
                    tuple(strings))
+
+
+@dataclass(frozen=True)
+class _Packer:
+    """One message class as its generated `pack` lays out the payload, worked out once."""
+
+    packer: struct.Struct
+    crc_extra: bytes
+    id_low: int
+    id_high: int
+    values: Callable[[Any], tuple]
+    """A message -> its fields in wire order (a char field as its raw bytes, an array whole)."""
+    arrays: frozenset[int]
+    """Positions in `values` of numeric arrays (packed element by element)."""
+
+    @classmethod
+    def of(cls, msg_cls: Any) -> "_Packer":
+        kinds = dict(zip(msg_cls.fieldnames, msg_cls.fieldtypes))  # declaration order
+        names, arrays = [], []
+        for k, (name, n) in enumerate(zip(msg_cls.ordered_fieldnames, msg_cls.array_lengths)):
+            if kinds[name] == "char" and n > 0:  # array_lengths are in wire order
+                names.append(f"_{name}_raw")
+            else:
+                names.append(name)
+                if n > 0:
+                    arrays.append(k)
+        getter = operator.attrgetter(*names)
+        if len(names) == 1:  # attrgetter of one name returns the value itself
+            getter = lambda msg, one=getter: (one(msg),)  # noqa: E731
+        return cls(msg_cls.unpacker, bytes((msg_cls.crc_extra,)), msg_cls.id & 0xFFFF,
+                   msg_cls.id >> 16, getter, frozenset(arrays))
+
+
+@functools.cache
+def _packers(dialect: ModuleType) -> dict[int, _Packer]:
+    return {msg_id: _Packer.of(c) for msg_id, c in dialect.mavlink_map.items()}
 
 
 @functools.cache

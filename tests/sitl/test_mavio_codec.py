@@ -114,6 +114,27 @@ def test_an_unsigned_frame_decodes_to_the_very_message_pymavlink_makes_of_it():
             assert rx.counters.total() == 0
 
 
+def test_an_unsigned_message_encodes_to_the_very_frame_pymavlink_packs_of_it():
+    """For every message of the dialect (decoded from a full, a cut short and an all-zero
+    payload): the same bytes as pymavlink's `pack`, the same state left on the message, and the
+    sequence advanced once."""
+    dialect = load()
+    rng = np.random.default_rng(11)
+    tx, packer = MavCodec(7, 191, dialect=dialect), dialect.MAVLink(None, srcSystem=7, srcComponent=191)
+    for msg_id, cls in dialect.mavlink_map.items():
+        size = cls.unpacker.size
+        full = rng.integers(0, 256, size, dtype=np.uint8).tobytes()
+        for payload in (full, full[:int(rng.integers(0, size))], bytes(size)):
+            frame = _valid_v2_frame(dialect, msg_id, payload, 0, 1)
+            msg = dialect.MAVLink(None).decode(bytearray(frame))
+            packer.seq = seq = tx.mav.seq
+            got = tx.encode(msg)
+            state = _state(msg)
+            assert got == msg.pack(packer), cls.msgname
+            assert state == _state(msg), cls.msgname
+            assert tx.mav.seq == (seq + 1) & 0xFF
+
+
 def test_a_signed_frame_to_a_codec_without_a_key_decodes_as_pymavlink_decodes_it():
     tx = MavCodec(1, 1, signing=SigningConfig(KEY, link_id=3, initial_timestamp=1000))
     frame = tx.encode(tx.mav.named_value_float_encode(1234, b"PDENS", 42.5))
