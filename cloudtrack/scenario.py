@@ -238,6 +238,32 @@ class SafetyConfig(Section):
 
 
 @dataclass(frozen=True)
+class OriginConfig(Section):
+    """The swarm's one geodetic frame: the scenario's NED positions are about this point
+    (companion.vehicle.geo_frame). Without it each vehicle's own local NED frame is used (the
+    built-in SITL's, or one real vehicle whose local origin is the mission's)."""
+
+    TABLE = "origin"
+    lat_deg: float = number("lat_deg", "deg", "Geodetic latitude (WGS-84) of the NED origin",
+                            ge=-90, le=90)
+    lon_deg: float = number("lon_deg", "deg", "Geodetic longitude (WGS-84) of the NED origin",
+                            ge=-180, le=180)
+    alt_m: float = number("alt_m", "m", "Altitude of the NED origin above mean sea level (the "
+                          "autopilots' GLOBAL_POSITION_INT / HOME_POSITION altitude)", 0.0,
+                          ge=-500, le=9000)
+
+
+@dataclass(frozen=True)
+class LaunchConfig(Section):
+    """How a real vehicle is taken from its pilot or its own take-off (companion.vehicle.launch)."""
+
+    TABLE = "launch"
+    min_height_m: float = number("min_height", "m", "The daemon takes a vehicle into offboard "
+                                 "only once it flies this high above its home (and at least "
+                                 "vehicle.v_min through the air)", 30.0, ge=0, le=10000)
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path | None
     run: RunConfig = table(RunConfig, "The run")
@@ -251,6 +277,9 @@ class Scenario:
     vehicle: VehicleConfig = table(VehicleConfig, "The airframe", optional=True)
     mission: MissionConfig = table(MissionConfig, "The mission", optional=True)
     safety: SafetyConfig = table(SafetyConfig, "The safety layer", optional=True)
+    launch: LaunchConfig = table(LaunchConfig, "Taking a real vehicle", optional=True)
+    origin: OriginConfig | None = table(OriginConfig, "The geodetic origin of the NED frame; "
+                                        "absent: each vehicle's local frame", absent_none=True)
 
     def __post_init__(self) -> None:
         """The checks across tables."""

@@ -156,9 +156,13 @@ def matrix(name: str, unit: str, doc: str) -> Any:
     return _key("matrix", name, unit, doc, MISSING)
 
 
-def table(cls: type, doc: str, *, many: bool = False, optional: bool = False) -> Any:
-    """A sub-table field; `optional`: a missing table is the section with its defaults."""
+def table(cls: type, doc: str, *, many: bool = False, optional: bool = False,
+          absent_none: bool = False) -> Any:
+    """A sub-table field; `optional`: a missing table is the section with its defaults;
+    `absent_none`: a missing table is None (a table with no meaningful default, [origin])."""
     meta = {"key": Table(cls, many, doc)}
+    if absent_none:
+        return field(default=None, metadata=meta)
     return field(default_factory=cls, metadata=meta) if optional else field(metadata=meta)
 
 

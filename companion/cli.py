@@ -86,6 +86,10 @@ def parser() -> argparse.ArgumentParser:
                         "alone) or 'coordinated' (banks into a coordinated turn; a real PX4 "
                         "plane needs this). Default: coordinated when the scenario's [vehicle] "
                         "airframe is banked, else paper")
+    p.add_argument("--takeoff", action="store_true", default=None,
+                   help="launch the vehicle: arm it, MAV_CMD_NAV_TAKEOFF to its scenario start "
+                        "altitude, and take it into offboard once airborne (above [launch] "
+                        "min_height and v_min). Default: wait for it to be airborne")
     p.add_argument("--force-encoder", action="store_true", default=None,
                    help="fly --encoder paper on a real fixed-wing (refused otherwise: it skids)")
     p.add_argument("--sensor", metavar="SOURCE",

@@ -107,6 +107,9 @@ class DaemonConfig:
     """Fly the paper encoder on a real fixed-wing all the same (companion.core refuses it)."""
     sensor: str = "vehicle"
     """Where the particle density comes from ([sensor] source; companion.sensor.sources)."""
+    takeoff: bool = False
+    """Launch the vehicle: arm it and send MAV_CMD_NAV_TAKEOFF, take it once airborne
+    (companion.vehicle.launch); else wait for someone else to launch it."""
     mission_epoch_unix_s: float | None = None
     """The swarm's agreed epoch of mission time, Unix seconds (companion.vehicle.mission_clock);
     None: the vehicle's boot time is mission time."""
@@ -137,7 +140,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
     known = {"scenario", "uav", "vehicle", "bus_bind", "bus_peer", "bus_group", "arm", "tlog",
              "signing_key", "signing_state", "vehicle_wait", "link_timeout", "neighbour_timeout",
              "leader_timeout", "event_loop", "encoder", "log_level", "sensor", "mission_epoch",
-             "force_encoder"}
+             "force_encoder", "takeoff"}
     for key in options:
         if key not in known:
             raise ConfigError(key, "unknown option")
@@ -176,6 +179,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         force_encoder=bool(options.get("force_encoder") or False),
         sensor=_sensor(options.get("sensor"), scenario),
         mission_epoch_unix_s=_epoch(options.get("mission_epoch")),
+        takeoff=bool(options.get("takeoff") or False),
     )
 
 

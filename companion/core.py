@@ -58,6 +58,8 @@ from companion.sensor.sources import SensorFeed, source_for
 from companion.swarm.inbox import BusInbox
 from companion.swarm.wire import encode_group, encode_member
 from companion.vehicle.flavour import encoder_for, flavour_for
+from companion.vehicle.geo_frame import GeoFrame
+from companion.vehicle.launch import LaunchGate, takeoff_command
 from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.params import CLOUDTRACK_PARAM
 from companion.vehicle.supervisor import Stage, Supervisor
@@ -170,7 +172,8 @@ class CompanionCore:
         """The particle density (companion.sensor.sources): the vehicle's, synthetic or a device's."""
         self.supervisor = Supervisor(m, flavour_for("px4", m, k), k, scenario.vehicle,
                                      scenario.run.rate_hz, config.link_timeout_s, arm=config.arm,
-                                     density_stream=self.sensor.source.asks_vehicle)
+                                     density_stream=self.sensor.source.asks_vehicle,
+                                     takeoff=config.takeoff)
         run = scenario.run
         self._time_rate = run.speedup if run.clock == "realtime" else 0.0
         """Mission seconds per wall second (0: lockstep, time stands still between ticks)."""
@@ -178,6 +181,11 @@ class CompanionCore:
             scenario.vehicle.v_max_mps, config.link_timeout_s,
             run.speedup if run.clock == "realtime" else 1.0))
         self.mission_clock = MissionClock(config.mission_epoch_unix_s)
+        self.frame = GeoFrame(scenario.origin)
+        """The scenario's NED frame from the vehicle's local one (companion.vehicle.geo_frame)."""
+        self.launch = LaunchGate(scenario.launch.min_height_m, scenario.wind.velocity_ned_mps)
+        self._start_z_m = float(scenario.uavs[k - 1].start_position_ned_m[2])
+        """The take-off's altitude: this UAV's start position's z (companion.vehicle.launch)."""
         self._tick_wall: tuple[float, int] | None = None
         """The newest tick's (wall time, mission ms): a device reading's stamp is taken from it."""
         self._measured_gradient = scenario.guidance.gradient == "measured"
@@ -351,6 +359,8 @@ class CompanionCore:
             self.assembler.reset()
             self.sensor.reset()
             self.mission_clock.reset()
+            self.frame.reset()
+            self.launch.reset()
             self.assembler.offset_ms = self.mission_clock.offset_ms or 0
             self._tick_wall = None
             self._last_setpoint = None
@@ -380,6 +390,13 @@ class CompanionCore:
             if self.mission_clock.on_system_time(msg):
                 self.assembler.offset_ms = self.mission_clock.offset_ms
             return
+        if kind in FRAME_KINDS:
+            self.frame.on_message(msg)
+            if kind != "LOCAL_POSITION_NED":
+                return
+        if kind in LAUNCH_KINDS:
+            self.launch.on_message(msg, self.mavlink)
+            return
         sample = self.assembler.add(msg, now_s)
         if sample is not None and supervisor.link_up:
             self._tick(sample, now_s)
@@ -395,6 +412,13 @@ class CompanionCore:
         self._finish_tick(now_s)
         self.supervisor.note_telemetry(now_s)
         self._hear_at = math.inf  # the tick hears the bus itself
+        if not self.frame.known:  # no shared frame yet: level, the speed held
+            self.supervisor.airborne = False
+            self.supervisor.airborne_why = "the vehicle's position in the scenario's frame unknown"
+            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop))
+            return
+        sample = replace(sample, pos_ned_m=self.frame.to_scenario(sample.pos_ned_m))
+        self._check_airborne(sample)
         if not self.mission_clock.known:  # no mission time yet: level, the speed held
             self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop))
             return
@@ -430,6 +454,16 @@ class CompanionCore:
         self._setpoint(sample, rates, throttle)
         self._unfinished = now_s
         self._finish_at = now_s + self.timing.defer_s
+
+    def _check_airborne(self, sample: VehicleSample) -> None:
+        """Whether the vehicle may be taken (companion.vehicle.launch), for the supervisor."""
+        s, m = self.supervisor, self.mavlink
+        v_min = (s.params or self.config.scenario.vehicle).v_min_mps
+        s.airborne = self.launch.airborne(sample, self.frame, v_min, m)
+        if not s.airborne:
+            s.airborne_why = self.launch.why_not(v_min)
+            if s.takeoff:
+                s.takeoff_msg = takeoff_command(m, self.config.uav, self._start_z_m, self.frame)
 
     def _setpoint(self, sample: VehicleSample, rates, throttle: float) -> None:
         """The setpoint for this tick; one with a non-finite value never goes out: the last
@@ -568,8 +602,12 @@ class CompanionCore:
         return "rates " + ", ".join(parts) + f" (asked {self.config.scenario.run.rate_hz:g} Hz)"
 
 
+FRAME_KINDS = frozenset({"HOME_POSITION", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"})
+"""What the shared frame is learnt from (companion.vehicle.geo_frame)."""
+LAUNCH_KINDS = frozenset({"EXTENDED_SYS_STATE", "VFR_HUD"})
+"""What says whether the vehicle is airborne (companion.vehicle.launch)."""
 TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT",
-                             "SYSTEM_TIME"})
+                             "SYSTEM_TIME"}) | FRAME_KINDS | LAUNCH_KINDS
 """What the tick, the density and the mission time come from: only the autopilot's count."""
 REPEAT_KIND = "LOCAL_POSITION_NED"
 """The message of a tick that, arriving again with an answered tick's stamp, is answered again

@@ -7,8 +7,10 @@ to send now. Setpoints themselves are streamed by the daemon on every telemetry 
 and during offboard (PX4 accepts OFFBOARD only while they stream).
 
 Stages: WAIT_VEHICLE (no heartbeat yet, or the link was lost) -> PARAMS -> STANDBY (parameters
-known; streaming; waiting for the laws to be ready, for `min_setpoints` setpoints to have gone
-out and for the vehicle to be armed, arming it when `arm`) -> ENGAGING (OFFBOARD requested) ->
+known; streaming; waiting for the vehicle to be airborne (companion.vehicle.launch; with
+`takeoff` arming it and sending the take-off command until accepted), for the laws to be ready,
+for `min_setpoints` setpoints to have gone out and for the vehicle to be armed, arming it when
+`arm`) -> ENGAGING (OFFBOARD requested) ->
 OFFBOARD. The vehicle leaving OFFBOARD into a failsafe (its HEARTBEAT says MAV_STATE_CRITICAL
 or EMERGENCY, as PX4's does: our setpoints did not reach it in time, e.g. a lockstep SITL that
 stopped waiting for a slow daemon) is taken back: STANDBY, and OFFBOARD again as soon as the
@@ -88,6 +90,15 @@ class Supervisor:
     """Set by the daemon: the particle sensor is stale and no other UAV's samples reach this
     one (companion.sensor.sources): a vehicle in offboard is handed to its own hold (stage
     NO_SENSOR) and taken back once the sensor reads again."""
+    takeoff: bool = False
+    """Launch the vehicle itself (--takeoff): arm, MAV_CMD_NAV_TAKEOFF (`takeoff_msg`), then
+    offboard once airborne (companion.vehicle.launch)."""
+    airborne: bool = True
+    """Set by the daemon on each tick: the vehicle may be taken (companion.vehicle.launch)."""
+    takeoff_msg: Any = None
+    """Set by the daemon: the take-off command (None while its altitude is not known)."""
+    airborne_why: str = ""
+    """Set by the daemon: what the vehicle lacks to be airborne (logged once)."""
     min_setpoints: int = 10
     """Setpoints streamed since the link came up before OFFBOARD is requested."""
     stage: Stage = Stage.WAIT_VEHICLE
@@ -107,6 +118,7 @@ class Supervisor:
     _last_rx_s: float | None = None
     _last_command_s: float = -float("inf")
     _waiting_logged: bool = False
+    _takeoff_accepted: bool = False
     _pending: dict[int, str] = field(default_factory=dict)
     _outbox: list = field(default_factory=list)
     _interval_acks: int = 0
@@ -134,6 +146,7 @@ class Supervisor:
                 return
             self.link_epoch += 1
             self.setpoints_since_up = 0
+            self._takeoff_accepted = False
             self._telemetry_s, self._telemetry_asks = None, 0
             self.flavour = flavour_for_heartbeat(msg, self.mavlink, self.vehicle_sysid)
             self._requests = ParamRequests(self.fallback, self.flavour.params)
@@ -171,6 +184,9 @@ class Supervisor:
             name = self.mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in \
                 self.mavlink.enums["MAV_RESULT"] else str(ack.result)
             logger.warning("vehicle refused %s: %s", what, name)
+        elif ack.command == self.mavlink.MAV_CMD_NAV_TAKEOFF:
+            self._takeoff_accepted = True
+            logger.info("take-off accepted: waiting for the vehicle to be airborne")
         elif ack.command == self.mavlink.MAV_CMD_DO_SET_MODE and self.stage is Stage.ENGAGING:
             self._enter(Stage.OFFBOARD, "offboard accepted: flying the laws")
 
@@ -238,6 +254,13 @@ class Supervisor:
         return out
 
     def _standby(self, now_s: float, ready: bool) -> list:
+        if not self.airborne:
+            if self.takeoff:
+                return self._launch(now_s)
+            if not self._waiting_logged:
+                logger.info("waiting for the vehicle to be airborne: %s", self.airborne_why)
+                self._waiting_logged = True
+            return []
         if not ready or self.setpoints_since_up < self.min_setpoints:
             return []
         if not self.armed:
@@ -251,6 +274,16 @@ class Supervisor:
             return []
         self._enter(Stage.ENGAGING, "requesting offboard")
         return [self._command(now_s, self.flavour.offboard_command(), "offboard")]
+
+    def _launch(self, now_s: float) -> list:
+        """--takeoff on the ground: arm, then the take-off command until it is accepted."""
+        if now_s - self._last_command_s < COMMAND_RETRY_S:
+            return []
+        if not self.armed:
+            return [self._command(now_s, self.flavour.arm_command(), "arming")]
+        if self._takeoff_accepted or self.takeoff_msg is None:
+            return []
+        return [self._command(now_s, self.takeoff_msg, "take-off")]
 
     def _telemetry_watch(self, now_s: float) -> list:
         """Requests for silent telemetry, and the hand-back to the hold (module docstring)."""
