@@ -4,6 +4,10 @@
   with its time_boot_ms, the sim time. The vehicles' samples are put on one time base (the
   union of their stamps) by linear interpolation, never across a gap of more than MAX_GAP_S
   or beyond a vehicle's first or last sample (NaN there).
+  A run of real autopilots (`epoch_unix_s` given and the scenario has an [origin]): each
+  keeps its own local frame and boot clock, so positions are its GLOBAL_POSITION_INT about the
+  origin (pymap3d, as companion.vehicle.geo_frame) and times its time_boot_ms put on the
+  mission epoch by its SYSTEM_TIME (the boot's Unix time, from the first that carries one).
 - Hand-offs and convergence: STATUSTEXT from the daemons (component 191) in the formats of
   cloudtrack.wire; each holder counted once, the earliest `ct:formed` wins.
 - Wall time: from the tlog's own Unix timestamps, last minus first.
@@ -16,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pymap3d
 from pymavlink import mavutil
 
 from cloudtrack.wire import COMPANION_COMPONENT, VEHICLE_COMPONENT, parse_formed, parse_hold
@@ -31,14 +36,18 @@ class TlogError(ValueError):
     """A tlog that holds no run to report on."""
 
 
-def record_from_tlog(path: str | Path, scenario: Any) -> RunRecord:
-    """Read `path` and make the run's record; UAV ids are 1..scenario.n_uav."""
+def record_from_tlog(path: str | Path, scenario: Any, epoch_unix_s: float | None = None) -> RunRecord:
+    """Read `path` and make the run's record; UAV ids are 1..scenario.n_uav; `epoch_unix_s`:
+    the mission epoch of a run of real autopilots (module docstring)."""
     path = Path(path)
     if not path.is_file():
         raise TlogError(f"{path}: no such tlog")
-    samples, holders, formed, stamps = _read(path, scenario.n_uav)
+    geodetic = epoch_unix_s is not None and scenario.origin is not None
+    samples, holders, formed, stamps = _read(path, scenario.n_uav, scenario.origin if geodetic
+                                             else None, epoch_unix_s)
     if not any(samples.values()):
-        raise TlogError(f"{path}: no LOCAL_POSITION_NED from any vehicle (system ids 1..{scenario.n_uav})")
+        kind = "GLOBAL_POSITION_INT with a SYSTEM_TIME" if geodetic else "LOCAL_POSITION_NED"
+        raise TlogError(f"{path}: no {kind} from any vehicle (system ids 1..{scenario.n_uav})")
     t_s, pos = _common_time_base(samples, scenario.n_uav)
     wall = (stamps[1] - stamps[0]) if stamps[0] is not None else None
     return RunRecord.for_scenario(
@@ -52,24 +61,36 @@ def record_from_tlog(path: str | Path, scenario: Any) -> RunRecord:
     )
 
 
-def _read(path: Path, n_uav: int):
-    """Per UAV index the (t_s, x, y, z) samples; holders; first formed time; first/last stamp."""
+def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None = None):
+    """Per UAV index the (t_s, x, y, z) samples; holders; first formed time; first/last stamp.
+    With an `origin`: from GLOBAL_POSITION_INT and SYSTEM_TIME (module docstring)."""
     samples: dict[int, list[tuple[float, float, float, float]]] = {k: [] for k in range(n_uav)}
+    fixes: dict[int, list[tuple[int, int, int, int]]] = {k: [] for k in range(n_uav)}
+    boot_unix_s: dict[int, float] = {}
+    position = "GLOBAL_POSITION_INT" if origin is not None else "LOCAL_POSITION_NED"
     holders: dict[int, HolderRecord] = {}
     formed: float | None = None
     first_stamp = last_stamp = None
     conn = mavutil.mavlink_connection(str(path))
     try:
         while True:
-            msg = conn.recv_match(type=["LOCAL_POSITION_NED", "STATUSTEXT"])
+            msg = conn.recv_match(type=[position, "STATUSTEXT", "SYSTEM_TIME"])
             if msg is None:
                 break
             stamp = float(msg._timestamp)
             first_stamp = stamp if first_stamp is None else first_stamp
             last_stamp = stamp
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-            if msg.get_type() == "LOCAL_POSITION_NED":
-                if compid == VEHICLE_COMPONENT and 1 <= sysid <= n_uav:
+            kind = msg.get_type()
+            ours = compid == VEHICLE_COMPONENT and 1 <= sysid <= n_uav
+            if kind == "SYSTEM_TIME":
+                if ours and sysid not in boot_unix_s and msg.time_unix_usec > 10**15:
+                    boot_unix_s[sysid] = msg.time_unix_usec * 1e-6 - msg.time_boot_ms * 1e-3
+            elif kind == "GLOBAL_POSITION_INT":
+                if ours:
+                    fixes[sysid - 1].append((msg.time_boot_ms, msg.lat, msg.lon, msg.alt))
+            elif kind == "LOCAL_POSITION_NED":
+                if ours:
                     samples[sysid - 1].append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
             elif compid == COMPANION_COMPONENT:
                 hold = parse_hold(msg.text)
@@ -83,6 +104,13 @@ def _read(path: Path, n_uav: int):
     log.debug("%s: %d position samples, %d holders", path,
               sum(len(s) for s in samples.values()), len(holders))
     ordered = tuple(sorted(holders.values(), key=lambda h: h.t_found_s))
+    for k, rows in fixes.items():
+        if rows and k + 1 in boot_unix_s:
+            a = np.array(rows, dtype=float)
+            n, e, d = pymap3d.geodetic2ned(a[:, 1] * 1e-7, a[:, 2] * 1e-7, a[:, 3] * 1e-3,
+                                           origin.lat_deg, origin.lon_deg, origin.alt_m)
+            t = a[:, 0] * 1e-3 + boot_unix_s[k + 1] - epoch_unix_s
+            samples[k] = list(zip(t, n, e, d))
     return samples, ordered, formed, (first_stamp, last_stamp)
 
 

@@ -33,6 +33,8 @@ class GroundStation:
     mission events against loss)."""
     _seen: set[str] = field(default_factory=set)
     messages: int = 0
+    heard: set[int] = field(default_factory=set)
+    """System ids whose autopilot (component 1) sent a HEARTBEAT."""
 
     def on_messages(self, msgs: list, _addr) -> None:
         now_us = int(time.time() * 1e6)
@@ -47,6 +49,8 @@ class GroundStation:
                     self.last_advance_wall_s = time.monotonic()
             elif kind == "STATUSTEXT":
                 self._statustext(msg)
+            elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                self.heard.add(msg.get_srcSystem())
 
     def _statustext(self, msg) -> None:
         text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")

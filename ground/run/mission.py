@@ -28,11 +28,16 @@ from ground.run.loss_proxy import LossProxy
 from ground.run.plot import RUN_SCENARIO, RUN_TLOG
 from cloudtrack.wire import Ports
 from ground.run.processes import Child, ProcessFailed, entry_point, stop_all
+from ground.run import px4 as px4_sitl
 from cloudtrack.errors import SettingError
 from cloudtrack.scenario import Scenario, ScenarioError, load_scenario
 
 log = logging.getLogger("ground.run")
 
+AUTOPILOTS = ("sitl", "px4")
+"""--autopilot: the built-in SITL, or the user's own PX4 SITL (ground.run.px4)."""
+VEHICLE_BOOT_WAIT_S = 60.0
+"""Wall time for every PX4 instance to be heard on the ground-station link."""
 GCS_TELEMETRY_HZ = 25.0
 """Rate of the positions the ground station records (and the report is made from)."""
 
@@ -108,11 +113,17 @@ class Progress:
 
 async def supervise(children: list[Child], station: GroundStation, progress: Progress,
                     wall_timeout_s: float, stall_timeout_s: float,
-                    kills: tuple[Kill, ...] = ()) -> None:
+                    kills: tuple[Kill, ...] = (), vehicles: list[Child] | None = None,
+                    end_unix_s: float | None = None) -> None:
     """Until the SITL ends its run (children[0], exit 0): any early exit (but a planned kill's),
-    a stall or the wall timeout fails the run. children[k] is UAV k's daemon."""
+    a stall or the wall timeout fails the run. children[k] is UAV k's daemon. With
+    `end_unix_s` (real autopilots: `vehicles`, whose mission time is the wall clock from the
+    epoch) the run ends at that Unix time instead, and any vehicle's exit fails it."""
     sitl = children[0]
     start = time.monotonic()
+    for v in vehicles or ():
+        if not v.running:
+            raise v.failure(f"exited early with status {v.proc.returncode}")
     due = sorted(kills, key=lambda kill: kill.at_s)
     while True:
         await asyncio.sleep(0.25)
@@ -122,7 +133,13 @@ async def supervise(children: list[Child], station: GroundStation, progress: Pro
             children[kill.uav].kill()
             station.notices.append(f"killed UAV {kill.uav}'s daemon (SIGKILL) at sim time "
                                    f"{station.sim_time_s:.1f} s")
-        if not sitl.running:
+        if end_unix_s is not None:
+            for v in vehicles or ():
+                if not v.running:
+                    raise v.failure(f"exited early with status {v.proc.returncode}")
+            if time.time() >= end_unix_s:
+                return
+        elif not sitl.running:
             if sitl.proc.returncode != 0:
                 raise sitl.failure(f"exited with status {sitl.proc.returncode}")
             return
@@ -142,14 +159,19 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
                       duration_s: float | None = None, port_offset: int = 0,
                       wall_timeout_s: float = 900.0, stall_timeout_s: float = 30.0,
                       quiet: bool = False, faults: FaultPlan = FaultPlan(),
-                      signing_key: str | None = None) -> dict[str, Path]:
+                      signing_key: str | None = None, autopilot: str = "sitl",
+                      px4: Path | None = None) -> dict[str, Path]:
     """`signing_key` (64 hex digits): the SITL and every daemon sign and require signed input,
-    each keeping its signing state in DIR/logs/; raises ScenarioError, SettingError (a fault
-    plan that does not fit the scenario), OSError, ProcessFailed or TlogError."""
+    each keeping its signing state in DIR/logs/; `autopilot` "px4": the user's PX4 SITL at
+    `px4` (ground.run.px4) instead of the built-in SITL; raises ScenarioError, SettingError (a
+    fault plan or an autopilot that does not fit the scenario), OSError, ProcessFailed or
+    TlogError."""
     sc = load_scenario(scenario_path)
     if duration_s is not None:
         sc = sc.with_duration(duration_s)
     clock = clock or sc.run.clock
+    if autopilot == "px4":
+        _check_px4_run(sc, px4, port_offset, faults, signing_key, clock)
     order = faults.order(sc.n_uav)
     ports = Ports(port_offset)
     relays = faults.relay_ports(ports)
@@ -166,11 +188,14 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
         return ["--signing-key", signing_key, "--signing-state", str(logs / f"signing-{name}.json")]
 
     epoch = mission_epoch_text(time.time())  # the run's start: one mission time for the swarm
-    children = [Child("sitl", sitl_argv(scenario_path, sc, ports, clock, epoch, relays)
+    vehicles = ([] if autopilot != "px4" else px4_sitl.px4_children(px4_sitl.px4_binary(px4), sc, out))
+    launch = ["--takeoff"] if vehicles else []
+    children = [vehicles[0] if vehicles else
+                Child("sitl", sitl_argv(scenario_path, sc, ports, clock, epoch, relays)
                       + signing("sitl"), logs / "sitl.log")]
     children += [Child(f"companion UAV {k}",
                        companion_argv(scenario_path, sc, ports, k, epoch, relays)
-                       + signing(f"companion-{k}"),
+                       + launch + signing(f"companion-{k}"),
                        logs / f"companion-{k}.log") for k in range(1, sc.n_uav + 1)]
     progress = Progress(sc, quiet)
     wall0 = time.monotonic()
@@ -182,7 +207,10 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     try:
         if faults.impairment is not None:
             proxies = await open_relays(sc.n_uav, ports, relays, faults.impairment)
-        await children[0].start()
+        if vehicles:
+            await _start_px4(vehicles, station)
+        else:
+            await children[0].start()
         for i, k in enumerate(order):
             if i and faults.start_gap_s > 0.0:
                 await asyncio.sleep(faults.start_gap_s)
@@ -190,11 +218,12 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
         station.last_advance_wall_s = time.monotonic()
         if attack is not None:
             attacking = asyncio.ensure_future(attack.run(faults.hostile_seed))
-        await supervise(children, station, progress, wall_timeout_s, stall_timeout_s, faults.kills)
+        await supervise(children, station, progress, wall_timeout_s, stall_timeout_s, faults.kills,
+                        vehicles, float(epoch) + sc.run.duration_s if vehicles else None)
     finally:
         if attacking is not None:
             attacking.cancel()
-        await stop_all(children)
+        await stop_all(children[1:] + vehicles if vehicles else children)
         for proxy in proxies:
             proxy.close()
         endpoint.close()
@@ -210,9 +239,48 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
               file=sys.stderr)
     wall = time.monotonic() - wall0
     progress.update(station, final=True)
-    record = dataclasses.replace(record_from_tlog(tlog_path, sc), wall_time_s=wall)
+    record = dataclasses.replace(record_from_tlog(tlog_path, sc, float(epoch) if vehicles else None),
+                                 wall_time_s=wall)
     paths = write_report(record, out)
     return {"tlog": tlog_path, **paths}
+
+
+def _check_px4_run(sc: Scenario, px4: Path | None, port_offset: int, faults: FaultPlan,
+                   signing_key: str | None, clock: str) -> None:
+    """What a run of PX4 SITL instances cannot do; raises SettingError."""
+    if px4 is None:
+        raise SettingError("--px4", "--autopilot px4 needs --px4 PATH (your build's bin/px4)")
+    px4_sitl.launch_points(sc)  # needs [origin]
+    if port_offset:
+        raise SettingError("--port-offset", "PX4's SITL ports are its own (14540+, 14580+, 18570+)")
+    if faults != FaultPlan():
+        raise SettingError("--autopilot", "the fault plans need the built-in SITL")
+    if signing_key is not None:
+        raise SettingError("--signing-key", "PX4 SITL is not set up for signing here")
+    if clock != "realtime":
+        raise SettingError("--clock", "PX4 SIH flies in real time: run.clock must be \"realtime\"")
+    if sc.sensor.source == "vehicle":
+        raise SettingError("sensor.source", "PX4 sends no particle density (PDENS): use "
+                                            "\"synthetic\" or a device")
+
+
+async def _start_px4(vehicles: list[Child], station: GroundStation) -> None:
+    """Start every PX4 instance, wait until each is heard, set PX4_PARAMETERS."""
+    for v in vehicles:
+        await v.start()
+    want = set(range(1, len(vehicles) + 1))
+    try:
+        async with asyncio.timeout(VEHICLE_BOOT_WAIT_S):
+            while want - station.heard:
+                for v in vehicles:
+                    if not v.running:
+                        raise v.failure(f"exited at start with status {v.proc.returncode}")
+                await asyncio.sleep(0.25)
+    except TimeoutError:
+        raise ProcessFailed(f"PX4 vehicles {sorted(want - station.heard)} not heard within "
+                            f"{VEHICLE_BOOT_WAIT_S:g} s; last lines of "
+                            f"{vehicles[0].log_path}:\n{vehicles[0].tail()}") from None
+    await px4_sitl.set_parameters(len(vehicles), px4_sitl.PX4_PARAMETERS)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -236,6 +304,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stall-timeout", type=float, default=30.0, metavar="S",
                     help="fail the run when sim time does not advance for S wall seconds (default %(default)g)")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    ap.add_argument("--autopilot", choices=AUTOPILOTS, default="sitl",
+                    help="sitl: the built-in SITL (default); px4: one PX4 SITL SIH airplane per UAV "
+                    "from your own PX4 build (--px4), launched by its daemon (--takeoff) from its "
+                    "start position about the scenario's [origin]")
+    ap.add_argument("--px4", type=Path, metavar="PATH",
+                    help="your PX4 build's SITL binary, build/px4_sitl_default/bin/px4")
     add_fault_arguments(ap)
     ap.add_argument("--signing-key", metavar="HEX",
                     help="MAVLink 2 signing on every link: 64 hex digits; the SITL and the daemons "
@@ -259,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
             args.scenario, args.out, clock=args.clock, duration_s=args.duration,
             port_offset=args.port_offset, wall_timeout_s=args.wall_timeout,
             stall_timeout_s=args.stall_timeout, quiet=args.quiet, faults=faults,
-            signing_key=args.signing_key))
+            signing_key=args.signing_key, autopilot=args.autopilot, px4=args.px4))
     except ScenarioError as exc:
         print(f"error: scenario {args.scenario}: {exc}", file=sys.stderr)
         return 2

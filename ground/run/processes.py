@@ -46,6 +46,8 @@ class Child:
     log_path: Path
     proc: asyncio.subprocess.Process | None = None
     expected_exit: bool = field(default=False)
+    env: dict[str, str] = field(default_factory=dict)
+    """Variables added to this process's environment."""
 
     async def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -55,7 +57,7 @@ class Child:
                 *self.argv, stdout=logf, stderr=asyncio.subprocess.STDOUT,
                 stdin=asyncio.subprocess.DEVNULL, start_new_session=True,
                 preexec_fn=_die_with_parent if sys.platform == "linux" else None,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
             )
         finally:
             logf.close()
