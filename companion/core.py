@@ -433,14 +433,18 @@ class CompanionCore:
             self.node = None
         self._last_t_s = sample.t_s
         params = self.supervisor.params
-        if self.node is None and params is not None and not self._encoder_refused():
+        if self.node is None and params is not None and self.supervisor.airborne \
+                and not self._encoder_refused():
+            # built once airborne (companion.vehicle.launch): the mission, its leader and
+            # formation start from the vehicle in the air, never from its runway
             c = self.config
             control = ControlParams.from_scenario(c.scenario, params)
             self.node = UavNode(c.uav, control, c.scenario.n_uav, c.neighbour_timeout_s,
                                 c.leader_timeout_s, encoder=encoder_for(c.encoder, control.limits),
                                 loiter=self.supervisor.loiter)
         members, groups = self.inbox.take()
-        if self.node is None:  # no vehicle parameters yet: level, speed held on the scenario's model
+        if self.node is None:  # no vehicle parameters yet, or not airborne: level, speed held on
+            # the scenario's model
             throttle = neutral_throttle(sample, self._fallback_speed_loop)
             self._setpoint(sample, (0.0, 0.0, 0.0), throttle)
             return

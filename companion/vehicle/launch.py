@@ -3,8 +3,9 @@
 A real fixed-wing is launched by its pilot or by its autopilot's own take-off; the laws fly a
 plane in the air (Eq. 33's B is singular at V = 0) and nothing of them knows the ground. So the
 vehicle is taken into offboard only while it is *airborne*:
-- its autopilot's EXTENDED_SYS_STATE says MAV_LANDED_STATE_IN_AIR (when it sends one: the
-  built-in SITL has no ground and sends none);
+- its autopilot's EXTENDED_SYS_STATE says MAV_LANDED_STATE_IN_AIR or _TAKEOFF (PX4 reports
+  TAKEOFF for the whole climb of its take-off mode; never ON_GROUND or LANDING: a landing is
+  the pilot's); when it sends one: the built-in SITL has no ground and sends none;
 - it flies at least `[launch] min_height` above its home (companion.vehicle.geo_frame; the
   frame's z = 0 while no HOME_POSITION was heard);
 - its airspeed is at least the vehicle's v_min (FW_AIRSPD_MIN): VFR_HUD's airspeed when the
@@ -61,7 +62,8 @@ class LaunchGate:
         airspeed = self.airspeed_mps
         if airspeed is None:
             airspeed = float(np.linalg.norm(sample.vel_ned_mps - self.wind_ned_mps))
-        in_air = self.landed_state is None or self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+        in_air = self.landed_state is None or self.landed_state in (
+            mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF)
         return in_air and self.height_m >= self.min_height_m and airspeed >= v_min_mps
 
     def why_not(self, v_min_mps: float) -> str:

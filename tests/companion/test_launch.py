@@ -14,6 +14,7 @@ from tests.companion.test_core import Bench, vehicle_heartbeat
 from tests.companion.test_geo_frame import home_position, origin_scenario
 
 ON_GROUND, IN_AIR = mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR
+TAKING_OFF, LANDING = mavlink.MAV_LANDED_STATE_TAKEOFF, mavlink.MAV_LANDED_STATE_LANDING
 
 
 class Plane:
@@ -64,8 +65,10 @@ def test_a_climbing_vehicle_is_taken_only_above_the_safe_height_and_airspeed():
     assert not offboard_requests(b), "8 m/s through the air is below v_min"
     plane.fly(1.0, 40.0, 14.0, ON_GROUND, armed=True)
     assert not offboard_requests(b), "its autopilot still says it is on the ground"
-    plane.fly(1.0, 40.0, 14.0, IN_AIR, armed=True)
-    assert offboard_requests(b)
+    plane.fly(1.0, 40.0, 14.0, LANDING, armed=True)
+    assert not offboard_requests(b), "a landing is the pilot's"
+    plane.fly(2.0, 40.0, 14.0, TAKING_OFF, armed=True)
+    assert offboard_requests(b), "PX4 says TAKEOFF for the whole climb of its take-off mode"
 
 
 def test_takeoff_arms_then_asks_the_autopilot_to_climb_to_the_start_altitude(tmp_path):
@@ -89,5 +92,5 @@ def test_takeoff_arms_then_asks_the_autopilot_to_climb_to_the_start_altitude(tmp
     assert not commands(b, mavlink.MAV_CMD_NAV_TAKEOFF), "accepted: not sent again"
     assert not offboard_requests(b), "still below the safe height"
     # Then, airborne above 30 m at 13 m/s, into offboard
-    plane.fly(1.5, 45.0, 13.0, IN_AIR, armed=True)
+    plane.fly(2.5, 45.0, 13.0, TAKING_OFF, armed=True)
     assert offboard_requests(b)
