@@ -13,8 +13,10 @@
 things); the laws run on mission time, from the vehicle's telemetry. Every decision of the daemon is
 here: telemetry drives the loop, each complete tick (companion.vehicle.telemetry) answered in
 the same event: the particle density's newest reading taken (companion.sensor.sources), the
-mission time known (companion.vehicle.mission_clock: until then the neutral setpoint), the bus
-heard, the node built when the vehicle's parameters are known (and
+mission time known (companion.vehicle.mission_clock: until then the neutral setpoint), the
+position put in the scenario's frame (companion.vehicle.geo_frame: likewise), the bus heard,
+the node built when the vehicle's parameters are known and it is airborne
+(companion.vehicle.launch) (and
 built afresh when the vehicle's time goes back: it restarted), the node's `fly`, the
 SET_ATTITUDE_TARGET stamped with the tick's time_boot_ms (the lockstep answer). The rest of the
 tick (the node's `finish`: the leader node's mission and guidance step, this UAV's state onto

@@ -77,7 +77,8 @@ def takeoff_command(mavlink: Any, vehicle_sysid: int, start_z_m: float,
                     frame: GeoFrame) -> Any | None:
     """MAV_CMD_NAV_TAKEOFF to the start altitude (param7: metres above mean sea level, as PX4
     and ArduPilot take it; latitude, longitude and yaw NaN: straight ahead from where it
-    stands); None while the frame's altitude is not known."""
+    stands; param1, the minimum pitch, -1: none of ours, the autopilot's own take-off pitch);
+    None while the frame's altitude is not known."""
     zero = frame.zero_alt_amsl_m
     if zero is None:
         return None
