@@ -203,12 +203,13 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     proxies: list[LossProxy] = []
     attack = attacker(sc.n_uav, ports, faults.hostile_rate_hz, lambda: station.sim_time_s,
                       operator_commands=signing_key is not None) if faults.hostile_rate_hz > 0 else None
-    attacking = None
+    attacking = heartbeats = None
     try:
         if faults.impairment is not None:
             proxies = await open_relays(sc.n_uav, ports, relays, faults.impairment)
         if vehicles:
             await _start_px4(vehicles, station)
+            heartbeats = asyncio.ensure_future(px4_sitl.gcs_heartbeats(endpoint, len(vehicles)))
         else:
             await children[0].start()
         for i, k in enumerate(order):
@@ -221,8 +222,9 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
         await supervise(children, station, progress, wall_timeout_s, stall_timeout_s, faults.kills,
                         vehicles, float(epoch) + sc.run.duration_s if vehicles else None)
     finally:
-        if attacking is not None:
-            attacking.cancel()
+        for task in (attacking, heartbeats):
+            if task is not None:
+                task.cancel()
         await stop_all(children[1:] + vehicles if vehicles else children)
         for proxy in proxies:
             proxy.close()

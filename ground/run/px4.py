@@ -10,6 +10,11 @@ link from UDP 14580+i to the companion on 14540+i, the ground-station link from 
 scenario's start positions are the launch points, their z the altitude each daemon's
 `--takeoff` climbs to. PX4's ports are its own, so no port offset.
 
+The ground station heartbeats to every instance's ground-station link, as QGroundControl does:
+PX4 forwards what the companion sends (its `ct:` status texts) to a link only once that link
+has heard a component (mavlink_main.cpp, forward_message: `component_was_seen`), so without it
+the run's tlog would hold no hold events.
+
 `PX4_PARAMETERS` are what a user must set on a PX4 plane for the daemon (README, "Flying a
 real PX4 vehicle"); they are set over the ground-station link (PARAM_SET, checked by the
 PARAM_VALUE echo) before the daemons start.
@@ -126,6 +131,20 @@ async def set_parameters(n_uav: int, params: dict[str, float],
     finally:
         endpoint.close()
     log.info("PX4 parameters set on %d vehicles: %s", n_uav, params)
+
+
+GCS_HEARTBEAT_PERIOD_S = 1.0
+
+
+async def gcs_heartbeats(endpoint: MavUdpEndpoint, n_uav: int) -> None:
+    """A ground station's HEARTBEAT to every instance's ground-station link, once a second,
+    until cancelled (module docstring)."""
+    hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                           0, 0, mavlink.MAV_STATE_ACTIVE, 3)
+    while True:
+        for k in range(1, n_uav + 1):
+            endpoint.send(hb, ("127.0.0.1", VEHICLE_GCS_PORT_BASE + k - 1))
+        await asyncio.sleep(GCS_HEARTBEAT_PERIOD_S)
 
 
 INT_PARAMS = frozenset()
