@@ -7,7 +7,10 @@
   A run of real autopilots (`epoch_unix_s` given and the scenario has an [origin]): each
   keeps its own local frame and boot clock, so positions are its GLOBAL_POSITION_INT about the
   origin (pymap3d, as companion.vehicle.geo_frame) and times its time_boot_ms put on the
-  mission epoch by its SYSTEM_TIME (the boot's Unix time, from the first that carries one).
+  mission epoch by its SYSTEM_TIME (the boot's Unix time, from the first that carries one);
+  PX4 streams none on its ground-station link, so without one the boot's Unix time is the
+  earliest of the tlog's receipt stamps minus time_boot_ms (a datagram is received after it
+  is sent: the least latency of the run, milliseconds on one host).
 - Hand-offs and convergence: STATUSTEXT from the daemons (component 191) in the formats of
   cloudtrack.wire; each holder counted once, the earliest `ct:formed` wins.
 - Wall time: from the tlog's own Unix timestamps, last minus first.
@@ -46,7 +49,7 @@ def record_from_tlog(path: str | Path, scenario: Any, epoch_unix_s: float | None
     samples, holders, formed, stamps = _read(path, scenario.n_uav, scenario.origin if geodetic
                                              else None, epoch_unix_s)
     if not any(samples.values()):
-        kind = "GLOBAL_POSITION_INT with a SYSTEM_TIME" if geodetic else "LOCAL_POSITION_NED"
+        kind = "GLOBAL_POSITION_INT" if geodetic else "LOCAL_POSITION_NED"
         raise TlogError(f"{path}: no {kind} from any vehicle (system ids 1..{scenario.n_uav})")
     t_s, pos = _common_time_base(samples, scenario.n_uav)
     wall = (stamps[1] - stamps[0]) if stamps[0] is not None else None
@@ -65,7 +68,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
     """Per UAV index the (t_s, x, y, z) samples; holders; first formed time; first/last stamp.
     With an `origin`: from GLOBAL_POSITION_INT and SYSTEM_TIME (module docstring)."""
     samples: dict[int, list[tuple[float, float, float, float]]] = {k: [] for k in range(n_uav)}
-    fixes: dict[int, list[tuple[int, int, int, int]]] = {k: [] for k in range(n_uav)}
+    fixes: dict[int, list[tuple[int, int, int, int, float]]] = {k: [] for k in range(n_uav)}
     boot_unix_s: dict[int, float] = {}
     position = "GLOBAL_POSITION_INT" if origin is not None else "LOCAL_POSITION_NED"
     holders: dict[int, HolderRecord] = {}
@@ -88,7 +91,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
                     boot_unix_s[sysid] = msg.time_unix_usec * 1e-6 - msg.time_boot_ms * 1e-3
             elif kind == "GLOBAL_POSITION_INT":
                 if ours:
-                    fixes[sysid - 1].append((msg.time_boot_ms, msg.lat, msg.lon, msg.alt))
+                    fixes[sysid - 1].append((msg.time_boot_ms, msg.lat, msg.lon, msg.alt, stamp))
             elif kind == "LOCAL_POSITION_NED":
                 if ours:
                     samples[sysid - 1].append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
@@ -105,11 +108,12 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
               sum(len(s) for s in samples.values()), len(holders))
     ordered = tuple(sorted(holders.values(), key=lambda h: h.t_found_s))
     for k, rows in fixes.items():
-        if rows and k + 1 in boot_unix_s:
+        if rows:
             a = np.array(rows, dtype=float)
+            boot = boot_unix_s.get(k + 1, float(np.min(a[:, 4] - a[:, 0] * 1e-3)))
             n, e, d = pymap3d.geodetic2ned(a[:, 1] * 1e-7, a[:, 2] * 1e-7, a[:, 3] * 1e-3,
                                            origin.lat_deg, origin.lon_deg, origin.alt_m)
-            t = a[:, 0] * 1e-3 + boot_unix_s[k + 1] - epoch_unix_s
+            t = a[:, 0] * 1e-3 + boot - epoch_unix_s
             samples[k] = list(zip(t, n, e, d))
     return samples, ordered, formed, (first_stamp, last_stamp)
 
