@@ -126,19 +126,13 @@ def group_starts(centre, heading_deg, speed, time_s):
     return np.array([lead + f * unit(heading_deg) + r * right_of(heading_deg) for f, r in TRIANGLE])
 
 
-def _known_gap(closest_m):
-    return pytest.mark.xfail(strict=True, reason=(
-        f"known gap: {closest_m} m; each UAV predicts its neighbours on their present turn, and "
-        "in a six-UAV conflict they change it every tick (the filter flags these ticks unsafe)"))
-
-
 GROUP_MEETINGS = [
-    pytest.param(180.0, V_MIN, marks=_known_gap(9.51)),
+    (180.0, V_MIN),
     (180.0, SPEEDS[1]),
     (180.0, V_MAX),
     (135.0, V_MIN),
-    pytest.param(135.0, SPEEDS[1], marks=_known_gap(9.74)),
-    pytest.param(135.0, V_MAX, marks=_known_gap(9.97)),
+    (135.0, SPEEDS[1]),
+    (135.0, V_MAX),
     (90.0, V_MIN),
     (90.0, SPEEDS[1]),
     (90.0, V_MAX),

@@ -44,18 +44,26 @@ backup ("gatekeeper") safety filter rather than a one-step barrier condition:
    a pair already closer than that may not close further) the nominal command is returned
    unchanged, bit for bit: Eq. (40) stays the law while an escape exists.
 3. Otherwise the command is chosen from candidates within the limits: turn rates across
-   [-omega_max, omega_max] (the vertical part of the nominal command kept as far as the rate
-   limit leaves room) times along-track accelerations {nominal, full brake, full thrust}
-   (the airframe's own: drag V^2 with the throttle closed, thrust - drag V^2 at full throttle;
-   the speed floor v_min holds in the prediction: a fixed-wing cannot stop). Tiers in order:
-   every threshold (rings included), the pairs' thresholds, d_s on every pair; within a tier
-   right turns (relative to the nominal) before left ones, then the one nearest the nominal
-   acceleration, refined towards the nominal on the segment between them. This is the QP
-   "min |a - a_nom|^2 subject to h_j(a) >= 0", solved by enumeration because h_j is not
-   affine in a for a turning vehicle. The right-turn rule is the rule of the air: two UAVs
-   resolving one conflict at once, each predicting the other on its present path, would
-   otherwise mirror each other's last choice tick after tick (measured: a 135 deg crossing
-   at 16 m/s closed to 0.04 m; with the rule 11.5 m).
+   [-omega_max, omega_max] times vertical accelerations {the nominal's, as far as the rate
+   limit leaves room; all of that room in the vertical rule's sense} times along-track
+   accelerations {nominal, full brake, full thrust} (the airframe's own: drag V^2 with the
+   throttle closed, thrust - drag V^2 at full throttle; the speed floor v_min holds in the
+   prediction: a fixed-wing cannot stop). Tiers in order: every threshold (rings included),
+   the pairs' thresholds, d_s on every pair; within a tier right turns (relative to the
+   nominal) before left ones, then the one nearest the nominal acceleration, refined towards
+   the nominal on the segment between them. This is the QP "min |a - a_nom|^2 subject to
+   h_j(a) >= 0", solved by enumeration because h_j is not affine in a for a turning vehicle.
+   The right-turn rule is the rule of the air: two UAVs resolving one conflict at once, each
+   predicting the other on its present path, would otherwise mirror each other's last choice
+   tick after tick (measured: a 135 deg crossing at 16 m/s closed to 0.04 m; with the rule
+   11.5 m). The vertical rule (candidates.vertical_sense, against the neighbour closest under
+   the nominal command) is its third dimension: of a pair the one with the larger velocity
+   along a fixed horizontal axis may climb, the other descend. It is what two formations
+   need that meet in the same plane: the paper's triangle flies its three tracks 20 m = 2 d_s
+   apart, so two of them head-on can interleave their tracks at d_s at best, and only if
+   every UAV shifts by exactly d_s / 2 (measured without it: 9.51 m head-on at v_min, 9.74 m
+   and 9.97 m crossing at 135 deg, every tick from the first conflict flagged unsafe; with
+   it 10.96 m, 11.51 m, 11.02 m).
 4. When no candidate keeps every pair at d_s, the least-bad one (the largest smallest
    predicted separation, ties to the nearest the nominal) is returned and the follower is
    flagged `unsafe` (the caller counts, logs and reports it).

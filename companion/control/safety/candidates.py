@@ -15,6 +15,10 @@ N_TURN_RATES = 9
 _TURN_GRID = np.linspace(-1.0, 1.0, N_TURN_RATES)
 REFINE_POINTS = 4
 """Points tried on the segment from the nominal to the chosen candidate (step 2)."""
+SENSE_AXIS = np.array([2.0, 1.0, 0.0]) / np.sqrt(5.0)
+"""The horizontal direction of the vertical rule (vertical_sense): off the cardinal and
+diagonal axes, along which scripted and surveyed tracks line up (an east-west head-on has no
+north component to compare)."""
 
 
 
@@ -30,22 +34,34 @@ def limited(R_vn: np.ndarray, speed: np.ndarray, a: np.ndarray, prm: SafetyParam
             + R_vn[:, :, 2] * (lat[:, 1] * scale)[:, None])
 
 
-def candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray,
-                prm: SafetyParams) -> np.ndarray:
-    """Velocity-frame accelerations within the limits (module docstring, step 2), (n, C, 3) NED."""
+def vertical_sense(vel_ned_mps: np.ndarray, other_vel_ned_mps: np.ndarray) -> np.ndarray:
+    """The vertical rule, (n,): -1 (climb: up along the velocity frame's z) for the UAV whose
+    velocity has the larger component along SENSE_AXIS than the other's, +1 (descend) for the
+    other. Antisymmetric, so the two of a pair, each deciding alone, part vertically instead
+    of mirroring each other (the semicircular rule of cruising levels, on the pair's relative
+    velocity)."""
+    d = (np.asarray(vel_ned_mps, dtype=float) - other_vel_ned_mps) @ SENSE_AXIS
+    return np.where(d > 0.0, -1.0, 1.0)
+
+
+def candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray, sense: np.ndarray,
+               prm: SafetyParams) -> np.ndarray:
+    """Velocity-frame accelerations within the limits (module docstring, step 3), (n, C, 3) NED:
+    along-track {nominal, brake, thrust} x vertical {nominal, the rate limit's room in the
+    `sense` (n,) of the vertical rule} x the turn rates."""
     w, V = prm.omega_max_rps, speed[:, None]
     a_v = np.einsum("nji,nj->ni", R_vn, a_nom)
     r = w * _TURN_GRID[None, :]
     q_room = np.sqrt(np.maximum(w * w - r * r, 0.0)) * V  # |a_z| the turn leaves, (n, R)
-    a_z = np.clip(a_v[:, 2:3], -q_room, q_room)
+    a_z = np.stack([np.clip(a_v[:, 2:3], -q_room, q_room), sense[:, None] * q_room], 1)
     brake = prm.drag_coeff_per_m * speed**2
     push = prm.thrust_accel_mps2 - brake
     vdots = np.stack([np.clip(a_v[:, 0], -brake, push), -brake, push], 1)  # (n, 3)
     n = len(speed)
-    cand_v = np.empty((n, 3, N_TURN_RATES, 3))
-    cand_v[..., 0] = vdots[:, :, None]
-    cand_v[..., 1] = (V * r)[:, None, :]
-    cand_v[..., 2] = a_z[:, None, :]
+    cand_v = np.empty((n, 3, 2, N_TURN_RATES, 3))
+    cand_v[..., 0] = vdots[:, :, None, None]
+    cand_v[..., 1] = (V * r)[:, None, None, :]
+    cand_v[..., 2] = a_z[:, None]
     return np.einsum("nij,ncj->nci", R_vn, cand_v.reshape(n, -1, 3))
 
 
@@ -72,16 +88,20 @@ def left_of(R_vn: np.ndarray, cand: np.ndarray, a0: np.ndarray) -> np.ndarray:
 
 def pick(slack: np.ndarray, cost: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per row (the candidate, the tier it meets): the nearest the nominal among the candidates
-    of the first of (every tier but the last, turning right of the nominal or straight on),
-    then (the same, turning left), that any candidate meets; else the largest d_s slack
-    (ties: the nearest)."""
+    of the first pool any candidate is in, the pools in order (every tier but the last) x
+    (turning right of the nominal or straight on, turning left): the margin before the side;
+    else the largest d_s slack (ties: the nearest). Measured with the side first: a UAV
+    passing a neighbour on its right climbed past it at d_s rather than turn left at d_s +
+    margin, and the climb's loss of speed to gravity (not in the prediction) took it 9 mm
+    inside d_s."""
     met = slack[..., :-1] >= 0.0  # (n, C, 3)
-    pools = np.concatenate([met & ~left[..., None], met & left[..., None]], axis=2)  # (n, C, 6)
-    any_met = pools.any(axis=1)
+    pools = np.stack([met & ~left[..., None], met & left[..., None]], axis=3)  # (n, C, 3, 2)
+    any_met = pools.reshape(met.shape[:2] + (-1,)).any(axis=1)  # (n, 6): tier-major
     first = np.where(any_met.any(axis=1), any_met.argmax(axis=1), -1)
     rows = np.arange(slack.shape[0])
     hard = slack[..., -1]
     least = hard >= hard.max(axis=1, keepdims=True) - 1e-6
-    pool = np.where((first >= 0)[:, None], pools[rows, :, np.maximum(first, 0)], least)
-    tier = np.where(first >= 0, first % (len(TIERS) - 1), len(TIERS) - 1)
+    f = np.maximum(first, 0)
+    pool = np.where((first >= 0)[:, None], pools[rows, :, f // 2, f % 2], least)
+    tier = np.where(first >= 0, f // 2, len(TIERS) - 1)
     return np.where(pool, cost, np.inf).argmin(axis=1), tier

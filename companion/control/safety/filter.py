@@ -19,6 +19,7 @@ from companion.control.safety.candidates import (
     left_of,
     limited,
     pick,
+    vertical_sense,
 )
 from companion.control.safety.params import Rings, SafetyParams, SafetyResult
 from companion.control.safety.prediction import (
@@ -144,7 +145,8 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     if not ok.all():
         rest = np.nonzero(~ok)[0]
         ahead = _world(idx[rest], p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
-        cand1 = candidates(Ri[rest], si[rest], a0[rest], prm)
+        sense = _sense(v, obstacles, idx, closest_nb)
+        cand1 = candidates(Ri[rest], si[rest], a0[rest], sense[rest], prm)
         backup, _ = _slacks(p1[rest], v1[rest], cand1, ahead, prm)
         ok[rest] = ((backup[..., 0] >= 0.0) & ~left_of(Ri[rest], cand1, a0[rest])).any(axis=1)
     if ok.all():
@@ -152,7 +154,8 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     bad = ~ok
     rows_bad = idx[bad]
     now = _world(rows_bad, p, obstacles, near, reach, dist_now, rings, ring_near, prm, 0.0)
-    chosen, unsafe, sep = _choose(p[rows_bad], v[rows_bad], Ri[bad], si[bad], a0[bad], now, prm)
+    chosen, unsafe, sep = _choose(p[rows_bad], v[rows_bad], Ri[bad], si[bad], a0[bad],
+                                  sense[bad], now, prm)
     acc = np.array(a_nom, dtype=float, copy=True)
     acc[rows_bad] = chosen
     active, flag = none.copy(), none.copy()
@@ -233,11 +236,21 @@ def _world(idx: np.ndarray, p: np.ndarray, obstacles: Obstacles, near: np.ndarra
     return _World(nb[:, None], reach[idx][:, None], thr[:, None], ring_paths, ring_radius, ring_thr)
 
 
+def _sense(v: np.ndarray, obstacles: Obstacles, idx: np.ndarray,
+           closest_nb: np.ndarray) -> np.ndarray:
+    """The vertical rule's sense (candidates.vertical_sense) for the rows idx, against the
+    neighbour of the smallest predicted separation under the nominal command (none: climb)."""
+    j = closest_nb[idx]
+    vj = np.asarray(obstacles.vel_ned_mps, dtype=float)[idx, np.maximum(j, 0)]
+    return np.where(j >= 0, vertical_sense(v[idx], np.nan_to_num(vj)), -1.0)
+
+
 def _choose(p: np.ndarray, v: np.ndarray, R_vn: np.ndarray, speed: np.ndarray, a0: np.ndarray,
-            world: _World, prm: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            sense: np.ndarray, world: _World,
+            prm: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Steps 2 and 3 for followers whose nominal command leaves no backup: (the command (n, 3),
-    unsafe (n,), its predicted separations (n, M))."""
-    cand = candidates(R_vn, speed, a0, prm)  # (n, C, 3)
+    unsafe (n,), its predicted separations (n, M)); `sense` the vertical rule's (n,)."""
+    cand = candidates(R_vn, speed, a0, sense, prm)  # (n, C, 3)
     slack, sep = _slacks(p, v, cand, world, prm)
     rows = np.arange(len(p))
     best, tier = pick(slack, cost(R_vn, cand, a0, prm), left_of(R_vn, cand, a0))
