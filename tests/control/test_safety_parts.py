@@ -58,10 +58,10 @@ def test_a_pair_the_bound_clears_is_kept_clear_by_the_prediction_too():
                                 own_accel_bound(a_nom, own.speed_mps, PRM), obs,
                                 np.zeros((1, 9)), thr, PRM, DT)
         # Then the predicted paths (the nominal command for a period, then held) keep it clear
-        t = np.concatenate([[0.0], horizon_times(PRM, DT)])
+        t = horizon_times(PRM, DT, True)
         p1 = own.pos_ned_m + (own.vel_ned_mps + 0.5 * a0 * DT) * DT
-        mine, _ = motion(p1, own.vel_ned_mps + a0 * DT, a0, horizon_times(PRM), PRM)
-        theirs, _ = motion(obs.pos_ned_m, obs.vel_ned_mps, obs.acc_ned_mps2, t, PRM)
+        mine = motion(p1, own.vel_ned_mps + a0 * DT, a0, horizon_times(PRM), PRM)
+        theirs = motion(obs.pos_ned_m, obs.vel_ned_mps, obs.acc_ned_mps2, t, PRM)
         sep = chord_min_distance(theirs[..., 1:, :] - mine[:, None])
         assert (sep[cleared] >= thr[cleared]).all()
         cleared_total += int(cleared.sum())

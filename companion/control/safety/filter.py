@@ -64,8 +64,8 @@ def _slacks(p: np.ndarray, v: np.ndarray, acc: np.ndarray, world: _World,
     (the slack of each tier, (n, C, len(TIERS)), >= 0 when met; the predicted separation from
     each neighbour (n, C, M))."""
     shape = acc.shape
-    own, _ = motion(np.broadcast_to(p[:, None], shape), np.broadcast_to(v[:, None], shape), acc,
-                    horizon_times(prm), prm)  # (n, C, K+1, 3)
+    own = motion(np.broadcast_to(p[:, None], shape), np.broadcast_to(v[:, None], shape), acc,
+                 horizon_times(prm), prm)  # (n, C, K+1, 3)
     sep = chord_min_distance(own[:, :, None] - world.nb_paths) - world.reach  # (n, C, M)
     pair = (sep - world.pair_thr).min(axis=-1, initial=np.inf)
     floor = np.minimum(world.pair_thr, prm.min_separation_m)  # -inf entries stay ignored
@@ -93,12 +93,11 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     over which the nominal command would be held before a backup manoeuvre."""
     p, v = np.asarray(pos_ned_m, dtype=float), np.asarray(vel_ned_mps, dtype=float)
     n = p.shape[0]
-    none = np.zeros(n, dtype=bool)
-    result = SafetyResult(a_nom, none, none, np.full(n, np.inf), np.full(n, -1))
     valid = np.asarray(obstacles.valid, dtype=bool)
     reach = getattr(obstacles, "reach_m", None)
     reach = np.zeros(valid.shape) if reach is None else np.asarray(reach, dtype=float)
-    dist_now = norm(p[:, None] - np.asarray(obstacles.pos_ned_m, dtype=float))
+    r_now = np.asarray(obstacles.pos_ned_m, dtype=float) - p[:, None]
+    dist_now = norm(r_now)
     near = valid & (dist_now - reach < prm.reach_gate_m)  # NaN (masked entries) compares False
     ring_near = None
     if rings is not None:
@@ -109,44 +108,51 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
         ring_near = (np.asarray(rings.valid, dtype=bool) & (rho >= rings.radius_m)
                      & (ring_distance(p[:, None], c_now, rings.radius_m)
                         < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
+    elif not near.any():
+        return _untouched(a_nom, n)
     # pairs the cheap bound clears cannot fail the check of the nominal command: only the
     # others are predicted (the same answer, at a fraction of the cost)
     speed = np.asarray(speed_mps, dtype=float)
     a_nom_arr = np.asarray(a_nom, dtype=float)
-    check = near.copy()
-    if near.any():
-        check[near] &= ~cleared_pairs(p, v, speed, own_accel_bound(a_nom_arr, speed, prm),
-                                      obstacles, reach, _threshold(dist_now - reach, prm), prm,
-                                      dt_s)[near]
-    ring_rows = np.zeros(n, dtype=bool) if ring_near is None else ring_near.any(axis=1)
-    rows = check.any(axis=1) | ring_rows
+    thr_now = _threshold(dist_now - reach, prm)
+    check = near & ~cleared_pairs(p, v, speed, own_accel_bound(a_nom_arr, speed, prm), obstacles,
+                                  reach, thr_now, prm, dt_s)
+    rows = check.any(axis=1)
+    if ring_near is not None:
+        rows |= ring_near.any(axis=1)
     if not rows.any():
-        return result
-    idx = np.nonzero(rows)[0]
-    Ri, si = np.asarray(R_vn, dtype=float)[idx], speed[idx]
-    a0 = limited(Ri, si, a_nom_arr[idx], prm)
+        return _untouched(a_nom, n)
+    every = bool(rows.all())  # (a daemon's one follower): rows as views, not copies
+    idx = np.arange(n) if every else np.nonzero(rows)[0]
+    take = slice(None) if every else idx
+    Ri, si = np.asarray(R_vn, dtype=float)[take], speed[take]
+    a0 = limited(Ri, si, a_nom_arr[take], prm)
     # the nominal command for one period, then a backup manoeuvre from where it leads: the
     # nominal command held on (checked first: it almost always does), else any candidate
     # turning right of it or straight on
-    v1 = v[idx] + a0 * dt_s
-    p1 = p[idx] + (v[idx] + 0.5 * a0 * dt_s) * dt_s
-    closest, closest_nb = result.closest_m.copy(), result.closest_neighbour.copy()
-    cols = np.nonzero(check[idx].any(axis=0))[0]
+    def after_one_period():
+        return (p[take] + (v[take] + 0.5 * a0 * dt_s) * dt_s), v[take] + a0 * dt_s
+
+    closest, closest_nb = np.full(n, np.inf), np.full(n, -1)
+    cols = np.nonzero(check[take].any(axis=0))[0]
+    sub = (take, cols) if every else np.ix_(idx, cols)
     if ring_near is None:
-        ok, sep1 = _held_pairs(p[idx], v[idx], a0, _Columns.of(obstacles, cols, idx),
-                               reach[idx][:, cols], dist_now[idx][:, cols], check[idx][:, cols],
-                               prm, dt_s)
+        ok, sep1 = _held_pairs(p[take], v[take], a0, obstacles, sub, reach[sub], thr_now[sub],
+                               check[sub], not valid.all(), prm, dt_s)
     else:
         ahead = _world(idx, p, _Columns.of(obstacles, cols), check[:, cols], reach[:, cols],
                        dist_now[:, cols], rings, ring_near, prm, dt_s)
+        p1, v1 = after_one_period()
         held, sep1 = _slacks(p1, v1, a0[:, None], ahead, prm)
         ok, sep1 = held[:, 0, 0] >= 0.0, sep1[:, 0]
-    _record(closest, closest_nb, idx, sep1, check[idx][:, cols], cols)
+    _record(closest, closest_nb, idx, sep1, check[sub], cols)
+    none = np.zeros(n, dtype=bool)
     if not ok.all():
         rest = np.nonzero(~ok)[0]
         ahead = _world(idx[rest], p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
         sense = _sense(v, obstacles, idx, closest_nb)
         cand1 = candidates(Ri[rest], si[rest], a0[rest], sense[rest], prm)
+        p1, v1 = after_one_period()
         backup, _ = _slacks(p1[rest], v1[rest], cand1, ahead, prm)
         ok[rest] = ((backup[..., 0] >= 0.0) & ~left_of(Ri[rest], cand1, a0[rest])).any(axis=1)
     if ok.all():
@@ -167,14 +173,15 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
 
 def _record(closest: np.ndarray, closest_nb: np.ndarray, rows: np.ndarray, sep: np.ndarray,
             near: np.ndarray, cols: np.ndarray | None = None) -> None:
-    """The smallest predicted separation over the neighbours predicted, per follower row;
-    `cols`: the neighbours' columns in the obstacles when sep has only those."""
+    """The smallest predicted separation over the neighbours predicted (`near`), per follower
+    row; `cols`: the neighbours' columns in the obstacles when sep has only those."""
     if sep.shape[-1] == 0:
         return
     s = np.where(near, sep, np.inf)
     j = s.argmin(axis=-1)
-    closest[rows] = s[np.arange(len(rows)), j]
-    closest_nb[rows] = np.where(np.isfinite(closest[rows]), j if cols is None else cols[j], -1)
+    best = s[np.arange(len(rows)), j]
+    closest[rows] = best
+    closest_nb[rows] = np.where(best < np.inf, j if cols is None else cols[j], -1)
 
 
 @dataclass(frozen=True)
@@ -192,22 +199,28 @@ class _Columns:
                      (obstacles.pos_ned_m, obstacles.vel_ned_mps, obstacles.acc_ned_mps2)))
 
 
-def _held_pairs(p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb: _Columns, reach: np.ndarray,
-                dist_now: np.ndarray, check: np.ndarray, prm: SafetyParams,
-                dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+def _held_pairs(p: np.ndarray, v: np.ndarray, a0: np.ndarray, obstacles: Obstacles, sub: tuple,
+                reach: np.ndarray, thr: np.ndarray, check: np.ndarray, masked: bool,
+                prm: SafetyParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """The check of the nominal command held (step 2's first backup) against the pairs `check`
-    (n, M'), no rings: own and neighbours' paths in one prediction from now over
-    [0, dt, dt + step, ..., dt + T], compared from dt on. (ok (n,), predicted separations
-    (n, M'))."""
-    n, m = check.shape
-    t = np.concatenate([[0.0], horizon_times(prm, dt_s)])
-    paths, _ = motion(np.concatenate([p[:, None], np.nan_to_num(nb.pos_ned_m)], 1),
-                      np.concatenate([v[:, None], np.nan_to_num(nb.vel_ned_mps)], 1),
-                      np.concatenate([a0[:, None], np.nan_to_num(nb.acc_ned_mps2)], 1), t, prm)
-    rel = paths[:, 1:, 1:] - paths[:, :1, 1:]  # (n, M', K+1, 3)
-    sep = chord_min_distance(rel) - reach
-    thr = np.where(check, _threshold(dist_now - reach, prm), -np.inf)
-    return (sep - thr).min(axis=-1, initial=np.inf) >= 0.0, sep
+    (n, M') of the obstacles' entries `sub` (np.ix_ of rows and columns), no rings: own and
+    neighbours' paths in one prediction from now over [0, dt, dt + step, ..., dt + T],
+    compared from dt on; `thr` the pairs' thresholds, `masked` when some entries are not
+    valid (they may hold NaN). (ok (n,), predicted separations (n, M'))."""
+    nb = [np.asarray(x, dtype=float)[sub] for x in
+          (obstacles.pos_ned_m, obstacles.vel_ned_mps, obstacles.acc_ned_mps2)]
+    if masked:
+        nb = [np.nan_to_num(x) for x in nb]
+    paths = motion(np.concatenate([p[:, None], nb[0]], 1), np.concatenate([v[:, None], nb[1]], 1),
+                   np.concatenate([a0[:, None], nb[2]], 1), horizon_times(prm, dt_s, True), prm)
+    sep = chord_min_distance(paths[:, 1:, 1:] - paths[:, :1, 1:]) - reach  # (n, M')
+    return (np.where(check, sep - thr, np.inf).min(axis=-1) >= 0.0), sep
+
+
+def _untouched(a_nom: np.ndarray, n: int) -> SafetyResult:
+    """The nominal command as it is, for n followers, nothing predicted."""
+    none = np.zeros(n, dtype=bool)
+    return SafetyResult(a_nom, none, none, np.full(n, np.inf), np.full(n, -1))
 
 
 def _world(idx: np.ndarray, p: np.ndarray, obstacles: Obstacles, near: np.ndarray, reach: np.ndarray,
@@ -215,16 +228,14 @@ def _world(idx: np.ndarray, p: np.ndarray, obstacles: Obstacles, near: np.ndarra
            prm: SafetyParams, t0_s: float) -> _World:
     """The neighbours' paths from t0_s over the horizon and every threshold, for the rows idx."""
     sel = lambda x: np.nan_to_num(np.asarray(x, dtype=float)[idx])  # noqa: E731 (masked: NaN ok)
-    t = horizon_times(prm, t0_s)
-    if t0_s > 0.0:
-        t = np.concatenate([[0.0], t])
-    nb, _ = motion(sel(obstacles.pos_ned_m), sel(obstacles.vel_ned_mps), sel(obstacles.acc_ned_mps2), t, prm)
+    t = horizon_times(prm, t0_s, t0_s > 0.0)
+    nb = motion(sel(obstacles.pos_ned_m), sel(obstacles.vel_ned_mps), sel(obstacles.acc_ned_mps2), t, prm)
     nb = nb[..., -(prm.n_steps + 1):, :]  # (n, M, K+1, 3)
     now = np.where(near[idx], dist_now[idx] - reach[idx], np.inf)
     thr = np.where(near[idx], _threshold(now, prm), -np.inf)
     ring_paths = ring_radius = ring_thr = None
     if rings is not None:
-        tr = horizon_times(prm, t0_s)
+        tr = horizon_times(prm, t0_s).times_s
         c = np.nan_to_num(np.asarray(rings.centre_ned_m, dtype=float)[idx])
         w = np.nan_to_num(np.asarray(rings.vel_ned_mps, dtype=float)[idx])
         ring_paths = (c[:, :, None] + w[:, :, None] * tr[:, None])[:, None]  # (n, 1, R, K+1, 3)

@@ -4,62 +4,90 @@ a holder's circle, and the cheap bound that clears a pair without predicting it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import lru_cache
+
 import numpy as np
 
 from companion.control.safety.params import SafetyParams
 
 
 def dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """x . y over the last axis (plain ufuncs: einsum's dispatch costs more than 3-vectors)."""
-    return (x * y).sum(-1)
+    """x . y over the last axis (numpy's vecdot: a reduction over a last axis of 3 costs twice
+    as much, einsum's dispatch more)."""
+    return np.vecdot(x, y)
 
 
 def norm(x: np.ndarray) -> np.ndarray:
-    return np.sqrt((x * x).sum(-1))
+    return np.sqrt(np.vecdot(x, x))
 
 
-def motion(p: np.ndarray, v: np.ndarray, a: np.ndarray, t_s: np.ndarray,
-           prm: SafetyParams) -> tuple[np.ndarray, np.ndarray]:
-    """(positions, velocities) at the times t_s (from 0, increasing; (T,)) under a constant
-    velocity-frame acceleration a: along-track dV/dt with the speed held in [v_min, v_max]
-    (or where it is if outside), and a constant turn at |a_perp| / V in the plane of v and
-    a_perp. (..., 3) each -> (..., T, 3) twice. A vehicle at rest (a stale neighbour) stays
-    where it is. Positions by the trapezoid rule over the given times."""
-    t = np.asarray(t_s, dtype=float)
+def motion(p: np.ndarray, v: np.ndarray, a: np.ndarray, grid: Grid,
+           prm: SafetyParams) -> np.ndarray:
+    """Positions at the grid's times (from 0, increasing; (T,)) under a constant velocity-frame
+    acceleration a: along-track dV/dt with the speed held in [v_min, v_max] (or where it is if
+    outside), and a constant turn at |a_perp| / V in the plane of v and a_perp. (..., 3) each
+    -> (..., T, 3). A vehicle at rest (a stale neighbour) stays where it is (its a_t is 0, so
+    its speed stays 0). Positions by the trapezoid rule over the grid.
+
+    Written for the daemon's one follower, where numpy's per-call overhead is the cost, not the
+    arithmetic: few calls, each on the whole batch."""
+    t = grid.times_s
     V = norm(v)
-    moving = V > 1e-9
-    Vs = np.where(moving, V, 1.0)
+    Vs = np.maximum(V, 1e-9)  # at rest: e_v = 0, so a_t = 0 and the speed stays 0
     e_v = v / Vs[..., None]
     a_t = dot(a, e_v)
     a_perp = a - a_t[..., None] * e_v
     lat = norm(a_perp)
-    e_y = a_perp / np.where(lat > 1e-12, lat, 1.0)[..., None]
+    e_y = a_perp / np.maximum(lat, 1e-12)[..., None]
     th = (lat / Vs)[..., None] * t
-    lo, hi = np.minimum(V, prm.v_min_mps), np.maximum(V, prm.v_max_mps)
-    speed = np.clip(V[..., None] + a_t[..., None] * t, lo[..., None], hi[..., None])
-    speed = np.where(moving[..., None], speed, 0.0)
+    speed = np.minimum(np.maximum(V[..., None] + a_t[..., None] * t,
+                                  np.minimum(V, prm.v_min_mps)[..., None]),
+                       np.maximum(V, prm.v_max_mps)[..., None])
     vel = speed[..., None] * (np.cos(th)[..., None] * e_v[..., None, :]
                               + np.sin(th)[..., None] * e_y[..., None, :])
-    steps = (0.5 * np.diff(t))[:, None] * (vel[..., 1:, :] + vel[..., :-1, :])
-    pos = np.empty(vel.shape)
-    pos[..., 0, :] = p
-    np.cumsum(steps, axis=-2, out=pos[..., 1:, :])
-    pos[..., 1:, :] += p[..., None, :]
-    return pos, vel
+    return p[..., None, :] + grid.trapezoid @ vel
 
 
-def horizon_times(prm: SafetyParams, t0_s: float = 0.0) -> np.ndarray:
-    """t0, t0 + step, ..., t0 + T."""
-    return t0_s + np.arange(prm.n_steps + 1) * prm.step_s
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """Sample times of a predicted path and the trapezoid rule over them."""
+
+    times_s: np.ndarray
+    """(T,) from 0, increasing."""
+    trapezoid: np.ndarray
+    """(T, T) W: W @ vel are the trapezoid rule's displacements from times_s[0] (one matrix
+    product instead of the steps' sum and cumsum)."""
+
+    @classmethod
+    def of(cls, t_s: np.ndarray) -> "Grid":
+        t = np.array(t_s, dtype=float)
+        h = 0.5 * np.diff(t)
+        w = np.zeros((len(t), len(t)))
+        for k in range(1, len(t)):
+            w[k, :k] += h[:k]
+            w[k, 1:k + 1] += h[:k]
+        t.flags.writeable = w.flags.writeable = False
+        return cls(t, w)
+
+
+@lru_cache(maxsize=16)
+def horizon_times(prm: SafetyParams, t0_s: float = 0.0, from_now: bool = False) -> Grid:
+    """t0, t0 + step, ..., t0 + T; with from_now, 0 before them (the path from now, compared
+    from t0 on). Cached per (prm, t0)."""
+    t = t0_s + np.arange(prm.n_steps + 1) * prm.step_s
+    return Grid.of(np.concatenate([[0.0], t]) if from_now else t)
 
 
 def chord_min_distance(rel: np.ndarray) -> np.ndarray:
     """Smallest |r| over the piecewise-linear path through the samples rel (..., K + 1, 3),
     each chord's minimum exact; -> (...)."""
-    r0, u = rel[..., :-1, :], np.diff(rel, axis=-2)
+    r0 = rel[..., :-1, :]
+    u = rel[..., 1:, :] - r0
     uu = dot(u, u)
-    s = np.clip(-dot(r0, u) / np.where(uu > 0, uu, 1.0), 0.0, 1.0)
-    return norm(r0 + s[..., None] * u).min(axis=-1)
+    s = np.minimum(np.maximum(dot(r0, u) / -np.maximum(uu, 1e-300), 0.0), 1.0)  # u = 0: s = 0
+    d = r0 + s[..., None] * u
+    return np.sqrt(dot(d, d).min(axis=-1))
 
 
 def ring_distance(paths: np.ndarray, centres: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -105,11 +133,11 @@ def cleared_pairs(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.nda
     r0 = pj - p[:, None]
     u = vj - v[:, None]
     uu = dot(u, u)
-    t = np.clip(-dot(r0, u) / np.where(uu > 0, uu, 1.0), 0.0, t_end)
+    t = np.minimum(np.maximum(dot(r0, u) / -np.maximum(uu, 1e-300), 0.0), t_end)
     d_lin = norm(r0 + t[..., None] * u)
     slowest = np.maximum(np.minimum(speed, norm(v)) - a_own * dt_s, 1e-9)  # |v| over the period
     own = a_own * np.maximum(1.0, prm.v_max_mps / slowest)
-    Vj = norm(vj)
-    nb = np.where(Vj > 1e-9, norm(aj) * np.maximum(1.0, prm.v_max_mps / np.maximum(Vj, 1e-9)), 0.0)
-    slack = d_lin - 0.5 * (own[:, None] + nb) * t_end * t_end - reach - thr
+    Vj = norm(vj)  # a neighbour at rest stays where it is (motion)
+    nb = (Vj > 1e-9) * norm(aj) * np.maximum(1.0, prm.v_max_mps / np.maximum(Vj, 1e-9))
+    slack = d_lin - (own[:, None] + nb) * (0.5 * t_end * t_end) - reach - thr
     return slack > 1e-9 * (1.0 + np.abs(thr))  # NaN (masked entries): not cleared
