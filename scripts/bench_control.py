@@ -24,7 +24,9 @@ stops with BaselineMismatch. Times are the minimum over several runs of time.per
 The safety filter (companion.control.safety) is left out of that comparison (the baseline
 does not have it) and timed on its own beside it: one daemon's follower tick without and with
 the filter, and the filter's call alone, for N - 1 neighbours (target: under 100 µs with 9),
-with how many of those pairs the filter's cheap bound clears without predicting them.
+against three encounters (`encounters`: the V as it flies, the V crossing ahead with some pairs
+predicted, the V head-on with the filter acting), with how many pairs are predicted (the rest
+the cheap bound clears).
 
 Then the offline simulation's real-time factor (sim seconds per wall second) on paper.toml and
 paper-measured.toml over a shortened run.
@@ -65,9 +67,7 @@ from cloudtrack.geometry import GRAVITY_MPS2  # noqa: E402
 from companion.control.frames import rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
-from companion.control.safety import filter_acceleration  # noqa: E402
-from companion.control.safety.filter import _threshold  # noqa: E402
-from companion.control.safety.prediction import cleared_pairs, own_accel_bound  # noqa: E402
+from companion.control.safety import filter_acceleration, one  # noqa: E402
 from companion.control.tick import (  # noqa: E402
     ControlParams, FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick,
     formation_targets, group_tick,
@@ -378,6 +378,30 @@ def close_pairs(case: Case) -> int:
     return int(np.count_nonzero(d2[np.triu_indices(case.n, 1)] < case.params.gains.r_o**2))
 
 
+def encounters(d: DaemonInputs) -> dict[str, Obstacles]:
+    """UAV 1's neighbours as the filter is timed against them: the V as it flies ("V"); the
+    V mirrored ahead of UAV 1 and flying across its track ("crossing": some pairs predicted,
+    the nominal command kept); mirrored ahead and flying at it ("head-on": the filter acts)."""
+    obs, p0 = d.obstacles, d.own.pos_ned_m[:, None]
+
+    def turned(deg: float) -> Obstacles:
+        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return Obstacles(2.0 * p0 - obs.pos_ned_m, obs.vel_ned_mps @ Rz.T, obs.acc_ned_mps2 @ Rz.T,
+                         obs.valid)
+
+    return {"V": obs, "crossing": turned(90.0), "head-on": turned(180.0)}
+
+
+def predicted(own: OwnState, obs: Obstacles, a_nom: np.ndarray, prm, dt_s: float) -> int:
+    """How many of UAV 1's pairs the filter predicts (not cleared by the cheap bound)."""
+    sc = one.screen(own.pos_ned_m[0].tolist(), own.vel_ned_mps[0].tolist(), float(own.speed_mps[0]),
+                    a_nom[0].tolist(), obs.pos_ned_m[0].tolist(), obs.vel_ned_mps[0].tolist(),
+                    obs.acc_ned_mps2[0].tolist(), obs.valid[0].tolist(), [0.0] * obs.valid.shape[1],
+                    prm, dt_s)
+    return 0 if sc is None else sum(sc.check)
+
+
 def us_per_call(fns: dict[str, Callable[[], object]], target_s: float, runs: int) -> dict[str, float]:
     """Per function the minimum over `runs` runs of the mean time per call, µs; each run lasts
     about target_s. The functions take turns run by run, so that a change in the machine's load
@@ -441,7 +465,7 @@ def main(argv: list[str] | None = None) -> int:
           f"window {WINDOW_S:g} s capped at {WINDOW_CAP_SAMPLES} samples; min of {RUNS[mode]} runs")
     print(f"{'N':>6} {'pairs<r_o':>9} {'samples':>7} {'group µs':>9} {'vector µs':>10} "
           f"{'loop µs':>11} {'loop/vec':>8} {'max|diff|':>9}")
-    vec_us, filter_us, daemon_lines = {}, {}, []
+    vec_us, filter_us, daemon_us, daemon_lines = {}, {}, {}, []
     for n in sizes:
         case = build_case(base, n)
         loop = loop_step(case)
@@ -455,36 +479,38 @@ def main(argv: list[str] | None = None) -> int:
             with_n_uavs(base, n)))
         a_nom = daemon_step(case, daemon)[0].acc_ned_mps2
         own = daemon.own
-        filter_call = lambda: filter_acceleration(  # noqa: E731
-            own.pos_ned_m, own.vel_ned_mps, own.R_vn, own.speed_mps, a_nom, daemon.obstacles,
-            safe_case.params.safety, None, safe_case.params.dt_s)
+        prm = safe_case.params.safety
+        filter_calls = {name: (lambda o=o: filter_acceleration(  # noqa: E731
+            own.pos_ned_m, own.vel_ned_mps, own.R_vn, own.speed_mps, a_nom, o, prm, None,
+            safe_case.params.dt_s)) for name, o in encounters(daemon).items()}
         us = us_per_call({"group": lambda: group_step(case, 0.0), "vec": lambda: vectorised_step(case),
                           "loop": lambda: loop_step(case), "daemon": lambda: daemon_step(case, daemon),
-                          "safe": lambda: daemon_step(safe_case, daemon), "filter": filter_call},
+                          "safe": lambda: daemon_step(safe_case, daemon), **filter_calls},
                          TARGET_RUN_S[mode], RUNS[mode])
         vec_us[n] = us["vec"]
-        filter_us[n] = us["filter"]
-        prm, obs = safe_case.params.safety, daemon.obstacles
-        dist = np.linalg.norm(obs.pos_ned_m - own.pos_ned_m[:, None], axis=-1)
-        n_cleared = int((obs.valid & cleared_pairs(
-            own.pos_ned_m, own.vel_ned_mps, own.speed_mps, own_accel_bound(a_nom, own.speed_mps, prm),
-            obs, np.zeros(dist.shape), _threshold(dist, prm), prm, safe_case.params.dt_s)).sum())
+        filter_us[n] = {name: us[name] for name in filter_calls}
+        daemon_us[n] = us["daemon"]
+        filter_text = "; ".join(
+            f"{name} {us[name]:.0f} µs (x{us[name] / us['daemon']:.2f} of the tick; "
+            f"{predicted(own, o, a_nom, prm, safe_case.params.dt_s)} of {n - 1} pairs predicted, "
+            f"{'changes' if filter_calls[name]().active[0] else 'keeps'} the command)"
+            for name, o in encounters(daemon).items())
         # the loop's time includes the group step; its per-UAV share is measured without it
         loop_share = (us["loop"] - us["group"]) / n
         daemon_lines.append(f"one daemon, N = {n}: 1 follower with {n - 1} neighbours {us['daemon']:.0f} µs "
                             f"(the loop's per-UAV share {loop_share:.0f} µs, x{us['daemon'] / loop_share:.1f}); "
-                            f"with the safety filter {us['safe']:.0f} µs, the filter alone {us['filter']:.0f} µs "
-                            f"(x{us['filter'] / us['daemon']:.2f} of the tick; the cheap bound clears "
-                            f"{n_cleared} of {n - 1} pairs, the rest are predicted; it "
-                            f"{'changes' if filter_call().active[0] else 'keeps'} the command)")
+                            f"with the safety filter {us['safe']:.0f} µs; the filter alone: {filter_text}")
         samples = 0 if case.params.truth is not None else min(case.window.n_samples + n, case.window.capacity)
         print(f"{n:>6} {close_pairs(case):>9} {samples:>7} "
               f"{us['group']:>9.0f} {us['vec']:>10.0f} {us['loop']:>11.0f} {us['loop'] / us['vec']:>8.2f} "
               f"{diff:>9.1e}", flush=True)
     print("\n".join(daemon_lines))
     if 10 in filter_us:
-        verdict = "under" if filter_us[10] < 100.0 else "NOT under"
-        print(f"safety filter, 9 neighbours: {filter_us[10]:.0f} µs per follower tick, {verdict} the 100 µs target")
+        worst = max(filter_us[10]["V"], filter_us[10]["crossing"])
+        verdict = "under" if worst < 100.0 else "NOT under"
+        print(f"safety filter, 9 neighbours, pairs predicted and the command kept: {worst:.0f} µs per "
+              f"follower tick (x{worst / daemon_us[10]:.2f} of the same run's tick), {verdict} the 100 µs "
+              f"target at this load")
     if 100 in vec_us:
         verdict = "under" if vec_us[100] < 1000.0 else "NOT under"
         print(f"N = 100: {vec_us[100]:.0f} µs per vectorised step, {verdict} the 1 ms target")

@@ -9,15 +9,8 @@ import pytest
 
 from cloudtrack.scenario import load_scenario
 from companion.control.safety import Rings
-from companion.control.safety.candidates import limited
-from companion.control.safety.filter import _threshold
-from companion.control.safety.prediction import (
-    chord_min_distance,
-    cleared_pairs,
-    horizon_times,
-    motion,
-    own_accel_bound,
-)
+from companion.control.safety import one
+from companion.control.safety.prediction import chord_min_distance, horizon_times, motion
 from companion.control.safety.roundabout import route_around_rings
 from companion.control.tick import ControlParams, Obstacles
 from sitl import vehicle_model
@@ -25,6 +18,9 @@ from sitl import vehicle_model
 SCENARIO = load_scenario(Path(__file__).resolve().parents[2] / "scripts" / "scenarios" / "paper.toml")
 PARAMS = ControlParams.from_scenario(SCENARIO)
 PRM, DT = PARAMS.safety, PARAMS.dt_s
+KM_1E_12 = 1e-12 * 1e3
+"""Positions here are up to a few hundred metres: two forms of the same arithmetic agree to
+1e-12 of a kilometre (rounding only)."""
 
 
 def random_pairs(rng, n_cases):
@@ -43,30 +39,56 @@ def random_pairs(rng, n_cases):
         yield own, Obstacles(nb_p, nb_v, nb_a, np.ones((1, 9), bool)), a_nom
 
 
+def screened(own, obs, a_nom):
+    """one.screen of the follower of a random_pairs case."""
+    return one.screen(own.pos_ned_m[0].tolist(), own.vel_ned_mps[0].tolist(), float(own.speed_mps[0]),
+                      a_nom[0].tolist(), obs.pos_ned_m[0].tolist(), obs.vel_ned_mps[0].tolist(),
+                      obs.acc_ned_mps2[0].tolist(), obs.valid[0].tolist(), [0.0] * 9, PRM, DT)
+
+
 def test_a_pair_the_bound_clears_is_kept_clear_by_the_prediction_too():
     # Given 300 seeded encounters (2 700 pairs)
     rng = np.random.default_rng(11)
     cleared_total = 0
     for own, obs, a_nom in random_pairs(rng, 300):
-        a0 = limited(own.R_vn, own.speed_mps, a_nom, PRM)
+        a0 = np.array(one.limited(own.R_vn[0].tolist(), float(own.speed_mps[0]), a_nom[0].tolist(), PRM))
         # (the bound on the own acceleration holds)
-        assert np.linalg.norm(a0) <= own_accel_bound(a_nom, own.speed_mps, PRM)[0] + 1e-12
-        dist = np.linalg.norm(obs.pos_ned_m - own.pos_ned_m[:, None], axis=-1)
-        thr = _threshold(dist, PRM)
-        # When the bound clears a pair
-        cleared = cleared_pairs(own.pos_ned_m, own.vel_ned_mps, own.speed_mps,
-                                own_accel_bound(a_nom, own.speed_mps, PRM), obs,
-                                np.zeros((1, 9)), thr, PRM, DT)
+        assert np.linalg.norm(a0) <= one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), PRM) + 1e-12
+        sc = screened(own, obs, a_nom)
+        if sc is None:  # nobody within the gate
+            continue
+        # When the bound clears a near pair
+        cleared = np.array(sc.near) & ~np.array(sc.check)
         # Then the predicted paths (the nominal command for a period, then held) keep it clear
         t = horizon_times(PRM, DT, True)
         p1 = own.pos_ned_m + (own.vel_ned_mps + 0.5 * a0 * DT) * DT
-        mine = motion(p1, own.vel_ned_mps + a0 * DT, a0, horizon_times(PRM), PRM)
+        mine = motion(p1, own.vel_ned_mps + a0 * DT, a0[None], horizon_times(PRM), PRM)
         theirs = motion(obs.pos_ned_m, obs.vel_ned_mps, obs.acc_ned_mps2, t, PRM)
-        sep = chord_min_distance(theirs[..., 1:, :] - mine[:, None])
-        assert (sep[cleared] >= thr[cleared]).all()
+        sep = chord_min_distance(theirs[..., 1:, :] - mine[:, None])[0]
+        assert (sep[cleared] >= np.array(sc.threshold_m)[cleared]).all()
         cleared_total += int(cleared.sum())
     # and it clears a good share of them (else it would be no use)
     assert cleared_total > 0.3 * 2700
+
+
+def test_the_plain_float_check_predicts_the_paths_of_the_vectorised_one():
+    # Given 300 seeded encounters, each follower's nominal command and its neighbours'
+    rng = np.random.default_rng(12)
+    grid = horizon_times(PRM, DT, True)
+    for own, obs, a_nom in random_pairs(rng, 300):
+        a0 = np.array(one.limited(own.R_vn[0].tolist(), float(own.speed_mps[0]), a_nom[0].tolist(), PRM))
+        # When one follower's paths are predicted in plain floats (one.path, one.chord_min) and
+        # all of them at once with numpy (prediction.motion, chord_min_distance)
+        mine = one.path(own.pos_ned_m[0].tolist(), own.vel_ned_mps[0].tolist(), a0.tolist(), grid, PRM)
+        theirs = [one.path(p, v, a, grid, PRM) for p, v, a in zip(
+            obs.pos_ned_m[0].tolist(), obs.vel_ned_mps[0].tolist(), obs.acc_ned_mps2[0].tolist())]
+        paths = motion(np.concatenate([own.pos_ned_m[:, None], obs.pos_ned_m], 1),
+                       np.concatenate([own.vel_ned_mps[:, None], obs.vel_ned_mps], 1),
+                       np.concatenate([a0[None, None], obs.acc_ned_mps2], 1), grid, PRM)[0]
+        # Then the two give the same paths and closest approaches
+        np.testing.assert_allclose(np.array([mine] + theirs), paths, rtol=0, atol=KM_1E_12)
+        np.testing.assert_allclose([one.chord_min(mine, q) for q in theirs],
+                                   chord_min_distance(paths[1:] - paths[:1]), rtol=0, atol=KM_1E_12)
 
 
 # --------------------------------------------------------------------------- the roundabout

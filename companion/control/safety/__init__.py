@@ -34,7 +34,7 @@ backup ("gatekeeper") safety filter rather than a one-step barrier condition:
 1. Gate: if no valid neighbour is within d_s + reach + margin + 2 v_max T (the farthest two
    UAVs can close over the horizon) and no ring is within reach, the nominal command is
    returned, the very array.
-   Then the cheap bound (prediction.cleared_pairs): a pair whose straight relative line, less
+   Then the cheap bound (one.screen): a pair whose straight relative line, less
    what the two accelerations can bend the sampled paths by over dt + T ((A_i + A_j) t^2 / 2),
    stays outside its threshold cannot fail step 2's first check and is not predicted; when
    every pair is cleared (and no ring is near) the nominal command is returned as it is.
@@ -77,11 +77,13 @@ and is not bound by it (control.tick.holding_rings); the rings are a plan, so th
 command `unsafe`: when only the pair constraints can be met, the wall gives way.
 
 Modules: `params` (the constants, derived from the airframe; the rings; the result),
-`prediction` (the predicted paths and the closest approach), `candidates` (the commands tried
-and the rule that ranks them), `filter` (the filter itself), `roundabout` (the rule that routes
-a searcher around a holder's circle before the filter).
+`prediction` (the predicted paths and the closest approach, vectorised), `one` (steps 1-2 for
+one follower in plain floats: the gate, the cheap bound, the nominal command held; at a
+daemon's size numpy's per-call overhead is the cost), `candidates` (the commands tried and the
+rule that ranks them), `filter` (the filter itself), `roundabout` (the rule that routes a
+searcher around a holder's circle before the filter).
 
-Pure numpy, no I/O, no clock.
+Numpy and plain floats, no I/O, no clock.
 """
 
 from companion.control.safety.filter import filter_acceleration

@@ -22,17 +22,6 @@ north component to compare)."""
 
 
 
-def limited(R_vn: np.ndarray, speed: np.ndarray, a: np.ndarray, prm: SafetyParams) -> np.ndarray:
-    """The acceleration Eq. (34) with the Section 4 limits makes of `a` (rates scaled to
-    omega_max, dV/dt to what the airframe can do at its speed), (n, 3)."""
-    a_v = (a[:, None] @ R_vn)[:, 0]  # R^T a
-    scale = np.minimum(1.0, prm.omega_max_rps * speed / np.maximum(norm(a_v[:, 1:]), 1e-300))
-    brake = prm.drag_coeff_per_m * speed * speed
-    out = a_v * scale[:, None]
-    out[:, 0] = np.minimum(np.maximum(a_v[:, 0], -brake), prm.thrust_accel_mps2 - brake)
-    return (R_vn @ out[:, :, None])[:, :, 0]
-
-
 def vertical_sense(vel_ned_mps: np.ndarray, other_vel_ned_mps: np.ndarray) -> np.ndarray:
     """The vertical rule, (n,): -1 (climb: up along the velocity frame's z) for the UAV whose
     velocity has the larger component along SENSE_AXIS than the other's, +1 (descend) for the

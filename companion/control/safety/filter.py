@@ -6,29 +6,27 @@ Pure numpy, no I/O, no clock.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from companion.control.safety import one
 from companion.control.safety.candidates import (
     REFINE_POINTS,
     TIERS,
     candidates,
     cost,
     left_of,
-    limited,
     pick,
     vertical_sense,
 )
 from companion.control.safety.params import Rings, SafetyParams, SafetyResult
 from companion.control.safety.prediction import (
     chord_min_distance,
-    cleared_pairs,
     horizon_times,
     motion,
-    norm,
-    own_accel_bound,
     ring_distance,
 )
 
@@ -96,10 +94,8 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     valid = np.asarray(obstacles.valid, dtype=bool)
     reach = getattr(obstacles, "reach_m", None)
     reach = np.zeros(valid.shape) if reach is None else np.asarray(reach, dtype=float)
-    r_now = np.asarray(obstacles.pos_ned_m, dtype=float) - p[:, None]
-    dist_now = norm(r_now)
-    near = valid & (dist_now - reach < prm.reach_gate_m)  # NaN (masked entries) compares False
     ring_near = None
+    ring_rows = [False] * n
     if rings is not None:
         c_now = np.asarray(rings.centre_ned_m, dtype=float)
         d = p[:, None] - c_now
@@ -108,51 +104,63 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
         ring_near = (np.asarray(rings.valid, dtype=bool) & (rho >= rings.radius_m)
                      & (ring_distance(p[:, None], c_now, rings.radius_m)
                         < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
-    elif not near.any():
-        return _untouched(a_nom, n)
-    # pairs the cheap bound clears cannot fail the check of the nominal command: only the
-    # others are predicted (the same answer, at a fraction of the cost)
-    speed = np.asarray(speed_mps, dtype=float)
-    a_nom_arr = np.asarray(a_nom, dtype=float)
-    thr_now = _threshold(dist_now - reach, prm)
-    check = near & ~cleared_pairs(p, v, speed, own_accel_bound(a_nom_arr, speed, prm), obstacles,
-                                  reach, thr_now, prm, dt_s)
-    rows = check.any(axis=1)
-    if ring_near is not None:
-        rows |= ring_near.any(axis=1)
-    if not rows.any():
-        return _untouched(a_nom, n)
-    every = bool(rows.all())  # (a daemon's one follower): rows as views, not copies
-    idx = np.arange(n) if every else np.nonzero(rows)[0]
-    take = slice(None) if every else idx
-    Ri, si = np.asarray(R_vn, dtype=float)[take], speed[take]
-    a0 = limited(Ri, si, a_nom_arr[take], prm)
+        ring_rows = ring_near.any(axis=1).tolist()
+    # steps 1-2 per follower in plain floats (companion.control.safety.one): the gate, the
+    # cheap bound (pairs it clears cannot fail the check of the nominal command, so only the
+    # others are predicted) and the nominal command held
+    nb_p, nb_v, nb_a = (np.asarray(x, dtype=float).tolist() for x in
+                        (obstacles.pos_ned_m, obstacles.vel_ned_mps, obstacles.acc_ned_mps2))
+    pl, vl, sl = p.tolist(), v.tolist(), np.asarray(speed_mps, dtype=float).tolist()
+    al, Rl = np.asarray(a_nom, dtype=float).tolist(), np.asarray(R_vn, dtype=float).tolist()
+    validl, reachl = valid.tolist(), reach.tolist()
+    grid = horizon_times(prm, dt_s, True)
+    closest, closest_nb = [math.inf] * n, [-1] * n
+    pending = []  # (row, a0, screen, held): rows for the vectorised steps; held None: rings
+    for i in range(n):
+        sc = one.screen(pl[i], vl[i], sl[i], al[i], nb_p[i], nb_v[i], nb_a[i], validl[i],
+                        reachl[i], prm, dt_s)
+        if not ring_rows[i] and (sc is None or not any(sc.check)):
+            continue
+        a0 = one.limited(Rl[i], sl[i], al[i], prm)
+        if ring_rows[i]:
+            pending.append((i, a0, sc, None))
+            continue
+        ok, sep = one.held(pl[i], vl[i], a0, nb_p[i], nb_v[i], nb_a[i], reachl[i], sc, grid, prm)
+        j = min(range(len(sep)), key=sep.__getitem__)
+        closest[i], closest_nb[i] = sep[j], j
+        if not ok:
+            pending.append((i, a0, sc, False))
+    none = np.zeros(n, dtype=bool)
+    closest, closest_nb = np.array(closest), np.array(closest_nb)
+    if not pending:
+        return SafetyResult(a_nom, none, none, closest, closest_nb)
+    # the rest vectorised over the pending rows (and their candidates)
+    idx = np.array([i for i, _, _, _ in pending])
+    a0 = np.array([a for _, a, _, _ in pending])
+    near, check = np.zeros(valid.shape, dtype=bool), np.zeros(valid.shape, dtype=bool)
+    dist_now = np.full(valid.shape, np.nan)
+    for i, _, sc, _ in pending:
+        if sc is not None:
+            near[i], check[i], dist_now[i] = sc.near, sc.check, sc.dist_m
+    Ri, si = np.asarray(R_vn, dtype=float)[idx], np.asarray(speed_mps, dtype=float)[idx]
     # the nominal command for one period, then a backup manoeuvre from where it leads: the
     # nominal command held on (checked first: it almost always does), else any candidate
     # turning right of it or straight on
-    def after_one_period():
-        return (p[take] + (v[take] + 0.5 * a0 * dt_s) * dt_s), v[take] + a0 * dt_s
-
-    closest, closest_nb = np.full(n, np.inf), np.full(n, -1)
-    cols = np.nonzero(check[take].any(axis=0))[0]
-    sub = (take, cols) if every else np.ix_(idx, cols)
-    if ring_near is None:
-        ok, sep1 = _held_pairs(p[take], v[take], a0, obstacles, sub, reach[sub], thr_now[sub],
-                               check[sub], not valid.all(), prm, dt_s)
-    else:
-        ahead = _world(idx, p, _Columns.of(obstacles, cols), check[:, cols], reach[:, cols],
-                       dist_now[:, cols], rings, ring_near, prm, dt_s)
-        p1, v1 = after_one_period()
-        held, sep1 = _slacks(p1, v1, a0[:, None], ahead, prm)
-        ok, sep1 = held[:, 0, 0] >= 0.0, sep1[:, 0]
-    _record(closest, closest_nb, idx, sep1, check[sub], cols)
-    none = np.zeros(n, dtype=bool)
+    v1 = v[idx] + a0 * dt_s
+    p1 = p[idx] + (v[idx] + 0.5 * a0 * dt_s) * dt_s
+    ok = np.zeros(len(idx), dtype=bool)
+    by_ring = np.array([h is None for _, _, _, h in pending])
+    if by_ring.any():
+        ahead = _world(idx[by_ring], p, obstacles, check, reach, dist_now, rings, ring_near, prm,
+                       dt_s)
+        held, sep1 = _slacks(p1[by_ring], v1[by_ring], a0[by_ring][:, None], ahead, prm)
+        ok[by_ring] = held[:, 0, 0] >= 0.0
+        _record(closest, closest_nb, idx[by_ring], sep1[:, 0], check[idx[by_ring]])
+    sense = _sense(v, obstacles, idx, closest_nb)
     if not ok.all():
         rest = np.nonzero(~ok)[0]
         ahead = _world(idx[rest], p, obstacles, near, reach, dist_now, rings, ring_near, prm, dt_s)
-        sense = _sense(v, obstacles, idx, closest_nb)
         cand1 = candidates(Ri[rest], si[rest], a0[rest], sense[rest], prm)
-        p1, v1 = after_one_period()
         backup, _ = _slacks(p1[rest], v1[rest], cand1, ahead, prm)
         ok[rest] = ((backup[..., 0] >= 0.0) & ~left_of(Ri[rest], cand1, a0[rest])).any(axis=1)
     if ok.all():
@@ -182,45 +190,6 @@ def _record(closest: np.ndarray, closest_nb: np.ndarray, rows: np.ndarray, sep: 
     best = s[np.arange(len(rows)), j]
     closest[rows] = best
     closest_nb[rows] = np.where(best < np.inf, j if cols is None else cols[j], -1)
-
-
-@dataclass(frozen=True)
-class _Columns:
-    """Some neighbours' columns of an Obstacles (the ones the bound does not clear)."""
-
-    pos_ned_m: np.ndarray
-    vel_ned_mps: np.ndarray
-    acc_ned_mps2: np.ndarray
-
-    @classmethod
-    def of(cls, obstacles: Obstacles, cols: np.ndarray, rows: np.ndarray | None = None) -> "_Columns":
-        pick = (lambda x: x[:, cols]) if rows is None else (lambda x: x[rows][:, cols])  # noqa: E731
-        return cls(*(pick(np.asarray(x, dtype=float)) for x in
-                     (obstacles.pos_ned_m, obstacles.vel_ned_mps, obstacles.acc_ned_mps2)))
-
-
-def _held_pairs(p: np.ndarray, v: np.ndarray, a0: np.ndarray, obstacles: Obstacles, sub: tuple,
-                reach: np.ndarray, thr: np.ndarray, check: np.ndarray, masked: bool,
-                prm: SafetyParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """The check of the nominal command held (step 2's first backup) against the pairs `check`
-    (n, M') of the obstacles' entries `sub` (np.ix_ of rows and columns), no rings: own and
-    neighbours' paths in one prediction from now over [0, dt, dt + step, ..., dt + T],
-    compared from dt on; `thr` the pairs' thresholds, `masked` when some entries are not
-    valid (they may hold NaN). (ok (n,), predicted separations (n, M'))."""
-    nb = [np.asarray(x, dtype=float)[sub] for x in
-          (obstacles.pos_ned_m, obstacles.vel_ned_mps, obstacles.acc_ned_mps2)]
-    if masked:
-        nb = [np.nan_to_num(x) for x in nb]
-    paths = motion(np.concatenate([p[:, None], nb[0]], 1), np.concatenate([v[:, None], nb[1]], 1),
-                   np.concatenate([a0[:, None], nb[2]], 1), horizon_times(prm, dt_s, True), prm)
-    sep = chord_min_distance(paths[:, 1:, 1:] - paths[:, :1, 1:]) - reach  # (n, M')
-    return (np.where(check, sep - thr, np.inf).min(axis=-1) >= 0.0), sep
-
-
-def _untouched(a_nom: np.ndarray, n: int) -> SafetyResult:
-    """The nominal command as it is, for n followers, nothing predicted."""
-    none = np.zeros(n, dtype=bool)
-    return SafetyResult(a_nom, none, none, np.full(n, np.inf), np.full(n, -1))
 
 
 def _world(idx: np.ndarray, p: np.ndarray, obstacles: Obstacles, near: np.ndarray, reach: np.ndarray,

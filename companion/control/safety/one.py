@@ -38,9 +38,20 @@ class Screen:
 
 def screen(p: list, v: list, speed: float, a_nom: list, nb_p: list, nb_v: list, nb_a: list,
            valid: list, reach: list, prm: SafetyParams, dt_s: float) -> Screen | None:
-    """The gate and the cheap bound (prediction's docstring of `cleared_bound`) for one
-    follower: p, v, a_nom 3-lists, speed m/s, the neighbours' (M, 3) and (M,) lists. None when
-    no neighbour is within the gate."""
+    """The gate and the cheap bound for one follower: p, v, a_nom 3-lists, speed m/s, the
+    neighbours' (M, 3) and (M,) lists. None when no neighbour is within the gate.
+
+    The bound clears a pair that cannot come within its threshold over the check of the
+    nominal command (own acceleration of magnitude at most own_accel_bound for dt_s, then
+    held; the neighbour on its reported acceleration; over dt_s + T), so that predicting it is
+    not needed. A path under a constant velocity-frame acceleration a (speed held within
+    [v_min, v_max], turn rate |a_perp| / V) has |dv/dt| <= |a| max(1, v_max / V), so its
+    sampled (trapezoid) positions and the chords between them stay within A t^2 / 2 of the
+    straight line p + v t; the pair's chords then stay within (A_i + A_j) t_end^2 / 2 of the
+    straight relative line r0 + u t, whose smallest |.| over [0, t_end] is closed-form. A pair
+    whose line minus that minus its reach clears the threshold (by more than a micron) is
+    cleared: exactly, not only in the limit (the own path's first period at constant a0 is
+    within |a0| dt^2 / 2 of the line, which the same bound covers)."""
     gate = prm.reach_gate_m
     px, py, pz = p
     dist, near = [math.nan] * len(valid), [False] * len(valid)

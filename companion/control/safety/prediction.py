@@ -1,6 +1,7 @@
 """Predicted paths over the horizon (companion.control.safety): the constant velocity-frame
 acceleration motion every path is, the closest approach along sampled chords, the distance to
-a holder's circle, and the cheap bound that clears a pair without predicting it."""
+a holder's circle; vectorised over followers, candidates, neighbours and samples (the accept
+check of one follower predicts the same paths in plain floats: companion.control.safety.one)."""
 
 from __future__ import annotations
 
@@ -96,48 +97,3 @@ def ring_distance(paths: np.ndarray, centres: np.ndarray, radius: np.ndarray) ->
     d = paths - centres
     rho = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
     return np.sqrt((rho - radius) ** 2 + d[..., 2] ** 2)
-
-
-
-def own_accel_bound(a_nom: np.ndarray, speed: np.ndarray, prm: SafetyParams) -> np.ndarray:
-    """A bound on |a| of what Eq. (34)'s limits make of a_nom (N, 3) at the speed (N,)
-    (candidates.limited): at most the rate limit's V omega_max across the path and the
-    airframe's dV/dt along it; at most |a_nom| plus how far the dV/dt interval lies from 0
-    (above its top speed full throttle still decelerates)."""
-    drag = prm.drag_coeff_per_m * speed * speed
-    push = prm.thrust_accel_mps2 - drag
-    cap = np.hypot(np.maximum(drag, np.abs(push)), prm.omega_max_rps * speed)
-    return np.minimum(norm(a_nom) + np.maximum(-push, 0.0), cap)
-
-
-def cleared_pairs(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, obstacles,
-                  reach: np.ndarray, thr: np.ndarray, prm: SafetyParams,
-                  dt_s: float) -> np.ndarray:
-    """(N, M) True where a pair cannot come within its threshold `thr` (N, M) over the check of
-    the nominal command (own acceleration of magnitude at most a_own (N,) for dt_s, then held;
-    the neighbour on its reported acceleration; over dt_s + T), so that predicting it is not
-    needed.
-
-    The bound: a path under a constant velocity-frame acceleration a (speed held within
-    [v_min, v_max], turn rate |a_perp| / V) has |dv/dt| <= |a| max(1, v_max / V), so its sampled
-    (trapezoid) positions and the chords between them stay within A t^2 / 2 of the straight
-    line p + v t; the pair's chords then stay within (A_i + A_j) t_end^2 / 2 of the straight
-    relative line r0 + u t, whose smallest |.| over [0, t_end] is closed-form. A pair whose
-    line minus that minus its reach clears the threshold is cleared: exactly, not only in the
-    limit (the own path's first period at constant a0 is within |a0| dt^2 / 2 of the line,
-    which the same bound covers)."""
-    pj = np.asarray(obstacles.pos_ned_m, dtype=float)
-    vj = np.asarray(obstacles.vel_ned_mps, dtype=float)
-    aj = np.asarray(obstacles.acc_ned_mps2, dtype=float)
-    t_end = dt_s + prm.horizon_s
-    r0 = pj - p[:, None]
-    u = vj - v[:, None]
-    uu = dot(u, u)
-    t = np.minimum(np.maximum(dot(r0, u) / -np.maximum(uu, 1e-300), 0.0), t_end)
-    d_lin = norm(r0 + t[..., None] * u)
-    slowest = np.maximum(np.minimum(speed, norm(v)) - a_own * dt_s, 1e-9)  # |v| over the period
-    own = a_own * np.maximum(1.0, prm.v_max_mps / slowest)
-    Vj = norm(vj)  # a neighbour at rest stays where it is (motion)
-    nb = (Vj > 1e-9) * norm(aj) * np.maximum(1.0, prm.v_max_mps / np.maximum(Vj, 1e-9))
-    slack = d_lin - (own[:, None] + nb) * (0.5 * t_end * t_end) - reach - thr
-    return slack > 1e-9 * (1.0 + np.abs(thr))  # NaN (masked entries): not cleared
