@@ -141,3 +141,22 @@ def test_a_searcher_released_on_the_circle_and_leaving_it_is_not_routed():
     slot = np.array([[-20.0, 70.0, -100.0]])  # its slot behind the new leader, still near the circle
     routed = route_around_rings(p, v, np.array([16.0]), slot, v, a, rings, PRM)
     assert routed is a
+
+
+# --------------------------------------------------------------------------- the vertical rule
+
+
+def test_the_two_of_any_pair_are_told_opposite_vertical_senses():
+    # Given 1000 seeded pairs of velocities (any heading, speeds in [v_min, v_max], head-on
+    # along the cardinal axes among them)
+    from companion.control.safety.candidates import vertical_sense
+    rng = np.random.default_rng(13)
+    chi = np.concatenate([rng.uniform(-np.pi, np.pi, (1000, 2)),
+                          np.array([[0.0, np.pi], [0.5 * np.pi, -0.5 * np.pi]])])
+    V = rng.uniform(PRM.v_min_mps, PRM.v_max_mps, chi.shape)
+    v = np.stack([np.cos(chi), np.sin(chi), np.zeros_like(chi)], -1) * V[..., None]
+    # When each of the two decides alone against the other
+    mine, theirs = vertical_sense(v[:, 0], v[:, 1]), vertical_sense(v[:, 1], v[:, 0])
+    # Then one climbs and the other descends
+    assert set(np.unique(mine)) <= {-1.0, 1.0}
+    np.testing.assert_array_equal(mine, -theirs)
