@@ -1,7 +1,8 @@
-"""The safety filter (companion.control.safety): the accept check, the backup manoeuvre and the
-choice among the candidates, vectorised over followers, candidates, neighbours and samples.
+"""The safety filter (companion.control.safety): per follower the accept check in plain floats
+(`one`), then for the followers it does not accept the backup manoeuvre and the choice among
+the candidates, vectorised over followers, candidates, neighbours and samples.
 
-Pure numpy, no I/O, no clock.
+No I/O, no clock.
 """
 
 from __future__ import annotations
@@ -50,9 +51,6 @@ class _World:
     """(n, 1, R, 1)"""
     ring_thr: np.ndarray | None
     """(n, 1, R) smallest allowed distance to each circle; -inf: ignored."""
-
-    def rows(self, keep: np.ndarray) -> "_World":
-        return _World(*(None if x is None else x[keep] for x in self.__dict__.values()))
 
 
 
