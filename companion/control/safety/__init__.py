@@ -34,7 +34,7 @@ backup ("gatekeeper") safety filter rather than a one-step barrier condition:
 1. Gate: if no valid neighbour is within d_s + reach + margin + 2 v_max T (the farthest two
    UAVs can close over the horizon) and no ring is within reach, the nominal command is
    returned, the very array.
-   Then the cheap bound (prediction.cleared_pairs): a pair whose straight relative line, less
+   Then the cheap bound (one.screen): a pair whose straight relative line, less
    what the two accelerations can bend the sampled paths by over dt + T ((A_i + A_j) t^2 / 2),
    stays outside its threshold cannot fail step 2's first check and is not predicted; when
    every pair is cleared (and no ring is near) the nominal command is returned as it is.
@@ -44,18 +44,26 @@ backup ("gatekeeper") safety filter rather than a one-step barrier condition:
    a pair already closer than that may not close further) the nominal command is returned
    unchanged, bit for bit: Eq. (40) stays the law while an escape exists.
 3. Otherwise the command is chosen from candidates within the limits: turn rates across
-   [-omega_max, omega_max] (the vertical part of the nominal command kept as far as the rate
-   limit leaves room) times along-track accelerations {nominal, full brake, full thrust}
-   (the airframe's own: drag V^2 with the throttle closed, thrust - drag V^2 at full throttle;
-   the speed floor v_min holds in the prediction: a fixed-wing cannot stop). Tiers in order:
-   every threshold (rings included), the pairs' thresholds, d_s on every pair; within a tier
-   right turns (relative to the nominal) before left ones, then the one nearest the nominal
-   acceleration, refined towards the nominal on the segment between them. This is the QP
-   "min |a - a_nom|^2 subject to h_j(a) >= 0", solved by enumeration because h_j is not
-   affine in a for a turning vehicle. The right-turn rule is the rule of the air: two UAVs
-   resolving one conflict at once, each predicting the other on its present path, would
-   otherwise mirror each other's last choice tick after tick (measured: a 135 deg crossing
-   at 16 m/s closed to 0.04 m; with the rule 11.5 m).
+   [-omega_max, omega_max] times vertical accelerations {the nominal's, as far as the rate
+   limit leaves room; all of that room in the vertical rule's sense} times along-track
+   accelerations {nominal, full brake, full thrust} (the airframe's own: drag V^2 with the
+   throttle closed, thrust - drag V^2 at full throttle; the speed floor v_min holds in the
+   prediction: a fixed-wing cannot stop). Tiers in order: every threshold (rings included),
+   the pairs' thresholds, d_s on every pair; within a tier right turns (relative to the
+   nominal) before left ones, then the one nearest the nominal acceleration, refined towards
+   the nominal on the segment between them. This is the QP "min |a - a_nom|^2 subject to
+   h_j(a) >= 0", solved by enumeration because h_j is not affine in a for a turning vehicle.
+   The right-turn rule is the rule of the air: two UAVs resolving one conflict at once, each
+   predicting the other on its present path, would otherwise mirror each other's last choice
+   tick after tick (measured: a 135 deg crossing at 16 m/s closed to 0.04 m; with the rule
+   11.5 m). The vertical rule (candidates.vertical_sense, against the neighbour closest under
+   the nominal command) is its third dimension: of a pair the one with the larger velocity
+   along a fixed horizontal axis may climb, the other descend. It is what two formations
+   need that meet in the same plane: the paper's triangle flies its three tracks 20 m = 2 d_s
+   apart, so two of them head-on can interleave their tracks at d_s at best, and only if
+   every UAV shifts by exactly d_s / 2 (measured without it: 9.51 m head-on at v_min, 9.74 m
+   and 9.97 m crossing at 135 deg, every tick from the first conflict flagged unsafe; with
+   it 10.96 m, 11.51 m, 11.02 m).
 4. When no candidate keeps every pair at d_s, the least-bad one (the largest smallest
    predicted separation, ties to the nearest the nominal) is returned and the follower is
    flagged `unsafe` (the caller counts, logs and reports it).
@@ -69,11 +77,13 @@ and is not bound by it (control.tick.holding_rings); the rings are a plan, so th
 command `unsafe`: when only the pair constraints can be met, the wall gives way.
 
 Modules: `params` (the constants, derived from the airframe; the rings; the result),
-`prediction` (the predicted paths and the closest approach), `candidates` (the commands tried
-and the rule that ranks them), `filter` (the filter itself), `roundabout` (the rule that routes
-a searcher around a holder's circle before the filter).
+`prediction` (the predicted paths and the closest approach, vectorised), `one` (steps 1-2 for
+one follower in plain floats: the gate, the cheap bound, the nominal command held; at a
+daemon's size numpy's per-call overhead is the cost), `candidates` (the commands tried and the
+rule that ranks them), `filter` (the filter itself), `roundabout` (the rule that routes a
+searcher around a holder's circle before the filter).
 
-Pure numpy, no I/O, no clock.
+Numpy and plain floats, no I/O, no clock.
 """
 
 from companion.control.safety.filter import filter_acceleration
