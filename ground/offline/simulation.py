@@ -62,9 +62,8 @@ class OfflineRun:
     min_separation_physics_t_s: float = math.nan
     """When, s."""
     safety_active_ticks: int = 0
-    """Follower ticks at which the safety filter changed the command."""
-    unsafe_events: int = 0
-    """Times a follower's filter became unable to keep d_s (each onset counted once)."""
+    """Follower ticks at which the safety filter changed the command (its onsets of being
+    unable to keep d_s are the record's `unsafe_events`)."""
 
 
 Progress = Callable[[float, tuple[mission.GroupState, ...], int], None]
@@ -166,10 +165,10 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
             progress(t_rec[k + 1], tuple(groups), len(holders))
 
     record = RunRecord.for_scenario(scenario, t_rec, pos_rec, ids, holders, formed_t,
-                                    time.perf_counter() - wall0)
+                                    time.perf_counter() - wall0, unsafe_events)
     pair = None if closest.i < 0 else (int(ids[closest.i]), int(ids[closest.j]))
     return OfflineRun(record, events, tuple(groups), closest.dist_m, pair, closest.t_s,
-                      active_ticks, unsafe_events)
+                      active_ticks)
 
 
 @dataclass

@@ -55,6 +55,9 @@ class RunRecord:
     """Wall-clock duration of the run; None if unknown."""
     d_s_m: float = 0.0
     """The safety layer's minimum separation d_s (scenario `[safety] min_separation`); 0: off."""
+    unsafe_events: int = 0
+    """Times a UAV's safety filter found no command keeping d_s (each onset once): counted by the
+    offline simulation, or the daemons' `ct:unsafe` lines in a MAVLink run's tlog."""
 
     def __post_init__(self) -> None:
         arrays = {
@@ -82,7 +85,8 @@ class RunRecord:
     @classmethod
     def for_scenario(cls, scenario: Any, t_s: np.ndarray, pos_ned_m: np.ndarray,
                      uav_ids: np.ndarray, holders: tuple[HolderRecord, ...] | list[HolderRecord],
-                     converged_t_s: float | None, wall_time_s: float | None) -> "RunRecord":
+                     converged_t_s: float | None, wall_time_s: float | None,
+                     unsafe_events: int = 0) -> "RunRecord":
         """Wind, true maxima, r_d and r_o from a cloudtrack.scenario.Scenario; the scenario's
         maxima are NED at t = 0, so in the wind frame p^w = R_n^w p^n."""
         R_wn = scenario.wind.R_wn
@@ -100,6 +104,7 @@ class RunRecord:
             converged_t_s=converged_t_s,
             wall_time_s=wall_time_s,
             d_s_m=scenario.safety.min_separation_m,
+            unsafe_events=unsafe_events,
         )
 
     @property

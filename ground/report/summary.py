@@ -52,6 +52,8 @@ def summarize(record: RunRecord) -> dict[str, Any]:
         "separation_after_converged": (
             None if record.converged_t_s is None else min_separation(record, record.converged_t_s)
         ),
+        "d_s_m": float(record.d_s_m),
+        "unsafe_events": int(record.unsafe_events),
         "sim_time_s": sim,
         "wall_time_s": None if wall is None else float(wall),
         "real_time_factor": None if not wall else sim / float(wall),

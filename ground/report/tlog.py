@@ -11,8 +11,9 @@
   PX4 streams none on its ground-station link, so without one the boot's Unix time is the
   earliest of the tlog's receipt stamps minus time_boot_ms (a datagram is received after it
   is sent: the least latency of the run, milliseconds on one host).
-- Hand-offs and convergence: STATUSTEXT from the daemons (component 191) in the formats of
-  cloudtrack.wire; each holder counted once, the earliest `ct:formed` wins.
+- Hand-offs, convergence and safety: STATUSTEXT from the daemons (component 191) in the formats
+  of cloudtrack.wire; each holder counted once, the earliest `ct:formed` wins, each distinct
+  `ct:unsafe` line (UAV, neighbour, time) is one unsafe event.
 - Wall time: from the tlog's own Unix timestamps, last minus first.
 """
 
@@ -26,7 +27,8 @@ import numpy as np
 import pymap3d
 from pymavlink import mavutil
 
-from cloudtrack.wire import COMPANION_COMPONENT, VEHICLE_COMPONENT, parse_formed, parse_hold
+from cloudtrack.wire import (COMPANION_COMPONENT, VEHICLE_COMPONENT, parse_formed, parse_hold,
+                             parse_unsafe)
 from ground.report.record import HolderRecord, RunRecord
 
 log = logging.getLogger(__name__)
@@ -46,8 +48,8 @@ def record_from_tlog(path: str | Path, scenario: Any, epoch_unix_s: float | None
     if not path.is_file():
         raise TlogError(f"{path}: no such tlog")
     geodetic = epoch_unix_s is not None and scenario.origin is not None
-    samples, holders, formed, stamps = _read(path, scenario.n_uav, scenario.origin if geodetic
-                                             else None, epoch_unix_s)
+    samples, holders, formed, unsafe, stamps = _read(path, scenario.n_uav, scenario.origin
+                                                     if geodetic else None, epoch_unix_s)
     if not any(samples.values()):
         kind = "GLOBAL_POSITION_INT" if geodetic else "LOCAL_POSITION_NED"
         raise TlogError(f"{path}: no {kind} from any vehicle (system ids 1..{scenario.n_uav})")
@@ -61,11 +63,13 @@ def record_from_tlog(path: str | Path, scenario: Any, epoch_unix_s: float | None
         holders=holders,
         converged_t_s=formed,
         wall_time_s=wall,
+        unsafe_events=len(unsafe),
     )
 
 
 def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None = None):
-    """Per UAV index the (t_s, x, y, z) samples; holders; first formed time; first/last stamp.
+    """Per UAV index the (t_s, x, y, z) samples; holders; first formed time; the distinct unsafe
+    events; first/last stamp.
     With an `origin`: from GLOBAL_POSITION_INT and SYSTEM_TIME (module docstring)."""
     samples: dict[int, list[tuple[float, float, float, float]]] = {k: [] for k in range(n_uav)}
     fixes: dict[int, list[tuple[int, int, int, int, float]]] = {k: [] for k in range(n_uav)}
@@ -73,6 +77,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
     position = "GLOBAL_POSITION_INT" if origin is not None else "LOCAL_POSITION_NED"
     holders: dict[int, HolderRecord] = {}
     formed: float | None = None
+    unsafe: set[tuple[int, int, float]] = set()
     first_stamp = last_stamp = None
     conn = mavutil.mavlink_connection(str(path))
     try:
@@ -102,6 +107,9 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
                 t_formed = parse_formed(msg.text)
                 if t_formed is not None and (formed is None or t_formed < formed):
                     formed = t_formed
+                event = parse_unsafe(msg.text)
+                if event is not None and event.uav == sysid:
+                    unsafe.add((event.uav, event.neighbour, event.t_s))
     finally:
         conn.close()
     log.debug("%s: %d position samples, %d holders", path,
@@ -115,7 +123,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
                                            origin.lat_deg, origin.lon_deg, origin.alt_m)
             t = a[:, 0] * 1e-3 + boot - epoch_unix_s
             samples[k] = list(zip(t, n, e, d))
-    return samples, ordered, formed, (first_stamp, last_stamp)
+    return samples, ordered, formed, unsafe, (first_stamp, last_stamp)
 
 
 def _common_time_base(samples: dict[int, list], n_uav: int) -> tuple[np.ndarray, np.ndarray]:

@@ -63,7 +63,7 @@ def test_the_safety_filter_never_acts_in_the_paper_run_and_leaves_it_bit_identic
     on = simulate(scenario)
     off = simulate(replace(scenario, safety=SafetyConfig(min_separation_m=0.0)))
     # Then no pair is ever at risk: the filter never changes a command
-    assert on.safety_active_ticks == 0 and on.unsafe_events == 0
+    assert on.safety_active_ticks == 0 and on.record.unsafe_events == 0
     # and the run is the same to the bit, at every tick
     np.testing.assert_array_equal(on.record.pos_ned_m, off.record.pos_ned_m)
     assert on.min_separation_physics_m == off.min_separation_physics_m >= 20.0

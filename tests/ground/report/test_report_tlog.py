@@ -6,7 +6,7 @@ import pytest
 
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.tlog import TlogWriter
-from cloudtrack.wire import format_formed, format_hold
+from cloudtrack.wire import format_formed, format_hold, format_unsafe
 from ground.report.summary import summarize
 from ground.report.tlog import TlogError, record_from_tlog
 from cloudtrack.scenario import load_scenario
@@ -31,7 +31,8 @@ def path_of(uav, t_s):
 
 def write_run(path):
     """Three vehicles at 10 Hz for 20 s, UAV 2 a half step late and silent from 8 to 11 s;
-    daemons report a hold (twice) and the formation converged (twice)."""
+    daemons report a hold (twice), the formation converged (twice), and UAV 2 two unsafe events
+    (the first sent twice); UAV 1 claiming one of UAV 3's does not count."""
     vehicles = {k: MavCodec(k, 1) for k in (1, 2, 3)}
     daemons = {k: MavCodec(k, 191) for k in (1, 2, 3)}
     gcs = MavCodec(255, 190)
@@ -53,6 +54,11 @@ def write_run(path):
                 tlog.write(statustext(daemons[3], format_hold(3, [0.4, -199.7, -100.0], 15.0)), stamp)
             if step == 170:
                 tlog.write(statustext(vehicles[2], format_hold(2, [1.0, 2.0, 3.0], 17.0)), stamp)
+            if step in (90, 91):
+                tlog.write(statustext(daemons[2], format_unsafe(2, 1, 8.5, 9.0)), stamp)
+            if step == 120:
+                tlog.write(statustext(daemons[2], format_unsafe(2, 3, 9.1, 12.0)), stamp)
+                tlog.write(statustext(daemons[1], format_unsafe(3, 2, 9.1, 12.0)), stamp)
 
 
 def test_positions_holders_and_times_from_a_tlog(tmp_path):
@@ -79,6 +85,7 @@ def test_positions_holders_and_times_from_a_tlog(tmp_path):
     assert rec.wall_time_s == pytest.approx(10.0)
     s = summarize(rec)
     assert s["maxima"][0]["holder"] == 3 and s["real_time_factor"] == pytest.approx(2.005)
+    assert rec.unsafe_events == s["unsafe_events"] == 2
 
 
 def test_a_tlog_without_vehicle_positions_is_refused(tmp_path):
