@@ -11,8 +11,8 @@ SET_ATTITUDE_TARGET with ATTITUDE_IGNORE, body rates in rad/s and `thrust` the n
 throttle, streamed before and during OFFBOARD (MAV_CMD_DO_SET_MODE, custom main mode 6); its
 hold is AUTO.LOITER. `ArduPlaneGuided` is ArduPlane's: in GUIDED (mode 15) it takes an attitude
 target, not rates (ArduPlane/GCS_Mavlink.cpp, handle_set_attitude_target: with the yaw rate
-ignored, the roll and pitch of `q` and the throttle `thrust` x 100 %, each held for GUID_TIMEOUT,
-3 s by default, then its own guided navigation again); its hold is LOITER (mode 12). The body
+ignored, the roll and pitch of `q` and the throttle `thrust` x 100 %, each held for 3 s,
+hard-coded, then its own guided navigation again); its hold is LOITER (mode 12). The body
 rates become that target through ArduPlane's own angle loops, which command rate = angle error /
 time constant: the target is the attitude now advanced along the Euler rates of the commanded
 body rates by ARDUPLANE_TCONST_S. Each flavour says which parameter names its autopilot has

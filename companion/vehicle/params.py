@@ -41,10 +41,12 @@ REQUESTED_PARAMS = (*PARAM_NAMES, *LOITER_PARAMS)
 @dataclass(frozen=True)
 class ParamSet:
     """One autopilot's names: `fields` as PARAM_NAMES, `loiter` as LOITER_PARAMS (its radius
-    first, its airspeed second)."""
+    first, its airspeed second), `fixed` the VehicleConfig fields the autopilot hard-codes (no
+    parameter to ask for) and their values."""
 
     fields: dict[str, str]
     loiter: dict[str, tuple[float, float, float]]
+    fixed: dict[str, float] = field(default_factory=dict)
 
     @property
     def requested(self) -> tuple[str, ...]:
@@ -54,12 +56,14 @@ class ParamSet:
 PX4_PARAMS = ParamSet(PARAM_NAMES, LOITER_PARAMS)
 ARDUPLANE_PARAMS = ParamSet(
     {"AIRSPEED_MIN": "v_min_mps", "AIRSPEED_MAX": "v_max_mps", "CT_OMEGA_MAX": "omega_max_rps",
-     "CT_THR_ACC": "thrust_accel_mps2", "CT_DRAG_K": "drag_coeff_per_m",
-     "GUID_TIMEOUT": "setpoint_timeout_s"},
-    {"WP_LOITER_RAD": (10.0, 1000.0, 60.0), "AIRSPEED_CRUISE": (1.0, 100.0, 12.0)})
-"""ArduPlane's names (4.5 and later: AIRSPEED_MIN/MAX, AIRSPEED_CRUISE; GUID_TIMEOUT, the
-time GUIDED holds an external attitude target, 3 s by default), its defaults for the loiter
-(config.h: LOITER_RADIUS_DEFAULT 60 m, AIRSPEED_CRUISE 12 m/s)."""
+     "CT_THR_ACC": "thrust_accel_mps2", "CT_DRAG_K": "drag_coeff_per_m"},
+    {"WP_LOITER_RAD": (10.0, 1000.0, 60.0), "AIRSPEED_CRUISE": (1.0, 100.0, 12.0)},
+    {"setpoint_timeout_s": 3.0})
+"""ArduPlane's names (4.5 and later: AIRSPEED_MIN/MAX, AIRSPEED_CRUISE), its defaults for the
+loiter (config.h: LOITER_RADIUS_DEFAULT 60 m, AIRSPEED_CRUISE 12 m/s). GUIDED holds an external
+attitude target for 3 s, hard-coded (ArduPlane/mode_guided.cpp, `< 3000` ms; there is no
+parameter for it): the daemon's setpoint timeout on an ArduPlane is that, whatever the
+scenario says."""
 CLOUDTRACK_PARAM = "CT_THR_ACC"
 """Only the built-in SITL has it (the paper airframe's longitudinal model)."""
 """Every name the daemon asks the vehicle for."""
@@ -148,7 +152,7 @@ class ParamRequests:
         fields = self.names.fields
         reported = {fields[n]: v for n, v in self.values.items() if n in fields}
         try:
-            return replace(self.fallback, **reported)
+            return replace(self.fallback, **reported, **self.names.fixed)
         except ScenarioError as exc:  # each in range, together not (e.g. FW_AIRSPD_MIN >= MAX)
             logger.warning("vehicle parameters refused together: %s; flying the scenario's "
                            "[vehicle] instead", exc)

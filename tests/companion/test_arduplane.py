@@ -18,7 +18,7 @@ from companion.vehicle.params import ARDUPLANE_PARAMS
 from companion.vehicle.supervisor import Stage
 from tests.companion.test_core import T0, Bench
 
-ARDUPLANE_VALUES = {"AIRSPEED_MIN": 10.0, "AIRSPEED_MAX": 25.0, "GUID_TIMEOUT": 3.0,
+ARDUPLANE_VALUES = {"AIRSPEED_MIN": 10.0, "AIRSPEED_MAX": 25.0,
                     "WP_LOITER_RAD": 60.0, "AIRSPEED_CRUISE": 16.0}
 """What an ArduPlane answers (it has no CT_* parameters)."""
 
@@ -68,7 +68,8 @@ def test_an_arduplane_is_asked_for_its_own_parameters_switched_to_guided_and_fed
                     mavlink.MAV_PARAM_TYPE_REAL32, len(ARDUPLANE_VALUES), 0))
         b.got.clear()
     assert asked == set(ARDUPLANE_PARAMS.requested)
-    assert b.core.supervisor.params.setpoint_timeout_s == 3.0
+    assert b.core.config.scenario.vehicle.setpoint_timeout_s != 3.0  # not the scenario's:
+    assert b.core.supervisor.params.setpoint_timeout_s == 3.0  # ArduPlane's hard-coded 3 s
     assert b.core.supervisor.loiter == (60.0, 16.0)
     t = 20
     while b.core.supervisor.stage is not Stage.ENGAGING and t < 3000:
