@@ -26,7 +26,7 @@ import asyncio
 import math
 import random
 import socket
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -61,7 +61,6 @@ class Attacker:
     targets: list[Target]
     rate_hz: float
     sim_time_s: Callable[[], float]
-    _sock: socket.socket | None = field(default=None, repr=False)
 
     @property
     def sent(self) -> int:
@@ -70,7 +69,7 @@ class Attacker:
     async def run(self, seed: int) -> None:
         """Until cancelled: `rate_hz` datagrams a second at every target."""
         rng = random.Random(seed)
-        self._sock = sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setblocking(False)
         loop = asyncio.get_running_loop()
         t0, due = loop.time(), 0.0
