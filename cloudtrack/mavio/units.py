@@ -2,9 +2,16 @@
 
 Inside the program: metres, seconds, radians, NED, quaternions (w, x, y, z). On the wire:
 degrees * 1e7 (lat/lon), millimetres (altitude), centimetres per second (GLOBAL_POSITION_INT
-velocities), centidegrees (heading), milliseconds or microseconds of time. Positions on the
-globe come from a NED offset and a home point on a flat earth (a tangent plane at home), which
-is exact to well under a metre over the few kilometres a mission spans.
+velocities), centidegrees (heading), milliseconds or microseconds of time.
+
+Positions on the globe and NED offsets from a reference point convert here and nowhere else
+(the SITL's GLOBAL_POSITION_INT, the daemon's [origin] frame, the tlog reader, the PX4 launch
+points): on the WGS-84 ellipsoid, north along the meridian by its radius of curvature M and
+east along the parallel by N cos(lat), both taken at the mid latitude of the reference and the
+point (an equirectangular projection; its distances agree with the geodesic to the cube of
+distance over the Earth's radius squared: millimetres over 10 km), and down as the altitude
+difference, as autopilots keep their local z (PX4, ArduPilot), not a tangent plane's (which
+falls below a level flight by d^2 / 2R: 8 cm at 1 km).
 """
 
 from __future__ import annotations
@@ -14,8 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-EARTH_RADIUS_M = 6_378_137.0
-"""WGS-84 equatorial radius, the radius of the tangent-plane projection."""
+WGS84_A_M = 6_378_137.0
+"""WGS-84 semi-major axis."""
+WGS84_F = 1.0 / 298.257223563
+"""WGS-84 flattening."""
+_E2 = WGS84_F * (2.0 - WGS84_F)
 
 
 @dataclass(frozen=True)
@@ -26,21 +36,36 @@ class GeoPoint:
     """Altitude above mean sea level, metres (MAVLink's `alt`)."""
 
 
+def _metres_per_radian(lat_rad: np.ndarray, alt_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(north, east) metres per radian of latitude and of longitude at `lat_rad`, `alt_m`
+    above the ellipsoid: M + h and (N + h) cos(lat), M = a (1 - e^2) / w^3, N = a / w,
+    w = sqrt(1 - e^2 sin^2 lat). Heights above mean sea level stand in for the ellipsoid's
+    (the geoid is within 110 m of it: 2e-5 of the scale)."""
+    w = np.sqrt(1.0 - _E2 * np.sin(lat_rad) ** 2)
+    return WGS84_A_M * (1.0 - _E2) / w ** 3 + alt_m, (WGS84_A_M / w + alt_m) * np.cos(lat_rad)
+
+
 def ned_to_geo(pos_ned_m: np.ndarray, home: GeoPoint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(lat_deg, lon_deg, alt_amsl_m) of NED offsets (..., 3) from `home`."""
+    """(lat_deg, lon_deg, alt_amsl_m) of NED offsets (..., 3) from `home` (module docstring);
+    the inverse of `geo_to_ned` to well under a micrometre (two fixed-point steps for the mid
+    latitude, each gaining the factor dM/M ~ 1e-5)."""
     p = np.asarray(pos_ned_m, dtype=float)
-    lat = home.lat_deg + np.degrees(p[..., 0] / EARTH_RADIUS_M)
-    east_scale_m = EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))
-    lon = home.lon_deg + np.degrees(p[..., 1] / east_scale_m)
-    return lat, lon, home.alt_amsl_m - p[..., 2]
+    lat0, h = math.radians(home.lat_deg), home.alt_amsl_m
+    lat = lat0 + p[..., 0] / _metres_per_radian(lat0, h)[0]
+    for _ in range(2):
+        lat = lat0 + p[..., 0] / _metres_per_radian(0.5 * (lat0 + lat), h)[0]
+    east_m_per_rad = _metres_per_radian(0.5 * (lat0 + lat), h)[1]
+    lon = home.lon_deg + np.degrees(p[..., 1] / east_m_per_rad)
+    return np.degrees(lat), lon, home.alt_amsl_m - p[..., 2]
 
 
 def geo_to_ned(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_amsl_m: np.ndarray,
                home: GeoPoint) -> np.ndarray:
-    """NED offsets (..., 3) from `home` of points on the globe; the inverse of `ned_to_geo`."""
-    n = np.radians(np.asarray(lat_deg, dtype=float) - home.lat_deg) * EARTH_RADIUS_M
-    e = (np.radians(np.asarray(lon_deg, dtype=float) - home.lon_deg)
-         * EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg)))
+    """NED offsets (..., 3) from `home` of points on the globe (module docstring)."""
+    lat0, lat = math.radians(home.lat_deg), np.radians(np.asarray(lat_deg, dtype=float))
+    north_m_per_rad, east_m_per_rad = _metres_per_radian(0.5 * (lat0 + lat), home.alt_amsl_m)
+    n = (lat - lat0) * north_m_per_rad
+    e = np.radians(np.asarray(lon_deg, dtype=float) - home.lon_deg) * east_m_per_rad
     d = home.alt_amsl_m - np.asarray(alt_amsl_m, dtype=float)
     return np.stack(np.broadcast_arrays(n, e, d), -1)
 

@@ -14,8 +14,8 @@ learnt once per link from the first of
 - GLOBAL_POSITION_INT paired with the LOCAL_POSITION_NED of the same `time_boot_ms` (PX4 stamps
   both from one estimator step), or of one within PAIR_WINDOW_MS, carried to the global one's
   stamp along its velocity.
-The geodesy is pymap3d's (WGS-84, heights above mean sea level on both sides: over a mission's
-extent the geoid's slope is negligible). Without `[origin]` the local frame is the scenario's
+The geodesy is the one of cloudtrack.mavio.units (WGS-84; down as the altitude difference, as
+the autopilots keep their local z), the same the SITL and the tlog reader use. Without `[origin]` the local frame is the scenario's
 (offset 0, `known` at once) and the home is still learnt: its height above the frame's zero
 gives the take-off altitude and the height above home (companion.vehicle.launch).
 Until the offset is known the daemon flies nothing of the laws. Pure: no I/O, no clock.
@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pymap3d
 
+from cloudtrack.mavio.units import GeoPoint, geo_to_ned
 from cloudtrack.scenario import OriginConfig
 
 logger = logging.getLogger(__name__)
@@ -96,7 +96,7 @@ class GeoFrame:
 
     def _ned(self, geo: tuple[float, float, float]) -> np.ndarray:
         o = self.origin
-        return np.array(pymap3d.geodetic2ned(*geo, o.lat_deg, o.lon_deg, o.alt_m), dtype=float)
+        return geo_to_ned(*geo, GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
 
     def _learn(self, offset: np.ndarray, what: str) -> bool:
         if not np.isfinite(offset).all() or float(np.linalg.norm(offset)) > MAX_OFFSET_M:

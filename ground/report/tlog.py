@@ -6,7 +6,7 @@
   or beyond a vehicle's first or last sample (NaN there).
   A run of real autopilots (`epoch_unix_s` given and the scenario has an [origin]): each
   keeps its own local frame and boot clock, so positions are its GLOBAL_POSITION_INT about the
-  origin (pymap3d, as companion.vehicle.geo_frame) and times its time_boot_ms put on the
+  origin (cloudtrack.mavio.units' geodesy, as companion.vehicle.geo_frame) and times its time_boot_ms put on the
   mission epoch by its SYSTEM_TIME (the boot's Unix time, from the first that carries one);
   PX4 streams none on its ground-station link, so without one the boot's Unix time is the
   earliest of the tlog's receipt stamps minus time_boot_ms (a datagram is received after it
@@ -24,9 +24,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pymap3d
 from pymavlink import mavutil
 
+from cloudtrack.mavio.units import GeoPoint, geo_to_ned
 from cloudtrack.wire import (COMPANION_COMPONENT, VEHICLE_COMPONENT, parse_formed, parse_hold,
                              parse_unsafe)
 from ground.report.record import HolderRecord, RunRecord
@@ -119,8 +119,8 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
         if rows:
             a = np.array(rows, dtype=float)
             boot = boot_unix_s.get(k + 1, float(np.min(a[:, 4] - a[:, 0] * 1e-3)))
-            n, e, d = pymap3d.geodetic2ned(a[:, 1] * 1e-7, a[:, 2] * 1e-7, a[:, 3] * 1e-3,
-                                           origin.lat_deg, origin.lon_deg, origin.alt_m)
+            n, e, d = geo_to_ned(a[:, 1] * 1e-7, a[:, 2] * 1e-7, a[:, 3] * 1e-3,
+                                 GeoPoint(origin.lat_deg, origin.lon_deg, origin.alt_m)).T
             t = a[:, 0] * 1e-3 + boot - epoch_unix_s
             samples[k] = list(zip(t, n, e, d))
     return samples, ordered, formed, unsafe, (first_stamp, last_stamp)

@@ -29,11 +29,12 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
-import pymap3d
+import numpy as np
 
 from cloudtrack.errors import SettingError
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialect import mavlink
+from cloudtrack.mavio.units import GeoPoint, ned_to_geo
 from cloudtrack.mavio.udp import MavUdpEndpoint
 from cloudtrack.scenario import Scenario
 from cloudtrack.wire import GCS_COMPONENT_ID, GCS_SYSTEM_ID, VEHICLE_COMPONENT, VEHICLE_GCS_PORT_BASE
@@ -66,7 +67,7 @@ def launch_points(sc: Scenario) -> list[LaunchPoint]:
     points = []
     for u in sc.uavs:
         n, e, _ = u.start_position_ned_m
-        lat, lon, _alt = pymap3d.ned2geodetic(float(n), float(e), 0.0, o.lat_deg, o.lon_deg, o.alt_m)
+        lat, lon, _alt = ned_to_geo(np.array([n, e, 0.0]), GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
         points.append(LaunchPoint(float(lat), float(lon), o.alt_m))
     return points
 

@@ -9,10 +9,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
 from cloudtrack.mavio import px4
+from cloudtrack.mavio.units import GeoPoint, geo_to_ned
 from cloudtrack.scenario import Scenario
 from cloudtrack.wire import GCS_PORT
 from ground.run.px4 import px4_binary, px4_children
@@ -63,8 +63,8 @@ class Px4Station(GroundStation):
             return
         if kind == "GLOBAL_POSITION_INT":
             o = self.sc.origin
-            n, e, d = pymap3d.geodetic2ned(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
-                                           o.lat_deg, o.lon_deg, o.alt_m)
+            n, e, d = geo_to_ned(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                                 GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
             self.geo.setdefault(sysid, []).append((now, n, e, d))
         elif kind == "ATTITUDE":
             self.roll.setdefault(sysid, []).append((now, msg.roll))

@@ -6,10 +6,10 @@ from __future__ import annotations
 import itertools
 from pathlib import Path
 
-import pymap3d
 import pytest
 
 from cloudtrack.errors import SettingError
+from cloudtrack.mavio.units import GeoPoint, geo_to_ned
 from cloudtrack.scenario import load_scenario
 from ground.run.px4 import launch_points
 
@@ -22,12 +22,13 @@ def test_a_px4_scenario_launches_each_plane_from_its_own_runway(path):
     assert sc.origin is not None and sc.sensor.source == "synthetic" and sc.run.clock == "realtime"
     points = launch_points(sc)
     o = sc.origin
-    ned = [pymap3d.geodetic2ned(p.lat_deg, p.lon_deg, p.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
+    # in the frame the daemons put them in (the project's geodesy, checked against Vincenty's
+    # geodesic in tests/sitl/test_mavio_units_tlog_udp.py), within a centimetre
+    ned = [geo_to_ned(p.lat_deg, p.lon_deg, p.alt_m, GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
            for p in points]
     for (n, e, d), u in zip(ned, sc.uavs):
         assert abs(n - u.start_position_ned_m[0]) < 0.01 and abs(e - u.start_position_ned_m[1]) < 0.01
-        # on the ground at the origin's altitude: below the tangent plane by the Earth's curvature
-        assert abs(d - (n * n + e * e) / (2 * 6.371e6)) < 0.005
+        assert d == 0.0, "on the ground at the origin's altitude"
         assert -u.start_position_ned_m[2] > sc.launch.min_height_m, "it climbs above the safe height"
     for a, b in itertools.combinations(ned, 2):
         assert ((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5 >= 2 * sc.safety.min_separation_m

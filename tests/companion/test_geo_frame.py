@@ -7,10 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pymap3d
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from cloudtrack.mavio.units import GeoPoint, ned_to_geo
 from cloudtrack.scenario import OriginConfig, load_scenario
 from cloudtrack.schema import ScenarioError
 from companion.vehicle.geo_frame import GeoFrame
@@ -20,7 +20,8 @@ ORIGIN = OriginConfig(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
 
 
 def geodetic_e7(ned_m, origin=ORIGIN):
-    lat, lon, alt = pymap3d.ned2geodetic(*ned_m, origin.lat_deg, origin.lon_deg, origin.alt_m)
+    # the geodesy itself is checked against Vincenty's geodesic in tests/sitl/test_mavio_units_tlog_udp.py
+    lat, lon, alt = ned_to_geo(np.asarray(ned_m, dtype=float), GeoPoint(origin.lat_deg, origin.lon_deg, origin.alt_m))
     return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000))
 
 

@@ -6,6 +6,7 @@ import asyncio
 
 import numpy as np
 import pytest
+from pymap3d import vincenty
 from pymavlink import mavutil
 
 from cloudtrack.mavio import px4, units
@@ -18,13 +19,32 @@ from cloudtrack.mavio.units import GeoPoint
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 
 
-def test_a_ned_offset_and_back_is_exact_and_a_degree_of_latitude_is_111_km():
-    p = np.array([[1234.5, -987.6, -100.0], [0.0, 0.0, 0.0]])
+def test_a_ned_offset_and_back_is_exact_and_down_is_the_altitude_difference():
+    p = np.array([[1234.5, -987.6, -100.0], [0.0, 0.0, 0.0], [-9000.0, 9000.0, 50.0]])
     lat, lon, alt = units.ned_to_geo(p, HOME)
-    assert np.allclose(units.geo_to_ned(lat, lon, alt, HOME), p, atol=1e-6)
-    assert alt[0] == pytest.approx(588.0)
-    lat1, _, _ = units.ned_to_geo(np.array([111_319.49, 0.0, 0.0]), HOME)
-    assert lat1 - HOME.lat_deg == pytest.approx(1.0, abs=1e-6)
+    np.testing.assert_allclose(units.geo_to_ned(lat, lon, alt, HOME), p, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(alt, HOME.alt_amsl_m - p[:, 2])
+
+
+@pytest.mark.parametrize("lat0_deg", [-70.0, -30.0, 0.0, HOME.lat_deg, 70.0])
+def test_ned_distances_are_wgs84_geodesics_to_third_order(lat0_deg):
+    # The independent reference: pymap3d's Vincenty geodesic on the WGS-84 ellipsoid. An
+    # equirectangular projection at the mid latitude errs by about d^3 / R^2 (2.5 cm at 10 km,
+    # a mission's extent is a few km), the doubles' rounding adds well under a millimetre.
+    home = GeoPoint(lat0_deg, 8.5, 0.0)
+    for d in (100.0, 1000.0, 5000.0, 10_000.0):
+        for bearing in np.radians(np.arange(0.0, 360.0, 15.0)):
+            p = np.array([d * np.cos(bearing), d * np.sin(bearing), 0.0])
+            lat, lon, _ = units.ned_to_geo(p, home)
+            geodesic_m, _ = vincenty.vdist(lat0_deg, 8.5, float(lat), float(lon))
+            assert abs(geodesic_m - d) <= 1e-3 + d ** 3 / units.WGS84_A_M ** 2, (d, bearing)
+
+
+def test_a_degree_of_latitude_is_the_wgs84_meridian_arc():
+    # 111 188.33 m from 47.4 to 48.4 deg (Vincenty), not the equatorial sphere's 111 319.49 m
+    north_m = units.geo_to_ned(HOME.lat_deg + 1.0, HOME.lon_deg, 0.0, GeoPoint(HOME.lat_deg, HOME.lon_deg, 0.0))[0]
+    geodesic_m, _ = vincenty.vdist(HOME.lat_deg, HOME.lon_deg, HOME.lat_deg + 1.0, HOME.lon_deg)
+    assert north_m == pytest.approx(geodesic_m, abs=0.01)
 
 
 def test_mavlink_integer_units():
