@@ -3,7 +3,8 @@
 Per true maximum: its true and estimated position (wind frame), the UAV that holds it, when it
 was found, and the holding radius: mean and spread of the holder's horizontal distance to the
 TRUE maximum in the wind frame, counted from one full orbit after the hand-off (the holder first
-has to settle onto its circle). Then the minimum pairwise separation over the run and after the
+has to settle onto its circle), with the holder's mean height above the maximum over the same
+samples (the holding pattern belongs at the maximum's altitude). Then the minimum pairwise separation over the run and after the
 formation converged, with when and which pair; sim time, wall time and real-time factor.
 Plain JSON types only (floats, ints, lists, dicts, None).
 """
@@ -70,22 +71,25 @@ def write_summary(record: RunRecord, path: str | Path) -> Path:
 def holding_radius(record: RunRecord, pos_w: np.ndarray, holder: HolderRecord,
                    true_w_m: np.ndarray) -> dict[str, Any] | None:
     """Mean and spread of the holder's horizontal distance to the true maximum, from one full
-    orbit (2 pi of bearing around the maximum) after the hand-off; None before it completes."""
+    orbit (2 pi of bearing around the maximum) after the hand-off, and its mean height above
+    the maximum over the same samples; None before that orbit completes."""
     k = record.uav_index(holder.uav)
     after = (record.t_s >= holder.t_found_s) & np.all(np.isfinite(pos_w[:, k]), axis=1)
-    t, d = record.t_s[after], pos_w[after, k, :2] - true_w_m[:2]
+    t, d = record.t_s[after], pos_w[after, k] - true_w_m
     if t.size < 2:
         return None
     bearing = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     orbit_done = np.flatnonzero(np.abs(bearing - bearing[0]) >= 2.0 * math.pi)
     if orbit_done.size == 0:
         return None
-    r = np.hypot(d[orbit_done[0]:, 0], d[orbit_done[0]:, 1])
+    d = d[orbit_done[0]:]
+    r = np.hypot(d[:, 0], d[:, 1])
     return {
         "mean_m": float(r.mean()),
         "std_m": float(r.std()),
         "min_m": float(r.min()),
         "max_m": float(r.max()),
+        "height_above_maximum_m": float(-d[:, 2].mean()),
         "from_t_s": float(t[orbit_done[0]]),
         "samples": int(r.size),
     }

@@ -48,6 +48,11 @@ class Outcome:
     holder has not completed the measured orbit."""
     radius_error_per_maximum: str
     """Per maximum, in the scenario's order, ';'-separated; 'nan' where not measured."""
+    height_error_worst_m: float
+    """max over maxima of |the holder's mean height above the maximum| on the measured orbit
+    (not part of success: the issue's rule is the radius); NaN as radius_error_worst."""
+    height_error_per_maximum_m: str
+    """Per maximum, that height (signed: + above), ';'-separated; 'nan' where not measured."""
     t_hold_s_per_maximum: str
     """Per maximum, the hand-off time, ';'-separated; 'nan' where not held."""
     t_last_hold_s: float
@@ -98,16 +103,17 @@ def judge(world: int, record: RunRecord, wall_time_s: float,
     the control rate does not have: the closest pair at the physics rate, the filter's counts."""
     s = summarize(record)
     r_d = s["r_d_m"]
-    errors, t_holds, holders = [], [], []
+    errors, heights, t_holds, holders = [], [], [], []
     for m in s["maxima"]:
         hr = m["holding_radius_m"]
         errors.append(math.nan if hr is None else abs(hr["mean_m"] - r_d) / r_d)
+        heights.append(math.nan if hr is None else hr["height_above_maximum_m"])
         t_holds.append(math.nan if m["t_found_s"] is None else m["t_found_s"])
         if m["holder"] is not None:
             holders.append(m["holder"])
     n_max = len(s["maxima"])
     distinct = len(set(holders)) == len(holders)
-    worst = max(errors) if errors else math.nan
+    worst, worst_height = _worst(errors), _worst([abs(h) for h in heights])
     success = (s["maxima_found"] == n_max and distinct and n_max <= s["n_uav"]
                and bool(np.all(np.array(errors) <= RADIUS_TOLERANCE)))
     conv = s["converged_t_s"]
@@ -122,6 +128,8 @@ def judge(world: int, record: RunRecord, wall_time_s: float,
         unmatched_holders=len(s["unmatched_holders"]),
         radius_error_worst=float(worst),
         radius_error_per_maximum=";".join(f"{e:.5f}" for e in errors),
+        height_error_worst_m=float(worst_height),
+        height_error_per_maximum_m=";".join(f"{h:.2f}" for h in heights),
         t_hold_s_per_maximum=";".join(f"{t:.2f}" for t in t_holds),
         t_last_hold_s=float(max(t_holds)) if t_holds else math.nan,
         converged_t_s=math.nan if conv is None else float(conv),
@@ -141,10 +149,16 @@ def judge(world: int, record: RunRecord, wall_time_s: float,
     )
 
 
+def _worst(values: list[float]) -> float:
+    """The largest value; NaN when there is none or any is NaN (`max` alone returns whichever
+    comes first against a NaN)."""
+    return max(values) if values and not any(math.isnan(v) for v in values) else math.nan
+
+
 def failed_outcome(world: int, error: str, wall_time_s: float) -> Outcome:
     nan = math.nan
-    return Outcome(world, False, 0, False, 0, nan, "", "", nan, nan, nan, nan, nan, "", nan, 0, 0,
-                   nan, float(wall_time_s), nan, error)
+    return Outcome(world, False, 0, False, 0, nan, "", nan, "", "", nan, nan, nan, nan, nan, "",
+                   nan, 0, 0, nan, float(wall_time_s), nan, error)
 
 
 def thin(record: RunRecord, rate_hz: float) -> RunRecord:

@@ -9,7 +9,7 @@ import pytest
 from ground.report.record import RunRecord, RunRecordError
 from ground.report.summary import summarize, write_summary
 from cloudtrack.scenario import load_scenario
-from report_fixtures import (CENTER_W, CLOSEST_M, CLOSEST_T_S, OTHER_MAX_W, T_END_S, T_FOUND_S,
+from report_fixtures import (CENTER_W, CLOSEST_M, HEIGHT_ABOVE_M, CLOSEST_T_S, OTHER_MAX_W, T_END_S, T_FOUND_S,
                              T_ORBIT_DONE_S, synthetic_paths_w, synthetic_record)
 
 
@@ -32,6 +32,7 @@ def test_holding_radius_is_measured_to_the_true_maximum_after_one_orbit():
     assert r["mean_m"] == pytest.approx(80.0, abs=0.05)
     assert r["std_m"] == pytest.approx(math.sqrt(2.0), abs=0.02)
     assert r["min_m"] == pytest.approx(78.0, abs=0.01) and r["max_m"] == pytest.approx(82.0, abs=0.01)
+    assert r["height_above_maximum_m"] == pytest.approx(HEIGHT_ABOVE_M, abs=1e-9)
     assert unfound["holder"] is None and unfound["holding_radius_m"] is None
     assert unfound["true_w_m"] == list(OTHER_MAX_W)
     assert s["maxima_found"] == 1
@@ -86,3 +87,19 @@ def test_inconsistent_arrays_are_refused():
     with pytest.raises(RunRecordError, match="pos_ned_m"):
         RunRecord(rec.t_s, rec.pos_ned_m[:, :2], rec.uav_ids, rec.R_wn, rec.wind_vel_ned_mps,
                   rec.maxima_true_w_m, (), 80.0, 20.0, None, None)
+
+
+def test_the_sweeps_worst_radius_and_height_are_nan_when_a_later_maximum_is_not_held():
+    # the held maximum listed first, the unheld one second: max() alone would report the first
+    from ground.sweep.outcome import judge
+
+    rec = synthetic_record()
+    swapped = RunRecord(rec.t_s, rec.pos_ned_m, rec.uav_ids, rec.R_wn, rec.wind_vel_ned_mps,
+                        rec.maxima_true_w_m[::-1].copy(), rec.holders, rec.r_d_m, rec.r_o_m,
+                        rec.converged_t_s, rec.wall_time_s)
+    for record in (rec, swapped):
+        out = judge(0, record, wall_time_s=1.0)
+        assert out.maxima_held == 1 and not out.success
+        assert math.isnan(out.radius_error_worst) and math.isnan(out.height_error_worst_m)
+    heights = judge(0, swapped, wall_time_s=1.0).height_error_per_maximum_m.split(";")
+    assert float(heights[0]) == pytest.approx(HEIGHT_ABOVE_M, abs=0.005) and heights[1] == "nan"
