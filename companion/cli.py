@@ -10,11 +10,12 @@ swarm bus cannot be opened. Errors are one line on stderr, never a traceback.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import gc
 import logging
 import sys
 
+from cloudtrack.event_loop import runner
+from cloudtrack.loop_choice import EVENT_LOOPS
 from cloudtrack.mavio.signing_store import SigningStateError
 from cloudtrack.scenario import ScenarioError
 from companion.config import ConfigError, build_config, read_config_file
@@ -101,7 +102,7 @@ def parser() -> argparse.ArgumentParser:
                    help="the swarm's agreed start of mission time, Unix seconds (give every "
                         "daemon of a swarm the same; each vehicle's SYSTEM_TIME maps its boot "
                         "time onto it). Default: the vehicle's boot time is mission time")
-    p.add_argument("--event-loop", choices=("asyncio", "uvloop"),
+    p.add_argument("--event-loop", choices=EVENT_LOOPS,
                    help="event loop (default: uvloop where it is installed, else asyncio's)")
     p.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), default=None,
                    help="default INFO")
@@ -128,10 +129,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"companion: error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     _configure_logging(level, config.uav)
-    runner = asyncio.run
-    if config.event_loop == "uvloop":
-        import uvloop
-        runner = uvloop.run
     try:
         daemon = Daemon(config)
     except SigningStateError as exc:
@@ -139,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
     gc.freeze()  # what start-up made (modules, the dialect's classes) is never collected: short ticks
     try:
-        runner(daemon.run())
+        runner(config.event_loop)(daemon.run())
     except (VehicleUnreachable, LinkOpenError, BusOpenError) as exc:
         print(f"companion: error: {exc}", file=sys.stderr)
         return EXIT_NO_VEHICLE if isinstance(exc, VehicleUnreachable) else EXIT_LINK

@@ -16,7 +16,6 @@ frozen `DaemonConfig`; a value the daemon cannot use raises `ConfigError` naming
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import ipaddress
 import tomllib
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from cloudtrack.errors import SettingError
+from cloudtrack.loop_choice import EVENT_LOOPS, EventLoopUnavailable, checked_event_loop, default_event_loop
 from cloudtrack.scenario import Scenario, SensorConfig, load_scenario
 from cloudtrack.schema import ScenarioError, key_of
 from cloudtrack.wire import BUS_PORT_BASE, COMPANION_PORT_BASE
@@ -38,16 +38,6 @@ class ConfigError(SettingError):
     @property
     def option(self) -> str:
         return self.key
-
-
-def _uvloop_installed() -> bool:
-    return importlib.util.find_spec("uvloop") is not None
-
-
-def default_event_loop() -> str:
-    """uvloop where it is installed (the `fast` extra; its p99 latency is the lower in
-    scripts/bench_latency.py), else asyncio's standard loop."""
-    return "uvloop" if _uvloop_installed() else "asyncio"
 
 
 @dataclass(frozen=True)
@@ -264,11 +254,11 @@ def _positive(options: dict[str, Any], key: str, default: float) -> float:
 
 
 def _event_loop(options: dict[str, Any], default: str) -> str:
-    loop = _choice(options, "event_loop", ("asyncio", "uvloop"), default)
-    if loop == "uvloop" and not _uvloop_installed():
-        raise ConfigError("--event-loop", "uvloop is not installed (pip install "
-                          "'cloudtrack[fast]'); or use --event-loop asyncio")
-    return loop
+    loop = _choice(options, "event_loop", EVENT_LOOPS, default)
+    try:
+        return checked_event_loop(loop)
+    except EventLoopUnavailable as exc:
+        raise ConfigError("--event-loop", str(exc)) from None
 
 
 def _choice(options: dict[str, Any], key: str, choices: tuple[str, ...], default: str) -> str:

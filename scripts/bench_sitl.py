@@ -11,7 +11,7 @@ and per telemetry tick (one lockstep exchange, 20 ms of sim time) one pymavlink 
 + loopback UDP round trip, N of them in flight at once as in lockstep. A SITL that did nothing
 but that exchange would run at `floor` sim seconds per wall second; `ratio` = measured / floor.
 
-    .venv/bin/python scripts/bench_sitl.py [--vehicles 1 10 100] [--uvloop]
+    .venv/bin/python scripts/bench_sitl.py [--vehicles 1 10 100] [--event-loop uvloop]
 """
 
 from __future__ import annotations
@@ -32,6 +32,8 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as ml  # noqa: E402
 
+from cloudtrack.event_loop import runner  # noqa: E402
+from cloudtrack.loop_choice import EVENT_LOOPS  # noqa: E402
 from cloudtrack.scenario import load_scenario  # noqa: E402
 from sitl.config import SitlOptions, VehiclePorts  # noqa: E402
 from sitl.server import SitlServer  # noqa: E402
@@ -201,7 +203,9 @@ def main() -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--vehicles", type=int, nargs="+", default=[1, 10, 100],
                    choices=sorted(SIM_SECONDS), help="vehicle counts to run (default 1 10 100)")
-    p.add_argument("--uvloop", action="store_true", help="run the SITL side on uvloop")
+    p.add_argument("--event-loop", choices=EVENT_LOOPS, default="asyncio",
+                   help="the SITL side's event loop (default asyncio, as the README's figures; "
+                        "the SITL itself runs on uvloop where installed)")
     p.add_argument("--json", type=Path, help="also write the rows to this file")
     p.add_argument("--companion", type=int, help=argparse.SUPPRESS)
     p.add_argument("--sink", action="store_true", help=argparse.SUPPRESS)
@@ -214,11 +218,7 @@ def main() -> int:
           "decode + UDP round trip per vehicle per 20 ms tick")
     print("vehicles  mode       sim_s   wall_s  sim/wall_s  floor       ratio")
     t0 = time.perf_counter()
-    if args.uvloop:
-        import uvloop
-        rows = uvloop.run(bench(args.vehicles))
-    else:
-        rows = asyncio.run(bench(args.vehicles))
+    rows = runner(args.event_loop)(bench(args.vehicles))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     print(f"({time.perf_counter() - t0:.1f} s in all)")

@@ -9,12 +9,13 @@ switches it to OFFBOARD; without a setpoint for COM_OF_LOSS_T it fails safe into
 from __future__ import annotations
 
 import argparse
-import asyncio
 import logging
 import sys
 import time
 from pathlib import Path
 
+from cloudtrack.event_loop import runner
+from cloudtrack.loop_choice import EVENT_LOOPS, EventLoopUnavailable, default_event_loop
 from cloudtrack.mavio.codec import SigningConfig, signing_timestamp
 from cloudtrack.mavio.signing_store import SigningStateError, load_signing_state
 from cloudtrack.mavio.dialect import mavlink as ml
@@ -106,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--allow-unsigned", action="store_true",
                    help="with --signing-key: accept unsigned input (badly signed is refused), "
                    "but never unsigned setpoints, commands or PARAM_SET")
-    p.add_argument("--uvloop", action="store_true", help="run on uvloop (faster sockets)")
+    p.add_argument("--event-loop", choices=EVENT_LOOPS, default=None,
+                   help="event loop (default: uvloop where it is installed, else asyncio's)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                    help="log threshold (default INFO); drops, mode changes and failsafes are "
                    "WARNING or INFO")
@@ -201,11 +203,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: {exc}", file=sys.stderr)
         return 2
     try:
-        if args.uvloop:
-            import uvloop
-            uvloop.run(_serve(options))
-        else:
-            asyncio.run(_serve(options))
+        run = runner(args.event_loop or default_event_loop())
+    except EventLoopUnavailable as exc:
+        print(f"sitl: --event-loop: {exc}", file=sys.stderr)
+        return 2
+    try:
+        run(_serve(options))
     except KeyboardInterrupt:
         logger.info("interrupted")
     except OSError as exc:

@@ -43,12 +43,12 @@ def test_a_bad_scenario_names_the_key(tmp_path, capsys):
 
 def test_the_event_loop_is_uvloop_where_installed_and_asking_for_a_missing_one_is_a_clear_error(
         monkeypatch, capsys):
-    from companion import config
+    from cloudtrack import loop_choice
     from companion.config import build_config
     options = {"scenario": SCENARIO, "uav": 1}
     assert build_config(dict(options)).event_loop == "uvloop"  # scripts/_venv.sh installs it
-    real_find_spec = config.importlib.util.find_spec
-    monkeypatch.setattr(config.importlib.util, "find_spec",
+    real_find_spec = loop_choice.importlib.util.find_spec
+    monkeypatch.setattr(loop_choice.importlib.util, "find_spec",
                         lambda name, *a: None if name == "uvloop" else real_find_spec(name, *a))
     assert build_config(dict(options)).event_loop == "asyncio"
     assert main(["--scenario", SCENARIO, "--uav", "1", "--event-loop", "uvloop"]) == EXIT_CONFIG

@@ -80,3 +80,14 @@ def test_a_signing_state_file_that_is_not_one_is_refused_by_name(tmp_path, capsy
     assert main(["--scenario", str(SCENARIO), "--signing-key", "ab" * 32,
                  "--signing-state", str(state)]) == 2
     assert "--signing-state" in capsys.readouterr().err
+
+
+def test_the_event_loop_is_the_daemons_choice_and_a_missing_uvloop_is_refused_by_name(
+        monkeypatch, capsys):
+    from cloudtrack import loop_choice
+    assert loop_choice.default_event_loop() == "uvloop"  # scripts/_venv.sh installs it
+    real_find_spec = loop_choice.importlib.util.find_spec
+    monkeypatch.setattr(loop_choice.importlib.util, "find_spec",
+                        lambda name, *a: None if name == "uvloop" else real_find_spec(name, *a))
+    assert main(["--scenario", str(SCENARIO), "--event-loop", "uvloop"]) == 2
+    assert "sitl: --event-loop: uvloop is not installed" in capsys.readouterr().err
