@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -270,10 +271,11 @@ class GradientEstimate:
     density: float = math.nan
     """The fitted density at the query (the oracle's exact value)."""
 
-    @property
+    @cached_property
     def snr(self) -> float:
         """|grad| / |stderr| over the observed components (the horizontal ones when the
-        vertical is not observed): how many standard errors the gradient stands clear of 0."""
+        vertical is not observed): how many standard errors the gradient stands clear of 0
+        (worked out once: the ladder and the mission ask several times)."""
         k = 3 if self.vertical_observable else 2
         se = float(np.linalg.norm(self.stderr_w[:k]))
         g = float(np.linalg.norm(self.grad_w[:k]))

@@ -35,6 +35,7 @@ from companion.control.allocation import (
     commanded_acceleration_one,
 )
 from companion.control.estimation import (
+    FitLevel,
     FitSettings,
     GradientEstimate,
     SampleWindow,
@@ -123,12 +124,46 @@ class ControlParams:
             safety=SafetyParams.derive(d_s, vehicle, speed_loop, dt_s) if d_s > 0 else None,
         )
 
+    def group_fit(self, members: tuple[int, ...]) -> "GroupFit":
+        """What the measured gradient of a group of these members fits (FitSettings): worked
+        out once per membership, which changes only at a hand-off."""
+        cache = self._group_fits
+        fit = cache.get(members)
+        if fit is None:
+            ids = np.asarray(members)
+            offsets = self.offsets_l_m[ids - 1]
+            fit = cache[members] = GroupFit(ids[self.fit.fitted_slots(offsets)],
+                                            self.fit.patch_levels(offsets))
+        return fit
+
+    @cached_property
+    def _group_fits(self) -> dict[tuple[int, ...], "GroupFit"]:
+        return {}
+
     def offsets_for(self, uav_ids: Sequence[int], holders: Sequence[bool]) -> np.ndarray:
         """Each UAV's formation offset; a holder flies on its own leader with offset 0
         (DESIGN.md: with its offset it would circle at |r_d e_r + offset|, not r_d)."""
         off = self.offsets_l_m[np.asarray(uav_ids, dtype=int) - 1].copy()
         off[np.asarray(holders, dtype=bool)] = 0.0
         return off
+
+
+@dataclass(frozen=True)
+class GroupFit:
+    """A group's measured-gradient fit settings (ControlParams.group_fit)."""
+
+    fitted_ids: np.ndarray
+    """The UAV ids whose samples enter the fit (FitSettings.fitted_slots)."""
+    patch_levels: tuple[FitLevel, ...]
+    """Remark 5's observer's windows for the group's slots (FitSettings.patch_levels)."""
+
+    def samples(self, uav_id: np.ndarray) -> np.ndarray:
+        """(K,) bool: which of a window's samples (their UAV ids) are the fitted UAVs'."""
+        ids = self.fitted_ids.tolist()
+        mine = uav_id == ids[0]
+        for u in ids[1:]:
+            mine |= uav_id == u
+        return mine
 
 
 # --------------------------------------------------------------------------- group (leader node)
@@ -171,12 +206,12 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
                                                                    params.mission.cancel_scale)))
     if window is None:
         raise ValueError("measured gradients need a sample window")
-    members = np.asarray(group.members)
-    fitted = members[params.fit.fitted_slots(params.offsets_l_m[members - 1])]
-    mine = np.isin(window.uav_id, fitted)
+    fit = params.group_fit(group.members)
+    mine = fit.samples(window.uav_id)
     pos = window.pos_w_m[mine]
-    var = params.sensor.variance(window.value[mine])
-    values = window.value[mine] + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches
+    raw = window.value[mine]
+    var = params.sensor.variance(raw)
+    values = raw + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches
     own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
                        window.max_age_s, window.capacity)
     sigma = _patch_width_prior(group)
@@ -184,9 +219,8 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         # Remark 5's observer: one or two UAVs sample one or two tracks (a lone UAV on its
         # circle flies a level set of the field), along which a free quadratic cannot tell the
         # cross-track slope from the curvature; a known curvature (the patch width) can.
-        levels = params.fit.patch_levels(params.offsets_l_m[np.asarray(group.members) - 1])
         est = estimate_gradient_patch_adaptive(own, leader.pos_w_m, leader.t_s, sigma,
-                                               params.fit, levels, var)
+                                               params.fit, fit.patch_levels, var)
         noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
         if est.density > PATCH_MIN_DENSITY_SNR * noise:
             return est
