@@ -370,14 +370,16 @@ def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
     horizontal gradient from B_h^T g_h = b (B_h the horizontal rows of B), each horizontal
     direction the solve reaches with a gain below HORIZONTAL_MIN_GAIN unknown (module doc).
     """
-    k = E.shape[1]
-    Q = np.eye(k)
+    if not np.isfinite(cov_k).all():
+        return _unknown(n, density)
     if g_null.size:
         _, sn, Vn = np.linalg.svd(g_null, full_matrices=True)
         Q = Vn[int(np.sum(sn > 1e-6)):]
-    if not np.all(np.isfinite(cov_k)) or Q.shape[0] == 0:
-        return _unknown(n, density)
-    b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
+        if Q.shape[0] == 0:
+            return _unknown(n, density)
+        b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
+    else:  # Q = I: every direction of k-space observed
+        b, C, B = grad_k, cov_k, E
     if B.shape[1] == 3:
         g, cov = B @ b, B @ C @ B.T
         return GradientEstimate(g, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, True, density)
@@ -396,9 +398,11 @@ def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
 def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
             bandwidth_m: float, sample_var: np.ndarray | None):
     """Offsets from the query, values, locality weights and variances (None: unknown) of the
-    samples no older than max_age_s (nor the window's own max_age_s) at t_s."""
+    samples no older than max_age_s (nor the window's own max_age_s) at t_s: the window is
+    oldest first, so they are its last ones, taken as a slice."""
     q = np.asarray(query_w, dtype=float).reshape(3)
-    keep = (t_s - window.t_s) <= min(max_age_s, window.max_age_s)
+    keep = slice(window.n_samples - int(np.count_nonzero(
+        (t_s - window.t_s) <= min(max_age_s, window.max_age_s))), None)
     d = window.pos_w_m[keep] - q
     w = np.exp(-0.5 * np.einsum("ij,ij->i", d, d) / bandwidth_m**2)
     var = None if sample_var is None else np.asarray(sample_var, dtype=float)[keep]
@@ -515,8 +519,11 @@ def estimate_gradient_patch(
     d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
     pos = y > 0.0
     known = var is not None
-    d, y = d[pos], y[pos]
-    var = var[pos] if known else np.ones_like(y)
+    if not pos.all():
+        d, y = d[pos], y[pos]
+        var = var[pos] if known else None
+    if not known:
+        var = np.ones_like(y)
     w = w[pos] * y**2 / var
     E = _spanned(d, w, min_extent_m)
     if E is None:

@@ -62,6 +62,9 @@ PATCH_MIN_DENSITY_SNR = 5.0
 """The patch observer's estimate counts only where the fitted density exceeds this many sensor
 noise standard deviations (there: the log of a reading is biased by less than 1 / 2 x 5^2 = 2 %
 of its value, its noise Var / P^2 at most 4 %)."""
+CACHED_PATCH_SETS = 16
+"""ControlParams keeps the fields of at most this many sets of cancelled patches (a mission
+has one per hand-off a group has seen)."""
 FREE_FIT_MIN_UAVS = 3
 """A free quadratic fit needs three tracks across the path; smaller groups use the patch
 observer once a patch width is known."""
@@ -140,6 +143,24 @@ class ControlParams:
     def _group_fits(self) -> dict[tuple[int, ...], "GroupFit"]:
         return {}
 
+    def cancelled_fields(self, group: mission.GroupState) -> tuple[GaussianField, GaussianField | None]:
+        """`cancelled_field(group)` and, with the oracle, the cloud minus it: built once per
+        set of cancelled patches (it changes at a hand-off)."""
+        key = tuple((*p.center_w_m.tolist(), p.amplitude, p.sigma_m) for p in group.cancelled)
+        cache = self._cancel_fields
+        fields = cache.get(key)
+        if fields is None:
+            if len(cache) >= CACHED_PATCH_SETS:
+                cache.clear()
+            cancel = cancelled_field(group)
+            sensed = None if self.truth is None or not group.cancelled else _combined(self.truth, cancel)
+            fields = cache[key] = (cancel, sensed)
+        return fields
+
+    @cached_property
+    def _cancel_fields(self) -> dict[tuple, tuple[GaussianField, GaussianField | None]]:
+        return {}
+
     def offsets_for(self, uav_ids: Sequence[int], holders: Sequence[bool]) -> np.ndarray:
         """Each UAV's formation offset; a holder flies on its own leader with offset 0
         (DESIGN.md: with its offset it would circle at |r_d e_r + offset|, not r_d)."""
@@ -197,11 +218,11 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     recent samples (estimation.py), each weighted by its variance under the sensor's noise model
     (taken at the raw reading) and corrected by the cancelled patches' modelled density.
     """
-    cancel = cancelled_field(group)
+    cancel, sensed = params.cancelled_fields(group)
     if params.truth is not None:
-        if not group.cancelled:
+        if sensed is None:
             return oracle_gradient(params.truth, leader.pos_w_m)
-        exact = oracle_gradient(_combined(params.truth, cancel), leader.pos_w_m)
+        exact = oracle_gradient(sensed, leader.pos_w_m)
         return replace(exact, stderr_w=np.full(3, _cancel_stderr(cancel, leader.pos_w_m,
                                                                    params.mission.cancel_scale)))
     if window is None:
