@@ -11,7 +11,9 @@ CPU; 0: skip), missions per hour on this machine: K runs of each variant at once
 the slowest one's simulation wall time giving K x 3600 / (wall x duration / sim seconds). Numbers depend on the
 machine and its load (printed): compare the ratios, not the times.
 
-Both variants must fly the same positions (a digest of every recorded position is compared);
+Both variants must fly the same positions: bit-identical (a digest of every recorded position),
+or every recorded position within POSITION_TOL_M (the tolerance of
+tests/ground/offline/test_same_results_as_before.py, where the order of the arithmetic changed);
 if they do not, the run stops with VariantsDiffer.
 
     .venv/bin/python scripts/bench_sweep.py [--base REV] [--sim-seconds S] [--runs K] [--workers K] [SCENARIO ...]
@@ -28,12 +30,16 @@ import tarfile
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scripts" / "scenarios"
 DEFAULT_SCENARIOS = (SCENARIOS / "paper.toml", SCENARIOS / "paper-measured.toml")
 DEFAULT_BASE = "73e747f"
 """The branch point of the second pass at the offline simulation's speed (issue 9)."""
 CACHE = Path(tempfile.gettempdir()) / "cloudtrack-bench-base"
+POSITION_TOL_M = 1e-9
+"""Recorded positions of two variants may differ by this much (a reordered sum, never a law)."""
 
 CHILD = r"""
 import hashlib, json, sys, time
@@ -47,6 +53,7 @@ t0 = time.perf_counter()
 run = simulate(scenario)
 wall = time.perf_counter() - t0
 pos = np.ascontiguousarray(run.record.pos_ned_m)
+np.save(sys.argv[4], pos)
 print(json.dumps({"wall_s": wall, "digest": hashlib.sha256(pos.tobytes()).hexdigest(),
                   "module": sim_module.__file__}))
 """
@@ -54,6 +61,28 @@ print(json.dumps({"wall_s": wall, "digest": hashlib.sha256(pos.tobytes()).hexdig
 
 class VariantsDiffer(RuntimeError):
     """The base and the current code flew different positions: the speed-up changed the results."""
+
+
+class Positions:
+    """The positions every run of one scenario flew, against the first run's."""
+
+    def __init__(self, scenario: str) -> None:
+        self.scenario = scenario
+        self.first: dict | None = None
+        self.max_diff_m = 0.0
+
+    def add(self, result: dict) -> None:
+        if self.first is None:
+            self.first = result
+        elif result["digest"] != self.first["digest"]:
+            a, b = self.first["pos_ned_m"], result["pos_ned_m"]
+            diff = float(np.max(np.abs(a - b))) if a.shape == b.shape else float("inf")
+            if not diff <= POSITION_TOL_M:
+                raise VariantsDiffer(f"{self.scenario}: runs fly positions {diff:.3g} m apart (> {POSITION_TOL_M:g} m)")
+            self.max_diff_m = max(self.max_diff_m, diff)
+
+    def same(self) -> str:
+        return "yes" if self.max_diff_m == 0.0 else f"to {self.max_diff_m:.1e} m"
 
 
 def base_tree(rev: str) -> Path:
@@ -80,18 +109,21 @@ def run_once(tree: Path, scenario: Path, sim_s: float) -> dict:
 def run_many(tree: Path, scenario: Path, sim_s: float, k: int) -> list[dict]:
     """k runs of the variant at `tree` at once, each in its own process: their results."""
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-    procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(tree), str(scenario), str(sim_s)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tree,
-                              env=env) for _ in range(k)]
-    outs = [p.communicate() for p in procs]
-    results = []
-    for p, (out, err) in zip(procs, outs):
-        if p.returncode != 0:
-            raise subprocess.CalledProcessError(p.returncode, p.args, out, err)
-        result = json.loads(out.strip().splitlines()[-1])
-        if not Path(result["module"]).resolve().is_relative_to(tree.resolve()):
-            raise RuntimeError(f"{tree}: imported {result['module']} instead of its own code")
-        results.append(result)
+    with tempfile.TemporaryDirectory() as tmp:
+        files = [Path(tmp) / f"pos-{i}.npy" for i in range(k)]
+        procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(tree), str(scenario), str(sim_s),
+                                   str(f)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  cwd=tree, env=env) for f in files]
+        outs = [p.communicate() for p in procs]
+        results = []
+        for p, (out, err), f in zip(procs, outs, files):
+            if p.returncode != 0:
+                raise subprocess.CalledProcessError(p.returncode, p.args, out, err)
+            result = json.loads(out.strip().splitlines()[-1])
+            if not Path(result["module"]).resolve().is_relative_to(tree.resolve()):
+                raise RuntimeError(f"{tree}: imported {result['module']} instead of its own code")
+            result["pos_ned_m"] = np.load(f)
+            results.append(result)
     return results
 
 
@@ -118,29 +150,26 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.sim_seconds:g} sim s per run, min of {args.runs} runs, variants taking turns")
     for path in args.scenarios:
         best = {"base": float("inf"), "current": float("inf")}
-        digests = set()
+        positions = Positions(path.name)
         for _ in range(args.runs):
             for name, tree in (("base", base), ("current", ROOT)):
                 r = run_once(tree, path, args.sim_seconds)
                 best[name] = min(best[name], r["wall_s"])
-                digests.add(r["digest"])
-        if len(digests) != 1:
-            raise VariantsDiffer(f"{path.name}: base and current fly different positions")
+                positions.add(r)
         duration_s = load_scenario(path).run.duration_s
         rtf = {k: args.sim_seconds / v for k, v in best.items()}
         print(f"{path.name}: real-time factor base {rtf['base']:.1f}, current {rtf['current']:.1f}, "
               f"ratio x{rtf['current'] / rtf['base']:.2f}; missions of {duration_s:g} s per hour on one "
               f"core: base {3600 * rtf['base'] / duration_s:.0f}, current "
-              f"{3600 * rtf['current'] / duration_s:.0f} (same positions: yes)", flush=True)
+              f"{3600 * rtf['current'] / duration_s:.0f} (same positions: {positions.same()})", flush=True)
         if args.workers:
             batch = {"base": float("inf"), "current": float("inf")}
             for _ in range(args.runs):
                 for name, tree in (("base", base), ("current", ROOT)):
                     results = run_many(tree, path, args.sim_seconds, args.workers)
                     batch[name] = min(batch[name], max(r["wall_s"] for r in results))  # the slowest
-                    digests.update(r["digest"] for r in results)
-            if len(digests) != 1:
-                raise VariantsDiffer(f"{path.name}: runs at once fly different positions")
+                    for r in results:
+                        positions.add(r)
             per_hour = {k: args.workers * 3600 * args.sim_seconds / (v * duration_s) for k, v in batch.items()}
             print(f"{path.name}: {args.workers} runs at once, missions of {duration_s:g} s per hour on this "
                   f"machine: base {per_hour['base']:.0f}, current {per_hour['current']:.0f} "

@@ -277,8 +277,8 @@ class GradientEstimate:
         vertical is not observed): how many standard errors the gradient stands clear of 0
         (worked out once: the ladder and the mission ask several times)."""
         k = 3 if self.vertical_observable else 2
-        se = float(np.linalg.norm(self.stderr_w[:k]))
-        g = float(np.linalg.norm(self.grad_w[:k]))
+        se = math.sqrt(sum(x * x for x in self.stderr_w[:k].tolist()))
+        g = math.sqrt(sum(x * x for x in self.grad_w[:k].tolist()))
         if se == 0.0:
             return math.inf if g > 0.0 else 0.0
         return g / se
@@ -316,11 +316,19 @@ biases g_z by H_xz D, which vanishes at the maximum's altitude (H_xz = (2 P / si
 accuracy, while the variance would scatter the climb command all the way."""
 
 
+_QUAD_SCALE = {k: np.where(iu == ju, 0.5, 1.0) for k, (iu, ju) in _QUAD_PAIRS.items()}
+"""The factor of each of _QUAD_PAIRS' columns: 1/2 on the diagonal."""
+
+
 def _quadratic_design(u: np.ndarray) -> np.ndarray:
     """Columns [1, u_1..u_k, u_i u_j (halved on the diagonal)]: c, g and H of the local model."""
-    iu, ju = _QUAD_PAIRS[u.shape[1]]
-    quad = u[:, iu] * u[:, ju] * np.where(iu == ju, 0.5, 1.0)
-    return np.hstack([np.ones((u.shape[0], 1)), u, quad])
+    k = u.shape[1]
+    iu, ju = _QUAD_PAIRS[k]
+    Phi = np.empty((u.shape[0], 1 + k + iu.shape[0]))
+    Phi[:, 0] = 1.0
+    Phi[:, 1:1 + k] = u
+    np.multiply(u[:, iu] * u[:, ju], _QUAD_SCALE[k], out=Phi[:, 1 + k:])
+    return Phi
 
 
 def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,
@@ -383,16 +391,40 @@ def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
     if B.shape[1] == 3:
         g, cov = B @ b, B @ C @ B.T
         return GradientEstimate(g, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, True, density)
-    U, sh, Vh_t = np.linalg.svd(B[:2].T, full_matrices=True)  # (q, 2) = U diag(sh) Vh_t
-    r = int(np.sum(sh >= HORIZONTAL_MIN_GAIN))  # singular values come sorted, largest first
-    P = (Vh_t[:r].T / sh[:r]) @ U[:, :r].T  # g_h = P b over the horizontal directions fixed
-    g_h = P @ b
-    se_h = np.sqrt(np.maximum(np.diag(P @ C @ P.T), 0.0))
-    blind = Vh_t[r:]
-    if blind.size:
-        se_h = np.where(np.abs(blind).max(axis=0) > 1e-6, math.inf, se_h)
+    g_h, se_h = _horizontal(b.tolist(), C.tolist(), B[:2].tolist())
     return GradientEstimate(np.array([g_h[0], g_h[1], 0.0]),
                             np.array([se_h[0], se_h[1], math.inf]), n, False, density)
+
+
+def _horizontal(b: list[float], C: list[list[float]], Bh: list[list[float]]):
+    """g_h from B_h^T g_h = b and its standard errors, in plain floats (q <= 2 observed
+    directions: numpy's call overhead is all of the cost). B_h (2, q) = V diag(sh) U^T, V's
+    columns and sh^2 the eigenvectors and eigenvalues of the 2 x 2 G = B_h B_h^T (closed
+    form); g_h = P b with P = V_r diag(1 / sh_r^2) V_r^T B_h over the r directions of gain
+    sh >= HORIZONTAL_MIN_GAIN (G^-1 B_h when both are), the others' components unknown."""
+    q = len(b)
+    g00 = sum(x * x for x in Bh[0])
+    g01 = sum(x * y for x, y in zip(Bh[0], Bh[1]))
+    g11 = sum(y * y for y in Bh[1])
+    mid, half = 0.5 * (g00 + g11), math.hypot(0.5 * (g00 - g11), g01)
+    theta = 0.5 * math.atan2(2.0 * g01, g00 - g11)
+    c, s = math.cos(theta), math.sin(theta)
+    eig = ((mid + half, (c, s)), (mid - half, (-s, c)))  # largest first
+    fixed = [(lam, v) for lam, v in eig if math.sqrt(max(lam, 0.0)) >= HORIZONTAL_MIN_GAIN]
+    if len(fixed) == 2:
+        det = g00 * g11 - g01 * g01
+        inv = ((g11 / det, -g01 / det), (-g01 / det, g00 / det))
+    else:
+        inv = tuple(tuple(sum(v[i] * v[j] / lam for lam, v in fixed) for j in range(2))
+                    for i in range(2))
+    P = [[inv[i][0] * Bh[0][m] + inv[i][1] * Bh[1][m] for m in range(q)] for i in range(2)]
+    g_h = [sum(P[i][m] * b[m] for m in range(q)) for i in range(2)]
+    var_h = [sum(P[i][m] * C[m][l] * P[i][l] for m in range(q) for l in range(q))
+             for i in range(2)]
+    se_h = [math.sqrt(max(v, 0.0)) for v in var_h]
+    for _, v in eig[len(fixed):]:  # a direction the solve does not reach: its components unknown
+        se_h = [math.inf if abs(v[i]) > 1e-6 else se_h[i] for i in range(2)]
+    return g_h, se_h
 
 
 def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
@@ -531,7 +563,9 @@ def estimate_gradient_patch(
     k = E.shape[1]
     u = (d @ E) / bandwidth_m
     z = np.log(y) + np.einsum("ij,ij->i", d, d) / sigma_m**2
-    Phi = np.hstack([np.ones((u.shape[0], 1)), u])
+    Phi = np.empty((u.shape[0], 1 + k))
+    Phi[:, 0] = 1.0
+    Phi[:, 1:] = u
     theta, cov, Vt_null = _weighted_fit(Phi, z, w, var / y**2, rcond, known)
     P = float(np.exp(theta[0]))
     g = slice(1, 1 + k)
