@@ -289,14 +289,16 @@ class GradientEstimate:
 
 
 def oracle_gradient(field, query_w: np.ndarray) -> GradientEstimate:
-    """The analytic gradient of a field (anything with .gradient and .density), stderr 0."""
+    """The analytic gradient of a field (anything with .density_and_gradient, e.g.
+    field.GaussianField), stderr 0."""
     q = np.asarray(query_w, dtype=float).reshape(3)
+    density, grad = field.density_and_gradient(q)
     return GradientEstimate(
-        grad_w=np.asarray(field.gradient(q), dtype=float).reshape(3),
+        grad_w=np.asarray(grad, dtype=float).reshape(3),
         stderr_w=np.zeros(3),
         n_samples=0,
         vertical_observable=True,
-        density=float(field.density(q)),
+        density=float(density),
     )
 
 

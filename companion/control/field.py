@@ -88,12 +88,23 @@ class GaussianField:
     def density(self, pos_w: np.ndarray) -> np.ndarray:
         """P_m = sum_i P_{m,i} (Eq. 23); (..., 3) -> (...)."""
         _, e = self._terms(pos_w)
-        return 0.5 * e.sum(-1)
+        return self._density(e)
 
     def gradient(self, pos_w: np.ndarray) -> np.ndarray:
         """grad P_m = sum_i -A_i / sigma_i^2 (p - p_i) exp(...) (Eq. 24); (..., 3) -> (..., 3),
         wind axes, density units per m."""
+        return self._gradient(*self._terms(pos_w))
+
+    def density_and_gradient(self, pos_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`density` and `gradient` at once, from one evaluation of the patches' terms."""
         d, e = self._terms(pos_w)
+        return self._density(e), self._gradient(d, e)
+
+    @staticmethod
+    def _density(e: np.ndarray) -> np.ndarray:
+        return 0.5 * e.sum(-1)
+
+    def _gradient(self, d: np.ndarray, e: np.ndarray) -> np.ndarray:
         return -np.einsum("...m,...mi->...i", e / self._sigmas2, d)
 
     def hessian(self, pos_w: np.ndarray) -> np.ndarray:
