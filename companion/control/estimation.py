@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -270,13 +271,14 @@ class GradientEstimate:
     density: float = math.nan
     """The fitted density at the query (the oracle's exact value)."""
 
-    @property
+    @cached_property
     def snr(self) -> float:
         """|grad| / |stderr| over the observed components (the horizontal ones when the
-        vertical is not observed): how many standard errors the gradient stands clear of 0."""
+        vertical is not observed): how many standard errors the gradient stands clear of 0
+        (worked out once: the ladder and the mission ask several times)."""
         k = 3 if self.vertical_observable else 2
-        se = float(np.linalg.norm(self.stderr_w[:k]))
-        g = float(np.linalg.norm(self.grad_w[:k]))
+        se = math.sqrt(sum(x * x for x in self.stderr_w[:k].tolist()))
+        g = math.sqrt(sum(x * x for x in self.grad_w[:k].tolist()))
         if se == 0.0:
             return math.inf if g > 0.0 else 0.0
         return g / se
@@ -287,14 +289,16 @@ class GradientEstimate:
 
 
 def oracle_gradient(field, query_w: np.ndarray) -> GradientEstimate:
-    """The analytic gradient of a field (anything with .gradient and .density), stderr 0."""
+    """The analytic gradient of a field (anything with .density_and_gradient, e.g.
+    field.GaussianField), stderr 0."""
     q = np.asarray(query_w, dtype=float).reshape(3)
+    density, grad = field.density_and_gradient(q)
     return GradientEstimate(
-        grad_w=np.asarray(field.gradient(q), dtype=float).reshape(3),
+        grad_w=np.asarray(grad, dtype=float).reshape(3),
         stderr_w=np.zeros(3),
         n_samples=0,
         vertical_observable=True,
-        density=float(field.density(q)),
+        density=float(density),
     )
 
 
@@ -314,11 +318,19 @@ biases g_z by H_xz D, which vanishes at the maximum's altitude (H_xz = (2 P / si
 accuracy, while the variance would scatter the climb command all the way."""
 
 
+_QUAD_SCALE = {k: np.where(iu == ju, 0.5, 1.0) for k, (iu, ju) in _QUAD_PAIRS.items()}
+"""The factor of each of _QUAD_PAIRS' columns: 1/2 on the diagonal."""
+
+
 def _quadratic_design(u: np.ndarray) -> np.ndarray:
     """Columns [1, u_1..u_k, u_i u_j (halved on the diagonal)]: c, g and H of the local model."""
-    iu, ju = _QUAD_PAIRS[u.shape[1]]
-    quad = u[:, iu] * u[:, ju] * np.where(iu == ju, 0.5, 1.0)
-    return np.hstack([np.ones((u.shape[0], 1)), u, quad])
+    k = u.shape[1]
+    iu, ju = _QUAD_PAIRS[k]
+    Phi = np.empty((u.shape[0], 1 + k + iu.shape[0]))
+    Phi[:, 0] = 1.0
+    Phi[:, 1:1 + k] = u
+    np.multiply(u[:, iu] * u[:, ju], _QUAD_SCALE[k], out=Phi[:, 1 + k:])
+    return Phi
 
 
 def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,
@@ -368,35 +380,63 @@ def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
     horizontal gradient from B_h^T g_h = b (B_h the horizontal rows of B), each horizontal
     direction the solve reaches with a gain below HORIZONTAL_MIN_GAIN unknown (module doc).
     """
-    k = E.shape[1]
-    Q = np.eye(k)
+    if not np.isfinite(cov_k).all():
+        return _unknown(n, density)
     if g_null.size:
         _, sn, Vn = np.linalg.svd(g_null, full_matrices=True)
         Q = Vn[int(np.sum(sn > 1e-6)):]
-    if not np.all(np.isfinite(cov_k)) or Q.shape[0] == 0:
-        return _unknown(n, density)
-    b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
+        if Q.shape[0] == 0:
+            return _unknown(n, density)
+        b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
+    else:  # Q = I: every direction of k-space observed
+        b, C, B = grad_k, cov_k, E
     if B.shape[1] == 3:
         g, cov = B @ b, B @ C @ B.T
         return GradientEstimate(g, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, True, density)
-    U, sh, Vh_t = np.linalg.svd(B[:2].T, full_matrices=True)  # (q, 2) = U diag(sh) Vh_t
-    r = int(np.sum(sh >= HORIZONTAL_MIN_GAIN))  # singular values come sorted, largest first
-    P = (Vh_t[:r].T / sh[:r]) @ U[:, :r].T  # g_h = P b over the horizontal directions fixed
-    g_h = P @ b
-    se_h = np.sqrt(np.maximum(np.diag(P @ C @ P.T), 0.0))
-    blind = Vh_t[r:]
-    if blind.size:
-        se_h = np.where(np.abs(blind).max(axis=0) > 1e-6, math.inf, se_h)
+    g_h, se_h = _horizontal(b.tolist(), C.tolist(), B[:2].tolist())
     return GradientEstimate(np.array([g_h[0], g_h[1], 0.0]),
                             np.array([se_h[0], se_h[1], math.inf]), n, False, density)
+
+
+def _horizontal(b: list[float], C: list[list[float]], Bh: list[list[float]]):
+    """g_h from B_h^T g_h = b and its standard errors, in plain floats (q <= 2 observed
+    directions: numpy's call overhead is all of the cost). B_h (2, q) = V diag(sh) U^T, V's
+    columns and sh^2 the eigenvectors and eigenvalues of the 2 x 2 G = B_h B_h^T (closed
+    form); g_h = P b with P = V_r diag(1 / sh_r^2) V_r^T B_h over the r directions of gain
+    sh >= HORIZONTAL_MIN_GAIN (G^-1 B_h when both are), the others' components unknown."""
+    q = len(b)
+    g00 = sum(x * x for x in Bh[0])
+    g01 = sum(x * y for x, y in zip(Bh[0], Bh[1]))
+    g11 = sum(y * y for y in Bh[1])
+    mid, half = 0.5 * (g00 + g11), math.hypot(0.5 * (g00 - g11), g01)
+    theta = 0.5 * math.atan2(2.0 * g01, g00 - g11)
+    c, s = math.cos(theta), math.sin(theta)
+    eig = ((mid + half, (c, s)), (mid - half, (-s, c)))  # largest first
+    fixed = [(lam, v) for lam, v in eig if math.sqrt(max(lam, 0.0)) >= HORIZONTAL_MIN_GAIN]
+    if len(fixed) == 2:
+        det = g00 * g11 - g01 * g01
+        inv = ((g11 / det, -g01 / det), (-g01 / det, g00 / det))
+    else:
+        inv = tuple(tuple(sum(v[i] * v[j] / lam for lam, v in fixed) for j in range(2))
+                    for i in range(2))
+    P = [[inv[i][0] * Bh[0][m] + inv[i][1] * Bh[1][m] for m in range(q)] for i in range(2)]
+    g_h = [sum(P[i][m] * b[m] for m in range(q)) for i in range(2)]
+    var_h = [sum(P[i][m] * C[m][l] * P[i][l] for m in range(q) for l in range(q))
+             for i in range(2)]
+    se_h = [math.sqrt(max(v, 0.0)) for v in var_h]
+    for _, v in eig[len(fixed):]:  # a direction the solve does not reach: its components unknown
+        se_h = [math.inf if abs(v[i]) > 1e-6 else se_h[i] for i in range(2)]
+    return g_h, se_h
 
 
 def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
             bandwidth_m: float, sample_var: np.ndarray | None):
     """Offsets from the query, values, locality weights and variances (None: unknown) of the
-    samples no older than max_age_s (nor the window's own max_age_s) at t_s."""
+    samples no older than max_age_s (nor the window's own max_age_s) at t_s: the window is
+    oldest first, so they are its last ones, taken as a slice."""
     q = np.asarray(query_w, dtype=float).reshape(3)
-    keep = (t_s - window.t_s) <= min(max_age_s, window.max_age_s)
+    keep = slice(window.n_samples - int(np.count_nonzero(
+        (t_s - window.t_s) <= min(max_age_s, window.max_age_s))), None)
     d = window.pos_w_m[keep] - q
     w = np.exp(-0.5 * np.einsum("ij,ij->i", d, d) / bandwidth_m**2)
     var = None if sample_var is None else np.asarray(sample_var, dtype=float)[keep]
@@ -513,8 +553,11 @@ def estimate_gradient_patch(
     d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
     pos = y > 0.0
     known = var is not None
-    d, y = d[pos], y[pos]
-    var = var[pos] if known else np.ones_like(y)
+    if not pos.all():
+        d, y = d[pos], y[pos]
+        var = var[pos] if known else None
+    if not known:
+        var = np.ones_like(y)
     w = w[pos] * y**2 / var
     E = _spanned(d, w, min_extent_m)
     if E is None:
@@ -522,7 +565,9 @@ def estimate_gradient_patch(
     k = E.shape[1]
     u = (d @ E) / bandwidth_m
     z = np.log(y) + np.einsum("ij,ij->i", d, d) / sigma_m**2
-    Phi = np.hstack([np.ones((u.shape[0], 1)), u])
+    Phi = np.empty((u.shape[0], 1 + k))
+    Phi[:, 0] = 1.0
+    Phi[:, 1:] = u
     theta, cov, Vt_null = _weighted_fit(Phi, z, w, var / y**2, rcond, known)
     P = float(np.exp(theta[0]))
     g = slice(1, 1 + k)
