@@ -225,7 +225,9 @@ class MissionConfig(Section):
         "search_heading_deg", "deg", "Heading (wind frame) of the first search leg after each "
         "release, in release order; past its end the searchers keep their heading", ())
     search_leg_m: float = number("search_leg", "m", "First leg of the expanding-square search; "
-                                 "legs grow by this every two turns", 300.0, gt=0)
+                                 "legs grow by this every two turns. 0: derived, 2 sigma plus "
+                                 "the group's cross-track width (the found patches' sigma, "
+                                 "before any the narrowest maximum's)", 0.0, ge=0)
 
 
 @dataclass(frozen=True)

@@ -384,9 +384,13 @@ def _split(group: GroupState, obs: GroupObservation, params: MissionParams,
 
 
 def _start_search(group: GroupState, obs: GroupObservation, params: MissionParams) -> SearchState:
-    """An expanding square from the leader, on its heading; a group of one weaves."""
+    """An expanding square from the leader, on its heading, its tracks spaced for the patch
+    width found so far and the group's own width (MissionParams.search_leg_for); a group of
+    one weaves."""
     weave = math.radians(params.lone_weave_deg) if len(group.members) == 1 else 0.0
-    return start_search(obs.leader.pos_w_m, obs.leader.chi, params.search_leg_m, obs.t_s,
+    sigmas = [p.sigma_m for p in group.cancelled]
+    leg = params.search_leg_for(group.members, float(np.mean(sigmas)) if sigmas else None)
+    return start_search(obs.leader.pos_w_m, obs.leader.chi, leg, obs.t_s,
                         weave, params.weave_wavelength_m)
 
 

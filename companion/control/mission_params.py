@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 from cloudtrack.scenario import HOLDER_POLICIES, GuidanceConfig, MissionConfig
 
 if TYPE_CHECKING:
     from companion.control.estimation import FitSettings
 
+PAPER_SIGMA_M = 120.0
+"""The paper's patch width: the search's sigma for a MissionParams read without the field."""
 LOST_TIME_S = 10.0
 """Default: TRACK -> SEARCH after the gradient has been insignificant this long."""
 
@@ -33,6 +35,23 @@ def lone_weave(min_extent_m: float, lone_window_s: float, speed_mps: float,
     amp_m = 2.0 * math.sqrt(2.0) * min_extent_m
     wavelength_m = max(speed_mps * lone_window_s, 2.0 * math.pi * math.sqrt(amp_m * L1_m))
     return math.degrees(2.0 * math.pi * amp_m / wavelength_m), wavelength_m
+
+
+def search_spacing_m(sigma_m: float, cross_width_m: float) -> float:
+    """Track spacing S of the expanding-square search (search.py: legs L, L, 2L, 2L, ... put
+    neighbouring tracks L apart), derived: S = 2 sigma + W.
+
+    A patch P = A/2 exp(-d^2 / sigma^2) (Eq. 23) is steepest at d = sigma / sqrt 2, |grad P| =
+    (sqrt 2 / sigma) (A/2) e^(-1/2); at d = sigma it is still (2 / sigma) (A/2) e^(-1), 86 % of
+    that. The group's slots sample a swath W wide across the track (W: the cross-track extent
+    of its slots, 0 for one UAV), so tracks 2 sigma + W apart leave no point farther than sigma
+    from a swath: every patch of width sigma or more is passed where its gradient is at least
+    86 % of its steepest, and one the search does not see there stands out of the noise
+    nowhere. A wider spacing could pass a patch in its flat tail; a narrower one only repeats
+    ground. The paper's triangle (sigma 120 m, W 40 m): 280 m; its lone searcher 240 m."""
+    if not (sigma_m > 0 and cross_width_m >= 0):
+        raise ValueError(f"sigma must be > 0 and the width >= 0, got {sigma_m!r}, {cross_width_m!r}")
+    return 2.0 * sigma_m + cross_width_m
 
 
 def release_tolerance_rad(speed_mps: float, L1_m: float, dt_s: float) -> float:
@@ -68,8 +87,10 @@ class MissionParams:
     """The searchers subtract this multiple of a found patch (Section 3.1)."""
     search_heading_deg: tuple[float, ...]
     """Forced-leg heading after the k-th release, wind frame, degrees."""
-    search_leg_m: float
-    """First leg L of the expanding-square search (search.py)."""
+    search_leg_m: float | None
+    """First leg L of the expanding-square search (search.py); None: derived per group,
+    `search_spacing_m` of the patch width (the found patches' mean sigma, before any the
+    scenario's narrowest, `search_sigma_m`) and the group's cross-track width."""
     significance: float
     """z: the gradient is used when |grad| exceeds z standard errors."""
     holding_radius_m: float
@@ -84,13 +105,25 @@ class MissionParams:
     """Distance along a search leg of one weave period."""
     release_heading_tol_rad: float = RELEASE_HEADING_TOL_RAD
     """A converged group splits when its leader heads the release heading this closely."""
+    search_sigma_m: float | None = None
+    """The narrowest patch width expected (the scenario's), for a derived search before any
+    patch is found; None: the leg must be given."""
+    slot_cross_m: tuple[float, ...] = ()
+    """Cross-track offset (leader frame y, m) of each UAV's slot, UAV k at row k - 1: a group's
+    swath width for the derived search spacing."""
 
     def __post_init__(self) -> None:
         if self.holder_policy not in HOLDER_POLICIES:
             raise MissionParamsError(
                 "holder_policy", f"must be one of {', '.join(HOLDER_POLICIES)}; got {self.holder_policy!r}"
             )
-        for name in ("converge_time_s", "converge_tol_m", "cancel_scale", "search_leg_m",
+        if self.search_leg_m is None and self.search_sigma_m is None:
+            raise MissionParamsError("search_leg_m", "must be given when search_sigma_m is not")
+        for name in ("search_leg_m", "search_sigma_m"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise MissionParamsError(name, f"must be > 0 or None, got {value!r}")
+        for name in ("converge_time_s", "converge_tol_m", "cancel_scale",
                      "significance", "holding_radius_m", "lost_time_s", "weave_wavelength_m",
                      "release_heading_tol_rad"):
             if not getattr(self, name) > 0:
@@ -100,13 +133,27 @@ class MissionParams:
         if self.leave_margin_m is not None and not self.leave_margin_m > 0:
             raise MissionParamsError("leave_margin_m", f"must be > 0 or None, got {self.leave_margin_m!r}")
         object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
+        object.__setattr__(self, "slot_cross_m", tuple(float(y) for y in self.slot_cross_m))
+
+    def search_leg_for(self, members: tuple[int, ...], sigma_m: float | None) -> float:
+        """The search leg of a group of these UAVs: the scenario's, else `search_spacing_m` of
+        sigma_m (None: search_sigma_m) and the members' cross-track width."""
+        if self.search_leg_m is not None:
+            return self.search_leg_m
+        y = [self.slot_cross_m[m - 1] for m in members if 0 < m <= len(self.slot_cross_m)]
+        width = max(y) - min(y) if y else 0.0
+        return search_spacing_m(self.search_sigma_m if sigma_m is None else sigma_m, width)
 
     @classmethod
     def from_config(cls, mission_cfg: MissionConfig, guidance_cfg: GuidanceConfig, *,
-                    dt_s: float | None = None, fit: FitSettings | None = None) -> "MissionParams":
+                    dt_s: float | None = None, fit: FitSettings | None = None,
+                    sigma_m: float | None = None,
+                    offsets_l_m: Sequence[Sequence[float]] = ()) -> "MissionParams":
         """The scenario's [mission] and [guidance]; dt_s (the control period) derives the
-        release tolerance, fit (estimation.FitSettings) the weave; without them, the paper
-        world's; the rest keep their defaults."""
+        release tolerance, fit (estimation.FitSettings) the weave, sigma_m (the narrowest
+        patch) and offsets_l_m (the formation's slots) the search spacing when
+        `mission.search_leg` is 0; without them, the paper world's; the rest keep their
+        defaults."""
         V, L1 = float(guidance_cfg.speed_mps), float(guidance_cfg.L1_m)
         weave_deg, wavelength_m = (LONE_WEAVE_DEG, WEAVE_WAVELENGTH_M) if fit is None else \
             lone_weave(fit.min_extent_m, fit.lone.window_s, V, L1)
@@ -116,11 +163,13 @@ class MissionParams:
             converge_tol_m=mission_cfg.converge_tol_m,
             cancel_scale=mission_cfg.cancel_scale,
             search_heading_deg=tuple(mission_cfg.search_heading_deg),
-            search_leg_m=mission_cfg.search_leg_m,
+            search_leg_m=mission_cfg.search_leg_m or None,
             significance=guidance_cfg.significance,
             holding_radius_m=guidance_cfg.holding_radius_m,
             lone_weave_deg=weave_deg,
             weave_wavelength_m=wavelength_m,
             release_heading_tol_rad=(RELEASE_HEADING_TOL_RAD if dt_s is None
                                      else release_tolerance_rad(V, L1, dt_s)),
+            search_sigma_m=PAPER_SIGMA_M if sigma_m is None else float(sigma_m),
+            slot_cross_m=tuple(float(o[1]) for o in offsets_l_m),
         )

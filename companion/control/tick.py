@@ -112,8 +112,10 @@ class ControlParams:
             gains=scenario.avoidance,
             limits=vehicle,
             speed_loop=speed_loop,
-            mission=mission.MissionParams.from_config(scenario.mission, scenario.guidance,
-                                                      dt_s=dt_s, fit=fit),
+            mission=mission.MissionParams.from_config(
+                scenario.mission, scenario.guidance, dt_s=dt_s, fit=fit,
+                sigma_m=min(float(m.sigma_m) for m in scenario.field.maxima),
+                offsets_l_m=scenario.formation.offsets_l_m),
             wind=wind,
             offsets_l_m=np.asarray(scenario.formation.offsets_l_m, dtype=float),
             truth=GaussianField.from_maxima(scenario.field.maxima, wind) if oracle else None,
@@ -160,7 +162,8 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     leader follows it from t = 0); once patches are cancelled, the standard error their
     estimates leave (`_cancel_stderr`). Measured: the local quadratic fit over the group members'
     recent samples (estimation.py), each weighted by its variance under the sensor's noise model
-    (taken at the raw reading) and corrected by the cancelled patches' modelled density.
+    (taken at the raw reading) and corrected by the cancelled patches' modelled density, its
+    standard error widened by theirs (`_with_cancel_stderr`).
     """
     cancel = cancelled_field(group)
     if params.truth is not None:
@@ -189,10 +192,25 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
                                                params.fit, levels, var)
         noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
         if est.density > PATCH_MIN_DENSITY_SNR * noise:
-            return est
+            return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
         # the log-density model holds only well above the noise; below it the density model
         # does, as far as the samples' spread (a weaving searcher's) lets it see
-    return estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
+    est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
+    return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
+
+
+def _with_cancel_stderr(est: GradientEstimate, group: mission.GroupState, cancel: GaussianField,
+                        pos_w_m: np.ndarray, params: ControlParams) -> GradientEstimate:
+    """A measured gradient of the field minus the cancelled patches carries their uncertainty
+    too (`_cancel_stderr`, independent of the sensor's, so added in quadrature): without it a
+    search released from a patch of sigma 228 m estimated 1 % narrow acquired the residue's
+    slope 310 m out (snr ~ 4 on the sensor noise alone, ~ 1.4 with the patch's margin),
+    followed it outwards and lost it, again and again, and never searched for the next
+    patch."""
+    if not group.cancelled:
+        return est
+    c = _cancel_stderr(cancel, pos_w_m, params.mission.cancel_scale)
+    return replace(est, stderr_w=np.sqrt(np.asarray(est.stderr_w, dtype=float) ** 2 + c * c))
 
 
 def _cancel_stderr(cancel: GaussianField, pos_w_m: np.ndarray, cancel_scale: float) -> float:

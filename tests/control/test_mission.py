@@ -18,6 +18,7 @@ from companion.control.guidance import fly_heading, initial_leader, track_gradie
 from companion.control.leader import LeaderState
 from companion.control.mission import (
     FlyHeading,
+    FoundPatch,
     GroupObservation,
     MissionParams,
     MissionParamsError,
@@ -423,3 +424,24 @@ def test_released_searchers_leave_a_maximum_estimated_1m_off_and_reach_the_next(
     assert np.linalg.norm(second.center_w_m - C2) < 2.0
     assert second.holder == 1
     assert kinds(events)[-2:] == ["converged", "hold"]
+
+
+@pytest.mark.parametrize("members, sigma_m, leg_m", [((1, 2, 3), None, 2 * 150.0 + 40.0),
+                                                     ((1, 2), 120.0, 2 * 120.0 + 20.0),
+                                                     ((1,), 120.0, 2 * 120.0)])
+def test_the_search_spaces_its_tracks_by_the_patch_width_and_the_groups_swath(members, sigma_m, leg_m):
+    """The expanding square's tracks lie L apart; L = 2 sigma + W (mission_params.search_spacing_m):
+    the patch width found so far (before any, the scenario's narrowest) and the cross-track
+    width of the group's slots (the paper's triangle: 40 m; its pair 20 m; one UAV 0)."""
+    # Given a scenario whose narrowest patch is 150 m wide, flown by the paper's triangle, and
+    # a group of some of its UAVs that has handed off patches sigma_m wide (or none)
+    sc = load_scenario("scripts/scenarios/paper.toml")
+    p = MissionParams.from_config(sc.mission, sc.guidance, sigma_m=150.0,
+                                  offsets_l_m=sc.formation.offsets_l_m)
+    found = () if sigma_m is None else (FoundPatch(CENTER, 120.0, sigma_m, 3, 0.0),)
+    group = replace(initial_groups(3)[0], members=members, cancelled=found)
+    # When it searches where the gradient is insignificant
+    obs = insignificant_obs(0.0, np.array([900.0, 900.0, -100.0]), 0.0)
+    group = step_group(group, obs, p).groups[0]
+    # Then the first leg (and the tracks' spacing) is 2 sigma + W
+    assert group.phase is Phase.SEARCH and group.search.leg_length_m == pytest.approx(leg_m)

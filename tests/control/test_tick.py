@@ -1,6 +1,7 @@
 """The tick's gradient (companion/control/tick.py): measured and oracle agree on the field a
 group follows, which is the cloud minus the patches it has handed off (Section 3.1)."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 from cloudtrack.scenario import load_scenario
 from companion.control import mission
 from companion.control.estimation import add_samples, empty_window
+from companion.control.field import GaussianField
 from companion.control.guidance import initial_leader, track_gradient
 from companion.control.tick import ControlParams, group_gradient, group_tick
 
@@ -68,3 +70,45 @@ def test_oracle_leader_follows_the_analytic_gradient_from_t_0(distance_m):
     expected = track_gradient(leader, g, params.guidance, params.dt_s)
     np.testing.assert_allclose(tick.leader.pos_w_m, expected.pos_w_m)
     assert tick.leader.chi_dot == pytest.approx(expected.chi_dot)
+
+
+def tangential_triangle_samples(cloud, centre, radius_m, bearing_rad, seconds=4.0):
+    """The paper's triangle flying the tangent (clockwise) radius_m from `centre` at 16 m/s:
+    its noise-free samples of `cloud` over `seconds` at 25 Hz, and its leader at the end."""
+    heading = bearing_rad + np.pi / 2
+    fwd = np.array([np.cos(heading), np.sin(heading), 0.0])
+    right = np.array([-np.sin(heading), np.cos(heading), 0.0])
+    start = centre + radius_m * np.array([np.cos(bearing_rad), np.sin(bearing_rad), 0.0])
+    window = empty_window(20.0, 4000)
+    for k in range(int(seconds * 25) + 1):
+        t, lead = k * 0.04, start + 16.0 * k * 0.04 * fwd
+        pos = np.stack([lead, lead - 20 * fwd - 20 * right, lead - 20 * fwd + 20 * right])
+        window = add_samples(window, t, pos, cloud.density(pos), np.array([1, 2, 3]))
+    return window, initial_leader(lead, heading, 0.0, 16.0, t)
+
+
+def test_searchers_do_not_follow_the_residue_of_a_patch_estimated_a_percent_narrow():
+    """Section 3.1's cancellation is only as good as the patch estimate: world 5 of
+    robustness.toml (seed 1) estimated a patch of sigma 227.8 m as 225.8 m (A 100.6 for 102.8)
+    and its searchers, 310 m out, acquired the residue's slope on the sensor noise alone, flew
+    it outwards and lost it, again and again. The measured gradient carries the cancelled
+    patch's own uncertainty (as the oracle's does), so the residue does not count."""
+    # Given the searchers of a group that cancelled that estimate 1.2x, 310 m from its centre,
+    # reading a sensor ten times quieter than paper-measured's (the slope is then clear of it)
+    params = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper-measured.toml"))
+    params = replace(params, sensor=params.sensor.with_noise_std(0.05))
+    truth = GaussianField.empty().with_patches(FIRST[None], np.array([102.8]), np.array([227.8]))
+    held = mission.FoundPatch(FIRST, 1.2 * 100.6, 225.8, 3, 0.0)
+    group = mission.GroupState(0, (1, 2, 3), mission.Phase.SEARCH, cancelled=(held,))
+    window, leader = tangential_triangle_samples(truth, FIRST, 310.0, 0.3)
+    # When they estimate the gradient they follow
+    est = group_gradient(group, leader, params, window)
+    # Then the residue's slope is seen (outwards), but it does not stand out of the patch's
+    # uncertainty: the gradient is not significant, the searchers keep searching
+    assert est.grad_w[:2] @ (leader.pos_w_m - FIRST)[:2] > 0
+    assert not est.significant(params.mission.significance)
+    # while a real patch of the paper's width, 3 of its sigma beyond, stands out at 1 sigma
+    nxt = FIRST + np.array([0.0, 3 * 227.8, 0.0])
+    both = truth.with_patches(nxt[None], np.array([100.0]), np.array([120.0]))
+    window, leader = tangential_triangle_samples(both, nxt, 120.0, np.pi)
+    assert group_gradient(group, leader, params, window).significant(params.mission.significance)
