@@ -36,7 +36,8 @@ The leg's heading is `search_heading_deg[k]` for the k-th release (k = 0, 1, ...
 when the list has one, else the heading of approach: the bearing from where the group acquired
 the gradient to the found centre, so the searchers carry on in the direction they came. The next
 maximum is then the one whose basin the leg ends in (or the nearest one the gradient and the
-expanding-square search started from there lead to), independent of the release phase.
+expanding-square search lead to: a square about the found patch, its tracks 2 sigma + W apart,
+mission_params.search_spacing_m), independent of the release phase.
 `search_heading_deg` thus decides the order of the maxima; without it the searchers keep going.
 
 Everything here is pure: no I/O, no clock (time is `obs.t_s`), immutable states in and out.
@@ -271,9 +272,11 @@ def _step_search(group: GroupState, obs: GroupObservation, params: MissionParams
                  significant: bool, events: list[MissionEvent]) -> GroupState:
     pos, t = obs.leader.pos_w_m, obs.t_s
     if group.forced_leg is not None:
-        if not group.forced_leg.done(pos):
+        leg = group.forced_leg
+        if not leg.done(pos):
             return group
-        group = replace(group, forced_leg=None)
+        group = replace(group, forced_leg=None,
+                        search=_start_search(group, obs, params, leg.center_w_m, leg.heading_rad))
         _event(events, "released", t, group.group_id,
                text=f"group {group.group_id} past the found maximum at {_fmt(pos)}: searching")
     if significant:
@@ -297,7 +300,7 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
             return (replace(group, lost_since_s=lost_since),)
         _event(events, "gradient_lost", t, group.group_id,
                text=f"group {group.group_id} lost the gradient at {_fmt(pos)}: searching")
-        return (replace(group, phase=Phase.SEARCH, search=_start_search(group, obs, params),
+        return (replace(group, phase=Phase.SEARCH, search=_search_after_loss(group, obs, params),
                         lost_since_s=None, window=None, estimate_w_m=None),)
     r_d, grad_w = params.holding_radius_m, np.asarray(obs.grad.grad_w, dtype=float)
     group = replace(group, lost_since_s=None, estimate_w_m=_frozen(maximum_estimate(pos, grad_w, r_d)))
@@ -383,15 +386,36 @@ def _split(group: GroupState, obs: GroupObservation, params: MissionParams,
     return remaining, hold
 
 
-def _start_search(group: GroupState, obs: GroupObservation, params: MissionParams) -> SearchState:
-    """An expanding square from the leader, on its heading, its tracks spaced for the patch
-    width found so far and the group's own width (MissionParams.search_leg_for); a group of
-    one weaves."""
+def _start_search(group: GroupState, obs: GroupObservation, params: MissionParams,
+                  origin_w_m: np.ndarray | None = None,
+                  heading_rad: float | None = None) -> SearchState:
+    """An expanding square about `origin_w_m` (default the leader), its first leg on
+    `heading_rad` (default the leader's), its tracks spaced for the patch width found so far
+    and the group's own width (MissionParams.search_leg_for); a group of one weaves.
+
+    After a release the square is centred on the found patch, not on where the forced leg
+    ends: the next patch lies some sigma from the found one in a direction nobody knows, and
+    the square's rings about the found centre (S, 2S, ... out) reach every direction alike,
+    where rings about the leg's end (r_d + sigma past the centre) reach the far side of the
+    found patch one ring later. The leader starts on the first leg's line (the leg's progress
+    is measured from the origin), so nothing turns back to the centre first."""
     weave = math.radians(params.lone_weave_deg) if len(group.members) == 1 else 0.0
     sigmas = [p.sigma_m for p in group.cancelled]
     leg = params.search_leg_for(group.members, float(np.mean(sigmas)) if sigmas else None)
-    return start_search(obs.leader.pos_w_m, obs.leader.chi, leg, obs.t_s,
-                        weave, params.weave_wavelength_m)
+    origin = obs.leader.pos_w_m if origin_w_m is None else origin_w_m
+    heading = obs.leader.chi if heading_rad is None else heading_rad
+    return start_search(origin, heading, leg, obs.t_s, weave, params.weave_wavelength_m)
+
+
+def _search_after_loss(group: GroupState, obs: GroupObservation, params: MissionParams) -> SearchState:
+    """The search a tracking group goes back to when its gradient is lost: before any release
+    an expanding square from the leader; after one, the square about the last found patch
+    (`_start_search`), its first leg along the bearing from that patch to the leader."""
+    if not group.cancelled:
+        return _start_search(group, obs, params)
+    centre = group.cancelled[-1].center_w_m
+    d = obs.leader.pos_w_m[:2] - centre[:2]
+    return _start_search(group, obs, params, centre, math.atan2(d[1], d[0]))
 
 
 def _holder(group: GroupState, obs: GroupObservation, params: MissionParams) -> int:

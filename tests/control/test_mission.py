@@ -18,6 +18,7 @@ from companion.control.guidance import fly_heading, initial_leader, track_gradie
 from companion.control.leader import LeaderState
 from companion.control.mission import (
     FlyHeading,
+    ForcedLeg,
     FoundPatch,
     GroupObservation,
     MissionParams,
@@ -445,3 +446,38 @@ def test_the_search_spaces_its_tracks_by_the_patch_width_and_the_groups_swath(me
     group = step_group(group, obs, p).groups[0]
     # Then the first leg (and the tracks' spacing) is 2 sigma + W
     assert group.phase is Phase.SEARCH and group.search.leg_length_m == pytest.approx(leg_m)
+
+
+def test_after_the_forced_leg_the_searchers_square_is_centred_on_the_found_patch():
+    """The next patch lies some sigma from the found one in a direction nobody knows: the
+    expanding square after a release rings the found centre (its first leg's progress counted
+    from there), so its first ring, 2S wide, passes every direction within S of the centre;
+    a square about the leg's end (r_d + sigma past the centre) left the far side of the found
+    patch for its second ring."""
+    # Given a pair of searchers released from a patch (sigma 120 m) found at CENTER, flying
+    # their forced leg north from the holding circle, where no gradient stands out
+    p = params(search_leg_m=None, search_sigma_m=120.0, slot_cross_m=(0.0, -20.0, 20.0))
+    patch = FoundPatch(CENTER, 1.2 * 100.0, 120.0, 3, 0.0)
+    group = replace(initial_groups(3)[0], members=(1, 2), cancelled=(patch,), releases=1,
+                    forced_leg=ForcedLeg(0.0, CENTER, R_D + 120.0))
+    pos, chi, path = CENTER + np.array([0.0, -R_D, 0.0]), 0.0, []
+    # When they fly the leg and the search for five legs of it
+    t, legs = 0.0, []
+    while group.search is None or group.search.leg_index < 5:
+        obs = insignificant_obs(t, pos, chi)
+        group = step_group(group, obs, p).groups[0]
+        chi = leader_command(group, obs, p).chi_d_rad
+        pos, t = pos + V * DT * np.array([math.cos(chi), math.sin(chi), 0.0]), t + DT
+        if group.search is not None:
+            path.append(pos - CENTER)
+            legs.append(group.search.leg_index)
+    # Then the square's tracks (S = 2 x 120 + 20 m) ring the found centre: its first legs lie
+    # S from it north and south, and the search goes (all but) once round it
+    S = 2 * 120.0 + 20.0
+    assert group.search.leg_length_m == pytest.approx(S)
+    path, legs = np.array(path), np.array(legs)
+    first_ring = path[legs < 4]
+    assert first_ring[:, 0].max() == pytest.approx(S, abs=0.05 * S)
+    assert first_ring[:, 0].min() == pytest.approx(-S, abs=0.05 * S)
+    turned = np.unwrap(np.arctan2(path[:, 1], path[:, 0]))
+    assert abs(turned[-1] - turned[0]) > 1.9 * math.pi
