@@ -22,19 +22,35 @@ LOST_TIME_S = 10.0
 
 
 def lone_weave(min_extent_m: float, lone_window_s: float, speed_mps: float,
-               L1_m: float) -> tuple[float, float]:
-    """(weave amplitude deg, wavelength m) of a lone searcher (search.py), derived.
+               L1_m: float, T_chi_s: float) -> tuple[float, float]:
+    """(commanded weave amplitude deg, wavelength m) of a lone searcher (search.py), derived.
 
     chi = leg + w cos(2 pi s / lambda) swings the UAV A = w lambda / 2 pi to either side, and
     over a whole period its samples spread A / sqrt 2 across the leg. The lone observer sees a
     direction once its window's samples spread twice the fit's floor e there
     (estimation.FitSettings), so A = 2 sqrt 2 e and one period per lone window, lambda = V T_L;
     the weave's peak turn rate (2 pi)^2 V A / lambda^2 must stay within half of Eq. (12)'s
-    2 V / L1, so lambda >= 2 pi sqrt(A L1). The paper's world (e = 4 m, T_L = 8.4 s, L1 =
-    80 m): 21.5 deg over 189 m."""
+    2 V / L1, so lambda >= 2 pi sqrt(A L1).
+
+    The leader does not fly the commanded heading but its response: Eq. (12) linearised turns
+    it at k (chi_d - chi), k = 2 V / L1, through the rate filter (16) of time constant T_chi,
+    so chi / chi_d = k / (k - omega^2 T_chi + j omega) at the weave's omega = 2 pi V / lambda
+    (`heading_loop_gain`). The weave commanded is A's heading swing divided by that gain: the
+    paper's world (e = 4 m, T_L = 8.4 s, L1 = 80 m, T_chi = 0.5 s) flies 21.5 deg over 189 m
+    for gain 0.68, commanded 31.8 deg; commanded 21.5 deg it swung 14.5 deg, 7.6 m, and its
+    samples spread less than e at half the weave's phases (README, the search)."""
     amp_m = 2.0 * math.sqrt(2.0) * min_extent_m
     wavelength_m = max(speed_mps * lone_window_s, 2.0 * math.pi * math.sqrt(amp_m * L1_m))
-    return math.degrees(2.0 * math.pi * amp_m / wavelength_m), wavelength_m
+    gain = heading_loop_gain(2.0 * math.pi * speed_mps / wavelength_m, speed_mps, L1_m, T_chi_s)
+    return math.degrees(2.0 * math.pi * amp_m / wavelength_m / gain), wavelength_m
+
+
+def heading_loop_gain(omega_rps: float, speed_mps: float, L1_m: float, T_chi_s: float) -> float:
+    """|chi / chi_d| of the leader's heading loop at angular frequency omega: Eq. (12) for small
+    errors, chi_dot_r = k (chi_d - chi) with k = 2 V / L1, through Eq. (16), T_chi chi_ddot =
+    chi_dot_r - chi_dot; so chi / chi_d = k / (T_chi s^2 + s + k) at s = j omega."""
+    k = 2.0 * speed_mps / L1_m
+    return k / abs(complex(k - omega_rps**2 * T_chi_s, omega_rps))
 
 
 def search_spacing_m(sigma_m: float, cross_width_m: float) -> float:
@@ -61,7 +77,7 @@ def release_tolerance_rad(speed_mps: float, L1_m: float, dt_s: float) -> float:
     return 2.0 * speed_mps * dt_s / L1_m
 
 
-LONE_WEAVE_DEG, WEAVE_WAVELENGTH_M = lone_weave(4.0, 8.4, 16.0, 80.0)
+LONE_WEAVE_DEG, WEAVE_WAVELENGTH_M = lone_weave(4.0, 8.4, 16.0, 80.0, 0.5)
 """Defaults for a MissionParams made by hand: `lone_weave` for the paper's world."""
 RELEASE_HEADING_TOL_RAD = release_tolerance_rad(16.0, 80.0, 0.04)
 """Default for a MissionParams made by hand: `release_tolerance_rad` for the paper's world."""
@@ -156,7 +172,8 @@ class MissionParams:
         defaults."""
         V, L1 = float(guidance_cfg.speed_mps), float(guidance_cfg.L1_m)
         weave_deg, wavelength_m = (LONE_WEAVE_DEG, WEAVE_WAVELENGTH_M) if fit is None else \
-            lone_weave(fit.min_extent_m, fit.lone.window_s, V, L1)
+            lone_weave(fit.min_extent_m, fit.lone.window_s, V, L1,
+                       float(guidance_cfg.T_chi_s))
         return cls(
             holder_policy=mission_cfg.holder_policy,
             converge_time_s=mission_cfg.converge_time_s,

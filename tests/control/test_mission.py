@@ -6,6 +6,7 @@ A leader "circles" a Gaussian patch of the real field model; the gradient is the
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from companion.control.estimation import GradientEstimate, oracle_gradient
 from companion.control.field import GaussianField
 from companion.control.guidance import fly_heading, initial_leader, track_gradient
 from companion.control.leader import LeaderState
+from companion.control.tick import ControlParams
 from companion.control.mission import (
     FlyHeading,
     ForcedLeg,
@@ -355,6 +357,35 @@ def test_a_lone_searcher_weaves_a_formation_flies_straight_legs(n_uav, weaves):
         pos = pos + V * DT * np.array([math.cos(chi), math.sin(chi), 0.0])
     swing = max(headings) - min(headings)
     assert swing == pytest.approx(2 * p.lone_weave_deg, abs=1.0) if weaves else swing == 0.0
+
+
+def test_a_lone_searchers_leader_swings_as_wide_as_its_observer_needs():
+    # The weave is a heading command; the leader flies the heading loop's response to it
+    # (Eq. 12 through the rate filter 16), which at the paper's weave passes 0.68 of the swing:
+    # commanded 21.5 deg it swung 14.5 deg and its samples spread 5.4 m across the leg, not the
+    # 2 e = 8 m the lone observer's floor asks for (mission_params.lone_weave), and the last
+    # lone searcher of paper-measured.toml saw the third patch's gradient at almost no tick.
+    # The swing is measured on the leader flown by fly_heading, over each whole weave period
+    # of a long leg after the first; 5 %: the sin of Eq. (12) at the weave's 30 deg heading
+    # error keeps 1 - a^2 / 8 = 97 % of the loop's linear gain (its describing function).
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
+                             / "paper-measured.toml")
+    cp = ControlParams.from_scenario(scenario)
+    p, e = replace(cp.mission, search_leg_m=3000.0), cp.fit.min_extent_m
+    group, dt = initial_groups(1)[0], cp.dt_s
+    leader = initial_leader(np.array([900.0, 900.0, -100.0]), 0.0, 0.0, cp.guidance.speed_mps, 0.0)
+    track = []
+    while leader.t_s < 150.0:
+        obs = insignificant_obs(leader.t_s, leader.pos_w_m, leader.chi)
+        group = step_group(group, replace(obs, leader=leader), p).groups[0]
+        cmd = leader_command(group, replace(obs, leader=leader), p)
+        leader = fly_heading(leader, cmd.chi_d_rad, cmd.gamma_d_rad, cp.guidance, dt)
+        track.append(leader.pos_w_m[:2] - group.search.origin_w_m[:2])
+    along, across = np.asarray(track).T
+    periods = np.floor(along / p.weave_wavelength_m)
+    spreads = [float(np.std(across[periods == k])) for k in range(1, int(periods.max()))]
+    assert len(spreads) >= 8
+    assert min(spreads) >= 0.95 * 2.0 * e, spreads
 
 
 def test_params_from_the_paper_scenario_and_refused_values():
