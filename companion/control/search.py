@@ -14,13 +14,13 @@ the leg's direction, measured from where the leg began, and the next leg begins 
 is then. The pattern therefore follows the path the leader really flew (its turns have a finite
 radius) instead of corners it cannot reach.
 
-A lone searcher may *weave*: chi_d = leg heading + weave cos(2 pi s / wavelength), s the distance
-made good along the leg, which swings it weave wavelength / 2 pi to either side of the leg's line
-(the cosine centres the swing on the line; that is the path of a heading flown exactly: the leader's
-heading loop passes less of it, and mission_params.lone_weave commands for that). One UAV flying straight samples the cloud along a line only, which
-leaves the cross-track gradient unknown (companion.control.estimation), so it could never become
-significant; weaving spreads the samples across the track. Pure functions; time and position
-are arguments.
+A lone searcher may *weave*: chi_d = leg heading + weave cos(2 pi s / wavelength), s the
+distance made good along the leg, which swings it weave wavelength / 2 pi to either side of the
+leg's line (the cosine centres the swing on the line; that is the path of a heading flown
+exactly: the leader's heading loop passes less of it, and mission_params.lone_weave commands for
+that). One UAV flying straight samples the cloud along a line only, which leaves the cross-track
+gradient unknown (companion.control.estimation), so it could never become significant; weaving
+spreads the samples across the track. Pure functions; time and position are arguments.
 """
 
 from __future__ import annotations
