@@ -6,6 +6,7 @@ A leader "circles" a Gaussian patch of the real field model; the gradient is the
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +17,11 @@ from companion.control.estimation import GradientEstimate, oracle_gradient
 from companion.control.field import GaussianField
 from companion.control.guidance import fly_heading, initial_leader, track_gradient
 from companion.control.leader import LeaderState
+from companion.control.tick import ControlParams
 from companion.control.mission import (
     FlyHeading,
+    ForcedLeg,
+    FoundPatch,
     GroupObservation,
     MissionParams,
     MissionParamsError,
@@ -355,6 +359,35 @@ def test_a_lone_searcher_weaves_a_formation_flies_straight_legs(n_uav, weaves):
     assert swing == pytest.approx(2 * p.lone_weave_deg, abs=1.0) if weaves else swing == 0.0
 
 
+def test_a_lone_searchers_leader_swings_as_wide_as_its_observer_needs():
+    # The weave is a heading command; the leader flies the heading loop's response to it
+    # (Eq. 12 through the rate filter 16), which at the paper's weave passes 0.68 of the swing:
+    # commanded 21.5 deg it swung 14.5 deg and its samples spread 5.4 m across the leg, not the
+    # 2 e = 8 m the lone observer's floor asks for (mission_params.lone_weave), and the last
+    # lone searcher of paper-measured.toml saw the third patch's gradient at almost no tick.
+    # The swing is measured on the leader flown by fly_heading, over each whole weave period
+    # of a long leg after the first; 5 %: the sin of Eq. (12) at the weave's 30 deg heading
+    # error keeps 1 - a^2 / 8 = 97 % of the loop's linear gain (its describing function).
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
+                             / "paper-measured.toml")
+    cp = ControlParams.from_scenario(scenario)
+    p, e = replace(cp.mission, search_leg_m=3000.0), cp.fit.min_extent_m
+    group, dt = initial_groups(1)[0], cp.dt_s
+    leader = initial_leader(np.array([900.0, 900.0, -100.0]), 0.0, 0.0, cp.guidance.speed_mps, 0.0)
+    track = []
+    while leader.t_s < 150.0:
+        obs = insignificant_obs(leader.t_s, leader.pos_w_m, leader.chi)
+        group = step_group(group, replace(obs, leader=leader), p).groups[0]
+        cmd = leader_command(group, replace(obs, leader=leader), p)
+        leader = fly_heading(leader, cmd.chi_d_rad, cmd.gamma_d_rad, cp.guidance, dt)
+        track.append(leader.pos_w_m[:2] - group.search.origin_w_m[:2])
+    along, across = np.asarray(track).T
+    periods = np.floor(along / p.weave_wavelength_m)
+    spreads = [float(np.std(across[periods == k])) for k in range(1, int(periods.max()))]
+    assert len(spreads) >= 8
+    assert min(spreads) >= 0.95 * 2.0 * e, spreads
+
+
 def test_params_from_the_paper_scenario_and_refused_values():
     sc = load_scenario("scripts/scenarios/paper.toml")
     p = MissionParams.from_config(sc.mission, sc.guidance)
@@ -423,3 +456,59 @@ def test_released_searchers_leave_a_maximum_estimated_1m_off_and_reach_the_next(
     assert np.linalg.norm(second.center_w_m - C2) < 2.0
     assert second.holder == 1
     assert kinds(events)[-2:] == ["converged", "hold"]
+
+
+@pytest.mark.parametrize("members, sigma_m, leg_m", [((1, 2, 3), None, 2 * 150.0 + 40.0),
+                                                     ((1, 2), 120.0, 2 * 120.0 + 20.0),
+                                                     ((1,), 120.0, 2 * 120.0)])
+def test_the_search_spaces_its_tracks_by_the_patch_width_and_the_groups_swath(members, sigma_m, leg_m):
+    """The expanding square's tracks lie L apart; L = 2 sigma + W (mission_params.search_spacing_m):
+    the patch width found so far (before any, the scenario's narrowest) and the cross-track
+    width of the group's slots (the paper's triangle: 40 m; its pair 20 m; one UAV 0)."""
+    # Given a scenario whose narrowest patch is 150 m wide, flown by the paper's triangle, and
+    # a group of some of its UAVs that has handed off patches sigma_m wide (or none)
+    sc = load_scenario("scripts/scenarios/paper.toml")
+    p = MissionParams.from_config(sc.mission, sc.guidance, sigma_m=150.0,
+                                  offsets_l_m=sc.formation.offsets_l_m)
+    found = () if sigma_m is None else (FoundPatch(CENTER, 120.0, sigma_m, 3, 0.0),)
+    group = replace(initial_groups(3)[0], members=members, cancelled=found)
+    # When it searches where the gradient is insignificant
+    obs = insignificant_obs(0.0, np.array([900.0, 900.0, -100.0]), 0.0)
+    group = step_group(group, obs, p).groups[0]
+    # Then the first leg (and the tracks' spacing) is 2 sigma + W
+    assert group.phase is Phase.SEARCH and group.search.leg_length_m == pytest.approx(leg_m)
+
+
+def test_after_the_forced_leg_the_searchers_square_is_centred_on_the_found_patch():
+    """The next patch lies some sigma from the found one in a direction nobody knows: the
+    expanding square after a release rings the found centre (its first leg's progress counted
+    from there), so its first ring, 2S wide, passes every direction within S of the centre;
+    a square about the leg's end (r_d + sigma past the centre) left the far side of the found
+    patch for its second ring."""
+    # Given a pair of searchers released from a patch (sigma 120 m) found at CENTER, flying
+    # their forced leg north from the holding circle, where no gradient stands out
+    p = params(search_leg_m=None, search_sigma_m=120.0, slot_cross_m=(0.0, -20.0, 20.0))
+    patch = FoundPatch(CENTER, 1.2 * 100.0, 120.0, 3, 0.0)
+    group = replace(initial_groups(3)[0], members=(1, 2), cancelled=(patch,), releases=1,
+                    forced_leg=ForcedLeg(0.0, CENTER, R_D + 120.0))
+    pos, chi, path = CENTER + np.array([0.0, -R_D, 0.0]), 0.0, []
+    # When they fly the leg and the search for five legs of it
+    t, legs = 0.0, []
+    while group.search is None or group.search.leg_index < 5:
+        obs = insignificant_obs(t, pos, chi)
+        group = step_group(group, obs, p).groups[0]
+        chi = leader_command(group, obs, p).chi_d_rad
+        pos, t = pos + V * DT * np.array([math.cos(chi), math.sin(chi), 0.0]), t + DT
+        if group.search is not None:
+            path.append(pos - CENTER)
+            legs.append(group.search.leg_index)
+    # Then the square's tracks (S = 2 x 120 + 20 m) ring the found centre: its first legs lie
+    # S from it north and south, and the search goes (all but) once round it
+    S = 2 * 120.0 + 20.0
+    assert group.search.leg_length_m == pytest.approx(S)
+    path, legs = np.array(path), np.array(legs)
+    first_ring = path[legs < 4]
+    assert first_ring[:, 0].max() == pytest.approx(S, abs=0.05 * S)
+    assert first_ring[:, 0].min() == pytest.approx(-S, abs=0.05 * S)
+    turned = np.unwrap(np.arctan2(path[:, 1], path[:, 0]))
+    assert abs(turned[-1] - turned[0]) > 1.9 * math.pi
