@@ -45,6 +45,8 @@ import logging
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.mavio.signing_store import SigningState
@@ -198,6 +200,8 @@ class CompanionCore:
         self.closed = False
         self._targets = config.bus.targets
         self._fallback_speed_loop = SpeedLoopParams.from_config(scenario.vehicle)
+        self._wind_ned_mps = np.asarray(scenario.wind.velocity_ned_mps, dtype=float)
+        """The wind the vehicle flies in (the scenario's): airspeed is |v - w|."""
         self._own = (k, COMPANION_COMPONENT)
         self._epoch = 0
         self._flying = False
@@ -417,12 +421,12 @@ class CompanionCore:
         if not self.frame.known:  # no shared frame yet: level, the speed held
             self.supervisor.airborne = False
             self.supervisor.airborne_why = "the vehicle's position in the scenario's frame unknown"
-            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop))
+            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
         sample = replace(sample, pos_ned_m=self.frame.to_scenario(sample.pos_ned_m))
         self._check_airborne(sample)
         if not self.mission_clock.known:  # no mission time yet: level, the speed held
-            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop))
+            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
         self._tick_wall = (now_s, sample.t_ms)
         sensor = self.sensor
@@ -447,14 +451,14 @@ class CompanionCore:
         members, groups = self.inbox.take()
         if self.node is None:  # no vehicle parameters yet, or not airborne: level, speed held on
             # the scenario's model
-            throttle = neutral_throttle(sample, self._fallback_speed_loop)
+            throttle = neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps)
             self._setpoint(sample, (0.0, 0.0, 0.0), throttle)
             return
-        if sample.speed_mps < 0.5 * self.node.params.limits.v_min_mps:
+        if sample.airspeed_mps(self._wind_ned_mps) < 0.5 * self.node.params.limits.v_min_mps:
             # below the stall floor (on the ground, or a forged tick): Eq. (33)'s B is singular
             # at V = 0, the laws cannot fly it; level, the speed held, and the node skips it
             self.counters.below_stall += 1
-            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self.node.params.speed_loop))
+            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self.node.params.speed_loop, self._wind_ned_mps))
             return
         rates, throttle = self.node.fly(sample, members, groups)
         self._setpoint(sample, rates, throttle)
@@ -489,7 +493,7 @@ class CompanionCore:
             else:
                 speed_loop = (self.node.params.speed_loop if self.node is not None
                               else self._fallback_speed_loop)
-                rates, throttle = (0.0, 0.0, 0.0), neutral_throttle(sample, speed_loop)
+                rates, throttle = (0.0, 0.0, 0.0), neutral_throttle(sample, speed_loop, self._wind_ned_mps)
                 instead = "the neutral one"
             if c.nonfinite_setpoints & (c.nonfinite_setpoints - 1) == 0:  # 1, 2, 4, ...: logged
                 logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",

@@ -306,11 +306,10 @@ class UavNode:
              obstacles: NeighbourObstacles) -> tuple[np.ndarray, float, FollowerCommand | None]:
         """follower_command for this UAV: (rates, throttle, its command); no command while it
         flies no leader."""
+        own = self.encoder.own_state(sample, self.params.wind.vel_ned_mps)
         if leader is None:
-            return (self.encoder.body_rates(sample, np.zeros(3)),
-                    neutral_throttle(sample, self.params.speed_loop), None)
-        own = OwnState(sample.pos_ned_m[None], sample.vel_ned_mps[None],
-                       self.encoder.velocity_frame(sample)[None], np.array([sample.speed_mps]))
+            return (self.encoder.body_rates(sample, own, np.zeros(3)),
+                    neutral_throttle(sample, self.params.speed_loop, self.params.wind.vel_ned_mps), None)
         target = self._target(group, leader)
         # a stale neighbour may be anywhere within v_max x the time it was not extrapolated over:
         # until its failsafe, where the table predicts its loiter (then the set stops growing)
@@ -328,7 +327,7 @@ class UavNode:
         rings = holding_rings([self.uav], [b.group for b in self.book.all_visible(sample.t_s)],
                               self.params, sample.t_s)
         cmd = follower_command(own, target, obs, self._speed, self.params, rings)
-        rates = self.encoder.body_rates(sample, cmd.body.rates_rps[0])
+        rates = self.encoder.body_rates(sample, own, cmd.body.rates_rps[0])
         return rates, float(cmd.throttle[0]), cmd
 
     def _target(self, group: mission.GroupState | None, leader: LeaderState) -> FormationTarget:
@@ -430,12 +429,14 @@ class UavNode:
             self._samples_through_ms = max(self._samples_through_ms, s.time_boot_ms)
 
 
-def neutral_throttle(sample: VehicleSample, speed_loop: SpeedLoopParams) -> float:
-    """The throttle that holds the speed on the current path, for the setpoints streamed while
-    the laws cannot fly yet (ignored outside offboard; harmless should the vehicle still be in
-    it, e.g. right after a daemon restart)."""
+def neutral_throttle(sample: VehicleSample, speed_loop: SpeedLoopParams,
+                     wind_ned_mps: np.ndarray) -> float:
+    """The throttle that holds the airspeed (in the wind w, (3,) NED m/s) on the current path,
+    for the setpoints streamed while the laws cannot fly yet (ignored outside offboard;
+    harmless should the vehicle still be in it, e.g. right after a daemon restart)."""
     gamma = -math.asin(max(-1.0, min(1.0, sample.R_vn[2, 0])))
-    return float(np.clip(throttle_feedforward(speed_loop, 0.0, sample.speed_mps, gamma), 0.0, 1.0))
+    return float(np.clip(throttle_feedforward(speed_loop, 0.0, sample.airspeed_mps(wind_ned_mps),
+                                              gamma), 0.0, 1.0))
 
 
 def _in_own_clock(b: GroupBroadcast, offset_s: float) -> GroupBroadcast:

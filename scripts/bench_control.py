@@ -185,8 +185,9 @@ def build_case(base: Scenario, n: int, seed: int = 7) -> Case:
     lim = params.limits
     speed = np.clip(np.linalg.norm(target.vel_ned_mps, axis=1) + rng.normal(0.0, 0.5, n),
                     lim.v_min_mps + 0.5, lim.v_max_mps - 0.5)
-    vel = R_vn[:, :, 0] * speed[:, None]
-    own = OwnState(pos, vel, R_vn, speed)
+    wind = np.broadcast_to(params.wind.vel_ned_mps, (n, 3))
+    vel = R_vn[:, :, 0] * speed[:, None] + wind  # airspeed vector plus wind (tick.OwnState)
+    own = OwnState(pos, vel, R_vn, speed, wind)
 
     dt, ids = params.dt_s, np.arange(1, n + 1)
     window = empty_window(params.fit.max_window_s, min(WINDOW_CAP_SAMPLES, int(round(WINDOW_S / dt)) * n + n))
@@ -244,7 +245,8 @@ def daemon_inputs(case: Case) -> DaemonInputs:
     own, first = case.own, slice(0, 1)
     others = neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, case.acc_prev_ned_mps2)
     return DaemonInputs(
-        OwnState(own.pos_ned_m[first], own.vel_ned_mps[first], own.R_vn[first], own.speed_mps[first]),
+        OwnState(own.pos_ned_m[first], own.vel_ned_mps[first], own.R_vn[first], own.speed_mps[first],
+                 own.wind_ned_mps[first]),
         case.params.offsets_l_m[first], Obstacles(*(x[first] for x in others)),
         SpeedLoopState(case.speed_state.v_ref_mps[first], case.speed_state.bias_mps2[first]))
 

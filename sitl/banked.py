@@ -91,7 +91,7 @@ def loiter_command(state: VehicleState, target: hold.HoldTarget, thrust_accel_mp
     frame, flown with the bank tan(phi) = V chi_dot / g and the body rates of the Euler rates
     [k (phi_d - phi), gamma_dot, chi_dot] (W(phi, theta) of Z-Y-X angles)."""
     phi, theta, psi = np.moveaxis(euler_rpy_from_R(state.R_vn), -1, 0)
-    level = initial_state(state.pos_ned_m, psi, state.speed_mps, theta)
+    level = initial_state(state.pos_ned_m, psi, state.speed_mps, theta, state.wind_ned_mps)
     wanted = hold.loiter_command(level, target, thrust_accel_mps2, drag_coeff_per_m)
     gamma_dot = wanted.rates_rps[:, 1]
     chi_dot = wanted.rates_rps[:, 2] / np.cos(theta)

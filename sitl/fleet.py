@@ -91,7 +91,8 @@ class Fleet:
         state = initial_state(
             np.array([u.start_position_ned_m for u in uavs]),
             np.radians([u.start_heading_deg for u in uavs]),
-            np.array([u.speed_mps for u in uavs]))
+            np.array([u.speed_mps for u in uavs]),
+            wind_ned_mps=np.asarray(sc.wind.velocity_ned_mps, dtype=float))
         return cls(endpoints, state, ParticleCloud.from_scenario(sc), options.dt_us,
                    sc.vehicle.airframe)
 
@@ -125,13 +126,14 @@ class Fleet:
         else:
             pos, R, V = (self.state.pos_ned_m.copy(), self.state.R_vn.copy(),
                          self.state.speed_mps.copy())
+            wind = self.state.wind_ned_mps
             for idx, vp in groups:
-                sub = VehicleState(pos[idx], R[idx], V[idx])
+                sub = VehicleState(pos[idx], R[idx], V[idx], wind[idx])
                 self._rates[idx] = self._obeyed(sub, clip_rates(self._rates[idx], vp.omega_max_rps))
                 new = step(sub, VehicleCommand(self._rates[idx], self._throttle[idx]), vp,
                            self.dt_us * 1e-6)
                 pos[idx], R[idx], V[idx] = new.pos_ned_m, new.R_vn, new.speed_mps
-            self.state = VehicleState(pos, R, V)
+            self.state = VehicleState(pos, R, V, wind)
         self.t_us += self.dt_us
         return self._publish()
 
@@ -172,8 +174,7 @@ class Fleet:
         targets = np.array([self.endpoints[i].hold_target() for i in holding])
         thrust = np.array([self.endpoints[i].params["CT_THR_ACC"] for i in holding])
         drag = np.array([self.endpoints[i].params["CT_DRAG_K"] for i in holding])
-        sub = VehicleState(self.state.pos_ned_m[idx], self.state.R_vn[idx],
-                           self.state.speed_mps[idx])
+        sub = self.state.rows(idx)
         cmd = self._loiter(sub, HoldTarget(targets[:, 0], targets[:, 1], targets[:, 2]),
                              thrust, drag)
         self._rates[idx] = cmd.rates_rps

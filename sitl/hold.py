@@ -2,7 +2,7 @@
 
 A fixed-wing cannot hover, so the vehicle's state before OFFBOARD and after a failsafe is a
 constant-rate turn (clockwise seen from above, as PX4 loiters with a positive radius) of radius
-NAV_LOITER_RAD around no particular centre, at the altitude it had when the hold began, with
+NAV_LOITER_RAD in the air mass around no particular centre (in a wind the circle drifts with it), at the altitude it had when the hold began, with
 the wings of the velocity frame levelled and the speed held at FW_AIRSPD_TRIM.
 
 The desired NED acceleration is the centripetal V^2 / R to the right of the horizontal velocity
@@ -47,8 +47,9 @@ def loiter_command(state: VehicleState, target: HoldTarget, thrust_accel_mps2: n
     V = state.speed_mps
     R = state.R_vn
     vel = state.vel_ned_mps
-    v_h = np.hypot(vel[:, 0], vel[:, 1])
-    right = np.stack([-vel[:, 1], vel[:, 0]], -1) / np.maximum(v_h, 1e-6)[:, None]
+    air = state.air_vel_ned_mps  # the turn is flown through the air mass
+    v_h = np.hypot(air[:, 0], air[:, 1])
+    right = np.stack([-air[:, 1], air[:, 0]], -1) / np.maximum(v_h, 1e-6)[:, None]
     climb_cmd = np.clip(-ALT_GAIN_PER_S * (state.pos_ned_m[:, 2] - target.down_m),
                         -MAX_CLIMB_MPS, MAX_CLIMB_MPS)  # NED down velocity wanted
     a_ned = np.concatenate(

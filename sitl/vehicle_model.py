@@ -1,8 +1,17 @@
 """The follower model of Section 4, Eq. (27)-(33), as the SITL flies it: pure, no I/O.
 
-State: NED position, the velocity frame's attitude R_v^n (its x axis along the velocity,
-Eq. 30) and the speed V. Command: body rates [p, q, r] of the velocity frame (Eq. 29) and a
-normalised throttle. Throttle is not Vdot: the speed obeys a longitudinal model
+The vehicle flies in the air mass, which moves with the wind w (Section 2.2: R_w^n and
+v_{n,w}^n constant). Eq. (27)-(33) hold in the wind frame: there the velocity is the airspeed
+vector R_v^n [V, 0, 0] and V is the airspeed; over the ground the vehicle moves at
+
+    pdot^n = R_v^n [V, 0, 0] + w,
+
+and since w is constant its acceleration is the same in both frames (Eq. 31-32 unchanged).
+State: NED position, the velocity frame's attitude R_v^n (its x axis along the airspeed
+vector, Eq. 30), the airspeed V and the wind w at the vehicle. Command: body rates [p, q, r] of
+the velocity frame (Eq. 29) and a normalised throttle. Throttle is not Vdot: the airspeed obeys
+a longitudinal model (thrust and drag act through the air; gamma is the flight-path angle
+relative to the air mass)
 
     Vdot = thrust_accel * throttle - drag_coeff * V^2 - g sin(gamma)
 
@@ -97,12 +106,24 @@ class VehicleState:
     R_vn: np.ndarray
     """R_v^n, (N, 3, 3): velocity frame -> NED; column 0 is the velocity direction."""
     speed_mps: np.ndarray
-    """V, (N,), m/s, > 0."""
+    """V, the airspeed, (N,), m/s, > 0."""
+    wind_ned_mps: np.ndarray
+    """w, the air mass's velocity at each vehicle, NED, (N, 3), m/s."""
+
+    @property
+    def air_vel_ned_mps(self) -> np.ndarray:
+        """The airspeed vector R_v^n [V, 0, 0] (Eq. 30 in the wind frame), NED axes, (N, 3)."""
+        return self.R_vn[..., :, 0] * self.speed_mps[..., None]
 
     @property
     def vel_ned_mps(self) -> np.ndarray:
-        """R_v^n [V, 0, 0] (Eq. 30), (N, 3)."""
-        return self.R_vn[..., :, 0] * self.speed_mps[..., None]
+        """The ground velocity, airspeed vector plus wind, (N, 3)."""
+        return self.air_vel_ned_mps + self.wind_ned_mps
+
+    def rows(self, idx: np.ndarray) -> "VehicleState":
+        """The vehicles `idx` (an index array) alone."""
+        return VehicleState(self.pos_ned_m[idx], self.R_vn[idx], self.speed_mps[idx],
+                            self.wind_ned_mps[idx])
 
     @property
     def q_wxyz(self) -> np.ndarray:
@@ -129,9 +150,10 @@ class VehicleCommand:
 
 
 def initial_state(pos_ned_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.ndarray,
-                  gamma_rad: np.ndarray | float = 0.0) -> VehicleState:
-    """Vehicles wings level at the given heading, flight-path angle and speed:
-    R_v^n = Rz(heading) Ry(gamma)."""
+                  gamma_rad: np.ndarray | float = 0.0,
+                  wind_ned_mps: np.ndarray | None = None) -> VehicleState:
+    """Vehicles wings level at the given heading, flight-path angle and airspeed, relative to
+    the air mass: R_v^n = Rz(heading) Ry(gamma); `wind_ned_mps` (3,) or (N, 3), default calm."""
     pos = np.atleast_2d(np.asarray(pos_ned_m, dtype=float))
     n = pos.shape[0]
     chi = np.broadcast_to(np.asarray(heading_rad, dtype=float), (n,))
@@ -145,7 +167,9 @@ def initial_state(pos_ned_m: np.ndarray, heading_rad: np.ndarray, speed_mps: np.
         [np.stack([c * cg, -s, c * sg], -1), np.stack([s * cg, c, s * sg], -1),
          np.stack([-sg, o, cg], -1)], -2
     )
-    return VehicleState(pos_ned_m=pos.copy(), R_vn=R, speed_mps=speed)
+    wind = np.zeros((n, 3)) if wind_ned_mps is None else np.broadcast_to(
+        np.asarray(wind_ned_mps, dtype=float), (n, 3)).copy()
+    return VehicleState(pos_ned_m=pos.copy(), R_vn=R, speed_mps=speed, wind_ned_mps=wind)
 
 
 def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
@@ -169,8 +193,9 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
     """Advance all vehicles by dt_s with the command held constant.
 
     Attitude: exact exponential map of the clipped rates (Eq. 29). Speed: the longitudinal model,
-    midpoint rule (gamma taken at the half-step attitude). Position: Eq. (30) by the midpoint rule
-    with the half-step attitude and speed, second-order accurate.
+    midpoint rule (gamma taken at the half-step attitude). Position: Eq. (30) in the air mass by
+    the midpoint rule with the half-step attitude and speed, second-order accurate, plus the
+    wind's drift w dt (exact: w is constant).
 
     Per vehicle in plain floats (numpy's cost per call on (N, 3) arrays was most of the step's
     time); the rotations' products stay numpy's, two stacked calls for all vehicles.
@@ -192,6 +217,7 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
     x_half = R_both[0, :, :, 0].ravel().tolist()  # the half-step attitude's x axes, (N, 3)
     sin_gamma = (-state.R_vn[:, 2, 0]).tolist()
     pos, V1 = state.pos_ned_m.ravel().tolist(), []
+    wind = state.wind_ned_mps.ravel().tolist()
     for i, V0 in enumerate(state.speed_mps.tolist()):
         th = throttle[i]
         th = 0.0 if 0.0 > th else th  # np.maximum / np.minimum: NaN stays NaN
@@ -202,10 +228,12 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
         V1.append(floor if floor > V else V)
         ds = (floor if floor > V_half else V_half) * dt_s
         k = 3 * i
-        pos[k], pos[k + 1], pos[k + 2] = (pos[k] + x_half[k] * ds, pos[k + 1] + x_half[k + 1] * ds,
-                                          pos[k + 2] + x_half[k + 2] * ds)
+        pos[k], pos[k + 1], pos[k + 2] = (pos[k] + (x_half[k] * ds + wind[k] * dt_s),
+                                          pos[k + 1] + (x_half[k + 1] * ds + wind[k + 1] * dt_s),
+                                          pos[k + 2] + (x_half[k + 2] * ds + wind[k + 2] * dt_s))
     return VehicleState(pos_ned_m=np.array(pos, dtype=float).reshape(n, 3),
-                        R_vn=reorthonormalise(R_both[1]), speed_mps=np.array(V1, dtype=float))
+                        R_vn=reorthonormalise(R_both[1]), speed_mps=np.array(V1, dtype=float),
+                        wind_ned_mps=state.wind_ned_mps)
 
 
 class VehicleModel(Protocol):

@@ -5,6 +5,10 @@ u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is co
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
 (the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
 
+V and R_v^n are the airspeed's (companion.control.tick.OwnState): the model of Eq. (27)-(33)
+is the motion through the air mass (Section 2.2), whose constant wind leaves the acceleration
+a^n unchanged, and [v_min, v_max] are airspeed limits (FW_AIRSPD_MIN / FW_AIRSPD_MAX).
+
 Both laws take N followers in plain floats, follower by follower (numpy's per-call cost on
 (N, 3) arrays was most of the vectorised functions' time): `body_rate_commands` and, for one
 follower (a daemon's tick), `body_rate_command_one` share `_body_rate`. The commanded

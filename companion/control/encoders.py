@@ -30,20 +30,22 @@ ENCODER_OF_AIRFRAME = {"paper": "paper", "banked": "coordinated"}
 FEEDFORWARD_GAP_S = 0.5
 """The bank's rate of change is fed forward only between calls closer than this."""
 DIRECTIONLESS_MPS = 0.5
-"""Below this ground speed the velocity has no usable direction (on the ground, before the
+"""Below this airspeed the velocity has no usable direction (on the ground, before the
 launch): the velocity frame is then levelled about the nose."""
 
 
 class RateEncoder(Protocol):
     def velocity_frame(self, vel_ned_mps: np.ndarray, R_bn: np.ndarray,
                        speed_mps: np.ndarray) -> np.ndarray:
-        """R_v^n (N, 3, 3) for Eq. (34), from velocities (N, 3), attitudes R_b^n (N, 3, 3) and
-        speeds |v| (N,)."""
+        """R_v^n (N, 3, 3) for Eq. (34), from velocities through the air mass v - w (N, 3),
+        attitudes R_b^n (N, 3, 3) and airspeeds |v - w| (N,) (tick.OwnState: Eq. (34) is the
+        motion in the wind frame)."""
 
     def body_rates(self, t_s: float, vel_ned_mps: np.ndarray, R_bn: np.ndarray,
                    speed_mps: np.ndarray, rates_v_rps: np.ndarray) -> np.ndarray:
         """The body rates [p, q, r] (N, 3), rad/s, that fly the velocity frame's rates
-        [p_v, q_v, r_v] (N, 3) at time t_s."""
+        [p_v, q_v, r_v] (N, 3) at time t_s; velocities and speeds through the air, as in
+        `velocity_frame`."""
 
 
 class PaperRates:

@@ -43,6 +43,7 @@ from companion.control.estimation import (
     estimate_gradient_patch_adaptive,
     oracle_gradient,
 )
+from companion.control.encoders import RateEncoder
 from companion.control.field import GaussianField
 from companion.control.formation import FormationTarget, desired_states
 from companion.control.frames import WindFrame, flight_path_angle
@@ -266,13 +267,46 @@ def leader_from_vehicle(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, t_s: flo
 
 @dataclass(frozen=True)
 class OwnState:
-    """The followers' measured states, (N, ...) arrays."""
+    """The followers' measured states, (N, ...) arrays.
+
+    Which V is which (Section 2.2): the paper's follower model, Eq. (27)-(33), is the motion
+    relative to the air mass, i.e. in the wind frame, where the cloud is static and a fixed-wing
+    flies its airspeed. The wind w is constant, so accelerations are the same in NED and in the
+    wind frame, and every velocity difference (Eq. 40's v_i - v_o,j, v_i - v_d,i) too: Eq. (40)
+    reads the ground velocities as they are. Eq. (33)-(34)'s V and the velocity frame R_v^n are
+    the airspeed's (the plane's own speed and its path through the air), so are the speed
+    limits, the speed loop's V and the flight-path angle of its longitudinal model.
+    """
 
     pos_ned_m: np.ndarray
     vel_ned_mps: np.ndarray
+    """(N, 3) ground velocity, m/s."""
     R_vn: np.ndarray
-    """(N, 3, 3) velocity frame -> NED (the SITL's body frame is the velocity frame)."""
+    """(N, 3, 3) velocity frame -> NED: x along the airspeed vector (the SITL's body frame is
+    the velocity frame)."""
     speed_mps: np.ndarray
+    """(N,) V: the airspeed |v - w|, m/s."""
+    wind_ned_mps: np.ndarray
+    """(N, 3) w: the wind the followers fly in, m/s (the scenario's on the built-in SITL; an
+    autopilot's own wind estimate would enter here)."""
+
+    @property
+    def air_vel_ned_mps(self) -> np.ndarray:
+        """(N, 3) v - w: the velocity through the air mass, NED axes, m/s."""
+        return self.vel_ned_mps - self.wind_ned_mps
+
+    @classmethod
+    def flying(cls, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_bn: np.ndarray,
+               wind_ned_mps: np.ndarray, encoder: RateEncoder) -> "OwnState":
+        """The states of followers at positions and ground velocities (N, 3) with attitudes
+        R_b^n (N, 3, 3) in the wind w ((3,) or (N, 3)): V = |v - w|, and the velocity frame the
+        encoder gives Eq. (34) for the velocity through the air."""
+        vel = np.asarray(vel_ned_mps, dtype=float)
+        wind = np.broadcast_to(np.asarray(wind_ned_mps, dtype=float), vel.shape)
+        air = vel - wind
+        speed = np.sqrt(np.add.reduce(air * air, axis=-1))
+        return cls(np.asarray(pos_ned_m, dtype=float), vel, encoder.velocity_frame(air, R_bn, speed),
+                   speed, wind)
 
 
 @dataclass(frozen=True)
@@ -380,10 +414,16 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
                           params.gains)
     filtered = None
     if params.safety is not None:
-        a = route_around_rings(own.pos_ned_m, own.vel_ned_mps, own.speed_mps, target.pos_ned_m,
-                               target.vel_ned_mps, a, rings, params.safety)
-        filtered = filter_acceleration(own.pos_ned_m, own.vel_ned_mps, own.R_vn, own.speed_mps,
-                                       a, obstacles, params.safety, rings, params.dt_s)
+        # the roundabout and the filter predict paths at airspeeds within [v_min, v_max]: in the
+        # air mass (velocities minus the wind; positions now and accelerations are the same),
+        # where the holders' circles stand still and every pair's distance is the NED one
+        w = own.wind_ned_mps
+        air, target_air = own.air_vel_ned_mps, target.vel_ned_mps - w
+        obstacles_air, rings_air = _in_air_mass(obstacles, rings, w)
+        a = route_around_rings(own.pos_ned_m, air, own.speed_mps, target.pos_ned_m,
+                               target_air, a, rings_air, params.safety)
+        filtered = filter_acceleration(own.pos_ned_m, air, own.R_vn, own.speed_mps,
+                                       a, obstacles_air, params.safety, rings_air, params.dt_s)
         a = filtered.acc_ned_mps2
     if own.speed_mps.shape == (1,):  # one follower (a daemon): plain floats, allocation's docstring
         vdot, q, r = body_rate_command_one(own.R_vn[0], own.speed_mps[0], a[0], params.limits,
@@ -395,6 +435,19 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
     speed_loop = speed_loop_throttle(speed_state, params.speed_loop, body.vdot_mps2,
                                      own.speed_mps, gamma, params.dt_s)
     return FollowerCommand(target, a, body, speed_loop, own, filtered)
+
+
+def _in_air_mass(obstacles: Obstacles, rings: Rings | None,
+                 wind_ned_mps: np.ndarray) -> tuple[Obstacles, Rings | None]:
+    """The obstacles and rings with their velocities relative to the air mass the followers
+    (N, 3 wind) fly in (a Galilean change of frame: positions and accelerations are kept)."""
+    if not np.any(wind_ned_mps):
+        return obstacles, rings
+    w = np.asarray(wind_ned_mps, dtype=float)[:, None, :]  # (N, 1, 3) against (N, M, 3)
+    obstacles = replace(obstacles, vel_ned_mps=obstacles.vel_ned_mps - w)
+    if rings is not None:
+        rings = replace(rings, vel_ned_mps=rings.vel_ned_mps - w)
+    return obstacles, rings
 
 
 def follower_tick(own: OwnState, target: FormationTarget, obstacles: Obstacles,

@@ -32,6 +32,7 @@ from cloudtrack.mavio.units import R_from_quat, quat_from_R
 from cloudtrack.scenario import VehicleConfig
 from cloudtrack.wire import VEHICLE_COMPONENT
 from companion.control import encoders
+from companion.control.tick import OwnState
 from companion.vehicle.params import ARDUPLANE_PARAMS, PX4_PARAMS, ParamSet
 from companion.vehicle.telemetry import VehicleSample
 
@@ -157,17 +158,18 @@ class SampleEncoder:
     def __init__(self, encoder: encoders.RateEncoder):
         self.encoder = encoder
 
-    def velocity_frame(self, sample: VehicleSample) -> np.ndarray:
-        """R_v^n (3, 3) for Eq. (34) at this sample."""
-        return self.encoder.velocity_frame(sample.vel_ned_mps[None], sample.R_vn[None],
-                                           np.array([sample.speed_mps]))[0]
+    def own_state(self, sample: VehicleSample, wind_ned_mps: np.ndarray) -> OwnState:
+        """This vehicle's state for the laws, (1, ...) rows, in the wind w (3,) NED m/s: its
+        airspeed |v - w| and the velocity frame Eq. (34) is to use (tick.OwnState)."""
+        return OwnState.flying(sample.pos_ned_m[None], sample.vel_ned_mps[None], sample.R_vn[None],
+                               wind_ned_mps, self.encoder)
 
-    def body_rates(self, sample: VehicleSample, rates_v_rps: np.ndarray) -> np.ndarray:
+    def body_rates(self, sample: VehicleSample, own: OwnState,
+                   rates_v_rps: np.ndarray) -> np.ndarray:
         """The body rates [p, q, r] (rad/s) that fly the velocity frame's rates [p_v, q_v, r_v]
-        at this sample."""
-        return self.encoder.body_rates(sample.t_s, sample.vel_ned_mps[None], sample.R_vn[None],
-                                       np.array([sample.speed_mps]),
-                                       np.asarray(rates_v_rps, dtype=float)[None])[0]
+        at this sample, `own` its `own_state`."""
+        return self.encoder.body_rates(sample.t_s, own.air_vel_ned_mps, sample.R_vn[None],
+                                       own.speed_mps, np.asarray(rates_v_rps, dtype=float)[None])[0]
 
 
 def encoder_for(name: str, limits: VehicleConfig) -> SampleEncoder:

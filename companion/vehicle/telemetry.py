@@ -105,10 +105,10 @@ class VehicleSample:
         """The vehicle's own stamp of this tick: what its setpoint answers."""
         return self.t_ms if self.vehicle_ms is None else self.vehicle_ms
 
-    @property
-    def speed_mps(self) -> float:
-        """V = |v| (the paper's model flies along its velocity frame's x axis, Eq. 30)."""
-        return float(np.linalg.norm(self.vel_ned_mps))
+    def airspeed_mps(self, wind_ned_mps: np.ndarray) -> float:
+        """V = |v - w| in the wind w (3,) NED m/s: the paper's model flies along its velocity
+        frame's x axis through the air mass (Eq. 30 in the wind frame)."""
+        return float(np.linalg.norm(self.vel_ned_mps - wind_ned_mps))
 
 
 @dataclass

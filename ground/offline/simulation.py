@@ -1,5 +1,6 @@
 """The offline simulation: the laws of companion.control closed around the SITL's vehicle model
-in one process, no MAVLink and no sockets (for tests, tuning and batch runs).
+in one process, no MAVLink and no sockets (for tests, tuning and batch runs). The vehicles fly in
+the scenario's wind as the SITL's do (sitl.vehicle_model: airspeed vector plus wind).
 
 It imports both packages, which never import each other (DESIGN.md): the laws through
 `companion.control.tick` — the very chain each daemon runs — and the mission orchestration
@@ -92,6 +93,7 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
         np.array([u.start_position_ned_m for u in scenario.uavs]),
         np.radians([u.start_heading_deg for u in scenario.uavs]),
         np.array([u.speed_mps for u in scenario.uavs]),
+        wind_ned_mps=wind.vel_ned_mps,
     )
     speed_state = SpeedLoopState.initial(state.speed_mps)
     groups = list(mission.initial_groups(n))
@@ -154,7 +156,8 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
             unsafe_events += int((cmd.safety.unsafe & ~unsafe_prev).sum())
             unsafe_prev = cmd.safety.unsafe
         acc_prev = cmd.acc_achieved_ned_mps2
-        rates = rate_encoder.body_rates(t, own.vel_ned_mps, state.R_vn, own.speed_mps, cmd.body.rates_rps)
+        rates = rate_encoder.body_rates(t, own.air_vel_ned_mps, state.R_vn, own.speed_mps,
+                                        cmd.body.rates_rps)
         command = vehicle_model.VehicleCommand(rates, cmd.throttle)
         for sub in range(PHYSICS_SUBSTEPS):
             state = model.step(state, command, dt / PHYSICS_SUBSTEPS)
@@ -193,7 +196,6 @@ class _Closest:
 
 
 def _own(state: vehicle_model.VehicleState, encoder: RateEncoder) -> OwnState:
-    """The followers' states, in the velocity frame the encoder gives Eq. (34)."""
-    vel = state.vel_ned_mps
-    return OwnState(state.pos_ned_m, vel, encoder.velocity_frame(vel, state.R_vn, state.speed_mps),
-                    state.speed_mps)
+    """The followers' states as a daemon measures them (ground velocity, attitude, the
+    scenario's wind), in the velocity frame the encoder gives Eq. (34)."""
+    return OwnState.flying(state.pos_ned_m, state.vel_ned_mps, state.R_vn, state.wind_ned_mps, encoder)

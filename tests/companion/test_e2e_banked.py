@@ -66,18 +66,21 @@ def test_the_coordinated_encoder_uses_the_velocity_not_the_attitude_as_the_veloc
     R_bn = np.array([[0.0, -c, s], [1.0, 0.0, 0.0], [0.0, s, c]])  # heading east, banked right
     sample = VehicleSample(1000, np.zeros(3), np.array([0.0, 16.0, 0.0]), np.zeros(4), R_bn, 0.0)
     limits = VehicleConfig()
-    level = encoder_for("coordinated", limits).velocity_frame(sample)
-    np.testing.assert_allclose(level, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
-    np.testing.assert_array_equal(encoder_for("paper", limits).velocity_frame(sample), R_bn)
+    calm = np.zeros(3)
+    coordinated, paper = encoder_for("coordinated", limits), encoder_for("paper", limits)
+    level = coordinated.own_state(sample, calm)
+    np.testing.assert_allclose(level.R_vn[0], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+    np.testing.assert_array_equal(paper.own_state(sample, calm).R_vn[0], R_bn)
     # flying straight on, the coordinated encoder rolls the wings level; the paper one does not
-    rates = encoder_for("coordinated", limits).body_rates(sample, np.zeros(3))
+    rates = coordinated.body_rates(sample, level, np.zeros(3))
     assert rates[0] < -0.5
-    np.testing.assert_array_equal(encoder_for("paper", limits).body_rates(sample, np.zeros(3)), 0.0)
+    np.testing.assert_array_equal(paper.body_rates(sample, paper.own_state(sample, calm), np.zeros(3)), 0.0)
 
 
 def test_at_rest_the_coordinated_encoder_levels_about_the_nose_and_sends_finite_rates():
     R_bn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # nose east
     sample = VehicleSample(1000, np.zeros(3), np.zeros(3), np.zeros(4), R_bn, 0.0)
     encoder = encoder_for("coordinated", VehicleConfig())
-    np.testing.assert_allclose(encoder.velocity_frame(sample), R_bn, atol=1e-12)
-    assert np.all(np.isfinite(encoder.body_rates(sample, np.zeros(3))))
+    own = encoder.own_state(sample, np.zeros(3))
+    np.testing.assert_allclose(own.R_vn[0], R_bn, atol=1e-12)
+    assert np.all(np.isfinite(encoder.body_rates(sample, own, np.zeros(3))))

@@ -38,7 +38,8 @@ def test_a_position_with_the_attitude_of_its_stamp_is_a_tick_and_the_density_is_
     s = a.add(position(1240), 0.0)
     assert s.t_ms == 1240 and s.stamp_ms == 1240 and s.t_s == 1.24 and math.isnan(s.density)
     np.testing.assert_allclose(s.R_vn @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)  # heading east
-    assert s.speed_mps == 16.0
+    assert s.airspeed_mps(np.zeros(3)) == 16.0
+    assert s.airspeed_mps(np.array([0.0, 4.0, 0.0])) == 12.0  # a tailwind of 4 m/s
 
 
 def test_streams_at_rates_of_their_own_tick_on_every_position_with_the_newest_attitude():

@@ -28,7 +28,7 @@ def banked_state(phi: float, V: float = 16.0) -> VehicleState:
     s = initial_state(np.zeros((1, 3)), 0.0, V)
     c, sn = np.cos(phi), np.sin(phi)
     roll = np.array([[1, 0, 0], [0, c, -sn], [0, sn, c]])
-    return VehicleState(s.pos_ned_m, s.R_vn @ roll, s.speed_mps)
+    return VehicleState(s.pos_ned_m, s.R_vn @ roll, s.speed_mps, s.wind_ned_mps)
 
 
 def path_heading(state: VehicleState) -> float:
