@@ -192,3 +192,34 @@ def test_the_sensor_adds_seeded_gaussian_noise_of_the_configured_size():
     assert many.mean() == pytest.approx(10.0, abs=0.02)
     assert many.std() == pytest.approx(0.5, rel=0.03)
     assert DensitySensor(1, 3).read(10.0, 0.5) != DensitySensor(1, 4).read(10.0, 0.5)
+
+
+def test_in_the_wind_the_vehicle_flies_its_airspeed_through_the_air_and_drifts_with_it():
+    """Ground velocity = airspeed vector + wind; LOCAL_POSITION_NED carries the ground velocity,
+    VFR_HUD the airspeed and the ground speed, and the position integrates the ground velocity."""
+    fleet = _fleet()
+    wind = np.asarray(SCENARIO.wind.velocity_ned_mps, dtype=float)
+    assert np.linalg.norm(wind) > 1.0  # the SITL's scenario has a wind
+    c = _Companion(fleet, 1)
+    drag, thrust = 0.0128, 8.0
+    level = drag * 16.0 ** 2 / thrust  # the throttle that holds 16 m/s level
+    c.fly_offboard(0.0, 0.0, 0.0, level)
+    c.hold_for(1.0, 0.0, 0.0, 0.0, level)
+    p0, x_v = fleet.state.pos_ned_m[0].copy(), fleet.state.R_vn[0, :, 0].copy()
+    V = float(fleet.state.speed_mps[0])
+    assert V == pytest.approx(16.0, abs=0.01)
+    c.hold_for(10.0, 0.0, 0.0, 0.0, level)
+    np.testing.assert_allclose(fleet.state.pos_ned_m[0] - p0, (V * x_v + wind) * 10.0, atol=0.05)
+    parser, seen = ml.MAVLink(None), {}
+    for i in range(50):
+        if i % 2 == 0:
+            c.setpoint(0.0, 0.0, 0.0, level)
+        for _, link, data in fleet.step():
+            if link is Link.COMPANION:
+                for m in parser.parse_buffer(data) or []:
+                    seen[m.get_type()] = m
+    lp, hud = seen["LOCAL_POSITION_NED"], seen["VFR_HUD"]
+    ground = V * x_v + wind
+    np.testing.assert_allclose([lp.vx, lp.vy, lp.vz], ground, atol=0.01)
+    assert hud.airspeed == pytest.approx(V, abs=0.01)
+    assert hud.groundspeed == pytest.approx(math.hypot(ground[0], ground[1]), abs=0.01)

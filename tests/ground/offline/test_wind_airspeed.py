@@ -1,0 +1,54 @@
+"""Issue 10, defect 2: the speed limits are airspeed limits. In the paper's world with 4 m/s of
+wind the triangle's slots on the holding circle need 12.7-20.4 m/s through the air (the scenario
+check, cloudtrack.scenario) but 8.7-24.4 m/s over the ground: a limit on ground speed
+(v_min = 10 m/s) keeps the inner slot from flying its circle downwind and the group never
+converges; limited in the air mass, it flies it. Flown in the offline simulation (the SITL's
+vehicle model, carried by the wind), oracle gradient, as paper.toml."""
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cloudtrack.scenario import parse_scenario
+from ground.offline.simulation import simulate
+from ground.report.summary import summarize
+
+PAPER = Path(__file__).resolve().parents[3] / "scripts" / "scenarios" / "paper.toml"
+WIND_NED_MPS = [0.0, 4.0, 0.0]
+FIRST = 0
+"""The first maximum of paper.toml, the one the triangle holds first."""
+
+
+@pytest.fixture(scope="module")
+def windy_run():
+    data = tomllib.loads(PAPER.read_text())
+    data["wind"]["velocity_ned"] = WIND_NED_MPS
+    data["run"]["duration_s"] = 150.0  # the first hand-off (88 s calm) and an orbit after it
+    scenario = parse_scenario(data)
+    return scenario, simulate(scenario)
+
+
+@pytest.mark.slow
+def test_in_4_mps_of_wind_the_paper_triangle_converges_on_its_circle_and_hands_off(windy_run):
+    scenario, run = windy_run
+    summary = summarize(run.record)
+    first = summary["maxima"][FIRST]
+    assert first["holder"] == 3  # the mission converged (formation error below converge_tol)
+    r_d = scenario.guidance.holding_radius_m
+    assert abs(first["holding_radius_m"]["mean_m"] - r_d) <= 0.05 * r_d
+
+
+@pytest.mark.slow
+def test_in_4_mps_of_wind_every_uav_keeps_its_airspeed_within_the_limits(windy_run):
+    """Airspeed |v - w| from the flown positions (the chord of one control step: its speed
+    differs from the arc's by (omega dt)^2 / 24 < 1e-4); the allocation keeps V + Vdot dt within
+    [v_min, v_max], the speed loop's lag adds at most one step of full thrust, T dt."""
+    scenario, run = windy_run
+    rec, v = run.record, scenario.vehicle
+    vel = np.diff(rec.pos_ned_m, axis=0) / np.diff(rec.t_s)[:, None, None]
+    air = np.linalg.norm(vel - np.asarray(WIND_NED_MPS), axis=-1)
+    slack = v.thrust_accel_mps2 / scenario.run.rate_hz
+    assert air.min() >= v.v_min_mps - slack
+    assert air.max() <= v.v_max_mps + slack
