@@ -140,6 +140,7 @@ class UavNode:
         self.neighbours = NeighbourTable(self.uav, self.neighbour_timeout_s,
                                          loiter_radius_m=self.loiter[0],
                                          loiter_speed_mps=self.loiter[1],
+                                         wind_ned_mps=tuple(self.params.wind.vel_ned_mps.tolist()),
                                          failsafe_s=self.params.limits.setpoint_timeout_s,
                                          n_uav=self.n_uav,
                                          limits=NeighbourLimits.of(self.params.limits))

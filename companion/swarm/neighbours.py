@@ -17,8 +17,10 @@ What a neighbour's age does (sim time, `timeout_s` = --neighbour-timeout):
   in a row does not happen on a working bus) is where its autopilot's failsafe puts it: its
   state extrapolated to failsafe_s, then a level right turn of that radius at its speed from
   there, its speed settling on the loiter's airspeed `loiter_speed_mps` (FW_AIRSPD_TRIM)
-  (sitl.hold's loiter; PX4 too holds a fixed ground circle), with the turn's velocity and
-  centripetal acceleration, for as long as the mission runs. The phase of the turn is a
+  (sitl.hold's loiter), with the turn's velocity and centripetal acceleration, for as long as
+  the mission runs. The turn is flown through the air mass, so its circle drifts with the wind
+  `wind_ned_mps` (the built-in SITL's hold; PX4's holds a fixed ground circle, the same only
+  in calm air). The phase of the turn is a
   prediction: a speed off by 1 % moves it 1 % of the distance flown since.
 - FORGOTTEN, age > forget_s: dropped. By default forget_s is infinite: a dead member's loiter
   is avoided for as long as the mission runs.
@@ -138,7 +140,9 @@ class NeighbourTable:
     loiter_radius_m: float = 0.0
     """A stale neighbour's loiter radius (0: a point where it was)."""
     loiter_speed_mps: float = 0.0
-    """The loiter's airspeed (FW_AIRSPD_TRIM; 0: the neighbour's own speed)."""
+    """The loiter's airspeed (FW_AIRSPD_TRIM; 0: the neighbour's own airspeed)."""
+    wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """The wind the loiter drifts with, NED m/s."""
     failsafe_s: float = float("inf")
     """With a loiter radius: a neighbour unheard for this long (the vehicles' setpoint timeout,
     COM_OF_LOSS_T) is flying its failsafe loiter (module docstring)."""
@@ -301,7 +305,7 @@ class NeighbourTable:
             pos, vel, acc = pos.copy(), vel.copy(), np.where(loitering[:, None], 0.0, a)
             pos[loitering], vel[loitering], acc[loitering] = _loiter(
                 pos[loitering], vel[loitering], age[loitering] - self.failsafe_s,
-                self.loiter_radius_m, self.loiter_speed_mps)
+                self.loiter_radius_m, self.loiter_speed_mps, np.asarray(self.wind_ned_mps, dtype=float))
         else:
             vel = np.where(fresh, vel, 0.0)
         return NeighbourObstacles(tuple(s.sysid for s in used), pos, vel, acc, age, standings)
@@ -335,25 +339,29 @@ LOITER_SPEED_TAU_S = 2.0
 
 
 def _loiter(pos: np.ndarray, vel: np.ndarray, dt_s: np.ndarray, radius_m: float,
-            speed_mps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where a level right turn of radius_m begun at (pos, vel) (K, 3) is dt_s (K,) later,
-    its speed settling from |v| on speed_mps (0: |v|) with LOITER_SPEED_TAU_S: position,
-    velocity and acceleration; a row without horizontal speed stays where it is."""
-    v0 = np.hypot(vel[:, 0], vel[:, 1])
-    moving = v0 > 1e-9
+            speed_mps: float, wind_ned_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where a level right turn of radius_m through the air mass (drifting with the wind w,
+    (3,)) begun at (pos, vel) (K, 3) is dt_s (K,) later, its airspeed settling from |v - w| on
+    speed_mps (0: |v - w|) with LOITER_SPEED_TAU_S: position, velocity and acceleration; a row
+    without horizontal speed (over the ground, or through the air) stays where it is."""
+    air = vel[:, :2] - wind_ned_mps[:2]
+    v0 = np.hypot(air[:, 0], air[:, 1])
+    moving = (v0 > 1e-9) & (np.hypot(vel[:, 0], vel[:, 1]) > 1e-9)
     vt = v0 if speed_mps <= 0.0 else np.full_like(v0, speed_mps)
     tau = LOITER_SPEED_TAU_S
     decay = np.exp(-dt_s / tau)
     flown = vt * dt_s + (v0 - vt) * tau * (1.0 - decay)
     speed = vt + (v0 - vt) * decay
-    u = np.where(moving[:, None], vel[:, :2] / np.maximum(v0, 1e-9)[:, None], [1.0, 0.0])
+    u = np.where(moving[:, None], air / np.maximum(v0, 1e-9)[:, None], [1.0, 0.0])
     centre = pos[:, :2] + radius_m * np.stack([-u[:, 1], u[:, 0]], -1)  # to the right
     phi = np.arctan2(pos[:, 1] - centre[:, 1], pos[:, 0] - centre[:, 0]) + flown / radius_m
     c, s = np.cos(phi), np.sin(phi)
-    out_pos = np.where(moving[:, None], np.stack([centre[:, 0] + radius_m * c,
-                                                  centre[:, 1] + radius_m * s, pos[:, 2]], -1), pos)
+    wn, we = float(wind_ned_mps[0]), float(wind_ned_mps[1])
+    out_pos = np.where(moving[:, None], np.stack([centre[:, 0] + radius_m * c + wn * dt_s,
+                                                  centre[:, 1] + radius_m * s + we * dt_s,
+                                                  pos[:, 2]], -1), pos)
     zero = np.zeros_like(c)
-    out_vel = np.where(moving[:, None], np.stack([-speed * s, speed * c, zero], -1), 0.0)
+    out_vel = np.where(moving[:, None], np.stack([wn - speed * s, we + speed * c, zero], -1), 0.0)
     w2r = speed * speed / radius_m
     out_acc = np.where(moving[:, None], np.stack([-w2r * c, -w2r * s, zero], -1), 0.0)
     return out_pos, out_vel, out_acc

@@ -200,3 +200,17 @@ def test_a_dead_neighbour_is_avoided_where_its_failsafe_loiter_puts_it_and_never
     o, _ = table.update(3600.0)
     assert o.standing == (Standing.STALE,), "an hour later it is still avoided"
     assert np.hypot(*(o.pos_ned_m[0, :2] - [8.0, 100.0])) == pytest.approx(100.0)
+
+
+def test_in_a_wind_a_dead_neighbours_loiter_circles_through_the_air_and_drifts_with_it():
+    wind = (0.0, 3.0, 0.0)
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0, loiter_radius_m=100.0, failsafe_s=0.5,
+                           wind_ned_mps=wind)
+    table.add(state(2, 10.0, vel=(16.0, 3.0, 0.0), acc=(0.0, 0.0, 0.0)), 10.0)  # 16 m/s north, air
+    o, _ = table.update(10.5)
+    np.testing.assert_allclose(o.pos_ned_m, [[8.0, 1.5, -100.0]])  # on its last command
+    quarter_s = 0.5 * np.pi * 100.0 / 16.0  # a quarter of the right turn round (8, 101.5) in the air
+    o, _ = table.update(10.5 + quarter_s)
+    np.testing.assert_allclose(o.pos_ned_m, [[108.0, 101.5 + 3.0 * quarter_s, -100.0]], atol=1e-9)
+    np.testing.assert_allclose(o.vel_ned_mps, [[0.0, 16.0 + 3.0, 0.0]], atol=1e-9)  # east, and the wind
+    np.testing.assert_allclose(o.acc_ned_mps2, [[-2.56, 0.0, 0.0]], atol=1e-9)  # V^2 / R inwards
