@@ -28,7 +28,8 @@ class Swarm:
         u = scenario.uavs
         self.state = vm.initial_state(np.array([x.start_position_ned_m for x in u]),
                                       np.radians([x.start_heading_deg for x in u]),
-                                      np.array([x.speed_mps for x in u]))
+                                      np.array([x.speed_mps for x in u]),
+                                      wind_ned_mps=self.wind.vel_ned_mps)  # flown in the air mass
         self.n = scenario.n_uav
         self.timeouts = (neighbour_timeout_s, leader_timeout_s)
         self.nodes = {k: self._node(k) for k in range(1, self.n + 1)}
