@@ -8,9 +8,11 @@ import pytest
 
 from cloudtrack.scenario import load_scenario
 from companion.control import mission
+from companion.control.allocation import body_rate_commands
+from companion.control.encoders import PaperRates
 from companion.control.estimation import add_samples, empty_window
 from companion.control.guidance import initial_leader, track_gradient
-from companion.control.tick import ControlParams, group_gradient, group_tick
+from companion.control.tick import ControlParams, OwnState, group_gradient, group_tick
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
 FIRST = np.array([0.0, -200.0, -100.0])
@@ -68,3 +70,19 @@ def test_oracle_leader_follows_the_analytic_gradient_from_t_0(distance_m):
     expected = track_gradient(leader, g, params.guidance, params.dt_s)
     np.testing.assert_allclose(tick.leader.pos_w_m, expected.pos_w_m)
     assert tick.leader.chi_dot == pytest.approx(expected.chi_dot)
+
+
+def test_eq_34_limits_airspeed_not_ground_speed():
+    # Given a follower at v_min through the air, 4 m/s of tailwind carrying it at 14 m/s over
+    # the ground (attitude along its path, the paper's airframe)
+    limits = load_scenario(SCENARIOS / "paper.toml").vehicle
+    v_min, wind = limits.v_min_mps, np.array([4.0, 0.0, 0.0])
+    own = OwnState.flying(np.zeros((1, 3)), np.array([[v_min + 4.0, 0.0, 0.0]]), np.eye(3)[None],
+                          wind, PaperRates())
+    # its V is the airspeed, and a command to slow down is refused (already at v_min) ...
+    assert own.speed_mps[0] == pytest.approx(v_min)
+    body = body_rate_commands(own.R_vn, own.speed_mps, np.array([[-5.0, 0.0, 0.0]]), limits, 0.04)
+    assert body.vdot_mps2[0] == pytest.approx(0.0, abs=1e-12)
+    # ... while one to turn is flown at the rate the airspeed gives: a_lat / V
+    body = body_rate_commands(own.R_vn, own.speed_mps, np.array([[0.0, 2.0, 0.0]]), limits, 0.04)
+    assert body.rates_rps[0, 2] == pytest.approx(2.0 / v_min)
