@@ -185,9 +185,9 @@ def build_case(base: Scenario, n: int, seed: int = 7) -> Case:
     lim = params.limits
     speed = np.clip(np.linalg.norm(target.vel_ned_mps, axis=1) + rng.normal(0.0, 0.5, n),
                     lim.v_min_mps + 0.5, lim.v_max_mps - 0.5)
-    wind = np.broadcast_to(params.wind.vel_ned_mps, (n, 3))
-    vel = R_vn[:, :, 0] * speed[:, None] + wind  # airspeed vector plus wind (tick.OwnState)
-    own = OwnState(pos, vel, R_vn, speed, wind)
+    wind_ned = np.broadcast_to(params.wind.vel_ned_mps, (n, 3))
+    vel = R_vn[:, :, 0] * speed[:, None] + wind_ned  # airspeed vector plus wind (tick.OwnState)
+    own = OwnState(pos, vel, R_vn, speed, wind_ned)
 
     dt, ids = params.dt_s, np.arange(1, n + 1)
     window = empty_window(params.fit.max_window_s, min(WINDOW_CAP_SAMPLES, int(round(WINDOW_S / dt)) * n + n))
