@@ -421,12 +421,14 @@ class CompanionCore:
         if not self.frame.known:  # no shared frame yet: level, the speed held
             self.supervisor.airborne = False
             self.supervisor.airborne_why = "the vehicle's position in the scenario's frame unknown"
-            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
+            self._setpoint(sample, (0.0, 0.0, 0.0),
+                           neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
         sample = replace(sample, pos_ned_m=self.frame.to_scenario(sample.pos_ned_m))
         self._check_airborne(sample)
         if not self.mission_clock.known:  # no mission time yet: level, the speed held
-            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
+            self._setpoint(sample, (0.0, 0.0, 0.0),
+                           neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
         self._tick_wall = (now_s, sample.t_ms)
         sensor = self.sensor
@@ -458,7 +460,8 @@ class CompanionCore:
             # below the stall floor (on the ground, or a forged tick): Eq. (33)'s B is singular
             # at V = 0, the laws cannot fly it; level, the speed held, and the node skips it
             self.counters.below_stall += 1
-            self._setpoint(sample, (0.0, 0.0, 0.0), neutral_throttle(sample, self.node.params.speed_loop, self._wind_ned_mps))
+            self._setpoint(sample, (0.0, 0.0, 0.0),
+                           neutral_throttle(sample, self.node.params.speed_loop, self._wind_ned_mps))
             return
         rates, throttle = self.node.fly(sample, members, groups)
         self._setpoint(sample, rates, throttle)

@@ -2,12 +2,13 @@
 
 A fixed-wing cannot hover, so the vehicle's state before OFFBOARD and after a failsafe is a
 constant-rate turn (clockwise seen from above, as PX4 loiters with a positive radius) of radius
-NAV_LOITER_RAD in the air mass around no particular centre (in a wind the circle drifts with it), at the altitude it had when the hold began, with
-the wings of the velocity frame levelled and the speed held at FW_AIRSPD_TRIM.
+NAV_LOITER_RAD through the air mass around no particular centre (in a wind it drifts with it),
+at the altitude it had when the hold began, with the wings of the velocity frame levelled and
+the airspeed held at FW_AIRSPD_TRIM.
 
-The desired NED acceleration is the centripetal V^2 / R to the right of the horizontal velocity
-plus a damped altitude loop; it is mapped to [q, r] through Eq. (34), u = B^-1 R_n^v a, and the
-roll of the velocity frame is driven to zero with p. Throttle is the longitudinal model's feed-
+The desired NED acceleration is the centripetal V^2 / R to the right of the horizontal airspeed
+vector plus a damped altitude loop; it is mapped to [q, r] through Eq. (34), u = B^-1 R_n^v a,
+and the roll of the velocity frame is driven to zero with p. Throttle is the longitudinal model's feed-
 forward (drag and gravity along the path) plus a proportional speed loop. Vectorised over N.
 """
 

@@ -52,7 +52,8 @@ def fly(start_ned, heading_deg, speed, duration_s, params=PARAMS, target=None, r
     min_sep, active, unsafe, track = min_pairwise_distance(start), 0, 0, []
     for k in range(int(round(duration_s / dt))):
         t = k * dt
-        own = OwnState(state.pos_ned_m, state.vel_ned_mps, state.R_vn, state.speed_mps, state.wind_ned_mps)
+        own = OwnState(state.pos_ned_m, state.vel_ned_mps, state.R_vn, state.speed_mps,
+                       state.wind_ned_mps)
         tgt = target(t) if target else FormationTarget(start + v * t, v, np.zeros((n, 3)))
         obs = Obstacles(*neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, acc_prev))
         cmd, speed_state = follower_tick(own, tgt, obs, speed_state, params,
@@ -218,7 +219,8 @@ def pass_a_still_neighbour(reach_m, duration_s=20.0):
     obs = Obstacles(point[None, None], np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), np.ones((1, 1), bool),
                     np.full((1, 1), reach_m))
     for k in range(int(duration_s / dt)):
-        own = OwnState(state.pos_ned_m, state.vel_ned_mps, state.R_vn, state.speed_mps, state.wind_ned_mps)
+        own = OwnState(state.pos_ned_m, state.vel_ned_mps, state.R_vn, state.speed_mps,
+                       state.wind_ned_mps)
         tgt = FormationTarget(np.array([[16.0 * k * dt, 0.0, -100.0]]), np.array([[16.0, 0, 0]]), np.zeros((1, 3)))
         cmd, speed_state = follower_tick(own, tgt, obs, speed_state, PARAMS)
         command = vehicle_model.VehicleCommand(cmd.body.rates_rps, cmd.throttle)
