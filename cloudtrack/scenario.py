@@ -181,9 +181,9 @@ class VehicleConfig(Section):
     and (read back over MAVLink) what the daemon learns from the vehicle."""
 
     TABLE = "vehicle"
-    v_min_mps: float = number("v_min", "m/s", "Lowest speed commanded; half of it is the stall "
-                              "floor", 10.0, ge=1, le=100)
-    v_max_mps: float = number("v_max", "m/s", "Highest speed commanded", 25.0, ge=1, le=100)
+    v_min_mps: float = number("v_min", "m/s", "Lowest airspeed commanded; half of it is the "
+                              "stall floor", 10.0, ge=1, le=100)
+    v_max_mps: float = number("v_max", "m/s", "Highest airspeed commanded", 25.0, ge=1, le=100)
     omega_max_rps: float = number("omega_max", "rad/s", "Bound on |[p, q, r]| (Section 4)",
                                   0.7, ge=0.01, le=10)
     thrust_accel_mps2: float = number("thrust_accel", "m/s^2",
