@@ -30,8 +30,8 @@ ENCODER_OF_AIRFRAME = {"paper": "paper", "banked": "coordinated"}
 FEEDFORWARD_GAP_S = 0.5
 """The bank's rate of change is fed forward only between calls closer than this."""
 DIRECTIONLESS_MPS = 0.5
-"""Below this airspeed the velocity has no usable direction (on the ground, before the
-launch): the velocity frame is then levelled about the nose."""
+"""Below this airspeed the velocity has no usable direction (on the ground in calm air, before
+the launch): the velocity frame is then levelled about the nose."""
 
 
 class RateEncoder(Protocol):
