@@ -21,12 +21,17 @@ FIRST = 0
 """The first maximum of paper.toml, the one the triangle holds first."""
 
 
+def paper_in_wind(wind_ned_mps):
+    """paper.toml in another wind, for 150 s: the first hand-off (88 s) and an orbit after it."""
+    data = tomllib.loads(PAPER.read_text())
+    data["wind"]["velocity_ned"] = list(wind_ned_mps)
+    data["run"]["duration_s"] = 150.0
+    return parse_scenario(data)
+
+
 @pytest.fixture(scope="module")
 def windy_run():
-    data = tomllib.loads(PAPER.read_text())
-    data["wind"]["velocity_ned"] = WIND_NED_MPS
-    data["run"]["duration_s"] = 150.0  # the first hand-off (88 s calm) and an orbit after it
-    scenario = parse_scenario(data)
+    scenario = paper_in_wind(WIND_NED_MPS)
     return scenario, simulate(scenario)
 
 
@@ -52,3 +57,20 @@ def test_in_4_mps_of_wind_every_uav_keeps_its_airspeed_within_the_limits(windy_r
     slack = v.thrust_accel_mps2 / scenario.run.rate_hz
     assert air.min() >= v.v_min_mps - slack
     assert air.max() <= v.v_max_mps + slack
+
+
+@pytest.mark.slow
+def test_in_the_wind_frame_the_mission_does_not_depend_on_the_wind(windy_run):
+    """Section 2.2: the cloud drifts with the wind and the vehicles fly in the same air mass, so
+    in the wind frame the whole closed loop (Eq. 8-40, the limits, the safety filter) is the
+    same in any constant wind. Calm, 4 m/s east and (-3, 2) m/s: the wind-frame paths agree to
+    1e-6 m (double rounding of NED positions of order |w| t = 600 m leaves 1e-13 m a step; a law
+    that took ground speed for airspeed anywhere moves them by metres) and the hand-off is the
+    same UAV at the same step."""
+    _, windy = windy_run
+    calm, other = simulate(paper_in_wind([0.0, 0.0, 0.0])), simulate(paper_in_wind([-3.0, 2.0, 0.0]))
+    for run in (windy, other):
+        np.testing.assert_allclose(run.record.pos_w_m(), calm.record.pos_w_m(), rtol=0.0, atol=1e-6)
+        assert [(h.uav, h.t_found_s) for h in run.record.holders] == \
+            [(h.uav, h.t_found_s) for h in calm.record.holders]
+    assert [h.uav for h in calm.record.holders] == [3]
