@@ -61,7 +61,7 @@ from companion.swarm.inbox import BusInbox
 from companion.swarm.wire import encode_group, encode_member
 from companion.vehicle.flavour import encoder_for, flavour_for
 from companion.vehicle.geo_frame import GeoFrame
-from companion.vehicle.launch import LaunchGate, takeoff_command
+from companion.vehicle.launch import LaunchGate, takeoff_alt_amsl
 from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.params import CLOUDTRACK_PARAM
 from companion.vehicle.supervisor import Stage, Supervisor
@@ -469,7 +469,9 @@ class CompanionCore:
         if not s.airborne:
             s.airborne_why = self.launch.why_not(v_min)
             if s.takeoff:
-                s.takeoff_msg = takeoff_command(m, self.config.uav, self._start_z_m, self.frame)
+                alt, home = takeoff_alt_amsl(self._start_z_m, self.frame), self.frame.home
+                s.takeoff_msgs = [] if alt is None else s.flavour.takeoff_messages(
+                    alt, None if home is None else home.alt_amsl_m)
 
     def _setpoint(self, sample: VehicleSample, rates, throttle: float) -> None:
         """The setpoint for this tick; one with a non-finite value never goes out: the last
@@ -495,7 +497,7 @@ class CompanionCore:
                 logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",
                                sample.t_s, c.nonfinite_setpoints, instead)
         self._last_setpoint = self.supervisor.flavour.setpoint(sample.stamp_ms, rates, throttle,
-                                                               sample.q_wxyz)
+                                                               sample.q_wxyz, sample.vel_ned_mps)
         self._to_vehicle(self._last_setpoint)
         self.supervisor.note_setpoint()
 

@@ -103,7 +103,7 @@ async def main() -> None:
     flavour, own, rates = flavour_for("px4", M, OWN), member(OWN, 1000), np.array([0.0, 0.01, 0.1])
     level = np.array([1.0, 0.0, 0.0, 0.0])
     print(f"  setpoint encoded                   "
-          f"{run(lambda: link.codec.encode(flavour.setpoint(1000, rates, 0.6, level))):8.2f}")
+          f"{run(lambda: link.codec.encode(flavour.setpoint(1000, rates, 0.6, level, np.array([12.0, 0.0, 0.0])))):8.2f}")
     print(f"  member state encoded               "
           f"{run(lambda: bus_codec.encode_all([encode_member(M, own)])):8.2f}")
     link.close()

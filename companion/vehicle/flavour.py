@@ -12,11 +12,28 @@ throttle, streamed before and during OFFBOARD (MAV_CMD_DO_SET_MODE, custom main 
 hold is AUTO.LOITER. `ArduPlaneGuided` is ArduPlane's: in GUIDED (mode 15) it takes an attitude
 target, not rates (ArduPlane/GCS_Mavlink.cpp, handle_set_attitude_target: with the yaw rate
 ignored, the roll and pitch of `q` and the throttle `thrust` x 100 %, each held for 3 s,
-hard-coded, then its own guided navigation again); its hold is LOITER (mode 12). The body
+hard-coded, then its own guided navigation again); its hold is LOITER (mode 12); its take-off is
+mode TAKEOFF (13) to TKOFF_ALT (it refuses MAV_CMD_NAV_TAKEOFF). The body
 rates become that target through ArduPlane's own angle loops, which command rate = angle error /
-time constant: the target is the attitude now advanced along the Euler rates of the commanded
-body rates by ARDUPLANE_TCONST_S. Each flavour says which parameter names its autopilot has
-(companion.vehicle.params), so nothing else in the daemon changes.
+time constant, so the roll target is the bank now advanced along the commanded roll rate by
+ARDUPLANE_TCONST_S. The pitch target is not the pitch now advanced (that integrates whatever
+pitch ArduPlane holds off its target, +2..7 deg in a turn in SITL, and climbed the plane 65 m):
+it comes from the commanded flight path. In GUIDED with a forced pitch ArduPlane runs no TECS
+(mode_guided.cpp: nav_pitch_cd = the target, calc_nav_pitch skipped) and flies
+nav_pitch + PTCH_TRIM_DEG + throttle x KFF_THR2PTCH (Attitude.cpp, stabilize_pitch); what
+pitch gives level flight beyond that (the angle of attack, more in a turn, and the angle
+loop's own offset) is the airframe's. So
+
+    theta_target = gamma + gamma_dot_c ARDUPLANE_TCONST_S + theta_0,
+
+gamma the measured flight-path angle, gamma_dot_c the commanded one's rate (the Euler pitch
+rate of the commanded body rates: the coordinated encoder's climb command, theta_dot =
+gamma_dot), theta_0 the pitch target that flies level: taken as the measured theta - gamma
+while ArduPlane flies itself (not in GUIDED), and in GUIDED learned from what was flown,
+theta_0 <- theta_0 + (theta_target - gamma - theta_0) dt / ARDUPLANE_TRIM_TC_S: it settles
+where the laws ask no climb on average, so the altitude error does not depend on it.
+Each flavour says which parameter names its autopilot has (companion.vehicle.params), so
+nothing else in the daemon changes.
 """
 
 from __future__ import annotations
@@ -41,9 +58,9 @@ class AutopilotFlavour(Protocol):
     """The autopilot's parameter names."""
 
     def setpoint(self, time_boot_ms: int, rates_rps: np.ndarray, throttle: float,
-                 q_wxyz: np.ndarray) -> Any:
+                 q_wxyz: np.ndarray, vel_ned_mps: np.ndarray) -> Any:
         """The setpoint message for body rates [p, q, r] (rad/s) and a throttle in 0..1, the
-        vehicle's attitude now being q_wxyz."""
+        vehicle's attitude now being q_wxyz and its velocity vel_ned_mps (NED, m/s)."""
 
     def offboard_command(self) -> Any:
         """The command that hands the vehicle to the companion's setpoints."""
@@ -53,6 +70,11 @@ class AutopilotFlavour(Protocol):
 
     def arm_command(self) -> Any:
         """The command that arms the vehicle."""
+
+    def takeoff_messages(self, alt_amsl_m: float, home_alt_amsl_m: float | None) -> list:
+        """What launches the armed vehicle on the ground to alt_amsl_m (metres above mean sea
+        level), its home being at home_alt_amsl_m (None: not heard yet); the last one is the
+        command whose acceptance says it goes; [] while it cannot be said yet."""
 
     def in_offboard(self, heartbeat: Any) -> bool:
         """Whether the vehicle's HEARTBEAT says it flies the companion's setpoints."""
@@ -70,7 +92,7 @@ class Px4BodyRates:
         self._q_ignored = [1.0, 0.0, 0.0, 0.0]
 
     def setpoint(self, time_boot_ms: int, rates_rps: np.ndarray, throttle: float,
-                 q_wxyz: np.ndarray) -> Any:
+                 q_wxyz: np.ndarray, vel_ned_mps: np.ndarray) -> Any:
         p, q, r = (float(x) for x in rates_rps)
         return self._m.MAVLink_set_attitude_target_message(
             int(time_boot_ms), self._target, VEHICLE_COMPONENT,
@@ -94,6 +116,14 @@ class Px4BodyRates:
     def arm_command(self) -> Any:
         return self._command(self._m.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
 
+    def takeoff_messages(self, alt_amsl_m: float, home_alt_amsl_m: float | None) -> list:
+        """MAV_CMD_NAV_TAKEOFF (param7: metres above mean sea level, as PX4 takes it; latitude,
+        longitude and yaw NaN: straight ahead from where it stands; param1, the minimum pitch,
+        -1: none of ours, the autopilot's own take-off pitch)."""
+        nan = math.nan
+        return [self._command(self._m.MAV_CMD_NAV_TAKEOFF, -1.0, 0.0, 0.0, nan, nan, nan,
+                              float(alt_amsl_m))]
+
     def in_offboard(self, heartbeat: Any) -> bool:
         custom = heartbeat.base_mode & self._m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         return bool(custom) and px4.split_custom_mode(heartbeat.custom_mode)[0] == px4.MainMode.OFFBOARD
@@ -101,30 +131,78 @@ class Px4BodyRates:
 
 ARDUPLANE_GUIDED = 15
 ARDUPLANE_LOITER = 12
+ARDUPLANE_TAKEOFF = 13
 """ArduPlane's mode numbers (its HEARTBEAT custom_mode, MAV_CMD_DO_SET_MODE param2)."""
 ARDUPLANE_TCONST_S = 0.5
 """ArduPlane's roll and pitch angle-loop time constants, RLL2SRV_TCONST and PTCH2SRV_TCONST,
 at their default (not yet read from the vehicle)."""
+ARDUPLANE_TRIM_TC_S = 2.0
+"""Time constant of the learned level-flight pitch theta_0 (module docstring): several of the
+pitch loop's ARDUPLANE_TCONST_S, so that it does not fight the loop, and short against the
+L1 / V of a turn onto the circle (6 s at 16 m/s on L1 = 100 m), over which the pitch a turn
+needs changes."""
+DIRECTIONLESS_MPS = 0.5
+"""Below this ground speed the velocity gives no flight-path angle (on the ground)."""
 
 
 class ArduPlaneGuided(Px4BodyRates):
-    """ArduPlane GUIDED with an attitude target + throttle (module docstring)."""
+    """ArduPlane GUIDED with an attitude target + throttle (module docstring). Keeps the
+    learned level-flight pitch and whether the vehicle flies GUIDED (`in_offboard`)."""
 
     params = ARDUPLANE_PARAMS
 
+    def __init__(self, mavlink: Any, vehicle_sysid: int):
+        super().__init__(mavlink, vehicle_sysid)
+        self.guided = False
+        """The vehicle's last HEARTBEAT said GUIDED."""
+        self.level_pitch_rad: float | None = None
+        """theta_0 (module docstring); None until the first setpoint."""
+        self._last: tuple[int, float] | None = None
+        """(time_boot_ms, pitch target) of the last setpoint."""
+
     def setpoint(self, time_boot_ms: int, rates_rps: np.ndarray, throttle: float,
-                 q_wxyz: np.ndarray) -> Any:
+                 q_wxyz: np.ndarray, vel_ned_mps: np.ndarray) -> Any:
         m = self._m
-        phi, theta, psi = euler_rpy_from_R(R_from_quat(np.asarray(q_wxyz, dtype=float)))
+        phi, theta, psi = (float(x) for x in euler_rpy_from_R(R_from_quat(np.asarray(q_wxyz, dtype=float))))
         p, q, r = (float(x) for x in rates_rps)
         phi_dot = p + (q * math.sin(phi) + r * math.cos(phi)) * math.tan(theta)
-        theta_dot = q * math.cos(phi) - r * math.sin(phi)
-        R = Rz_Ry_Rx(float(psi), float(theta) + theta_dot * ARDUPLANE_TCONST_S,
-                     float(phi) + phi_dot * ARDUPLANE_TCONST_S)
+        theta_dot = q * math.cos(phi) - r * math.sin(phi)  # the commanded gamma_dot
+        vn, ve, vd = (float(x) for x in vel_ned_mps)
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+        gamma = math.asin(max(-1.0, min(1.0, -vd / speed))) if speed > DIRECTIONLESS_MPS else 0.0
+        theta_0 = self._level_pitch(int(time_boot_ms), theta, gamma)
+        pitch = gamma + theta_dot * ARDUPLANE_TCONST_S + theta_0
+        self._last = (int(time_boot_ms), pitch)
+        R = Rz_Ry_Rx(psi, pitch, phi + phi_dot * ARDUPLANE_TCONST_S)
         return m.MAVLink_set_attitude_target_message(
             int(time_boot_ms), self._target, VEHICLE_COMPONENT,
             m.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, [float(x) for x in quat_from_R(R)],
             0.0, 0.0, 0.0, float(throttle))
+
+    def _level_pitch(self, time_boot_ms: int, theta: float, gamma: float) -> float:
+        """theta_0 at this setpoint (module docstring)."""
+        last = self._last
+        dt_s = None if last is None else (time_boot_ms - last[0]) / 1000.0
+        if not self.guided or self.level_pitch_rad is None or not 0.0 < dt_s <= ARDUPLANE_TCONST_S:
+            self.level_pitch_rad = theta - gamma  # what it flies on its own, or a fresh start
+        else:
+            gain = 1.0 - math.exp(-dt_s / ARDUPLANE_TRIM_TC_S)
+            self.level_pitch_rad += (last[1] - gamma - self.level_pitch_rad) * gain
+        return self.level_pitch_rad
+
+    def takeoff_messages(self, alt_amsl_m: float, home_alt_amsl_m: float | None) -> list:
+        """A fixed-wing ArduPlane refuses MAV_CMD_NAV_TAKEOFF (flown against its SITL): its
+        take-off is mode TAKEOFF (13), which climbs to TKOFF_ALT, metres above home
+        (ArduPlane/mode_takeoff.cpp); so that parameter, then the mode. Nothing before the
+        home is heard."""
+        if home_alt_amsl_m is None:
+            return []
+        m = self._m
+        return [m.MAVLink_param_set_message(self._target, VEHICLE_COMPONENT, b"TKOFF_ALT",
+                                            float(alt_amsl_m - home_alt_amsl_m),
+                                            m.MAV_PARAM_TYPE_REAL32),
+                self._command(m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                              ARDUPLANE_TAKEOFF)]
 
     def offboard_command(self) -> Any:
         return self._command(self._m.MAV_CMD_DO_SET_MODE, self._m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -136,7 +214,8 @@ class ArduPlaneGuided(Px4BodyRates):
 
     def in_offboard(self, heartbeat: Any) -> bool:
         custom = heartbeat.base_mode & self._m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        return bool(custom) and heartbeat.custom_mode == ARDUPLANE_GUIDED
+        self.guided = bool(custom) and heartbeat.custom_mode == ARDUPLANE_GUIDED
+        return self.guided
 
 
 def Rz_Ry_Rx(yaw: float, pitch: float, roll: float) -> np.ndarray:

@@ -10,10 +10,11 @@ vehicle is taken into offboard only while it is *airborne*:
   frame's z = 0 while no HOME_POSITION was heard);
 - its airspeed is at least the vehicle's v_min (FW_AIRSPD_MIN): VFR_HUD's airspeed when the
   autopilot sends it, else the speed through the scenario's wind.
-With `--takeoff` the daemon launches the vehicle itself: arm, then MAV_CMD_NAV_TAKEOFF to the
-UAV's scenario start altitude (its `start_position` z, in the scenario frame: the launch point
-is where the vehicle stands, the start altitude where it climbs to); the autopilot climbs on
-its own and the vehicle is taken once airborne as above. `takeoff_command` gives that command.
+With `--takeoff` the daemon launches the vehicle itself: arm, then the autopilot's own take-off
+(companion.vehicle.flavour: PX4's MAV_CMD_NAV_TAKEOFF, ArduPlane's TKOFF_ALT and mode TAKEOFF)
+to the UAV's scenario start altitude (its `start_position` z, in the scenario frame: the launch
+point is where the vehicle stands, the start altitude where it climbs to; `takeoff_alt_amsl`);
+the autopilot climbs on its own and the vehicle is taken once airborne as above.
 Pure: no I/O, no clock.
 """
 
@@ -21,11 +22,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from cloudtrack.wire import VEHICLE_COMPONENT
 from companion.vehicle.geo_frame import GeoFrame
 from companion.vehicle.telemetry import VehicleSample
 
@@ -73,16 +72,8 @@ class LaunchGate:
                 f"(at least {v_min_mps:g}), landed state {self.landed_state}")
 
 
-def takeoff_command(mavlink: Any, vehicle_sysid: int, start_z_m: float,
-                    frame: GeoFrame) -> Any | None:
-    """MAV_CMD_NAV_TAKEOFF to the start altitude (param7: metres above mean sea level, as PX4
-    and ArduPilot take it; latitude, longitude and yaw NaN: straight ahead from where it
-    stands; param1, the minimum pitch, -1: none of ours, the autopilot's own take-off pitch);
-    None while the frame's altitude is not known."""
+def takeoff_alt_amsl(start_z_m: float, frame: GeoFrame) -> float | None:
+    """The start altitude, metres above mean sea level; None while the frame's altitude is not
+    known."""
     zero = frame.zero_alt_amsl_m
-    if zero is None:
-        return None
-    nan = math.nan
-    return mavlink.MAVLink_command_long_message(
-        vehicle_sysid, VEHICLE_COMPONENT, mavlink.MAV_CMD_NAV_TAKEOFF, 0,
-        -1.0, 0.0, 0.0, nan, nan, nan, zero - start_z_m)
+    return None if zero is None else zero - start_z_m

@@ -91,12 +91,13 @@ class Supervisor:
     one (companion.sensor.sources): a vehicle in offboard is handed to its own hold (stage
     NO_SENSOR) and taken back once the sensor reads again."""
     takeoff: bool = False
-    """Launch the vehicle itself (--takeoff): arm, MAV_CMD_NAV_TAKEOFF (`takeoff_msg`), then
-    offboard once airborne (companion.vehicle.launch)."""
+    """Launch the vehicle itself (--takeoff): arm, the flavour's take-off (`takeoff_msgs`),
+    then offboard once airborne (companion.vehicle.launch)."""
     airborne: bool = True
     """Set by the daemon on each tick: the vehicle may be taken (companion.vehicle.launch)."""
-    takeoff_msg: Any = None
-    """Set by the daemon: the take-off command (None while its altitude is not known)."""
+    takeoff_msgs: list = field(default_factory=list)
+    """Set by the daemon: the take-off messages, the last one a command (flavour
+    `takeoff_messages`; [] while its altitude is not known)."""
     airborne_why: str = ""
     """Set by the daemon: what the vehicle lacks to be airborne (logged once)."""
     min_setpoints: int = 10
@@ -184,7 +185,7 @@ class Supervisor:
             name = self.mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in \
                 self.mavlink.enums["MAV_RESULT"] else str(ack.result)
             logger.warning("vehicle refused %s: %s", what, name)
-        elif ack.command == self.mavlink.MAV_CMD_NAV_TAKEOFF:
+        elif what == "take-off":
             self._takeoff_accepted = True
             logger.info("take-off accepted: waiting for the vehicle to be airborne")
         elif ack.command == self.mavlink.MAV_CMD_DO_SET_MODE and self.stage is Stage.ENGAGING:
@@ -281,9 +282,10 @@ class Supervisor:
             return []
         if not self.armed:
             return [self._command(now_s, self.flavour.arm_command(), "arming")]
-        if self._takeoff_accepted or self.takeoff_msg is None:
+        if self._takeoff_accepted or not self.takeoff_msgs:
             return []
-        return [self._command(now_s, self.takeoff_msg, "take-off")]
+        *before, command = self.takeoff_msgs
+        return before + [self._command(now_s, command, "take-off")]
 
     def _telemetry_watch(self, now_s: float) -> list:
         """Requests for silent telemetry, and the hand-back to the hold (module docstring)."""

@@ -12,7 +12,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from cloudtrack.geometry import euler_rpy_from_R
 from cloudtrack.mavio.dialects import load
 from cloudtrack.mavio.units import R_from_quat, quat_from_R
-from companion.vehicle.flavour import (ARDUPLANE_GUIDED, ARDUPLANE_LOITER, ARDUPLANE_TCONST_S,
+from companion.control.coordinated import euler_rates_to_body
+from companion.vehicle.flavour import (ARDUPLANE_GUIDED, ARDUPLANE_LOITER, ARDUPLANE_TAKEOFF,
+                                       ARDUPLANE_TCONST_S,
                                        ArduPlaneGuided, Rz_Ry_Rx)
 from companion.vehicle.params import ARDUPLANE_PARAMS
 from companion.vehicle.supervisor import Stage
@@ -36,22 +38,78 @@ def decode(msg):
     return mavlink.MAVLink(None).parse_buffer(msg.pack(mav))[0]
 
 
-def test_the_attitude_target_advances_the_attitude_along_the_commanded_rates_by_the_loop_time_constant():
+LEVEL_16 = np.array([16.0, 0.0, 0.0])
+"""A plane flying level north at 16 m/s."""
+
+
+def guided(flavour):
+    assert flavour.in_offboard(arduplane_heartbeat(mode=ARDUPLANE_GUIDED))
+    return flavour
+
+
+def test_the_roll_target_advances_the_bank_along_the_commanded_roll_rate_the_pitch_target_is_the_flight_path():
     flavour = ArduPlaneGuided(load(), 1)
     phi, theta, psi = math.radians(20.0), math.radians(4.0), math.radians(130.0)
     q_now = quat_from_R(Rz_Ry_Rx(psi, theta, phi))
     p, q, r = 0.1, 0.05, 0.2
-    sp = decode(flavour.setpoint(4242, np.array([p, q, r]), 0.63, q_now))
+    vel = np.array([-10.0, 12.0, -1.0])  # climbing: gamma = 3.7 deg
+    sp = decode(flavour.setpoint(4242, np.array([p, q, r]), 0.63, q_now, vel))
     assert sp.get_type() == "SET_ATTITUDE_TARGET" and sp.time_boot_ms == 4242
     assert sp.type_mask == mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, \
         "roll and pitch from q, the throttle from thrust (ArduPlane's partial-attitude mask)"
     assert math.isclose(sp.thrust, 0.63, rel_tol=1e-6)
     roll, pitch, yaw = euler_rpy_from_R(R_from_quat(np.array(sp.q, dtype=float)))
     phi_dot = p + (q * math.sin(phi) + r * math.cos(phi)) * math.tan(theta)
-    theta_dot = q * math.cos(phi) - r * math.sin(phi)
+    gamma_dot = q * math.cos(phi) - r * math.sin(phi)  # the commanded Euler pitch rate
+    gamma = math.asin(1.0 / np.linalg.norm(vel))
     assert math.isclose(roll, phi + phi_dot * ARDUPLANE_TCONST_S, abs_tol=1e-6)
-    assert math.isclose(pitch, theta + theta_dot * ARDUPLANE_TCONST_S, abs_tol=1e-6)
+    # not in GUIDED: the level-flight pitch is what the plane flies on its own, theta - gamma
+    assert math.isclose(pitch, gamma + gamma_dot * ARDUPLANE_TCONST_S + (theta - gamma), abs_tol=1e-6)
     assert math.isclose(yaw, psi, abs_tol=1e-6), "the heading its own"
+
+
+def test_the_pitch_target_does_not_follow_the_pitch_arduplane_holds_off_it():
+    """The first SITL flight's climb: ArduPlane flew 5 deg above the pitch target in a turn;
+    a target from the pitch now followed it up. From the flight path it stays put."""
+    flavour = guided(ArduPlaneGuided(load(), 1))
+    bank = math.radians(30.0)
+    targets = []
+    for k in range(100):  # 4 s at 25 Hz, the plane levelled, pitched 5 deg above each target
+        pitch = (targets[-1] if targets else 0.0) + math.radians(5.0)
+        sp = decode(flavour.setpoint(1000 + 40 * k, np.zeros(3), 0.5,
+                                     quat_from_R(Rz_Ry_Rx(0.0, pitch, bank)), LEVEL_16))
+        targets.append(float(euler_rpy_from_R(R_from_quat(np.array(sp.q, dtype=float)))[1]))
+    assert abs(targets[-1] - targets[0]) < 1e-9, "level flight, no climb asked: the same target"
+
+
+def test_in_guided_the_altitude_holds_on_a_plane_that_flies_off_its_pitch_target():
+    """Closed loop through the bytes: ArduPlane holds its pitch BIAS above the target (its
+    angle loop's offset in a 30 deg turn), the airframe flies its flight path ALPHA below its
+    pitch with a lag T_P; the climb command is the laws' in the linear zone of Eq. (40)
+    (a = -k_a dh - xi dh/dt, the one-plane scenario's k_a and xi). The learned level-flight
+    pitch takes BIAS up: the altitude comes back to the one commanded."""
+    BIAS, ALPHA, T_P, V, DT = math.radians(5.0), math.radians(1.0), 1.0, 16.0, 0.04
+    K_A, XI = 0.25, 1.0
+    flavour = ArduPlaneGuided(load(), 1)
+    bank, h, gamma, pitch = math.radians(30.0), 0.0, 0.0, ALPHA  # level on its own
+    decode(flavour.setpoint(960, np.zeros(3), 0.5, quat_from_R(Rz_Ry_Rx(0.0, pitch, bank)), LEVEL_16))
+    guided(flavour)
+    heights = []
+    for k in range(int(180.0 / DT)):  # 3 minutes
+        vel = np.array([V * math.cos(gamma), 0.0, -V * math.sin(gamma)])
+        a_up = -K_A * h - XI * V * math.sin(gamma)
+        gamma_dot = a_up / V  # q_v, flown as the Euler pitch rate
+        rates = euler_rates_to_body(bank, pitch, np.array([0.0, gamma_dot, 0.0]))
+        sp = decode(flavour.setpoint(1000 + 40 * k, rates, 0.5,
+                                     quat_from_R(Rz_Ry_Rx(0.0, pitch, bank)), vel))
+        pitch = float(euler_rpy_from_R(R_from_quat(np.array(sp.q, dtype=float)))[1]) + BIAS
+        gamma += (pitch - ALPHA - gamma) * DT / T_P
+        h += V * math.sin(gamma) * DT
+        heights.append(h)
+    heights = np.array(heights)
+    assert heights.max() < 5.0, "within +-5 m all along (the acceptance's band)"
+    assert np.abs(heights[-1500:]).max() < 0.5, "and back on the commanded altitude"
+    assert math.isclose(flavour.level_pitch_rad, ALPHA - BIAS, abs_tol=math.radians(0.1))
 
 
 def test_an_arduplane_is_asked_for_its_own_parameters_switched_to_guided_and_fed_attitude_targets():
@@ -85,3 +143,15 @@ def test_an_arduplane_is_asked_for_its_own_parameters_switched_to_guided_and_fed
     assert sps and all(s.type_mask == mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE for s in sps)
     b.send(arduplane_heartbeat(mode=ARDUPLANE_GUIDED))
     assert b.core.supervisor.stage is Stage.OFFBOARD
+
+
+def test_arduplane_takes_off_in_mode_takeoff_to_tkoff_alt_above_home():
+    """A fixed-wing ArduPlane refuses MAV_CMD_NAV_TAKEOFF; its take-off is mode TAKEOFF (13)
+    to TKOFF_ALT metres above home."""
+    flavour = ArduPlaneGuided(load(), 1)
+    assert flavour.takeoff_messages(588.0, None) == [], "nothing before the home is heard"
+    param, mode = (decode(m) for m in flavour.takeoff_messages(588.0, 489.5))
+    assert param.get_type() == "PARAM_SET" and param.param_id == "TKOFF_ALT"
+    assert math.isclose(param.param_value, 98.5, abs_tol=1e-4)
+    assert (mode.command, mode.param1, mode.param2) == (
+        mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPLANE_TAKEOFF)
