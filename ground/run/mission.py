@@ -28,14 +28,16 @@ from ground.run.loss_proxy import LossProxy
 from ground.run.plot import RUN_SCENARIO, RUN_TLOG
 from cloudtrack.wire import Ports
 from ground.run.processes import Child, ProcessFailed, entry_point, stop_all
+from ground.run import arduplane as arduplane_sitl
 from ground.run import px4 as px4_sitl
 from cloudtrack.errors import SettingError
 from cloudtrack.scenario import Scenario, ScenarioError, load_scenario
 
 log = logging.getLogger("ground.run")
 
-AUTOPILOTS = ("sitl", "px4")
-"""--autopilot: the built-in SITL, or the user's own PX4 SITL (ground.run.px4)."""
+AUTOPILOTS = ("sitl", "px4", "arduplane")
+"""--autopilot: the built-in SITL, or the user's own PX4 SITL (ground.run.px4) or ArduPlane
+SITL (ground.run.arduplane)."""
 VEHICLE_BOOT_WAIT_S = 60.0
 """Wall time for every PX4 instance to be heard on the ground-station link."""
 GCS_TELEMETRY_HZ = 25.0
@@ -160,18 +162,20 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
                       wall_timeout_s: float = 900.0, stall_timeout_s: float = 30.0,
                       quiet: bool = False, faults: FaultPlan = FaultPlan(),
                       signing_key: str | None = None, autopilot: str = "sitl",
-                      px4: Path | None = None) -> dict[str, Path]:
+                      px4: Path | None = None, ardupilot: Path | None = None) -> dict[str, Path]:
     """`signing_key` (64 hex digits): the SITL and every daemon sign and require signed input,
     each keeping its signing state in DIR/logs/; `autopilot` "px4": the user's PX4 SITL at
-    `px4` (ground.run.px4) instead of the built-in SITL; raises ScenarioError, SettingError (a
+    `px4` (ground.run.px4), "arduplane": the user's ArduPlane SITL at `ardupilot`
+    (ground.run.arduplane), instead of the built-in SITL; raises ScenarioError, SettingError (a
     fault plan or an autopilot that does not fit the scenario), OSError, ProcessFailed or
     TlogError."""
     sc = load_scenario(scenario_path)
     if duration_s is not None:
         sc = sc.with_duration(duration_s)
     clock = clock or sc.run.clock
-    if autopilot == "px4":
-        _check_px4_run(sc, px4, port_offset, faults, signing_key, clock)
+    if autopilot != "sitl":
+        _check_autopilot_run(sc, autopilot, px4 if autopilot == "px4" else ardupilot, port_offset,
+                             faults, signing_key, clock)
     order = faults.order(sc.n_uav)
     ports = Ports(port_offset)
     relays = faults.relay_ports(ports)
@@ -188,7 +192,7 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
         return ["--signing-key", signing_key, "--signing-state", str(logs / f"signing-{name}.json")]
 
     epoch = mission_epoch_text(time.time())  # the run's start: one mission time for the swarm
-    vehicles = ([] if autopilot != "px4" else px4_sitl.px4_children(px4_sitl.px4_binary(px4), sc, out))
+    vehicles = autopilot_children(autopilot, px4 if autopilot == "px4" else ardupilot, sc, out)
     launch = ["--takeoff"] if vehicles else []
     children = [vehicles[0] if vehicles else
                 Child("sitl", sitl_argv(scenario_path, sc, ports, clock, epoch, relays)
@@ -208,8 +212,10 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
         if faults.impairment is not None:
             proxies = await open_relays(sc.n_uav, ports, relays, faults.impairment)
         if vehicles:
-            await _start_px4(vehicles, station)
-            heartbeats = asyncio.ensure_future(px4_sitl.gcs_heartbeats(endpoint, len(vehicles)))
+            await _start_autopilots(vehicles, station)
+            if autopilot == "px4":
+                await px4_sitl.set_parameters(len(vehicles), px4_sitl.PX4_PARAMETERS)
+                heartbeats = asyncio.ensure_future(px4_sitl.gcs_heartbeats(endpoint, len(vehicles)))
         else:
             await children[0].start()
         for i, k in enumerate(order):
@@ -247,27 +253,41 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     return {"tlog": tlog_path, **paths}
 
 
-def _check_px4_run(sc: Scenario, px4: Path | None, port_offset: int, faults: FaultPlan,
-                   signing_key: str | None, clock: str) -> None:
-    """What a run of PX4 SITL instances cannot do; raises SettingError."""
-    if px4 is None:
-        raise SettingError("--px4", "--autopilot px4 needs --px4 PATH (your build's bin/px4)")
+AUTOPILOT_OPTION = {"px4": "--px4", "arduplane": "--ardupilot"}
+AUTOPILOT_NAME = {"px4": "PX4", "arduplane": "ArduPlane"}
+
+
+def autopilot_children(autopilot: str, binary: Path | None, sc: Scenario, out: Path) -> list[Child]:
+    """The user's autopilot SITL instances, one per UAV ([] for the built-in SITL)."""
+    if autopilot == "px4":
+        return px4_sitl.px4_children(px4_sitl.px4_binary(binary), sc, out)
+    if autopilot == "arduplane":
+        return arduplane_sitl.arduplane_children(arduplane_sitl.ardupilot_binary(binary), sc, out)
+    return []
+
+
+def _check_autopilot_run(sc: Scenario, autopilot: str, binary: Path | None, port_offset: int,
+                         faults: FaultPlan, signing_key: str | None, clock: str) -> None:
+    """What a run of real autopilots' SITL instances cannot do; raises SettingError."""
+    option, name = AUTOPILOT_OPTION[autopilot], AUTOPILOT_NAME[autopilot]
+    if binary is None:
+        raise SettingError(option, f"--autopilot {autopilot} needs {option} PATH (your build's SITL binary)")
     px4_sitl.launch_points(sc)  # needs [origin]
     if port_offset:
-        raise SettingError("--port-offset", "PX4's SITL ports are its own (14540+, 14580+, 18570+)")
+        raise SettingError("--port-offset", f"{name}'s SITL ports are its own (14540+ for the companions)")
     if faults != FaultPlan():
         raise SettingError("--autopilot", "the fault plans need the built-in SITL")
     if signing_key is not None:
-        raise SettingError("--signing-key", "PX4 SITL is not set up for signing here")
+        raise SettingError("--signing-key", f"{name} SITL is not set up for signing here")
     if clock != "realtime":
-        raise SettingError("--clock", "PX4 SIH flies in real time: run.clock must be \"realtime\"")
+        raise SettingError("--clock", f"{name} SITL flies in real time: run.clock must be \"realtime\"")
     if sc.sensor.source == "vehicle":
-        raise SettingError("sensor.source", "PX4 sends no particle density (PDENS): use "
+        raise SettingError("sensor.source", f"{name} sends no particle density (PDENS): use "
                                             "\"synthetic\" or a device")
 
 
-async def _start_px4(vehicles: list[Child], station: GroundStation) -> None:
-    """Start every PX4 instance, wait until each is heard, set PX4_PARAMETERS."""
+async def _start_autopilots(vehicles: list[Child], station: GroundStation) -> None:
+    """Start every autopilot instance and wait until each is heard."""
     for v in vehicles:
         await v.start()
     want = set(range(1, len(vehicles) + 1))
@@ -279,10 +299,9 @@ async def _start_px4(vehicles: list[Child], station: GroundStation) -> None:
                         raise v.failure(f"exited at start with status {v.proc.returncode}")
                 await asyncio.sleep(0.25)
     except TimeoutError:
-        raise ProcessFailed(f"PX4 vehicles {sorted(want - station.heard)} not heard within "
+        raise ProcessFailed(f"vehicles {sorted(want - station.heard)} not heard within "
                             f"{VEHICLE_BOOT_WAIT_S:g} s; last lines of "
                             f"{vehicles[0].log_path}:\n{vehicles[0].tail()}") from None
-    await px4_sitl.set_parameters(len(vehicles), px4_sitl.PX4_PARAMETERS)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -308,10 +327,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     ap.add_argument("--autopilot", choices=AUTOPILOTS, default="sitl",
                     help="sitl: the built-in SITL (default); px4: one PX4 SITL SIH airplane per UAV "
-                    "from your own PX4 build (--px4), launched by its daemon (--takeoff) from its "
-                    "start position about the scenario's [origin]")
+                    "from your own PX4 build (--px4), arduplane: one ArduPlane SITL plane per UAV "
+                    "from your own ArduPilot build (--ardupilot); each launched by its daemon "
+                    "(--takeoff) from its start position about the scenario's [origin]")
     ap.add_argument("--px4", type=Path, metavar="PATH",
                     help="your PX4 build's SITL binary, build/px4_sitl_default/bin/px4")
+    ap.add_argument("--ardupilot", type=Path, metavar="PATH",
+                    help="your ArduPilot build's ArduPlane SITL binary, build/sitl/bin/arduplane "
+                    "(inside its source tree: its Tools/autotest/models/plane.parm is used)")
     add_fault_arguments(ap)
     ap.add_argument("--signing-key", metavar="HEX",
                     help="MAVLink 2 signing on every link: 64 hex digits; the SITL and the daemons "
@@ -335,7 +358,8 @@ def main(argv: list[str] | None = None) -> int:
             args.scenario, args.out, clock=args.clock, duration_s=args.duration,
             port_offset=args.port_offset, wall_timeout_s=args.wall_timeout,
             stall_timeout_s=args.stall_timeout, quiet=args.quiet, faults=faults,
-            signing_key=args.signing_key, autopilot=args.autopilot, px4=args.px4))
+            signing_key=args.signing_key, autopilot=args.autopilot, px4=args.px4,
+            ardupilot=args.ardupilot))
     except ScenarioError as exc:
         print(f"error: scenario {args.scenario}: {exc}", file=sys.stderr)
         return 2

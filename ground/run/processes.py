@@ -48,6 +48,8 @@ class Child:
     expected_exit: bool = field(default=False)
     env: dict[str, str] = field(default_factory=dict)
     """Variables added to this process's environment."""
+    cwd: Path | None = None
+    """Its working folder (None: the run's)."""
 
     async def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -55,7 +57,7 @@ class Child:
         try:
             self.proc = await asyncio.create_subprocess_exec(
                 *self.argv, stdout=logf, stderr=asyncio.subprocess.STDOUT,
-                stdin=asyncio.subprocess.DEVNULL, start_new_session=True,
+                stdin=asyncio.subprocess.DEVNULL, start_new_session=True, cwd=self.cwd,
                 preexec_fn=_die_with_parent if sys.platform == "linux" else None,
                 env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
             )

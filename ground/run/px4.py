@@ -61,7 +61,7 @@ def launch_points(sc: Scenario) -> list[LaunchPoint]:
     """Each UAV's start position (north, east) about the origin, on the origin's altitude."""
     o = sc.origin
     if o is None:
-        raise SettingError("--autopilot", "a swarm of PX4 vehicles needs the scenario's [origin] "
+        raise SettingError("--autopilot", "a swarm of real autopilots needs the scenario's [origin] "
                                           "(lat_deg, lon_deg, alt_m): each has its own local frame")
     points = []
     for u in sc.uavs:

@@ -1,6 +1,7 @@
 """The runs against a real autopilot's SITL: the user's own PX4 build, named by CLOUDTRACK_PX4
-(build/px4_sitl_default/bin/px4); the project never builds or downloads it, and CI has none,
-so without it every test here is skipped with that sentence."""
+(build/px4_sitl_default/bin/px4), and ArduPilot build, named by CLOUDTRACK_ARDUPILOT
+(build/sitl/bin/arduplane); the project never builds or downloads them, and CI has neither,
+so without one every test that needs it is skipped with that sentence."""
 
 from __future__ import annotations
 
@@ -18,4 +19,16 @@ def px4_binary() -> Path:
     path = os.environ.get("CLOUDTRACK_PX4")
     if not path:
         pytest.skip(SKIP_PX4)
+    return Path(path)
+
+
+SKIP_ARDUPILOT = ("CLOUDTRACK_ARDUPILOT names no ArduPlane SITL binary: set it to build/sitl/bin/arduplane "
+                  "of your own ArduPilot build (inside its source tree) to fly these against ArduPlane SITL")
+
+
+@pytest.fixture
+def arduplane_binary() -> Path:
+    path = os.environ.get("CLOUDTRACK_ARDUPILOT")
+    if not path:
+        pytest.skip(SKIP_ARDUPILOT)
     return Path(path)

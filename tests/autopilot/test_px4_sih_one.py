@@ -17,7 +17,8 @@ import pytest
 
 from cloudtrack.mavio import px4
 from cloudtrack.scenario import load_scenario
-from tests.autopilot.px4_run import Px4Instances, Px4Station
+from ground.run.px4 import px4_binary as checked_px4, px4_children
+from tests.autopilot.autopilot_run import Instances, Station
 from tests.companion.peers import free_udp_port
 from tests.companion.processes import LISTENING, Process
 
@@ -49,8 +50,8 @@ def test_one_px4_plane_takes_off_finds_the_patch_holds_it_and_fails_safe_when_it
     sc = load_scenario(SCENARIO)
     r_d = sc.guidance.holding_radius_m
     centre = sc.field.maxima[0].position_ned_m  # the true patch (no wind: it stays there)
-    station = Px4Station(sc)
-    vehicle = Px4Instances(px4_binary, sc, tmp_path)
+    station = Station(sc)
+    vehicle = Instances(px4_children(checked_px4(px4_binary), sc, tmp_path))
     daemon = None
     figures = {}
     try:

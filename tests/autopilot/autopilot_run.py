@@ -1,12 +1,12 @@
-"""PX4 SITL instances and a ground station that sees them in the scenario's frame, for the
-runs against the user's own PX4 build (tests/autopilot)."""
+"""Autopilot SITL instances (ground.run.px4's, ground.run.arduplane's) and a ground station
+that sees them in the scenario's frame, for the runs against the user's own PX4 and ArduPilot
+builds (tests/autopilot)."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pymap3d
@@ -15,22 +15,27 @@ from pymavlink.dialects.v20 import common as mavlink
 from cloudtrack.mavio import px4
 from cloudtrack.scenario import Scenario
 from cloudtrack.wire import GCS_PORT
-from ground.run.px4 import px4_binary, px4_children
+from ground.run.processes import Child
 from tests.companion.processes import GroundStation
 
 
-class Px4Instances:
-    """ground.run.px4's PX4 processes (the same argv and environment), run from a test."""
+def px4_main_mode(custom_mode: int) -> int:
+    return px4.split_custom_mode(custom_mode)[0]
 
-    def __init__(self, binary: Path, sc: Scenario, out: Path):
-        self.children = px4_children(px4_binary(binary), sc, out)
+
+class Instances:
+    """The run's autopilot processes (the same argv, environment and working folder), run
+    from a test."""
+
+    def __init__(self, children: list[Child]):
+        self.children = children
         self.procs = []
         for c in self.children:
             c.log_path.parent.mkdir(parents=True, exist_ok=True)
             log = c.log_path.open("w")
             self.procs.append(subprocess.Popen(c.argv, stdout=log, stderr=subprocess.STDOUT,
                                                stdin=subprocess.DEVNULL,
-                                               env={**os.environ, **c.env}))
+                                               env={**os.environ, **c.env}, cwd=c.cwd))
 
     def stop(self) -> None:
         for p in self.procs:
@@ -44,14 +49,15 @@ class Px4Instances:
                 p.wait(5)
 
 
-class Px4Station(GroundStation):
-    """System 255 on 14550, where every PX4 instance sends its ground-station link: each
+class Station(GroundStation):
+    """System 255 on 14550, where every instance sends its ground-station link: each
     vehicle's position in the scenario frame (GLOBAL_POSITION_INT about [origin]) and roll,
-    stamped with this process's monotonic clock, and every mode change with its time."""
+    stamped with this process's monotonic clock, and every mode change with its time
+    (`mode_of` the HEARTBEAT's custom_mode: PX4's main mode, ArduPilot's mode number)."""
 
-    def __init__(self, sc: Scenario):
+    def __init__(self, sc: Scenario, mode_of=px4_main_mode):
         super().__init__(GCS_PORT)
-        self.sc = sc
+        self.sc, self.mode_of = sc, mode_of
         self.geo: dict[int, list[tuple[float, float, float, float]]] = {}
         self.roll: dict[int, list[tuple[float, float]]] = {}
         self.mode_changes: dict[int, list[tuple[float, int]]] = {}
@@ -69,10 +75,14 @@ class Px4Station(GroundStation):
         elif kind == "ATTITUDE":
             self.roll.setdefault(sysid, []).append((now, msg.roll))
         elif kind == "HEARTBEAT":
-            main = px4.split_custom_mode(msg.custom_mode)[0]
+            main = self.mode_of(msg.custom_mode)
             changes = self.mode_changes.setdefault(sysid, [])
             if not changes or changes[-1][1] != main:
                 changes.append((now, main))
+
+    def flight_mode(self, sysid: int) -> int | None:
+        hb = self.heartbeats.get(sysid)
+        return None if hb is None else self.mode_of(hb.custom_mode)
 
     def fast_heartbeats(self, sysid: int, interval_s: float = 0.05) -> None:
         """Ask the vehicle for its HEARTBEAT every interval_s (the failsafe's time is read
