@@ -28,10 +28,14 @@ loop's own offset) is the airframe's. So
 
 gamma the measured flight-path angle, gamma_dot_c the commanded one's rate (the Euler pitch
 rate of the commanded body rates: the coordinated encoder's climb command, theta_dot =
-gamma_dot), theta_0 the pitch target that flies level: taken as the measured theta - gamma
-while ArduPlane flies itself (not in GUIDED), and in GUIDED learned from what was flown,
-theta_0 <- theta_0 + (theta_target - gamma - theta_0) dt / ARDUPLANE_TRIM_TC_S: it settles
-where the laws ask no climb on average, so the altitude error does not depend on it.
+gamma_dot), theta_0 the pitch target that flies level. That is the airframe's and ArduPlane's
+(SITL's plane: about -1 deg wings level, +4 deg at 30 deg of bank), so it is learnt as
+theta_0(phi) = c_0 + c_2 sin^2 phi / sin^2 phi_max of the measured bank (the form the first
+SITL flight fitted; phi_max the coordinated encoder's largest bank): taken as c = [theta - gamma, 0] while ArduPlane flies itself (not in GUIDED), and in
+GUIDED each setpoint corrects c by normalised least mean squares on what was flown,
+e = theta_target,prev - gamma - theta_0(phi_prev), c <- c + e x / |x|^2 (1 - exp(-dt /
+ARDUPLANE_TRIM_TC_S)), x = [1, sin^2 phi_prev / sin^2 phi_max]: it settles where the laws ask no climb on
+average, so the altitude error does not depend on it.
 Each flavour says which parameter names its autopilot has (companion.vehicle.params), so
 nothing else in the daemon changes.
 """
@@ -49,6 +53,7 @@ from cloudtrack.mavio.units import R_from_quat, quat_from_R
 from cloudtrack.scenario import VehicleConfig
 from cloudtrack.wire import VEHICLE_COMPONENT
 from companion.control import encoders
+from companion.control.coordinated import CoordinatedParams
 from companion.vehicle.params import ARDUPLANE_PARAMS, PX4_PARAMS, ParamSet
 from companion.vehicle.telemetry import VehicleSample
 
@@ -143,6 +148,9 @@ L1 / V of a turn onto the circle (6 s at 16 m/s on L1 = 100 m), over which the p
 needs changes."""
 DIRECTIONLESS_MPS = 0.5
 """Below this ground speed the velocity gives no flight-path angle (on the ground)."""
+SIN2_BANK_MAX = math.sin(CoordinatedParams.bank_max_rad) ** 2
+"""sin^2 of the largest bank the coordinated encoder commands: the bank term's regressor is
+sin^2 phi over it, 0..1 like the constant term's, so NLMS learns both at one pace."""
 
 
 class ArduPlaneGuided(Px4BodyRates):
@@ -155,10 +163,10 @@ class ArduPlaneGuided(Px4BodyRates):
         super().__init__(mavlink, vehicle_sysid)
         self.guided = False
         """The vehicle's last HEARTBEAT said GUIDED."""
-        self.level_pitch_rad: float | None = None
-        """theta_0 (module docstring); None until the first setpoint."""
-        self._last: tuple[int, float] | None = None
-        """(time_boot_ms, pitch target) of the last setpoint."""
+        self.level_pitch_coef: np.ndarray | None = None
+        """[c_0, c_2] of theta_0(phi), rad (module docstring); None until the first setpoint."""
+        self._last: tuple[int, float, float] | None = None
+        """(time_boot_ms, pitch target, the bank's regressor) of the last setpoint."""
 
     def setpoint(self, time_boot_ms: int, rates_rps: np.ndarray, throttle: float,
                  q_wxyz: np.ndarray, vel_ned_mps: np.ndarray) -> Any:
@@ -170,25 +178,28 @@ class ArduPlaneGuided(Px4BodyRates):
         vn, ve, vd = (float(x) for x in vel_ned_mps)
         speed = math.sqrt(vn * vn + ve * ve + vd * vd)
         gamma = math.asin(max(-1.0, min(1.0, -vd / speed))) if speed > DIRECTIONLESS_MPS else 0.0
-        theta_0 = self._level_pitch(int(time_boot_ms), theta, gamma)
+        s2 = math.sin(phi) ** 2 / SIN2_BANK_MAX
+        theta_0 = self._level_pitch(int(time_boot_ms), theta, gamma, s2)
         pitch = gamma + theta_dot * ARDUPLANE_TCONST_S + theta_0
-        self._last = (int(time_boot_ms), pitch)
+        self._last = (int(time_boot_ms), pitch, s2)
         R = Rz_Ry_Rx(psi, pitch, phi + phi_dot * ARDUPLANE_TCONST_S)
         return m.MAVLink_set_attitude_target_message(
             int(time_boot_ms), self._target, VEHICLE_COMPONENT,
             m.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, [float(x) for x in quat_from_R(R)],
             0.0, 0.0, 0.0, float(throttle))
 
-    def _level_pitch(self, time_boot_ms: int, theta: float, gamma: float) -> float:
-        """theta_0 at this setpoint (module docstring)."""
-        last = self._last
+    def _level_pitch(self, time_boot_ms: int, theta: float, gamma: float, s2: float) -> float:
+        """theta_0 at this setpoint, sin^2 phi / sin^2 phi_max = s2 (module docstring)."""
+        last, c = self._last, self.level_pitch_coef
         dt_s = None if last is None else (time_boot_ms - last[0]) / 1000.0
-        if not self.guided or self.level_pitch_rad is None or not 0.0 < dt_s <= ARDUPLANE_TCONST_S:
-            self.level_pitch_rad = theta - gamma  # what it flies on its own, or a fresh start
+        if not self.guided or c is None or not 0.0 < dt_s <= ARDUPLANE_TCONST_S:
+            c = np.array([theta - gamma, 0.0])  # what it flies on its own, or a fresh start
         else:
-            gain = 1.0 - math.exp(-dt_s / ARDUPLANE_TRIM_TC_S)
-            self.level_pitch_rad += (last[1] - gamma - self.level_pitch_rad) * gain
-        return self.level_pitch_rad
+            x = np.array([1.0, last[2]])
+            error = last[1] - gamma - float(c @ x)
+            c = c + error * x / float(x @ x) * (1.0 - math.exp(-dt_s / ARDUPLANE_TRIM_TC_S))
+        self.level_pitch_coef = c
+        return float(c[0] + c[1] * s2)
 
     def takeoff_messages(self, alt_amsl_m: float, home_alt_amsl_m: float | None) -> list:
         """A fixed-wing ArduPlane refuses MAV_CMD_NAV_TAKEOFF (flown against its SITL): its

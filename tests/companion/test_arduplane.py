@@ -14,7 +14,7 @@ from cloudtrack.mavio.dialects import load
 from cloudtrack.mavio.units import R_from_quat, quat_from_R
 from companion.control.coordinated import euler_rates_to_body
 from companion.vehicle.flavour import (ARDUPLANE_GUIDED, ARDUPLANE_LOITER, ARDUPLANE_TAKEOFF,
-                                       ARDUPLANE_TCONST_S,
+                                       ARDUPLANE_TCONST_S, SIN2_BANK_MAX,
                                        ArduPlaneGuided, Rz_Ry_Rx)
 from companion.vehicle.params import ARDUPLANE_PARAMS
 from companion.vehicle.supervisor import Stage
@@ -109,7 +109,8 @@ def test_in_guided_the_altitude_holds_on_a_plane_that_flies_off_its_pitch_target
     heights = np.array(heights)
     assert heights.max() < 5.0, "within +-5 m all along (the acceptance's band)"
     assert np.abs(heights[-1500:]).max() < 0.5, "and back on the commanded altitude"
-    assert math.isclose(flavour.level_pitch_rad, ALPHA - BIAS, abs_tol=math.radians(0.1))
+    c0, c2 = flavour.level_pitch_coef
+    assert math.isclose(c0 + c2 * math.sin(bank) ** 2 / SIN2_BANK_MAX, ALPHA - BIAS, abs_tol=math.radians(0.1))
 
 
 def test_an_arduplane_is_asked_for_its_own_parameters_switched_to_guided_and_fed_attitude_targets():
@@ -155,3 +156,34 @@ def test_arduplane_takes_off_in_mode_takeoff_to_tkoff_alt_above_home():
     assert math.isclose(param.param_value, 98.5, abs_tol=1e-4)
     assert (mode.command, mode.param1, mode.param2) == (
         mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPLANE_TAKEOFF)
+
+
+def test_the_level_flight_pitch_is_learnt_as_a_function_of_the_bank():
+    """The SITL plane needs about -1 deg of pitch target wings level and 17 deg x sin^2 phi
+    more in a turn (fitted on its first flight); the search and the circle alternate banks.
+    Flown through the bytes with the bank switching between 0 and 35 deg every 10 s, the
+    learner finds both terms, and the altitude settles onto the commanded one."""
+    C0, C2, ALPHA, T_P, V, DT = math.radians(-1.0), math.radians(17.0), math.radians(1.0), 1.0, 16.0, 0.04
+    K_A, XI = 0.25, 1.0  # the one-plane scenario's Eq. (40) gains, as above
+    flavour = ArduPlaneGuided(load(), 1)
+    h, gamma, pitch = 0.0, 0.0, ALPHA
+    decode(flavour.setpoint(960, np.zeros(3), 0.5, quat_from_R(Rz_Ry_Rx(0.0, pitch, 0.0)), LEVEL_16))
+    guided(flavour)
+    heights = []
+    for k in range(int(240.0 / DT)):
+        bank = math.radians(35.0) if int(k * DT / 10.0) % 2 else 0.0
+        vel = np.array([V * math.cos(gamma), 0.0, -V * math.sin(gamma)])
+        gamma_dot = (-K_A * h - XI * V * math.sin(gamma)) / V
+        rates = euler_rates_to_body(bank, pitch, np.array([0.0, gamma_dot, 0.0]))
+        sp = decode(flavour.setpoint(1000 + 40 * k, rates, 0.5,
+                                     quat_from_R(Rz_Ry_Rx(0.0, pitch, bank)), vel))
+        pitch = float(euler_rpy_from_R(R_from_quat(np.array(sp.q, dtype=float)))[1])
+        level = C0 + C2 * math.sin(bank) ** 2  # the target that flies level at this bank
+        gamma += (pitch - level - gamma) * DT / T_P
+        h += V * math.sin(gamma) * DT
+        heights.append(h)
+    heights = np.array(heights)
+    assert np.abs(heights).max() < 5.0, "within +-5 m all along (the acceptance's band)"
+    assert np.abs(heights[int(120.0 / DT):]).max() < 1.0, "after two minutes within a metre"
+    c0, c2 = flavour.level_pitch_coef
+    assert abs(c0 - C0) < math.radians(0.5) and abs(c2 / SIN2_BANK_MAX - C2) < math.radians(1.0)
