@@ -23,7 +23,7 @@ from ground.run.arduplane import ardupilot_binary, arduplane_children
 from tests.autopilot.autopilot_run import Instances, Station
 from tests.autopilot.test_px4_sih_one import ALT_TOL_M, HOLD_S, RADIUS_TOL, SETTLE_S, fitted_circle
 from tests.companion.peers import free_udp_port
-from tests.companion.processes import LISTENING, Process
+from tests.companion.processes import LISTENING, BusListener, Process
 
 SCENARIO = "scripts/scenarios/arduplane/one-plane.toml"
 AFTER_KILL_S = 30.0
@@ -47,8 +47,13 @@ def test_one_arduplane_takes_off_finds_the_patch_holds_it_and_flies_on_its_own_w
     centre = sc.field.maxima[0].position_ned_m  # the true patch (no wind: it stays there)
     station = Station(sc, arduplane_mode)
     vehicle = Instances(arduplane_children(ardupilot_binary(arduplane_binary), sc, tmp_path))
+    bus = BusListener(free_udp_port())  # the daemon's member states: its formation error
     daemon = None
     figures = {}
+
+    def heard(condition):
+        bus.poll()
+        return condition()
     try:
         station.wait_for(lambda: 1 in station.heartbeats, 60, "ArduPlane's heartbeat")
         station.fast_heartbeats(1)
@@ -56,18 +61,21 @@ def test_one_arduplane_takes_off_finds_the_patch_holds_it_and_flies_on_its_own_w
         daemon = Process(["-m", "companion.cli", "--scenario", SCENARIO, "--uav", "1",
                           "--vehicle", "udpin://127.0.0.1:14540",
                           "--bus-bind", f"127.0.0.1:{free_udp_port()}", "--takeoff",
+                          "--bus-peer", f"127.0.0.1:{bus.sock.getsockname()[1]}",
                           "--mission-epoch", f"{time.time():.3f}",
                           "--tlog", str(tmp_path / "companion.tlog")], tmp_path / "companion.log")
         daemon.wait_for_log(LISTENING)
         station.wait_for(lambda: station.flight_mode(1) == ARDUPLANE_GUIDED, 300, "GUIDED")
         figures["start_to_guided_s"] = time.monotonic() - t0
-        hold = station.wait_for(lambda: station.text_starting("ct:hold 1 "), 500, "the hold event")
+        hold = station.wait_for(lambda: heard(lambda: station.text_starting("ct:hold 1 ")), 500,
+                                "the hold event")
         t_hold = time.monotonic()
         figures["start_to_hold_s"] = t_hold - t0
         _, _, north, east, down, _ = hold.split()
         figures["hold_centre_error_m"] = math.dist((float(north), float(east)), centre[:2])
         while time.monotonic() < t_hold + SETTLE_S + HOLD_S:
             station.pump()
+            bus.poll()
             assert station.flight_mode(1) == ARDUPLANE_GUIDED, "the plane left GUIDED"
         window = station.track(1, t_hold + SETTLE_S)
         circle_centre, r = fitted_circle(window)
@@ -92,12 +100,26 @@ def test_one_arduplane_takes_off_finds_the_patch_holds_it_and_flies_on_its_own_w
                        modes_after_kill=[m for t, m in station.mode_changes[1] if t > t_kill],
                        mode_after_kill=station.flight_mode(1))
     finally:
+        errors = np.array([m.formation_error_m for m in bus.history if math.isfinite(m.formation_error_m)])
+        if errors.size:
+            figures["formation_error_m_median_p95"] = [float(np.median(errors)),
+                                                       float(np.percentile(errors, 95))]
+            series, last_s = [], -math.inf  # every 5 s of the vehicle's time
+            for m in bus.history:
+                if math.isfinite(m.formation_error_m) and m.t_s >= last_s + 5.0:
+                    v = np.asarray(m.vel_ned_mps, dtype=float)
+                    along = float(np.dot(m.acc_cmd_ned_mps2, v) / max(np.linalg.norm(v), 1e-9))
+                    series.append([round(m.t_s, 1), round(m.formation_error_m, 1),
+                                   round(float(np.linalg.norm(v)), 1), round(along, 2)])
+                    last_s = m.t_s
+            figures["formation_error_m_speed_mps_vdot_cmd_series"] = series
         (tmp_path / "figures.json").write_text(json.dumps(figures, indent=1))
         print("figures:", json.dumps(figures))
         if daemon is not None:
             daemon.stop()
         vehicle.stop()
         station.close()
+        bus.sock.close()
     assert figures["circle_centre_error_m"] < 0.1 * sc.field.maxima[0].sigma_m, "the patch found"
     assert abs(figures["radius_m"][1] - r_d) < RADIUS_TOL * r_d, "r_d held (the mean radius)"
     assert max(abs(figures["radius_m"][0] - r_d), abs(figures["radius_m"][2] - r_d)) < 2 * RADIUS_TOL * r_d
