@@ -10,8 +10,9 @@ folder, its EEPROM wiped (`-w`: the defaults every run) and its defaults from th
 udpin://127.0.0.1:14540+i` listens on, as for PX4), SERIAL1 the ground-station link to 14550.
 Each plane stands at its UAV's launch point (ground.run.px4.launch_points: `start_position`
 (north, east) about `[origin]`, on the origin's altitude), facing its `start_heading_deg`.
-ArduPlane forwards the companion's STATUSTEXT (its `ct:` lines) to its other links on its own
-(MAVLink routing of broadcast messages), so no ground-station heartbeat is needed.
+ArduPlane forwards the companion's STATUSTEXT (its `ct:` lines) only to links with a route it
+learnt from what came in on them (MAVLink_routing.cpp), so the ground station heartbeats to
+each instance's SERIAL1 where it was heard from (ground.run.px4.gcs_heartbeats).
 """
 
 from __future__ import annotations

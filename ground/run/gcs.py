@@ -35,8 +35,10 @@ class GroundStation:
     messages: int = 0
     heard: set[int] = field(default_factory=set)
     """System ids whose autopilot (component 1) sent a HEARTBEAT."""
+    vehicle_addr: dict[int, tuple] = field(default_factory=dict)
+    """System id -> the address its autopilot's HEARTBEAT came from."""
 
-    def on_messages(self, msgs: list, _addr) -> None:
+    def on_messages(self, msgs: list, addr) -> None:
         now_us = int(time.time() * 1e6)
         for msg in msgs:
             self.tlog.write_message(msg, now_us)
@@ -51,6 +53,7 @@ class GroundStation:
                 self._statustext(msg)
             elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
                 self.heard.add(msg.get_srcSystem())
+                self.vehicle_addr[msg.get_srcSystem()] = addr
 
     def _statustext(self, msg) -> None:
         text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")

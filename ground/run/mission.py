@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import dataclasses
+import functools
 import logging
 import shutil
 import signal
@@ -215,7 +216,10 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
             await _start_autopilots(vehicles, station)
             if autopilot == "px4":
                 await px4_sitl.set_parameters(len(vehicles), px4_sitl.PX4_PARAMETERS)
-                heartbeats = asyncio.ensure_future(px4_sitl.gcs_heartbeats(endpoint, len(vehicles)))
+                gcs_links = functools.partial(px4_sitl.gcs_addresses, len(vehicles))
+            else:  # ArduPlane's SERIAL1 sends from a port of its own: where it was heard from
+                gcs_links = station.vehicle_addr.values
+            heartbeats = asyncio.ensure_future(px4_sitl.gcs_heartbeats(endpoint, gcs_links))
         else:
             await children[0].start()
         for i, k in enumerate(order):

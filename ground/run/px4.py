@@ -26,6 +26,7 @@ import asyncio
 import logging
 import os
 import struct
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -136,14 +137,20 @@ async def set_parameters(n_uav: int, params: dict[str, float],
 GCS_HEARTBEAT_PERIOD_S = 1.0
 
 
-async def gcs_heartbeats(endpoint: MavUdpEndpoint, n_uav: int) -> None:
-    """A ground station's HEARTBEAT to every instance's ground-station link, once a second,
-    until cancelled (module docstring)."""
+def gcs_addresses(n_uav: int) -> list[tuple[str, int]]:
+    """Every instance's ground-station link (PX4's ports: 18570 + i)."""
+    return [("127.0.0.1", VEHICLE_GCS_PORT_BASE + k - 1) for k in range(1, n_uav + 1)]
+
+
+async def gcs_heartbeats(endpoint: MavUdpEndpoint, addresses: Callable[[], Iterable[tuple]]) -> None:
+    """A ground station's HEARTBEAT to every address `addresses()` gives, once a second,
+    until cancelled (module docstring; ArduPlane likewise forwards its companion's messages
+    only on a link with a route learnt from what came in on it, MAVLink_routing.cpp)."""
     hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                            0, 0, mavlink.MAV_STATE_ACTIVE, 3)
     while True:
-        for k in range(1, n_uav + 1):
-            endpoint.send(hb, ("127.0.0.1", VEHICLE_GCS_PORT_BASE + k - 1))
+        for addr in addresses():
+            endpoint.send(hb, addr)
         await asyncio.sleep(GCS_HEARTBEAT_PERIOD_S)
 
 
