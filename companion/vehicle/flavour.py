@@ -17,12 +17,12 @@ mode TAKEOFF (13) to TKOFF_ALT (it refuses MAV_CMD_NAV_TAKEOFF). The body
 rates become that target through ArduPlane's own angle loops, which command rate = angle error /
 time constant, so the roll target is the bank now advanced along the commanded roll rate by
 ARDUPLANE_TCONST_S. The pitch target is not the pitch now advanced (that integrates whatever
-pitch ArduPlane holds off its target, +2..7 deg in a turn in SITL, and climbed the plane 65 m):
-it comes from the commanded flight path. In GUIDED with a forced pitch ArduPlane runs no TECS
-(mode_guided.cpp: nav_pitch_cd = the target, calc_nav_pitch skipped) and flies
-nav_pitch + PTCH_TRIM_DEG + throttle x KFF_THR2PTCH (Attitude.cpp, stabilize_pitch); what
-pitch gives level flight beyond that (the angle of attack, more in a turn, and the angle
-loop's own offset) is the airframe's. So
+pitch ArduPlane holds off its target, 2-3 deg above it at 30-40 deg of bank in SITL, and
+climbed the plane 65 m): it comes from the commanded flight path. In GUIDED with a forced
+pitch ArduPlane runs no TECS (mode_guided.cpp: nav_pitch_cd = the target, calc_nav_pitch
+skipped) and flies nav_pitch + PTCH_TRIM_DEG + throttle x KFF_THR2PTCH (Attitude.cpp,
+stabilize_pitch); what pitch gives level flight beyond that (the angle of attack, more in a
+turn, and the angle loop's own offset) is the airframe's. So
 
     theta_target = gamma + gamma_dot_c ARDUPLANE_TCONST_S + theta_0,
 
@@ -30,12 +30,12 @@ gamma the measured flight-path angle, gamma_dot_c the commanded one's rate (the 
 rate of the commanded body rates: the coordinated encoder's climb command, theta_dot =
 gamma_dot), theta_0 the pitch target that flies level. That is the airframe's and ArduPlane's
 (SITL's plane: about -1 deg wings level, +4 deg at 30 deg of bank), so it is learnt as
-theta_0(phi) = c_0 + c_2 sin^2 phi / sin^2 phi_max of the measured bank (the form the first
-SITL flight fitted; phi_max the coordinated encoder's largest bank): taken as c = [theta - gamma, 0] while ArduPlane flies itself (not in GUIDED), and in
-GUIDED each setpoint corrects c by normalised least mean squares on what was flown,
-e = theta_target,prev - gamma - theta_0(phi_prev), c <- c + e x / |x|^2 (1 - exp(-dt /
-ARDUPLANE_TRIM_TC_S)), x = [1, sin^2 phi_prev / sin^2 phi_max]: it settles where the laws ask no climb on
-average, so the altitude error does not depend on it.
+theta_0(phi) = c_0 + c_2 x_2, x_2 = sin^2 phi / sin^2 phi_max of the measured bank (the form
+the first SITL flight fitted; phi_max the coordinated encoder's largest bank): c = [theta -
+gamma, 0] while ArduPlane flies itself (not in GUIDED), and in GUIDED each setpoint corrects c
+by normalised least mean squares on what was flown, x = [1, x_2] of the last setpoint,
+e = theta_target,last - gamma - c . x, c <- c + e x / |x|^2 (1 - exp(-dt / ARDUPLANE_TRIM_TC_S)):
+it settles where the laws ask no climb on average, so the altitude error does not depend on it.
 Each flavour says which parameter names its autopilot has (companion.vehicle.params), so
 nothing else in the daemon changes.
 """

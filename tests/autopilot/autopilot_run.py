@@ -87,8 +87,12 @@ class Station(GroundStation):
     def fast_heartbeats(self, sysid: int, interval_s: float = 0.05) -> None:
         """Ask the vehicle for its HEARTBEAT every interval_s (the failsafe's time is read
         from its mode changes)."""
+        self.ask_interval(sysid, mavlink.MAVLINK_MSG_ID_HEARTBEAT, interval_s)
+
+    def ask_interval(self, sysid: int, msg_id: int, interval_s: float) -> None:
+        """Ask the vehicle for message msg_id every interval_s on this link."""
         self.send(mavlink.MAVLink_command_long_message(
-            sysid, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+            sysid, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
             interval_s * 1e6, 0, 0, 0, 0, 0), self.vehicle_addr[sysid])
 
     def track(self, sysid: int, since: float) -> np.ndarray:

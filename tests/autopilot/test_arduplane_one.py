@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from cloudtrack.scenario import load_scenario
 from companion.vehicle.flavour import ARDUPLANE_GUIDED
@@ -57,6 +58,8 @@ def test_one_arduplane_takes_off_finds_the_patch_holds_it_and_flies_on_its_own_w
     try:
         station.wait_for(lambda: 1 in station.heartbeats, 60, "ArduPlane's heartbeat")
         station.fast_heartbeats(1)
+        station.ask_interval(1, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0.05)  # 1 Hz by default: the
+        # end of ArduPlane's 3 s hold after the kill is read from the bank
         t0 = time.monotonic()
         daemon = Process(["-m", "companion.cli", "--scenario", SCENARIO, "--uav", "1",
                           "--vehicle", "udpin://127.0.0.1:14540",
