@@ -4,6 +4,7 @@ builds (tests/autopilot)."""
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import time
@@ -99,3 +100,30 @@ class Station(GroundStation):
         """(T, 4): monotonic time, n, e, d of the vehicle since `since`."""
         a = np.array(self.geo.get(sysid, []), dtype=float).reshape(-1, 4)
         return a[a[:, 0] >= since]
+
+    def circle_figures(self, sysid: int, since: float, centre_ne_m: np.ndarray) -> dict:
+        """What the vehicle flew since `since` as a holding circle: the fitted circle's centre
+        error from `centre_ne_m`, its radius (min, mean, max), mean altitude and the spread
+        about it, and the mean bank against a coordinated turn's tan(phi) = V^2 / (g r_d) at
+        the scenario's speed and radius."""
+        window = self.track(sysid, since)
+        circle_centre, r = fitted_circle(window)
+        dz = window[:, 3] - window[:, 3].mean()
+        roll = np.array([x for t, x in self.roll[sysid] if t >= since])
+        g = self.sc.guidance
+        return dict(hold_window_s=float(window[-1, 0] - window[0, 0]),
+                    circle_centre_error_m=float(math.dist(circle_centre, centre_ne_m)),
+                    radius_m=[float(r.min()), float(r.mean()), float(r.max())],
+                    altitude_m=float(-window[:, 3].mean()),
+                    altitude_error_m=[float(dz.min()), float(dz.max())],
+                    bank_deg_mean=float(np.degrees(np.abs(roll).mean())),
+                    bank_deg_theory=math.degrees(math.atan(g.speed_mps ** 2 / (9.80665 * g.holding_radius_m))))
+
+
+def fitted_circle(track: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The circle the plane flew (algebraic least squares over its horizontal track (T, 4)):
+    its centre (n, e) and each sample's distance from it."""
+    n, e = track[:, 1], track[:, 2]
+    a = np.c_[2 * n, 2 * e, np.ones_like(n)]
+    cn, ce, _ = np.linalg.lstsq(a, n * n + e * e, rcond=None)[0]
+    return np.array([cn, ce]), np.hypot(n - cn, e - ce)

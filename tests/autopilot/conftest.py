@@ -14,12 +14,16 @@ SKIP_PX4 = ("CLOUDTRACK_PX4 names no PX4 SITL binary: set it to build/px4_sitl_d
             "of your own PX4 build to fly these against PX4's SIH airplane")
 
 
+def _named_binary(variable: str, skip_reason: str) -> Path:
+    path = os.environ.get(variable)
+    if not path:
+        pytest.skip(skip_reason)
+    return Path(path)
+
+
 @pytest.fixture
 def px4_binary() -> Path:
-    path = os.environ.get("CLOUDTRACK_PX4")
-    if not path:
-        pytest.skip(SKIP_PX4)
-    return Path(path)
+    return _named_binary("CLOUDTRACK_PX4", SKIP_PX4)
 
 
 SKIP_ARDUPILOT = ("CLOUDTRACK_ARDUPILOT names no ArduPlane SITL binary: set it to build/sitl/bin/arduplane "
@@ -28,7 +32,4 @@ SKIP_ARDUPILOT = ("CLOUDTRACK_ARDUPILOT names no ArduPlane SITL binary: set it t
 
 @pytest.fixture
 def arduplane_binary() -> Path:
-    path = os.environ.get("CLOUDTRACK_ARDUPILOT")
-    if not path:
-        pytest.skip(SKIP_ARDUPILOT)
-    return Path(path)
+    return _named_binary("CLOUDTRACK_ARDUPILOT", SKIP_ARDUPILOT)

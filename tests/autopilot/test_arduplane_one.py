@@ -22,7 +22,7 @@ from cloudtrack.scenario import load_scenario
 from companion.vehicle.flavour import ARDUPLANE_GUIDED
 from ground.run.arduplane import ardupilot_binary, arduplane_children
 from tests.autopilot.autopilot_run import Instances, Station
-from tests.autopilot.test_px4_sih_one import ALT_TOL_M, HOLD_S, RADIUS_TOL, SETTLE_S, fitted_circle
+from tests.autopilot.test_px4_sih_one import ALT_TOL_M, HOLD_S, RADIUS_TOL, SETTLE_S
 from tests.companion.peers import free_udp_port
 from tests.companion.processes import LISTENING, BusListener, Process
 
@@ -80,19 +80,9 @@ def test_one_arduplane_takes_off_finds_the_patch_holds_it_and_flies_on_its_own_w
             station.pump()
             bus.poll()
             assert station.flight_mode(1) == ARDUPLANE_GUIDED, "the plane left GUIDED"
-        window = station.track(1, t_hold + SETTLE_S)
-        circle_centre, r = fitted_circle(window)
-        dz = window[:, 3] - window[:, 3].mean()
-        roll = np.array([x for t, x in station.roll[1] if t >= t_hold + SETTLE_S])
-        figures.update(hold_window_s=float(window[-1, 0] - window[0, 0]),
-                       circle_centre_error_m=float(math.dist(circle_centre, centre[:2])),
-                       radius_m=[float(r.min()), float(r.mean()), float(r.max())],
-                       altitude_m=float(-window[:, 3].mean()),
-                       altitude_error_m=[float(dz.min()), float(dz.max())],
-                       bank_deg_mean=float(np.degrees(np.abs(roll).mean())),
-                       bank_deg_theory=math.degrees(math.atan(sc.guidance.speed_mps ** 2 / (9.80665 * r_d))))
+        figures.update(station.circle_figures(1, t_hold + SETTLE_S, centre[:2]))
         # kill -9: what ArduPlane does on its own
-        bank = float(np.degrees(roll.mean()))
+        bank = float(np.degrees(np.mean([x for t, x in station.roll[1] if t >= t_hold + SETTLE_S])))
         t_kill = time.monotonic()
         daemon.proc.kill()
         while time.monotonic() < t_kill + AFTER_KILL_S:

@@ -32,15 +32,6 @@ SETTLE_S = 30.0
 moves its circle onto its converging estimate of the patch meanwhile)."""
 
 
-def fitted_circle(track: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The circle the plane flew (algebraic least squares over its horizontal track): its
-    centre (n, e) and each sample's distance from it."""
-    n, e = track[:, 1], track[:, 2]
-    a = np.c_[2 * n, 2 * e, np.ones_like(n)]
-    cn, ce, _ = np.linalg.lstsq(a, n * n + e * e, rcond=None)[0]
-    return np.array([cn, ce]), np.hypot(n - cn, e - ce)
-
-
 @pytest.mark.e2e
 @pytest.mark.slow
 @pytest.mark.autopilot
@@ -76,17 +67,7 @@ def test_one_px4_plane_takes_off_finds_the_patch_holds_it_and_fails_safe_when_it
         while time.monotonic() < t_hold + SETTLE_S + HOLD_S:
             station.pump()
             assert station.mode(1) == px4.MainMode.OFFBOARD, "the plane left OFFBOARD"
-        window = station.track(1, t_hold + SETTLE_S)
-        circle_centre, r = fitted_circle(window)
-        dz = window[:, 3] - window[:, 3].mean()
-        roll = np.array([x for t, x in station.roll[1] if t >= t_hold + SETTLE_S])
-        figures.update(hold_window_s=float(window[-1, 0] - window[0, 0]),
-                       circle_centre_error_m=float(math.dist(circle_centre, centre[:2])),
-                       radius_m=[float(r.min()), float(r.mean()), float(r.max())],
-                       altitude_m=float(-window[:, 3].mean()),
-                       altitude_error_m=[float(dz.min()), float(dz.max())],
-                       bank_deg_mean=float(np.degrees(np.abs(roll).mean())),
-                       bank_deg_theory=math.degrees(math.atan(sc.guidance.speed_mps ** 2 / (9.80665 * r_d))))
+        figures.update(station.circle_figures(1, t_hold + SETTLE_S, centre[:2]))
         # kill -9: PX4's own failsafe after its offboard timeout
         timeout_s = float(re.search(r"setpoint timeout ([0-9.]+) s", daemon.log()).group(1))
         t_kill = time.monotonic()
