@@ -10,7 +10,7 @@ import subprocess
 import time
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import common as mavlink, development
 
 from cloudtrack.mavio import px4
 from cloudtrack.mavio.units import GeoPoint, geo_to_ned
@@ -54,10 +54,14 @@ class Station(GroundStation):
     """System 255 on 14550, where every instance sends its ground-station link: each
     vehicle's position in the scenario frame (GLOBAL_POSITION_INT about [origin]) and roll,
     stamped with this process's monotonic clock, and every mode change with its time
-    (`mode_of` the HEARTBEAT's custom_mode: PX4's main mode, ArduPilot's mode number)."""
+    (`mode_of` the custom_mode of HEARTBEAT or CURRENT_MODE: PX4's main mode, ArduPilot's mode
+    number). It parses MAVLink's development dialect, a superset of common with CURRENT_MODE."""
 
     def __init__(self, sc: Scenario, mode_of=px4_main_mode):
         super().__init__(GCS_PORT)
+        self.mav = development.MAVLink(None, srcSystem=self.mav.srcSystem,
+                                       srcComponent=self.mav.srcComponent)
+        self.mav.robust_parsing = True
         self.sc, self.mode_of = sc, mode_of
         self.geo: dict[int, list[tuple[float, float, float, float]]] = {}
         self.roll: dict[int, list[tuple[float, float]]] = {}
@@ -75,7 +79,7 @@ class Station(GroundStation):
             self.geo.setdefault(sysid, []).append((now, n, e, d))
         elif kind == "ATTITUDE":
             self.roll.setdefault(sysid, []).append((now, msg.roll))
-        elif kind == "HEARTBEAT":
+        elif kind in ("HEARTBEAT", "CURRENT_MODE"):
             main = self.mode_of(msg.custom_mode)
             changes = self.mode_changes.setdefault(sysid, [])
             if not changes or changes[-1][1] != main:
@@ -85,10 +89,12 @@ class Station(GroundStation):
         hb = self.heartbeats.get(sysid)
         return None if hb is None else self.mode_of(hb.custom_mode)
 
-    def fast_heartbeats(self, sysid: int, interval_s: float = 0.05) -> None:
-        """Ask the vehicle for its HEARTBEAT every interval_s (the failsafe's time is read
-        from its mode changes)."""
-        self.ask_interval(sysid, mavlink.MAVLINK_MSG_ID_HEARTBEAT, interval_s)
+    def fast_modes(self, sysid: int, interval_s: float = 0.05) -> None:
+        """Ask the vehicle for CURRENT_MODE every interval_s (the failsafe's time is read from
+        its mode changes): PX4 sends HEARTBEAT at a fixed 1 Hz whatever is asked
+        (mavlink_main.cpp: "HEARTBEAT is constant rate stream"), which timed its offboard
+        failsafe to within a second only."""
+        self.ask_interval(sysid, development.MAVLINK_MSG_ID_CURRENT_MODE, interval_s)
 
     def ask_interval(self, sysid: int, msg_id: int, interval_s: float) -> None:
         """Ask the vehicle for message msg_id every interval_s on this link."""

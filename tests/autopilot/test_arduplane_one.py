@@ -57,7 +57,7 @@ def test_one_arduplane_takes_off_finds_the_patch_holds_it_and_flies_on_its_own_w
         return condition()
     try:
         station.wait_for(lambda: 1 in station.heartbeats, 60, "ArduPlane's heartbeat")
-        station.fast_heartbeats(1)
+        station.fast_modes(1)
         station.ask_interval(1, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0.05)  # 1 Hz by default: the
         # end of ArduPlane's 3 s hold after the kill is read from the bank
         t0 = time.monotonic()

@@ -47,7 +47,7 @@ def test_one_px4_plane_takes_off_finds_the_patch_holds_it_and_fails_safe_when_it
     figures = {}
     try:
         station.wait_for(lambda: 1 in station.heartbeats, 60, "PX4's heartbeat")
-        station.fast_heartbeats(1)
+        station.fast_modes(1)
         t0 = time.monotonic()
         daemon = Process(["-m", "companion.cli", "--scenario", SCENARIO, "--uav", "1",
                           "--vehicle", "udpin://127.0.0.1:14540",
