@@ -147,8 +147,6 @@ ARDUPLANE_TRIM_TC_S = 2.0
 pitch loop's ARDUPLANE_TCONST_S, so that it does not fight the loop, and short against the
 L1 / V of a turn onto the circle (6 s at 16 m/s on L1 = 100 m), over which the pitch a turn
 needs changes."""
-DIRECTIONLESS_MPS = 0.5
-"""Below this ground speed the velocity gives no flight-path angle (on the ground)."""
 SIN2_BANK_MAX = math.sin(CoordinatedParams.bank_max_rad) ** 2
 """sin^2 of the largest bank the coordinated encoder commands: the bank term's regressor is
 sin^2 phi over it, 0..1 like the constant term's, so NLMS learns both at one pace."""
@@ -178,7 +176,8 @@ class ArduPlaneGuided(Px4BodyRates):
         theta_dot = q * math.cos(phi) - r * math.sin(phi)  # the commanded gamma_dot
         vn, ve, vd = (float(x) for x in vel_ned_mps)
         speed = math.sqrt(vn * vn + ve * ve + vd * vd)
-        gamma = math.asin(max(-1.0, min(1.0, -vd / speed))) if speed > DIRECTIONLESS_MPS else 0.0
+        gamma = (math.asin(max(-1.0, min(1.0, -vd / speed)))
+                 if speed > encoders.DIRECTIONLESS_MPS else 0.0)
         s2 = math.sin(phi) ** 2 / SIN2_BANK_MAX
         theta_0 = self._level_pitch(int(time_boot_ms), theta, gamma, s2)
         pitch = gamma + theta_dot * ARDUPLANE_TCONST_S + theta_0
