@@ -35,6 +35,11 @@ class GeoPoint:
     alt_amsl_m: float
     """Altitude above mean sea level, metres (MAVLink's `alt`)."""
 
+    @classmethod
+    def of_origin(cls, origin) -> "GeoPoint":
+        """The scenario's [origin] (cloudtrack.scenario.OriginConfig: lat_deg, lon_deg, alt_m)."""
+        return cls(origin.lat_deg, origin.lon_deg, origin.alt_m)
+
 
 def _metres_per_radian(lat_rad: np.ndarray, alt_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(north, east) metres per radian of latitude and of longitude at `lat_rad`, `alt_m`

@@ -96,7 +96,7 @@ class GeoFrame:
 
     def _ned(self, geo: tuple[float, float, float]) -> np.ndarray:
         o = self.origin
-        return geo_to_ned(*geo, GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
+        return geo_to_ned(*geo, GeoPoint.of_origin(o))
 
     def _learn(self, offset: np.ndarray, what: str) -> bool:
         if not np.isfinite(offset).all() or float(np.linalg.norm(offset)) > MAX_OFFSET_M:

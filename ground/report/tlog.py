@@ -120,7 +120,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
             a = np.array(rows, dtype=float)
             boot = boot_unix_s.get(k + 1, float(np.min(a[:, 4] - a[:, 0] * 1e-3)))
             n, e, d = geo_to_ned(a[:, 1] * 1e-7, a[:, 2] * 1e-7, a[:, 3] * 1e-3,
-                                 GeoPoint(origin.lat_deg, origin.lon_deg, origin.alt_m)).T
+                                 GeoPoint.of_origin(origin)).T
             t = a[:, 0] * 1e-3 + boot - epoch_unix_s
             samples[k] = list(zip(t, n, e, d))
     return samples, ordered, formed, unsafe, (first_stamp, last_stamp)

@@ -68,7 +68,7 @@ def launch_points(sc: Scenario) -> list[LaunchPoint]:
     points = []
     for u in sc.uavs:
         n, e, _ = u.start_position_ned_m
-        lat, lon, _alt = ned_to_geo(np.array([n, e, 0.0]), GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
+        lat, lon, _alt = ned_to_geo(np.array([n, e, 0.0]), GeoPoint.of_origin(o))
         points.append(LaunchPoint(float(lat), float(lon), o.alt_m))
     return points
 

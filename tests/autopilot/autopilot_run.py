@@ -75,7 +75,7 @@ class Station(GroundStation):
         if kind == "GLOBAL_POSITION_INT":
             o = self.sc.origin
             n, e, d = geo_to_ned(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
-                                 GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
+                                 GeoPoint.of_origin(o))
             self.geo.setdefault(sysid, []).append((now, n, e, d))
         elif kind == "ATTITUDE":
             self.roll.setdefault(sysid, []).append((now, msg.roll))

@@ -28,7 +28,7 @@ def test_a_real_autopilot_scenario_launches_each_plane_from_its_own_runway(path)
     o = sc.origin
     # in the frame the daemons put them in (the project's geodesy, checked against Vincenty's
     # geodesic in tests/sitl/test_mavio_units_tlog_udp.py), within a centimetre
-    ned = [geo_to_ned(p.lat_deg, p.lon_deg, p.alt_m, GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
+    ned = [geo_to_ned(p.lat_deg, p.lon_deg, p.alt_m, GeoPoint.of_origin(o))
            for p in points]
     for (n, e, d), u in zip(ned, sc.uavs):
         assert abs(n - u.start_position_ned_m[0]) < 0.01 and abs(e - u.start_position_ned_m[1]) < 0.01

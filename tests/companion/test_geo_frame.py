@@ -21,7 +21,7 @@ ORIGIN = OriginConfig(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
 
 def geodetic_e7(ned_m, origin=ORIGIN):
     # the geodesy itself is checked against Vincenty's geodesic in tests/sitl/test_mavio_units_tlog_udp.py
-    lat, lon, alt = ned_to_geo(np.asarray(ned_m, dtype=float), GeoPoint(origin.lat_deg, origin.lon_deg, origin.alt_m))
+    lat, lon, alt = ned_to_geo(np.asarray(ned_m, dtype=float), GeoPoint.of_origin(origin))
     return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000))
 
 
