@@ -67,16 +67,22 @@ def _mutated(client: RawClient, rng: np.random.Generator) -> list[bytes]:
     return out
 
 
-async def _deliver(sitl, sender: RawClient, k: int, link: Link, datagrams: list[bytes]) -> None:
-    """Send in batches, each only once the vehicle has read the one before (no kernel drops)."""
-    ep = sitl.server.links[k, link]
+async def _deliver(sitl, sender: RawClient, k: int, link: Link, datagrams: list[bytes],
+                   through=None) -> None:
+    """Send in batches, each only once the vehicle has read the one before (no kernel drops):
+    `through()` counts what it has read (default its drop count, for bad datagrams: each is
+    counted at least once. Not the link's datagrams received there: the companion link also
+    carries the answerer's good setpoints, which reached that count first and let the counts
+    be read one fuzzed datagram early)."""
+    counters = sitl.endpoint(k).counters
+    through = through or counters.total
     addr = sitl.address(k, link)
     for i in range(0, len(datagrams), BATCH):
-        target = ep.datagrams_received + len(datagrams[i:i + BATCH])
+        target = through() + len(datagrams[i:i + BATCH])
         for d in datagrams[i:i + BATCH]:
             sender.send_raw(d, addr)
         async with asyncio.timeout(5):
-            while ep.datagrams_received < target:
+            while through() < target:
                 await asyncio.sleep(0.001)
 
 
@@ -140,7 +146,8 @@ async def test_a_flood_is_cut_at_the_configured_rate_and_the_link_recovers(start
     heartbeats = [gcs.pack(gcs.mav.heartbeat_encode(6, 8, 0, 0, 0)) for _ in range(3000)]
     loop = asyncio.get_running_loop()
     t0 = loop.time()
-    await _deliver(sitl, gcs, 1, Link.GCS, heartbeats)
+    link = sitl.server.links[1, Link.GCS]  # good heartbeats: read, not dropped, below the rate
+    await _deliver(sitl, gcs, 1, Link.GCS, heartbeats, through=lambda: link.datagrams_received)
     elapsed = loop.time() - t0
     flood = sitl.endpoint(1).counters.flood
     # at most burst + rate * elapsed datagrams got through
