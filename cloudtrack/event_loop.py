@@ -8,8 +8,9 @@ from typing import Any, Callable, Coroutine
 from cloudtrack.loop_choice import checked_event_loop
 
 
-def runner(name: str) -> Callable[[Coroutine[Any, Any, Any]], Any]:
-    """asyncio.run or uvloop.run (loop_choice.EventLoopUnavailable for uvloop without it)."""
+def runner(name: str | None) -> Callable[[Coroutine[Any, Any, Any]], Any]:
+    """asyncio.run or uvloop.run for `name` (None: loop_choice's default; its
+    EventLoopUnavailable for uvloop without it)."""
     if checked_event_loop(name) == "uvloop":
         import uvloop
 

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from cloudtrack.event_loop import runner
-from cloudtrack.loop_choice import EVENT_LOOPS, EventLoopUnavailable, default_event_loop
+from cloudtrack.loop_choice import EVENT_LOOPS, EventLoopUnavailable
 from cloudtrack.mavio.codec import SigningConfig, signing_timestamp
 from cloudtrack.mavio.signing_store import SigningStateError, load_signing_state
 from cloudtrack.mavio.dialect import mavlink as ml
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: {exc}", file=sys.stderr)
         return 2
     try:
-        run = runner(args.event_loop or default_event_loop())
+        run = runner(args.event_loop)
     except EventLoopUnavailable as exc:
         print(f"sitl: --event-loop: {exc}", file=sys.stderr)
         return 2
