@@ -119,10 +119,9 @@ class WindSpec:
     """Where the wind blows towards, clockwise from north."""
 
 
-SENSOR_MODELS = ("gaussian",)
-"""Sensor noise models a world can be drawn with. The counting noise of a particle counter
-(issue 10's `[sensor] model = "counts"`) is added here and in worlds._sensor_section once the
-scenario schema has it."""
+SENSOR_MODELS = ("gaussian", "counts")
+"""Sensor noise models a world can be drawn with (cloudtrack.sensor; worlds._sensor_section
+derives each one's [sensor] from the drawn noise fraction)."""
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,13 @@ What is derived rather than drawn, and why:
   this exceeds 2 r_d the scenario check refuses the world and it is redrawn.
 - [vehicle] drag_coeff = thrust_accel / v_max^2: full throttle balances drag at v_max, as in
   paper.toml.
-- The sensor's noise_std is noise_fraction_of_peak times the highest peak density, A / 2.
+- The sensor's noise at the highest peak density P = A / 2 is noise_fraction_of_peak f of it.
+  "gaussian": noise_std = f P. "counts" (a pure counter, noise_std = 0): a reading counts
+  Poisson(P v) particles in the sample volume v and reports counts / v, of standard deviation
+  sqrt(P / v), relative 1 / sqrt(P v); f of the peak is v = 1 / (f^2 P). Both models then read
+  the highest peak with the same standard deviation f P (a lower peak P' reads with f P / P'
+  relative Gaussian noise, f sqrt(P / P') counting noise). A counter has no noise only with an
+  infinite volume: a draw of f = 0 with "counts" is drawn again.
 - The duration: the straight tour from the centre of the starts to the nearest maximum, then
   on to the nearest maximum not yet visited, and so on, flown at V, times travel_factor
   (searching), plus the time to form up (below), plus per
@@ -75,6 +81,10 @@ class WorldParams:
     wind_direction_deg: float
     sensor_model: str
     noise_std: float
+    """Standard deviation of a reading at the highest peak (the scenario's noise_std for
+    "gaussian"; sqrt(P / sample_volume) for "counts")."""
+    sample_volume: float
+    """"counts": the sample volume derived from the noise (module doc); 0 for "gaussian"."""
     noise_fraction_of_peak: float
     holding_radius_m: float
     speed_mps: float
@@ -163,7 +173,9 @@ class WorldDrawer:
                                          math.sin(math.radians(wind_dir)), 0.0])
         model = s.sensor.model.draw(rng)
         noise_frac = float(s.sensor.noise_fraction_of_peak.draw(rng))
-        noise_std = noise_frac * float(amps.max()) / 2.0
+        peak = float(amps.max()) / 2.0
+        noise_std = noise_frac * peak
+        sensor = _sensor_section(model, noise_frac, peak)
         seed = int(rng.integers(2**31 - 1))
 
         start_ned = np.column_stack([starts, np.full(n, -start_alt)])
@@ -181,7 +193,7 @@ class WorldDrawer:
         data["uav"] = [{"start_position": _floats(p), "start_heading_deg": _r(h), "speed": _r(V)}
                        for p, h in zip(start_ned, headings)]
         data["guidance"].update(holding_radius=_r(r_d), L1=_r(L1), L2=_r(L1), speed=_r(V))
-        data["sensor"] = _sensor_section(model, noise_std)
+        data["sensor"] = sensor
         data.setdefault("vehicle", {}).update(
             v_min=_r(v_min), v_max=_r(v_max),
             drag_coeff=float(f"{base.vehicle.thrust_accel_mps2 / _r(v_max) ** 2:.6g}"))
@@ -192,6 +204,7 @@ class WorldDrawer:
             amplitude_max=_r(amps.max()), altitude_offset_max_m=_r(np.abs(alt_off).max()),
             wind_speed_mps=_r(wind_frac * V), wind_fraction_of_V=_fraction(wind_frac),
             wind_direction_deg=_r(wind_dir), sensor_model=model, noise_std=_r(noise_std),
+            sample_volume=float(sensor.get("sample_volume", 0.0)),
             noise_fraction_of_peak=_fraction(noise_frac), holding_radius_m=_r(r_d), speed_mps=_r(V),
             v_min_mps=_r(v_min), v_max_mps=_r(v_max), L1_m=_r(L1), start_spread_m=_r(spread),
             start_distance_m=_r(start_dist), tour_m=_r(tour), duration_s=duration,
@@ -258,11 +271,17 @@ class _Unplaceable(Exception):
     """A draw whose maxima or starts could not be placed; the world is drawn again."""
 
 
-def _sensor_section(model: str, noise_std: float) -> dict[str, Any]:
-    """[sensor] for a noise model of spec.SENSOR_MODELS."""
+def _sensor_section(model: str, noise_fraction: float, peak: float) -> dict[str, Any]:
+    """[sensor] for a noise model of spec.SENSOR_MODELS reading the highest peak density `peak`
+    with a standard deviation of `noise_fraction` of it (module doc)."""
     if model == "gaussian":
-        return {"noise_std": _r(noise_std)}
-    raise SweepSpecError("sensor.model", f"{model!r} has no [sensor] section yet")
+        return {"model": "gaussian", "noise_std": _r(noise_fraction * peak)}
+    if model == "counts":
+        if noise_fraction <= 0.0:
+            raise _Unplaceable("a counter reads without noise only with an infinite sample volume")
+        volume = 1.0 / (noise_fraction**2 * peak)
+        return {"model": "counts", "noise_std": 0.0, "sample_volume": float(f"{volume:.6g}")}
+    raise SweepSpecError("sensor.model", f"{model!r} has no [sensor] section")
 
 
 def _tour_m(start_ned: np.ndarray, maxima_ned: np.ndarray) -> float:

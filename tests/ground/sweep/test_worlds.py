@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from cloudtrack.scenario import load_scenario
+from cloudtrack.sensor import SensorNoise
 from ground.sweep.formations import FORMATIONS
 from ground.sweep.spec import SweepSpecError, load_spec, parse_spec
 from ground.sweep.worlds import WorldDrawer
@@ -57,7 +58,7 @@ def test_every_world_loads_and_keeps_to_the_robustness_ranges(worlds):
         assert sc.vehicle.v_min_mps < V < sc.vehicle.v_max_mps
         assert np.linalg.norm(sc.wind.velocity_ned_mps) <= 0.25 * V + 1e-3
         peak = max(m.amplitude for m in sc.field.maxima) / 2.0
-        assert sc.sensor.noise_std <= 0.05 * peak + 1e-3
+        assert SensorNoise.from_config(sc.sensor).peak_std(peak) <= 0.05 * peak + 1e-3
         start_alt = -sc.uavs[0].start_position_ned_m[2]
         assert all(-u.start_position_ned_m[2] == start_alt for u in sc.uavs)
         assert all(abs(-m.position_ned_m[2] - start_alt) <= 60.0 + 1e-3 for m in sc.field.maxima)
@@ -76,6 +77,27 @@ def test_the_draws_cover_both_formations_and_the_extremes_of_n(worlds):
     assert {w.params.formation for w, _ in worlds} == {"flat", "stacked"}
     ns = {w.params.n_uav for w, _ in worlds}
     assert 3 in ns and 10 in ns
+
+
+def test_both_sensor_models_read_the_highest_peak_with_the_drawn_relative_noise(worlds):
+    """A counting world's sample volume makes its Poisson noise at the highest peak the drawn
+    fraction of it (worlds.py: v = 1 / (f^2 P)), as a Gaussian world's noise_std does; 2000
+    readings of the peak measure it."""
+    assert {w.params.sensor_model for w, _ in worlds} == {"gaussian", "counts"}
+    rng = np.random.default_rng(0)
+    for w, sc in worlds:
+        peak = max(m.amplitude for m in sc.field.maxima) / 2.0
+        f = w.params.noise_fraction_of_peak
+        noise = SensorNoise.from_config(sc.sensor)
+        assert noise.model == w.params.sensor_model
+        assert 0.0 <= f <= 0.05
+        assert noise.peak_std(peak) == pytest.approx(f * peak, rel=1e-4, abs=1e-3)
+        if noise.model == "counts":
+            assert sc.sensor.noise_std == 0.0
+            readings = noise.read(np.full(2000, peak), rng)
+            # the sample standard deviation of 2000 draws is within 4 / sqrt(2 * 2000) of sigma
+            assert np.std(readings) == pytest.approx(f * peak, rel=4.0 / math.sqrt(4000.0))
+            assert np.mean(readings) == pytest.approx(peak, abs=4.0 * f * peak / math.sqrt(2000.0))
 
 
 def test_maxima_are_distinct_patches_spaced_by_their_width(worlds):
@@ -151,7 +173,7 @@ def test_stacked_spans_altitude_and_is_not_coplanar(n):
     ({"uavs": {"n": {"normal": [3, 1]}}}, "uavs.n"),
     ({"uavs": {"n": {"int": [5, 3]}}}, "uavs.n.int"),
     ({"uavs": {"formation": "ring"}}, "uavs.formation"),
-    ({"sensor": {"model": "counts"}}, "sensor.model"),
+    ({"sensor": {"model": {"choice": ["gaussian", "lidar"]}}}, "sensor.model"),
     ({"wind": {"gust": 1.0}}, "wind.gust"),
     ({"sweep": {"base": "nowhere.toml"}}, "sweep.base"),
 ])
