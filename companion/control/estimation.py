@@ -512,13 +512,14 @@ def estimate_gradient_patch_adaptive(window: SampleWindow, query_w: np.ndarray, 
                                      levels: tuple[FitLevel, ...],
                                      sample_var: np.ndarray | None = None) -> GradientEstimate:
     """`estimate_gradient_patch` over `levels` (FitSettings.patch_levels), chosen as
-    `estimate_gradient_adaptive` chooses."""
+    `estimate_gradient_adaptive` chooses; the patch's own width where the samples tell it
+    (`width_z` = settings.target_snr)."""
     best = None
     for level in levels:
         est = estimate_gradient_patch(window, query_w, t_s, sigma_m, max_age_s=level.window_s,
                                       bandwidth_m=level.bandwidth_m,
                                       min_extent_m=settings.min_extent_m, rcond=settings.rcond,
-                                      sample_var=sample_var)
+                                      sample_var=sample_var, width_z=settings.target_snr)
         if est.snr >= settings.target_snr:
             return est
         if best is None or est.snr > best.snr:
@@ -537,6 +538,7 @@ def estimate_gradient_patch(
     min_extent_m: float = DEFAULT_MIN_EXTENT_M,
     rcond: float = DEFAULT_RCOND,
     sample_var: np.ndarray | None = None,
+    width_z: float | None = None,
 ) -> GradientEstimate:
     """The lone UAV's observer near a patch of known width sigma_m (Eq. 23, e.g. patch_estimate).
 
@@ -547,7 +549,25 @@ def estimate_gradient_patch(
     set of the field (one UAV on its holding circle), where only the known curvature can tell
     how steep the field is across the path. On a straight path the cross-track part stays
     unknown. Only positive samples no older than max_age_s enter.
-    """
+
+    width_z: fit the width too where the samples tell it, sigma_m only where they do not. The
+    known width is a prior, the mean of the patches found so far (tick._patch_width_prior); the
+    next patch may be wider or narrower. A wrong curvature k_p = 1 / sigma_m^2 for the true
+    k = 1 / sigma^2 leaves (k_p - k) |d|^2 in the plane fitted, and the samples lie behind the
+    query along the track, where |d|^2 correlates with the along-track offset: the plane tilts
+    along the track and the gradient turns by an angle that grows with the window. Measured
+    (wide-fast.toml, a pair on a 190 m circle over its 279 m lone arc): prior 218 m for a
+    250 m patch, 2.5-3 deg, so that its maximum estimates p_m = p_l + r_d grad / |grad| circled
+    the true one by ~20 m every orbit and never agreed; the pair tracked the patch for 600 s
+    without converging. The width is a fourth coefficient, log P = c + g . d - kappa |d|^2,
+    wherever the samples separate |d|^2 from the plane: two tracks across the path at once (a
+    pair: their log-density difference is the radial slope, the arc's bend its curvature) or a
+    path through the patch (|d|^2 = s^2 along a line). On one track along a level set (a lone
+    UAV on its circle) |d|^2 is a linear function of d and kappa has no information. So the
+    width is fitted when the four-coefficient fit has no unobservable combination and kappa
+    stands width_z standard errors clear of zero (the width known to 1 / (2 width_z)), else
+    sigma_m is used. Same pair, width fitted: 242-248 m, the gradient within 1 deg, snr ~20
+    (37 with the width known)."""
     if not sigma_m > 0.0:
         raise ValueError(f"sigma_m must be > 0, got {sigma_m!r}")
     d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
@@ -564,11 +584,20 @@ def estimate_gradient_patch(
         return _unknown(int(y.shape[0]))
     k = E.shape[1]
     u = (d @ E) / bandwidth_m
-    z = np.log(y) + np.einsum("ij,ij->i", d, d) / sigma_m**2
-    Phi = np.empty((u.shape[0], 1 + k))
+    r2 = np.einsum("ij,ij->i", d, d)
+    Phi = np.empty((u.shape[0], 2 + k))
     Phi[:, 0] = 1.0
-    Phi[:, 1:] = u
-    theta, cov, Vt_null = _weighted_fit(Phi, z, w, var / y**2, rcond, known)
+    Phi[:, 1:1 + k] = u
+    fitted = None
+    if width_z is not None:
+        Phi[:, 1 + k] = -r2 / bandwidth_m**2
+        theta, cov, Vt_null = _weighted_fit(Phi, np.log(y), w, var / y**2, rcond, known)
+        if Vt_null.size == 0 and theta[-1] > width_z * math.sqrt(cov[-1, -1]):
+            fitted = theta[:-1], cov[:-1, :-1], Vt_null[:, :-1]
+    if fitted is None:
+        fitted = _weighted_fit(Phi[:, :1 + k], np.log(y) + r2 / sigma_m**2, w, var / y**2,
+                               rcond, known)
+    theta, cov, Vt_null = fitted
     P = float(np.exp(theta[0]))
     g = slice(1, 1 + k)
     return _estimate(P * theta[g] / bandwidth_m, P**2 * cov[g, g] / bandwidth_m**2, E,

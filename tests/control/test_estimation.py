@@ -331,3 +331,69 @@ def test_far_slots_of_a_long_column_stay_out_of_the_fit(sigma, r_d):
     leader = _on_circle(60.0, r_d)
     est = estimate_gradient_adaptive(window, leader.pos_w_m, leader.t_s, fit)
     assert _bearing_err_deg(est.grad_w, field.gradient(leader.pos_w_m)) < 0.5
+
+
+# --------------------------------------------------------------------------- a pair
+
+
+def _pair_on_wide_circle(noise, rng):
+    """wide-fast.toml's last pair: slots (0, 0) and (-20, -20) circling a patch of sigma 250 m
+    on r_d = 190 m at 24.5 m/s; the window of the observer it flies (FitSettings of the
+    scenario's narrowest patch, 220 m), its samples read by `noise` (cloudtrack.sensor)."""
+    r_d, speed, sigma = 190.0, 24.5, 250.0
+    field = GaussianField(np.zeros((1, 3)), np.array([100.0]), np.array([sigma]))
+    slots = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0]])
+    settings = FitSettings.derive(220.0, r_d, speed, np.vstack([slots, [[-20, 20, 0], [-40, 0, 0]]]), 4.0)
+    levels = settings.patch_levels(slots)
+    t_end = settings.max_window_s
+    window = empty_window(t_end, 10_000)
+    for t in np.arange(0.0, t_end + 1e-9, 0.04):
+        th = speed * (t - t_end) / r_d  # anticlockwise, the centre on the left: slot y is outwards
+        out = np.array([math.cos(th), math.sin(th), 0.0])
+        along = np.array([-math.sin(th), math.cos(th), 0.0])
+        pos = r_d * out + slots[:, :1] * along + slots[:, 1:2] * out
+        window = add_samples(window, t, pos, noise.read(field.density(pos), rng))
+    query = r_d * np.array([1.0, 0.0, 0.0])
+    return window, query, t_end, settings, levels, field.gradient(query)
+
+
+def test_a_pair_sees_a_patch_wider_than_its_prior_without_turning_the_gradient():
+    """The patch observer's width is a prior (the patches found so far): a pair circling a
+    wider one with the prior's width fits a gradient turned by ~2.5 deg, and its maximum
+    estimates p_m circle the truth by r_d x that (wide-fast.toml: never converged). Its two
+    tracks tell the width: fitted, the gradient is the truth's (no noise) and within the
+    counting noise's scatter with 4.5 % of the peak."""
+    from cloudtrack.sensor import SensorNoise
+    from companion.control.estimation import estimate_gradient_patch_adaptive
+
+    exact = SensorNoise("gaussian", 0.0)
+    window, q, t, settings, levels, g = _pair_on_wide_circle(exact, np.random.default_rng(0))
+    lv = levels[0]
+    prior_only = estimate_gradient_patch(window, q, t, 218.0, max_age_s=lv.window_s,
+                                         bandwidth_m=lv.bandwidth_m, min_extent_m=settings.min_extent_m)
+    assert _bearing_err_deg(prior_only.grad_w, g) > 2.0
+    fitted = estimate_gradient_patch_adaptive(window, q, t, 218.0, settings, levels)
+    assert _bearing_err_deg(fitted.grad_w, g) < 0.1
+    assert np.linalg.norm(fitted.grad_w) == pytest.approx(np.linalg.norm(g), rel=0.01)
+
+    counter = SensorNoise("counts", 0.0, 1.0 / (0.045**2 * 50.0))  # 4.5 % of the peak 50
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        window, q, t, settings, levels, g = _pair_on_wide_circle(counter, rng)
+        est = estimate_gradient_patch_adaptive(window, q, t, 218.0, settings, levels,
+                                               counter.variance(window.value))
+        assert est.significant(4.0)
+        # the bearing scatters by ~1 / snr rad; 3 of those, and well inside the 2.5 deg above
+        assert _bearing_err_deg(est.grad_w, g) < min(2.0, math.degrees(3.0 / est.snr))
+
+
+def test_one_uav_on_its_circle_keeps_the_prior_width_it_cannot_fit():
+    """One track along a level set: |d|^2 is linear in d there, the width has no information
+    and the observer keeps the prior's (the lone holder of paper-measured.toml)."""
+    from companion.control.estimation import estimate_gradient_patch_adaptive
+
+    window, leader = _sampled(_on_circle, TRIANGLE[:1], 40.0, window_s=LONE.window_s)
+    prior = estimate_gradient_patch(window, leader.pos_w_m, leader.t_s, 150.0, **_lone_kw())
+    either = estimate_gradient_patch_adaptive(window, leader.pos_w_m, leader.t_s, 150.0,
+                                              SETTINGS, (LONE,))
+    np.testing.assert_allclose(either.grad_w, prior.grad_w, rtol=1e-9)
