@@ -13,7 +13,10 @@ from cloudtrack.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[3] / "scripts" / "scenarios"
 PAPER_MEASURED = SCENARIOS / "paper-measured.toml"
-WORLDS = sorted(p for p in SCENARIOS.glob("*.toml") if not p.name.startswith("paper"))
+CORNERS = ("wide-fast.toml", "ten-uavs.toml")
+"""The robustness sweep's corners, with tunings of their own (test_corner_worlds.py)."""
+WORLDS = sorted(p for p in SCENARIOS.glob("*.toml")
+                if not p.name.startswith("paper") and p.name not in CORNERS)
 SAME_TUNING = ("guidance", "avoidance", "vehicle", "mission")
 
 
