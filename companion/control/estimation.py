@@ -40,8 +40,10 @@ The fit is in density, not log-density: measured on the paper's triangle at the 
 a log fit is exact for a lone Gaussian where the quadratic has a bias (0.2 deg, +3 % over a 1 s
 window; growing with the window), but with 1 % noise both scatter by about 3 deg, and only the
 density fit survives samples near or below the noise and the negative values left after a found
-patch is cancelled (Section 3.1). The known-curvature log fit is kept for one case the quadratic
-cannot see at all: one UAV on its holding circle, `estimate_gradient_patch`.
+patch is cancelled (Section 3.1). The Gaussian log fit is kept for the groups of one or two the
+quadratic cannot see with (one UAV on its holding circle, two tracks across the path),
+`estimate_gradient_patch`: its curvature, the patch's width, fitted where the samples tell it
+and a prior where they do not.
 """
 
 from __future__ import annotations

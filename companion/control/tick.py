@@ -243,7 +243,8 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     if len(group.members) < FREE_FIT_MIN_UAVS and sigma is not None:
         # Remark 5's observer: one or two UAVs sample one or two tracks (a lone UAV on its
         # circle flies a level set of the field), along which a free quadratic cannot tell the
-        # cross-track slope from the curvature; a known curvature (the patch width) can.
+        # cross-track slope from the curvature; a Gaussian's curvature (the patch width:
+        # fitted where the samples tell it, else this prior) can.
         est = estimate_gradient_patch_adaptive(own, leader.pos_w_m, leader.t_s, sigma,
                                                params.fit, fit.patch_levels, var)
         noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
