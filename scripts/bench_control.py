@@ -397,11 +397,10 @@ def encounters(d: DaemonInputs) -> dict[str, Obstacles]:
 
 def predicted(own: OwnState, obs: Obstacles, a_nom: np.ndarray, prm, dt_s: float) -> int:
     """How many of UAV 1's pairs the filter predicts (not cleared by the cheap bound)."""
-    sc = one.screen(own.pos_ned_m[0].tolist(), own.vel_ned_mps[0].tolist(), float(own.speed_mps[0]),
-                    a_nom[0].tolist(), obs.pos_ned_m[0].tolist(), obs.vel_ned_mps[0].tolist(),
-                    obs.acc_ned_mps2[0].tolist(), obs.valid[0].tolist(), [0.0] * obs.valid.shape[1],
-                    prm, dt_s)
-    return 0 if sc is None else sum(sc.check)
+    a_own = [one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), prm)]
+    sc = one.screen(own.pos_ned_m, own.vel_ned_mps, own.speed_mps, a_own, obs.pos_ned_m,
+                    obs.vel_ned_mps, obs.acc_ned_mps2, obs.valid, np.zeros(obs.valid.shape), prm, dt_s)
+    return int(sc.check.sum())
 
 
 def us_per_call(fns: dict[str, Callable[[], object]], target_s: float, runs: int) -> dict[str, float]:

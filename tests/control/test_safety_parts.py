@@ -41,9 +41,9 @@ def random_pairs(rng, n_cases):
 
 def screened(own, obs, a_nom):
     """one.screen of the follower of a random_pairs case."""
-    return one.screen(own.pos_ned_m[0].tolist(), own.vel_ned_mps[0].tolist(), float(own.speed_mps[0]),
-                      a_nom[0].tolist(), obs.pos_ned_m[0].tolist(), obs.vel_ned_mps[0].tolist(),
-                      obs.acc_ned_mps2[0].tolist(), obs.valid[0].tolist(), [0.0] * 9, PRM, DT)
+    a_own = [one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), PRM)]
+    return one.screen(own.pos_ned_m, own.vel_ned_mps, own.speed_mps, a_own, obs.pos_ned_m,
+                      obs.vel_ned_mps, obs.acc_ned_mps2, obs.valid, np.zeros((1, 9)), PRM, DT)
 
 
 def test_a_pair_the_bound_clears_is_kept_clear_by_the_prediction_too():
@@ -55,33 +55,33 @@ def test_a_pair_the_bound_clears_is_kept_clear_by_the_prediction_too():
         # (the bound on the own acceleration holds)
         assert np.linalg.norm(a0) <= one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), PRM) + 1e-12
         sc = screened(own, obs, a_nom)
-        if sc is None:  # nobody within the gate
+        if not sc.any_near[0]:  # nobody within the gate
             continue
         # When the bound clears a near pair
-        cleared = np.array(sc.near) & ~np.array(sc.check)
+        cleared = sc.near[0] & ~sc.check[0]
         # Then the predicted paths (the nominal command for a period, then held) keep it clear
         t = horizon_times(PRM, DT, True)
         p1 = own.pos_ned_m + (own.vel_ned_mps + 0.5 * a0 * DT) * DT
         mine = motion(p1, own.vel_ned_mps + a0 * DT, a0[None], horizon_times(PRM), PRM)
         theirs = motion(obs.pos_ned_m, obs.vel_ned_mps, obs.acc_ned_mps2, t, PRM)
         sep = chord_min_distance(theirs[..., 1:, :] - mine[:, None])[0]
-        assert (sep[cleared] >= np.array(sc.threshold_m)[cleared]).all()
+        assert (sep[cleared] >= sc.threshold_m[0][cleared]).all()
         cleared_total += int(cleared.sum())
     # and it clears a good share of them (else it would be no use)
     assert cleared_total > 0.3 * 2700
 
 
-def test_the_plain_float_check_predicts_the_paths_of_the_vectorised_one():
+def test_the_compiled_check_predicts_the_paths_of_the_vectorised_one():
     # Given 300 seeded encounters, each follower's nominal command and its neighbours'
     rng = np.random.default_rng(12)
     grid = horizon_times(PRM, DT, True)
     for own, obs, a_nom in random_pairs(rng, 300):
         a0 = np.array(one.limited(own.R_vn[0].tolist(), float(own.speed_mps[0]), a_nom[0].tolist(), PRM))
-        # When one follower's paths are predicted in plain floats (one.path, one.chord_min) and
-        # all of them at once with numpy (prediction.motion, chord_min_distance)
-        mine = one.path(own.pos_ned_m[0].tolist(), own.vel_ned_mps[0].tolist(), a0.tolist(), grid, PRM)
-        theirs = [one.path(p, v, a, grid, PRM) for p, v, a in zip(
-            obs.pos_ned_m[0].tolist(), obs.vel_ned_mps[0].tolist(), obs.acc_ned_mps2[0].tolist())]
+        # When one follower's paths are predicted one by one, compiled (one.path, one.chord_min),
+        # and all of them at once with numpy (prediction.motion, chord_min_distance)
+        mine = one.path(own.pos_ned_m[0], own.vel_ned_mps[0], a0, grid.times_s, PRM)
+        theirs = [one.path(p, v, a, grid.times_s, PRM) for p, v, a in zip(
+            obs.pos_ned_m[0], obs.vel_ned_mps[0], obs.acc_ned_mps2[0])]
         paths = motion(np.concatenate([own.pos_ned_m[:, None], obs.pos_ned_m], 1),
                        np.concatenate([own.vel_ned_mps[:, None], obs.vel_ned_mps], 1),
                        np.concatenate([a0[None, None], obs.acc_ned_mps2], 1), grid, PRM)[0]

@@ -1,4 +1,4 @@
-"""The safety filter (companion.control.safety): per follower the accept check in plain floats
+"""The safety filter (companion.control.safety): per follower the accept check compiled
 (`one`), then for the followers it does not accept the backup manoeuvre and the choice among
 the candidates, vectorised over followers, candidates, neighbours and samples.
 
@@ -103,43 +103,38 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
                      & (ring_distance(p[:, None], c_now, rings.radius_m)
                         < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
         ring_rows = ring_near.any(axis=1).tolist()
-    # steps 1-2 per follower in plain floats (companion.control.safety.one): the gate, the
-    # cheap bound (pairs it clears cannot fail the check of the nominal command, so only the
-    # others are predicted) and the nominal command held
-    nb_p, nb_v, nb_a = (np.asarray(x, dtype=float).tolist() for x in
-                        (obstacles.pos_ned_m, obstacles.vel_ned_mps, obstacles.acc_ned_mps2))
-    pl, vl, sl = p.tolist(), v.tolist(), np.asarray(speed_mps, dtype=float).tolist()
-    al, Rl = np.asarray(a_nom, dtype=float).tolist(), np.asarray(R_vn, dtype=float).tolist()
-    validl, reachl = valid.tolist(), reach.tolist()
-    grid = horizon_times(prm, dt_s, True)
-    closest, closest_nb = [math.inf] * n, [-1] * n
-    pending = []  # (row, a0, screen, held): rows for the vectorised steps; held None: rings
-    for i in range(n):
-        sc = one.screen(pl[i], vl[i], sl[i], al[i], nb_p[i], nb_v[i], nb_a[i], validl[i],
-                        reachl[i], prm, dt_s)
-        if not ring_rows[i] and (sc is None or not any(sc.check)):
-            continue
-        a0 = one.limited(Rl[i], sl[i], al[i], prm)
-        if ring_rows[i]:
-            pending.append((i, a0, sc, None))
-            continue
-        ok, sep = one.held(pl[i], vl[i], a0, nb_p[i], nb_v[i], nb_a[i], reachl[i], sc, grid, prm)
-        j = min(range(len(sep)), key=sep.__getitem__)
-        closest[i], closest_nb[i] = sep[j], j
-        if not ok:
-            pending.append((i, a0, sc, False))
+    # steps 1-2 per follower, compiled (companion.control.safety.one): the gate, the cheap
+    # bound (pairs it clears cannot fail the check of the nominal command, so only the others
+    # are predicted) and the nominal command held
+    sl, al = np.asarray(speed_mps, dtype=float).tolist(), np.asarray(a_nom, dtype=float).tolist()
+    a_own = [one.own_accel_bound(al[i], sl[i], prm) for i in range(n)]
+    sc = one.screen(p, v, speed_mps, a_own, obstacles.pos_ned_m, obstacles.vel_ned_mps,
+                    obstacles.acc_ned_mps2, valid, reach, prm, dt_s)
+    any_check = sc.check.any(axis=1).tolist()
+    rows = [i for i in range(n) if ring_rows[i] or any_check[i]]
+    closest, closest_nb = np.full(n, math.inf), np.full(n, -1)
+    if not rows:
+        none = np.zeros(n, dtype=bool)
+        return SafetyResult(a_nom, none, none, closest, closest_nb)
+    Rl = np.asarray(R_vn, dtype=float)[rows].tolist()
+    a0_rows = np.array([one.limited(R, sl[i], al[i], prm) for R, i in zip(Rl, rows)])
+    pending = [k for k, i in enumerate(rows) if ring_rows[i]]
+    unheld = [k for k, i in enumerate(rows) if not ring_rows[i]]
+    if unheld:
+        held_rows = np.array([rows[k] for k in unheld])
+        ok_held, sep, j = one.held(held_rows, p, v, a0_rows[unheld], obstacles.pos_ned_m,
+                                   obstacles.vel_ned_mps, obstacles.acc_ned_mps2, reach, sc,
+                                   horizon_times(prm, dt_s, True).times_s, prm)
+        closest[held_rows], closest_nb[held_rows] = sep, j
+        pending = sorted(pending + [k for k, good in zip(unheld, ok_held.tolist()) if not good])
     none = np.zeros(n, dtype=bool)
-    closest, closest_nb = np.array(closest), np.array(closest_nb)
     if not pending:
         return SafetyResult(a_nom, none, none, closest, closest_nb)
     # the rest vectorised over the pending rows (and their candidates)
-    idx = np.array([i for i, _, _, _ in pending])
-    a0 = np.array([a for _, a, _, _ in pending])
-    near, check = np.zeros(valid.shape, dtype=bool), np.zeros(valid.shape, dtype=bool)
-    dist_now = np.full(valid.shape, np.nan)
-    for i, _, sc, _ in pending:
-        if sc is not None:
-            near[i], check[i], dist_now[i] = sc.near, sc.check, sc.dist_m
+    idx = np.array([rows[k] for k in pending])
+    a0 = a0_rows[pending]
+    near, check = sc.near, sc.check
+    dist_now = sc.dist_m
     Ri, si = np.asarray(R_vn, dtype=float)[idx], np.asarray(speed_mps, dtype=float)[idx]
     # the nominal command for one period, then a backup manoeuvre from where it leads: the
     # nominal command held on (checked first: it almost always does), else any candidate
@@ -147,7 +142,7 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     v1 = v[idx] + a0 * dt_s
     p1 = p[idx] + (v[idx] + 0.5 * a0 * dt_s) * dt_s
     ok = np.zeros(len(idx), dtype=bool)
-    by_ring = np.array([h is None for _, _, _, h in pending])
+    by_ring = np.array([ring_rows[i] for i in idx.tolist()])
     if by_ring.any():
         ahead = _world(idx[by_ring], p, obstacles, check, reach, dist_now, rings, ring_near, prm,
                        dt_s)

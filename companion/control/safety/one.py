@@ -1,14 +1,23 @@
-"""The safety filter's accept check of one follower, in plain floats (companion.control.safety,
+"""The safety filter's accept check of each follower, compiled (companion.control.safety,
 steps 1-2 up to the nominal command held): the gate, the cheap bound that clears a pair without
 predicting it, Eq. (34)'s limits on the nominal command, and the prediction of that command
 held against the pairs the bound does not clear.
 
-Why plain floats. This runs at every tick of every daemon, for one follower and at most a few
-neighbours, where each numpy call costs more than its arithmetic (measured with 9 neighbours,
-one of them predicted: the vectorised check 1.6 x the follower tick, this one under half of it;
-scripts/bench_control.py). The candidates (step 3: 54 commands x every neighbour x the samples)
-stay vectorised (prediction.motion); `held` predicts the same paths as prediction.motion and
-chord_min_distance, equal to 1e-12 (tests/control/test_safety_parts.py).
+Why compiled scalar loops. This runs at every tick of every daemon, for one follower and at
+most a few neighbours, and in the offline simulation for every follower, where each numpy call
+costs more than its arithmetic: the loops over followers, neighbours and samples are compiled
+with numba (`cloudtrack.jit`), one call per step for all the followers. The candidates
+(step 3: 54 commands x every neighbour x the samples) stay vectorised (prediction.motion);
+`held` predicts the same paths as prediction.motion and chord_min_distance, equal to 1e-12
+(tests/control/test_safety_parts.py).
+
+The compiled code does the arithmetic of the plain-float Python it replaced, operation for
+operation (the offline reference runs stay bit-identical): Python's min / max of two floats
+(`_min`, `_max`: the first unless the second compares smaller / larger, so NaN stays where
+Python left it), `x ** 2` as libm's pow (jit.pow: Python's float power; LLVM would make
+x * x of it, which differs in the last bit about once in a thousand), no fused multiply-add
+(numba's default). What uses math.hypot (`own_accel_bound`, `limited`) stays in Python: its
+hypot is CPython's own, not libm's.
 
 No I/O, no clock.
 """
@@ -18,33 +27,42 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from cloudtrack.jit import njit, pow
 from companion.control.safety.params import SafetyParams
-from companion.control.safety.prediction import Grid
 
 
 @dataclass(frozen=True)
 class Screen:
-    """One follower's neighbours after the gate and the cheap bound, (M,) lists."""
+    """The followers' neighbours after the gate and the cheap bound, (N, M) arrays."""
 
-    near: list[bool]
+    any_near: np.ndarray
+    """(N,) bool: some neighbour is within the gate (else the other rows are all False / NaN)."""
+    near: np.ndarray
     """Valid and within the gate: the pairs any prediction looks at."""
-    check: list[bool]
+    check: np.ndarray
     """Near and not cleared by the bound: the pairs the nominal command is predicted against."""
-    dist_m: list[float]
-    """Distance now (NaN where not valid), m."""
-    threshold_m: list[float]
+    dist_m: np.ndarray
+    """Distance now (NaN where not valid, and in rows with no neighbour near), m."""
+    threshold_m: np.ndarray
     """The pair's threshold (filter._threshold) from its distance less its reach, m."""
 
 
-def screen(p: list, v: list, speed: float, a_nom: list, nb_p: list, nb_v: list, nb_a: list,
-           valid: list, reach: list, prm: SafetyParams, dt_s: float) -> Screen | None:
-    """The gate and the cheap bound for one follower: p, v, a_nom 3-lists, speed m/s, the
-    neighbours' (M, 3) and (M,) lists. None when no neighbour is within the gate.
+def _f64(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float64)
+
+
+def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, nb_p: np.ndarray,
+           nb_v: np.ndarray, nb_a: np.ndarray, valid: np.ndarray, reach: np.ndarray,
+           prm: SafetyParams, dt_s: float) -> Screen:
+    """The gate and the cheap bound for N followers: p, v (N, 3), speed (N,) m/s, a_own (N,) the
+    bound on each one's acceleration (`own_accel_bound`), the neighbours' (N, M, 3) and (N, M).
 
     The bound clears a pair that cannot come within its threshold over the check of the
-    nominal command (own acceleration of magnitude at most own_accel_bound for dt_s, then
-    held; the neighbour on its reported acceleration; over dt_s + T), so that predicting it is
-    not needed. A path under a constant velocity-frame acceleration a (speed held within
+    nominal command (own acceleration of magnitude at most a_own for dt_s, then held; the
+    neighbour on its reported acceleration; over dt_s + T), so that predicting it is not
+    needed. A path under a constant velocity-frame acceleration a (speed held within
     [v_min, v_max], turn rate |a_perp| / V) has |dv/dt| <= |a| max(1, v_max / V), so its
     sampled (trapezoid) positions and the chords between them stay within A t^2 / 2 of the
     straight line p + v t; the pair's chords then stay within (A_i + A_j) t_end^2 / 2 of the
@@ -52,42 +70,73 @@ def screen(p: list, v: list, speed: float, a_nom: list, nb_p: list, nb_v: list, 
     whose line minus that minus its reach clears the threshold (by more than a micron) is
     cleared: exactly, not only in the limit (the own path's first period at constant a0 is
     within |a0| dt^2 / 2 of the line, which the same bound covers)."""
-    gate = prm.reach_gate_m
-    px, py, pz = p
-    dist, near = [math.nan] * len(valid), [False] * len(valid)
-    for j, ok in enumerate(valid):
-        if ok:
-            q = nb_p[j]
-            d = math.sqrt((q[0] - px) ** 2 + (q[1] - py) ** 2 + (q[2] - pz) ** 2)
-            dist[j] = d
-            near[j] = d - reach[j] < gate
-    if not any(near):
-        return None
-    d_s_margin = prm.min_separation_m + prm.margin_m
-    thr = [min(d_s_margin, d - r) for d, r in zip(dist, reach)]
-    a_own = own_accel_bound(a_nom, speed, prm)
-    t_end = dt_s + prm.horizon_s
-    vx, vy, vz = v
-    V = math.sqrt(vx * vx + vy * vy + vz * vz)
-    slowest = max(min(speed, V) - a_own * dt_s, 1e-9)  # |v| over the period
-    own = a_own * max(1.0, prm.v_max_mps / slowest)
+    valid = np.ascontiguousarray(valid, dtype=np.bool_)
+    n, m = valid.shape
+    any_near = np.zeros(n, dtype=np.bool_)
+    near, check = np.zeros((n, m), dtype=np.bool_), np.zeros((n, m), dtype=np.bool_)
+    dist, thr = np.empty((n, m)), np.empty((n, m))
+    _screen(_f64(p), _f64(v), _f64(speed), _f64(a_own), _f64(nb_p), _f64(nb_v), _f64(nb_a), valid,
+            _f64(reach), prm.reach_gate_m, prm.min_separation_m + prm.margin_m, prm.v_max_mps,
+            dt_s, dt_s + prm.horizon_s, any_near, near, check, dist, thr)
+    return Screen(any_near, near, check, dist, thr)
+
+
+@njit
+def _min(a: float, b: float) -> float:
+    """Python's min(a, b)."""
+    return b if b < a else a
+
+
+@njit
+def _max(a: float, b: float) -> float:
+    """Python's max(a, b)."""
+    return b if b > a else a
+
+
+@njit
+def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max, dt_s, t_end,
+            any_near, near, check, dist, thr):  # pragma: no cover (compiled)
+    n, m = VALID.shape
     bend = 0.5 * t_end * t_end
-    check = [False] * len(valid)
-    for j, is_near in enumerate(near):
-        if not is_near:
+    for i in range(n):
+        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+        found = False
+        for j in range(m):
+            dist[i, j] = math.nan
+            if VALID[i, j]:
+                d = math.sqrt(pow(NBP[i, j, 0] - px, 2.0) + pow(NBP[i, j, 1] - py, 2.0)
+                              + pow(NBP[i, j, 2] - pz, 2.0))
+                dist[i, j] = d
+                near[i, j] = d - REACH[i, j] < gate
+                found = found or near[i, j]
+        if not found:
+            for j in range(m):
+                dist[i, j] = math.nan
+                thr[i, j] = d_s_margin
             continue
-        q, w, b = nb_p[j], nb_v[j], nb_a[j]
-        rx, ry, rz = q[0] - px, q[1] - py, q[2] - pz
-        ux, uy, uz = w[0] - vx, w[1] - vy, w[2] - vz
-        uu = ux * ux + uy * uy + uz * uz
-        t = min(max((rx * ux + ry * uy + rz * uz) / -max(uu, 1e-300), 0.0), t_end)
-        dx, dy, dz = rx + t * ux, ry + t * uy, rz + t * uz
-        Vj = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-        nb = (math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
-              * max(1.0, prm.v_max_mps / Vj) if Vj > 1e-9 else 0.0)  # at rest: stays put
-        slack = math.sqrt(dx * dx + dy * dy + dz * dz) - (own + nb) * bend - reach[j] - thr[j]
-        check[j] = not slack > 1e-6  # NaN: not cleared
-    return Screen(near, check, dist, thr)
+        any_near[i] = True
+        for j in range(m):
+            thr[i, j] = _min(d_s_margin, dist[i, j] - REACH[i, j])
+        a_own = A_OWN[i]
+        vx, vy, vz = V[i, 0], V[i, 1], V[i, 2]
+        Vn = math.sqrt(vx * vx + vy * vy + vz * vz)
+        slowest = _max(_min(S[i], Vn) - a_own * dt_s, 1e-9)  # |v| over the period
+        own = a_own * _max(1.0, v_max / slowest)
+        for j in range(m):
+            if not near[i, j]:
+                continue
+            rx, ry, rz = NBP[i, j, 0] - px, NBP[i, j, 1] - py, NBP[i, j, 2] - pz
+            wx, wy, wz = NBV[i, j, 0], NBV[i, j, 1], NBV[i, j, 2]
+            ux, uy, uz = wx - vx, wy - vy, wz - vz
+            uu = ux * ux + uy * uy + uz * uz
+            t = _min(_max((rx * ux + ry * uy + rz * uz) / -_max(uu, 1e-300), 0.0), t_end)
+            dx, dy, dz = rx + t * ux, ry + t * uy, rz + t * uz
+            Vj = math.sqrt(wx * wx + wy * wy + wz * wz)
+            bx, by, bz = NBA[i, j, 0], NBA[i, j, 1], NBA[i, j, 2]
+            nb = (math.sqrt(bx * bx + by * by + bz * bz) * _max(1.0, v_max / Vj)
+                  if Vj > 1e-9 else 0.0)  # at rest: stays put
+            slack = math.sqrt(dx * dx + dy * dy + dz * dz) - (own + nb) * bend - REACH[i, j] - thr[i, j]
+            check[i, j] = not slack > 1e-6  # NaN: not cleared
 
 
 def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams) -> float:
@@ -118,60 +167,92 @@ def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]
             r20 * vdot + r21 * y + r22 * z]
 
 
-def path(p: list, v: list, a: list, grid: Grid, prm: SafetyParams) -> list[tuple]:
-    """prediction.motion for one path, in plain floats: the positions at the grid's times."""
-    vx, vy, vz = v
-    V = math.sqrt(vx * vx + vy * vy + vz * vz)
-    Vs = max(V, 1e-9)
+def path(p: np.ndarray, v: np.ndarray, a: np.ndarray, times_s: np.ndarray,
+         prm: SafetyParams) -> np.ndarray:
+    """prediction.motion for one path, compiled: the positions (T, 3) at the times (T,)."""
+    out = np.empty((len(times_s), 3))
+    _path(_f64(p), _f64(v), _f64(a), _f64(times_s), prm.v_min_mps, prm.v_max_mps, out)
+    return out
+
+
+@njit
+def _path(p, v, a, times, v_min, v_max, out):  # pragma: no cover (compiled)
+    vx, vy, vz = v[0], v[1], v[2]
+    Vn = math.sqrt(vx * vx + vy * vy + vz * vz)
+    Vs = _max(Vn, 1e-9)
     ex, ey, ez = vx / Vs, vy / Vs, vz / Vs
     a_t = a[0] * ex + a[1] * ey + a[2] * ez
     qx, qy, qz = a[0] - a_t * ex, a[1] - a_t * ey, a[2] - a_t * ez
     lat = math.sqrt(qx * qx + qy * qy + qz * qz)
-    ls = max(lat, 1e-12)
+    ls = _max(lat, 1e-12)
     qx, qy, qz = qx / ls, qy / ls, qz / ls
     rate = lat / Vs
-    lo, hi = min(V, prm.v_min_mps), max(V, prm.v_max_mps)
-    x, y, z = p
-    out = [(x, y, z)]
-    t_prev = None
-    for t in grid.times_s.tolist():
-        s = min(max(V + a_t * t, lo), hi)
+    lo, hi = _min(Vn, v_min), _max(Vn, v_max)
+    x, y, z = p[0], p[1], p[2]
+    out[0, 0], out[0, 1], out[0, 2] = x, y, z
+    t_prev = ux = uy = uz = 0.0
+    for k in range(len(times)):
+        t = times[k]
+        s = _min(_max(Vn + a_t * t, lo), hi)
         c, sn = s * math.cos(rate * t), s * math.sin(rate * t)
         wx, wy, wz = c * ex + sn * qx, c * ey + sn * qy, c * ez + sn * qz
-        if t_prev is not None:
+        if k > 0:
             h = 0.5 * (t - t_prev)
             x, y, z = x + h * (ux + wx), y + h * (uy + wy), z + h * (uz + wz)
-            out.append((x, y, z))
+            out[k, 0], out[k, 1], out[k, 2] = x, y, z
         t_prev, ux, uy, uz = t, wx, wy, wz
-    return out
 
 
-def chord_min(a: list[tuple], b: list[tuple]) -> float:
-    """prediction.chord_min_distance of the relative path b - a (same samples)."""
+def chord_min(a: np.ndarray, b: np.ndarray) -> float:
+    """prediction.chord_min_distance of the relative path b - a (same samples, (K + 1, 3))."""
+    return _chord_min(_f64(a), _f64(b))
+
+
+@njit
+def _chord_min(a, b):  # pragma: no cover (compiled)
     best = math.inf
-    r = None
-    for (ax, ay, az), (bx, by, bz) in zip(a, b):
-        q = (bx - ax, by - ay, bz - az)
-        if r is not None:
-            ux, uy, uz = q[0] - r[0], q[1] - r[1], q[2] - r[2]
-            uu = ux * ux + uy * uy + uz * uz
-            s = min(max((r[0] * ux + r[1] * uy + r[2] * uz) / -max(uu, 1e-300), 0.0), 1.0)
-            dx, dy, dz = r[0] + s * ux, r[1] + s * uy, r[2] + s * uz
-            best = min(best, dx * dx + dy * dy + dz * dz)
-        r = q
+    for k in range(1, len(a)):
+        r0, r1, r2 = b[k - 1, 0] - a[k - 1, 0], b[k - 1, 1] - a[k - 1, 1], b[k - 1, 2] - a[k - 1, 2]
+        q0, q1, q2 = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1], b[k, 2] - a[k, 2]
+        ux, uy, uz = q0 - r0, q1 - r1, q2 - r2
+        uu = ux * ux + uy * uy + uz * uz
+        s = _min(_max((r0 * ux + r1 * uy + r2 * uz) / -_max(uu, 1e-300), 0.0), 1.0)
+        dx, dy, dz = r0 + s * ux, r1 + s * uy, r2 + s * uz
+        best = _min(best, dx * dx + dy * dy + dz * dz)
     return math.sqrt(best)
 
 
-def held(p: list, v: list, a0: list, nb_p: list, nb_v: list, nb_a: list, reach: list,
-         sc: Screen, grid: Grid, prm: SafetyParams) -> tuple[bool, list[float]]:
-    """The nominal command (limited: a0) for one period, then held, against the pairs sc.check,
-    over the grid from now (filter._held_pairs): (every threshold kept, the predicted
-    separation less reach per neighbour, inf where not checked)."""
-    mine = path(p, v, a0, grid, prm)[1:]
-    sep = [math.inf] * len(sc.check)
-    ok = True
-    for j, c in enumerate(sc.check):
-        if c:
-            sep[j] = chord_min(mine, path(nb_p[j], nb_v[j], nb_a[j], grid, prm)[1:]) - reach[j]
-            ok = ok and sep[j] >= sc.threshold_m[j]
-    return ok, sep
+def held(rows: np.ndarray, p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb_p: np.ndarray,
+         nb_v: np.ndarray, nb_a: np.ndarray, reach: np.ndarray, sc: Screen, times_s: np.ndarray,
+         prm: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nominal command (limited: a0, (k, 3)) of the followers `rows` for one period, then
+    held, against their pairs sc.check, over the times (from now: filter._held_pairs): (every
+    threshold kept (k,), the smallest predicted separation less reach (k,), its neighbour's
+    index (k,)); p, v and the neighbours' arrays are all N followers'."""
+    k = len(rows)
+    ok, closest, closest_nb = np.empty(k, dtype=np.bool_), np.empty(k), np.empty(k, dtype=np.int64)
+    _held(np.ascontiguousarray(rows, dtype=np.int64), _f64(p), _f64(v), _f64(a0), _f64(nb_p),
+          _f64(nb_v), _f64(nb_a), _f64(reach), sc.check, sc.threshold_m, _f64(times_s),
+          prm.v_min_mps, prm.v_max_mps, ok, closest, closest_nb)
+    return ok, closest, closest_nb
+
+
+@njit
+def _held(rows, P, V, A0, NBP, NBV, NBA, REACH, CHECK, THR, times, v_min, v_max,
+          ok, closest, closest_nb):  # pragma: no cover (compiled)
+    T = len(times)
+    mine, theirs = np.empty((T, 3)), np.empty((T, 3))
+    for r in range(len(rows)):
+        i = rows[r]
+        _path(P[i], V[i], A0[r], times, v_min, v_max, mine)
+        good = True
+        best, best_j = math.inf, 0
+        for j in range(CHECK.shape[1]):
+            sep = math.inf
+            if CHECK[i, j]:
+                _path(NBP[i, j], NBV[i, j], NBA[i, j], times, v_min, v_max, theirs)
+                sep = _chord_min(mine[1:], theirs[1:]) - REACH[i, j]
+                good = good and sep >= THR[i, j]
+            if j == 0 or sep < best:  # min(range(M), key=sep.__getitem__)
+                best, best_j = sep, j
+        ok[r], closest[r], closest_nb[r] = good, best, best_j
