@@ -11,6 +11,7 @@ multiply-add), and Python's own float power.
   math.pow become x * x (LLVM simplifies pow(x, 2.0)), which differs from libm's pow in the
   last bit for about one square in a thousand; glibc exports pow also as `powf64` (its
   _Float64 name), which LLVM does not know, so the call stays a call.
+- `fma`, `matmul3`: numpy's matmul of 3 x 3 matrices, bit for bit, inside a kernel.
 
 Pure: no I/O, no clock.
 """
@@ -21,7 +22,9 @@ import ctypes.util
 
 import llvmlite.binding
 import numba
+from llvmlite import ir
 from numba import types
+from numba.extending import intrinsic
 
 _LIBM = ctypes.util.find_library("m")
 if _LIBM is not None:  # the process has libm already (CPython's math module); say where
@@ -32,3 +35,29 @@ njit = numba.njit(cache=True)
 
 pow = types.ExternalFunction("powf64", types.float64(types.float64, types.float64))  # noqa: A001
 """libm's pow(x, y) inside a kernel: Python's float x ** y, bit for bit (module docstring)."""
+
+
+@intrinsic
+def fma(typingctx, x, y, z):
+    """x * y + z rounded once (LLVM's fma: the FMA instruction where the CPU has one, else
+    libm's fma): the step of OpenBLAS's dgemm kernels, which numpy's matmul of 3 x 3 stacks
+    calls, k = 0, 1, 2 in order (`matmul3`)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, [context.cast(builder, a, t, types.float64)
+                                 for a, t in zip(args, signature.args)])
+
+    return sig, codegen
+
+
+@njit
+def matmul3(a, b, out):  # pragma: no cover (compiled)
+    """out = a @ b of two 3 x 3 arrays as numpy's matmul computes it with OpenBLAS on an FMA
+    CPU: each entry fma(a2, b2, fma(a1, b1, a0 * b0)) (tests/test_jit.py checks it against
+    numpy's on this machine)."""
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = fma(a[r, 2], b[2, c], fma(a[r, 1], b[1, c], a[r, 0] * b[0, c]))

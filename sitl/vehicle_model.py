@@ -28,6 +28,7 @@ from typing import Protocol
 import numpy as np
 
 from cloudtrack.geometry import GRAVITY_MPS2, euler_rpy_from_R
+from cloudtrack.jit import matmul3, njit
 from cloudtrack.mavio.units import quat_from_R
 from cloudtrack.scenario import VehicleConfig
 
@@ -41,13 +42,14 @@ fly slower than v_min with the throttle closed, so v_min itself is not enforced 
 
 def expm_so3(theta: np.ndarray) -> np.ndarray:
     """exp(S(theta)) by Rodrigues' formula, (..., 3) -> (..., 3, 3); stable at theta -> 0
-    (row by row in plain floats, `_expm_one`)."""
+    (row by row, compiled: `_expm_one`)."""
     theta = np.asarray(theta, dtype=float)
     flat = [x for t in theta.reshape(-1, 3).tolist() for x in _expm_one(*t)]
     return np.array(flat, dtype=float).reshape(theta.shape + (3,))
 
 
-def _expm_one(t0: float, t1: float, t2: float) -> tuple[float, ...]:
+@njit
+def _expm_one(t0: float, t1: float, t2: float) -> tuple[float, ...]:  # pragma: no cover (compiled)
     """exp(S(theta)) of one theta, its 9 entries row by row in plain floats.
 
     With a = |theta|, S^2 = theta theta^T - a^2 I gives
@@ -59,7 +61,7 @@ def _expm_one(t0: float, t1: float, t2: float) -> tuple[float, ...]:
     a2 = (t0 * t0 + t2 * t2) + t1 * t1
     a = math.sqrt(a2)
     y0, y1 = math.pi * (a / math.pi), math.pi * (a / _TWO_PI)
-    y0, y1 = y0 if y0 else _EPS, y1 if y1 else _EPS
+    y0, y1 = y0 if y0 != 0.0 else _EPS, y1 if y1 != 0.0 else _EPS  # NaN stays NaN
     s, sinc1 = math.sin(y0) / y0, math.sin(y1) / y1
     h = 0.5 * (sinc1 * sinc1)  # sin(a) / a, (1 - cos a) / a^2
     c = 1.0 - h * a2
@@ -76,11 +78,24 @@ _EPS = float(np.finfo(float).eps)
 
 def reorthonormalise(R: np.ndarray) -> np.ndarray:
     """One Newton step towards the nearest rotation, R (3 I - R^T R) / 2; removes the rounding
-    drift of repeated products so R stays in SO(3) indefinitely."""
-    return 0.5 * R @ (_THREE_EYE - R.mT @ R)
+    drift of repeated products so R stays in SO(3) indefinitely. R (N, 3, 3)."""
+    R = np.ascontiguousarray(R, dtype=np.float64)
+    out = np.empty_like(R)
+    for i in range(len(R)):
+        _reorthonormalise_one(R[i], out[i])
+    return out
 
 
-_THREE_EYE = 3.0 * np.eye(3)
+@njit
+def _reorthonormalise_one(R, out):  # pragma: no cover (compiled)
+    """`reorthonormalise` of one 3 x 3, as numpy computed 0.5 * R @ (3 I - R^T R) (matmul3)."""
+    RtR, X, H = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    matmul3(R.T, R, RtR)
+    for r in range(3):
+        for c in range(3):
+            X[r, c] = (3.0 if r == c else 0.0) - RtR[r, c]
+            H[r, c] = 0.5 * R[r, c]
+    matmul3(H, X, out)
 
 
 def integrate_attitude(R: np.ndarray, omega_body_rps: np.ndarray, dt_s: float) -> np.ndarray:
@@ -90,13 +105,6 @@ def integrate_attitude(R: np.ndarray, omega_body_rps: np.ndarray, dt_s: float) -
 
 
 # --------------------------------------------------------------------------- the model
-
-
-def speed_accel_mps2(params: VehicleConfig, speed_mps: np.ndarray, throttle: np.ndarray,
-                     sin_gamma: np.ndarray) -> np.ndarray:
-    """The longitudinal model: Vdot = T throttle - c V^2 - g sin(gamma)."""
-    return (params.thrust_accel_mps2 * throttle - params.drag_coeff_per_m * (speed_mps * speed_mps)
-            - GRAVITY_MPS2 * sin_gamma)
 
 
 @dataclass(frozen=True)
@@ -179,8 +187,10 @@ def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(rates.shape)
 
 
-def _clip_one(p: float, q: float, r: float, omega_max_rps: float) -> tuple[float, float, float]:
-    """`clip_rates` of one rate vector in plain floats."""
+@njit
+def _clip_one(p: float, q: float, r: float,
+              omega_max_rps: float) -> tuple[float, float, float]:  # pragma: no cover (compiled)
+    """`clip_rates` of one rate vector, compiled."""
     norm = math.sqrt((p * p + q * q) + r * r)
     scale = omega_max_rps / (1e-300 if 1e-300 > norm else norm)  # np.maximum: NaN stays NaN
     if scale < 1.0 or scale != scale:  # np.minimum(1, scale)
@@ -197,43 +207,61 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
     the midpoint rule with the half-step attitude and speed, second-order accurate, plus the
     wind's drift w dt (exact: w is constant).
 
-    Per vehicle in plain floats (numpy's cost per call on (N, 3) arrays was most of the step's
-    time); the rotations' products stay numpy's, two stacked calls for all vehicles.
+    Per vehicle, compiled (`_step`): numpy's cost per call on (N, 3) arrays was most of the
+    step's time; the arithmetic is the one the plain-float and numpy form of it did, bit for bit
+    (the rotations' products as numpy's matmul: cloudtrack.jit.matmul3).
     """
     n = state.speed_mps.shape[0]
-    rates = np.asarray(command.rates_rps, dtype=float).reshape(n * 3).tolist()
-    throttle = np.asarray(command.throttle, dtype=float)
-    throttle = throttle.reshape(n).tolist() if throttle.ndim else [float(throttle)] * n
-    half, floor, omega_max = 0.5 * dt_s, STALL_FLOOR_FRACTION * params.v_min_mps, params.omega_max_rps
-    E: list[float] = []  # exp(S(omega dt / 2)) of every vehicle, then exp(S(omega dt)) of every vehicle
-    E_full: list[float] = []
-    for i in range(0, 3 * n, 3):
-        p, q, r = _clip_one(rates[i], rates[i + 1], rates[i + 2], omega_max)
-        E.extend(_expm_one(p * half, q * half, r * half))
-        E_full.extend(_expm_one(p * dt_s, q * dt_s, r * dt_s))
-    E.extend(E_full)
-    # R exp(S(omega dt / 2)) and R exp(S(omega dt)) as one stack (2, N, 3, 3)
-    R_both = state.R_vn @ np.array(E, dtype=float).reshape(2, n, 3, 3)
-    x_half = R_both[0, :, :, 0].ravel().tolist()  # the half-step attitude's x axes, (N, 3)
-    sin_gamma = (-state.R_vn[:, 2, 0]).tolist()
-    pos, V1 = state.pos_ned_m.ravel().tolist(), []
-    wind = state.wind_ned_mps.ravel().tolist()
-    for i, V0 in enumerate(state.speed_mps.tolist()):
-        th = throttle[i]
+    rates = np.ascontiguousarray(np.broadcast_to(command.rates_rps, (n, 3)), dtype=np.float64)
+    throttle = np.ascontiguousarray(np.broadcast_to(command.throttle, (n,)), dtype=np.float64)
+    pos, R, V = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty(n)
+    _step(np.ascontiguousarray(state.pos_ned_m, dtype=np.float64),
+          np.ascontiguousarray(state.R_vn, dtype=np.float64),
+          np.ascontiguousarray(state.speed_mps, dtype=np.float64),
+          np.ascontiguousarray(state.wind_ned_mps, dtype=np.float64), rates, throttle,
+          float(params.thrust_accel_mps2), float(params.drag_coeff_per_m),
+          STALL_FLOOR_FRACTION * params.v_min_mps, float(params.omega_max_rps), float(dt_s),
+          pos, R, V)
+    return VehicleState(pos_ned_m=pos, R_vn=R, speed_mps=V, wind_ned_mps=state.wind_ned_mps)
+
+
+@njit
+def _speed_accel(thrust, drag, V, throttle, sin_gamma):  # pragma: no cover (compiled)
+    """The longitudinal model of one vehicle: Vdot = T throttle - c V^2 - g sin(gamma)."""
+    return thrust * throttle - drag * (V * V) - GRAVITY_MPS2 * sin_gamma
+
+
+@njit
+def _step(P, R, S, W, RATES, THROTTLE, thrust, drag, floor, omega_max, dt_s,
+          pos, R1, V1):  # pragma: no cover (compiled)
+    half = 0.5 * dt_s
+    E, R_half, R_full = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    for i in range(len(S)):
+        p, q, r = _clip_one(RATES[i, 0], RATES[i, 1], RATES[i, 2], omega_max)
+        _fill3(E, _expm_one(p * half, q * half, r * half))
+        matmul3(R[i], E, R_half)
+        _fill3(E, _expm_one(p * dt_s, q * dt_s, r * dt_s))
+        matmul3(R[i], E, R_full)
+        th = THROTTLE[i]
         th = 0.0 if 0.0 > th else th  # np.maximum / np.minimum: NaN stays NaN
         th = 1.0 if 1.0 < th else th
-        V_half = V0 + half * speed_accel_mps2(params, V0, th, sin_gamma[i])
-        vdot_half = speed_accel_mps2(params, V_half, th, -x_half[3 * i + 2])
+        V0 = S[i]
+        V_half = V0 + half * _speed_accel(thrust, drag, V0, th, -R[i, 2, 0])
+        vdot_half = _speed_accel(thrust, drag, V_half, th, -R_half[2, 0])
         V = V0 + dt_s * vdot_half
-        V1.append(floor if floor > V else V)
+        V1[i] = floor if floor > V else V
         ds = (floor if floor > V_half else V_half) * dt_s
-        k = 3 * i
-        pos[k], pos[k + 1], pos[k + 2] = (pos[k] + (x_half[k] * ds + wind[k] * dt_s),
-                                          pos[k + 1] + (x_half[k + 1] * ds + wind[k + 1] * dt_s),
-                                          pos[k + 2] + (x_half[k + 2] * ds + wind[k + 2] * dt_s))
-    return VehicleState(pos_ned_m=np.array(pos, dtype=float).reshape(n, 3),
-                        R_vn=reorthonormalise(R_both[1]), speed_mps=np.array(V1, dtype=float),
-                        wind_ned_mps=state.wind_ned_mps)
+        for k in range(3):  # the half-step attitude's x axis
+            pos[i, k] = P[i, k] + (R_half[k, 0] * ds + W[i, k] * dt_s)
+        _reorthonormalise_one(R_full, R1[i])
+
+
+@njit
+def _fill3(out, e):  # pragma: no cover (compiled)
+    """The 3 x 3 `out` from the 9 entries e, row by row."""
+    out[0, 0], out[0, 1], out[0, 2] = e[0], e[1], e[2]
+    out[1, 0], out[1, 1], out[1, 2] = e[3], e[4], e[5]
+    out[2, 0], out[2, 1], out[2, 2] = e[6], e[7], e[8]
 
 
 class VehicleModel(Protocol):
