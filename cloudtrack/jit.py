@@ -4,16 +4,16 @@ multiply-add), and Python's own float power.
 
 - `njit`: numba.njit(cache=True). The first process to import a kernel compiles it and writes
   the machine code beside its module (`__pycache__/*.nbi, *.nbc`); every later process loads it
-  (the README gives both times). Where the package tree is read-only numba keeps the cache in
-  the user's cache folder instead (NUMBA_CACHE_DIR, else ~/.cache/numba), where neither is
-  writable it compiles in memory at every start.
+  (the README gives both times). NUMBA_CACHE_DIR, when set, is used first; where the package
+  tree is read-only numba keeps the cache in the user's cache folder (~/.cache/numba); where
+  no folder is writable the kernels are compiled in memory at every start (`njit`).
 - `pow`: libm's pow, which Python's `x ** y` of two floats calls. numba's own `x ** 2` and
   math.pow become x * x (LLVM simplifies pow(x, 2.0)), which differs from libm's pow in the
   last bit for about one square in a thousand; glibc exports pow also as `powf64` (its
   _Float64 name), which LLVM does not know, so the call stays a call.
 - `fma`, `matmul3`: numpy's matmul of 3 x 3 matrices, bit for bit, inside a kernel.
 
-Pure: no I/O, no clock.
+No I/O of its own (numba's cache aside), no clock.
 """
 
 from __future__ import annotations
@@ -30,8 +30,15 @@ _LIBM = ctypes.util.find_library("m")
 if _LIBM is not None:  # the process has libm already (CPython's math module); say where
     llvmlite.binding.load_library_permanently(_LIBM)
 
-njit = numba.njit(cache=True)
-"""A kernel compiled at its first call and cached on disk (module docstring)."""
+
+def njit(fn):
+    """`fn` compiled at its first call and cached on disk (module docstring); where no cache
+    folder is writable (numba then refuses cache=True at import), compiled in memory."""
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return numba.njit(fn)
+
 
 pow = types.ExternalFunction("powf64", types.float64(types.float64, types.float64))  # noqa: A001
 """libm's pow(x, y) inside a kernel: Python's float x ** y, bit for bit (module docstring)."""
