@@ -107,26 +107,23 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     # bound (pairs it clears cannot fail the check of the nominal command, so only the others
     # are predicted) and the nominal command held
     sl, al = np.asarray(speed_mps, dtype=float).tolist(), np.asarray(a_nom, dtype=float).tolist()
-    a_own = [one.own_accel_bound(al[i], sl[i], prm) for i in range(n)]
+    a_own = [one.own_accel_bound(a, s, prm) for a, s in zip(al, sl)]
     sc = one.screen(p, v, speed_mps, a_own, obstacles.pos_ned_m, obstacles.vel_ned_mps,
                     obstacles.acc_ned_mps2, valid, reach, prm, dt_s)
-    any_check = sc.check.any(axis=1).tolist()
-    rows = [i for i in range(n) if ring_rows[i] or any_check[i]]
+    rows = [i for i in range(n) if ring_rows[i] or sc.any_check[i]]
     closest, closest_nb = np.full(n, math.inf), np.full(n, -1)
     if not rows:
         none = np.zeros(n, dtype=bool)
         return SafetyResult(a_nom, none, none, closest, closest_nb)
-    Rl = np.asarray(R_vn, dtype=float)[rows].tolist()
-    a0_rows = np.array([one.limited(R, sl[i], al[i], prm) for R, i in zip(Rl, rows)])
+    Rl = np.asarray(R_vn, dtype=float).tolist()
+    a0_rows = np.array([one.limited(Rl[i], sl[i], al[i], prm) for i in rows])
     pending = [k for k, i in enumerate(rows) if ring_rows[i]]
     unheld = [k for k, i in enumerate(rows) if not ring_rows[i]]
     if unheld:
-        held_rows = np.array([rows[k] for k in unheld])
-        ok_held, sep, j = one.held(held_rows, p, v, a0_rows[unheld], obstacles.pos_ned_m,
-                                   obstacles.vel_ned_mps, obstacles.acc_ned_mps2, reach, sc,
-                                   horizon_times(prm, dt_s, True).times_s, prm)
-        closest[held_rows], closest_nb[held_rows] = sep, j
-        pending = sorted(pending + [k for k, good in zip(unheld, ok_held.tolist()) if not good])
+        ok_held = one.held([rows[k] for k in unheld], p, v, a0_rows[unheld], obstacles.pos_ned_m,
+                           obstacles.vel_ned_mps, obstacles.acc_ned_mps2, reach, sc,
+                           horizon_times(prm, dt_s, True).times_s, prm, closest, closest_nb)
+        pending = sorted(pending + [k for k, good in zip(unheld, ok_held) if not good])
     none = np.zeros(n, dtype=bool)
     if not pending:
         return SafetyResult(a_nom, none, none, closest, closest_nb)

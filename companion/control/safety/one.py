@@ -39,6 +39,8 @@ class Screen:
 
     any_near: np.ndarray
     """(N,) bool: some neighbour is within the gate (else the other rows are all False / NaN)."""
+    any_check: list[bool]
+    """(N,) some pair is to be predicted (`check`)."""
     near: np.ndarray
     """Valid and within the gate: the pairs any prediction looks at."""
     check: np.ndarray
@@ -72,13 +74,13 @@ def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, n
     within |a0| dt^2 / 2 of the line, which the same bound covers)."""
     valid = np.ascontiguousarray(valid, dtype=np.bool_)
     n, m = valid.shape
-    any_near = np.zeros(n, dtype=np.bool_)
+    flags = np.zeros((2, n), dtype=np.bool_)  # any_near, any_check
     near, check = np.zeros((n, m), dtype=np.bool_), np.zeros((n, m), dtype=np.bool_)
     dist, thr = np.empty((n, m)), np.empty((n, m))
     _screen(_f64(p), _f64(v), _f64(speed), _f64(a_own), _f64(nb_p), _f64(nb_v), _f64(nb_a), valid,
             _f64(reach), prm.reach_gate_m, prm.min_separation_m + prm.margin_m, prm.v_max_mps,
-            dt_s, dt_s + prm.horizon_s, any_near, near, check, dist, thr)
-    return Screen(any_near, near, check, dist, thr)
+            dt_s, dt_s + prm.horizon_s, flags, near, check, dist, thr)
+    return Screen(flags[0], flags[1].tolist(), near, check, dist, thr)
 
 
 @njit
@@ -95,7 +97,7 @@ def _max(a: float, b: float) -> float:
 
 @njit
 def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max, dt_s, t_end,
-            any_near, near, check, dist, thr):  # pragma: no cover (compiled)
+            flags, near, check, dist, thr):  # pragma: no cover (compiled)
     n, m = VALID.shape
     bend = 0.5 * t_end * t_end
     for i in range(n):
@@ -114,7 +116,7 @@ def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max
                 dist[i, j] = math.nan
                 thr[i, j] = d_s_margin
             continue
-        any_near[i] = True
+        flags[0, i] = True
         for j in range(m):
             thr[i, j] = _min(d_s_margin, dist[i, j] - REACH[i, j])
         a_own = A_OWN[i]
@@ -137,6 +139,7 @@ def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max
                   if Vj > 1e-9 else 0.0)  # at rest: stays put
             slack = math.sqrt(dx * dx + dy * dy + dz * dz) - (own + nb) * bend - REACH[i, j] - thr[i, j]
             check[i, j] = not slack > 1e-6  # NaN: not cleared
+            flags[1, i] = flags[1, i] or check[i, j]
 
 
 def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams) -> float:
@@ -222,19 +225,19 @@ def _chord_min(a, b):  # pragma: no cover (compiled)
     return math.sqrt(best)
 
 
-def held(rows: np.ndarray, p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb_p: np.ndarray,
+def held(rows: list[int], p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb_p: np.ndarray,
          nb_v: np.ndarray, nb_a: np.ndarray, reach: np.ndarray, sc: Screen, times_s: np.ndarray,
-         prm: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+         prm: SafetyParams, closest_m: np.ndarray, closest_nb: np.ndarray) -> list[bool]:
     """The nominal command (limited: a0, (k, 3)) of the followers `rows` for one period, then
-    held, against their pairs sc.check, over the times (from now: filter._held_pairs): (every
-    threshold kept (k,), the smallest predicted separation less reach (k,), its neighbour's
-    index (k,)); p, v and the neighbours' arrays are all N followers'."""
-    k = len(rows)
-    ok, closest, closest_nb = np.empty(k, dtype=np.bool_), np.empty(k), np.empty(k, dtype=np.int64)
-    _held(np.ascontiguousarray(rows, dtype=np.int64), _f64(p), _f64(v), _f64(a0), _f64(nb_p),
-          _f64(nb_v), _f64(nb_a), _f64(reach), sc.check, sc.threshold_m, _f64(times_s),
-          prm.v_min_mps, prm.v_max_mps, ok, closest, closest_nb)
-    return ok, closest, closest_nb
+    held, against their pairs sc.check, over the times (from now: filter._held_pairs): every
+    threshold kept, per row; p, v and the neighbours' arrays are all N followers'. Into
+    closest_m and closest_nb (N,) at the rows: the smallest predicted separation less reach
+    and its neighbour's index."""
+    ok = np.empty(len(rows), dtype=np.bool_)
+    _held(np.array(rows, dtype=np.int64), _f64(p), _f64(v), _f64(a0), _f64(nb_p), _f64(nb_v),
+          _f64(nb_a), _f64(reach), sc.check, sc.threshold_m, _f64(times_s), prm.v_min_mps,
+          prm.v_max_mps, ok, closest_m, closest_nb)
+    return ok.tolist()
 
 
 @njit
@@ -255,4 +258,4 @@ def _held(rows, P, V, A0, NBP, NBV, NBA, REACH, CHECK, THR, times, v_min, v_max,
                 good = good and sep >= THR[i, j]
             if j == 0 or sep < best:  # min(range(M), key=sep.__getitem__)
                 best, best_j = sep, j
-        ok[r], closest[r], closest_nb[r] = good, best, best_j
+        ok[r], closest[i], closest_nb[i] = good, best, best_j
