@@ -212,8 +212,9 @@ def step(state: VehicleState, command: VehicleCommand, params: VehicleConfig,
     (the rotations' products as numpy's matmul: cloudtrack.jit.matmul3).
     """
     n = state.speed_mps.shape[0]
-    rates = np.ascontiguousarray(np.broadcast_to(command.rates_rps, (n, 3)), dtype=np.float64)
-    throttle = np.ascontiguousarray(np.broadcast_to(command.throttle, (n,)), dtype=np.float64)
+    rates = np.ascontiguousarray(np.asarray(command.rates_rps, dtype=np.float64).reshape(n, 3))
+    throttle = np.asarray(command.throttle, dtype=np.float64)
+    throttle = np.ascontiguousarray(throttle.reshape(n)) if throttle.ndim else np.full(n, float(throttle))
     pos, R, V = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty(n)
     _step(np.ascontiguousarray(state.pos_ned_m, dtype=np.float64),
           np.ascontiguousarray(state.R_vn, dtype=np.float64),
