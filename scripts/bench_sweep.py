@@ -5,7 +5,8 @@ The base commit's tree is unpacked (`git archive`) into a cache folder and each 
 its own subprocess, with its own tree first on sys.path, so that both import their own code.
 The two take turns, run by run, so that a change in the machine's load falls on both alike;
 per scenario the minimum wall time over the runs is kept. Printed: the real-time factor (sim
-seconds per wall second) of each, their ratio, and missions per hour on one core (the
+seconds per wall second) of each, their ratio, the simulation's CPU time (process time: on a
+loaded machine the steadier figure) and its ratio, and missions per hour on one core (the
 scenario's full duration at that real-time factor). Then, with `--workers K` (default: one per
 CPU; 0: skip), missions per hour on this machine: K runs of each variant at once, in turns,
 the slowest one's simulation wall time giving K x 3600 / (wall x duration / sim seconds). Numbers depend on the
@@ -49,12 +50,12 @@ from cloudtrack.scenario import load_scenario
 from ground.offline.simulation import simulate
 import ground.offline.simulation as sim_module
 scenario = load_scenario(sys.argv[2]).with_duration(float(sys.argv[3]))
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 run = simulate(scenario)
-wall = time.perf_counter() - t0
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 pos = np.ascontiguousarray(run.record.pos_ned_m)
 np.save(sys.argv[4], pos)
-print(json.dumps({"wall_s": wall, "digest": hashlib.sha256(pos.tobytes()).hexdigest(),
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "digest": hashlib.sha256(pos.tobytes()).hexdigest(),
                   "module": sim_module.__file__}))
 """
 
@@ -150,18 +151,22 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.sim_seconds:g} sim s per run, min of {args.runs} runs, variants taking turns")
     for path in args.scenarios:
         best = {"base": float("inf"), "current": float("inf")}
+        best_cpu = dict(best)
         positions = Positions(path.name)
         for _ in range(args.runs):
             for name, tree in (("base", base), ("current", ROOT)):
                 r = run_once(tree, path, args.sim_seconds)
                 best[name] = min(best[name], r["wall_s"])
+                best_cpu[name] = min(best_cpu[name], r["cpu_s"])
                 positions.add(r)
         duration_s = load_scenario(path).run.duration_s
         rtf = {k: args.sim_seconds / v for k, v in best.items()}
         print(f"{path.name}: real-time factor base {rtf['base']:.1f}, current {rtf['current']:.1f}, "
               f"ratio x{rtf['current'] / rtf['base']:.2f}; missions of {duration_s:g} s per hour on one "
               f"core: base {3600 * rtf['base'] / duration_s:.0f}, current "
-              f"{3600 * rtf['current'] / duration_s:.0f} (same positions: {positions.same()})", flush=True)
+              f"{3600 * rtf['current'] / duration_s:.0f} (same positions: {positions.same()}); CPU time "
+              f"base {best_cpu['base']:.2f} s, current {best_cpu['current']:.2f} s, ratio "
+              f"x{best_cpu['base'] / best_cpu['current']:.2f}", flush=True)
         if args.workers:
             batch = {"base": float("inf"), "current": float("inf")}
             for _ in range(args.runs):
