@@ -55,7 +55,11 @@ PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7, "CT
 
 
 def scenario_text(n: int) -> str:
-    """A scenario of n UAVs flying north side by side 40 m apart (the laws' inputs only)."""
+    """A scenario of n UAVs flying north side by side 40 m apart (the laws' inputs only); the
+    holding circle 3 x the formation's width across, at least 80 m, so that every slot's speed
+    on it (16 m/s x (r_d -+ its lateral offset) / r_d: 10.7-21.3 m/s) is within the airframe's
+    [10, 25] m/s, which the scenario's reader checks."""
+    radius = max(80.0, 3.0 * 40.0 * (n - 1))
     offsets = ", ".join(f"[0.0, {40.0 * i:.1f}, 0.0]" for i in range(n))
     uavs = "".join(f"[[uav]]\nstart_position = [-300.0, {40.0 * i:.1f}, -100.0]\n"
                    f"start_heading_deg = 0.0\nspeed = 16.0\n\n" for i in range(n))
@@ -73,7 +77,7 @@ sigma = 120.0
 [formation]
 offsets = [{offsets}]
 {uavs}[guidance]
-holding_radius = 80.0
+holding_radius = {radius:.1f}
 L1 = 80.0
 L2 = 80.0
 T_chi = 0.5
