@@ -31,13 +31,22 @@ if _LIBM is not None:  # the process has libm already (CPython's math module); s
     llvmlite.binding.load_library_permanently(_LIBM)
 
 
-def njit(fn):
-    """`fn` compiled at its first call and cached on disk (module docstring); where no cache
-    folder is writable (numba then refuses cache=True at import), compiled in memory."""
+def njit(fn_or_signature=None):
+    """`@njit`: the function compiled at its first call; `@njit("void(f8[:, ::1], ...)")`: at
+    import, for that signature only (numba's eager compilation: a kernel a daemon calls in
+    flight, so that loading it from the cache (or compiling it) never stalls a tick). Either
+    cached on disk (module docstring); where no cache folder is writable (numba then refuses
+    cache=True), compiled in memory."""
+    if callable(fn_or_signature):
+        return _compiled(fn_or_signature, ())
+    return lambda fn: _compiled(fn, (fn_or_signature,))
+
+
+def _compiled(fn, signatures: tuple):
     try:
-        return numba.njit(cache=True)(fn)
+        return numba.njit(*signatures, cache=True)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
-        return numba.njit(fn)
+        return numba.njit(*signatures)(fn)
 
 
 pow = types.ExternalFunction("powf64", types.float64(types.float64, types.float64))  # noqa: A001
@@ -60,7 +69,7 @@ def fma(typingctx, x, y, z):
     return sig, codegen
 
 
-@njit
+@njit("void(f8[:, :], f8[:, :], f8[:, :])")
 def matmul3(a, b, out):  # pragma: no cover (compiled)
     """out = a @ b of two 3 x 3 arrays as numpy's matmul computes it with OpenBLAS on an FMA
     CPU: each entry fma(a2, b2, fma(a1, b1, a0 * b0)) (tests/test_jit.py checks it against

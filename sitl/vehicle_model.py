@@ -48,7 +48,11 @@ def expm_so3(theta: np.ndarray) -> np.ndarray:
     return np.array(flat, dtype=float).reshape(theta.shape + (3,))
 
 
-@njit
+_TWO_PI = 2.0 * math.pi
+_EPS = float(np.finfo(float).eps)
+
+
+@njit("UniTuple(f8, 9)(f8, f8, f8)")
 def _expm_one(t0: float, t1: float, t2: float) -> tuple[float, ...]:  # pragma: no cover (compiled)
     """exp(S(theta)) of one theta, its 9 entries row by row in plain floats.
 
@@ -72,8 +76,6 @@ def _expm_one(t0: float, t1: float, t2: float) -> tuple[float, ...]:  # pragma: 
             h2 * t0 - s1, h2 * t1 + s0, h2 * t2 + c)
 
 
-_TWO_PI = 2.0 * math.pi
-_EPS = float(np.finfo(float).eps)
 
 
 def reorthonormalise(R: np.ndarray) -> np.ndarray:
@@ -86,7 +88,7 @@ def reorthonormalise(R: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit
+@njit("void(f8[:, :], f8[:, :])")
 def _reorthonormalise_one(R, out):  # pragma: no cover (compiled)
     """`reorthonormalise` of one 3 x 3, as numpy computed 0.5 * R @ (3 I - R^T R) (matmul3)."""
     RtR, X, H = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
@@ -187,7 +189,7 @@ def clip_rates(rates_rps: np.ndarray, omega_max_rps: float) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(rates.shape)
 
 
-@njit
+@njit("UniTuple(f8, 3)(f8, f8, f8, f8)")
 def _clip_one(p: float, q: float, r: float,
               omega_max_rps: float) -> tuple[float, float, float]:  # pragma: no cover (compiled)
     """`clip_rates` of one rate vector, compiled."""
@@ -233,6 +235,15 @@ def _speed_accel(thrust, drag, V, throttle, sin_gamma):  # pragma: no cover (com
 
 
 @njit
+def _fill3(out, e):  # pragma: no cover (compiled)
+    """The 3 x 3 `out` from the 9 entries e, row by row."""
+    out[0, 0], out[0, 1], out[0, 2] = e[0], e[1], e[2]
+    out[1, 0], out[1, 1], out[1, 2] = e[3], e[4], e[5]
+    out[2, 0], out[2, 1], out[2, 2] = e[6], e[7], e[8]
+
+
+@njit("void(f8[:, ::1], f8[:, :, ::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[::1], f8, f8, f8, f8, f8, "
+      "f8[:, ::1], f8[:, :, ::1], f8[::1])")
 def _step(P, R, S, W, RATES, THROTTLE, thrust, drag, floor, omega_max, dt_s,
           pos, R1, V1):  # pragma: no cover (compiled)
     half = 0.5 * dt_s
@@ -255,14 +266,6 @@ def _step(P, R, S, W, RATES, THROTTLE, thrust, drag, floor, omega_max, dt_s,
         for k in range(3):  # the half-step attitude's x axis
             pos[i, k] = P[i, k] + (R_half[k, 0] * ds + W[i, k] * dt_s)
         _reorthonormalise_one(R_full, R1[i])
-
-
-@njit
-def _fill3(out, e):  # pragma: no cover (compiled)
-    """The 3 x 3 `out` from the 9 entries e, row by row."""
-    out[0, 0], out[0, 1], out[0, 2] = e[0], e[1], e[2]
-    out[1, 0], out[1, 1], out[1, 2] = e[3], e[4], e[5]
-    out[2, 0], out[2, 1], out[2, 2] = e[6], e[7], e[8]
 
 
 class VehicleModel(Protocol):

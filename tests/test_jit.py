@@ -57,18 +57,19 @@ def test_matmul3_is_numpys_matmul_of_3x3_bit_for_bit():
 
 
 def test_a_second_process_loads_the_kernels_from_the_cache():
-    # Given a process that has called the safety filter's and the vehicle model's kernels
-    code = ("import numpy as np\n"
-            "from companion.control.safety import one\n"
+    # Given a process that has imported the safety filter's and the vehicle model's kernels
+    # (compiled at import for their signatures: cloudtrack.jit.njit)
+    code = ("from companion.control.safety import one\n"
             "from sitl import vehicle_model as vm\n"
-            "one.chord_min(np.zeros((3, 3)), np.ones((3, 3)))\n"
-            "vm._clip_one(1.0, 2.0, 3.0, 0.5)\n"
-            "print(sum(f.stats.cache_hits.get(f.signatures[0], 0) for f in (one._chord_min, vm._clip_one)))\n")
+            "fs = (one._screen, one._held, one._path, one._chord_min, vm._step, vm._clip_one,\n"
+            "      vm._expm_one, vm._reorthonormalise_one)\n"
+            "print(sum(sum(f.stats.cache_hits.values()) for f in fs),\n"
+            "      sum(sum(f.stats.cache_misses.values()) for f in fs))\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     run = lambda: subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,  # noqa: E731
                                  capture_output=True, text=True, timeout=300, check=True)
     run()
-    # When a second process calls them
-    hits = int(run().stdout.split()[-1])
-    # Then both come from the disk cache, not from the compiler
-    assert hits == 2
+    # When a second process imports them
+    hits, misses = map(int, run().stdout.split()[-2:])
+    # Then every one comes from the disk cache, none from the compiler
+    assert (hits, misses) == (8, 0)

@@ -51,8 +51,11 @@ class Screen:
     """The pair's threshold (filter._threshold) from its distance less its reach, m."""
 
 
-def _f64(x) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=np.float64)
+def _f64(x, dtype=np.float64) -> np.ndarray:
+    """x as the kernels' signatures take it: C-contiguous, writeable (a read-only array is
+    another type to numba), of dtype."""
+    a = np.ascontiguousarray(x, dtype=dtype)
+    return a if a.flags.writeable else a.copy()
 
 
 def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, nb_p: np.ndarray,
@@ -72,7 +75,7 @@ def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, n
     whose line minus that minus its reach clears the threshold (by more than a micron) is
     cleared: exactly, not only in the limit (the own path's first period at constant a0 is
     within |a0| dt^2 / 2 of the line, which the same bound covers)."""
-    valid = np.ascontiguousarray(valid, dtype=np.bool_)
+    valid = _f64(valid, np.bool_)
     n, m = valid.shape
     flags = np.zeros((2, n), dtype=np.bool_)  # any_near, any_check
     near, check = np.zeros((n, m), dtype=np.bool_), np.zeros((n, m), dtype=np.bool_)
@@ -95,7 +98,9 @@ def _max(a: float, b: float) -> float:
     return b if b > a else a
 
 
-@njit
+@njit("void(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
+      "b1[:, ::1], f8[:, ::1], f8, f8, f8, f8, f8, b1[:, ::1], b1[:, ::1], b1[:, ::1], f8[:, ::1], "
+      "f8[:, ::1])")
 def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max, dt_s, t_end,
             flags, near, check, dist, thr):  # pragma: no cover (compiled)
     n, m = VALID.shape
@@ -178,7 +183,7 @@ def path(p: np.ndarray, v: np.ndarray, a: np.ndarray, times_s: np.ndarray,
     return out
 
 
-@njit
+@njit("void(f8[:], f8[:], f8[:], f8[::1], f8, f8, f8[:, :])")
 def _path(p, v, a, times, v_min, v_max, out):  # pragma: no cover (compiled)
     vx, vy, vz = v[0], v[1], v[2]
     Vn = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -211,7 +216,7 @@ def chord_min(a: np.ndarray, b: np.ndarray) -> float:
     return _chord_min(_f64(a), _f64(b))
 
 
-@njit
+@njit("f8(f8[:, :], f8[:, :])")
 def _chord_min(a, b):  # pragma: no cover (compiled)
     best = math.inf
     for k in range(1, len(a)):
@@ -240,7 +245,8 @@ def held(rows: list[int], p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb_p: np
     return ok.tolist()
 
 
-@njit
+@njit("void(i8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
+      "f8[:, ::1], b1[:, ::1], f8[:, ::1], f8[::1], f8, f8, b1[::1], f8[::1], i8[::1])")
 def _held(rows, P, V, A0, NBP, NBV, NBA, REACH, CHECK, THR, times, v_min, v_max,
           ok, closest, closest_nb):  # pragma: no cover (compiled)
     T = len(times)
