@@ -1,0 +1,79 @@
+"""The one way this project compiles a scalar kernel: numba's `njit`, cached on disk, with the
+arithmetic of the plain Python it replaces (no fast-math, so no reassociation and no fused
+multiply-add), and Python's own float power.
+
+- `njit`: numba.njit(cache=True). The first process to import a kernel compiles it and writes
+  the machine code beside its module (`__pycache__/*.nbi, *.nbc`); every later process loads it
+  (the README gives both times). NUMBA_CACHE_DIR, when set, is used first; where the package
+  tree is read-only numba keeps the cache in the user's cache folder (~/.cache/numba); where
+  no folder is writable the kernels are compiled in memory at every start (`njit`).
+- `pow`: libm's pow, which Python's `x ** y` of two floats calls. numba's own `x ** 2` and
+  math.pow become x * x (LLVM simplifies pow(x, 2.0)), which differs from libm's pow in the
+  last bit for about one square in a thousand; glibc exports pow also as `powf64` (its
+  _Float64 name), which LLVM does not know, so the call stays a call.
+- `fma`, `matmul3`: numpy's matmul of 3 x 3 matrices, bit for bit, inside a kernel.
+
+No I/O of its own (numba's cache aside), no clock.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+
+import llvmlite.binding
+import numba
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+_LIBM = ctypes.util.find_library("m")
+if _LIBM is not None:  # the process has libm already (CPython's math module); say where
+    llvmlite.binding.load_library_permanently(_LIBM)
+
+
+def njit(fn_or_signature=None):
+    """`@njit`: the function compiled at its first call; `@njit("void(f8[:, ::1], ...)")`: at
+    import, for that signature only (numba's eager compilation: a kernel a daemon calls in
+    flight, so that loading it from the cache (or compiling it) never stalls a tick). Either
+    cached on disk (module docstring); where no cache folder is writable (numba then refuses
+    cache=True), compiled in memory."""
+    if callable(fn_or_signature):
+        return _compiled(fn_or_signature, ())
+    return lambda fn: _compiled(fn, (fn_or_signature,))
+
+
+def _compiled(fn, signatures: tuple):
+    try:
+        return numba.njit(*signatures, cache=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return numba.njit(*signatures)(fn)
+
+
+pow = types.ExternalFunction("powf64", types.float64(types.float64, types.float64))  # noqa: A001
+"""libm's pow(x, y) inside a kernel: Python's float x ** y, bit for bit (module docstring)."""
+
+
+@intrinsic
+def fma(typingctx, x, y, z):
+    """x * y + z rounded once (LLVM's fma: the FMA instruction where the CPU has one, else
+    libm's fma): the step of OpenBLAS's dgemm kernels, which numpy's matmul of 3 x 3 stacks
+    calls, k = 0, 1, 2 in order (`matmul3`)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, [context.cast(builder, a, t, types.float64)
+                                 for a, t in zip(args, signature.args)])
+
+    return sig, codegen
+
+
+@njit("void(f8[:, :], f8[:, :], f8[:, :])")
+def matmul3(a, b, out):  # pragma: no cover (compiled)
+    """out = a @ b of two 3 x 3 arrays as numpy's matmul computes it with OpenBLAS on an FMA
+    CPU: each entry fma(a2, b2, fma(a1, b1, a0 * b0)) (tests/test_jit.py checks it against
+    numpy's on this machine)."""
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = fma(a[r, 2], b[2, c], fma(a[r, 1], b[1, c], a[r, 0] * b[0, c]))
