@@ -13,7 +13,14 @@ hold is AUTO.LOITER. `ArduPlaneGuided` is ArduPlane's: in GUIDED (mode 15) it ta
 target, not rates (ArduPlane/GCS_Mavlink.cpp, handle_set_attitude_target: with the yaw rate
 ignored, the roll and pitch of `q` and the throttle `thrust` x 100 %, each held for 3 s,
 hard-coded, then its own guided navigation again); its hold is LOITER (mode 12); its take-off is
-mode TAKEOFF (13) to TKOFF_ALT (it refuses MAV_CMD_NAV_TAKEOFF). The body
+mode TAKEOFF (13) to TKOFF_ALT (it refuses MAV_CMD_NAV_TAKEOFF). With the attitude used,
+ArduPlane forces all three Euler angles of `q` whatever the rate bits say (its mask test
+`attitude_mask & 0b10000100` holds for the attitude bit alone), and the yaw it takes is not a
+heading: Attitude.cpp, calc_nav_yaw_coordinated, sets the rudder to it, commanded_rudder =
+forced_rpy_cd.z, the Euler yaw in centidegrees clipped to +-4500 (full rudder). The target's yaw
+is therefore the rudder asked for, 0: neutral, the turn made by the bank (flown with the yaw
+the heading, SITL's plane skidded on full rudder, 1100 or 1900 us by the heading's sign, turned
+left banked right, and fell 200 m behind its leader). The body
 rates become that target through ArduPlane's own angle loops, which command rate = angle error /
 time constant, so the roll target is the bank now advanced along the commanded roll rate by
 ARDUPLANE_TCONST_S. The pitch target is not the pitch now advanced (that integrates whatever
@@ -142,6 +149,9 @@ ARDUPLANE_TAKEOFF = 13
 ARDUPLANE_TCONST_S = 0.5
 """ArduPlane's roll and pitch angle-loop time constants, RLL2SRV_TCONST and PTCH2SRV_TCONST,
 at their default (not yet read from the vehicle)."""
+ARDUPLANE_RUDDER_YAW_RAD = 0.0
+"""The attitude target's Euler yaw, which ArduPlane flies as its rudder (module docstring):
+neutral."""
 ARDUPLANE_TRIM_TC_S = 2.0
 """Time constant of the learned level-flight pitch theta_0 (module docstring): several of the
 pitch loop's ARDUPLANE_TCONST_S, so that it does not fight the loop, and short against the
@@ -170,7 +180,7 @@ class ArduPlaneGuided(Px4BodyRates):
     def setpoint(self, time_boot_ms: int, rates_rps: np.ndarray, throttle: float,
                  q_wxyz: np.ndarray, vel_ned_mps: np.ndarray) -> Any:
         m = self._m
-        phi, theta, psi = (float(x) for x in euler_rpy_from_R(R_from_quat(np.asarray(q_wxyz, dtype=float))))
+        phi, theta, _ = (float(x) for x in euler_rpy_from_R(R_from_quat(np.asarray(q_wxyz, dtype=float))))
         p, q, r = (float(x) for x in rates_rps)
         phi_dot = p + (q * math.sin(phi) + r * math.cos(phi)) * math.tan(theta)
         theta_dot = q * math.cos(phi) - r * math.sin(phi)  # the commanded gamma_dot
@@ -182,7 +192,7 @@ class ArduPlaneGuided(Px4BodyRates):
         theta_0 = self._level_pitch(int(time_boot_ms), theta, gamma, s2)
         pitch = gamma + theta_dot * ARDUPLANE_TCONST_S + theta_0
         self._last = (int(time_boot_ms), pitch, s2)
-        R = Rz_Ry_Rx(psi, pitch, phi + phi_dot * ARDUPLANE_TCONST_S)
+        R = Rz_Ry_Rx(ARDUPLANE_RUDDER_YAW_RAD, pitch, phi + phi_dot * ARDUPLANE_TCONST_S)
         return m.MAVLink_set_attitude_target_message(
             int(time_boot_ms), self._target, VEHICLE_COMPONENT,
             m.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, [float(x) for x in quat_from_R(R)],

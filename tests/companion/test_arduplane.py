@@ -42,6 +42,18 @@ LEVEL_16 = np.array([16.0, 0.0, 0.0])
 """A plane flying level north at 16 m/s."""
 
 
+def arduplane_takes(sp) -> tuple[float, float, int]:
+    """What ArduPlane makes of a SET_ATTITUDE_TARGET's q (GCS_MAVLink_Plane.cpp with
+    AP_Math/quaternion.cpp's get_euler_roll / get_euler_pitch / get_euler_yaw): the roll and
+    pitch targets in rad, and the rudder in centidegrees (Attitude.cpp,
+    calc_nav_yaw_coordinated: the yaw as commanded_rudder, clipped to +-4500)."""
+    q1, q2, q3, q4 = (float(x) for x in sp.q)
+    roll = math.atan2(2.0 * (q1 * q2 + q3 * q4), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (q1 * q3 - q4 * q2))))
+    yaw = math.atan2(2.0 * (q1 * q4 + q2 * q3), 1.0 - 2.0 * (q3 * q3 + q4 * q4))
+    return roll, pitch, max(-4500, min(4500, int(math.degrees(yaw) * 100.0)))
+
+
 def guided(flavour):
     assert flavour.in_offboard(arduplane_heartbeat(mode=ARDUPLANE_GUIDED))
     return flavour
@@ -58,14 +70,34 @@ def test_the_roll_target_advances_the_bank_along_the_commanded_roll_rate_the_pit
     assert sp.type_mask == mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, \
         "roll and pitch from q, the throttle from thrust (ArduPlane's partial-attitude mask)"
     assert math.isclose(sp.thrust, 0.63, rel_tol=1e-6)
-    roll, pitch, yaw = euler_rpy_from_R(R_from_quat(np.array(sp.q, dtype=float)))
+    roll, pitch, rudder_cd = arduplane_takes(sp)
     phi_dot = p + (q * math.sin(phi) + r * math.cos(phi)) * math.tan(theta)
     gamma_dot = q * math.cos(phi) - r * math.sin(phi)  # the commanded Euler pitch rate
     gamma = math.asin(1.0 / np.linalg.norm(vel))
     assert math.isclose(roll, phi + phi_dot * ARDUPLANE_TCONST_S, abs_tol=1e-6)
     # not in GUIDED: the level-flight pitch is what the plane flies on its own, theta - gamma
     assert math.isclose(pitch, gamma + gamma_dot * ARDUPLANE_TCONST_S + (theta - gamma), abs_tol=1e-6)
-    assert math.isclose(yaw, psi, abs_tol=1e-6), "the heading its own"
+    assert rudder_cd == 0, "the yaw is ArduPlane's rudder: neutral, not the heading"
+
+
+def test_the_rudder_arduplane_reads_from_the_target_is_neutral_on_every_heading_and_bank():
+    """Flown with the heading as the target's yaw, SITL's plane had full rudder (+-4500 cd,
+    by the heading's sign) and turned left banked right; the roll and pitch targets must not
+    depend on the heading either (each from a fresh flavour: not in GUIDED, the level-flight
+    pitch is what it flies)."""
+    seen = set()
+    for k, psi_deg in enumerate(range(-180, 180, 15)):
+        for phi_deg in (-40.0, 0.0, 35.0):
+            phi, theta = math.radians(phi_deg), math.radians(3.0)
+            chi = math.radians(psi_deg)
+            vel = np.array([16.0 * math.cos(chi), 16.0 * math.sin(chi), 0.0])
+            sp = decode(ArduPlaneGuided(load(), 1).setpoint(
+                1000 + 40 * k, np.array([0.05, 0.02, 0.1]), 0.4,
+                quat_from_R(Rz_Ry_Rx(chi, theta, phi)), vel))
+            roll, pitch, rudder_cd = arduplane_takes(sp)
+            assert rudder_cd == 0
+            seen.add((phi_deg, round(roll, 9), round(pitch, 9)))
+    assert len(seen) == 3, "one roll and pitch target per bank, whatever the heading"
 
 
 def test_the_pitch_target_does_not_follow_the_pitch_arduplane_holds_off_it():
