@@ -239,20 +239,39 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     values = raw + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches
     own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
                        window.max_age_s, window.capacity)
+    few = len(group.members) < FREE_FIT_MIN_UAVS
     sigma = _patch_width_prior(group)
-    if len(group.members) < FREE_FIT_MIN_UAVS and sigma is not None:
+    if few and sigma is not None:
         # Remark 5's observer: one or two UAVs sample one or two tracks (a lone UAV on its
         # circle flies a level set of the field), along which a free quadratic cannot tell the
         # cross-track slope from the curvature; a known curvature (the patch width) can.
-        est = estimate_gradient_patch_adaptive(own, leader.pos_w_m, leader.t_s, sigma,
-                                               params.fit, fit.patch_levels, var)
-        noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
-        if est.density > PATCH_MIN_DENSITY_SNR * noise:
+        est = _patch_fit(own, leader, sigma, params, fit, var)
+        if est is not None:
             return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
         # the log-density model holds only well above the noise; below it the density model
         # does, as far as the samples' spread (a weaving searcher's) lets it see
     est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
+    expected = params.mission.search_sigma_m
+    if few and sigma is None and expected is not None and not est.significant(params.mission.significance):
+        # no patch found yet, so no width measured: where the free fit cannot see (the level
+        # set of a UAV alone from the start: one ArduPlane at V 16 on r_d 100 had it
+        # significant for 12 s of each lap, lost every 25 s and never held), the observer
+        # takes the width the scenario expects (search_sigma_m, the narrowest), and only
+        # there, so that the free fit decides wherever the samples' spread lets it
+        patch = _patch_fit(own, leader, float(expected), params, fit, var)
+        if patch is not None and patch.snr > est.snr:
+            return patch
     return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
+
+
+def _patch_fit(own: SampleWindow, leader: LeaderState, sigma_m: float, params: ControlParams,
+               fit: "GroupFit", var: np.ndarray) -> GradientEstimate | None:
+    """Remark 5's known-curvature observer for a patch of width sigma_m, or None where the
+    density it sees is too close to the noise for its log-density model."""
+    est = estimate_gradient_patch_adaptive(own, leader.pos_w_m, leader.t_s, sigma_m,
+                                           params.fit, fit.patch_levels, var)
+    noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
+    return est if est.density > PATCH_MIN_DENSITY_SNR * noise else None
 
 
 def _with_cancel_stderr(est: GradientEstimate, group: mission.GroupState, cancel: GaussianField,

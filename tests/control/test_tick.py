@@ -11,7 +11,7 @@ from cloudtrack.scenario import load_scenario
 from companion.control import mission
 from companion.control.allocation import body_rate_commands
 from companion.control.encoders import PaperRates
-from companion.control.estimation import add_samples, empty_window
+from companion.control.estimation import add_samples, empty_window, estimate_gradient_adaptive
 from companion.control.field import GaussianField
 from companion.control.guidance import initial_leader, track_gradient
 from companion.control.tick import ControlParams, OwnState, group_gradient, group_tick
@@ -114,6 +114,42 @@ def test_searchers_do_not_follow_the_residue_of_a_patch_estimated_a_percent_narr
     both = truth.with_patches(nxt[None], np.array([100.0]), np.array([120.0]))
     window, leader = tangential_triangle_samples(both, nxt, 120.0, np.pi)
     assert group_gradient(group, leader, params, window).significant(params.mission.significance)
+
+
+def test_a_uav_alone_from_the_start_sees_the_gradient_on_its_circle_with_the_expected_patch_width():
+    """One ArduPlane (arduplane/one-plane.toml: V 16, r_d 100, sigma 150, no patch found yet)
+    on its holding circle flies a level set of the cloud, where the free quadratic cannot tell
+    the slope across its track from the curvature: it lost the gradient every 25 s and never
+    held. With no width found yet, the observer takes the scenario's (the narrowest patch's)
+    where the free fit cannot see, and points at the maximum."""
+    # Given the lone UAV's noisy samples over the last 12 s of its circle about the patch
+    sc = load_scenario(SCENARIOS / "arduplane" / "one-plane.toml")
+    params = ControlParams.from_scenario(sc)
+    patch = sc.field.maxima[0]
+    centre, r_d, V = np.asarray(patch.position_ned_m, dtype=float), 100.0, 16.0
+    cloud = GaussianField.from_maxima(sc.field.maxima, params.wind)
+    rng = np.random.default_rng(1)
+    window = empty_window(params.fit.max_window_s, 4000)
+    omega, dt = V / r_d, params.dt_s
+    for k in range(int(12.0 / dt) + 1):
+        t = k * dt
+        b = omega * t
+        pos = (centre + r_d * np.array([np.cos(b), np.sin(b), 0.0]))[None]
+        window = add_samples(window, t, pos, cloud.density(pos) + rng.normal(0.0, sc.sensor.noise_std, 1),
+                             np.array([1]))
+    leader = initial_leader(pos[0], b + np.pi / 2, 0.0, V, t)
+    group = mission.GroupState(0, (1,), mission.Phase.TRACK)
+    # When it estimates the gradient
+    est = group_gradient(group, leader, params, window)
+    # Then it stands out and points at the patch's centre (within the 5 m the convergence asks
+    # of the maximum estimates, r_d away: 3 deg)
+    assert est.significant(params.mission.significance)
+    to_centre = centre - pos[0]
+    assert abs((bearing_deg(est.grad_w) - bearing_deg(to_centre) + 180) % 360 - 180) < np.degrees(5.0 / r_d)
+    # while the free fit alone, all it had before, does not see it
+    free = estimate_gradient_adaptive(window, leader.pos_w_m, leader.t_s, params.fit,
+                                      params.sensor.variance(window.value))
+    assert not free.significant(params.mission.significance)
 
 
 def test_eq_34_limits_airspeed_not_ground_speed():
