@@ -10,7 +10,9 @@
   mission epoch by its SYSTEM_TIME (the boot's Unix time, from the first that carries one);
   PX4 streams none on its ground-station link, so without one the boot's Unix time is the
   earliest of the tlog's receipt stamps minus time_boot_ms (a datagram is received after it
-  is sent: the least latency of the run, milliseconds on one host).
+  is sent: the least latency of the run, milliseconds on one host). ArduPlane sends lat = lon
+  = 0 until its EKF has an origin: no position (read as one, every plane of a run stood at
+  one point and the closest pair was 0.0 m apart at t = 1.2 s).
 - Hand-offs, convergence and safety: STATUSTEXT from the daemons (component 191) in the formats
   of cloudtrack.wire; each holder counted once, the earliest `ct:formed` wins, each distinct
   `ct:unsafe` line (UAV, neighbour, time) is one unsafe event.
@@ -95,7 +97,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
                 if ours and sysid not in boot_unix_s and msg.time_unix_usec > 10**15:
                     boot_unix_s[sysid] = msg.time_unix_usec * 1e-6 - msg.time_boot_ms * 1e-3
             elif kind == "GLOBAL_POSITION_INT":
-                if ours:
+                if ours and (msg.lat, msg.lon) != (0, 0):  # (0, 0): no position yet
                     fixes[sysid - 1].append((msg.time_boot_ms, msg.lat, msg.lon, msg.alt, stamp))
             elif kind == "LOCAL_POSITION_NED":
                 if ours:
