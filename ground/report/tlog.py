@@ -10,9 +10,10 @@
   mission epoch by its SYSTEM_TIME (the boot's Unix time, from the first that carries one);
   PX4 streams none on its ground-station link, so without one the boot's Unix time is the
   earliest of the tlog's receipt stamps minus time_boot_ms (a datagram is received after it
-  is sent: the least latency of the run, milliseconds on one host). ArduPlane sends lat = lon
-  = 0 until its EKF has an origin: no position (read as one, every plane of a run stood at
-  one point and the closest pair was 0.0 m apart at t = 1.2 s).
+  is sent: the least latency of the run, milliseconds on one host). A vehicle that sends
+  HOME_POSITION has no position before its first one: ArduPlane streams GLOBAL_POSITION_INT
+  about lat = lon = 0 until its EKF has an origin (read as positions, every plane of a run
+  stood within metres of one point and the closest pair was 0.0 m apart at t = 3.3 s).
 - Hand-offs, convergence and safety: STATUSTEXT from the daemons (component 191) in the formats
   of cloudtrack.wire; each holder counted once, the earliest `ct:formed` wins, each distinct
   `ct:unsafe` line (UAV, neighbour, time) is one unsafe event.
@@ -76,6 +77,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
     samples: dict[int, list[tuple[float, float, float, float]]] = {k: [] for k in range(n_uav)}
     fixes: dict[int, list[tuple[int, int, int, int, float]]] = {k: [] for k in range(n_uav)}
     boot_unix_s: dict[int, float] = {}
+    home_ms: dict[int, int] = {}
     position = "GLOBAL_POSITION_INT" if origin is not None else "LOCAL_POSITION_NED"
     holders: dict[int, HolderRecord] = {}
     formed: float | None = None
@@ -84,7 +86,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
     conn = mavutil.mavlink_connection(str(path))
     try:
         while True:
-            msg = conn.recv_match(type=[position, "STATUSTEXT", "SYSTEM_TIME"])
+            msg = conn.recv_match(type=[position, "STATUSTEXT", "SYSTEM_TIME", "HOME_POSITION"])
             if msg is None:
                 break
             stamp = float(msg._timestamp)
@@ -93,11 +95,14 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
             kind = msg.get_type()
             ours = compid == VEHICLE_COMPONENT and 1 <= sysid <= n_uav
-            if kind == "SYSTEM_TIME":
+            if kind == "HOME_POSITION":
+                if ours and sysid not in home_ms and msg.time_usec > 0:
+                    home_ms[sysid] = msg.time_usec // 1000  # its boot time, as time_boot_ms
+            elif kind == "SYSTEM_TIME":
                 if ours and sysid not in boot_unix_s and msg.time_unix_usec > 10**15:
                     boot_unix_s[sysid] = msg.time_unix_usec * 1e-6 - msg.time_boot_ms * 1e-3
             elif kind == "GLOBAL_POSITION_INT":
-                if ours and (msg.lat, msg.lon) != (0, 0):  # (0, 0): no position yet
+                if ours:
                     fixes[sysid - 1].append((msg.time_boot_ms, msg.lat, msg.lon, msg.alt, stamp))
             elif kind == "LOCAL_POSITION_NED":
                 if ours:
@@ -118,6 +123,7 @@ def _read(path: Path, n_uav: int, origin: Any = None, epoch_unix_s: float | None
               sum(len(s) for s in samples.values()), len(holders))
     ordered = tuple(sorted(holders.values(), key=lambda h: h.t_found_s))
     for k, rows in fixes.items():
+        rows = [r for r in rows if r[0] >= home_ms.get(k + 1, 0)]
         if rows:
             a = np.array(rows, dtype=float)
             boot = boot_unix_s.get(k + 1, float(np.min(a[:, 4] - a[:, 0] * 1e-3)))

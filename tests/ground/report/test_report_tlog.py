@@ -98,9 +98,9 @@ def test_a_tlog_without_vehicle_positions_is_refused(tmp_path):
         record_from_tlog(tmp_path / "missing.tlog", SCENARIO)
 
 
-def test_a_global_position_at_lat_lon_zero_is_no_position(tmp_path):
-    """ArduPlane sends GLOBAL_POSITION_INT with lat = lon = 0 until its EKF has an origin;
-    two planes doing so are not 0 m apart, they are nowhere yet."""
+def test_a_vehicle_has_no_global_position_before_its_home(tmp_path):
+    """ArduPlane streams GLOBAL_POSITION_INT about lat = lon = 0 until its EKF has an origin
+    (then HOME_POSITION): three planes doing so are not metres apart, they are nowhere yet."""
     sc = load_scenario("scripts/scenarios/arduplane/three-planes.toml")
     path = tmp_path / "telemetry.tlog"
     with TlogWriter(path) as tlog:
@@ -109,12 +109,16 @@ def test_a_global_position_at_lat_lon_zero_is_no_position(tmp_path):
             for k in (1, 2, 3):
                 codec = MavCodec(k, 1)
                 known = step >= 10
-                lat = int(round((47.397742 + 0.001 * k) * 1e7)) if known else 0
-                lon = int(round(8.545594 * 1e7)) if known else 0
+                lat = int(round((47.397742 + 0.001 * k) * 1e7)) if known else 20 * step
+                lon = int(round(8.545594 * 1e7)) if known else -step
+                if step == 10:
+                    tlog.write(codec.encode(codec.mav.home_position_encode(
+                        lat, lon, 489400, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                        int(t * 1e6))), T0_UNIX_US + int(t * 1e6))
                 tlog.write(codec.encode(codec.mav.global_position_int_encode(
                     int(round(t * 1000)), lat, lon, 589400 if known else 0, 100000, 0, 0, 0, 0)),
                     T0_UNIX_US + int(t * 1e6))
     rec = record_from_tlog(path, sc, epoch_unix_s=T0_UNIX_US * 1e-6)
-    assert rec.t_s[0] == pytest.approx(1.0), "the first position is the first with a fix"
+    assert rec.t_s[0] == pytest.approx(1.0), "the first position is the first after the home"
     s = summarize(rec)
     assert s["separation"]["min_m"] > 100.0, s["separation"]
