@@ -261,7 +261,7 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         # there, so that the free fit decides wherever the samples' spread lets it
         patch = _patch_fit(own, leader, float(expected), params, fit, var)
         if patch is not None and patch.snr > est.snr:
-            return patch
+            est = patch
     return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
 
 
