@@ -5,6 +5,15 @@ u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is co
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
 (the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
 
+Below v_min the climb yields to speed (the underspeed priority of a total-energy controller, as
+PX4's and ArduPilot's TECS have it): Eq. (34) asks q = -a_z / V, which grows as V falls, while
+the throttle that should restore V is already saturated (a real plane in a turn at full throttle
+bleeds speed: PX4's SIH plane, flown at 11.5 m/s with v_min 10, fell to 8 m/s in a hand-off
+turn, pitched up to 84 deg and zoomed 52 m). There gravity must supply the speed loop's own
+correction: the loop asks Vdot = (v_min - V) / tau with tau = 1 / k_p (speed_loop.py), and
+-g sin(gamma_u) = (v_min - V) / tau gives the flight path gamma_u it takes; q is limited to bring
+gamma there within the same tau, q <= (gamma_u - gamma) / tau. At or above v_min nothing changes.
+
 V and R_v^n are the airspeed's (companion.control.tick.OwnState): the model of Eq. (27)-(33)
 is the motion through the air mass (Section 2.2), whose constant wind leaves the acceleration
 a^n unchanged, and [v_min, v_max] are airspeed limits (FW_AIRSPD_MIN / FW_AIRSPD_MAX).
@@ -25,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cloudtrack.geometry import GRAVITY_MPS2
 from cloudtrack.scenario import VehicleConfig
 
 
@@ -55,12 +65,13 @@ class BodyRateCommand:
 
 
 def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray,
-                       limits: VehicleConfig, dt_s: float) -> BodyRateCommand:
+                       limits: VehicleConfig, dt_s: float, speed_tau_s: float) -> BodyRateCommand:
     """u^v = B^-1 R_n^v a (Eq. 34) for all followers, with the limits of Section 4 applied.
 
     R_vn (N, 3, 3) velocity frame -> NED, speed (N,) m/s, a_ned (N, 3) m/s^2; dt_s is the step
     over which the command is held (for the speed clip); `limits`: the vehicle's v_min, v_max and
-    omega_max. Follower by follower in plain floats (`_body_rate`).
+    omega_max; speed_tau_s the speed loop's time constant 1 / k_p (the underspeed priority,
+    module docstring). Follower by follower in plain floats (`_body_rate`).
     """
     R = np.asarray(R_vn, dtype=float)
     n = R.shape[0]
@@ -69,7 +80,8 @@ def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray,
     Vf = np.asarray(speed, dtype=float).reshape(n).tolist()
     vdot, rates = [], []
     for i in range(n):
-        vd, q, r = _body_rate(Rf[9 * i:9 * i + 9], Vf[i], af[3 * i:3 * i + 3], limits, dt_s)
+        vd, q, r = _body_rate(Rf[9 * i:9 * i + 9], Vf[i], af[3 * i:3 * i + 3], limits, dt_s,
+                              speed_tau_s)
         vdot.append(vd)
         rates.extend((0.0, q, r))
     return BodyRateCommand(vdot_mps2=np.array(vdot, dtype=float),
@@ -96,7 +108,7 @@ def commanded_acceleration(R_vn: np.ndarray, speed: np.ndarray, command: BodyRat
 
 
 def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConfig,
-               dt_s: float) -> tuple[float, float, float]:
+               dt_s: float, speed_tau_s: float) -> tuple[float, float, float]:
     """Eq. (34) with Section 4's limits for one follower in plain floats: R_v^n's 9 entries row
     by row, V m/s, a^n (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
@@ -107,16 +119,32 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     ay = r01 * an + r11 * ae + r21 * ad
     az = r02 * an + r12 * ae + r22 * ad
     q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
+    if speed < limits.v_min_mps and r22 > 0.0:  # underspeed (module docstring)
+        q = min(q, _underspeed_q(r20, r21, r22, r, speed, limits.v_min_mps, speed_tau_s))
     scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
     vdot = min(max(ax, (limits.v_min_mps - speed) / dt_s), (limits.v_max_mps - speed) / dt_s)
     return vdot, q * scale, r * scale
 
 
+def _underspeed_q(r20: float, r21: float, r22: float, r: float, speed: float, v_min: float,
+                  tau_s: float) -> float:
+    """The largest q that brings the flight path gamma to gamma_u within tau (module docstring).
+    x_v turns as [0, r, -q] in its frame, so d(sin gamma)/dt = q R_22 - r R_21 (R_v^n's bottom
+    row; a velocity frame rolled about x, as the kinematic model's, has R_21 != 0):
+    cos(gamma) gamma_dot <= cos(gamma) (gamma_u - gamma) / tau for R_22 > 0."""
+    sin_g = min(1.0, max(-1.0, -r20))  # x_v's down component is -sin(gamma)
+    gamma, cos_g = math.asin(sin_g), math.sqrt(1.0 - sin_g * sin_g)
+    gamma_u = -math.asin(min(1.0, (v_min - speed) / (GRAVITY_MPS2 * tau_s)))
+    return (cos_g * (gamma_u - gamma) / tau_s + r * r21) / r22
+
+
 def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
-                          limits: VehicleConfig, dt_s: float) -> tuple[float, float, float]:
+                          limits: VehicleConfig, dt_s: float,
+                          speed_tau_s: float) -> tuple[float, float, float]:
     """`body_rate_commands` for one follower (a daemon's tick): R_vn (3, 3), speed m/s,
     a_ned (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
-    return _body_rate(R_vn.reshape(9).tolist(), float(speed_mps), a_ned.tolist(), limits, dt_s)
+    return _body_rate(R_vn.reshape(9).tolist(), float(speed_mps), a_ned.tolist(), limits, dt_s,
+                      speed_tau_s)
 
 
 def commanded_acceleration_one(R_vn: np.ndarray, speed_mps: float, vdot_mps2: float, q_rps: float,

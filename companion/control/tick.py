@@ -518,12 +518,13 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
         filtered = filter_acceleration(own.pos_ned_m, air, own.R_vn, own.speed_mps,
                                        a, obstacles_air, params.safety, rings_air, params.dt_s)
         a = filtered.acc_ned_mps2
+    tau = 1.0 / params.speed_loop.kp_per_s  # the speed loop's time constant (underspeed priority)
     if own.speed_mps.shape == (1,):  # one follower (a daemon): plain floats, allocation's docstring
         vdot, q, r = body_rate_command_one(own.R_vn[0], own.speed_mps[0], a[0], params.limits,
-                                           params.dt_s)
+                                           params.dt_s, tau)
         body = BodyRateCommand(np.array([vdot]), np.array([[0.0, q, r]]))
     else:
-        body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s)
+        body = body_rate_commands(own.R_vn, own.speed_mps, a, params.limits, params.dt_s, tau)
     gamma = flight_path_angle(own.R_vn)
     speed_loop = speed_loop_throttle(speed_state, params.speed_loop, body.vdot_mps2,
                                      own.speed_mps, gamma, params.dt_s)

@@ -14,6 +14,7 @@ from companion.control.frames import rot_y, rot_z
 
 LIMITS = VehicleConfig()
 DT = 0.02
+TAU = 1.0  # the speed loop's 1 / k_p (SpeedLoopParams)
 
 
 def _random_frames(rng, n):
@@ -44,7 +45,7 @@ def test_eq34_reproduces_the_acceleration_within_limits():
     R = _random_frames(rng, n)
     V = rng.uniform(12, 23, n)
     a = rng.normal(size=(n, 3)) * 2.0  # |a| ~ 3.5 m/s^2: |omega| < 0.7 at V >= 12 mostly
-    cmd = body_rate_commands(R, V, a, LIMITS, DT)
+    cmd = body_rate_commands(R, V, a, LIMITS, DT, TAU)
     ok = np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps - 1e-9
     assert ok.mean() > 0.8
     u = np.stack([cmd.vdot_mps2, cmd.rates_rps[:, 1], cmd.rates_rps[:, 2]], -1)
@@ -57,7 +58,7 @@ def test_lateral_and_vertical_acceleration_map_to_yaw_and_pitch_rate():
     R = rot_z(np.array([0.0, 0.0]))
     V = np.array([16.0, 16.0])
     a = np.array([[0.0, 3.2, 0.0], [0.0, 0.0, -3.2]])  # turn right (east); climb (up = -z)
-    cmd = body_rate_commands(R, V, a, LIMITS, DT)
+    cmd = body_rate_commands(R, V, a, LIMITS, DT, TAU)
     np.testing.assert_allclose(cmd.rates_rps, [[0.0, 0.0, 0.2], [0.0, 0.2, 0.0]])
     np.testing.assert_allclose(cmd.vdot_mps2, 0.0)
 
@@ -65,7 +66,7 @@ def test_lateral_and_vertical_acceleration_map_to_yaw_and_pitch_rate():
 def test_rates_are_scaled_to_omega_max_keeping_their_axis():
     R = rot_z(np.zeros(1))
     a = np.array([[0.0, 30.0, -40.0]])  # asks |omega| = 50 / 10 = 5 rad/s
-    cmd = body_rate_commands(R, np.array([10.0]), a, LIMITS, DT)
+    cmd = body_rate_commands(R, np.array([10.0]), a, LIMITS, DT, TAU)
     assert np.linalg.norm(cmd.rates_rps) == pytest.approx(LIMITS.omega_max_rps)
     np.testing.assert_allclose(cmd.rates_rps[0, 1:] / np.linalg.norm(cmd.rates_rps), [0.8, 0.6])
 
@@ -74,7 +75,7 @@ def test_vdot_keeps_the_speed_within_v_min_v_max():
     R = rot_z(np.zeros(3))
     V = np.array([LIMITS.v_max_mps, LIMITS.v_min_mps + 0.01, 16.0])
     a = np.array([[5.0, 0, 0], [-5.0, 0, 0], [-5.0, 0, 0]])
-    cmd = body_rate_commands(R, V, a, LIMITS, DT)
+    cmd = body_rate_commands(R, V, a, LIMITS, DT, TAU)
     np.testing.assert_allclose(cmd.vdot_mps2, [0.0, -0.5, -5.0])
 
 
@@ -87,11 +88,54 @@ def test_eq34_for_one_follower_in_plain_floats_equals_the_vectorised_law():
     R = _random_frames(rng, n)
     V = rng.uniform(LIMITS.v_min_mps - 2.0, LIMITS.v_max_mps + 2.0, n)  # past the speed limits too
     a = rng.normal(0.0, 15.0, (n, 3))  # rates up to several omega_max: the scaling acts
-    vec = body_rate_commands(R, V, a, LIMITS, DT)
-    one = np.array([body_rate_command_one(R[i], V[i], a[i], LIMITS, DT) for i in range(n)])
+    vec = body_rate_commands(R, V, a, LIMITS, DT, TAU)
+    one = np.array([body_rate_command_one(R[i], V[i], a[i], LIMITS, DT, TAU) for i in range(n)])
     np.testing.assert_allclose(one[:, 0], vec.vdot_mps2, rtol=0.0, atol=1e-12)
     np.testing.assert_allclose(one[:, 1:], vec.rates_rps[:, 1:], rtol=0.0, atol=1e-12)
     assert np.mean(np.linalg.norm(vec.rates_rps, axis=1) >= LIMITS.omega_max_rps - 1e-9) > 0.2
     acc = commanded_acceleration(R, V, vec)
     acc_one = np.array([commanded_acceleration_one(R[i], V[i], *one[i]) for i in range(n)])
     np.testing.assert_allclose(acc_one, acc, rtol=0.0, atol=1e-12)
+
+
+def test_below_v_min_the_climb_yields_to_speed_and_the_plane_regains_it():
+    # Given a plane whose full throttle holds at most v_min - 1 level (a real plane in a turn:
+    # PX4's SIH plane fell to 8 m/s for its v_min 10), 2 m/s below v_min and asked to climb
+    # hard (Eq. 40's pull of 3 m/s^2 up), at full throttle
+    from sitl.vehicle_model import VehicleCommand, initial_state, step
+
+    v_min, g = 10.0, 9.80665
+    limits = VehicleConfig(v_min_mps=v_min, v_max_mps=20.0, omega_max_rps=0.5,
+                           thrust_accel_mps2=0.11 * (v_min - 1.0) ** 2, drag_coeff_per_m=0.11)
+    dt, a_up = 0.02, np.array([[0.0, 0.0, -3.0]])
+    state = initial_state(np.zeros((1, 3)), np.zeros(1), np.array([v_min - 2.0]))
+    speeds, gammas = [], []
+    for _ in range(int(30.0 / dt)):
+        cmd = body_rate_commands(state.R_vn, state.speed_mps, a_up, limits, dt, TAU)
+        state = step(state, VehicleCommand(cmd.rates_rps, np.ones(1)), limits, dt)
+        speeds.append(state.speed_mps[0])
+        gammas.append(np.arcsin(-state.R_vn[0, 2, 0]))
+    speeds, gammas = np.array(speeds), np.array(gammas)
+    # Then it never climbs while below v_min and never loses speed: gravity makes up what the
+    # throttle cannot, and the speed settles where D V^2 - T = (v_min - V) / tau (the speed
+    # loop's own correction), above the plane's level best v_min - 1
+    assert gammas.max() <= 1e-9
+    assert speeds.min() >= v_min - 2.0 - 1e-9
+    T, D = limits.thrust_accel_mps2, limits.drag_coeff_per_m
+    v_eq = (-1.0 / TAU + np.sqrt(1.0 / TAU**2 + 4 * D * (T + v_min / TAU))) / (2 * D)
+    assert v_min - 1.0 < v_eq < v_min
+    assert abs(speeds[-1] - v_eq) < 0.05
+    # and the flight path is gamma_u = -asin((v_min - V) / (g tau)) there
+    assert abs(gammas[-1] + np.arcsin((v_min - v_eq) / (g * TAU))) < 1e-3
+
+
+def test_at_or_above_v_min_the_underspeed_priority_changes_nothing():
+    # Given random states at or above v_min and accelerations asking to climb
+    rng = np.random.default_rng(8)
+    n = 100
+    R = _random_frames(rng, n)
+    V = rng.uniform(LIMITS.v_min_mps, LIMITS.v_max_mps, n)
+    a = rng.normal(0.0, 3.0, (n, 3))
+    # Then q is Eq. (34)'s, whatever the speed loop's time constant
+    np.testing.assert_array_equal(body_rate_commands(R, V, a, LIMITS, DT, TAU).rates_rps,
+                                  body_rate_commands(R, V, a, LIMITS, DT, 1e3).rates_rps)

@@ -284,7 +284,8 @@ def fly_formation(leader, pos0, hdg0, gains, duration_s, dt_s=0.02):
         pr = p.reshape(n_runs, 3, 1, 3) - p.reshape(n_runs, 1, 3, 3)
         sep[k] = np.linalg.norm(pr, axis=-1)[:, [0, 0, 1], [1, 2, 2]].min(1)
         a = control(p, v, target, p[others], v[others], acc[others], valid, gains)
-        cmd = body_rate_commands(state.R_vn, state.speed_mps, a, limits, dt_s)
+        cmd = body_rate_commands(state.R_vn, state.speed_mps, a, limits, dt_s,
+                                 1.0 / loop_params.kp_per_s)
         acc = commanded_acceleration(state.R_vn, state.speed_mps, cmd)
         loop, throttle = speed_loop_step(loop, loop_params, cmd.vdot_mps2, state.speed_mps,
                                          flight_path_angle(state.R_vn), dt_s)

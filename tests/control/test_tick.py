@@ -161,8 +161,10 @@ def test_eq_34_limits_airspeed_not_ground_speed():
                           wind, PaperRates())
     # its V is the airspeed, and a command to slow down is refused (already at v_min) ...
     assert own.speed_mps[0] == pytest.approx(v_min)
-    body = body_rate_commands(own.R_vn, own.speed_mps, np.array([[-5.0, 0.0, 0.0]]), limits, 0.04)
+    body = body_rate_commands(own.R_vn, own.speed_mps, np.array([[-5.0, 0.0, 0.0]]), limits, 0.04,
+                              1.0)
     assert body.vdot_mps2[0] == pytest.approx(0.0, abs=1e-12)
     # ... while one to turn is flown at the rate the airspeed gives: a_lat / V
-    body = body_rate_commands(own.R_vn, own.speed_mps, np.array([[0.0, 2.0, 0.0]]), limits, 0.04)
+    body = body_rate_commands(own.R_vn, own.speed_mps, np.array([[0.0, 2.0, 0.0]]), limits, 0.04,
+                              1.0)
     assert body.rates_rps[0, 2] == pytest.approx(2.0 / v_min)

@@ -37,7 +37,7 @@ def test_allocation_then_model_reproduces_the_commanded_ned_acceleration():
     state = step(state, VehicleCommand(rng.normal(0, 0.5, (n, 3)), np.full(n, 0.5)), CFG, 0.5)
     a = rng.normal(size=(n, 3)) * 1.5
     # When Eq. (34) turns them into rates and Vdot, and the feed-forward into throttle
-    cmd = body_rate_commands(state.R_vn, state.speed_mps, a, CFG, dt)
+    cmd = body_rate_commands(state.R_vn, state.speed_mps, a, CFG, dt, 1.0 / LOOP.kp_per_s)
     thr = throttle_feedforward(LOOP, cmd.vdot_mps2, state.speed_mps, flight_path_angle(state.R_vn))
     ok = (np.linalg.norm(cmd.rates_rps, axis=-1) < CFG.omega_max_rps) & (thr > 0) & (thr < 1)
     assert ok.sum() > 300

@@ -11,6 +11,7 @@ from cloudtrack.scenario import ScenarioError, VehicleConfig, load_scenario, par
 from companion.control.allocation import body_rate_commands
 from companion.control.coordinated import (CoordinatedParams, coordinated_rates,
                                            level_velocity_frame, path_rates)
+from companion.control.speed_loop import SpeedLoopParams
 from sitl.banked import SIDE_ACCEL_MAX_MPS2, BankedVehicle, loiter_command
 from sitl.config import SitlOptions, plan_ports
 from sitl.fleet import Fleet
@@ -19,6 +20,7 @@ from sitl.vehicle_model import PaperVehicle, VehicleCommand, VehicleState, initi
 
 PARAMS = VehicleConfig(v_min_mps=10.0, v_max_mps=25.0, omega_max_rps=0.7,
                        thrust_accel_mps2=8.0, drag_coeff_per_m=0.0128)
+TAU = 1.0 / SpeedLoopParams.from_config(PARAMS).kp_per_s  # the speed loop's time constant
 TRIM = PARAMS.drag_coeff_per_m * 16.0**2 / PARAMS.thrust_accel_mps2
 """Throttle that holds 16 m/s level."""
 DT = 0.01
@@ -94,10 +96,10 @@ def fly_circle(model, encoder: str, seconds: float = 80.0) -> np.ndarray:
     for k in range(int(seconds / dt_ctrl)):
         a = circle_acceleration(state, radius, -100.0)
         if encoder == "paper":
-            rates = body_rate_commands(state.R_vn, state.speed_mps, a, limits, dt_ctrl).rates_rps
+            rates = body_rate_commands(state.R_vn, state.speed_mps, a, limits, dt_ctrl, TAU).rates_rps
         else:
             R_v = level_velocity_frame(state.vel_ned_mps)
-            body = body_rate_commands(R_v, state.speed_mps, a, limits, dt_ctrl)
+            body = body_rate_commands(R_v, state.speed_mps, a, limits, dt_ctrl, TAU)
             chi_dot, gamma_dot = path_rates(body.rates_rps, np.arcsin(-R_v[:, 2, 0]))
             rates, phi_d = coordinated_rates(chi_dot, gamma_dot, state.speed_mps, state.R_vn,
                                              phi_d, dt_ctrl, CoordinatedParams())
