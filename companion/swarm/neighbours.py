@@ -42,7 +42,11 @@ time) would look stale for ever, or never become usable (stamps in the future), 
 neighbour's offset is estimated from when its states arrive: m = the smallest apparent age
 (own tick time minus stamp) of its last OFFSET_WINDOW states. When m < 0 (its clock runs ahead)
 or m > timeout_s / 2 (behind by more than a shared clock and a sane network explain), its
-stamps are shifted by m into this vehicle's clock, which is logged; otherwise by nothing. A
+stamps are shifted by m into this vehicle's clock, which is logged; otherwise by nothing. Once
+shifted, they stay shifted by m as m moves (a shift by m >= 0 is harmless: the earliest arrival
+is then 0 s old), until the neighbour restarts: a clock a few ms ahead puts m's jitter about 0,
+and switching the shift off and on with it made three PX4 SITLs' daemons log it 187 times in
+15 minutes and shift the neighbour's stamps back and forth by those ms. A
 neighbour whose stamps jump back by more than the timeout has restarted, but only once its
 old timeline has gone silent for the timeout (it is stale by then): its history is reset. A
 state stamped that far back while the sender's own states still arrive is a forgery (counted
@@ -200,12 +204,13 @@ class NeighbourTable:
         ages = self._ages.setdefault(s.sysid, deque(maxlen=OFFSET_WINDOW))
         ages.append(t_now_s - s.t_s)
         m = min(ages)
-        offset = m if (m < 0.0 or m > 0.5 * self.timeout_s) else 0.0
-        if (offset != 0.0) != (self._offset.get(s.sysid, 0.0) != 0.0):
-            log.append(f"neighbour {s.sysid}: its clock is {-offset:+.3f} s from ours; its times "
-                       f"are shifted into ours" if offset else
-                       f"neighbour {s.sysid}: its clock agrees with ours again")
-        self._offset[s.sysid] = offset
+        if s.sysid not in self._offset and (m < 0.0 or m > 0.5 * self.timeout_s):
+            log.append(f"neighbour {s.sysid}: its clock is {-m:+.3f} s from ours; its times "
+                       f"are shifted into ours")
+            self._offset[s.sysid] = m
+        offset = self._offset.get(s.sysid)
+        if offset is not None:  # shifted once: by m from here on (module docstring)
+            offset = self._offset[s.sysid] = m
         if offset:
             s = replace(s, time_boot_ms=s.time_boot_ms + int(round(offset * 1000.0)))
         self._keep(s)

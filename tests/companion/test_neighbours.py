@@ -214,3 +214,26 @@ def test_in_a_wind_a_dead_neighbours_loiter_circles_through_the_air_and_drifts_w
     np.testing.assert_allclose(o.pos_ned_m, [[108.0, 101.5 + 3.0 * quarter_s, -100.0]], atol=1e-9)
     np.testing.assert_allclose(o.vel_ned_mps, [[0.0, 16.0 + 3.0, 0.0]], atol=1e-9)  # east, and the wind
     np.testing.assert_allclose(o.acc_ned_mps2, [[-2.56, 0.0, 0.0]], atol=1e-9)  # V^2 / R inwards
+
+
+def test_a_clock_a_few_ms_ahead_is_shifted_once_and_stays_shifted_as_the_ticks_drift():
+    """Three PX4 SITLs: a neighbour's clock 7 ms ahead, its 25 Hz ticks drifting against ours,
+    so that the smallest apparent age (our tick minus its stamp) wanders about 0; the shift went
+    off and on with it 187 times in 15 minutes."""
+    table = NeighbourTable(own_sysid=1, timeout_s=1.0)
+    logs, offsets = [], []  # offset_s after each of our ticks
+    tick, ahead, latency = 0.04, 0.007, 0.002
+    sent = 0
+    for j in range(4000):
+        t = 10.0 + tick * j  # our tick
+        while True:  # its states sent by now (its ticks 0.1 % slower, stamped in its clock)
+            t_sent = 10.0 + tick * 1.001 * sent
+            if t_sent + latency > t:
+                break
+            logs += table.add(state(2, round(t_sent + ahead, 3)), t)
+            sent += 1
+        offsets.append(table.offset_s(2))
+        o, _ = table.update(t + tick)
+        assert o.standing == ((Standing.FRESH,) if sent else ())
+    assert len(logs) == 1 and logs[0].startswith("neighbour 2: its clock is +0.00"), logs[:4]
+    assert max(abs(o) for o in offsets) <= tick + ahead, "shifted by the smallest age only"
