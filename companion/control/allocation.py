@@ -8,8 +8,8 @@ The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q
 Below v_min the climb yields to speed (the underspeed priority of a total-energy controller, as
 PX4's and ArduPilot's TECS have it): Eq. (34) asks q = -a_z / V, which grows as V falls, while
 the throttle that should restore V is already saturated (a real plane in a turn at full throttle
-bleeds speed: PX4's SIH plane, flown at 11.5 m/s with v_min 10, fell to 8 m/s in a hand-off
-turn, pitched up to 84 deg and zoomed 52 m). There gravity must supply the speed loop's own
+bleeds speed: PX4's SIH plane, flown at 11.5 m/s with v_min 10, fell to 8 m/s in a hard turn
+where a searcher met a holder's circle). There gravity must supply the speed loop's own
 correction: the loop asks Vdot = (v_min - V) / tau with tau = 1 / k_p (speed_loop.py), and
 -g sin(gamma_u) = (v_min - V) / tau gives the flight path gamma_u it takes; q is limited to bring
 gamma there within the same tau, q <= (gamma_u - gamma) / tau. At or above v_min nothing changes.
