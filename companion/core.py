@@ -43,24 +43,27 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
 from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.mavio.signing_store import SigningState
-from cloudtrack.scenario import RunConfig
 from cloudtrack.wire import COMPANION_COMPONENT, UNSAFE_TAG, VEHICLE_COMPONENT
 from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.speed_loop import SpeedLoopParams
 from companion.control.tick import ControlParams
-from companion.counters import BusSendCounters, LinkCounters
+from companion.finite_setpoint import FiniteSetpoints
+from companion.counters import BusSendCounters, CoreCounters, LinkCounters
 from companion.node import UavNode, neutral_throttle
 from companion.sensor.sources import SensorFeed, source_for
+from companion.status import check_rates, status_line
 from companion.swarm.inbox import BusInbox
-from companion.swarm.wire import encode_group, encode_member
+from companion.swarm.wire import encode_tick
+from companion.timing import Timing
+from companion.transmit import KeepSigningState, ToBus, ToVehicle, Transmit
 from companion.vehicle.flavour import encoder_for, flavour_for
 from companion.vehicle.geo_frame import GeoFrame
 from companion.vehicle.launch import LaunchGate, takeoff_alt_amsl
@@ -74,83 +77,14 @@ logger = logging.getLogger(__name__)
 HEARTBEAT_PERIOD_S = 1.0
 POLL_PERIOD_S = 0.05
 STATUS_PERIOD_S = 10.0
-DEFER_FRACTION = 0.25
-"""In real time, the second half of a tick runs this fraction of a period after the setpoint."""
 SIGNING_KEEP_PERIOD_S = 10.0
 """The spec asks for the signing timestamp to be stored at least once a minute."""
-RATE_TOLERANCE = 1.5
-"""A telemetry stream whose measured interval exceeds the asked one by this factor is logged."""
 HOLD_WAIT_S = 1.0
 """Wall time to wait for the vehicle to acknowledge hold on the way out."""
 
 
-Address = tuple[str, int]
-
-
 class VehicleUnreachable(ConnectionError):
     """No heartbeat from the vehicle within the configured wait."""
-
-
-@dataclass(frozen=True, slots=True)
-class ToVehicle:
-    """One datagram (one write on a stream) for the vehicle link, as its frames (a tlog
-    records them one by one)."""
-    frames: tuple[bytes, ...]
-
-
-@dataclass(frozen=True, slots=True)
-class ToBus:
-    """One datagram for one peer (or the group) of the swarm bus."""
-    data: bytes
-    peer: Address
-
-
-@dataclass(frozen=True, slots=True)
-class KeepSigningState:
-    """The signing state to store (the shell writes it to the daemon's signing-state file)."""
-    state: SigningState
-
-
-Transmit = ToVehicle | ToBus | KeepSigningState
-
-
-@dataclass(frozen=True)
-class Timing:
-    """The tick's wall-time figures of a run."""
-    wall_period_s: float
-    """Wall time of one control period (the scenario's rate, sped up in real time)."""
-    defer_s: float
-    """Wall time from a setpoint to the rest of its tick (0: at once, in lockstep)."""
-    period_ms: int
-    """One period of the vehicle's time."""
-
-    @classmethod
-    def of(cls, run: RunConfig) -> "Timing":
-        realtime = run.clock == "realtime"
-        wall = 1.0 / (run.rate_hz * (run.speedup if realtime else 1.0))
-        return cls(wall, DEFER_FRACTION * wall if realtime else 0.0, int(round(1000.0 / run.rate_hz)))
-
-
-@dataclass
-class CoreCounters:
-    ticks: int = 0
-    overruns: int = 0
-    """Ticks whose second half began more than one wall period after their telemetry arrived:
-    its timer fired late or the next tick came first (the process fell behind). In lockstep
-    the second half runs in the setpoint's own event; there the SITL's answer timeout is what
-    notices a slow daemon."""
-    foreign_telemetry: int = 0
-    """Telemetry messages from another system or component than the vehicle's autopilot."""
-    nonfinite_setpoints: int = 0
-    """Setpoints the laws gave with a NaN or infinite value: the last good one, or the neutral
-    one, went out instead."""
-    below_stall: int = 0
-    """Ticks slower than half v_min (the stall floor): the neutral setpoint, the laws not run."""
-    answered_again: int = 0
-    """Repeated ticks (a lockstep SITL resends a tick whose answer it lost) answered with the
-    setpoint already sent for them, the laws not run again."""
-    nonfinite_bus_states: int = 0
-    """This UAV's bus states or group broadcasts with a non-finite value: not sent."""
 
 
 class CompanionCore:
@@ -206,9 +140,8 @@ class CompanionCore:
         self._epoch = 0
         self._flying = False
         self._stopping = False
-        self._last_t_s = 0.0
-        self._last_good: tuple[int, tuple[float, float, float], float] | None = None
-        """The last finite setpoint sent: (its time_boot_ms, rates, throttle)."""
+        self.last_t_s = 0.0
+        self._finite = FiniteSetpoints(1000.0 * scenario.vehicle.setpoint_timeout_s)
         self._last_setpoint = None
         """The last SET_ATTITUDE_TARGET sent: the answer to its tick if that tick comes again."""
         self._unfinished: float | None = None
@@ -315,8 +248,8 @@ class CompanionCore:
                 self._to_vehicle(*msgs)
         if now_s >= self._status_at:
             self._status_at = now_s + STATUS_PERIOD_S
-            self._check_rates()
-            logger.info("status: %s", self.status_line())
+            check_rates(self.assembler.rates, self.config.scenario.run.rate_hz)
+            logger.info("status: %s", status_line(self))
         if now_s >= self._keep_signing_at:
             self._keep_signing(now_s)
         if now_s >= self._hold_deadline:
@@ -374,7 +307,7 @@ class CompanionCore:
         kind = msg.get_type()
         if kind == "COMMAND_LONG" or kind == "COMMAND_INT":
             self._finish_tick(now_s)
-            replies = self.commands.handle(msg, self.node, self._last_t_s)
+            replies = self.commands.handle(msg, self.node, self.last_t_s)
             if replies:
                 self._to_vehicle(*replies)
             self._keep_signing(now_s)  # a replay of this command is refused after a restart
@@ -435,11 +368,11 @@ class CompanionCore:
         sensor.add(sensor.source.on_tick(sample))
         sample = replace(sample, density=sensor.for_tick(sample.t_ms))
         self.supervisor.sensor_stale = sensor.stale and self._measured_gradient and self._alone()
-        if self.node is not None and sample.t_s < self._last_t_s:
+        if self.node is not None and sample.t_s < self.last_t_s:
             logger.warning("vehicle time went back from %.2f s to %.2f s: it restarted; "
-                           "starting afresh", self._last_t_s, sample.t_s)
+                           "starting afresh", self.last_t_s, sample.t_s)
             self.node = None
-        self._last_t_s = sample.t_s
+        self.last_t_s = sample.t_s
         params = self.supervisor.params
         if self.node is None and params is not None and self.supervisor.airborne \
                 and not self._encoder_refused():
@@ -453,15 +386,13 @@ class CompanionCore:
         members, groups = self.inbox.take()
         if self.node is None:  # no vehicle parameters yet, or not airborne: level, speed held on
             # the scenario's model
-            throttle = neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps)
-            self._setpoint(sample, (0.0, 0.0, 0.0), throttle)
+            self._setpoint(sample, (0.0, 0.0, 0.0), self._neutral_throttle(sample))
             return
         if sample.airspeed_mps(self._wind_ned_mps) < 0.5 * self.node.params.limits.v_min_mps:
             # below the stall floor (on the ground, or a forged tick): Eq. (33)'s B is singular
             # at V = 0, the laws cannot fly it; level, the speed held, and the node skips it
             self.counters.below_stall += 1
-            self._setpoint(sample, (0.0, 0.0, 0.0),
-                           neutral_throttle(sample, self.node.params.speed_loop, self._wind_ned_mps))
+            self._setpoint(sample, (0.0, 0.0, 0.0), self._neutral_throttle(sample))
             return
         rates, throttle = self.node.fly(sample, members, groups)
         self._setpoint(sample, rates, throttle)
@@ -481,25 +412,13 @@ class CompanionCore:
                     alt, None if home is None else home.alt_amsl_m)
 
     def _setpoint(self, sample: VehicleSample, rates, throttle: float) -> None:
-        """The setpoint for this tick; one with a non-finite value never goes out: the last
-        good one does while it is younger than the vehicle's setpoint timeout, else the
-        neutral one (level, the speed held), counted and logged."""
-        rates = tuple(float(r) for r in rates)
-        throttle = float(throttle)
-        if all(map(math.isfinite, rates)) and math.isfinite(throttle):
-            self._last_good = (sample.stamp_ms, rates, throttle)
-        else:
+        """The setpoint for this tick; one with a non-finite value never goes out
+        (companion.finite_setpoint), counted and logged."""
+        rates, throttle, instead = self._finite.choose(sample.stamp_ms, rates, throttle,
+                                                       lambda: self._neutral_throttle(sample))
+        if instead is not None:
             c = self.counters
             c.nonfinite_setpoints += 1
-            good = self._last_good
-            timeout_ms = 1000.0 * self.config.scenario.vehicle.setpoint_timeout_s
-            if good is not None and sample.stamp_ms - good[0] <= timeout_ms:
-                rates, throttle, instead = good[1], good[2], "the last good one"
-            else:
-                speed_loop = (self.node.params.speed_loop if self.node is not None
-                              else self._fallback_speed_loop)
-                rates, throttle = (0.0, 0.0, 0.0), neutral_throttle(sample, speed_loop, self._wind_ned_mps)
-                instead = "the neutral one"
             if c.nonfinite_setpoints & (c.nonfinite_setpoints - 1) == 0:  # 1, 2, 4, ...: logged
                 logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",
                                sample.t_s, c.nonfinite_setpoints, instead)
@@ -507,6 +426,12 @@ class CompanionCore:
                                                                sample.q_wxyz, sample.vel_ned_mps)
         self._to_vehicle(self._last_setpoint)
         self.supervisor.note_setpoint()
+
+    def _neutral_throttle(self, sample: VehicleSample) -> float:
+        """Level, the speed held: on the vehicle's speed loop once the node knows it, else on
+        the scenario's model."""
+        speed_loop = self.node.params.speed_loop if self.node is not None else self._fallback_speed_loop
+        return neutral_throttle(sample, speed_loop, self._wind_ned_mps)
 
     def _finish_tick(self, now_s: float) -> None:
         """The second half of the last tick, if it has not run yet."""
@@ -516,11 +441,9 @@ class CompanionCore:
         self._finish_at = math.inf
         out = self.node.finish()
         m = self.mavlink
-        bus_msgs = []
-        for b in out.broadcasts:
-            bus_msgs += encode_group(m, b)
-        if out.member.finite and all(b.finite for b in out.broadcasts):
-            data = self.inbox.codec.encode_all([encode_member(m, out.member)] + bus_msgs)
+        bus_msgs = encode_tick(m, out.member, out.broadcasts)
+        if bus_msgs is not None:
+            data = self.inbox.codec.encode_all(bus_msgs)
             self._out += [ToBus(data, peer) for peer in self._targets]
         else:
             self.counters.nonfinite_bus_states += 1
@@ -544,7 +467,7 @@ class CompanionCore:
         """The bus, heard by the node for the coming tick (its time: one period on)."""
         members, groups = self.inbox.take()
         if self.node is not None:
-            t_next_ms = int(round(self._last_t_s * 1000.0)) + self.timing.period_ms
+            t_next_ms = int(round(self.last_t_s * 1000.0)) + self.timing.period_ms
             self.node.hear(members, groups, t_next_ms / 1000.0)
 
     # ------------------------------------------------------------------ the slow path
@@ -579,42 +502,7 @@ class CompanionCore:
         return len(n.group.members) == 1
 
     def status_line(self) -> str:
-        c, n, i = self.counters, self.node, self.inbox
-        link, bus = self.link_counters, self.bus_counters
-        neighbours = "" if n is None else (
-            f"; neighbours late {n.neighbours.late} foreign {n.neighbours.foreign} non-finite "
-            f"{n.neighbours.non_finite} implausible {n.neighbours.implausible}, bad broadcasts "
-            f"{n.bad_broadcasts}")
-        return (f"stage {self.supervisor.stage.name}, t {self._last_t_s:.1f} s, ticks {c.ticks}, "
-                f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "
-                f"{link.unsent} foreign source {link.foreign_source} drops [{self.codec.counters}]; "
-                f"telemetry [{self.assembler.counters}] foreign {c.foreign_telemetry}, asked for "
-                f"again {self.supervisor.telemetry_requests}, {self._rates_text()}; sensor "
-                f"[{self.sensor.counters}]{' STALE' if self.sensor.stale else ''}; non-finite setpoints "
-                f"{c.nonfinite_setpoints} bus states {c.nonfinite_bus_states}, below stall "
-                f"{c.below_stall}, answered again {c.answered_again}; bus in "
-                f"{i.counters.datagrams_in} (own echoes {i.counters.own_echoes}) out "
-                f"{bus.datagrams_out} send errors {bus.send_errors} drops [{i.codec.counters}] "
-                f"incomplete {i.decoder.incomplete}" + neighbours)
-
-    def _check_rates(self) -> None:
-        """The rates asked for (SET_MESSAGE_INTERVAL), checked against the stamps: a stream
-        slower than RATE_TOLERANCE times its interval is logged (the laws then step at the
-        position's own rate, the attitude bound widens with the attitude's)."""
-        asked_ms = 1000.0 / self.config.scenario.run.rate_hz
-        for kind in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
-            ms = self.assembler.rates.interval_ms(kind)
-            if ms is not None and ms > RATE_TOLERANCE * asked_ms:
-                logger.warning("the vehicle streams %s at %.1f Hz, %g Hz asked for", kind,
-                               1000.0 / ms, self.config.scenario.run.rate_hz)
-
-    def _rates_text(self) -> str:
-        rates = self.assembler.rates
-        parts = []
-        for kind, name in (("ATTITUDE_QUATERNION", "attitude"), ("LOCAL_POSITION_NED", "position")):
-            ms = rates.interval_ms(kind)
-            parts.append(f"{name} {1000.0 / ms:.1f} Hz" if ms else f"{name} -")
-        return "rates " + ", ".join(parts) + f" (asked {self.config.scenario.run.rate_hz:g} Hz)"
+        return status_line(self)
 
 
 FRAME_KINDS = frozenset({"HOME_POSITION", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"})

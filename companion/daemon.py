@@ -21,10 +21,11 @@ import time
 from cloudtrack.mavio.signing_store import load_signing_state, save_signing_state
 from cloudtrack.mavio.tlog import TlogWriter
 from companion.config import DaemonConfig
-from companion.core import CompanionCore, KeepSigningState, ToVehicle, Transmit
+from companion.core import CompanionCore
 from companion.link.vehicle_link import VehicleLink
 from companion.sensor.devices import DEVICES, DeviceReader
 from companion.swarm.bus import BusSocket
+from companion.transmit import KeepSigningState, ToVehicle, Transmit
 
 logger = logging.getLogger(__name__)
 

@@ -140,6 +140,17 @@ def encode_group(m: Any, b: GroupBroadcast) -> list:
     return out
 
 
+def encode_tick(m: Any, member: MemberState, broadcasts: tuple[GroupBroadcast, ...]) -> list | None:
+    """What a node sends at the end of a tick: its own state, then the group states it
+    broadcasts; None when any has a non-finite value (none of them is sent then)."""
+    if not member.finite or not all(b.finite for b in broadcasts):
+        return None
+    msgs = [encode_member(m, member)]
+    for b in broadcasts:
+        msgs += encode_group(m, b)
+    return msgs
+
+
 def _arr(x: list[float]) -> np.ndarray | None:
     a = np.array(x, dtype=float)
     if np.isnan(a).any():

@@ -20,7 +20,8 @@ from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.scenario import Scenario, load_scenario
 from cloudtrack.wire import BUS_PORT_BASE, COMPANION_PORT_BASE, parse_formed, parse_hold
 from companion.config import build_config
-from companion.core import CompanionCore, ToVehicle
+from companion.core import CompanionCore
+from companion.transmit import ToVehicle
 from sitl.config import SitlOptions, plan_ports
 from sitl.fleet import Fleet
 from sitl.routing import Link

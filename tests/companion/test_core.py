@@ -17,10 +17,11 @@ from cloudtrack.mavio.codec import MavCodec, signing_timestamp
 from cloudtrack.mavio.dialects import load
 from cloudtrack.wire import HANDOFF_COMMAND
 from companion.config import build_config
-from companion.core import (DEFER_FRACTION, HEARTBEAT_PERIOD_S, HOLD_WAIT_S, POLL_PERIOD_S,
-                            SIGNING_KEEP_PERIOD_S, STATUS_PERIOD_S, CompanionCore, KeepSigningState,
-                            ToBus, ToVehicle, VehicleUnreachable)
+from companion.core import (HEARTBEAT_PERIOD_S, HOLD_WAIT_S, POLL_PERIOD_S, SIGNING_KEEP_PERIOD_S,
+                            STATUS_PERIOD_S, CompanionCore, VehicleUnreachable)
 from companion.swarm.wire import BusDecoder, encode_member
+from companion.timing import DEFER_FRACTION
+from companion.transmit import KeepSigningState, ToBus, ToVehicle
 from companion.vehicle.params import REQUESTED_PARAMS
 from companion.vehicle.supervisor import Stage
 
