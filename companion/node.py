@@ -34,11 +34,11 @@ from cloudtrack.wire import format_formed, format_hold, format_unsafe
 from companion.control import guidance, mission, orchestration
 from companion.control.encoders import PaperRates
 from companion.control.estimation import SampleWindow, add_samples
-from companion.control.formation import FormationTarget
+from companion.control.formation import FormationTarget, desired_state_one
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
-    ControlParams, FollowerCommand, Obstacles, OwnState, follower_command, formation_targets,
+    ControlParams, FollowerCommand, Obstacles, OwnState, follower_command,
     holding_rings, leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
@@ -123,8 +123,8 @@ class UavNode:
     _unsafe: bool = False
     _obstacle_ids: tuple[int, ...] = ()
     """The system ids of the rows of the obstacles of the last command."""
-    _offsets: dict[bool, np.ndarray] = field(init=False)
-    """This UAV's formation offset (1, 3), by whether it holds (ControlParams.offsets_for)."""
+    _offsets: dict[bool, tuple[float, float, float]] = field(init=False)
+    """This UAV's formation offset, by whether it holds (ControlParams.offsets_for)."""
     _kept_target: tuple[LeaderState, bool, FormationTarget] | None = None
     """The last `_target` and what it was for."""
     _splits: list[tuple[GroupBroadcast, float]] = field(default_factory=list)
@@ -148,7 +148,8 @@ class UavNode:
         self._leadership = Leadership(self.uav, self.leader_timeout_s, initial.members)
         if self.params.truth is None:
             self._window = sample_window(self.params, self.n_uav)
-        self._offsets = {holder: self.params.offsets_for([self.uav], [holder]) for holder in (False, True)}
+        self._offsets = {holder: tuple(self.params.offsets_for([self.uav], [holder])[0].tolist())
+                         for holder in (False, True)}
 
     # ------------------------------------------------------------------ commands
 
@@ -336,8 +337,8 @@ class UavNode:
         holder = group is not None and group.phase is mission.Phase.HOLD
         kept = self._kept_target
         if kept is None or kept[0] is not leader or kept[1] is not holder:
-            kept = self._kept_target = (leader, holder, formation_targets(
-                [leader], self._offsets[holder], self.params.wind))
+            kept = self._kept_target = (leader, holder, desired_state_one(
+                leader, self._offsets[holder], self.params.wind))
         return kept[2]
 
     def _lead(self, sample: VehicleSample, leader: LeaderState, own_err: float, log: list[str],

@@ -166,3 +166,14 @@ def R_from_quat(q_wxyz: np.ndarray) -> np.ndarray:
     lead = q.shape[:-1]
     qq = (q[..., :, None] * q[..., None, :]).reshape(*lead, 16)
     return np.eye(3) + 2.0 * (qq @ _QQ_TO_R).reshape(*lead, 3, 3)
+
+
+def R_from_quat_one(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """`R_from_quat` of one quaternion (a tick's attitude), in plain floats: the same nine
+    entries without numpy's per-call cost (equal to it within 1e-12, tests/control/
+    test_vehicle_model.py); (3, 3)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1.0 + 2.0 * (-(y * y) - z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+                     [2.0 * (x * y + w * z), 1.0 + 2.0 * (-(x * x) - z * z), 2.0 * (y * z - w * x)],
+                     [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 + 2.0 * (-(x * x) - y * y)]])

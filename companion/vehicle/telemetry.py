@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from cloudtrack.mavio.units import R_from_quat
+from cloudtrack.mavio.units import R_from_quat_one
 
 JUMP_CONFIRM_S = 1.0
 """Wall time another timeline must go on, with no tick of the current one, before it is taken
@@ -157,19 +157,21 @@ class StreamRates:
         self._stamps.clear()
 
 
-def align_attitude(q_wxyz: np.ndarray, rates_rps: np.ndarray, dt_s: float) -> np.ndarray:
-    """The attitude dt_s later, turned at the constant body rates [p, q, r]:
+def align_attitude(q_wxyz, rates_rps, dt_s: float) -> tuple[float, float, float, float]:
+    """The attitude (w, x, y, z) dt_s later, turned at the constant body rates [p, q, r]:
     q (x) [cos(|w| dt / 2), w / |w| sin(|w| dt / 2)]."""
+    aw, ax, ay, az = (float(v) for v in q_wxyz)
     if dt_s == 0.0:
-        return q_wxyz
-    w = float(np.linalg.norm(rates_rps))
+        return aw, ax, ay, az
+    p, q, r = (float(v) for v in rates_rps)
+    w = math.sqrt(p * p + q * q + r * r)
     if w * abs(dt_s) < 1e-12:
-        return q_wxyz
+        return aw, ax, ay, az
     half = 0.5 * w * dt_s
-    bw, (bx, by, bz) = math.cos(half), (math.sin(half) / w) * np.asarray(rates_rps, dtype=float)
-    aw, ax, ay, az = q_wxyz
-    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+    k = math.sin(half) / w
+    bw, bx, by, bz = math.cos(half), k * p, k * q, k * r
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
 @dataclass
@@ -227,27 +229,26 @@ class TickAssembler:
         if a is None or abs(stamp - a.time_boot_ms) > self.attitude_bound_ms:
             self.counters.no_attitude += 1
             return None
-        q_wxyz = np.array([a.q1, a.q2, a.q3, a.q4], dtype=float)
-        q_wxyz = align_attitude(q_wxyz, np.array([a.rollspeed, a.pitchspeed, a.yawspeed], dtype=float),
-                                (stamp - a.time_boot_ms) / 1000.0)
-        pos = np.array([p.x, p.y, p.z], dtype=float)
-        vel = np.array([p.vx, p.vy, p.vz], dtype=float)
-        if self.limits is not None and not (self._plausible(q_wxyz, pos, vel)
+        q = align_attitude((a.q1, a.q2, a.q3, a.q4), (a.rollspeed, a.pitchspeed, a.yawspeed),
+                           (stamp - a.time_boot_ms) / 1000.0)
+        pos, vel = (float(p.x), float(p.y), float(p.z)), (float(p.vx), float(p.vy), float(p.vz))
+        if self.limits is not None and not (self._plausible(q, pos, vel)
                                             and self._in_step(stamp, now_s)):
             return None
         self._last_tick_ms = stamp
         self.counters.ticks += 1
-        return VehicleSample(t_ms=stamp - self.offset_ms, pos_ned_m=pos, vel_ned_mps=vel,
-                             q_wxyz=q_wxyz, R_vn=R_from_quat(q_wxyz), vehicle_ms=stamp)
+        return VehicleSample(t_ms=stamp - self.offset_ms, pos_ned_m=np.array(pos),
+                             vel_ned_mps=np.array(vel), q_wxyz=np.array(q), R_vn=R_from_quat_one(*q),
+                             vehicle_ms=stamp)
 
-    def _plausible(self, q_wxyz: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> bool:
+    def _plausible(self, q_wxyz: tuple, pos: tuple, vel: tuple) -> bool:
         c, lim = self.counters, self.limits
-        if not (np.isfinite(q_wxyz).all() and np.isfinite(pos).all() and np.isfinite(vel).all()):
+        if not all(map(math.isfinite, q_wxyz + pos + vel)):
             c.non_finite += 1
             return False
-        if (abs(float(np.linalg.norm(q_wxyz)) - 1.0) > QUATERNION_NORM_TOL
-                or float(np.linalg.norm(pos)) > lim.max_distance_m
-                or float(np.linalg.norm(vel)) > lim.max_speed_mps):
+        if (abs(math.sqrt(sum(v * v for v in q_wxyz)) - 1.0) > QUATERNION_NORM_TOL
+                or math.sqrt(sum(v * v for v in pos)) > lim.max_distance_m
+                or math.sqrt(sum(v * v for v in vel)) > lim.max_speed_mps):
             c.out_of_range += 1
             return False
         return True

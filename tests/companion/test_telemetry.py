@@ -61,7 +61,7 @@ def test_the_attitude_is_turned_on_by_its_body_rates_to_the_positions_stamp():
     heading = math.atan2(s.R_vn[1, 0], s.R_vn[0, 0])
     assert math.isclose(heading, yaw_rate * 0.030, rel_tol=1e-9)
     q = align_attitude(np.array([1.0, 0, 0, 0]), np.array([0.1, -0.2, 0.3]), 0.0)
-    assert q.tolist() == [1.0, 0.0, 0.0, 0.0], "equal stamps: the attitude as it came"
+    assert q == (1.0, 0.0, 0.0, 0.0), "equal stamps: the attitude as it came"
 
 
 def test_a_position_without_an_attitude_within_the_bound_is_no_tick():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cloudtrack.scenario import WindConfig
-from companion.control.formation import desired_states
+from companion.control.formation import desired_state_one, desired_states
 from companion.control.frames import WindFrame
 from companion.control.leader import LeaderState
 
@@ -87,3 +87,22 @@ def test_on_a_circle_the_outer_follower_must_fly_faster_than_the_inner():
     # and its acceleration is centripetal: v^2 / radius towards the centre
     to_c = np.array([0.0, r_d, 0.0]) - tg.pos_ned_m
     np.testing.assert_allclose(tg.acc_ned_mps2, (V / r_d) ** 2 * to_c, atol=1e-12)
+
+
+def test_one_followers_plain_float_target_equals_the_vectorised_eq8_to_eq10():
+    rng = np.random.default_rng(7)
+    winds = [WIND, WindFrame.still()]
+    for k in range(200):
+        leader = LeaderState(t_s=float(rng.uniform(0, 900)), pos_w_m=rng.uniform(-2000, 2000, 3),
+                             chi=float(rng.uniform(-4, 4)), gamma=float(rng.uniform(-0.3, 0.3)),
+                             chi_dot=float(rng.uniform(-0.3, 0.3)), gamma_dot=float(rng.uniform(-0.1, 0.1)),
+                             chi_ddot=float(rng.uniform(-0.2, 0.2)), gamma_ddot=float(rng.uniform(-0.1, 0.1)),
+                             speed_mps=float(rng.uniform(10, 25)))
+        offset = rng.uniform(-120, 120, 3)
+        wind = winds[k % 2]
+        one = desired_state_one(leader, tuple(offset.tolist()), wind)
+        vec = desired_states(leader, offset[None], wind)
+        for a, b in ((one.pos_ned_m, vec.pos_ned_m), (one.vel_ned_mps, vec.vel_ned_mps),
+                     (one.acc_ned_mps2, vec.acc_ned_mps2)):
+            assert a.shape == b.shape == (1, 3)
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)

@@ -12,7 +12,7 @@ from companion.control.frames import flight_path_angle, heading, rot_y, rot_z
 from companion.control.speed_loop import (
     SpeedLoopParams, SpeedLoopState, speed_loop_step, throttle_feedforward, vdot_range,
 )
-from cloudtrack.mavio.units import R_from_quat, quat_from_R
+from cloudtrack.mavio.units import R_from_quat, R_from_quat_one, quat_from_R
 from sitl.vehicle_model import (
     PaperVehicle, VehicleCommand, VehicleState, initial_state, integrate_attitude,
     step,
@@ -141,6 +141,15 @@ def test_quaternions_round_trip_in_mavlink_order():
     np.testing.assert_allclose(np.abs(np.sum(q_back * q, -1)), 1.0, atol=1e-12)
     # yaw by 90 deg: w = cos 45, z = sin 45
     np.testing.assert_allclose(_level(1, heading_rad=np.pi / 2).q_wxyz[0], [np.sqrt(0.5), 0, 0, np.sqrt(0.5)], atol=1e-12)
+
+
+def test_one_quaternions_plain_float_rotation_equals_the_vectorised_one():
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(1000, 4)) * rng.uniform(0.5, 2.0, size=(1000, 1))  # not normalised
+    q[:3] = [[0, 1, 0, 0], [1e-9, 0.6, 0.8, 0], [1, 0, 0, 0]]
+    R = R_from_quat(q)
+    for qi, Ri in zip(q, R):
+        np.testing.assert_allclose(R_from_quat_one(*qi.tolist()), Ri, rtol=0.0, atol=1e-12)
 
 
 def test_state_reports_eq30_velocity_and_euler_angles():
