@@ -289,25 +289,33 @@ class NeighbourTable:
     def _extrapolate(self, used: list[MemberState], ages: list[float],
                      standings: tuple[Standing, ...]) -> NeighbourObstacles:
         """Fresh states where they are now (p + v dt + a dt^2 / 2), stale ones frozen at the
-        timeout with zero velocity and acceleration; all rows at once."""
-        p = np.array([s.pos_ned_m for s in used]).reshape(-1, 3)
-        v = np.array([s.vel_ned_mps for s in used]).reshape(-1, 3)
-        a = np.array([s.acc_cmd_ned_mps2 for s in used]).reshape(-1, 3)
+        timeout with zero velocity and acceleration; with a failsafe loiter, a neighbour flies
+        its own command until its failsafe, then the loiter. Row by row in plain floats (a
+        few neighbours: numpy's cost per call was most of the time), the same arithmetic."""
+        timeout, failsafe = self.timeout_s, self.failsafe_s
+        loiters = self.loiter_radius_m > 0.0
+        horizon = failsafe if loiters else timeout
+        loitering = [loiters and age > failsafe for age in ages]
+        any_loitering = any(loitering)
+        pos, vel, acc = [], [], []
+        zero = (0.0, 0.0, 0.0)
+        for s, age in zip(used, ages):
+            dt = age if age < horizon else horizon
+            x, y, z = s.pos_ned_m.tolist()
+            vx, vy, vz = s.vel_ned_mps.tolist()
+            ax, ay, az = s.acc_cmd_ned_mps2.tolist()
+            pos.append((x + vx * dt + 0.5 * ax * dt * dt, y + vy * dt + 0.5 * ay * dt * dt,
+                        z + vz * dt + 0.5 * az * dt * dt))
+            fresh = any_loitering or age <= timeout  # (loitering rows are replaced below)
+            vel.append((vx + ax * dt, vy + ay * dt, vz + az * dt) if fresh else zero)
+            acc.append((ax, ay, az) if fresh else zero)
         age = np.array(ages, dtype=float)
-        dt = np.minimum(age, self.timeout_s)[:, None]
-        fresh = (age <= self.timeout_s)[:, None]
-        if self.loiter_radius_m > 0.0:  # its own command until its failsafe, then the loiter
-            dt = np.minimum(age, self.failsafe_s)[:, None]
-        pos, vel = p + v * dt + 0.5 * a * dt * dt, v + a * dt
-        acc = np.where(fresh, a, 0.0)
-        loitering = age > self.failsafe_s
-        if self.loiter_radius_m > 0.0 and loitering.any():
-            pos, vel, acc = pos.copy(), vel.copy(), np.where(loitering[:, None], 0.0, a)
-            pos[loitering], vel[loitering], acc[loitering] = _loiter(
-                pos[loitering], vel[loitering], age[loitering] - self.failsafe_s,
-                self.loiter_radius_m, self.loiter_speed_mps, np.asarray(self.wind_ned_mps, dtype=float))
-        else:
-            vel = np.where(fresh, vel, 0.0)
+        pos, vel, acc = (np.array(rows, dtype=float).reshape(-1, 3) for rows in (pos, vel, acc))
+        if any_loitering:
+            rows = np.array(loitering, dtype=bool)
+            pos[rows], vel[rows], acc[rows] = _loiter(
+                pos[rows], vel[rows], age[rows] - failsafe, self.loiter_radius_m,
+                self.loiter_speed_mps, np.asarray(self.wind_ned_mps, dtype=float))
         return NeighbourObstacles(tuple(s.sysid for s in used), pos, vel, acc, age, standings)
 
     def alive(self, sysid: int, t_s: float) -> bool:

@@ -155,7 +155,7 @@ def test_a_tick_heard_ahead_evaluates_neither_the_neighbours_nor_the_formation_t
     swarm.run_until(10.0)
     swarm.hear_between_ticks()
     again = []
-    for owner, name in ((NeighbourTable, "_evaluate"), (node_module, "formation_targets")):
+    for owner, name in ((NeighbourTable, "_evaluate"), (node_module, "desired_state_one")):
         original = getattr(owner, name)
         monkeypatch.setattr(owner, name, lambda *a, f=original, n=name: again.append(n) or f(*a))
     swarm.step()  # nodes 2 and 3 hear node 1's state of this tick at their tick: not used in it
