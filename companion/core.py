@@ -28,10 +28,8 @@ the bus is heard again DEFER_FRACTION after that, for the coming tick (`UavNode.
 it: the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 191, and at once when the link
 comes up), the supervisor's 20 Hz poll (parameters, telemetry rates, arming, OFFBOARD, link
 loss), a status line every STATUS_PERIOD_S, and the wait for the vehicle at start-up.
-With a signing key every message in must be signed (telemetry, commands and the bus, as an
-autopilot with signing required), and the signing state (the timestamp this end signs with and
-the newest accepted timestamp of every incoming stream) goes out, when the config names a
-signing-state file, as KeepSigningState every
+With a signing key every message in must be signed (companion.signing), and the signing state
+goes out, when the config names a signing-state file, as KeepSigningState every
 SIGNING_KEEP_PERIOD_S, after every accepted command and at the close: a daemon restarted from
 it refuses a capture replayed to it (the MAVLink spec's "Timestamp handling").
 `stop` runs what is due, asks for the hold and closes once the vehicle acknowledges it or
@@ -47,7 +45,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
+from cloudtrack.mavio.codec import DropReason, MavCodec, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.mavio.signing_store import SigningState
 from cloudtrack.wire import COMPANION_COMPONENT, UNSAFE_TAG, VEHICLE_COMPONENT
@@ -59,18 +57,17 @@ from companion.finite_setpoint import FiniteSetpoints
 from companion.counters import BusSendCounters, CoreCounters, LinkCounters
 from companion.node import UavNode, neutral_throttle
 from companion.sensor.sources import SensorFeed, source_for
+from companion.signing import signing_config
 from companion.status import check_rates, status_line
 from companion.swarm.inbox import BusInbox
 from companion.swarm.wire import encode_tick
+from companion.telemetry_feed import TELEMETRY_KINDS, TelemetryFeed
 from companion.timing import Timing
 from companion.transmit import KeepSigningState, ToBus, ToVehicle, Transmit
 from companion.vehicle.flavour import encoder_for, flavour_for
-from companion.vehicle.geo_frame import GeoFrame
-from companion.vehicle.launch import LaunchGate, takeoff_alt_amsl
-from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.params import CLOUDTRACK_PARAM
 from companion.vehicle.supervisor import Stage, Supervisor
-from companion.vehicle.telemetry import TelemetryLimits, TickAssembler, VehicleSample
+from companion.vehicle.telemetry import VehicleSample
 
 logger = logging.getLogger(__name__)
 
@@ -96,10 +93,11 @@ class CompanionCore:
         self.mavlink = m = load_dialect()
         k = config.uav
         self.codec = MavCodec(k, COMPANION_COMPONENT, dialect=m,
-                              signing=self._signing(0, unix_time_s, signing_state))
+                              signing=signing_config(config.signing_key, 0, unix_time_s, signing_state))
         """The vehicle link's codec (its transports decode with it)."""
         self.inbox = BusInbox(MavCodec(k, COMPANION_COMPONENT, dialect=m,
-                                       signing=self._signing(1, unix_time_s, signing_state)))
+                                       signing=signing_config(config.signing_key, 1, unix_time_s,
+                                                              signing_state)))
         self.counters = CoreCounters()
         self.link_counters = LinkCounters()
         """Messages in (counted here) and sent / unsent (counted by the link that sends)."""
@@ -115,15 +113,10 @@ class CompanionCore:
         run = scenario.run
         self._time_rate = run.speedup if run.clock == "realtime" else 0.0
         """Mission seconds per wall second (0: lockstep, time stands still between ticks)."""
-        self.assembler = TickAssembler(1000.0 / run.rate_hz, limits=TelemetryLimits.of(
-            scenario.vehicle.v_max_mps, config.link_timeout_s,
-            run.speedup if run.clock == "realtime" else 1.0))
-        self.mission_clock = MissionClock(config.mission_epoch_unix_s)
-        self.frame = GeoFrame(scenario.origin)
-        """The scenario's NED frame from the vehicle's local one (companion.vehicle.geo_frame)."""
-        self.launch = LaunchGate(scenario.launch.min_height_m, scenario.wind.velocity_ned_mps)
-        self._start_z_m = float(scenario.uavs[k - 1].start_position_ned_m[2])
-        """The take-off's altitude: this UAV's start position's z (companion.vehicle.launch)."""
+        self.feed = TelemetryFeed(scenario, k, self.sensor, m, config.link_timeout_s,
+                                  config.mission_epoch_unix_s)
+        """The tick, the mission time, the frame, the launch and the density from the
+        vehicle's telemetry (companion.telemetry_feed)."""
         self._tick_wall: tuple[float, int] | None = None
         """The newest tick's (wall time, mission ms): a device reading's stamp is taken from it."""
         self._measured_gradient = scenario.guidance.gradient == "measured"
@@ -152,19 +145,6 @@ class CompanionCore:
         self._status_at = self._vehicle_deadline = self._hold_deadline = inf
         self._keeps_signing = config.signing_state_path is not None
         self._keep_signing_at = 0.0 if self._keeps_signing else inf
-
-    def _signing(self, link_id: int, unix_time_s: float,
-                 kept: SigningState | None) -> SigningConfig | None:
-        """Everything in must be signed; the timestamp starts from the larger of the clock
-        and the kept one, and the kept streams' older frames are replays."""
-        key = self.config.signing_key
-        if key is None:
-            return None
-        start = signing_timestamp(unix_time_s)
-        if kept is None:
-            return SigningConfig(key, link_id=link_id, initial_timestamp=start)
-        return SigningConfig(key, link_id=link_id, initial_timestamp=max(start, kept.timestamp),
-                             streams=kept.streams)
 
     def signing_state(self) -> SigningState | None:
         """Both links' signing state in one (None without a key)."""
@@ -248,7 +228,7 @@ class CompanionCore:
                 self._to_vehicle(*msgs)
         if now_s >= self._status_at:
             self._status_at = now_s + STATUS_PERIOD_S
-            check_rates(self.assembler.rates, self.config.scenario.run.rate_hz)
+            check_rates(self.feed.assembler.rates, self.config.scenario.run.rate_hz)
             logger.info("status: %s", status_line(self))
         if now_s >= self._keep_signing_at:
             self._keep_signing(now_s)
@@ -295,12 +275,7 @@ class CompanionCore:
         if supervisor.link_epoch != self._epoch:  # (re)connected: telemetry starts afresh
             self._epoch = supervisor.link_epoch
             self._vehicle_deadline = math.inf
-            self.assembler.reset()
-            self.sensor.reset()
-            self.mission_clock.reset()
-            self.frame.reset()
-            self.launch.reset()
-            self.assembler.offset_ms = self.mission_clock.offset_ms or 0
+            self.feed.reset()
             self._tick_wall = None
             self._last_setpoint = None
             self._send_heartbeat()  # the vehicle learns of its companion at once
@@ -322,21 +297,9 @@ class CompanionCore:
             self.counters.answered_again += 1
             self._to_vehicle(self._last_setpoint)
             return
-        if kind == "NAMED_VALUE_FLOAT":
-            self.sensor.add(self.sensor.source.on_message(msg, self.assembler.offset_ms))
+        if kind not in TELEMETRY_KINDS:
             return
-        if kind == "SYSTEM_TIME":
-            if self.mission_clock.on_system_time(msg):
-                self.assembler.offset_ms = self.mission_clock.offset_ms
-            return
-        if kind in FRAME_KINDS:
-            self.frame.on_message(msg)
-            if kind != "LOCAL_POSITION_NED":
-                return
-        if kind in LAUNCH_KINDS:
-            self.launch.on_message(msg, self.mavlink)
-            return
-        sample = self.assembler.add(msg, now_s)
+        sample = self.feed.add(kind, msg, now_s)
         if sample is not None and supervisor.link_up:
             self._tick(sample, now_s)
 
@@ -351,15 +314,17 @@ class CompanionCore:
         self._finish_tick(now_s)
         self.supervisor.note_telemetry(now_s)
         self._hear_at = math.inf  # the tick hears the bus itself
-        if not self.frame.known:  # no shared frame yet: level, the speed held
+        feed = self.feed
+        if not feed.frame.known:  # no shared frame yet: level, the speed held
             self.supervisor.airborne = False
             self.supervisor.airborne_why = "the vehicle's position in the scenario's frame unknown"
             self._setpoint(sample, (0.0, 0.0, 0.0),
                            neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
-        sample = replace(sample, pos_ned_m=self.frame.to_scenario(sample.pos_ned_m))
-        self._check_airborne(sample)
-        if not self.mission_clock.known:  # no mission time yet: level, the speed held
+        sample = replace(sample, pos_ned_m=feed.frame.to_scenario(sample.pos_ned_m))
+        feed.check_airborne(sample, self.supervisor,
+                            (self.supervisor.params or self.config.scenario.vehicle).v_min_mps)
+        if not feed.mission_clock.known:  # no mission time yet: level, the speed held
             self._setpoint(sample, (0.0, 0.0, 0.0),
                            neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
@@ -398,18 +363,6 @@ class CompanionCore:
         self._setpoint(sample, rates, throttle)
         self._unfinished = now_s
         self._finish_at = now_s + self.timing.defer_s
-
-    def _check_airborne(self, sample: VehicleSample) -> None:
-        """Whether the vehicle may be taken (companion.vehicle.launch), for the supervisor."""
-        s, m = self.supervisor, self.mavlink
-        v_min = (s.params or self.config.scenario.vehicle).v_min_mps
-        s.airborne = self.launch.airborne(sample, self.frame, v_min, m)
-        if not s.airborne:
-            s.airborne_why = self.launch.why_not(v_min)
-            if s.takeoff:
-                alt, home = takeoff_alt_amsl(self._start_z_m, self.frame), self.frame.home
-                s.takeoff_msgs = [] if alt is None else s.flavour.takeoff_messages(
-                    alt, None if home is None else home.alt_amsl_m)
 
     def _setpoint(self, sample: VehicleSample, rates, throttle: float) -> None:
         """The setpoint for this tick; one with a non-finite value never goes out
@@ -505,13 +458,6 @@ class CompanionCore:
         return status_line(self)
 
 
-FRAME_KINDS = frozenset({"HOME_POSITION", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"})
-"""What the shared frame is learnt from (companion.vehicle.geo_frame)."""
-LAUNCH_KINDS = frozenset({"EXTENDED_SYS_STATE", "VFR_HUD"})
-"""What says whether the vehicle is airborne (companion.vehicle.launch)."""
-TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT",
-                             "SYSTEM_TIME"}) | FRAME_KINDS | LAUNCH_KINDS
-"""What the tick, the density and the mission time come from: only the autopilot's count."""
 REPEAT_KIND = "LOCAL_POSITION_NED"
 """The message of a tick that, arriving again with an answered tick's stamp, is answered again
 (the one that closes a tick; one answer per resent tick)."""

@@ -38,7 +38,7 @@ from companion.control.formation import FormationTarget, desired_state_one
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.tick import (
-    ControlParams, FollowerCommand, Obstacles, OwnState, follower_command,
+    ControlParams, FollowerCommand, Obstacles, follower_command,
     holding_rings, leader_from_vehicle, sample_window,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership

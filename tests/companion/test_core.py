@@ -165,7 +165,7 @@ def test_answers_each_tick_with_a_setpoint_stamped_with_the_ticks_time_even_befo
     assert not b.of("SET_ATTITUDE_TARGET")
     b.send(*tick(100))
     assert [m.time_boot_ms for m in b.of("SET_ATTITUDE_TARGET")] == [100]
-    assert b.core.assembler.counters.ticks == 4
+    assert b.core.feed.assembler.counters.ticks == 4
 
 
 def test_before_the_vehicle_is_heard_telemetry_is_not_answered_and_it_must_be_heard_in_time():

@@ -52,7 +52,7 @@ def test_the_vehicle_port_under_hostile_telemetry_answers_every_real_tick_with_a
         b.send(*tick(t_ms + 10), sender=forged_ids[k % 2])
         assert setpoints_finite(b)
     assert answered == [[20 * k] for k in range(1, TICKS + 1)], "every real tick, nothing else"
-    c, core = b.core.assembler.counters, b.core.counters
+    c, core = b.core.feed.assembler.counters, b.core.counters
     assert c.non_finite > 0 and c.out_of_range > 0 and c.implausible_step > 0 and c.stale > 0
     assert c.clock_jumps == 0 and core.foreign_telemetry == 3 * TICKS
     assert core.nonfinite_setpoints == 0 and b.core.node is not None

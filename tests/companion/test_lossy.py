@@ -66,7 +66,7 @@ def test_mission_time_from_an_agreed_epoch_flies_the_built_in_sitl_bit_for_bit_a
         for i in range(1, 251):
             swarm.run_until(0.04 * i)
             track.append(swarm.fleet.state.pos_ned_m.copy())
-        assert all(c.mission_clock.offset_ms == 0 for c in swarm.cores.values())
+        assert all(c.feed.mission_clock.offset_ms == 0 for c in swarm.cores.values())
         runs.append(np.array(track))
     assert np.abs(runs[0][-1] - runs[0][0]).max() > 100.0, "they flew"
     assert np.array_equal(runs[0], runs[1])

@@ -117,7 +117,7 @@ def test_a_px4_like_vehicle_without_pdens_ticks_on_each_position_with_the_synthe
     sps = b.of("SET_ATTITUDE_TARGET")
     positions = [m.time_boot_ms for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
     assert [sp.time_boot_ms for sp in sps] == positions, "every position answered, stamped as it came"
-    assert b.core.assembler.counters.no_attitude == 0
+    assert b.core.feed.assembler.counters.no_attitude == 0
     assert b.core.node is not None and b.core.sensor.counters.readings == len(positions)
     states = bus_states(b)
     assert states and all(0.0 <= s.time_boot_ms <= 4_000 for s in states), "mission time on the bus"
