@@ -53,8 +53,8 @@ from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.speed_loop import SpeedLoopParams
 from companion.control.tick import ControlParams
-from companion.finite_setpoint import FiniteSetpoints
 from companion.counters import BusSendCounters, CoreCounters, LinkCounters
+from companion.finite_setpoint import FiniteSetpoints
 from companion.node import UavNode, neutral_throttle
 from companion.sensor.sources import SensorFeed, source_for
 from companion.signing import signing_config

@@ -453,6 +453,7 @@ def _as_sent(m: MemberState) -> MemberState:
     """The state as the other nodes decode it (float32 on the wire), so that this node's own
     samples equal everyone else's copy of them."""
     f32 = lambda a: np.asarray(a, dtype=np.float32).astype(float)  # noqa: E731
-    return replace(m, pos_ned_m=f32(m.pos_ned_m), vel_ned_mps=f32(m.vel_ned_mps),
-                   acc_cmd_ned_mps2=f32(m.acc_cmd_ned_mps2), density=float(np.float32(m.density)),
-                   formation_error_m=float(np.float32(m.formation_error_m)))
+    return MemberState(m.sysid, m.time_boot_ms, f32(m.pos_ned_m), f32(m.vel_ned_mps),
+                       f32(m.acc_cmd_ned_mps2), float(np.float32(m.density)),
+                       float(np.float32(m.formation_error_m)), m.group_id, m.leader_node,
+                       m.handoff_request)
