@@ -28,10 +28,8 @@ the bus is heard again DEFER_FRACTION after that, for the coming tick (`UavNode.
 it: the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 191, and at once when the link
 comes up), the supervisor's 20 Hz poll (parameters, telemetry rates, arming, OFFBOARD, link
 loss), a status line every STATUS_PERIOD_S, and the wait for the vehicle at start-up.
-With a signing key every message in must be signed (telemetry, commands and the bus, as an
-autopilot with signing required), and the signing state (the timestamp this end signs with and
-the newest accepted timestamp of every incoming stream) goes out, when the config names a
-signing-state file, as KeepSigningState every
+With a signing key every message in must be signed (companion.signing), and the signing state
+goes out, when the config names a signing-state file, as KeepSigningState every
 SIGNING_KEEP_PERIOD_S, after every accepted command and at the close: a daemon restarted from
 it refuses a capture replayed to it (the MAVLink spec's "Timestamp handling").
 `stop` runs what is due, asks for the hold and closes once the vehicle acknowledges it or
@@ -43,114 +41,47 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from cloudtrack.mavio.codec import DropReason, MavCodec, SigningConfig, signing_timestamp, target_of
+from cloudtrack.mavio.codec import DropReason, MavCodec, target_of
 from cloudtrack.mavio.dialects import load as load_dialect
 from cloudtrack.mavio.signing_store import SigningState
-from cloudtrack.scenario import RunConfig
 from cloudtrack.wire import COMPANION_COMPONENT, UNSAFE_TAG, VEHICLE_COMPONENT
 from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.speed_loop import SpeedLoopParams
 from companion.control.tick import ControlParams
-from companion.counters import BusSendCounters, LinkCounters
+from companion.counters import BusSendCounters, CoreCounters, LinkCounters
+from companion.finite_setpoint import FiniteSetpoints
 from companion.node import UavNode, neutral_throttle
 from companion.sensor.sources import SensorFeed, source_for
+from companion.signing import signing_config
+from companion.status import check_rates, status_line
 from companion.swarm.inbox import BusInbox
-from companion.swarm.wire import encode_group, encode_member
+from companion.swarm.wire import encode_tick
+from companion.telemetry_feed import TELEMETRY_KINDS, TelemetryFeed
+from companion.timing import Timing
+from companion.transmit import KeepSigningState, ToBus, ToVehicle, Transmit
 from companion.vehicle.flavour import encoder_for, flavour_for
-from companion.vehicle.geo_frame import GeoFrame
-from companion.vehicle.launch import LaunchGate, takeoff_alt_amsl
-from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.params import CLOUDTRACK_PARAM
 from companion.vehicle.supervisor import Stage, Supervisor
-from companion.vehicle.telemetry import TelemetryLimits, TickAssembler, VehicleSample
+from companion.vehicle.telemetry import VehicleSample
 
 logger = logging.getLogger(__name__)
 
 HEARTBEAT_PERIOD_S = 1.0
 POLL_PERIOD_S = 0.05
 STATUS_PERIOD_S = 10.0
-DEFER_FRACTION = 0.25
-"""In real time, the second half of a tick runs this fraction of a period after the setpoint."""
 SIGNING_KEEP_PERIOD_S = 10.0
 """The spec asks for the signing timestamp to be stored at least once a minute."""
-RATE_TOLERANCE = 1.5
-"""A telemetry stream whose measured interval exceeds the asked one by this factor is logged."""
 HOLD_WAIT_S = 1.0
 """Wall time to wait for the vehicle to acknowledge hold on the way out."""
 
 
-Address = tuple[str, int]
-
-
 class VehicleUnreachable(ConnectionError):
     """No heartbeat from the vehicle within the configured wait."""
-
-
-@dataclass(frozen=True, slots=True)
-class ToVehicle:
-    """One datagram (one write on a stream) for the vehicle link, as its frames (a tlog
-    records them one by one)."""
-    frames: tuple[bytes, ...]
-
-
-@dataclass(frozen=True, slots=True)
-class ToBus:
-    """One datagram for one peer (or the group) of the swarm bus."""
-    data: bytes
-    peer: Address
-
-
-@dataclass(frozen=True, slots=True)
-class KeepSigningState:
-    """The signing state to store (the shell writes it to the daemon's signing-state file)."""
-    state: SigningState
-
-
-Transmit = ToVehicle | ToBus | KeepSigningState
-
-
-@dataclass(frozen=True)
-class Timing:
-    """The tick's wall-time figures of a run."""
-    wall_period_s: float
-    """Wall time of one control period (the scenario's rate, sped up in real time)."""
-    defer_s: float
-    """Wall time from a setpoint to the rest of its tick (0: at once, in lockstep)."""
-    period_ms: int
-    """One period of the vehicle's time."""
-
-    @classmethod
-    def of(cls, run: RunConfig) -> "Timing":
-        realtime = run.clock == "realtime"
-        wall = 1.0 / (run.rate_hz * (run.speedup if realtime else 1.0))
-        return cls(wall, DEFER_FRACTION * wall if realtime else 0.0, int(round(1000.0 / run.rate_hz)))
-
-
-@dataclass
-class CoreCounters:
-    ticks: int = 0
-    overruns: int = 0
-    """Ticks whose second half began more than one wall period after their telemetry arrived:
-    its timer fired late or the next tick came first (the process fell behind). In lockstep
-    the second half runs in the setpoint's own event; there the SITL's answer timeout is what
-    notices a slow daemon."""
-    foreign_telemetry: int = 0
-    """Telemetry messages from another system or component than the vehicle's autopilot."""
-    nonfinite_setpoints: int = 0
-    """Setpoints the laws gave with a NaN or infinite value: the last good one, or the neutral
-    one, went out instead."""
-    below_stall: int = 0
-    """Ticks slower than half v_min (the stall floor): the neutral setpoint, the laws not run."""
-    answered_again: int = 0
-    """Repeated ticks (a lockstep SITL resends a tick whose answer it lost) answered with the
-    setpoint already sent for them, the laws not run again."""
-    nonfinite_bus_states: int = 0
-    """This UAV's bus states or group broadcasts with a non-finite value: not sent."""
 
 
 class CompanionCore:
@@ -162,10 +93,11 @@ class CompanionCore:
         self.mavlink = m = load_dialect()
         k = config.uav
         self.codec = MavCodec(k, COMPANION_COMPONENT, dialect=m,
-                              signing=self._signing(0, unix_time_s, signing_state))
+                              signing=signing_config(config.signing_key, 0, unix_time_s, signing_state))
         """The vehicle link's codec (its transports decode with it)."""
         self.inbox = BusInbox(MavCodec(k, COMPANION_COMPONENT, dialect=m,
-                                       signing=self._signing(1, unix_time_s, signing_state)))
+                                       signing=signing_config(config.signing_key, 1, unix_time_s,
+                                                              signing_state)))
         self.counters = CoreCounters()
         self.link_counters = LinkCounters()
         """Messages in (counted here) and sent / unsent (counted by the link that sends)."""
@@ -181,15 +113,10 @@ class CompanionCore:
         run = scenario.run
         self._time_rate = run.speedup if run.clock == "realtime" else 0.0
         """Mission seconds per wall second (0: lockstep, time stands still between ticks)."""
-        self.assembler = TickAssembler(1000.0 / run.rate_hz, limits=TelemetryLimits.of(
-            scenario.vehicle.v_max_mps, config.link_timeout_s,
-            run.speedup if run.clock == "realtime" else 1.0))
-        self.mission_clock = MissionClock(config.mission_epoch_unix_s)
-        self.frame = GeoFrame(scenario.origin)
-        """The scenario's NED frame from the vehicle's local one (companion.vehicle.geo_frame)."""
-        self.launch = LaunchGate(scenario.launch.min_height_m, scenario.wind.velocity_ned_mps)
-        self._start_z_m = float(scenario.uavs[k - 1].start_position_ned_m[2])
-        """The take-off's altitude: this UAV's start position's z (companion.vehicle.launch)."""
+        self.feed = TelemetryFeed(scenario, k, self.sensor, m, config.link_timeout_s,
+                                  config.mission_epoch_unix_s)
+        """The tick, the mission time, the frame, the launch and the density from the
+        vehicle's telemetry (companion.telemetry_feed)."""
         self._tick_wall: tuple[float, int] | None = None
         """The newest tick's (wall time, mission ms): a device reading's stamp is taken from it."""
         self._measured_gradient = scenario.guidance.gradient == "measured"
@@ -206,9 +133,8 @@ class CompanionCore:
         self._epoch = 0
         self._flying = False
         self._stopping = False
-        self._last_t_s = 0.0
-        self._last_good: tuple[int, tuple[float, float, float], float] | None = None
-        """The last finite setpoint sent: (its time_boot_ms, rates, throttle)."""
+        self.last_t_s = 0.0
+        self._finite = FiniteSetpoints(1000.0 * scenario.vehicle.setpoint_timeout_s)
         self._last_setpoint = None
         """The last SET_ATTITUDE_TARGET sent: the answer to its tick if that tick comes again."""
         self._unfinished: float | None = None
@@ -219,19 +145,6 @@ class CompanionCore:
         self._status_at = self._vehicle_deadline = self._hold_deadline = inf
         self._keeps_signing = config.signing_state_path is not None
         self._keep_signing_at = 0.0 if self._keeps_signing else inf
-
-    def _signing(self, link_id: int, unix_time_s: float,
-                 kept: SigningState | None) -> SigningConfig | None:
-        """Everything in must be signed; the timestamp starts from the larger of the clock
-        and the kept one, and the kept streams' older frames are replays."""
-        key = self.config.signing_key
-        if key is None:
-            return None
-        start = signing_timestamp(unix_time_s)
-        if kept is None:
-            return SigningConfig(key, link_id=link_id, initial_timestamp=start)
-        return SigningConfig(key, link_id=link_id, initial_timestamp=max(start, kept.timestamp),
-                             streams=kept.streams)
 
     def signing_state(self) -> SigningState | None:
         """Both links' signing state in one (None without a key)."""
@@ -315,8 +228,8 @@ class CompanionCore:
                 self._to_vehicle(*msgs)
         if now_s >= self._status_at:
             self._status_at = now_s + STATUS_PERIOD_S
-            self._check_rates()
-            logger.info("status: %s", self.status_line())
+            check_rates(self.feed.assembler.rates, self.config.scenario.run.rate_hz)
+            logger.info("status: %s", status_line(self))
         if now_s >= self._keep_signing_at:
             self._keep_signing(now_s)
         if now_s >= self._hold_deadline:
@@ -362,19 +275,14 @@ class CompanionCore:
         if supervisor.link_epoch != self._epoch:  # (re)connected: telemetry starts afresh
             self._epoch = supervisor.link_epoch
             self._vehicle_deadline = math.inf
-            self.assembler.reset()
-            self.sensor.reset()
-            self.mission_clock.reset()
-            self.frame.reset()
-            self.launch.reset()
-            self.assembler.offset_ms = self.mission_clock.offset_ms or 0
+            self.feed.reset()
             self._tick_wall = None
             self._last_setpoint = None
             self._send_heartbeat()  # the vehicle learns of its companion at once
         kind = msg.get_type()
         if kind == "COMMAND_LONG" or kind == "COMMAND_INT":
             self._finish_tick(now_s)
-            replies = self.commands.handle(msg, self.node, self._last_t_s)
+            replies = self.commands.handle(msg, self.node, self.last_t_s)
             if replies:
                 self._to_vehicle(*replies)
             self._keep_signing(now_s)  # a replay of this command is refused after a restart
@@ -389,21 +297,9 @@ class CompanionCore:
             self.counters.answered_again += 1
             self._to_vehicle(self._last_setpoint)
             return
-        if kind == "NAMED_VALUE_FLOAT":
-            self.sensor.add(self.sensor.source.on_message(msg, self.assembler.offset_ms))
+        if kind not in TELEMETRY_KINDS:
             return
-        if kind == "SYSTEM_TIME":
-            if self.mission_clock.on_system_time(msg):
-                self.assembler.offset_ms = self.mission_clock.offset_ms
-            return
-        if kind in FRAME_KINDS:
-            self.frame.on_message(msg)
-            if kind != "LOCAL_POSITION_NED":
-                return
-        if kind in LAUNCH_KINDS:
-            self.launch.on_message(msg, self.mavlink)
-            return
-        sample = self.assembler.add(msg, now_s)
+        sample = self.feed.add(kind, msg, now_s)
         if sample is not None and supervisor.link_up:
             self._tick(sample, now_s)
 
@@ -418,15 +314,17 @@ class CompanionCore:
         self._finish_tick(now_s)
         self.supervisor.note_telemetry(now_s)
         self._hear_at = math.inf  # the tick hears the bus itself
-        if not self.frame.known:  # no shared frame yet: level, the speed held
+        feed = self.feed
+        if not feed.frame.known:  # no shared frame yet: level, the speed held
             self.supervisor.airborne = False
             self.supervisor.airborne_why = "the vehicle's position in the scenario's frame unknown"
             self._setpoint(sample, (0.0, 0.0, 0.0),
                            neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
-        sample = replace(sample, pos_ned_m=self.frame.to_scenario(sample.pos_ned_m))
-        self._check_airborne(sample)
-        if not self.mission_clock.known:  # no mission time yet: level, the speed held
+        sample = replace(sample, pos_ned_m=feed.frame.to_scenario(sample.pos_ned_m))
+        feed.check_airborne(sample, self.supervisor,
+                            (self.supervisor.params or self.config.scenario.vehicle).v_min_mps)
+        if not feed.mission_clock.known:  # no mission time yet: level, the speed held
             self._setpoint(sample, (0.0, 0.0, 0.0),
                            neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps))
             return
@@ -435,11 +333,11 @@ class CompanionCore:
         sensor.add(sensor.source.on_tick(sample))
         sample = replace(sample, density=sensor.for_tick(sample.t_ms))
         self.supervisor.sensor_stale = sensor.stale and self._measured_gradient and self._alone()
-        if self.node is not None and sample.t_s < self._last_t_s:
+        if self.node is not None and sample.t_s < self.last_t_s:
             logger.warning("vehicle time went back from %.2f s to %.2f s: it restarted; "
-                           "starting afresh", self._last_t_s, sample.t_s)
+                           "starting afresh", self.last_t_s, sample.t_s)
             self.node = None
-        self._last_t_s = sample.t_s
+        self.last_t_s = sample.t_s
         params = self.supervisor.params
         if self.node is None and params is not None and self.supervisor.airborne \
                 and not self._encoder_refused():
@@ -453,53 +351,27 @@ class CompanionCore:
         members, groups = self.inbox.take()
         if self.node is None:  # no vehicle parameters yet, or not airborne: level, speed held on
             # the scenario's model
-            throttle = neutral_throttle(sample, self._fallback_speed_loop, self._wind_ned_mps)
-            self._setpoint(sample, (0.0, 0.0, 0.0), throttle)
+            self._setpoint(sample, (0.0, 0.0, 0.0), self._neutral_throttle(sample))
             return
         if sample.airspeed_mps(self._wind_ned_mps) < 0.5 * self.node.params.limits.v_min_mps:
             # below the stall floor (on the ground, or a forged tick): Eq. (33)'s B is singular
             # at V = 0, the laws cannot fly it; level, the speed held, and the node skips it
             self.counters.below_stall += 1
-            self._setpoint(sample, (0.0, 0.0, 0.0),
-                           neutral_throttle(sample, self.node.params.speed_loop, self._wind_ned_mps))
+            self._setpoint(sample, (0.0, 0.0, 0.0), self._neutral_throttle(sample))
             return
         rates, throttle = self.node.fly(sample, members, groups)
         self._setpoint(sample, rates, throttle)
         self._unfinished = now_s
         self._finish_at = now_s + self.timing.defer_s
 
-    def _check_airborne(self, sample: VehicleSample) -> None:
-        """Whether the vehicle may be taken (companion.vehicle.launch), for the supervisor."""
-        s, m = self.supervisor, self.mavlink
-        v_min = (s.params or self.config.scenario.vehicle).v_min_mps
-        s.airborne = self.launch.airborne(sample, self.frame, v_min, m)
-        if not s.airborne:
-            s.airborne_why = self.launch.why_not(v_min)
-            if s.takeoff:
-                alt, home = takeoff_alt_amsl(self._start_z_m, self.frame), self.frame.home
-                s.takeoff_msgs = [] if alt is None else s.flavour.takeoff_messages(
-                    alt, None if home is None else home.alt_amsl_m)
-
     def _setpoint(self, sample: VehicleSample, rates, throttle: float) -> None:
-        """The setpoint for this tick; one with a non-finite value never goes out: the last
-        good one does while it is younger than the vehicle's setpoint timeout, else the
-        neutral one (level, the speed held), counted and logged."""
-        rates = tuple(float(r) for r in rates)
-        throttle = float(throttle)
-        if all(map(math.isfinite, rates)) and math.isfinite(throttle):
-            self._last_good = (sample.stamp_ms, rates, throttle)
-        else:
+        """The setpoint for this tick; one with a non-finite value never goes out
+        (companion.finite_setpoint), counted and logged."""
+        rates, throttle, instead = self._finite.choose(sample.stamp_ms, rates, throttle,
+                                                       lambda: self._neutral_throttle(sample))
+        if instead is not None:
             c = self.counters
             c.nonfinite_setpoints += 1
-            good = self._last_good
-            timeout_ms = 1000.0 * self.config.scenario.vehicle.setpoint_timeout_s
-            if good is not None and sample.stamp_ms - good[0] <= timeout_ms:
-                rates, throttle, instead = good[1], good[2], "the last good one"
-            else:
-                speed_loop = (self.node.params.speed_loop if self.node is not None
-                              else self._fallback_speed_loop)
-                rates, throttle = (0.0, 0.0, 0.0), neutral_throttle(sample, speed_loop, self._wind_ned_mps)
-                instead = "the neutral one"
             if c.nonfinite_setpoints & (c.nonfinite_setpoints - 1) == 0:  # 1, 2, 4, ...: logged
                 logger.warning("non-finite setpoint at t = %.2f s (%d so far): %s sent instead",
                                sample.t_s, c.nonfinite_setpoints, instead)
@@ -507,6 +379,12 @@ class CompanionCore:
                                                                sample.q_wxyz, sample.vel_ned_mps)
         self._to_vehicle(self._last_setpoint)
         self.supervisor.note_setpoint()
+
+    def _neutral_throttle(self, sample: VehicleSample) -> float:
+        """Level, the speed held: on the vehicle's speed loop once the node knows it, else on
+        the scenario's model."""
+        speed_loop = self.node.params.speed_loop if self.node is not None else self._fallback_speed_loop
+        return neutral_throttle(sample, speed_loop, self._wind_ned_mps)
 
     def _finish_tick(self, now_s: float) -> None:
         """The second half of the last tick, if it has not run yet."""
@@ -516,11 +394,9 @@ class CompanionCore:
         self._finish_at = math.inf
         out = self.node.finish()
         m = self.mavlink
-        bus_msgs = []
-        for b in out.broadcasts:
-            bus_msgs += encode_group(m, b)
-        if out.member.finite and all(b.finite for b in out.broadcasts):
-            data = self.inbox.codec.encode_all([encode_member(m, out.member)] + bus_msgs)
+        bus_msgs = encode_tick(m, out.member, out.broadcasts)
+        if bus_msgs is not None:
+            data = self.inbox.codec.encode_all(bus_msgs)
             self._out += [ToBus(data, peer) for peer in self._targets]
         else:
             self.counters.nonfinite_bus_states += 1
@@ -544,7 +420,7 @@ class CompanionCore:
         """The bus, heard by the node for the coming tick (its time: one period on)."""
         members, groups = self.inbox.take()
         if self.node is not None:
-            t_next_ms = int(round(self._last_t_s * 1000.0)) + self.timing.period_ms
+            t_next_ms = int(round(self.last_t_s * 1000.0)) + self.timing.period_ms
             self.node.hear(members, groups, t_next_ms / 1000.0)
 
     # ------------------------------------------------------------------ the slow path
@@ -579,51 +455,9 @@ class CompanionCore:
         return len(n.group.members) == 1
 
     def status_line(self) -> str:
-        c, n, i = self.counters, self.node, self.inbox
-        link, bus = self.link_counters, self.bus_counters
-        neighbours = "" if n is None else (
-            f"; neighbours late {n.neighbours.late} foreign {n.neighbours.foreign} non-finite "
-            f"{n.neighbours.non_finite} implausible {n.neighbours.implausible}, bad broadcasts "
-            f"{n.bad_broadcasts}")
-        return (f"stage {self.supervisor.stage.name}, t {self._last_t_s:.1f} s, ticks {c.ticks}, "
-                f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "
-                f"{link.unsent} foreign source {link.foreign_source} drops [{self.codec.counters}]; "
-                f"telemetry [{self.assembler.counters}] foreign {c.foreign_telemetry}, asked for "
-                f"again {self.supervisor.telemetry_requests}, {self._rates_text()}; sensor "
-                f"[{self.sensor.counters}]{' STALE' if self.sensor.stale else ''}; non-finite setpoints "
-                f"{c.nonfinite_setpoints} bus states {c.nonfinite_bus_states}, below stall "
-                f"{c.below_stall}, answered again {c.answered_again}; bus in "
-                f"{i.counters.datagrams_in} (own echoes {i.counters.own_echoes}) out "
-                f"{bus.datagrams_out} send errors {bus.send_errors} drops [{i.codec.counters}] "
-                f"incomplete {i.decoder.incomplete}" + neighbours)
-
-    def _check_rates(self) -> None:
-        """The rates asked for (SET_MESSAGE_INTERVAL), checked against the stamps: a stream
-        slower than RATE_TOLERANCE times its interval is logged (the laws then step at the
-        position's own rate, the attitude bound widens with the attitude's)."""
-        asked_ms = 1000.0 / self.config.scenario.run.rate_hz
-        for kind in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
-            ms = self.assembler.rates.interval_ms(kind)
-            if ms is not None and ms > RATE_TOLERANCE * asked_ms:
-                logger.warning("the vehicle streams %s at %.1f Hz, %g Hz asked for", kind,
-                               1000.0 / ms, self.config.scenario.run.rate_hz)
-
-    def _rates_text(self) -> str:
-        rates = self.assembler.rates
-        parts = []
-        for kind, name in (("ATTITUDE_QUATERNION", "attitude"), ("LOCAL_POSITION_NED", "position")):
-            ms = rates.interval_ms(kind)
-            parts.append(f"{name} {1000.0 / ms:.1f} Hz" if ms else f"{name} -")
-        return "rates " + ", ".join(parts) + f" (asked {self.config.scenario.run.rate_hz:g} Hz)"
+        return status_line(self)
 
 
-FRAME_KINDS = frozenset({"HOME_POSITION", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"})
-"""What the shared frame is learnt from (companion.vehicle.geo_frame)."""
-LAUNCH_KINDS = frozenset({"EXTENDED_SYS_STATE", "VFR_HUD"})
-"""What says whether the vehicle is airborne (companion.vehicle.launch)."""
-TELEMETRY_KINDS = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT",
-                             "SYSTEM_TIME"}) | FRAME_KINDS | LAUNCH_KINDS
-"""What the tick, the density and the mission time come from: only the autopilot's count."""
 REPEAT_KIND = "LOCAL_POSITION_NED"
 """The message of a tick that, arriving again with an answered tick's stamp, is answered again
 (the one that closes a tick; one answer per resent tick)."""

@@ -17,10 +17,11 @@ from cloudtrack.mavio.codec import MavCodec, signing_timestamp
 from cloudtrack.mavio.dialects import load
 from cloudtrack.wire import HANDOFF_COMMAND
 from companion.config import build_config
-from companion.core import (DEFER_FRACTION, HEARTBEAT_PERIOD_S, HOLD_WAIT_S, POLL_PERIOD_S,
-                            SIGNING_KEEP_PERIOD_S, STATUS_PERIOD_S, CompanionCore, KeepSigningState,
-                            ToBus, ToVehicle, VehicleUnreachable)
+from companion.core import (HEARTBEAT_PERIOD_S, HOLD_WAIT_S, POLL_PERIOD_S, SIGNING_KEEP_PERIOD_S,
+                            STATUS_PERIOD_S, CompanionCore, VehicleUnreachable)
 from companion.swarm.wire import BusDecoder, encode_member
+from companion.timing import DEFER_FRACTION
+from companion.transmit import KeepSigningState, ToBus, ToVehicle
 from companion.vehicle.params import REQUESTED_PARAMS
 from companion.vehicle.supervisor import Stage
 
@@ -164,7 +165,7 @@ def test_answers_each_tick_with_a_setpoint_stamped_with_the_ticks_time_even_befo
     assert not b.of("SET_ATTITUDE_TARGET")
     b.send(*tick(100))
     assert [m.time_boot_ms for m in b.of("SET_ATTITUDE_TARGET")] == [100]
-    assert b.core.assembler.counters.ticks == 4
+    assert b.core.feed.assembler.counters.ticks == 4
 
 
 def test_before_the_vehicle_is_heard_telemetry_is_not_answered_and_it_must_be_heard_in_time():
