@@ -120,7 +120,11 @@ class UavNode:
     """What `fly` computed, for `finish`."""
     unsafe_events: int = 0
     """Onsets of `TickOutput.unsafe` so far."""
+    filter_ticks: int = 0
+    """Ticks at which the safety filter changed Eq. (40)'s command (the offline simulation's
+    safety_active_ticks); each onset and end of a run of them is logged."""
     _unsafe: bool = False
+    _filtering_since_s: float | None = None
     _obstacle_ids: tuple[int, ...] = ()
     """The system ids of the rows of the obstacles of the last command."""
     _offsets: dict[bool, tuple[float, float, float]] = field(init=False)
@@ -259,7 +263,20 @@ class UavNode:
 
     def _check_unsafe(self, cmd: FollowerCommand | None, t_s: float, log: list[str],
                       texts: list[str]) -> bool:
-        """Whether the safety filter flew the least-bad command; its onset counted and told."""
+        """Whether the safety filter flew the least-bad command; its onset counted and told.
+        The filter's acting at all is counted and its runs logged (what a real vehicle's flight
+        is read for afterwards: a command that is not Eq. (40)'s)."""
+        active = cmd is not None and cmd.safety is not None and bool(cmd.safety.active[0])
+        if active:
+            self.filter_ticks += 1
+            if self._filtering_since_s is None:
+                self._filtering_since_s = t_s
+                log.append(f"safety filter: Eq. (40)'s command changed at t = {t_s:.2f} s "
+                           f"(closest predicted {float(cmd.safety.closest_m[0]):.1f} m)")
+        elif self._filtering_since_s is not None:
+            log.append(f"safety filter: Eq. (40) flown again at t = {t_s:.2f} s, after "
+                       f"{t_s - self._filtering_since_s:.2f} s")
+            self._filtering_since_s = None
         unsafe = cmd is not None and cmd.safety is not None and bool(cmd.safety.unsafe[0])
         if unsafe and not self._unsafe:
             self.unsafe_events += 1

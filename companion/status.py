@@ -26,7 +26,7 @@ def status_line(core: "CompanionCore") -> str:
     neighbours = "" if n is None else (
         f"; neighbours late {n.neighbours.late} foreign {n.neighbours.foreign} non-finite "
         f"{n.neighbours.non_finite} implausible {n.neighbours.implausible}, bad broadcasts "
-        f"{n.bad_broadcasts}")
+        f"{n.bad_broadcasts}; safety filter ticks {n.filter_ticks} unsafe {n.unsafe_events}")
     rate_hz = core.config.scenario.run.rate_hz
     return (f"stage {core.supervisor.stage.name}, t {core.last_t_s:.1f} s, ticks {c.ticks}, "
             f"overruns {c.overruns}; vehicle link in {link.received} out {link.sent} unsent "

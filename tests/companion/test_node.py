@@ -249,6 +249,20 @@ def test_a_node_that_cannot_keep_d_s_flies_the_least_bad_command_and_says_so_onc
         assert len(events) == swarm.nodes[k].unsafe_events >= 1
         assert events[0].uav == k and events[0].neighbour == other and events[0].closest_m < 10.0
         assert any(line.startswith("unsafe:") for o in outs for line in o.log)
+        # and counted every tick its filter changed Eq. (40)'s command, logging when it began
+        acting = [line for o in outs for line in o.log if line.startswith("safety filter:")]
+        assert swarm.nodes[k].filter_ticks >= swarm.nodes[k].unsafe_events
+        assert acting and "command changed" in acting[0]
+
+
+def test_a_node_whose_filter_never_acts_counts_and_logs_nothing_of_it():
+    # Given the paper's triangle flying its formation (no pair at risk)
+    swarm = Swarm(TRIO, leader_timeout_s=0.1)
+    swarm.run_until(5.0)
+    # Then no node's filter changed a command, and none said so
+    for k in (1, 2, 3):
+        assert swarm.nodes[k].filter_ticks == 0
+        assert not any(line.startswith("safety filter:") for o in swarm.outputs[k] for line in o.log)
 
 
 def test_a_hold_event_is_sent_again_every_repeat_period_until_all_its_copies_are_out():
