@@ -515,13 +515,30 @@ def estimate_gradient_patch_adaptive(window: SampleWindow, query_w: np.ndarray, 
                                      sample_var: np.ndarray | None = None) -> GradientEstimate:
     """`estimate_gradient_patch` over `levels` (FitSettings.patch_levels), chosen as
     `estimate_gradient_adaptive` chooses; the patch's own width where the samples tell it
-    (`width_z` = settings.target_snr)."""
+    (`width_z` = settings.target_snr).
+
+    The width is the patch's, the same in every window, and the longest window (the most arc,
+    the most samples) tells it best: where that window fits it, a shorter window that cannot
+    takes it instead of sigma_m (the prior, the mean of the patches found so far). With the
+    prior the wrong curvature k_p - k times a slot's |d|^2 offsets the slot's log-density:
+    a pair's (-20, -20) slot has |d|^2 = 800 m^2, and a prior of 116 m for a 236 m patch
+    offsets it by 0.045, the radial slope's whole size over the slots' 20 m at r_d / 2; the
+    short window that stood clear first turned the gradient by ~20 deg, and the pair circled
+    that patch at half r_d without converging (robustness seed 3, worlds 4 and 6;
+    tests/control/test_estimation.py)."""
+    width_z = settings.target_snr
+    if len(levels) > 1:
+        longest = levels[-1]
+        _, fitted_m = _patch_observer(window, query_w, t_s, sigma_m, longest.window_s,
+                                      longest.bandwidth_m, settings.min_extent_m,
+                                      settings.rcond, sample_var, width_z)
+        if fitted_m is not None:
+            sigma_m = fitted_m
     best = None
     for level in levels:
-        est = estimate_gradient_patch(window, query_w, t_s, sigma_m, max_age_s=level.window_s,
-                                      bandwidth_m=level.bandwidth_m,
-                                      min_extent_m=settings.min_extent_m, rcond=settings.rcond,
-                                      sample_var=sample_var, width_z=settings.target_snr)
+        est, _ = _patch_observer(window, query_w, t_s, sigma_m, level.window_s,
+                                 level.bandwidth_m, settings.min_extent_m, settings.rcond,
+                                 sample_var, width_z)
         if est.snr >= settings.target_snr:
             return est
         if best is None or est.snr > best.snr:
@@ -570,6 +587,15 @@ def estimate_gradient_patch(
     stands width_z standard errors clear of zero (the width known to 1 / (2 width_z)), else
     sigma_m is used. Same pair, width fitted: 242-248 m, the gradient within 1 deg, snr ~20
     (37 with the width known)."""
+    return _patch_observer(window, query_w, t_s, sigma_m, max_age_s, bandwidth_m,
+                           min_extent_m, rcond, sample_var, width_z)[0]
+
+
+def _patch_observer(window: SampleWindow, query_w: np.ndarray, t_s: float, sigma_m: float,
+                    max_age_s: float, bandwidth_m: float, min_extent_m: float, rcond: float,
+                    sample_var: np.ndarray | None, width_z: float | None
+                    ) -> tuple[GradientEstimate, float | None]:
+    """`estimate_gradient_patch` and the width it fitted (None: it took sigma_m)."""
     if not sigma_m > 0.0:
         raise ValueError(f"sigma_m must be > 0, got {sigma_m!r}")
     d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
@@ -583,19 +609,20 @@ def estimate_gradient_patch(
     w = w[pos] * y**2 / var
     E = _spanned(d, w, min_extent_m)
     if E is None:
-        return _unknown(int(y.shape[0]))
+        return _unknown(int(y.shape[0])), None
     k = E.shape[1]
     u = (d @ E) / bandwidth_m
     r2 = np.einsum("ij,ij->i", d, d)
     Phi = np.empty((u.shape[0], 2 + k))
     Phi[:, 0] = 1.0
     Phi[:, 1:1 + k] = u
-    fitted = None
+    fitted, width_m = None, None
     if width_z is not None:
         Phi[:, 1 + k] = -r2 / bandwidth_m**2
         theta, cov, Vt_null = _weighted_fit(Phi, np.log(y), w, var / y**2, rcond, known)
         if Vt_null.size == 0 and theta[-1] > width_z * math.sqrt(cov[-1, -1]):
             fitted = theta[:-1], cov[:-1, :-1], Vt_null[:, :-1]
+            width_m = bandwidth_m / math.sqrt(float(theta[-1]))  # kappa = 1 / sigma^2
     if fitted is None:
         fitted = _weighted_fit(Phi[:, :1 + k], np.log(y) + r2 / sigma_m**2, w, var / y**2,
                                rcond, known)
@@ -603,4 +630,4 @@ def estimate_gradient_patch(
     P = float(np.exp(theta[0]))
     g = slice(1, 1 + k)
     return _estimate(P * theta[g] / bandwidth_m, P**2 * cov[g, g] / bandwidth_m**2, E,
-                     Vt_null[:, g], int(y.shape[0]), P)
+                     Vt_null[:, g], int(y.shape[0]), P), width_m

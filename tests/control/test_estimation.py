@@ -397,3 +397,45 @@ def test_one_uav_on_its_circle_keeps_the_prior_width_it_cannot_fit():
     either = estimate_gradient_patch_adaptive(window, leader.pos_w_m, leader.t_s, 150.0,
                                               SETTINGS, (LONE,))
     np.testing.assert_allclose(either.grad_w, prior.grad_w, rtol=1e-9)
+
+
+def _pair_circling(radius_m, sigma_m, noise, rng, r_d=119.8, speed=20.05, narrowest_m=91.44):
+    """A pair, slots (0, 0) and (-20, -20), circling a patch of width sigma_m at radius_m:
+    robustness seed 3's world 6 after its fourth hand-off (r_d 119.8 m, V 20 m/s, the
+    narrowest patch 91 m, 1 % noise), whose fifth patch is 236 m wide; its observer's windows."""
+    field = GaussianField(np.zeros((1, 3)), np.array([100.0]), np.array([sigma_m]))
+    slots = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0]])
+    settings = FitSettings.derive(narrowest_m, r_d, speed, np.vstack([slots, [[-20, 20, 0], [-40, 0, 0]]]), 4.0)
+    levels = settings.patch_levels(slots)
+    t_end = settings.max_window_s
+    window = empty_window(t_end, 10_000)
+    for t in np.arange(0.0, t_end + 1e-9, 0.04):
+        th = speed * (t - t_end) / radius_m  # anticlockwise, the centre on the left: slot y is outwards
+        out = np.array([math.cos(th), math.sin(th), 0.0])
+        along = np.array([-math.sin(th), math.cos(th), 0.0])
+        pos = radius_m * out + slots[:, :1] * along + slots[:, 1:2] * out
+        window = add_samples(window, t, pos, noise.read(field.density(pos), rng))
+    query = radius_m * np.array([1.0, 0.0, 0.0])
+    return window, query, t_end, settings, levels, field.gradient(query)
+
+
+@pytest.mark.parametrize("radius_m", [60.0, 119.8])
+def test_a_pair_takes_the_width_its_longest_window_fits_where_a_short_one_cannot(radius_m):
+    """A pair's short windows cannot fit the patch's width (too little arc), its longest can.
+    The width is the patch's, the same in every window: with the prior's (the mean of the
+    patches found so far, 116 m, for a 236 m patch) the wrong curvature times the slot's
+    |d|^2 = 800 m^2 offsets its log-density by ~0.05, the radial slope's whole size at r_d / 2,
+    and the short window that stood clear first turned the gradient by ~20 deg (seed 3's
+    worlds 4 and 6: the pair circled the wide patch at half r_d for 500 s without converging).
+    Taking the width the longest window fits, the bearing scatters by ~1 / snr rad."""
+    from cloudtrack.sensor import SensorNoise
+    from companion.control.estimation import estimate_gradient_patch_adaptive
+
+    noise = SensorNoise("gaussian", 0.54)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        window, q, t, settings, levels, g = _pair_circling(radius_m, 235.7, noise, rng)
+        var = noise.variance(window.value)
+        est = estimate_gradient_patch_adaptive(window, q, t, 116.0, settings, levels, var)
+        assert est.significant(4.0)
+        assert _bearing_err_deg(est.grad_w, g) < math.degrees(3.0 / est.snr)
