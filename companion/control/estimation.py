@@ -262,12 +262,14 @@ class GradientEstimate:
     """(3,) gradient of the density at the query, wind axes, density units per m."""
     stderr_w: np.ndarray
     """(3,) standard error of each component of grad_w; inf where the samples cannot tell (the
-    vertical too, when it is not observed)."""
+    vertical too, when it is not observed and no weave's lock-in gives it)."""
     n_samples: int
     """Samples that entered the fit (0 for the oracle)."""
     vertical_observable: bool
-    """False when the samples do not fix g_z: it is reported 0 and grad_w[:2] is the horizontal
-    gradient solved under g_z = 0 (module docstring)."""
+    """False when the samples' geometry does not fix g_z: grad_w[:2] is the horizontal gradient
+    solved under g_z = 0 (module docstring), and g_z is 0 with an infinite standard error, or
+    the lock-in's estimate over a weave of the leader's altitude with its standard error
+    (companion.control.weave); `snr` counts the horizontal components only."""
     density: float = math.nan
     """The fitted density at the query (the oracle's exact value)."""
 

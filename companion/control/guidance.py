@@ -125,11 +125,14 @@ def leader_step(
 
 
 def track_gradient(
-    leader: LeaderState, grad_w: np.ndarray, params: GuidanceConfig, dt_s: float
+    leader: LeaderState, grad_w: np.ndarray, params: GuidanceConfig, dt_s: float,
+    gamma_bias_rad: float = 0.0,
 ) -> LeaderState:
-    """One step of gradient following into the holding circle: (25)-(26) -> (13), (14) -> (15)."""
+    """One step of gradient following into the holding circle: (25)-(26) -> (13), (14) -> (15).
+    gamma_bias_rad: added to Eq. (26)'s gamma_d (a flat formation's altitude weave,
+    companion.control.weave)."""
     lam, gamma_d = los_angles(grad_w)
-    gamma_d = min(max(gamma_d, -params.gamma_max_rad), params.gamma_max_rad)
+    gamma_d = min(max(gamma_d + gamma_bias_rad, -params.gamma_max_rad), params.gamma_max_rad)
     a_chi = a_chi_circle(leader.chi, lam, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps
@@ -137,10 +140,12 @@ def track_gradient(
 
 
 def fly_heading(
-    leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceConfig, dt_s: float
+    leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceConfig, dt_s: float,
+    gamma_bias_rad: float = 0.0,
 ) -> LeaderState:
-    """One step towards a commanded heading and flight-path angle: (12), (14) -> (15)."""
-    gamma_d = min(max(float(gamma_d), -params.gamma_max_rad), params.gamma_max_rad)
+    """One step towards a commanded heading and flight-path angle: (12), (14) -> (15);
+    gamma_bias_rad as in `track_gradient`."""
+    gamma_d = min(max(float(gamma_d) + gamma_bias_rad, -params.gamma_max_rad), params.gamma_max_rad)
     a_chi = a_chi_heading(leader.chi, chi_d, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps

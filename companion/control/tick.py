@@ -51,6 +51,7 @@ from companion.control.frames import WindFrame, flight_path_angle
 from companion.control.leader import LeaderState
 from companion.control.safety import Rings, SafetyParams, SafetyResult, filter_acceleration
 from companion.control.safety.roundabout import route_around_rings
+from companion.control.weave import VerticalWeave, lockin, weaves, with_vertical
 from companion.control.speed_loop import (
     SpeedLoopParams,
     SpeedLoopState,
@@ -95,6 +96,9 @@ class ControlParams:
     """Windows and bandwidths of the measured gradient (estimation.FitSettings.derive)."""
     safety: SafetyParams | None = None
     """The safety filter's constants; None: Eq. (40) alone."""
+    weave: VerticalWeave | None = None
+    """The altitude weave and lock-in of groups whose slots cannot see g_z (weave.py); None:
+    no weave (the oracle, which knows g_z)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario,
@@ -128,6 +132,11 @@ class ControlParams:
             sensor=SensorNoise.from_config(scenario.sensor),
             fit=fit,
             safety=SafetyParams.derive(d_s, vehicle, speed_loop, dt_s) if d_s > 0 else None,
+            weave=None if oracle else VerticalWeave.derive(
+                float(scenario.guidance.speed_mps), float(scenario.guidance.holding_radius_m),
+                float(scenario.guidance.L2_m), float(scenario.guidance.T_gamma_s),
+                min(float(m.sigma_m) for m in scenario.field.maxima), float(scenario.run.rate_hz),
+                float(scenario.mission.converge_tol_m), float(scenario.guidance.significance)),
         )
 
     def group_fit(self, members: tuple[int, ...]) -> "GroupFit":
@@ -138,8 +147,10 @@ class ControlParams:
         if fit is None:
             ids = np.asarray(members)
             offsets = self.offsets_l_m[ids - 1]
-            fit = cache[members] = GroupFit(ids[self.fit.fitted_slots(offsets)],
-                                            self.fit.patch_levels(offsets))
+            fitted = self.fit.fitted_slots(offsets)
+            fit = cache[members] = GroupFit(ids[fitted], self.fit.patch_levels(offsets),
+                                            self.weave is not None
+                                            and weaves(offsets[fitted], self.fit.min_extent_m))
         return fit
 
     @cached_property
@@ -180,6 +191,9 @@ class GroupFit:
     """The UAV ids whose samples enter the fit (FitSettings.fitted_slots)."""
     patch_levels: tuple[FitLevel, ...]
     """Remark 5's observer's windows for the group's slots (FitSettings.patch_levels)."""
+    weaves: bool = False
+    """The fitted slots span fewer than three altitudes: the leader weaves its altitude and the
+    lock-in gives g_z (weave.py)."""
 
     def samples(self, uav_id: np.ndarray) -> np.ndarray:
         """(K,) bool: which of a window's samples (their UAV ids) are the fitted UAVs'."""
@@ -196,7 +210,7 @@ class GroupFit:
 def sample_window(params: ControlParams, n_uav: int) -> SampleWindow:
     """An empty window for the samples of n_uav UAVs over the longest window a fit takes
     (params.fit.max_window_s) at the control rate."""
-    age = params.fit.max_window_s
+    age = max(params.fit.max_window_s, 0.0 if params.weave is None else params.weave.window_s)
     return empty_window(age, int(round(age / params.dt_s)) * n_uav + n_uav)
 
 
@@ -248,11 +262,42 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
                                                params.fit, fit.patch_levels, var)
         noise = math.sqrt(float(params.sensor.variance(est.density))) if math.isfinite(est.density) else math.inf
         if est.density > PATCH_MIN_DENSITY_SNR * noise:
-            return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
+            return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
+                                       group, cancel, leader.pos_w_m, params)
         # the log-density model holds only well above the noise; below it the density model
         # does, as far as the samples' spread (a weaving searcher's) lets it see
     est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
-    return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
+    return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
+                               group, cancel, leader.pos_w_m, params)
+
+
+def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
+              group: mission.GroupState, leader: LeaderState, fit: "GroupFit",
+              params: ControlParams) -> GradientEstimate:
+    """A weaving group's estimate with the lock-in's g_z (weave.py), carried to the leader's
+    altitude with the patch width prior's curvature; others' unchanged."""
+    if not fit.weaves or group.phase is mission.Phase.SEARCH:
+        return est
+    slope = lockin(own, leader.pos_w_m, leader.t_s, params.weave.window_s, var)
+    sigma = _patch_width_prior(group)
+    return with_vertical(est, slope, float(leader.pos_w_m[2]),
+                         params.weave.sigma_m if sigma is None else sigma)
+
+
+def weave_gamma_rad(group: mission.GroupState, grad: GradientEstimate, t_s: float,
+                    params: ControlParams) -> float:
+    """The flight-path angle a group's leader adds for its altitude weave at t_s: 0 for a group
+    that sees g_z or searches, else weave.VerticalWeave.gamma_rad at the amplitude the density
+    measured at the leader asks for."""
+    if params.weave is None or group.phase is mission.Phase.SEARCH:
+        return 0.0
+    fit = params.group_fit(group.members)
+    if not fit.weaves:
+        return 0.0
+    density = grad.density
+    var = float(params.sensor.variance(density)) if math.isfinite(density) else math.inf
+    amplitude = params.weave.amplitude_m(density, var, int(fit.fitted_ids.size))
+    return params.weave.gamma_rad(t_s, amplitude)
 
 
 def _with_cancel_stderr(est: GradientEstimate, group: mission.GroupState, cancel: GaussianField,
@@ -315,11 +360,12 @@ def group_tick(group: mission.GroupState, leader: LeaderState, formation_error_m
     obs = mission.GroupObservation(leader.t_s, leader, grad, density, formation_error_m, present)
     step = mission.step_group(group, obs, params.mission, handoff_request)
     command = mission.leader_command(step.groups[0], obs, params.mission)
+    bias = weave_gamma_rad(step.groups[0], grad, leader.t_s, params)
     if isinstance(command, mission.TrackGradient):
-        nxt = guidance.track_gradient(leader, command.grad_w, params.guidance, params.dt_s)
+        nxt = guidance.track_gradient(leader, command.grad_w, params.guidance, params.dt_s, bias)
     else:
         nxt = guidance.fly_heading(leader, command.chi_d_rad, command.gamma_d_rad,
-                                   params.guidance, params.dt_s)
+                                   params.guidance, params.dt_s, bias)
     return GroupTick(step, nxt, grad)
 
 

@@ -1,0 +1,231 @@
+"""The vertical gradient of a flat formation: an altitude weave of the virtual leader and a
+lock-in of the density against it (issue 10).
+
+A formation whose slots span fewer than three altitudes (the paper's triangle, a group of one
+or two) samples, at any instant, a horizontal plane or a line: the fit (estimation.py) sees the
+horizontal gradient only, and Eq. (26) keeps the leader at its altitude, so a maximum 50 m
+above or below is circled 50 m off. Over time it can see more: the leader weaves its altitude,
+
+    h_w(t) = A sin(omega t),
+
+and the density at every sample carries g_z times the altitude deviation. The lock-in
+(`lockin`) fits, over the group's samples of the last `window_s`, by weighted least squares with
+each sample's sensor variance,
+
+    P ~ c + g_x dx + g_y dy + 1/2 (H_xx dx^2 + 2 H_xy dx dy + H_yy dy^2) + g_z (z - z_bar),
+
+i.e. it demodulates the density residual after the horizontal quadratic fit against the
+measured altitude deviation (Frisch-Waugh: the coefficient of the last column is the regression
+of the one residual on the other). The samples' own altitudes enter, not the commanded weave,
+so the followers' lag or the speed loop's sag cost only amplitude, never bias. Its standard
+error comes from the variances: for N samples of noise sigma_n over whole periods,
+se(g_z) = sigma_n sqrt(2 / N) / A; where the model misfits (a straight approach over a window
+much longer than the quadratic holds) the residuals inflate it (`_last_coefficient`).
+
+Delay. g_z is the slope at the samples' mean altitude z_bar, half a window back. A climb loop
+closed on it through Eq. (26) (altitude time constant r_d / V = 5 s on the paper's circle)
+would oscillate on a 30 s delay. So the estimate is carried to the leader's altitude now with
+the vertical curvature of a Gaussian patch at its maximum's altitude, d^2 P / dz^2 = -2 P / sigma^2
+(Eq. 23), sigma the group's patch width prior: g_z(z_q) = g_z + H_zz (z_q - z_bar). Taking the
+narrowest sigma expected overstates |H_zz| and so only slows the climb.
+
+Noise. g_z below one standard error is shrunk to 0, above it by (1 - se^2 / g_z^2) (the
+positive-part James-Stein factor): noise alone then climbs the leader by less than one
+standard error of the maximum's altitude, and a clear slope passes almost unchanged.
+
+The weave (`VerticalWeave.derive`), its period, window and amplitude:
+- Period. On the holding circle the field at the samples varies with the circle's phase, at
+  omega_c = V / r_d and its harmonics; the horizontal quadratic removes harmonics 0-2 (linear and
+  quadratic in x, y on a circle), the misfit (cubic terms, of relative size (r_d / sigma)^3) is at
+  3 and above. A weave at omega = 3/2 omega_c over a window of two laps, 4 pi r_d / V (three
+  weave periods), is orthogonal to every harmonic of the circle, so neither the horizontal
+  columns nor the misfit take its signal. The paper's world: T = 20.9 s, window 62.8 s.
+- Amplitude. The maximum's altitude from the slope, z_m = z_bar + g_z sigma^2 / 2 P, has the
+  standard error e = (sigma^2 / 2 P) sigma_n sqrt(2 / N) / A. The weave is the smallest A for
+  which e = converge_tol / z (the mission's tolerance at its significance z: the altitude
+  known as well as the maximum's position must be), N = fitted UAVs x rate x window, sigma_n
+  and P at the leader's measured density, and no more than converge_tol (far out, where P is
+  small, the climb waits till the circle rather than weaving wide). The paper's triangle on its
+  80 m circle (P = 32, sigma_n = 0.5): 1.9 m; a holder alone: 3.3 m.
+- Command. The leader flies the flight-path angle gamma_d of Eq. (26) plus gamma_w(t) = Gamma
+  cos(omega t); Eq. (14) and (16)/(17) turn it into gamma through G(s) = k / (T_gamma s^2 + s + k),
+  k = 2 V / L2, and Eq. (26) on the circle pulls the altitude back at V / r_d: h / gamma_w =
+  V G / (s + V G / r_d) (`altitude_per_gamma_m`). Gamma = A / |that| at omega.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from companion.control.estimation import GradientEstimate, SampleWindow
+
+WEAVE_OVER_CIRCLE = 1.5
+"""omega / omega_c: the weave's angular frequency over the holding circle's V / r_d (module doc)."""
+WINDOW_LAPS = 2.0
+"""The lock-in window in laps of the holding circle: three weave periods."""
+MIN_LEVELS = 3
+"""A group whose fitted slots span this many altitudes sees g_z in its own fit (estimation.py)
+and does not weave."""
+_RCOND = 1e-12
+"""Relative eigenvalue of the (column-normalised) normal matrix below which a combination of
+coefficients counts as unobservable: a singular value 1e-6 of the largest."""
+
+
+@dataclass(frozen=True)
+class VerticalWeave:
+    """The weave and lock-in of a group (module doc: `derive`)."""
+
+    omega_rps: float
+    """Angular frequency of the altitude weave."""
+    window_s: float
+    """The lock-in takes the samples no older than this."""
+    altitude_per_gamma_m: float
+    """|h / gamma_w| at omega: metres of altitude weave per radian of commanded weave."""
+    target_se_m: float
+    """The standard error of the maximum's altitude the amplitude aims at."""
+    max_amplitude_m: float
+    sigma_m: float
+    """The patch width prior for the curvature (the narrowest expected)."""
+    samples_per_uav_s: float
+    """Samples per UAV and second (the control rate)."""
+
+    @classmethod
+    def derive(cls, speed_mps: float, holding_radius_m: float, L2_m: float, T_gamma_s: float,
+               sigma_m: float, rate_hz: float, converge_tol_m: float,
+               significance: float) -> "VerticalWeave":
+        if not all(x > 0 for x in (speed_mps, holding_radius_m, L2_m, T_gamma_s, sigma_m,
+                                   rate_hz, converge_tol_m, significance)):
+            raise ValueError("V, r_d, L2, T_gamma, sigma, rate, converge_tol and z must be > 0")
+        omega = WEAVE_OVER_CIRCLE * speed_mps / holding_radius_m
+        window = WINDOW_LAPS * 2.0 * math.pi * holding_radius_m / speed_mps
+        return cls(omega, window,
+                   altitude_per_gamma_m(omega, speed_mps, holding_radius_m, L2_m, T_gamma_s),
+                   converge_tol_m / significance, converge_tol_m, sigma_m, rate_hz)
+
+    def amplitude_m(self, density: float, noise_var: float, n_uav: int) -> float:
+        """A for a group of n_uav fitted UAVs at this measured density (module doc)."""
+        if not (density > 0.0 and math.isfinite(density)):
+            return self.max_amplitude_m
+        n = n_uav * self.samples_per_uav_s * self.window_s
+        a = (self.sigma_m**2 / (2.0 * density)) * math.sqrt(max(noise_var, 0.0) * 2.0 / n) \
+            / self.target_se_m
+        return min(a, self.max_amplitude_m)
+
+    def gamma_rad(self, t_s: float, amplitude_m: float) -> float:
+        """gamma_w(t): the flight-path angle added to Eq. (26)'s for an altitude weave of
+        amplitude_m."""
+        return amplitude_m / self.altitude_per_gamma_m * math.cos(self.omega_rps * t_s)
+
+
+def altitude_per_gamma_m(omega_rps: float, speed_mps: float, holding_radius_m: float,
+                         L2_m: float, T_gamma_s: float) -> float:
+    """|h / gamma_w| at omega: V G / (s + V G / r_d), G = k / (T_gamma s^2 + s + k), k = 2 V / L2
+    (module doc)."""
+    s = complex(0.0, omega_rps)
+    k = 2.0 * speed_mps / L2_m
+    G = k / (T_gamma_s * s * s + s + k)
+    return abs(speed_mps * G / (s + speed_mps * G / holding_radius_m))
+
+
+def weaves(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:
+    """True when slots (K, 3) span fewer than MIN_LEVELS altitudes (apart by min_extent_m or
+    more): their fit cannot see g_z, so their leader weaves."""
+    z = np.sort(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 2])
+    levels = 1 + int(np.count_nonzero(np.diff(z) >= min_extent_m))
+    return levels < MIN_LEVELS
+
+
+@dataclass(frozen=True)
+class VerticalSlope:
+    """The lock-in's dP/dz (wind axes, z down) at the samples' mean altitude."""
+
+    g_z: float
+    """Density units per m; 0 when not observed."""
+    stderr: float
+    """Its standard error; inf when the samples do not separate it."""
+    z_mean_m: float
+    """z_bar: the samples' weighted mean z, wind frame."""
+    density: float
+    """The fitted density at the query's horizontal position and z_bar."""
+    n_samples: int
+
+
+def lockin(window: SampleWindow, query_w: np.ndarray, t_s: float, window_s: float,
+           sample_var: np.ndarray) -> VerticalSlope:
+    """dP/dz from the window's samples no older than window_s at t_s (module doc); sample_var:
+    each sample's variance (the sensor's model)."""
+    q = np.asarray(query_w, dtype=float).reshape(3)
+    keep = slice(window.n_samples - int(np.count_nonzero((t_s - window.t_s) <= window_s)), None)
+    d = window.pos_w_m[keep] - q
+    y = window.value[keep]
+    var = np.asarray(sample_var, dtype=float)[keep]
+    n = int(y.shape[0])
+    if n < 8:
+        return VerticalSlope(0.0, math.inf, float(q[2]), math.nan, n)
+    w = 1.0 / var
+    z_bar = float(np.sum(w * d[:, 2]) / np.sum(w))
+    dx, dy = d[:, 0], d[:, 1]
+    scale = max(math.sqrt(float(np.max(dx * dx + dy * dy))), 1.0)
+    X = np.empty((7, n))  # the design's columns as rows: each written and read contiguously
+    X[0] = 1.0
+    np.multiply(dx, 1.0 / scale, out=X[1])
+    np.multiply(dy, 1.0 / scale, out=X[2])
+    np.multiply(X[1], X[1], out=X[3])
+    X[3] *= 0.5
+    np.multiply(X[1], X[2], out=X[4])
+    np.multiply(X[2], X[2], out=X[5])
+    X[5] *= 0.5
+    np.subtract(d[:, 2], z_bar, out=X[6])
+    g_z, se, c = _last_coefficient(X, y, w)
+    return VerticalSlope(g_z, se, z_bar + float(q[2]), c, n)
+
+
+def _last_coefficient(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
+    """(coefficient of the design's last column, its standard error, the first's) of the least
+    squares fit weighted by w = 1 / Var(y); X (p, n): the design's columns as rows. Through the
+    normal equations (X W X^T is 7 x 7: an SVD of the thousands of rows cost 12 ms a tick, this
+    a few tenths). Var(theta) = (X W X^T)^-1 s^2 with s^2 = max(1, chi^2 / (n - rank)): the
+    residuals only inflate the known variances, where the model misfits. A last column the
+    others can stand in for: standard error inf."""
+    Xw = X * w
+    A = Xw @ X.T
+    b = Xw @ y
+    norm = np.sqrt(np.diag(A))
+    if not np.all(norm > 0.0):
+        return 0.0, math.inf, math.nan
+    evals, evecs = np.linalg.eigh(A / np.outer(norm, norm))
+    ok = evals > _RCOND * evals[-1]
+    if np.any(np.abs(evecs[-1, ~ok]) > 1e-6):
+        return 0.0, math.inf, math.nan
+    inv = (evecs[:, ok] / evals[ok]) @ evecs[:, ok].T / np.outer(norm, norm)
+    theta = inv @ b
+    resid = y - theta @ X
+    dof = y.shape[0] - int(np.count_nonzero(ok))
+    if dof < 1:
+        return 0.0, math.inf, float(theta[0])
+    s2 = max(1.0, float(np.sum(w * resid * resid)) / dof)
+    return float(theta[-1]), math.sqrt(max(float(inv[-1, -1]) * s2, 0.0)), float(theta[0])
+
+
+def shrunk(g_z: float, stderr: float) -> float:
+    """g_z (1 - se^2 / g_z^2), 0 below one standard error (module doc)."""
+    if not (math.isfinite(stderr) and g_z * g_z > stderr * stderr):
+        return 0.0
+    return g_z * (1.0 - stderr * stderr / (g_z * g_z))
+
+
+def with_vertical(est: GradientEstimate, slope: VerticalSlope, query_z_m: float,
+                  sigma_m: float) -> GradientEstimate:
+    """The horizontal estimate with the lock-in's g_z carried to the query's altitude (module
+    doc) and its standard error; unchanged when the slope is not observed or the horizontal
+    gradient is unknown."""
+    if not (math.isfinite(slope.stderr) and np.all(np.isfinite(est.stderr_w[:2]))):
+        return est
+    density = slope.density if slope.density > 0.0 else 0.0
+    g_z = shrunk(slope.g_z, slope.stderr) - 2.0 * density / sigma_m**2 * (query_z_m - slope.z_mean_m)
+    grad = np.array([est.grad_w[0], est.grad_w[1], g_z])
+    stderr = np.array([est.stderr_w[0], est.stderr_w[1], slope.stderr])
+    return replace(est, grad_w=grad, stderr_w=stderr)
