@@ -314,7 +314,10 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
     window = add_estimate(group.window, t, group.estimate_w_m, amplitude, sigma,
                           estimate_tolerance_m(obs.grad, params), params.converge_time_s)
     group = replace(group, window=window)
-    if window.stable_for_s() < params.converge_time_s:
+    if window.stable_for_s() < params.converge_time_s or not math.isfinite(float(obs.grad.stderr_w[2])):
+        # not yet; or the maximum's altitude not known (a flat group's lock-in fills its window
+        # first, companion.control.weave): once it is, estimates at another altitude restart
+        # the window, and ones at the same altitude have agreed all along
         return (group,)
     return _converged(group, obs, params, events)
 

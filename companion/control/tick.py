@@ -136,7 +136,9 @@ class ControlParams:
                 float(scenario.guidance.speed_mps), float(scenario.guidance.holding_radius_m),
                 float(scenario.guidance.L2_m), float(scenario.guidance.T_gamma_s),
                 min(float(m.sigma_m) for m in scenario.field.maxima), float(scenario.run.rate_hz),
-                float(scenario.mission.converge_tol_m), float(scenario.guidance.significance)),
+                float(scenario.mission.converge_tol_m), float(scenario.guidance.significance),
+                float(np.max(np.linalg.norm(np.asarray(scenario.formation.offsets_l_m, dtype=float),
+                                            axis=1)))),
         )
 
     def group_fit(self, members: tuple[int, ...]) -> "GroupFit":
@@ -278,7 +280,7 @@ def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
     altitude with the patch width prior's curvature; others' unchanged."""
     if not fit.weaves or group.phase is mission.Phase.SEARCH:
         return est
-    slope = lockin(own, leader.pos_w_m, leader.t_s, params.weave.window_s, var)
+    slope = lockin(own, leader.pos_w_m, leader.t_s, params.weave, var)
     sigma = _patch_width_prior(group)
     return with_vertical(est, slope, float(leader.pos_w_m[2]),
                          params.weave.sigma_m if sigma is None else sigma)

@@ -4,23 +4,32 @@ lock-in of the density against it (issue 10).
 A formation whose slots span fewer than three altitudes (the paper's triangle, a group of one
 or two) samples, at any instant, a horizontal plane or a line: the fit (estimation.py) sees the
 horizontal gradient only, and Eq. (26) keeps the leader at its altitude, so a maximum 50 m
-above or below is circled 50 m off. Over time it can see more: the leader weaves its altitude,
+above or below is circled 50 m off. Over time it can see more: the leader weaves its altitude
+at omega (`VerticalWeave.gamma_rad`) and the density at every sample carries g_z times the
+altitude deviation.
 
-    h_w(t) = A sin(omega t),
+The lock-in (`lockin`) fits, over the group's samples of the last `window_s`, by weighted least
+squares with each sample's sensor variance, the density on nuisance columns (1, the horizontal
+quadratic in dx, dy about the leader, a slow trend in time: tau, tau^2) and the weave's
+reference sin(omega t), cos(omega t); the samples' altitudes on the same design. The two
+reference coefficients of each are the density's and the altitude's responses at the weave
+(a lock-in amplifier's demodulation, after the horizontal fit), and g_z = a.b / |b|^2 their
+in-phase ratio. The samples' own altitudes enter, not the commanded weave, so the followers'
+lag costs only amplitude; what is not at omega (a turn's altitude sag, a climb) does not enter
+at all. Its standard error comes from the variances, inflated by chi^2 / dof where the model
+misfits: for N samples of noise sigma_n over whole periods, se(g_z) = sigma_n sqrt(2 / N) / A.
 
-and the density at every sample carries g_z times the altitude deviation. The lock-in
-(`lockin`) fits, over the group's samples of the last `window_s`, by weighted least squares with
-each sample's sensor variance,
-
-    P ~ c + g_x dx + g_y dy + 1/2 (H_xx dx^2 + 2 H_xy dx dy + H_yy dy^2) + g_z (z - z_bar),
-
-i.e. it demodulates the density residual after the horizontal quadratic fit against the
-measured altitude deviation (Frisch-Waugh: the coefficient of the last column is the regression
-of the one residual on the other). The samples' own altitudes enter, not the commanded weave,
-so the followers' lag or the speed loop's sag cost only amplitude, never bias. Its standard
-error comes from the variances: for N samples of noise sigma_n over whole periods,
-se(g_z) = sigma_n sqrt(2 / N) / A; where the model misfits (a straight approach over a window
-much longer than the quadratic holds) the residuals inflate it (`_last_coefficient`).
+Where it holds. On the holding circle the field at the samples varies with the circle's phase,
+at omega_c = V / r_d and its harmonics; the horizontal quadratic removes harmonics 0-2 (linear and
+quadratic in x, y on a circle), the misfit (cubic terms, of relative size (r_d / sigma)^3) is at
+3 and above. A weave at omega = 3/2 omega_c over a window of two laps, 4 pi r_d / V (three weave
+periods), is orthogonal to every harmonic of the circle. Off the circle (the straight approach,
+the turn onto the circle) the misfit is smooth, not white, and on the paper's approach it passed
+as slopes of 2-3 at 0.06 standard errors: so the lock-in reports g_z unobserved until the
+window's samples all lie within reach of the leader (2 r_d + the slots' farthest offset: the
+group has circled a whole window), and the mission counts a flat group's maximum estimates
+towards convergence only from then on (mission.py), so the hand-off happens at the maximum's
+altitude. The paper's world: weave period 20.9 s, window 62.8 s.
 
 Delay. g_z is the slope at the samples' mean altitude z_bar, half a window back. A climb loop
 closed on it through Eq. (26) (altitude time constant r_d / V = 5 s on the paper's circle)
@@ -33,20 +42,14 @@ Noise. g_z below one standard error is shrunk to 0, above it by (1 - se^2 / g_z^
 positive-part James-Stein factor): noise alone then climbs the leader by less than one
 standard error of the maximum's altitude, and a clear slope passes almost unchanged.
 
-The weave (`VerticalWeave.derive`), its period, window and amplitude:
-- Period. On the holding circle the field at the samples varies with the circle's phase, at
-  omega_c = V / r_d and its harmonics; the horizontal quadratic removes harmonics 0-2 (linear and
-  quadratic in x, y on a circle), the misfit (cubic terms, of relative size (r_d / sigma)^3) is at
-  3 and above. A weave at omega = 3/2 omega_c over a window of two laps, 4 pi r_d / V (three
-  weave periods), is orthogonal to every harmonic of the circle, so neither the horizontal
-  columns nor the misfit take its signal. The paper's world: T = 20.9 s, window 62.8 s.
+The weave's amplitude and command (`VerticalWeave.derive`):
 - Amplitude. The maximum's altitude from the slope, z_m = z_bar + g_z sigma^2 / 2 P, has the
   standard error e = (sigma^2 / 2 P) sigma_n sqrt(2 / N) / A. The weave is the smallest A for
   which e = converge_tol / z (the mission's tolerance at its significance z: the altitude
   known as well as the maximum's position must be), N = fitted UAVs x rate x window, sigma_n
   and P at the leader's measured density, and no more than converge_tol (far out, where P is
   small, the climb waits till the circle rather than weaving wide). The paper's triangle on its
-  80 m circle (P = 32, sigma_n = 0.5): 1.9 m; a holder alone: 3.3 m.
+  80 m circle (P = 32, sigma_n = 0.5): 1.9 m; a holder alone: 3.2 m.
 - Command. The leader flies the flight-path angle gamma_d of Eq. (26) plus gamma_w(t) = Gamma
   cos(omega t); Eq. (14) and (16)/(17) turn it into gamma through G(s) = k / (T_gamma s^2 + s + k),
   k = 2 V / L2, and Eq. (26) on the circle pulls the altitude back at V / r_d: h / gamma_w =
@@ -91,11 +94,14 @@ class VerticalWeave:
     """The patch width prior for the curvature (the narrowest expected)."""
     samples_per_uav_s: float
     """Samples per UAV and second (the control rate)."""
+    reach_m: float
+    """The lock-in takes the samples within this of the leader horizontally: the holding circle
+    seen from a point on it, 2 r_d, plus the fitted slots' farthest offset (module doc)."""
 
     @classmethod
     def derive(cls, speed_mps: float, holding_radius_m: float, L2_m: float, T_gamma_s: float,
-               sigma_m: float, rate_hz: float, converge_tol_m: float,
-               significance: float) -> "VerticalWeave":
+               sigma_m: float, rate_hz: float, converge_tol_m: float, significance: float,
+               slot_reach_m: float) -> "VerticalWeave":
         if not all(x > 0 for x in (speed_mps, holding_radius_m, L2_m, T_gamma_s, sigma_m,
                                    rate_hz, converge_tol_m, significance)):
             raise ValueError("V, r_d, L2, T_gamma, sigma, rate, converge_tol and z must be > 0")
@@ -103,7 +109,8 @@ class VerticalWeave:
         window = WINDOW_LAPS * 2.0 * math.pi * holding_radius_m / speed_mps
         return cls(omega, window,
                    altitude_per_gamma_m(omega, speed_mps, holding_radius_m, L2_m, T_gamma_s),
-                   converge_tol_m / significance, converge_tol_m, sigma_m, rate_hz)
+                   converge_tol_m / significance, converge_tol_m, sigma_m, rate_hz,
+                   2.0 * holding_radius_m + slot_reach_m)
 
     def amplitude_m(self, density: float, noise_var: float, n_uav: int) -> float:
         """A for a group of n_uav fitted UAVs at this measured density (module doc)."""
@@ -151,25 +158,35 @@ class VerticalSlope:
     density: float
     """The fitted density at the query's horizontal position and z_bar."""
     n_samples: int
+    chi2_per_dof: float = math.nan
+    """chi^2 / dof of the fit under the samples' variances: 1 where the model explains them to
+    the noise."""
 
 
-def lockin(window: SampleWindow, query_w: np.ndarray, t_s: float, window_s: float,
+def lockin(window: SampleWindow, query_w: np.ndarray, t_s: float, weave: VerticalWeave,
            sample_var: np.ndarray) -> VerticalSlope:
-    """dP/dz from the window's samples no older than window_s at t_s (module doc); sample_var:
-    each sample's variance (the sensor's model)."""
+    """dP/dz from the window's samples no older than weave.window_s at t_s (module doc);
+    sample_var: each sample's variance (the sensor's model). Unobserved (stderr inf) until the
+    samples fill the whole window within weave.reach_m of the query horizontally: the group has
+    circled for a window, where the horizontal quadratic holds and the weave is orthogonal to
+    what it leaves (on a straight approach, the turn onto the circle, the misfit is smooth and
+    not white: over the paper's approach it passed as slopes of 2-3 at 0.06 standard errors)."""
     q = np.asarray(query_w, dtype=float).reshape(3)
+    window_s = weave.window_s
     keep = slice(window.n_samples - int(np.count_nonzero((t_s - window.t_s) <= window_s)), None)
     d = window.pos_w_m[keep] - q
+    r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
     y = window.value[keep]
-    var = np.asarray(sample_var, dtype=float)[keep]
     n = int(y.shape[0])
-    if n < 8:
+    if n < 2 * _COLUMNS or float(np.max(r2)) > weave.reach_m**2 \
+            or t_s - float(window.t_s[keep][0]) < (1.0 - _WINDOW_SLACK) * window_s:
         return VerticalSlope(0.0, math.inf, float(q[2]), math.nan, n)
-    w = 1.0 / var
-    z_bar = float(np.sum(w * d[:, 2]) / np.sum(w))
+    t = window.t_s[keep]
+    w = 1.0 / np.asarray(sample_var, dtype=float)[keep]
     dx, dy = d[:, 0], d[:, 1]
-    scale = max(math.sqrt(float(np.max(dx * dx + dy * dy))), 1.0)
-    X = np.empty((7, n))  # the design's columns as rows: each written and read contiguously
+    z_bar = float(np.sum(w * d[:, 2]) / np.sum(w))
+    scale = max(math.sqrt(float(np.max(r2))), 1.0)
+    X = np.empty((_COLUMNS, n))  # the design's columns as rows: each written and read contiguously
     X[0] = 1.0
     np.multiply(dx, 1.0 / scale, out=X[1])
     np.multiply(dy, 1.0 / scale, out=X[2])
@@ -178,36 +195,59 @@ def lockin(window: SampleWindow, query_w: np.ndarray, t_s: float, window_s: floa
     np.multiply(X[1], X[2], out=X[4])
     np.multiply(X[2], X[2], out=X[5])
     X[5] *= 0.5
-    np.subtract(d[:, 2], z_bar, out=X[6])
-    g_z, se, c = _last_coefficient(X, y, w)
-    return VerticalSlope(g_z, se, z_bar + float(q[2]), c, n)
+    np.subtract(t, t_s - 0.5 * window_s, out=X[6])
+    X[6] *= 2.0 / window_s
+    np.multiply(X[6], X[6], out=X[7])
+    phase = weave.omega_rps * t
+    np.sin(phase, out=X[8])
+    np.cos(phase, out=X[9])
+    fit = _fit(X, w, y, d[:, 2])
+    if fit is None:
+        return VerticalSlope(0.0, math.inf, z_bar + float(q[2]), math.nan, n)
+    (a, cov_a, c, ratio), b = fit
+    bb = float(b @ b)
+    if not bb > 0.0:
+        return VerticalSlope(0.0, math.inf, z_bar + float(q[2]), c, n, ratio)
+    g_z = float(a @ b) / bb
+    se = math.sqrt(max(float(b @ cov_a @ b), 0.0)) / bb
+    return VerticalSlope(g_z, se, z_bar + float(q[2]), c, n, ratio)
 
 
-def _last_coefficient(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
-    """(coefficient of the design's last column, its standard error, the first's) of the least
-    squares fit weighted by w = 1 / Var(y); X (p, n): the design's columns as rows. Through the
-    normal equations (X W X^T is 7 x 7: an SVD of the thousands of rows cost 12 ms a tick, this
-    a few tenths). Var(theta) = (X W X^T)^-1 s^2 with s^2 = max(1, chi^2 / (n - rank)): the
-    residuals only inflate the known variances, where the model misfits. A last column the
-    others can stand in for: standard error inf."""
+_WINDOW_SLACK = 0.02
+"""The lock-in waits for a window this close to whole (the last control step's samples may
+fall just short of window_s)."""
+_COLUMNS = 10
+"""The lock-in's design: 1, the horizontal quadratic (5), the slow trend in time (2), and the
+weave's reference sin, cos (omega t)."""
+
+
+def _fit(X: np.ndarray, w: np.ndarray, y: np.ndarray, z: np.ndarray):
+    """Weighted least squares (w = 1 / Var(y)) of the density y and of the samples' altitude z
+    on the design X (p, n; the columns as rows, each written and read contiguously), through
+    the normal equations (X W X^T is p x p: an SVD of the thousands of rows cost 12 ms a tick).
+    Returns ((the density's two reference coefficients, their 2 x 2 covariance, its first
+    coefficient, chi^2 / dof), the altitude's two reference coefficients), or None when the
+    reference columns are not separable from the others. Cov = (X W X^T)^-1 s^2,
+    s^2 = max(1, chi^2 / (n - rank)): the residuals only inflate the known variances, where the
+    model misfits."""
     Xw = X * w
     A = Xw @ X.T
-    b = Xw @ y
     norm = np.sqrt(np.diag(A))
     if not np.all(norm > 0.0):
-        return 0.0, math.inf, math.nan
+        return None
     evals, evecs = np.linalg.eigh(A / np.outer(norm, norm))
     ok = evals > _RCOND * evals[-1]
-    if np.any(np.abs(evecs[-1, ~ok]) > 1e-6):
-        return 0.0, math.inf, math.nan
+    if np.any(np.abs(evecs[-2:, ~ok]) > 1e-6):
+        return None
     inv = (evecs[:, ok] / evals[ok]) @ evecs[:, ok].T / np.outer(norm, norm)
-    theta = inv @ b
+    theta = inv @ (Xw @ y)
     resid = y - theta @ X
     dof = y.shape[0] - int(np.count_nonzero(ok))
     if dof < 1:
-        return 0.0, math.inf, float(theta[0])
-    s2 = max(1.0, float(np.sum(w * resid * resid)) / dof)
-    return float(theta[-1]), math.sqrt(max(float(inv[-1, -1]) * s2, 0.0)), float(theta[0])
+        return None
+    ratio = float(np.sum(w * resid * resid)) / dof
+    b = (inv @ (Xw @ z))[-2:]
+    return (theta[-2:], inv[-2:, -2:] * max(1.0, ratio), float(theta[0]), ratio), b
 
 
 def shrunk(g_z: float, stderr: float) -> float:

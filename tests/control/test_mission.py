@@ -183,6 +183,24 @@ def test_formation_error_restarts_the_convergence_clock():
     assert 60.0 <= converged_at(events) <= 60.0 + 2 * DT
 
 
+def test_a_flat_group_converges_only_once_its_lock_in_knows_the_altitude():
+    # Given a circling group whose gradient's vertical is unobserved until t = 60 s (a flat
+    # formation's lock-in fills its window first, companion.control.weave), the maximum at the
+    # leader's altitude all along
+    def obs(t):
+        o = circle_obs(t)
+        if t >= 60.0:
+            return o
+        blind = replace(o.grad, grad_w=np.array([*o.grad.grad_w[:2], 0.0]),
+                        stderr_w=np.array([0.0, 0.0, math.inf]), vertical_observable=False)
+        return replace(o, grad=blind)
+
+    # Then it converges as soon as the altitude is known (the estimates agreed since 20 s), not
+    # at 40 s
+    _, events, _ = run(initial_groups(3)[0], obs, params())
+    assert 60.0 <= converged_at(events) <= 60.0 + 2 * DT
+
+
 def test_a_moving_maximum_estimate_does_not_converge():
     # Given a patch whose estimate keeps moving at 0.5 m/s (the spread never settles)
     groups, events, _ = run(initial_groups(3)[0], lambda t: circle_obs(t, drift_mps=0.5), params(),

@@ -2,6 +2,7 @@
 against an altitude weave, its standard error, and the weave the leader flies."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from companion.control.weave import VerticalWeave, lockin, shrunk, weaves
 
 V, R_D, SIGMA, NOISE = 16.0, 80.0, 120.0, 0.5
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
-WEAVE = VerticalWeave.derive(V, R_D, 80.0, 0.5, SIGMA, 25.0, 5.0, 4.0)
+WEAVE = VerticalWeave.derive(V, R_D, 80.0, 0.5, SIGMA, 25.0, 5.0, 4.0, 28.3)
 G_TRUE = np.array([0.03, -0.02, 0.015])
 H_TRUE = np.array([[-0.004, 0.001, 0.0], [0.001, -0.003, 0.0], [0.0, 0.0, -0.002]])
 
@@ -59,7 +60,7 @@ def test_lockin_stderr_matches_the_spread_over_noise_seeds():
     est, se = [], []
     for _ in range(300):
         s = lockin(window_of(t, pos, clean + rng.normal(0.0, NOISE, t.size)), centre, t[-1],
-                   WEAVE.window_s, var)
+                   WEAVE, var)
         est.append(s.g_z)
         se.append(s.stderr)
     est, se = np.array(est), np.array(se)
@@ -72,18 +73,20 @@ def test_lockin_stderr_matches_the_spread_over_noise_seeds():
 def test_a_weave_off_the_circle_harmonics_keeps_the_ideal_stderr():
     """Given the weave at 3/2 of the circle's rate over two laps, when the lock-in fits the
     horizontal quadratic beside it, then its standard error is the lock-in's ideal sigma_n
-    sqrt(2 / N) / A to 2 %: the horizontal columns take none of the weave's signal. A weave at
+    sqrt(2 / N) / A to 10 % (the far side of the circle's lower locality weight and the slow
+    trend's columns cost 6 %): the horizontal columns take none of the weave's signal. A weave at
     the circle's own rate is nearly one of those columns (dz is linear in x, y on a circle; the
     slots' circles differ only by their offsets): its standard error is four times as wide."""
     amp = 2.0
     t, pos, _ = circling_triangle(amp, WEAVE.omega_rps, WEAVE.window_s)
     centre = np.array([R_D, 0.0, -100.0])
     var = np.full(t.size, NOISE**2)
-    s = lockin(window_of(t, pos, quadratic(pos, centre)), centre, t[-1], WEAVE.window_s, var)
+    s = lockin(window_of(t, pos, quadratic(pos, centre)), centre, t[-1], WEAVE, var)
     ideal = NOISE * math.sqrt(2.0 / t.size) / amp
-    assert s.stderr == pytest.approx(ideal, rel=0.02)
+    assert s.stderr == pytest.approx(ideal, rel=0.1)
     t, pos, _ = circling_triangle(amp, V / R_D, WEAVE.window_s)
-    s_bad = lockin(window_of(t, pos, quadratic(pos, centre)), centre, t[-1], WEAVE.window_s, var)
+    at_circle_rate = replace(WEAVE, omega_rps=V / R_D)
+    s_bad = lockin(window_of(t, pos, quadratic(pos, centre)), centre, t[-1], at_circle_rate, var)
     assert s_bad.stderr > 4.0 * ideal
 
 
