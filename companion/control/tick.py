@@ -51,13 +51,13 @@ from companion.control.frames import WindFrame, flight_path_angle
 from companion.control.leader import LeaderState
 from companion.control.safety import Rings, SafetyParams, SafetyResult, filter_acceleration
 from companion.control.safety.roundabout import route_around_rings
-from companion.control.weave import VerticalWeave, lockin, weaves, with_vertical
 from companion.control.speed_loop import (
     SpeedLoopParams,
     SpeedLoopState,
     SpeedLoopStep,
     speed_loop_throttle,
 )
+from companion.control.weave import VerticalWeave, lockin, weaves, with_vertical
 
 
 PATCH_MIN_DENSITY_SNR = 5.0
