@@ -128,9 +128,6 @@ class GroupState:
     """A mission script's accepted hand-off request: this UAV holds the next maximum."""
     pending: "PendingRelease | None" = None
     """TRACK after convergence: the hand-off waits for the leader to head the release heading."""
-    vertical_since_s: float | None = None
-    """TRACK: since when the gradient has carried its vertical component (a flat group's
-    lock-in needs a whole window first, companion.control.weave); None: not yet."""
 
 
 @dataclass(frozen=True)
@@ -286,7 +283,7 @@ def _step_search(group: GroupState, obs: GroupObservation, params: MissionParams
         _event(events, "gradient_acquired", t, group.group_id,
                text=f"group {group.group_id} acquired the gradient at {_fmt(pos)}")
         return replace(group, phase=Phase.TRACK, search=None, acquired_w_m=_frozen(pos),
-                       lost_since_s=None, window=None, estimate_w_m=None, vertical_since_s=None)
+                       lost_since_s=None, window=None, estimate_w_m=None)
     search, _ = search_heading(group.search or _start_search(group, obs, params), pos)
     return replace(group, search=search)
 
@@ -304,7 +301,7 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
         _event(events, "gradient_lost", t, group.group_id,
                text=f"group {group.group_id} lost the gradient at {_fmt(pos)}: searching")
         return (replace(group, phase=Phase.SEARCH, search=_search_after_loss(group, obs, params),
-                        lost_since_s=None, window=None, estimate_w_m=None, vertical_since_s=None),)
+                        lost_since_s=None, window=None, estimate_w_m=None),)
     r_d, grad_w = params.holding_radius_m, np.asarray(obs.grad.grad_w, dtype=float)
     group = replace(group, lost_since_s=None, estimate_w_m=_frozen(maximum_estimate(pos, grad_w, r_d)))
     if obs.formation_error_m >= params.converge_tol_m or not obs.density > 0.0:
@@ -317,21 +314,15 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
     window = add_estimate(group.window, t, group.estimate_w_m, amplitude, sigma,
                           estimate_tolerance_m(obs.grad, params), params.converge_time_s)
     group = replace(group, window=window)
-    if group.vertical_since_s is None and math.isfinite(float(obs.grad.stderr_w[2])):
-        group = replace(group, vertical_since_s=t)
-    if window.stable_for_s() < params.converge_time_s or not _altitude_judged(group):
+    altitude_known = math.isfinite(float(obs.grad.stderr_w[2]))
+    if window.stable_for_s() < params.converge_time_s or not altitude_known:
+        # not yet; or the gradient's vertical not known (a flat group's lock-in fills its window
+        # first, companion.control.weave): the group converges no earlier, and its holder, whose
+        # own lock-in has the samples of its slot on the same circle, climbs or descends the
+        # rest on its first orbit (waiting for a whole bin of estimates at the known altitude
+        # instead cost the paper-measured world 150 s and the layered cloud its third patch)
         return (group,)
     return _converged(group, obs, params, events)
-
-
-def _altitude_judged(group: GroupState) -> bool:
-    """The window's estimates include the maximum's altitude: a closed bin of them began after
-    the gradient first carried its vertical component. A flat group's lock-in needs a whole
-    window first (companion.control.weave); its estimates before that lie at the leader's
-    altitude, and a bin with the altitude known agrees with them only where the maximum is at
-    that altitude (else it restarts the window)."""
-    since, w = group.vertical_since_s, group.window
-    return since is not None and w is not None and w.t_s.size > 0 and float(w.t_s[-1]) >= since
 
 
 def estimate_tolerance_m(grad: GradientEstimate, params: MissionParams) -> float:
@@ -388,7 +379,6 @@ def _split(group: GroupState, obs: GroupObservation, params: MissionParams,
         acquired_w_m=None,
         lost_since_s=None,
         estimate_w_m=None,
-        vertical_since_s=None,
         window=None,
         requested_holder=None,
         pending=None,

@@ -27,9 +27,9 @@ periods), is orthogonal to every harmonic of the circle. Off the circle (the str
 the turn onto the circle) the misfit is smooth, not white, and on the paper's approach it passed
 as slopes of 2-3 at 0.06 standard errors: so the lock-in reports g_z unobserved until the
 window's samples all lie within reach of the leader (2 r_d + the slots' farthest offset: the
-group has circled a whole window), and the mission counts a flat group's maximum estimates
-towards convergence only from then on (mission.py), so the hand-off happens at the maximum's
-altitude. The paper's world: weave period 20.9 s, window 62.8 s.
+group has circled a whole window), and a flat group converges no earlier (mission.py): its
+holder, whose own lock-in already has its slot's samples on the circle, climbs or descends the
+rest of the way on its first orbit. The paper's world: weave period 20.9 s, window 62.8 s.
 
 Delay. g_z is the slope at the samples' mean altitude z_bar, half a window back. A climb loop
 closed on it through Eq. (26) (altitude time constant r_d / V = 5 s on the paper's circle)

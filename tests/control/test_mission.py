@@ -195,12 +195,10 @@ def test_a_flat_group_converges_only_once_its_lock_in_knows_the_altitude():
                         stderr_w=np.array([0.0, 0.0, math.inf]), vertical_observable=False)
         return replace(o, grad=blind)
 
-    # Then it converges once a bin of estimates with the altitude known has closed and agreed
-    # with those before (a bin: converge_time / WINDOW_BINS), not at 40 s
-    p = params()
-    bin_s = p.converge_time_s / WINDOW_BINS
-    _, events, _ = run(initial_groups(3)[0], obs, p)
-    assert 60.0 + bin_s <= converged_at(events) <= 60.0 + 2 * bin_s + 2 * DT
+    # Then it converges as soon as the altitude is known (the estimates agreed since 20 s), not
+    # at 40 s
+    _, events, _ = run(initial_groups(3)[0], obs, params())
+    assert 60.0 <= converged_at(events) <= 60.0 + 2 * DT
 
 
 def test_a_moving_maximum_estimate_does_not_converge():
