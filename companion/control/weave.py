@@ -1,8 +1,9 @@
 """The vertical gradient of a flat formation: an altitude weave of the virtual leader and a
 lock-in of the density against it (issue 10).
 
-A formation whose slots span fewer than three altitudes (the paper's triangle, a group of one
-or two) samples, at any instant, a horizontal plane or a line: the fit (estimation.py) sees the
+A formation whose slots lie on a line across the track (the paper's triangle, level or with
+slots above and below, a group of one or two; `weaves`) samples, along its track, a plane that
+contains the track: the fit (estimation.py) sees the
 horizontal gradient only, and Eq. (26) keeps the leader at its altitude, so a maximum 50 m
 above or below is circled 50 m off. Over time it can see more: the leader weaves its altitude
 at omega (`VerticalWeave.gamma_rad`) and the density at every sample carries g_z times the
@@ -69,9 +70,6 @@ WEAVE_OVER_CIRCLE = 1.5
 """omega / omega_c: the weave's angular frequency over the holding circle's V / r_d (module doc)."""
 WINDOW_LAPS = 2.0
 """The lock-in window in laps of the holding circle: three weave periods."""
-MIN_LEVELS = 3
-"""A group whose fitted slots span this many altitudes sees g_z in its own fit (estimation.py)
-and does not weave."""
 _RCOND = 1e-12
 """Relative eigenvalue of the (column-normalised) normal matrix below which a combination of
 coefficients counts as unobservable: a singular value 1e-6 of the largest."""
@@ -138,11 +136,16 @@ def altitude_per_gamma_m(omega_rps: float, speed_mps: float, holding_radius_m: f
 
 
 def weaves(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:
-    """True when slots (K, 3) span fewer than MIN_LEVELS altitudes (apart by min_extent_m or
-    more): their fit cannot see g_z, so their leader weaves."""
-    z = np.sort(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 2])
-    levels = 1 + int(np.count_nonzero(np.diff(z) >= min_extent_m))
-    return levels < MIN_LEVELS
+    """True when slots (K, 3) cannot see g_z in their own fit, so their leader weaves: their
+    offsets across the track (y, z) lie within min_extent_m of a line (the smaller principal
+    spread below it). Flying along x, such slots sweep a plane (level, or tilted about the
+    track) and the fit sees only the horizontal gradient (estimation.py): a flat formation, a
+    group of one or two, and the triangle with slots 10 m above and below (its three slots are
+    coplanar with the track)."""
+    yz = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 1:]
+    centred = yz - yz.mean(axis=0)
+    spread = np.linalg.eigvalsh(centred.T @ centred / yz.shape[0])
+    return math.sqrt(max(float(spread[0]), 0.0)) < min_extent_m
 
 
 @dataclass(frozen=True)

@@ -125,10 +125,14 @@ def test_leader_flies_the_weave_amplitude_on_its_circle():
 
 
 def test_formations_that_weave():
-    """The paper's triangle and a group of one or two weave; slots on three altitudes do not."""
+    """Slots whose cross-track offsets (y, z) lie on a line sweep a plane with the track and
+    weave: the paper's triangle, level or with slots 10 m above and below, and a group of one or
+    two; four slots off that line do not."""
     stacked = TRIANGLE + np.array([[0, 0, 0], [0, 0, 10.0], [0, 0, -10.0]])
-    assert weaves(TRIANGLE, 4.0) and weaves(TRIANGLE[:1], 4.0) and weaves(stacked[:2], 4.0)
-    assert not weaves(stacked, 4.0)
+    four = np.vstack([stacked, [[-40.0, 0.0, 20.0]]])
+    assert weaves(TRIANGLE, 4.0) and weaves(stacked, 4.0)
+    assert weaves(TRIANGLE[:1], 4.0) and weaves(stacked[:2], 4.0)
+    assert not weaves(four, 4.0)
 
 
 def test_noise_below_one_standard_error_climbs_nothing():

@@ -1,7 +1,8 @@
 """Three patches at three altitudes 50 m apart (scripts/scenarios/layered-cloud.toml), flown on
 measured gradients in the offline simulation: by the paper's flat triangle, which weaves its
 altitude to see the vertical gradient (companion.control.weave), and by the same triangle with
-vertical extent (slots 10 m above and below the leader), whose own fit sees it. Each maximum is
+vertical extent (slots 10 m above and below the leader; three slots are coplanar with the track,
+so it weaves too). Each maximum is
 held by a distinct UAV on its holding circle (radius within 5 % of r_d) at the maximum's altitude
 (the holder's mean height over its measured orbit within 5 m)."""
 
@@ -36,6 +37,7 @@ def test_the_layered_cloud_spans_three_altitudes_50_m_apart_about_the_start():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # about 60 s of CPU each; several times that on a loaded machine
 @pytest.mark.parametrize("offsets", [None, STACKED], ids=["flat", "stacked"])
 def test_each_layer_is_held_at_its_altitude_by_a_distinct_uav(offsets):
     summary = summarize(simulate(layered(offsets)).record)
