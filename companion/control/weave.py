@@ -27,8 +27,8 @@ quadratic in x, y on a circle), the misfit (cubic terms, of relative size (r_d /
 periods), is orthogonal to every harmonic of the circle. Off the circle (the straight approach,
 the turn onto the circle) the misfit is smooth, not white, and on the paper's approach it passed
 as slopes of 2-3 at 0.06 standard errors: so the lock-in reports g_z unobserved until the
-window's samples all lie within reach of the leader (2 r_d + the slots' farthest offset: the
-group has circled a whole window), and a flat group converges no earlier (mission.py): its
+window's samples all lie within reach of the leader (2 (r_d + R), R the slots' farthest
+offset: the group has circled a whole window), and a flat group converges no earlier (mission.py): its
 holder, whose own lock-in already has its slot's samples on the circle, climbs or descends the
 rest of the way on its first orbit. The paper's world: weave period 20.9 s, window 62.8 s.
 
@@ -93,8 +93,9 @@ class VerticalWeave:
     samples_per_uav_s: float
     """Samples per UAV and second (the control rate)."""
     reach_m: float
-    """The lock-in takes the samples within this of the leader horizontally: the holding circle
-    seen from a point on it, 2 r_d, plus the fitted slots' farthest offset (module doc)."""
+    """The lock-in counts once its window's samples all lie within this of the leader
+    horizontally: 2 (r_d + R), R the slots' farthest offset, the diameter of the outermost slot's
+    circle, within which any two samples of a circling group lie (module doc)."""
 
     @classmethod
     def derive(cls, speed_mps: float, holding_radius_m: float, L2_m: float, T_gamma_s: float,
@@ -108,7 +109,7 @@ class VerticalWeave:
         return cls(omega, window,
                    altitude_per_gamma_m(omega, speed_mps, holding_radius_m, L2_m, T_gamma_s),
                    converge_tol_m / significance, converge_tol_m, sigma_m, rate_hz,
-                   2.0 * holding_radius_m + slot_reach_m)
+                   2.0 * (holding_radius_m + slot_reach_m))
 
     def amplitude_m(self, density: float, noise_var: float, n_uav: int) -> float:
         """A for a group of n_uav fitted UAVs at this measured density (module doc)."""
