@@ -323,8 +323,10 @@ def _altitude_known(group: GroupState, obs: GroupObservation, params: MissionPar
     """Whether the maximum estimate's altitude can be trusted for a hand-off. A geometry that
     sees g_z (or the oracle): always. A flat group's lock-in (companion.control.weave) fills its
     window first (stderr inf till then); once it counts, the estimate's altitude must be known
-    to the estimates' tolerance (r_d se(g_z) / |g_h|: the altitude error a slope error makes in
-    p_m) and the latest estimate, with it, must agree with the window's. The window's bins
+    within converge_tol at ESTIMATE_AGREEMENT_SE standard errors (r_d se(g_z) / |g_h|: the
+    altitude error a slope error makes in p_m; the first windows of the stacked triangle's
+    lock-in, at 12 m, passed the estimates' own tolerance) and the latest estimate, with it,
+    must agree with the window's. The window's bins
     before lie at the leader's altitude, and a bin judges the new estimates only when it closes:
     without this check the stacked triangle handed off 55 m below its maximum. Waiting for a
     whole bin at the known altitude instead cost the paper-measured world 150 s; the holder's
@@ -336,9 +338,10 @@ def _altitude_known(group: GroupState, obs: GroupObservation, params: MissionPar
     g_h = math.hypot(float(grad.grad_w[0]), float(grad.grad_w[1]))
     if not (math.isfinite(se_z) and g_h > 0.0):
         return False
-    tol = estimate_tolerance_m(grad, params)
+    se_m = params.holding_radius_m * se_z / g_h
     off = float(np.linalg.norm(group.estimate_w_m - group.window.center_w_m()))
-    return params.holding_radius_m * se_z / g_h <= tol and off <= tol
+    return (se_m <= params.converge_tol_m / ESTIMATE_AGREEMENT_SE
+            and off <= estimate_tolerance_m(grad, params))
 
 
 def estimate_tolerance_m(grad: GradientEstimate, params: MissionParams) -> float:

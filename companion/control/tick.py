@@ -277,9 +277,15 @@ def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
               group: mission.GroupState, leader: LeaderState, fit: "GroupFit",
               params: ControlParams) -> GradientEstimate:
     """A weaving group's estimate with the lock-in's g_z (weave.py), carried to the leader's
-    altitude with the patch width prior's curvature; others' unchanged."""
+    altitude with the patch width prior's curvature; others' unchanged. A weaving group's own
+    fit can call g_z observed where its tilted plane turns on the circle; it is not used (the
+    triangle with slots 10 m above and below handed off 55 m below its maximum on it)."""
     if not fit.weaves or group.phase is mission.Phase.SEARCH:
         return est
+    if est.vertical_observable:
+        est = replace(est, grad_w=np.array([est.grad_w[0], est.grad_w[1], 0.0]),
+                      stderr_w=np.array([est.stderr_w[0], est.stderr_w[1], math.inf]),
+                      vertical_observable=False)
     slope = lockin(own, leader.pos_w_m, leader.t_s, params.weave, var)
     sigma = _patch_width_prior(group)
     return with_vertical(est, slope, float(leader.pos_w_m[2]),
