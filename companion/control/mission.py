@@ -314,34 +314,9 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
     window = add_estimate(group.window, t, group.estimate_w_m, amplitude, sigma,
                           estimate_tolerance_m(obs.grad, params), params.converge_time_s)
     group = replace(group, window=window)
-    if window.stable_for_s() < params.converge_time_s or not _altitude_known(group, obs, params):
+    if window.stable_for_s() < params.converge_time_s:
         return (group,)
     return _converged(group, obs, params, events)
-
-
-def _altitude_known(group: GroupState, obs: GroupObservation, params: MissionParams) -> bool:
-    """Whether the maximum estimate's altitude can be trusted for a hand-off. A geometry that
-    sees g_z (or the oracle): always. A flat group's lock-in (companion.control.weave) fills its
-    window first (stderr inf till then); once it counts, the estimate's altitude must be known
-    within converge_tol at ESTIMATE_AGREEMENT_SE standard errors (r_d se(g_z) / |g_h|: the
-    altitude error a slope error makes in p_m; the first windows of the stacked triangle's
-    lock-in, at 12 m, passed the estimates' own tolerance) and the latest estimate, with it,
-    must agree with the window's. The window's bins
-    before lie at the leader's altitude, and a bin judges the new estimates only when it closes:
-    without this check the stacked triangle handed off 55 m below its maximum. Waiting for a
-    whole bin at the known altitude instead cost the paper-measured world 150 s; the holder's
-    own lock-in refines the rest on its first orbit."""
-    grad = obs.grad
-    if grad.vertical_observable:
-        return True
-    se_z = float(grad.stderr_w[2])
-    g_h = math.hypot(float(grad.grad_w[0]), float(grad.grad_w[1]))
-    if not (math.isfinite(se_z) and g_h > 0.0):
-        return False
-    se_m = params.holding_radius_m * se_z / g_h
-    off = float(np.linalg.norm(group.estimate_w_m - group.window.center_w_m()))
-    return (se_m <= params.converge_tol_m / ESTIMATE_AGREEMENT_SE
-            and off <= estimate_tolerance_m(grad, params))
 
 
 def estimate_tolerance_m(grad: GradientEstimate, params: MissionParams) -> float:

@@ -9,6 +9,13 @@ above or below is circled 50 m off. Over time it can see more: the leader weaves
 at omega (`VerticalWeave.gamma_rad`) and the density at every sample carries g_z times the
 altitude deviation.
 
+Who weaves (companion.control.tick): the holder, alone on its circle, from its hand-off on;
+the lock-in takes its samples since then. A searching or tracking group keeps the altitude it
+searches at and hands off on the horizontal estimate there, the found centre at that altitude:
+the holder then climbs or descends to the maximum on its circle. (A tracking group that wove
+had nothing hold its altitude while g_z was unknown, and its lock-in's first windows, over the
+approach and the turn onto the circle, read 9-20 standard errors off.)
+
 The lock-in (`lockin`) fits, over the group's samples of the last `window_s`, by weighted least
 squares with each sample's sensor variance, the density on nuisance columns (1, the horizontal
 quadratic in dx, dy about the leader, a slow trend in time: tau, tau^2) and the weave's
@@ -28,9 +35,8 @@ periods), is orthogonal to every harmonic of the circle. Off the circle (the str
 the turn onto the circle) the misfit is smooth, not white, and on the paper's approach it passed
 as slopes of 2-3 at 0.06 standard errors: so the lock-in reports g_z unobserved until the
 window's samples all lie within reach of the leader (2 (r_d + R), R the slots' farthest
-offset: the group has circled a whole window), and a flat group converges no earlier (mission.py): its
-holder, whose own lock-in already has its slot's samples on the circle, climbs or descends the
-rest of the way on its first orbit. The paper's world: weave period 20.9 s, window 62.8 s.
+offset: the group has circled a whole window). The paper's world: weave period 20.9 s, window
+62.8 s, so a holder knows g_z about a minute after its hand-off.
 
 Delay. g_z is the slope at the samples' mean altitude z_bar, half a window back. A climb loop
 closed on it through Eq. (26) (altitude time constant r_d / V = 5 s on the paper's circle)
@@ -48,9 +54,10 @@ The weave's amplitude and command (`VerticalWeave.derive`):
   standard error e = (sigma^2 / 2 P) sigma_n sqrt(2 / N) / A. The weave is the smallest A for
   which e = converge_tol / z (the mission's tolerance at its significance z: the altitude
   known as well as the maximum's position must be), N = fitted UAVs x rate x window, sigma_n
-  and P at the leader's measured density, and no more than converge_tol (far out, where P is
-  small, the climb waits till the circle rather than weaving wide). The paper's triangle on its
-  80 m circle (P = 32, sigma_n = 0.5): 1.9 m; a holder alone: 3.2 m.
+  and P at the leader's measured density, and no more than converge_tol (where P is small or
+  the noise large, the altitude stays known to less than e rather than the holder weaving
+  wide). A holder on the paper's 80 m circle (P = 32, sigma_n = 0.5): 3.2 m; on wide-fast's
+  190 m circle at 5 % noise the cap, 5 m, where e is 6 m or more.
 - Command. The leader flies the flight-path angle gamma_d of Eq. (26) plus gamma_w(t) = Gamma
   cos(omega t); Eq. (14) and (16)/(17) turn it into gamma through G(s) = k / (T_gamma s^2 + s + k),
   k = 2 V / L2, and Eq. (26) on the circle pulls the altitude back at V / r_d: h / gamma_w =
@@ -168,16 +175,19 @@ class VerticalSlope:
 
 
 def lockin(window: SampleWindow, query_w: np.ndarray, t_s: float, weave: VerticalWeave,
-           sample_var: np.ndarray) -> VerticalSlope:
-    """dP/dz from the window's samples no older than weave.window_s at t_s (module doc);
-    sample_var: each sample's variance (the sensor's model). Unobserved (stderr inf) until the
-    samples fill the whole window within weave.reach_m of the query horizontally: the group has
-    circled for a window, where the horizontal quadratic holds and the weave is orthogonal to
-    what it leaves (on a straight approach, the turn onto the circle, the misfit is smooth and
-    not white: over the paper's approach it passed as slopes of 2-3 at 0.06 standard errors)."""
+           sample_var: np.ndarray, since_s: float = -math.inf) -> VerticalSlope:
+    """dP/dz from the window's samples no older than weave.window_s at t_s and taken no
+    earlier than since_s (module doc); sample_var: each sample's variance (the sensor's model).
+    Unobserved (stderr inf) until the samples fill the whole window within weave.reach_m of the
+    query horizontally: the group has circled for a window, where the horizontal quadratic holds
+    and the weave is orthogonal to what it leaves (on a straight approach, the turn onto the
+    circle, the misfit is smooth and not white: over the paper's approach it passed as slopes
+    of 2-3 at 0.06 standard errors)."""
     q = np.asarray(query_w, dtype=float).reshape(3)
     window_s = weave.window_s
-    keep = slice(window.n_samples - int(np.count_nonzero((t_s - window.t_s) <= window_s)), None)
+    age = t_s - window.t_s
+    keep = slice(window.n_samples - int(np.count_nonzero((age <= window_s)
+                                                         & (window.t_s >= since_s))), None)
     d = window.pos_w_m[keep] - q
     r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
     y = window.value[keep]

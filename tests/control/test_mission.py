@@ -183,22 +183,22 @@ def test_formation_error_restarts_the_convergence_clock():
     assert 60.0 <= converged_at(events) <= 60.0 + 2 * DT
 
 
-def test_a_flat_group_converges_only_once_its_lock_in_knows_the_altitude():
-    # Given a circling group whose gradient's vertical is unobserved until t = 60 s (a flat
-    # formation's lock-in fills its window first, companion.control.weave), the maximum at the
-    # leader's altitude all along
+def test_a_flat_group_hands_off_on_its_horizontal_estimate_before_the_altitude_is_known():
+    # Given a circling group whose gradient's vertical is never observed (a flat formation
+    # whose lock-in has not filled its window, companion.control.weave), the maximum at the
+    # leader's altitude
     def obs(t):
         o = circle_obs(t)
-        if t >= 60.0:
-            return o
         blind = replace(o.grad, grad_w=np.array([*o.grad.grad_w[:2], 0.0]),
                         stderr_w=np.array([0.0, 0.0, math.inf]), vertical_observable=False)
         return replace(o, grad=blind)
 
-    # Then it converges as soon as the altitude is known (the estimates agreed since 20 s), not
-    # at 40 s
+    # Then it converges once the horizontal estimates agree for converge_time (40 s), as a
+    # group that sees g_z does: the holder's own lock-in takes the altitude on its circle
     _, events, _ = run(initial_groups(3)[0], obs, params())
-    assert 60.0 <= converged_at(events) <= 60.0 + 2 * DT
+    assert converged_at(events) == pytest.approx(40.0, abs=2 * DT)
+    found = next(e.patch for e in events if e.kind == "converged")
+    assert np.linalg.norm(found.center_w_m - CENTER) < params().converge_tol_m
 
 
 def test_a_moving_maximum_estimate_does_not_converge():

@@ -138,3 +138,21 @@ def test_formations_that_weave():
 def test_noise_below_one_standard_error_climbs_nothing():
     assert shrunk(0.9, 1.0) == 0.0 and shrunk(-0.5, 1.0) == 0.0
     assert shrunk(10.0, 1.0) == pytest.approx(9.9) and shrunk(1.0, math.inf) == 0.0
+
+
+def test_a_holders_lockin_takes_only_its_samples_since_the_hand_off():
+    """Given a window whose older half was flown before a hand-off in another field (the
+    formation's slot, 30 density units off), when the lock-in is told the hand-off time, then
+    it reports g_z unobserved until a whole window has been flown since, and then the true
+    slope, untouched by what came before (within three of its standard errors)."""
+    t, pos, _ = circling_triangle(2.0, WEAVE.omega_rps, 2.0 * WEAVE.window_s)
+    centre = np.array([R_D, 0.0, -100.0])
+    handoff = WEAVE.window_s
+    value = quadratic(pos, centre) + np.where(t < handoff, 30.0 * np.sin(0.7 * t), 0.0)
+    win, var = window_of(t, pos, value), np.full(t.size, NOISE**2)
+    half = t <= handoff + 0.5 * WEAVE.window_s
+    early = lockin(window_of(t[half], pos[half], value[half]), centre, float(t[half][-1]),
+                   WEAVE, var[half], handoff)
+    assert math.isinf(early.stderr) and early.g_z == 0.0
+    s = lockin(win, centre, float(t[-1]), WEAVE, var, handoff)
+    assert abs(s.g_z - G_TRUE[2]) < 3.0 * s.stderr
