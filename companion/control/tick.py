@@ -194,8 +194,8 @@ class GroupFit:
     patch_levels: tuple[FitLevel, ...]
     """Remark 5's observer's windows for the group's slots (FitSettings.patch_levels)."""
     weaves: bool = False
-    """The fitted slots' cross-track offsets lie on a line (weave.weaves): their own fit's g_z
-    is not used, and as a holder the leader weaves its altitude and the lock-in gives g_z."""
+    """The fitted slots' cross-track offsets lie on a line (weave.weaves): as a holder the
+    leader weaves its altitude and the lock-in, not its own fit, gives g_z."""
 
     def samples(self, uav_id: np.ndarray) -> np.ndarray:
         """(K,) bool: which of a window's samples (their UAV ids) are the fitted UAVs'."""
@@ -286,38 +286,37 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
 def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
               group: mission.GroupState, leader: LeaderState, fit: "GroupFit",
               params: ControlParams) -> GradientEstimate:
-    """A weaving group's estimate with g_z from its holder's lock-in (weave.py), carried to the
-    leader's altitude with the patch width prior's curvature; others' unchanged.
+    """A weaving group's estimate (`weave_since_s`) with g_z from its lock-in (weave.py),
+    carried to the leader's altitude with the patch width prior's curvature; every other
+    group's unchanged.
 
-    A weaving group's own fit can call g_z observed where its tilted plane turns on the circle;
-    it is never used (the triangle with slots 10 m above and below handed off 55 m below its
-    maximum on it): a tracking group follows the horizontal gradient at its altitude, as the
-    group that searched there, and hands off on it. Only a holder weaves, and its lock-in takes
-    the samples since its hand-off (`weave_since_s`): its window then holds one circle, the
-    holder's own, where the lock-in's model holds. A tracking group's lock-in, offered samples
-    of the approach, of the turn onto the circle and of a leader whose altitude nothing held
-    while it wove, read 9-20 standard errors off at its first windows on the paper-measured
-    world (the leader climbed 19 m in 8 s on one) and its found centres lay 6-16 m off their
-    maxima's altitude."""
-    if not fit.weaves or group.phase is mission.Phase.SEARCH:
+    Only a holder weaves. Its lock-in takes the samples since its hand-off: its window then
+    holds one circle, the holder's own, where the lock-in's model holds; its own fit's g_z is
+    not used (the weave spans altitude; the lock-in separates it from the circle's harmonics).
+    A group follows its own fit while it searches and tracks, and hands off on it. A tracking
+    group that wove instead, its own fit's g_z dropped, on
+    vert7: its lock-in, offered samples of the approach, of the turn onto the circle and of a
+    leader whose altitude nothing held while it wove, read 9-20 standard errors off at its
+    first windows on the paper-measured world (the leader climbed 19 m in 8 s on one), its
+    found centres lay 6-16 m off their maxima's altitude, and the ten UAVs, whose own fit sees
+    g_z in 169 ticks of their first 160 s, handed off 28 s later."""
+    since = weave_since_s(group, fit)
+    if since is None or params.weave is None:
         return est
     if est.vertical_observable:
         est = replace(est, grad_w=np.array([est.grad_w[0], est.grad_w[1], 0.0]),
                       stderr_w=np.array([est.stderr_w[0], est.stderr_w[1], math.inf]),
                       vertical_observable=False)
-    since = weave_since_s(group)
-    if since is None or params.weave is None:
-        return est
     slope = lockin(own, leader.pos_w_m, leader.t_s, params.weave, var, since)
     sigma = _patch_width_prior(group)
     return with_vertical(est, slope, float(leader.pos_w_m[2]),
                          params.weave.sigma_m if sigma is None else sigma)
 
 
-def weave_since_s(group: mission.GroupState) -> float | None:
-    """Since when a group weaves its altitude: a holder since its hand-off; None for every
-    other group (they keep the altitude they search at, `_vertical`)."""
-    if group.phase is not mission.Phase.HOLD or group.holding is None:
+def weave_since_s(group: mission.GroupState, fit: "GroupFit") -> float | None:
+    """Since when a group weaves its altitude and its lock-in takes samples: a weaving holder
+    since its hand-off; None for every other group, which follows its own fit."""
+    if not fit.weaves or group.phase is not mission.Phase.HOLD or group.holding is None:
         return None
     return group.holding.t_found_s
 
@@ -325,12 +324,12 @@ def weave_since_s(group: mission.GroupState) -> float | None:
 def weave_gamma_rad(group: mission.GroupState, grad: GradientEstimate, t_s: float,
                     params: ControlParams) -> float:
     """The flight-path angle a group's leader adds for its altitude weave at t_s: 0 for a group
-    that sees g_z or does not hold (`weave_since_s`), else weave.VerticalWeave.gamma_rad at the
-    amplitude the density measured at the leader asks for."""
-    if params.weave is None or weave_since_s(group) is None:
+    that does not weave (`weave_since_s`), else weave.VerticalWeave.gamma_rad at the amplitude
+    the density measured at the leader asks for."""
+    if params.weave is None:
         return 0.0
     fit = params.group_fit(group.members)
-    if not fit.weaves:
+    if weave_since_s(group, fit) is None:
         return 0.0
     density = grad.density
     var = float(params.sensor.variance(density)) if math.isfinite(density) else math.inf

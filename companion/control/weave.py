@@ -10,11 +10,12 @@ at omega (`VerticalWeave.gamma_rad`) and the density at every sample carries g_z
 altitude deviation.
 
 Who weaves (companion.control.tick): the holder, alone on its circle, from its hand-off on;
-the lock-in takes its samples since then. A searching or tracking group keeps the altitude it
-searches at and hands off on the horizontal estimate there, the found centre at that altitude:
-the holder then climbs or descends to the maximum on its circle. (A tracking group that wove
-had nothing hold its altitude while g_z was unknown, and its lock-in's first windows, over the
-approach and the turn onto the circle, read 9-20 standard errors off.)
+the lock-in takes its samples since then and replaces its own fit's g_z. A searching or
+tracking group follows its own fit (the horizontal gradient; g_z only where its followers'
+altitude errors let the fit see it) and hands off on it, the found centre at about its
+altitude: the holder then climbs or descends to the maximum on its circle. (A tracking group
+that wove had nothing hold its altitude while g_z was unknown, and its lock-in's first windows,
+over the approach and the turn onto the circle, read 9-20 standard errors off.)
 
 The lock-in (`lockin`) fits, over the group's samples of the last `window_s`, by weighted least
 squares with each sample's sensor variance, the density on nuisance columns (1, the horizontal
