@@ -57,6 +57,7 @@ from companion.control.speed_loop import (
     SpeedLoopStep,
     speed_loop_throttle,
 )
+from companion.control.weave import VerticalWeave, lockin, weaves, with_vertical
 
 
 PATCH_MIN_DENSITY_SNR = 5.0
@@ -95,6 +96,9 @@ class ControlParams:
     """Windows and bandwidths of the measured gradient (estimation.FitSettings.derive)."""
     safety: SafetyParams | None = None
     """The safety filter's constants; None: Eq. (40) alone."""
+    weave: VerticalWeave | None = None
+    """The altitude weave and lock-in of groups whose slots cannot see g_z (weave.py); None:
+    no weave (the oracle, which knows g_z)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario,
@@ -128,6 +132,13 @@ class ControlParams:
             sensor=SensorNoise.from_config(scenario.sensor),
             fit=fit,
             safety=SafetyParams.derive(d_s, vehicle, speed_loop, dt_s) if d_s > 0 else None,
+            weave=None if oracle else VerticalWeave.derive(
+                float(scenario.guidance.speed_mps), float(scenario.guidance.holding_radius_m),
+                float(scenario.guidance.L2_m), float(scenario.guidance.T_gamma_s),
+                min(float(m.sigma_m) for m in scenario.field.maxima), float(scenario.run.rate_hz),
+                float(scenario.mission.converge_tol_m), float(scenario.guidance.significance),
+                float(np.max(np.linalg.norm(np.asarray(scenario.formation.offsets_l_m, dtype=float),
+                                            axis=1)))),
         )
 
     def group_fit(self, members: tuple[int, ...]) -> "GroupFit":
@@ -138,8 +149,10 @@ class ControlParams:
         if fit is None:
             ids = np.asarray(members)
             offsets = self.offsets_l_m[ids - 1]
-            fit = cache[members] = GroupFit(ids[self.fit.fitted_slots(offsets)],
-                                            self.fit.patch_levels(offsets))
+            fitted = self.fit.fitted_slots(offsets)
+            fit = cache[members] = GroupFit(ids[fitted], self.fit.patch_levels(offsets),
+                                            self.weave is not None
+                                            and weaves(offsets[fitted], self.fit.min_extent_m))
         return fit
 
     @cached_property
@@ -180,6 +193,9 @@ class GroupFit:
     """The UAV ids whose samples enter the fit (FitSettings.fitted_slots)."""
     patch_levels: tuple[FitLevel, ...]
     """Remark 5's observer's windows for the group's slots (FitSettings.patch_levels)."""
+    weaves: bool = False
+    """The fitted slots' cross-track offsets lie on a line (weave.weaves): as a holder the
+    leader weaves its altitude and the lock-in, not its own fit, gives g_z."""
 
     def samples(self, uav_id: np.ndarray) -> np.ndarray:
         """(K,) bool: which of a window's samples (their UAV ids) are the fitted UAVs'."""
@@ -196,7 +212,7 @@ class GroupFit:
 def sample_window(params: ControlParams, n_uav: int) -> SampleWindow:
     """An empty window for the samples of n_uav UAVs over the longest window a fit takes
     (params.fit.max_window_s) at the control rate."""
-    age = params.fit.max_window_s
+    age = max(params.fit.max_window_s, 0.0 if params.weave is None else params.weave.window_s)
     return empty_window(age, int(round(age / params.dt_s)) * n_uav + n_uav)
 
 
@@ -248,7 +264,8 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         # fitted where the samples tell it, else this prior) can.
         est = _patch_fit(own, leader, sigma, params, fit, var)
         if est is not None:
-            return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
+            return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
+                                       group, cancel, leader.pos_w_m, params)
         # the log-density model holds only well above the noise; below it the density model
         # does, as far as the samples' spread (a weaving searcher's) lets it see
     est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
@@ -262,7 +279,62 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         patch = _patch_fit(own, leader, float(expected), params, fit, var)
         if patch is not None and patch.snr > est.snr:
             est = patch
-    return _with_cancel_stderr(est, group, cancel, leader.pos_w_m, params)
+    return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
+                               group, cancel, leader.pos_w_m, params)
+
+
+def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
+              group: mission.GroupState, leader: LeaderState, fit: "GroupFit",
+              params: ControlParams) -> GradientEstimate:
+    """A weaving group's estimate (`weave_since_s`) with g_z from its lock-in (weave.py),
+    carried to the leader's altitude with the patch width prior's curvature; every other
+    group's unchanged.
+
+    Only a holder weaves. Its lock-in takes the samples since its hand-off: its window then
+    holds one circle, the holder's own, where the lock-in's model holds; its own fit's g_z is
+    not used (the weave spans altitude; the lock-in separates it from the circle's harmonics).
+    A group follows its own fit while it searches and tracks, and hands off on it. A tracking
+    group that wove instead, its own fit's g_z dropped, on
+    vert7: its lock-in, offered samples of the approach, of the turn onto the circle and of a
+    leader whose altitude nothing held while it wove, read 9-20 standard errors off at its
+    first windows on the paper-measured world (the leader climbed 19 m in 8 s on one), its
+    found centres lay 6-16 m off their maxima's altitude, and the ten UAVs, whose own fit sees
+    g_z in 169 ticks of their first 160 s, handed off 28 s later."""
+    since = weave_since_s(group, fit)
+    if since is None or params.weave is None:
+        return est
+    if est.vertical_observable:
+        est = replace(est, grad_w=np.array([est.grad_w[0], est.grad_w[1], 0.0]),
+                      stderr_w=np.array([est.stderr_w[0], est.stderr_w[1], math.inf]),
+                      vertical_observable=False)
+    slope = lockin(own, leader.pos_w_m, leader.t_s, params.weave, var, since)
+    sigma = _patch_width_prior(group)
+    return with_vertical(est, slope, float(leader.pos_w_m[2]),
+                         params.weave.sigma_m if sigma is None else sigma)
+
+
+def weave_since_s(group: mission.GroupState, fit: "GroupFit") -> float | None:
+    """Since when a group weaves its altitude and its lock-in takes samples: a weaving holder
+    since its hand-off; None for every other group, which follows its own fit."""
+    if not fit.weaves or group.phase is not mission.Phase.HOLD or group.holding is None:
+        return None
+    return group.holding.t_found_s
+
+
+def weave_gamma_rad(group: mission.GroupState, grad: GradientEstimate, t_s: float,
+                    params: ControlParams) -> float:
+    """The flight-path angle a group's leader adds for its altitude weave at t_s: 0 for a group
+    that does not weave (`weave_since_s`), else weave.VerticalWeave.gamma_rad at the amplitude
+    the density measured at the leader asks for."""
+    if params.weave is None:
+        return 0.0
+    fit = params.group_fit(group.members)
+    if weave_since_s(group, fit) is None:
+        return 0.0
+    density = grad.density
+    var = float(params.sensor.variance(density)) if math.isfinite(density) else math.inf
+    amplitude = params.weave.amplitude_m(density, var, int(fit.fitted_ids.size))
+    return params.weave.gamma_rad(t_s, amplitude)
 
 
 def _patch_fit(own: SampleWindow, leader: LeaderState, sigma_m: float, params: ControlParams,
@@ -335,11 +407,12 @@ def group_tick(group: mission.GroupState, leader: LeaderState, formation_error_m
     obs = mission.GroupObservation(leader.t_s, leader, grad, density, formation_error_m, present)
     step = mission.step_group(group, obs, params.mission, handoff_request)
     command = mission.leader_command(step.groups[0], obs, params.mission)
+    bias = weave_gamma_rad(step.groups[0], grad, leader.t_s, params)
     if isinstance(command, mission.TrackGradient):
-        nxt = guidance.track_gradient(leader, command.grad_w, params.guidance, params.dt_s)
+        nxt = guidance.track_gradient(leader, command.grad_w, params.guidance, params.dt_s, bias)
     else:
         nxt = guidance.fly_heading(leader, command.chi_d_rad, command.gamma_d_rad,
-                                   params.guidance, params.dt_s)
+                                   params.guidance, params.dt_s, bias)
     return GroupTick(step, nxt, grad)
 
 

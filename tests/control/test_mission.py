@@ -183,6 +183,24 @@ def test_formation_error_restarts_the_convergence_clock():
     assert 60.0 <= converged_at(events) <= 60.0 + 2 * DT
 
 
+def test_a_flat_group_hands_off_on_its_horizontal_estimate_before_the_altitude_is_known():
+    # Given a circling group whose gradient's vertical is never observed (a flat formation
+    # whose lock-in has not filled its window, companion.control.weave), the maximum at the
+    # leader's altitude
+    def obs(t):
+        o = circle_obs(t)
+        blind = replace(o.grad, grad_w=np.array([*o.grad.grad_w[:2], 0.0]),
+                        stderr_w=np.array([0.0, 0.0, math.inf]), vertical_observable=False)
+        return replace(o, grad=blind)
+
+    # Then it converges once the horizontal estimates agree for converge_time (40 s), as a
+    # group that sees g_z does: the holder's own lock-in takes the altitude on its circle
+    _, events, _ = run(initial_groups(3)[0], obs, params())
+    assert converged_at(events) == pytest.approx(40.0, abs=2 * DT)
+    found = next(e.patch for e in events if e.kind == "converged")
+    assert np.linalg.norm(found.center_w_m - CENTER) < params().converge_tol_m
+
+
 def test_a_moving_maximum_estimate_does_not_converge():
     # Given a patch whose estimate keeps moving at 0.5 m/s (the spread never settles)
     groups, events, _ = run(initial_groups(3)[0], lambda t: circle_obs(t, drift_mps=0.5), params(),
