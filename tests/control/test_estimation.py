@@ -340,21 +340,7 @@ def _pair_on_wide_circle(noise, rng):
     """wide-fast.toml's last pair: slots (0, 0) and (-20, -20) circling a patch of sigma 250 m
     on r_d = 190 m at 24.5 m/s; the window of the observer it flies (FitSettings of the
     scenario's narrowest patch, 220 m), its samples read by `noise` (cloudtrack.sensor)."""
-    r_d, speed, sigma = 190.0, 24.5, 250.0
-    field = GaussianField(np.zeros((1, 3)), np.array([100.0]), np.array([sigma]))
-    slots = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0]])
-    settings = FitSettings.derive(220.0, r_d, speed, np.vstack([slots, [[-20, 20, 0], [-40, 0, 0]]]), 4.0)
-    levels = settings.patch_levels(slots)
-    t_end = settings.max_window_s
-    window = empty_window(t_end, 10_000)
-    for t in np.arange(0.0, t_end + 1e-9, 0.04):
-        th = speed * (t - t_end) / r_d  # anticlockwise, the centre on the left: slot y is outwards
-        out = np.array([math.cos(th), math.sin(th), 0.0])
-        along = np.array([-math.sin(th), math.cos(th), 0.0])
-        pos = r_d * out + slots[:, :1] * along + slots[:, 1:2] * out
-        window = add_samples(window, t, pos, noise.read(field.density(pos), rng))
-    query = r_d * np.array([1.0, 0.0, 0.0])
-    return window, query, t_end, settings, levels, field.gradient(query)
+    return _pair_circling(190.0, 250.0, noise, rng, r_d=190.0, speed=24.5, narrowest_m=220.0)
 
 
 def test_a_pair_sees_a_patch_wider_than_its_prior_without_turning_the_gradient():
@@ -400,7 +386,8 @@ def test_one_uav_on_its_circle_keeps_the_prior_width_it_cannot_fit():
 
 
 def _pair_circling(radius_m, sigma_m, noise, rng, r_d=119.8, speed=20.05, narrowest_m=91.44):
-    """A pair, slots (0, 0) and (-20, -20), circling a patch of width sigma_m at radius_m:
+    """A pair, slots (0, 0) and (-20, -20), circling a patch of width sigma_m at radius_m, its
+    observer's windows those of FitSettings for the narrowest patch and r_d; by default
     robustness seed 3's world 6 after its fourth hand-off (r_d 119.8 m, V 20 m/s, the
     narrowest patch 91 m, 1 % noise), whose fifth patch is 236 m wide; its observer's windows."""
     field = GaussianField(np.zeros((1, 3)), np.array([100.0]), np.array([sigma_m]))
