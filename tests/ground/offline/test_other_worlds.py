@@ -15,8 +15,10 @@ SCENARIOS = Path(__file__).resolve().parents[3] / "scripts" / "scenarios"
 PAPER_MEASURED = SCENARIOS / "paper-measured.toml"
 CORNERS = ("wide-fast.toml", "ten-uavs.toml")
 """The robustness sweep's corners, with tunings of their own (test_corner_worlds.py)."""
+OWN_TEST = ("layered-cloud.toml",)
+"""Flown by a test of its own that asks more of it (test_layered_cloud.py: the altitudes too)."""
 WORLDS = sorted(p for p in SCENARIOS.glob("*.toml")
-                if not p.name.startswith("paper") and p.name not in CORNERS)
+                if not p.name.startswith("paper") and p.name not in CORNERS + OWN_TEST)
 SAME_TUNING = ("guidance", "avoidance", "vehicle", "mission")
 
 
