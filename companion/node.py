@@ -266,23 +266,24 @@ class UavNode:
         """Whether the safety filter flew the least-bad command; its onset counted and told.
         The filter's acting at all is counted and its runs logged (what a real vehicle's flight
         is read for afterwards: a command that is not Eq. (40)'s)."""
-        active = cmd is not None and cmd.safety is not None and bool(cmd.safety.active[0])
+        safety = None if cmd is None else cmd.safety
+        active = safety is not None and bool(safety.active[0])
         if active:
             self.filter_ticks += 1
             if self._filtering_since_s is None:
                 self._filtering_since_s = t_s
                 log.append(f"safety filter: Eq. (40)'s command changed at t = {t_s:.2f} s "
-                           f"(closest predicted {float(cmd.safety.closest_m[0]):.1f} m)")
+                           f"(closest predicted {float(safety.closest_m[0]):.1f} m)")
         elif self._filtering_since_s is not None:
             log.append(f"safety filter: Eq. (40) flown again at t = {t_s:.2f} s, after "
                        f"{t_s - self._filtering_since_s:.2f} s")
             self._filtering_since_s = None
-        unsafe = cmd is not None and cmd.safety is not None and bool(cmd.safety.unsafe[0])
+        unsafe = safety is not None and bool(safety.unsafe[0])
         if unsafe and not self._unsafe:
             self.unsafe_events += 1
-            j = int(cmd.safety.closest_neighbour[0])
+            j = int(safety.closest_neighbour[0])
             other = self._obstacle_ids[j] if 0 <= j < len(self._obstacle_ids) else 0
-            closest = float(cmd.safety.closest_m[0])
+            closest = float(safety.closest_m[0])
             texts.append(format_unsafe(self.uav, other, closest, t_s))
             log.append(f"unsafe: no command within the limits keeps d_s from UAV {other}; the "
                        f"least bad passes at {closest:.1f} m (event {self.unsafe_events})")
