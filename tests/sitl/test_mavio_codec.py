@@ -13,9 +13,10 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as ml
 
 from cloudtrack.mavio.codec import (
-    DropCounters, DropReason, MavCodec, SigningConfig, _frame_crc, target_of,
+    DropCounters, DropReason, MavCodec, SigningConfig, target_of,
 )
 from cloudtrack.mavio.dialects import load
+from cloudtrack.mavio.layouts import frame_crc
 from cloudtrack.mavio.signing_store import (SigningState, SigningStateError, load_signing_state,
                                             save_signing_state)
 
@@ -146,7 +147,7 @@ def test_the_frame_crc_without_fastcrc_is_pymavlinks_own_x25crc():
     frame = MavCodec(1, 1).encode(ml.MAVLink_attitude_message(1234, 0.1, -0.2, 0.3, 0.01, 0.02, 0.03))
     extra = bytes([ml.MAVLink_attitude_message.crc_extra])
     without = types.SimpleNamespace(x25crc=ml._x25crc_slow)
-    assert _frame_crc(without)(frame[1:-2], extra) == _frame_crc(ml)(frame[1:-2], extra) == \
+    assert frame_crc(without)(frame[1:-2], extra) == frame_crc(ml)(frame[1:-2], extra) == \
         struct.unpack("<H", frame[-2:])[0]
 
 
