@@ -23,10 +23,21 @@ from tests.companion.peers import RawPeer
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _worker_port_range() -> tuple[int, int]:
+    """This test process's share of 20000-40000: pytest-xdist's workers (gw0, gw1, ...) each draw
+    from their own part, so two workers never pick the same block between its check and its use."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    width = 20000 // max(count, 1)
+    lo = 20000 + width * int(worker.removeprefix("gw") or 0)
+    return lo, lo + width
+
+
 def free_port_block(n: int) -> int:
     """A base port such that base .. base + n - 1 are free UDP ports on 127.0.0.1 now."""
+    lo, hi = _worker_port_range()
     for _ in range(200):
-        base = random.randrange(20000, 40000 - n)
+        base = random.randrange(lo, hi - n)
         socks = []
         try:
             for p in range(base, base + n):
