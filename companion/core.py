@@ -21,8 +21,9 @@ built afresh when the vehicle's time goes back: it restarted), the node's `fly`,
 SET_ATTITUDE_TARGET stamped with the tick's time_boot_ms (the lockstep answer). The rest of the
 tick (the node's `finish`: the leader node's mission and guidance step, this UAV's state onto
 the bus, logs, command answers, status texts) is due DEFER_FRACTION of a period later in real
-time, when every daemon on the machine has sent its setpoint, and at once in lockstep (the
-shell sends the setpoint first, then runs the due timer in the same turn); anything that needs
+time, when every daemon on the machine has sent its setpoint; in lockstep it runs before the
+setpoint goes out, so that the vehicles advance only once every daemon's state of the tick is
+in its neighbours' sockets (a lockstep run does not depend on scheduling); anything that needs
 the node (the next tick, a command, the stop) runs it first if it is still due. In real time
 the bus is heard again DEFER_FRACTION after that, for the coming tick (`UavNode.hear`). Beside
 it: the 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 191, and at once when the link
@@ -360,8 +361,15 @@ class CompanionCore:
             self._setpoint(sample, (0.0, 0.0, 0.0), self._neutral_throttle(sample))
             return
         rates, throttle = self.node.fly(sample, members, groups)
-        self._setpoint(sample, rates, throttle)
         self._unfinished = now_s
+        if self.timing.defer_s == 0.0:
+            # lockstep: the rest of the tick first, so that this UAV's state is in every
+            # neighbour's socket before its vehicle can advance (the SITL steps once every
+            # daemon has answered): each daemon's next tick hears it, whatever the scheduling
+            self._finish_tick(now_s)
+            self._setpoint(sample, rates, throttle)
+            return
+        self._setpoint(sample, rates, throttle)
         self._finish_at = now_s + self.timing.defer_s
 
     def _setpoint(self, sample: VehicleSample, rates, throttle: float) -> None:

@@ -4,7 +4,7 @@ It only moves bytes and keeps one timer: the vehicle link's transport hands each
 datagram to the core at once (the setpoint goes out in the same callback), the swarm bus socket
 is read right before each of the core's events (companion.swarm.bus: the loop never watches
 it), and one `loop.call_at` timer runs the core's `timer` at `core.next_timer_s`; a timer due
-already when an event's output has been sent (the rest of a lockstep tick) runs in the same
+already when an event's output has been sent runs in the same
 callback. SIGINT or SIGTERM stop the core (the vehicle is put in hold) and end the daemon once
 the core has closed; the timer is cancelled then and the sockets closed, so nothing of the
 core runs after them. With `--signing-state FILE` the signing state is read from FILE at

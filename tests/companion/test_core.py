@@ -316,15 +316,21 @@ def test_the_node_is_built_once_the_parameters_are_known_and_afresh_when_the_veh
     assert b.core.node is not node and "it restarted; starting afresh" in caplog.text
 
 
-def test_in_lockstep_the_rest_of_a_tick_is_due_at_once_after_its_setpoint():
+def test_in_lockstep_a_ticks_bus_state_goes_out_before_its_setpoint():
+    # The lockstep SITL advances once every daemon has answered: a state sent after the answer
+    # could reach a neighbour after that neighbour's next tick (a run that depends on the
+    # scheduling); sent before it, it is in every neighbour's socket when the vehicles advance.
     b = Bench()
     b.up()
     out = b.send(*tick(20))
-    assert [type(d) for d in out] == [ToVehicle], "the setpoint alone first"
-    assert b.core.next_timer_s == b.now
-    b.run_until(b.now - T0)
+    kinds = [type(d) for d in out]
+    assert ToBus in kinds and kinds[-1] is ToVehicle, kinds
+    assert kinds.index(ToVehicle) > max(i for i, k in enumerate(kinds) if k is ToBus)
+    assert b.of("SET_ATTITUDE_TARGET")[-1].time_boot_ms == 20
     assert [m.time_boot_ms for m in bus_states(b)] == [20]
     assert b.core.counters.ticks == 1 and b.core.counters.overruns == 0
+    b.run_until(b.now - T0 + 1.0 / 25)
+    assert [m.time_boot_ms for m in bus_states(b)] == [20], "nothing of the tick left to run"
 
 
 def test_in_real_time_a_ticks_bus_state_follows_its_setpoint_a_quarter_period_later(tmp_path):
