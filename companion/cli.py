@@ -53,6 +53,9 @@ def parser() -> argparse.ArgumentParser:
                         "to be armed)")
     p.add_argument("--tlog", metavar="FILE", help="record every message of the vehicle link, both "
                                                   "ways, as a tlog")
+    p.add_argument("--record", metavar="FILE",
+                   help="write why each tick's command is what it is (Eq. 40, the roundabout, the "
+                        "safety filter, Eq. 34's [Vdot, q, r], V, gamma), one JSON line a tick")
     p.add_argument("--signing-key", metavar="KEY",
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256 of it, as "
                         "MAVProxy); signs what is sent, requires everything heard (telemetry, "

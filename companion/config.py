@@ -78,6 +78,8 @@ class DaemonConfig:
     """Arm the vehicle before switching to offboard (else wait for someone else to arm it)."""
     tlog_path: Path | None = None
     """Record every message of the vehicle link (both ways) as a tlog."""
+    record_path: Path | None = None
+    """Write each tick's command record (companion.command_record) here, one JSON line a tick."""
     signing_key: bytes | None = None
     """MAVLink 2 signing key (32 bytes): sign what is sent, require everything heard signed."""
     signing_state_path: Path | None = None
@@ -130,7 +132,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
     known = {"scenario", "uav", "vehicle", "bus_bind", "bus_peer", "bus_group", "arm", "tlog",
              "signing_key", "signing_state", "vehicle_wait", "link_timeout", "neighbour_timeout",
              "leader_timeout", "event_loop", "encoder", "log_level", "sensor", "mission_epoch",
-             "force_encoder", "takeoff"}
+             "force_encoder", "takeoff", "record"}
     for key in options:
         if key not in known:
             raise ConfigError(key, "unknown option")
@@ -147,6 +149,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         raise ConfigError("--vehicle", str(exc)) from None
     d = DaemonConfig
     tlog = options.get("tlog")
+    record = options.get("record")
     signing_key = _signing_key(options.get("signing_key"))
     signing_state = options.get("signing_state")
     if signing_state and signing_key is None:
@@ -158,6 +161,7 @@ def build_config(options: dict[str, Any]) -> DaemonConfig:
         bus=_bus(options, uav, scenario.n_uav),
         arm=bool(options.get("arm") or False),
         tlog_path=Path(tlog) if tlog else None,
+        record_path=Path(record) if record else None,
         signing_key=signing_key,
         signing_state_path=Path(signing_state) if signing_state else None,
         vehicle_wait_s=_positive(options, "vehicle_wait", d.vehicle_wait_s),

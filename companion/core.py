@@ -63,7 +63,7 @@ from companion.swarm.inbox import BusInbox
 from companion.swarm.wire import encode_tick
 from companion.telemetry_feed import TELEMETRY_KINDS, TelemetryFeed
 from companion.timing import Timing
-from companion.transmit import KeepSigningState, ToBus, ToVehicle, Transmit
+from companion.transmit import KeepSigningState, ToBus, ToRecord, ToVehicle, Transmit
 from companion.vehicle.flavour import encoder_for, flavour_for
 from companion.vehicle.params import CLOUDTRACK_PARAM
 from companion.vehicle.supervisor import Stage, Supervisor
@@ -347,7 +347,8 @@ class CompanionCore:
             control = ControlParams.from_scenario(c.scenario, params)
             self.node = UavNode(c.uav, control, c.scenario.n_uav, c.neighbour_timeout_s,
                                 c.leader_timeout_s, encoder=encoder_for(c.encoder, control.limits),
-                                loiter=self.supervisor.loiter)
+                                loiter=self.supervisor.loiter,
+                                record=c.record_path is not None)
         members, groups = self.inbox.take()
         if self.node is None:  # no vehicle parameters yet, or not airborne: level, speed held on
             # the scenario's model
@@ -401,6 +402,8 @@ class CompanionCore:
         else:
             self.counters.nonfinite_bus_states += 1
         self._flying = out.flying
+        if out.record is not None:
+            self._out.append(ToRecord(out.record.json_line()))
         for line in out.log:
             logger.info("%s", line)
         replies = self.commands.settle(out.handoff)

@@ -25,7 +25,7 @@ from companion.core import CompanionCore
 from companion.link.vehicle_link import VehicleLink
 from companion.sensor.devices import DEVICES, DeviceReader
 from companion.swarm.bus import BusSocket
-from companion.transmit import KeepSigningState, ToVehicle, Transmit
+from companion.transmit import KeepSigningState, ToRecord, ToVehicle, Transmit
 
 logger = logging.getLogger(__name__)
 
@@ -41,6 +41,8 @@ class Daemon:
         self.link = VehicleLink(config.vehicle, self.core.codec, self._on_vehicle,
                                 vehicle_sysid=config.uav, tlog=tlog, counters=self.core.link_counters)
         self.bus = BusSocket(config.bus, self.core.bus_counters)
+        self.record = config.record_path.open("w") if config.record_path else None
+        """The command record's file (--record)."""
         name, _, port = config.sensor.partition(":")
         self.device = DeviceReader(DEVICES[name](port), self._on_device_thread) if port else None
         """The particle sensor on this computer, read in a thread (None: the vehicle's or synthetic)."""
@@ -95,6 +97,8 @@ class Daemon:
                 link.send_frames(d.frames)
             elif kind is KeepSigningState:
                 save_signing_state(self.config.signing_state_path, d.state)
+            elif kind is ToRecord:
+                self.record.write(d.line + "\n")
             else:
                 bus.send(d.data, d.peer)
         core = self.core
@@ -154,6 +158,8 @@ class Daemon:
             logger.info("status: %s", self.core.status_line())
             self.bus.close()
             self.link.close()
+            if self.record is not None:
+                self.record.close()
 
     @staticmethod
     def _stop_on_signals() -> asyncio.Event:

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cloudtrack.wire import format_formed, format_hold, format_unsafe
+from companion.command_record import CommandRecord
 from companion.control import guidance, mission, orchestration
 from companion.control.encoders import PaperRates
 from companion.control.estimation import SampleWindow, add_samples
@@ -77,6 +78,8 @@ class TickOutput:
     unsafe: bool = False
     """The safety filter found no command keeping d_s and flew the least bad one (a
     `ct:unsafe` line and a log line are in `statustext` and `log` at each onset)."""
+    record: CommandRecord | None = None
+    """Why this tick's command is what it is (UavNode.record; None: not asked, or no command)."""
 
     @property
     def flying(self) -> bool:
@@ -94,6 +97,8 @@ class UavNode:
     leader_timeout_s: float
     encoder: SampleEncoder = field(default_factory=lambda: SampleEncoder(PaperRates()))
     """Eq. (34)'s velocity frame and the body rates of its command (companion.vehicle.flavour)."""
+    record: bool = False
+    """Build each tick's CommandRecord (companion.command_record; the daemon's --record)."""
     loiter: tuple[float, float] = (0.0, 0.0)
     """The autopilots' failsafe loiter (NAV_LOITER_RAD m, FW_AIRSPD_TRIM m/s): what a dead
     neighbour flies (radius 0: held where it was)."""
@@ -258,8 +263,10 @@ class UavNode:
             sample.density, err, NO_GROUP if self.group is None else self.group.group_id,
             self.leading is not None, self.handoff_pending or 0)
         self._previous = _as_sent(member)
+        record = (CommandRecord.of(sample, cmd, rates, throttle)
+                  if self.record and cmd is not None else None)
         return TickOutput(rates, throttle, member, broadcasts, tuple(log), tuple(texts), leader,
-                          handoff, unsafe)
+                          handoff, unsafe, record)
 
     def _check_unsafe(self, cmd: FollowerCommand | None, t_s: float, log: list[str],
                       texts: list[str]) -> bool:

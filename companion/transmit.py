@@ -1,5 +1,6 @@
 """What the pure core (companion.core) hands its shell to send or keep: a datagram for the
-vehicle link, one for a peer of the swarm bus, the signing state to store."""
+vehicle link, one for a peer of the swarm bus, the signing state to store, a line of the
+command record (--record)."""
 
 from __future__ import annotations
 
@@ -30,4 +31,10 @@ class KeepSigningState:
     state: SigningState
 
 
-Transmit = ToVehicle | ToBus | KeepSigningState
+@dataclass(frozen=True, slots=True)
+class ToRecord:
+    """One line of the command record (companion.command_record), for the --record file."""
+    line: str
+
+
+Transmit = ToVehicle | ToBus | KeepSigningState | ToRecord

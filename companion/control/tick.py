@@ -502,6 +502,12 @@ class FollowerCommand:
     """The states the command was computed for."""
     safety: SafetyResult | None = None
     """What the safety filter did (None: no filter); `acc_ned_mps2` is its output."""
+    acc_nominal_ned_mps2: np.ndarray | None = None
+    """Eq. (40)'s a_i itself, before the roundabout and the filter, (N, 3) (what a command's
+    record shows beside the terms that changed it)."""
+    acc_routed_ned_mps2: np.ndarray | None = None
+    """a_i after the roundabout rule (safety.roundabout), before the filter, (N, 3); the very
+    array of `acc_nominal_ned_mps2` where the rule does not apply or there is no filter."""
 
     @property
     def throttle(self) -> np.ndarray:
@@ -578,6 +584,7 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
     a = avoidance.control(own.pos_ned_m, own.vel_ned_mps, target, obstacles.pos_ned_m,
                           obstacles.vel_ned_mps, obstacles.acc_ned_mps2, obstacles.valid,
                           params.gains)
+    nominal = routed = a
     filtered = None
     if params.safety is not None:
         # the roundabout and the filter predict paths at airspeeds within [v_min, v_max]: in the
@@ -586,8 +593,8 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
         w = own.wind_ned_mps
         air, target_air = own.air_vel_ned_mps, target.vel_ned_mps - w
         obstacles_air, rings_air = _in_air_mass(obstacles, rings, w)
-        a = route_around_rings(own.pos_ned_m, air, own.speed_mps, target.pos_ned_m,
-                               target_air, a, rings_air, params.safety)
+        a = routed = route_around_rings(own.pos_ned_m, air, own.speed_mps, target.pos_ned_m,
+                                        target_air, a, rings_air, params.safety)
         filtered = filter_acceleration(own.pos_ned_m, air, own.R_vn, own.speed_mps,
                                        a, obstacles_air, params.safety, rings_air, params.dt_s)
         a = filtered.acc_ned_mps2
@@ -601,7 +608,7 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
     gamma = flight_path_angle(own.R_vn)
     speed_loop = speed_loop_throttle(speed_state, params.speed_loop, body.vdot_mps2,
                                      own.speed_mps, gamma, params.dt_s)
-    return FollowerCommand(target, a, body, speed_loop, own, filtered)
+    return FollowerCommand(target, a, body, speed_loop, own, filtered, nominal, routed)
 
 
 def _in_air_mass(obstacles: Obstacles, rings: Rings | None,

@@ -163,11 +163,13 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
                       wall_timeout_s: float = 900.0, stall_timeout_s: float = 30.0,
                       quiet: bool = False, faults: FaultPlan = FaultPlan(),
                       signing_key: str | None = None, autopilot: str = "sitl",
-                      px4: Path | None = None, ardupilot: Path | None = None) -> dict[str, Path]:
+                      px4: Path | None = None, ardupilot: Path | None = None,
+                      record_commands: bool = False) -> dict[str, Path]:
     """`signing_key` (64 hex digits): the SITL and every daemon sign and require signed input,
     each keeping its signing state in DIR/logs/; `autopilot` "px4": the user's PX4 SITL at
     `px4` (ground.run.px4), "arduplane": the user's ArduPlane SITL at `ardupilot`
-    (ground.run.arduplane), instead of the built-in SITL; raises ScenarioError, SettingError (a
+    (ground.run.arduplane), instead of the built-in SITL; `record_commands`: every daemon writes
+    its command record (companion --record) to DIR/logs/commands-K.jsonl; raises ScenarioError, SettingError (a
     fault plan or an autopilot that does not fit the scenario), OSError, ProcessFailed or
     TlogError."""
     sc = load_scenario(scenario_path)
@@ -195,12 +197,16 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     epoch = mission_epoch_text(time.time())  # the run's start: one mission time for the swarm
     vehicles = autopilot_children(autopilot, px4 if autopilot == "px4" else ardupilot, sc, out)
     launch = ["--takeoff"] if vehicles else []
+
+    def record(k: int) -> list[str]:
+        return ["--record", str(logs / f"commands-{k}.jsonl")] if record_commands else []
+
     children = [vehicles[0] if vehicles else
                 Child("sitl", sitl_argv(scenario_path, sc, ports, clock, epoch, relays)
                       + signing("sitl"), logs / "sitl.log")]
     children += [Child(f"companion UAV {k}",
                        companion_argv(scenario_path, sc, ports, k, epoch, relays)
-                       + launch + signing(f"companion-{k}"),
+                       + launch + signing(f"companion-{k}") + record(k),
                        logs / f"companion-{k}.log") for k in range(1, sc.n_uav + 1)]
     progress = Progress(sc, quiet)
     wall0 = time.monotonic()
@@ -344,6 +350,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="MAVLink 2 signing on every link: 64 hex digits; the SITL and the daemons "
                     "sign and accept only signed input, keeping their signing state in DIR/logs/ "
                     "(scripts/handoff.py --signing-key with the same key)")
+    ap.add_argument("--record-commands", action="store_true",
+                    help="every daemon writes why each tick's command is what it is to "
+                    "DIR/logs/commands-K.jsonl (companion --record)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     if args.duration is not None and not args.duration > 0:
@@ -363,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
             port_offset=args.port_offset, wall_timeout_s=args.wall_timeout,
             stall_timeout_s=args.stall_timeout, quiet=args.quiet, faults=faults,
             signing_key=args.signing_key, autopilot=args.autopilot, px4=args.px4,
-            ardupilot=args.ardupilot))
+            ardupilot=args.ardupilot, record_commands=args.record_commands))
     except ScenarioError as exc:
         print(f"error: scenario {args.scenario}: {exc}", file=sys.stderr)
         return 2

@@ -26,7 +26,8 @@ def test_three_planes_hold_the_three_patches_each_its_own(autopilot, request, tm
     binary = request.getfixturevalue(f"{autopilot}_binary")  # skipped without the user's build
     scenario = f"scripts/scenarios/{autopilot}/three-planes.toml"
     assert main([scenario, "--out", str(tmp_path), "--autopilot", autopilot,
-                 BINARY_OPTION[autopilot], str(binary), "--wall-timeout", "1500", "-q"]) == 0
+                 BINARY_OPTION[autopilot], str(binary), "--wall-timeout", "1500", "-q",
+                 "--record-commands"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     print("summary:", json.dumps(summary))
     held = [m for m in summary["maxima"] if m["holder"] is not None]

@@ -19,8 +19,9 @@ M = load()
 
 
 class Swarm:
-    def __init__(self, scenario, neighbour_timeout_s=1.0, leader_timeout_s=1.0):
+    def __init__(self, scenario, neighbour_timeout_s=1.0, leader_timeout_s=1.0, record=False):
         self.scenario = scenario
+        self.record = record
         self.params = ControlParams.from_scenario(scenario)
         self.vparams = scenario.vehicle
         self.wind = WindFrame.from_config(scenario.wind)
@@ -43,7 +44,7 @@ class Swarm:
         self.outputs: dict[int, list] = {k: [] for k in self.nodes}
 
     def _node(self, k):
-        return UavNode(k, self.params, self.n, *self.timeouts)
+        return UavNode(k, self.params, self.n, *self.timeouts, record=self.record)
 
     @property
     def t_s(self) -> float:

@@ -5,6 +5,7 @@ signing. The vehicle and the ground station are raw pymavlink encoders; nothing 
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -21,7 +22,7 @@ from companion.core import (HEARTBEAT_PERIOD_S, HOLD_WAIT_S, POLL_PERIOD_S, SIGN
                             STATUS_PERIOD_S, CompanionCore, VehicleUnreachable)
 from companion.swarm.wire import BusDecoder, encode_member
 from companion.timing import DEFER_FRACTION
-from companion.transmit import KeepSigningState, ToBus, ToVehicle
+from companion.transmit import KeepSigningState, ToBus, ToRecord, ToVehicle
 from companion.vehicle.params import REQUESTED_PARAMS
 from companion.vehicle.supervisor import Stage
 
@@ -74,6 +75,8 @@ class Bench:
         """Every ToBus the core returned, in order."""
         self.kept = []
         """Every signing state the core handed out to be kept, in order."""
+        self.records = []
+        """Every command record line the core handed out (--record), in order."""
         self.take(self.core.start(self.now))
 
     def take(self, out):
@@ -83,6 +86,8 @@ class Bench:
                 self.got += self._reader.parse_buffer(b"".join(d.frames)) or []
             elif isinstance(d, KeepSigningState):
                 self.kept.append(d.state)
+            elif isinstance(d, ToRecord):
+                self.records.append(d.line)
             else:
                 assert isinstance(d, ToBus)
                 self.bus.append(d)
@@ -441,3 +446,31 @@ def test_a_tick_that_comes_again_is_answered_with_its_setpoint_and_the_laws_do_n
     b.got.clear()
     b.send(*tick(60))
     assert [m.time_boot_ms for m in b.of("SET_ATTITUDE_TARGET")] == [60]
+
+
+def test_with_a_record_file_each_flown_tick_hands_out_its_command_record_after_its_setpoint(tmp_path):
+    # Given a core told to record (--record) and one not told
+    from companion.command_record import CommandRecord
+    for path, expect in ((tmp_path / "commands.jsonl", True), (None, False)):
+        b = Bench(**({"record": str(path)} if path else {}))
+        b.up()
+        # When it flies for 3 s (its node starts the mission and flies the laws)
+        for t_ms in range(20, 3000, 20):
+            b.send(*tick(t_ms))
+        b.run_until(b.now - T0 + 0.1)
+        # Then each flown tick's record is handed out, one JSON line, for its own time and
+        # setpoint; without the option none
+        records = [CommandRecord.from_json_line(line) for line in b.records]
+        if not expect:
+            assert records == []
+            continue
+        sent = {m.time_boot_ms: m for m in b.of("SET_ATTITUDE_TARGET")}
+        assert len(records) > 50 and [round(r.t_s * 1000) for r in records] == \
+            list(range(round(records[0].t_s * 1000), 3000, 20))
+        for r in records:
+            m = sent[round(r.t_s * 1000)]
+            assert r.body_rates_rps == pytest.approx((m.body_roll_rate, m.body_pitch_rate,
+                                                      m.body_yaw_rate), abs=1e-6)
+            wind = b.config.scenario.wind.velocity_ned_mps  # airspeed |v - w|, v = 16 m/s north
+            assert r.airspeed_mps == pytest.approx(math.hypot(16.0 - wind[0], wind[1]), abs=1e-4)
+            assert r.pos_ned_m[2] == -100.0

@@ -255,6 +255,55 @@ def test_a_node_that_cannot_keep_d_s_flies_the_least_bad_command_and_says_so_onc
         assert acting and "command changed" in acting[0]
 
 
+def test_a_node_asked_for_its_record_says_per_tick_which_term_made_its_command():
+    # Given UAVs 2 and 3 nose to nose 34 m apart (the filter must act), nodes keeping records
+    from dataclasses import replace
+
+    from companion.command_record import CommandRecord
+    from companion.control.allocation import commanded_acceleration_one
+    from companion.control.frames import flight_path_angle
+    u2, u3 = TRIO.uavs[1], TRIO.uavs[2]
+    head_on = replace(TRIO, uavs=(TRIO.uavs[0],
+                                  replace(u2, start_heading_deg=0.0),
+                                  replace(u3, start_position_ned_m=u2.start_position_ned_m + [34.0, 0.0, 0.0],
+                                          start_heading_deg=180.0)))
+    swarm = Swarm(head_on, leader_timeout_s=0.1, record=True)
+    samples = {k: [] for k in (1, 2, 3)}
+    while swarm.t_s < 2.0:
+        for k in samples:
+            samples[k].append(swarm.sample(k - 1))
+        swarm.step()
+    for k in (2, 3):
+        flown = [(o, s) for o, s in zip(swarm.outputs[k], samples[k]) if o.flying]
+        assert flown and all(o.record is not None for o, _ in flown)
+        assert all(o.record is None for o in swarm.outputs[k] if not o.flying)
+        records = [CommandRecord.from_json_line(o.record.json_line()) for o, _ in flown]
+        assert records == [o.record for o, _ in flown]  # the JSON line loses nothing
+        for (o, s), rec in zip(flown, records):
+            # Then each record is the tick's: the vehicle's state, the setpoint sent, Eq. (34)'s
+            # [Vdot, q, r] (the paper encoder sends q, r as they are) and what they ask (Eq. 32)
+            assert rec.t_s == s.t_s and rec.pos_ned_m == tuple(s.pos_ned_m.tolist())
+            assert rec.airspeed_mps == pytest.approx(s.airspeed_mps(swarm.wind.vel_ned_mps), abs=1e-12)
+            assert rec.gamma_rad == pytest.approx(float(flight_path_angle(s.R_vn)), abs=1e-12)
+            assert rec.body_rates_rps == tuple(o.rates_rps.tolist()) and rec.throttle == o.throttle
+            assert (rec.q_v_rps, rec.r_v_rps) == rec.body_rates_rps[1:]
+            np.testing.assert_allclose(rec.a_allocated_ned_mps2, commanded_acceleration_one(
+                s.R_vn, rec.airspeed_mps, rec.vdot_mps2, rec.q_v_rps, rec.r_v_rps), atol=1e-12)
+            # and the filter's output is Eq. (40)'s command (here no ring: nothing routed)
+            # exactly where the filter did not act, another where it did
+            assert rec.a_routed_ned_mps2 == rec.a_nominal_ned_mps2
+            assert (rec.a_filtered_ned_mps2 != rec.a_routed_ned_mps2) == rec.filter_active
+        assert sum(r.filter_active for r in records) == swarm.nodes[k].filter_ticks > 0
+        assert any(r.unsafe for r in records)
+
+
+def test_a_node_not_asked_for_its_record_builds_none():
+    swarm = Swarm(TRIO, leader_timeout_s=0.1)
+    swarm.run_until(1.0)
+    assert all(o.record is None for k in (1, 2, 3) for o in swarm.outputs[k])
+    assert any(o.flying for o in swarm.outputs[1])
+
+
 def test_a_node_whose_filter_never_acts_counts_and_logs_nothing_of_it():
     # Given the paper's triangle flying its formation (no pair at risk)
     swarm = Swarm(TRIO, leader_timeout_s=0.1)
