@@ -191,6 +191,10 @@ class VehicleConfig(Section):
                                       ge=0.1, le=100)
     drag_coeff_per_m: float = number("drag_coeff", "1/m", "Drag deceleration = drag_coeff V^2",
                                      0.0128, ge=1e-5, le=1)
+    flight_path_max_deg: float = number("flight_path_max", "deg",
+                                        "Steepest flight path commanded, climbing or diving "
+                                        "(the autopilot's pitch limit: PX4 FW_P_LIM_MAX, "
+                                        "ArduPlane PTCH_LIM_MAX_DEG)", 30.0, ge=1, le=89)
     setpoint_timeout_s: float = number("setpoint_timeout", "s",
                                        "Without a fresh setpoint for this long the vehicle leaves "
                                        "offboard for its failsafe", 0.5, ge=0.05, le=60)

@@ -37,6 +37,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("FW_AIRSPD_TRIM", "m/s", 1.0, 100.0, "Airspeed the autopilot holds in loiter"),
     ParamSpec.of("FW_AIRSPD_MAX", VehicleConfig, "v_max_mps"),
     ParamSpec("NAV_LOITER_RAD", "m", 10.0, 1000.0, "Radius of the hold / failsafe loiter turn"),
+    ParamSpec.of("FW_P_LIM_MAX", VehicleConfig, "flight_path_max_deg"),
     ParamSpec.of("COM_OF_LOSS_T", VehicleConfig, "setpoint_timeout_s"),
     ParamSpec.of("CT_OMEGA_MAX", VehicleConfig, "omega_max_rps"),
     ParamSpec.of("CT_THR_ACC", VehicleConfig, "thrust_accel_mps2"),
@@ -73,6 +74,7 @@ class ParamTable:
             "FW_AIRSPD_TRIM": trim_speed_mps,
             "FW_AIRSPD_MAX": vehicle.v_max_mps,
             "NAV_LOITER_RAD": loiter_radius_m,
+            "FW_P_LIM_MAX": vehicle.flight_path_max_deg,
             "COM_OF_LOSS_T": vehicle.setpoint_timeout_s,
             "CT_OMEGA_MAX": vehicle.omega_max_rps,
             "CT_THR_ACC": vehicle.thrust_accel_mps2,
@@ -131,6 +133,7 @@ class ParamTable:
             omega_max_rps=self["CT_OMEGA_MAX"],
             thrust_accel_mps2=self["CT_THR_ACC"],
             drag_coeff_per_m=self["CT_DRAG_K"],
+            flight_path_max_deg=self["FW_P_LIM_MAX"],
             setpoint_timeout_s=self["COM_OF_LOSS_T"],
             airframe=self.airframe,
         )

@@ -5,14 +5,24 @@ u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is co
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
 (the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
 
+The flight path stays within +-gamma_max = flight_path_max (the autopilot's pitch limit,
+FW_P_LIM_MAX): after the scaling, q is limited to gamma_dot <= k (gamma_max - gamma) and
+gamma_dot >= k (-gamma_max - gamma) with k = omega_max / gamma_max, so that the pitch rate
+allowed falls from omega_max in level flight (where the bound cannot act) to 0 at the limit,
+which the path approaches without overshoot. Eq. (34) itself bounds
+only |[p, q, r]|, so a vertical acceleration held for a few seconds (the safety filter's escape
+over or under a holder's circle, kept tick after tick) is a loop: PX4's SIH plane, a searcher
+meeting a holder's circle, pitched to +84 deg in one flight and -84 deg (a 90 m dive) in the
+next, at 9-10 m/s.
+
 Below v_min the climb yields to speed (the underspeed priority of a total-energy controller, as
 PX4's and ArduPilot's TECS have it): Eq. (34) asks q = -a_z / V, which grows as V falls, while
 the throttle that should restore V is already saturated (a real plane in a turn at full throttle
 bleeds speed: PX4's SIH plane, flown at 11.5 m/s with v_min 10, fell to 8 m/s in a hard turn
 where a searcher met a holder's circle). There gravity must supply the speed loop's own
 correction: the loop asks Vdot = (v_min - V) / tau with tau = 1 / k_p (speed_loop.py), and
--g sin(gamma_u) = (v_min - V) / tau gives the flight path gamma_u it takes; q is limited to bring
-gamma there within the same tau, q <= (gamma_u - gamma) / tau. At or above v_min nothing changes.
+-g sin(gamma_u) = (v_min - V) / tau gives the flight path gamma_u it takes, the upper limit in
+place of gamma_max (gamma_dot <= k (gamma_u - gamma), gamma_u >= -gamma_max).
 
 V and R_v^n are the airspeed's (companion.control.tick.OwnState): the model of Eq. (27)-(33)
 is the motion through the air mass (Section 2.2), whose constant wind leaves the acceleration
@@ -119,23 +129,30 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     ay = r01 * an + r11 * ae + r21 * ad
     az = r02 * an + r12 * ae + r22 * ad
     q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
-    if speed < limits.v_min_mps and r22 > 0.0:  # underspeed (module docstring)
-        q = min(q, _underspeed_q(r20, r21, r22, r, speed, limits.v_min_mps, speed_tau_s))
     scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
+    q, r = q * scale, r * scale
+    if r22 > 0.0:  # the flight path's limits (module docstring; an inverted frame is Eq. 34's)
+        g_max = math.radians(limits.flight_path_max_deg)
+        rate = limits.omega_max_rps / g_max  # omega_max at level, 0 at the limit
+        top = g_max
+        if speed < limits.v_min_mps:  # underspeed: the climb yields to speed
+            sin_u = min(1.0, (limits.v_min_mps - speed) / (GRAVITY_MPS2 * speed_tau_s))
+            top = max(-g_max, -math.asin(sin_u))
+        q = min(max(q, _q_to_path(r20, r21, r22, r, -g_max, rate)),
+                _q_to_path(r20, r21, r22, r, top, rate))
     vdot = min(max(ax, (limits.v_min_mps - speed) / dt_s), (limits.v_max_mps - speed) / dt_s)
-    return vdot, q * scale, r * scale
+    return vdot, q, r
 
 
-def _underspeed_q(r20: float, r21: float, r22: float, r: float, speed: float, v_min: float,
-                  tau_s: float) -> float:
-    """The largest q that brings the flight path gamma to gamma_u within tau (module docstring).
+def _q_to_path(r20: float, r21: float, r22: float, r: float, gamma_target: float,
+               rate_per_s: float) -> float:
+    """The q with gamma_dot = k (gamma_target - gamma), k = rate_per_s (module docstring).
     x_v turns as [0, r, -q] in its frame, so d(sin gamma)/dt = q R_22 - r R_21 (R_v^n's bottom
-    row; a velocity frame rolled about x, as the kinematic model's, has R_21 != 0):
-    cos(gamma) gamma_dot <= cos(gamma) (gamma_u - gamma) / tau for R_22 > 0."""
+    row; a velocity frame rolled about x, as the kinematic model's, has R_21 != 0), for
+    R_22 > 0."""
     sin_g = min(1.0, max(-1.0, -r20))  # x_v's down component is -sin(gamma)
     gamma, cos_g = math.asin(sin_g), math.sqrt(1.0 - sin_g * sin_g)
-    gamma_u = -math.asin(min(1.0, (v_min - speed) / (GRAVITY_MPS2 * tau_s)))
-    return (cos_g * (gamma_u - gamma) / tau_s + r * r21) / r22
+    return (cos_g * rate_per_s * (gamma_target - gamma) + r * r21) / r22
 
 
 def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,

@@ -21,6 +21,7 @@ logger = logging.getLogger(__name__)
 PARAM_NAMES: dict[str, str] = {
     "FW_AIRSPD_MIN": "v_min_mps",
     "FW_AIRSPD_MAX": "v_max_mps",
+    "FW_P_LIM_MAX": "flight_path_max_deg",
     "CT_OMEGA_MAX": "omega_max_rps",
     "CT_THR_ACC": "thrust_accel_mps2",
     "CT_DRAG_K": "drag_coeff_per_m",
@@ -55,7 +56,8 @@ class ParamSet:
 
 PX4_PARAMS = ParamSet(PARAM_NAMES, LOITER_PARAMS)
 ARDUPLANE_PARAMS = ParamSet(
-    {"AIRSPEED_MIN": "v_min_mps", "AIRSPEED_MAX": "v_max_mps", "CT_OMEGA_MAX": "omega_max_rps",
+    {"AIRSPEED_MIN": "v_min_mps", "AIRSPEED_MAX": "v_max_mps",
+     "PTCH_LIM_MAX_DEG": "flight_path_max_deg", "CT_OMEGA_MAX": "omega_max_rps",
      "CT_THR_ACC": "thrust_accel_mps2", "CT_DRAG_K": "drag_coeff_per_m"},
     {"WP_LOITER_RAD": (10.0, 1000.0, 60.0), "AIRSPEED_CRUISE": (1.0, 100.0, 12.0)},
     {"setpoint_timeout_s": 3.0})
@@ -66,7 +68,6 @@ parameter for it): the daemon's setpoint timeout on an ArduPlane is that, whatev
 scenario says."""
 CLOUDTRACK_PARAM = "CT_THR_ACC"
 """Only the built-in SITL has it (the paper airframe's longitudinal model)."""
-"""Every name the daemon asks the vehicle for."""
 RETRY_S = 0.3
 """Wall time between requests for a parameter not yet answered."""
 ATTEMPTS = 5

@@ -13,12 +13,13 @@ from companion.control.allocation import (
 from companion.control.frames import rot_y, rot_z
 
 LIMITS = VehicleConfig()
+LIMITS_89 = VehicleConfig(flight_path_max_deg=89.0)  # Eq. (34)'s own limits, the path's far off
 DT = 0.02
 TAU = 1.0  # the speed loop's 1 / k_p (SpeedLoopParams)
 
 
-def _random_frames(rng, n):
-    R = rot_z(rng.uniform(-np.pi, np.pi, n)) @ rot_y(rng.uniform(-0.5, 0.5, n))
+def _random_frames(rng, n, pitch_rad=0.5):
+    R = rot_z(rng.uniform(-np.pi, np.pi, n)) @ rot_y(rng.uniform(-pitch_rad, pitch_rad, n))
     roll = rng.uniform(-1, 1, n)  # the velocity frame may be rolled about its x axis
     c, s = np.cos(roll), np.sin(roll)
     Rx = np.zeros((n, 3, 3))
@@ -42,10 +43,10 @@ def test_B_is_singular_at_zero_speed():
 def test_eq34_reproduces_the_acceleration_within_limits():
     rng = np.random.default_rng(4)
     n = 200
-    R = _random_frames(rng, n)
+    R = _random_frames(rng, n, pitch_rad=0.1)  # far from the pitch limit (its bound >= 0.92 omega)
     V = rng.uniform(12, 23, n)
     a = rng.normal(size=(n, 3)) * 2.0  # |a| ~ 3.5 m/s^2: |omega| < 0.7 at V >= 12 mostly
-    cmd = body_rate_commands(R, V, a, LIMITS, DT, TAU)
+    cmd = body_rate_commands(R, V, a, LIMITS_89, DT, TAU)
     ok = np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps - 1e-9
     assert ok.mean() > 0.8
     u = np.stack([cmd.vdot_mps2, cmd.rates_rps[:, 1], cmd.rates_rps[:, 2]], -1)
@@ -129,13 +130,31 @@ def test_below_v_min_the_climb_yields_to_speed_and_the_plane_regains_it():
     assert abs(gammas[-1] + np.arcsin((v_min - v_eq) / (g * TAU))) < 1e-3
 
 
-def test_at_or_above_v_min_the_underspeed_priority_changes_nothing():
-    # Given random states at or above v_min and accelerations asking to climb
-    rng = np.random.default_rng(8)
-    n = 100
-    R = _random_frames(rng, n)
-    V = rng.uniform(LIMITS.v_min_mps, LIMITS.v_max_mps, n)
-    a = rng.normal(0.0, 3.0, (n, 3))
-    # Then q is Eq. (34)'s, whatever the speed loop's time constant
-    np.testing.assert_array_equal(body_rate_commands(R, V, a, LIMITS, DT, TAU).rates_rps,
-                                  body_rate_commands(R, V, a, LIMITS, DT, 1e3).rates_rps)
+@pytest.mark.parametrize("up", [1.0, -1.0])
+def test_a_vertical_acceleration_held_on_levels_off_at_the_pitch_limit_instead_of_looping(up):
+    # Given a plane asked for a vertical acceleration tick after tick (the safety filter's escape
+    # over or under a holder's circle: PX4's SIH plane pitched to +84 and -84 deg on it)
+    from sitl.vehicle_model import VehicleCommand, initial_state, step
+
+    dt, a = 0.02, np.array([[0.0, 0.0, -3.0 * up]])
+    state = initial_state(np.zeros((1, 3)), np.zeros(1), np.array([16.0]))
+    gammas = []
+    for _ in range(int(30.0 / dt)):
+        cmd = body_rate_commands(state.R_vn, state.speed_mps, a, LIMITS, dt, TAU)
+        state = step(state, VehicleCommand(cmd.rates_rps, np.ones(1)), LIMITS, dt)
+        gammas.append(np.degrees(np.arcsin(-state.R_vn[0, 2, 0])))
+    gammas = np.array(gammas) * up
+    # Then its flight path comes to the limit and never passes it (a first-order approach: no
+    # overshoot beyond the step's rounding); climbing, it then yields to speed below v_min
+    limit = LIMITS.flight_path_max_deg
+    assert limit - 0.5 < gammas.max() <= limit + 1e-6
+    assert gammas.min() > -1e-6, "no loop: the path never comes round"
+
+
+def test_within_the_envelope_eq34_is_flown_as_it_is():
+    # Given level flight at 16 m/s (inside [v_min, v_max]) and a turn with a gentle climb
+    R = np.eye(3)[None]
+    a = np.array([[0.0, 2.0, -1.0]])
+    cmd = body_rate_commands(R, np.array([16.0]), a, LIMITS, DT, TAU)
+    # Then q and r are Eq. (34)'s, q = -a_z / V and r = a_y / V
+    np.testing.assert_array_equal(cmd.rates_rps, [[0.0, 1.0 / 16.0, 2.0 / 16.0]])

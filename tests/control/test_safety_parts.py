@@ -41,7 +41,7 @@ def random_pairs(rng, n_cases):
 
 def screened(own, obs, a_nom):
     """one.screen of the follower of a random_pairs case."""
-    a_own = [one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), PRM)]
+    a_own = [one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), PRM, own.R_vn[0].tolist())]
     return one.screen(own.pos_ned_m, own.vel_ned_mps, own.speed_mps, a_own, obs.pos_ned_m,
                       obs.vel_ned_mps, obs.acc_ned_mps2, obs.valid, np.zeros((1, 9)), PRM, DT)
 
@@ -53,7 +53,8 @@ def test_a_pair_the_bound_clears_is_kept_clear_by_the_prediction_too():
     for own, obs, a_nom in random_pairs(rng, 300):
         a0 = np.array(one.limited(own.R_vn[0].tolist(), float(own.speed_mps[0]), a_nom[0].tolist(), PRM))
         # (the bound on the own acceleration holds)
-        assert np.linalg.norm(a0) <= one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), PRM) + 1e-12
+        assert np.linalg.norm(a0) <= one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), PRM,
+                                                         own.R_vn[0].tolist()) + 1e-12
         sc = screened(own, obs, a_nom)
         if not sc.any_near[0]:  # nobody within the gate
             continue
@@ -160,3 +161,43 @@ def test_the_two_of_any_pair_are_told_opposite_vertical_senses():
     # Then one climbs and the other descends
     assert set(np.unique(mine)) <= {-1.0, 1.0}
     np.testing.assert_array_equal(mine, -theirs)
+
+
+# --------------------------------------------------------------------------- the flight path's room
+
+
+def test_every_path_the_filter_predicts_for_itself_keeps_the_flight_path_within_its_limit():
+    # Given 300 seeded followers at any flight path within the limit in their wings-level
+    # velocity frames (a banked plane's, the coordinated encoder's), and nominal commands up to
+    # far beyond the limits
+    from companion.control.safety.candidates import candidates, path_room
+    rng = np.random.default_rng(13)
+    s_max = PRM.sin_path_max
+    assert s_max == pytest.approx(np.sin(np.radians(SCENARIO.vehicle.flight_path_max_deg)))
+    grid = horizon_times(PRM)
+    for own, _, a_nom in random_pairs(rng, 300):
+        gamma = rng.uniform(-1.0, 1.0) * np.arcsin(s_max)
+        c, s = np.cos(gamma), np.sin(gamma)
+        R = own.R_vn[0] @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        V = float(own.speed_mps[0])
+        sense = np.array([rng.choice([-1.0, 1.0])])
+        # When the filter limits the nominal command and makes its candidates
+        a0 = np.array(one.limited(R.tolist(), V, a_nom[0].tolist(), PRM))
+        cand = candidates(R[None], np.array([V]), a0[None], sense, PRM)[0]
+        # Then its two forms of the room agree, in any frame (rolled too: the paper encoder's)
+        a_y = rng.uniform(-1.0, 1.0, 5) * PRM.omega_max_rps * V
+        cr, sr = np.cos(roll := rng.uniform(-0.6, 0.6)), np.sin(roll)
+        for Rr in (R, R @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])):
+            lo, hi = path_room(Rr[None], np.array([V]), a_y[None], PRM)
+            np.testing.assert_allclose(np.array([one.path_room(Rr.tolist(), V, y, PRM) for y in a_y]).T,
+                                       np.concatenate([lo, hi]), rtol=1e-12, atol=1e-12)
+        # and each of those commands, held over the horizon, keeps the path inside +-gamma_max
+        # (and within the rate limit)
+        acc = np.concatenate([a0[None], cand])
+        paths = motion(np.zeros((len(acc), 3)), np.broadcast_to(V * R[:, 0], (len(acc), 3)), acc,
+                       grid, PRM)
+        vel = np.diff(paths, axis=1)
+        sin_path = -vel[..., 2] / np.linalg.norm(vel, axis=-1)
+        assert np.abs(sin_path).max() <= s_max + 1e-9
+        a_perp = acc - (acc @ R[:, 0])[:, None] * R[:, 0]
+        assert (np.linalg.norm(a_perp, axis=-1) <= PRM.omega_max_rps * V * (1 + 1e-12)).all()

@@ -32,16 +32,34 @@ def vertical_sense(vel_ned_mps: np.ndarray, other_vel_ned_mps: np.ndarray) -> np
     return np.where(d > 0.0, -1.0, 1.0)
 
 
+def path_room(R_vn: np.ndarray, speed: np.ndarray, a_y: np.ndarray,
+              prm: SafetyParams) -> tuple[np.ndarray, np.ndarray]:
+    """one.path_room for n frames (n, 3, 3), speeds (n,) and lateral accelerations (n, R):
+    (lo, hi), (n, R) each."""
+    r20, r21, r22 = (R_vn[:, 2, j][:, None] for j in range(3))
+    k = (speed / prm.horizon_s)[:, None]
+    up = k * (prm.sin_path_max - np.maximum(-r20, 0.0))
+    down = k * (prm.sin_path_max - np.maximum(r20, 0.0))
+    pos = r22 > 0.0
+    den = np.where(pos, r22, 1.0)
+    return (np.where(pos, (-up - r21 * a_y) / den, -np.inf),
+            np.where(pos, (down - r21 * a_y) / den, np.inf))
+
+
 def candidates(R_vn: np.ndarray, speed: np.ndarray, a_nom: np.ndarray, sense: np.ndarray,
                prm: SafetyParams) -> np.ndarray:
     """Velocity-frame accelerations within the limits (module docstring, step 3), (n, C, 3) NED:
     along-track {nominal, brake, thrust} x vertical {nominal, the rate limit's room in the
-    `sense` (n,) of the vertical rule} x the turn rates."""
+    `sense` (n,) of the vertical rule} x the turn rates, the vertical part within the flight
+    path's room over the horizon (one.path_room: the allocation keeps the path inside
+    +-gamma_max, so a climb or dive predicted beyond it would be an escape never flown)."""
     w, V = prm.omega_max_rps, speed[:, None]
     a_v = np.einsum("nji,nj->ni", R_vn, a_nom)
     r = w * _TURN_GRID[None, :]
     q_room = np.sqrt(np.maximum(w * w - r * r, 0.0)) * V  # |a_z| the turn leaves, (n, R)
     a_z = np.stack([np.clip(a_v[:, 2:3], -q_room, q_room), sense[:, None] * q_room], 1)
+    lo, hi = path_room(R_vn, speed, V * r, prm)  # (n, R) each
+    a_z = np.clip(np.clip(a_z, lo[:, None], hi[:, None]), -q_room[:, None], q_room[:, None])
     brake = prm.drag_coeff_per_m * speed**2
     push = prm.thrust_accel_mps2 - brake
     vdots = np.stack([np.clip(a_v[:, 0], -brake, push), -brake, push], 1)  # (n, 3)

@@ -147,21 +147,56 @@ def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max
             flags[1, i] = flags[1, i] or check[i, j]
 
 
-def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams) -> float:
+def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams, R_vn: list) -> float:
     """A bound on |a| of what Eq. (34)'s limits make of a_nom at the speed (`limited`): at
     most the rate limit's V omega_max across the path and the airframe's dV/dt along it; at
     most |a_nom| plus how far the dV/dt interval lies from 0 (above its top speed full
-    throttle still decelerates)."""
+    throttle still decelerates); where the flight path's room changes the vertical part
+    (`path_room`: it may move it away from 0, the path at or beyond its limit), |limited| itself
+    (the velocity frame is orthonormal)."""
     drag = prm.drag_coeff_per_m * speed * speed
     push = prm.thrust_accel_mps2 - drag
     cap = math.hypot(max(drag, abs(push)), prm.omega_max_rps * speed)
+    vdot, y, z, moved = _limited_frame(R_vn, speed, a_nom, prm)
+    if moved:
+        return math.sqrt(vdot * vdot + y * y + z * z) * (1.0 + 1e-12)  # its rounding in NED
     return min(math.sqrt(a_nom[0] ** 2 + a_nom[1] ** 2 + a_nom[2] ** 2) + max(-push, 0.0), cap)
+
+
+def path_room(R_vn: list, speed: float, a_y: float, prm: SafetyParams) -> tuple[float, float]:
+    """(lo, hi): the velocity-frame z accelerations (with the lateral a_y) whose path, held over
+    the horizon T, keeps its flight path within +-gamma_max (the allocation's limit), for
+    R_22 > 0 (else Eq. 34's own: unbounded).
+
+    The direction e(t) of a constant turn at rate w in the plane of v and a_perp is
+    cos(w t) e_0 + sin(w t) e_perp, whose up component is sin(gamma_0) cos(w t)
+    + (a_up / |a_perp|) sin(w t) <= max(sin gamma_0, 0) + a_up t / V for a_up >= 0 (sin x <= x),
+    and likewise down: a_up <= V (sin gamma_max - max(sin gamma_0, 0)) / T and
+    -a_up <= V (sin gamma_max - max(-sin gamma_0, 0)) / T keep it inside. a_perp's down
+    component is R_21 a_y + R_22 a_z (the x axis is along v)."""
+    r20, r21, r22 = R_vn[2]
+    if r22 <= 0.0:
+        return -math.inf, math.inf
+    k = speed / prm.horizon_s
+    up = k * (prm.sin_path_max - max(-r20, 0.0))  # sin gamma_0 = -R_20
+    down = k * (prm.sin_path_max - max(r20, 0.0))
+    return (-up - r21 * a_y) / r22, (down - r21 * a_y) / r22
 
 
 def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]:
     """The acceleration Eq. (34) with the Section 4 limits makes of `a` (rates scaled to
-    omega_max, dV/dt to what the airframe can do at its speed); R_vn the velocity frame's
-    3 x 3 (rows: NED), a and the result NED 3-lists."""
+    omega_max, dV/dt to what the airframe can do at its speed, the vertical part within the
+    flight path's room over the horizon, `path_room`, and the rate limit); R_vn the velocity
+    frame's 3 x 3 (rows: NED), a and the result NED 3-lists."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn
+    vdot, y, z, _ = _limited_frame(R_vn, speed, a, prm)
+    return [r00 * vdot + r01 * y + r02 * z, r10 * vdot + r11 * y + r12 * z,
+            r20 * vdot + r21 * y + r22 * z]
+
+
+def _limited_frame(R_vn: list, speed: float, a: list,
+                   prm: SafetyParams) -> tuple[float, float, float, bool]:
+    """`limited` in the velocity frame: (dV/dt, a_y, a_z, whether the path's room moved a_z)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn
     ax, ay, az = a
     a_v0 = r00 * ax + r10 * ay + r20 * az  # R^T a
@@ -171,8 +206,11 @@ def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]
     brake = prm.drag_coeff_per_m * speed * speed
     vdot = min(max(a_v0, -brake), prm.thrust_accel_mps2 - brake)
     y, z = a_v1 * scale, a_v2 * scale
-    return [r00 * vdot + r01 * y + r02 * z, r10 * vdot + r11 * y + r12 * z,
-            r20 * vdot + r21 * y + r22 * z]
+    lo, hi = path_room(R_vn, speed, y, prm)
+    if lo <= z <= hi:  # unchanged, bit for bit, where the path has room
+        return vdot, y, z, False
+    room = math.sqrt(max((prm.omega_max_rps * speed) ** 2 - y * y, 0.0))
+    return vdot, y, min(max(min(max(z, lo), hi), -room), room), True
 
 
 def path(p: np.ndarray, v: np.ndarray, a: np.ndarray, times_s: np.ndarray,
