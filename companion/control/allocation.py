@@ -15,6 +15,22 @@ over or under a holder's circle, kept tick after tick) is a loop: PX4's SIH plan
 meeting a holder's circle, pitched to +84 deg in one flight and -84 deg (a 90 m dive) in the
 next, at 9-10 m/s.
 
+What the speed limits refuse is not flown by turning the path. Eq. (40) asks for the vector
+difference of velocities, so a UAV whose formation slot runs the other way (a searcher sent off
+on a new heading at a hand-off) is asked mostly to brake, far beyond what V >= v_min allows; Vdot
+is clipped, but in a velocity frame pitched by gamma that horizontal demand also has a z part
+sin(gamma) a_h, and Eq. (34) flies it as q: the path turns away from the horizontal to shed
+horizontal speed, which steepens it further, gamma_dot = |a_h| sin(gamma) / V, unstable with a
+time constant V / |a_h| (0.6 s). Flown on PX4's SIH plane (the daemon's command record): at
+V = v_min, a_nom 21 m/s^2 mostly backwards, filter idle, q grew from -0.17 to -0.48 rad/s in 2 s
+and the plane dived at -84 deg through 90 m; the sign of gamma picks a zoom or a dive (+84 deg
+in another flight). That z part is right only while the brake along the path is flown (it keeps
+the acceleration horizontal); so the along-track demand a_x beyond what is flown, Vdot within
+the speed limits and the airframe's own dV/dt in [-k_D V^2, a_T - k_D V^2] (drag_coeff,
+thrust_accel), is taken out of a along the heading h (x_v's horizontal part): a - e h with
+e cos(gamma) = a_x - that, whose z part no longer holds the horizontal brake. Vdot itself (the
+speed loop's command) is as before; in level flight (h = x_v) nothing changes.
+
 Below v_min the climb yields to speed (the underspeed priority of a total-energy controller, as
 PX4's and ArduPilot's TECS have it): Eq. (34) asks q = -a_z / V, which grows as V falls, while
 the throttle that should restore V is already saturated (a real plane in a turn at full throttle
@@ -128,6 +144,15 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
     ay = r01 * an + r11 * ae + r21 * ad
     az = r02 * an + r12 * ae + r22 * ad
+    lo, hi = (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s
+    vdot = min(max(ax, lo), hi)
+    drag = limits.drag_coeff_per_m * speed * speed  # the airframe's own dV/dt (module docstring)
+    flown = min(max(ax, max(lo, -drag)), min(hi, limits.thrust_accel_mps2 - drag))
+    cos_g = math.sqrt(r00 * r00 + r10 * r10)  # |x_v's horizontal part|
+    if flown != ax and cos_g > 1e-9:  # part of it cannot be flown along the path
+        e = (ax - flown) / (cos_g * cos_g)  # along h = x_v's horizontal part / cos_g
+        ay -= e * (r00 * r01 + r10 * r11)
+        az -= e * (r00 * r02 + r10 * r12)
     q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
     scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
     q, r = q * scale, r * scale
@@ -140,7 +165,6 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
             top = max(-g_max, -math.asin(sin_u))
         q = min(max(q, _q_to_path(r20, r21, r22, r, -g_max, rate)),
                 _q_to_path(r20, r21, r22, r, top, rate))
-    vdot = min(max(ax, (limits.v_min_mps - speed) / dt_s), (limits.v_max_mps - speed) / dt_s)
     return vdot, q, r
 
 

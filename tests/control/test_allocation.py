@@ -47,8 +47,12 @@ def test_eq34_reproduces_the_acceleration_within_limits():
     V = rng.uniform(12, 23, n)
     a = rng.normal(size=(n, 3)) * 2.0  # |a| ~ 3.5 m/s^2: |omega| < 0.7 at V >= 12 mostly
     cmd = body_rate_commands(R, V, a, LIMITS_89, DT, TAU)
-    ok = np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps - 1e-9
-    assert ok.mean() > 0.8
+    # within the limits: the rate limit, and the airframe's own dV/dt along the path
+    a_x = np.einsum("nji,nj->ni", R, a)[:, 0]
+    drag = LIMITS.drag_coeff_per_m * V**2
+    ok = ((np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps - 1e-9)
+          & (a_x >= -drag) & (a_x <= LIMITS.thrust_accel_mps2 - drag))
+    assert ok.mean() > 0.6
     u = np.stack([cmd.vdot_mps2, cmd.rates_rps[:, 1], cmd.rates_rps[:, 2]], -1)
     a_back = np.einsum("nij,njk,nk->ni", R, B(V), u)  # Eq. (32)
     np.testing.assert_allclose(a_back[ok], a[ok], atol=1e-12)
@@ -158,3 +162,30 @@ def test_within_the_envelope_eq34_is_flown_as_it_is():
     cmd = body_rate_commands(R, np.array([16.0]), a, LIMITS, DT, TAU)
     # Then q and r are Eq. (34)'s, q = -a_z / V and r = a_y / V
     np.testing.assert_array_equal(cmd.rates_rps, [[0.0, 1.0 / 16.0, 2.0 / 16.0]])
+
+
+@pytest.mark.parametrize("gamma0_deg", [-5.0, 5.0])
+def test_a_brake_the_speed_floor_refuses_is_not_flown_by_pitching_the_path(gamma0_deg):
+    # Given a plane at v_min slightly off level, asked tick after tick for a horizontal brake of
+    # 17 m/s^2 along its heading (Eq. 40's demand when its slot runs the other way: PX4's SIH
+    # plane dived at -84 deg on it, the path steepening as gamma_dot = |a_h| sin(gamma) / V)
+    from sitl.vehicle_model import VehicleCommand, initial_state, step
+
+    dt = 0.02
+    state = initial_state(np.zeros((1, 3)), np.zeros(1), np.array([LIMITS.v_min_mps]),
+                          np.radians(gamma0_deg))
+    a = np.array([[-17.0, 0.0, 0.0]])  # heading north: straight back, horizontal
+    cmd = body_rate_commands(state.R_vn, state.speed_mps, a, LIMITS, dt, TAU)
+    # Then the refused brake asks no pitch rate at all (nor a turn)
+    np.testing.assert_allclose(cmd.rates_rps, 0.0, atol=1e-15)
+    assert cmd.vdot_mps2[0] == 0.0  # the floor: no slower than v_min
+    # and held for 10 s at that speed (PX4's plane stayed at v_min at full throttle in its turn)
+    # the path stays where it was, nowhere near the pitch limit
+    from dataclasses import replace
+    gammas = []
+    for _ in range(int(10.0 / dt)):
+        cmd = body_rate_commands(state.R_vn, state.speed_mps, a, LIMITS, dt, TAU)
+        state = step(state, VehicleCommand(cmd.rates_rps, np.ones(1)), LIMITS, dt)
+        state = replace(state, speed_mps=np.full(1, LIMITS.v_min_mps))
+        gammas.append(np.degrees(np.arcsin(-state.R_vn[0, 2, 0])))
+    assert np.abs(np.array(gammas) - gamma0_deg).max() < 0.5
