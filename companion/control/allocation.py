@@ -25,11 +25,13 @@ time constant V / |a_h| (0.6 s). Flown on PX4's SIH plane (the daemon's command 
 V = v_min, a_nom 21 m/s^2 mostly backwards, filter idle, q grew from -0.17 to -0.48 rad/s in 2 s
 and the plane dived at -84 deg through 90 m; the sign of gamma picks a zoom or a dive (+84 deg
 in another flight). That z part is right only while the brake along the path is flown (it keeps
-the acceleration horizontal); so the along-track demand a_x beyond what is flown, Vdot within
-the speed limits and the airframe's own dV/dt in [-k_D V^2, a_T - k_D V^2] (drag_coeff,
-thrust_accel), is taken out of a along the heading h (x_v's horizontal part): a - e h with
+the acceleration horizontal); so the brake a_x beyond the slowest dV/dt flown, the speed floor's
+(v_min - V) / dt or the airframe's own with the throttle closed, -k_D V^2 (drag_coeff), whichever
+is the less, is taken out of a along the heading h (x_v's horizontal part): a - e h with
 e cos(gamma) = a_x - that, whose z part no longer holds the horizontal brake. Vdot itself (the
-speed loop's command) is as before; in level flight (h = x_v) nothing changes.
+speed loop's command) is as before; in level flight (h = x_v) nothing changes. An excess the
+other way (more thrust than there is) turns the path back to level, gamma_dot = -a_h sin(gamma)
+/ V, and is left as it is.
 
 Below v_min the climb yields to speed (the underspeed priority of a total-energy controller, as
 PX4's and ArduPilot's TECS have it): Eq. (34) asks q = -a_z / V, which grows as V falls, while
@@ -146,11 +148,10 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     az = r02 * an + r12 * ae + r22 * ad
     lo, hi = (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s
     vdot = min(max(ax, lo), hi)
-    drag = limits.drag_coeff_per_m * speed * speed  # the airframe's own dV/dt (module docstring)
-    flown = min(max(ax, max(lo, -drag)), min(hi, limits.thrust_accel_mps2 - drag))
+    slowest = max(lo, -limits.drag_coeff_per_m * speed * speed)  # module docstring
     cos_g = math.sqrt(r00 * r00 + r10 * r10)  # |x_v's horizontal part|
-    if flown != ax and cos_g > 1e-9:  # part of it cannot be flown along the path
-        e = (ax - flown) / (cos_g * cos_g)  # along h = x_v's horizontal part / cos_g
+    if ax < slowest and cos_g > 1e-9:  # a brake the path cannot fly
+        e = (ax - slowest) / (cos_g * cos_g)  # along h = x_v's horizontal part / cos_g
         ay -= e * (r00 * r01 + r10 * r11)
         az -= e * (r00 * r02 + r10 * r12)
     q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)

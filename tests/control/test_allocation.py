@@ -47,11 +47,10 @@ def test_eq34_reproduces_the_acceleration_within_limits():
     V = rng.uniform(12, 23, n)
     a = rng.normal(size=(n, 3)) * 2.0  # |a| ~ 3.5 m/s^2: |omega| < 0.7 at V >= 12 mostly
     cmd = body_rate_commands(R, V, a, LIMITS_89, DT, TAU)
-    # within the limits: the rate limit, and the airframe's own dV/dt along the path
+    # within the limits: the rate limit, and no brake beyond the airframe's own (drag)
     a_x = np.einsum("nji,nj->ni", R, a)[:, 0]
-    drag = LIMITS.drag_coeff_per_m * V**2
     ok = ((np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps - 1e-9)
-          & (a_x >= -drag) & (a_x <= LIMITS.thrust_accel_mps2 - drag))
+          & (a_x >= -LIMITS.drag_coeff_per_m * V**2))
     assert ok.mean() > 0.6
     u = np.stack([cmd.vdot_mps2, cmd.rates_rps[:, 1], cmd.rates_rps[:, 2]], -1)
     a_back = np.einsum("nij,njk,nk->ni", R, B(V), u)  # Eq. (32)

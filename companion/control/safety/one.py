@@ -151,9 +151,9 @@ def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams, R_vn: list) ->
     """A bound on |a| of what Eq. (34)'s limits make of a_nom at the speed (`limited`): at
     most the rate limit's V omega_max across the path and the airframe's dV/dt along it; at
     most |a_nom| plus how far the dV/dt interval lies from 0 (above its top speed full
-    throttle still decelerates); where the flight path's room changes the vertical part
-    (`path_room`: it may move it away from 0, the path at or beyond its limit), |limited| itself
-    (the velocity frame is orthonormal)."""
+    throttle still decelerates); where the brake's correction or the flight path's room changes
+    the perpendicular part (`path_room`: it may move it away from 0, the path at or beyond its
+    limit), |limited| itself (the velocity frame is orthonormal)."""
     drag = prm.drag_coeff_per_m * speed * speed
     push = prm.thrust_accel_mps2 - drag
     cap = math.hypot(max(drag, abs(push)), prm.omega_max_rps * speed)
@@ -184,7 +184,8 @@ def path_room(R_vn: list, speed: float, a_y: float, prm: SafetyParams) -> tuple[
 
 
 def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]:
-    """The acceleration Eq. (34) with the Section 4 limits makes of `a` (rates scaled to
+    """The acceleration Eq. (34) with the Section 4 limits makes of `a` (a brake beyond the
+    slowest dV/dt flown taken out along the heading, as the allocation does; rates scaled to
     omega_max, dV/dt to what the airframe can do at its speed, the vertical part within the
     flight path's room over the horizon, `path_room`, and the rate limit); R_vn the velocity
     frame's 3 x 3 (rows: NED), a and the result NED 3-lists."""
@@ -196,19 +197,27 @@ def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]
 
 def _limited_frame(R_vn: list, speed: float, a: list,
                    prm: SafetyParams) -> tuple[float, float, float, bool]:
-    """`limited` in the velocity frame: (dV/dt, a_y, a_z, whether the path's room moved a_z)."""
+    """`limited` in the velocity frame: (dV/dt, a_y, a_z, whether the brake's correction or the
+    path's room changed a_y or a_z)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn
     ax, ay, az = a
     a_v0 = r00 * ax + r10 * ay + r20 * az  # R^T a
     a_v1 = r01 * ax + r11 * ay + r21 * az
     a_v2 = r02 * ax + r12 * ay + r22 * az
-    scale = min(1.0, prm.omega_max_rps * speed / max(math.hypot(a_v1, a_v2), 1e-300))
     brake = prm.drag_coeff_per_m * speed * speed
+    slowest = -brake if prm.period_s <= 0.0 else max((prm.v_min_mps - speed) / prm.period_s, -brake)
+    cos_g = math.sqrt(r00 * r00 + r10 * r10)
+    braked = a_v0 < slowest and cos_g > 1e-9
+    if braked:  # the brake the path cannot fly is not flown as a turn (allocation.py)
+        e = (a_v0 - slowest) / (cos_g * cos_g)
+        a_v1 -= e * (r00 * r01 + r10 * r11)
+        a_v2 -= e * (r00 * r02 + r10 * r12)
+    scale = min(1.0, prm.omega_max_rps * speed / max(math.hypot(a_v1, a_v2), 1e-300))
     vdot = min(max(a_v0, -brake), prm.thrust_accel_mps2 - brake)
     y, z = a_v1 * scale, a_v2 * scale
     lo, hi = path_room(R_vn, speed, y, prm)
     if lo <= z <= hi:  # unchanged, bit for bit, where the path has room
-        return vdot, y, z, False
+        return vdot, y, z, braked
     room = math.sqrt(max((prm.omega_max_rps * speed) ** 2 - y * y, 0.0))
     return vdot, y, min(max(min(max(z, lo), hi), -room), room), True
 
