@@ -37,9 +37,14 @@ def test_allocation_then_model_reproduces_the_commanded_ned_acceleration():
     state = step(state, VehicleCommand(rng.normal(0, 0.5, (n, 3)), np.full(n, 0.5)), CFG, 0.5)
     a = rng.normal(size=(n, 3)) * 1.5
     # When Eq. (34) turns them into rates and Vdot, and the feed-forward into throttle
-    cmd = body_rate_commands(state.R_vn, state.speed_mps, a, CFG, dt, 1.0 / LOOP.kp_per_s)
+    # (the flight path's limit far off: the model reproduces what Eq. 34 asks, not the envelope)
+    cmd = body_rate_commands(state.R_vn, state.speed_mps, a, replace(CFG, flight_path_max_deg=89.0),
+                             dt, 1.0 / LOOP.kp_per_s)
     thr = throttle_feedforward(LOOP, cmd.vdot_mps2, state.speed_mps, flight_path_angle(state.R_vn))
-    ok = (np.linalg.norm(cmd.rates_rps, axis=-1) < CFG.omega_max_rps) & (thr > 0) & (thr < 1)
+    tau = 1.0 / LOOP.kp_per_s  # down to v_min no faster than the speed loop's rate (allocation)
+    a_x = np.einsum("nji,nj->ni", state.R_vn, a)[:, 0]
+    ok = ((np.linalg.norm(cmd.rates_rps, axis=-1) < CFG.omega_max_rps) & (thr > 0) & (thr < 1)
+          & (a_x >= (CFG.v_min_mps - state.speed_mps) / tau))
     assert ok.sum() > 300
     nxt = step(state, VehicleCommand(cmd.rates_rps, thr), CFG, dt)
     # Then the vehicle's velocity changes at the commanded NED acceleration (Eq. 31-32)
