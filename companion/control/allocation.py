@@ -3,12 +3,7 @@
 The follower's acceleration is a^n = R_v^n B u^v with u^v = [Vdot, q, r] (Eq. 32-33), so
 u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is commanded 0.
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
-(the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays below v_max and V comes
-down to v_min no faster than the speed loop's time constant tau, Vdot >= (v_min - V) / tau: a
-brake asked of a plane above v_min may reach v_min in one control period, which no throttle
-and no airframe follows (PX4's SIH plane, asked Vdot = -24 m/s^2 at 12.3 m/s by Eq. 40, cut
-its throttle, fell through v_min 10 to 7.3 m/s, got full throttle from Vdot >= +67, and swung
-between 6.3 and 12.5 m/s in 3 s cycles).
+(the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
 
 The flight path stays within +-gamma_max = flight_path_max (the autopilot's pitch limit,
 FW_P_LIM_MAX): after the scaling, q is limited to gamma_dot <= k (gamma_max - gamma) and
@@ -31,8 +26,8 @@ V = v_min, a_nom 21 m/s^2 mostly backwards, filter idle, q grew from -0.17 to -0
 and the plane dived at -84 deg through 90 m; the sign of gamma picks a zoom or a dive (+84 deg
 in another flight). That z part is right only while the brake along the path is flown (it keeps
 the acceleration horizontal); so the brake a_x beyond the slowest dV/dt flown, the speed floor's
-(v_min - V) / tau or the airframe's own with the throttle closed, -k_D V^2 - g sin(gamma)
-(drag_coeff, and gravity along the path), whichever is the less, is taken out of a along the heading h (x_v's horizontal part): a - e h with
+(v_min - V) / dt or the airframe's own with the throttle closed, -k_D V^2 (drag_coeff), whichever
+is the less, is taken out of a along the heading h (x_v's horizontal part): a - e h with
 e cos(gamma) = a_x - that, whose z part no longer holds the horizontal brake. Vdot itself (the
 speed loop's command) is as before; in level flight (h = x_v) nothing changes. An excess the
 other way (more thrust than there is) turns the path back to level, gamma_dot = -a_h sin(gamma)
@@ -151,9 +146,9 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
     ay = r01 * an + r11 * ae + r21 * ad
     az = r02 * an + r12 * ae + r22 * ad
-    lo, hi = (limits.v_min_mps - speed) / max(speed_tau_s, dt_s), (limits.v_max_mps - speed) / dt_s
+    lo, hi = (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s
     vdot = min(max(ax, lo), hi)
-    slowest = max(lo, -limits.drag_coeff_per_m * speed * speed + GRAVITY_MPS2 * r20)  # docstring
+    slowest = max(lo, -limits.drag_coeff_per_m * speed * speed)  # module docstring
     cos_g = math.sqrt(r00 * r00 + r10 * r10)  # |x_v's horizontal part|
     if ax < slowest and cos_g > 1e-9:  # a brake the path cannot fly
         e = (ax - slowest) / (cos_g * cos_g)  # along h = x_v's horizontal part / cos_g

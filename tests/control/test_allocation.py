@@ -5,7 +5,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from cloudtrack.geometry import GRAVITY_MPS2
 from cloudtrack.scenario import VehicleConfig
 from companion.control.allocation import (
     B, B_inv, body_rate_command_one, body_rate_commands, commanded_acceleration,
@@ -48,12 +47,10 @@ def test_eq34_reproduces_the_acceleration_within_limits():
     V = rng.uniform(12, 23, n)
     a = rng.normal(size=(n, 3)) * 2.0  # |a| ~ 3.5 m/s^2: |omega| < 0.7 at V >= 12 mostly
     cmd = body_rate_commands(R, V, a, LIMITS_89, DT, TAU)
-    # within the limits: the rate limit, and no brake beyond what the plane flies (its drag and
-    # gravity with the throttle closed; down to v_min at the speed loop's rate)
+    # within the limits: the rate limit, and no brake beyond the airframe's own (drag)
     a_x = np.einsum("nji,nj->ni", R, a)[:, 0]
-    glide = -LIMITS.drag_coeff_per_m * V**2 + GRAVITY_MPS2 * R[:, 2, 0]
     ok = ((np.linalg.norm(cmd.rates_rps, axis=-1) < LIMITS.omega_max_rps - 1e-9)
-          & (a_x >= np.maximum(glide, (LIMITS.v_min_mps - V) / TAU)))
+          & (a_x >= -LIMITS.drag_coeff_per_m * V**2))
     assert ok.mean() > 0.6
     u = np.stack([cmd.vdot_mps2, cmd.rates_rps[:, 1], cmd.rates_rps[:, 2]], -1)
     a_back = np.einsum("nij,njk,nk->ni", R, B(V), u)  # Eq. (32)
@@ -83,8 +80,7 @@ def test_vdot_keeps_the_speed_within_v_min_v_max():
     V = np.array([LIMITS.v_max_mps, LIMITS.v_min_mps + 0.01, 16.0])
     a = np.array([[5.0, 0, 0], [-5.0, 0, 0], [-5.0, 0, 0]])
     cmd = body_rate_commands(R, V, a, LIMITS, DT, TAU)
-    # at v_max no faster; towards v_min no faster than the speed loop brings it there (tau)
-    np.testing.assert_allclose(cmd.vdot_mps2, [0.0, -0.01 / TAU, -5.0])
+    np.testing.assert_allclose(cmd.vdot_mps2, [0.0, -0.5, -5.0])
 
 
 def test_eq34_for_one_follower_in_plain_floats_equals_the_vectorised_law():

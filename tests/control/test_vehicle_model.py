@@ -41,10 +41,10 @@ def test_allocation_then_model_reproduces_the_commanded_ned_acceleration():
     cmd = body_rate_commands(state.R_vn, state.speed_mps, a, replace(CFG, flight_path_max_deg=89.0),
                              dt, 1.0 / LOOP.kp_per_s)
     thr = throttle_feedforward(LOOP, cmd.vdot_mps2, state.speed_mps, flight_path_angle(state.R_vn))
-    tau = 1.0 / LOOP.kp_per_s  # down to v_min no faster than the speed loop's rate (allocation)
+    # (and no brake beyond the drag's: beyond it the allocation does not fly the brake as a turn)
     a_x = np.einsum("nji,nj->ni", state.R_vn, a)[:, 0]
     ok = ((np.linalg.norm(cmd.rates_rps, axis=-1) < CFG.omega_max_rps) & (thr > 0) & (thr < 1)
-          & (a_x >= (CFG.v_min_mps - state.speed_mps) / tau))
+          & (a_x >= -CFG.drag_coeff_per_m * state.speed_mps**2))
     assert ok.sum() > 300
     nxt = step(state, VehicleCommand(cmd.rates_rps, thr), CFG, dt)
     # Then the vehicle's velocity changes at the commanded NED acceleration (Eq. 31-32)

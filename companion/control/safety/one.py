@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cloudtrack.geometry import GRAVITY_MPS2
 from cloudtrack.jit import njit, pow
 from companion.control.safety.params import SafetyParams
 
@@ -206,9 +205,7 @@ def _limited_frame(R_vn: list, speed: float, a: list,
     a_v1 = r01 * ax + r11 * ay + r21 * az
     a_v2 = r02 * ax + r12 * ay + r22 * az
     brake = prm.drag_coeff_per_m * speed * speed
-    glide = -brake + GRAVITY_MPS2 * r20  # throttle closed: drag and gravity along the path
-    slowest = glide if prm.speed_tau_s <= 0.0 else max((prm.v_min_mps - speed) / prm.speed_tau_s,
-                                                       glide)
+    slowest = -brake if prm.period_s <= 0.0 else max((prm.v_min_mps - speed) / prm.period_s, -brake)
     cos_g = math.sqrt(r00 * r00 + r10 * r10)
     braked = a_v0 < slowest and cos_g > 1e-9
     if braked:  # the brake the path cannot fly is not flown as a turn (allocation.py)

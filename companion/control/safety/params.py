@@ -28,9 +28,9 @@ class SafetyParams:
     """Along-track acceleration at full throttle, before drag, m/s^2."""
     drag_coeff_per_m: float
     """Drag deceleration = drag_coeff V^2, 1/m."""
-    speed_tau_s: float = 0.0
-    """The speed loop's time constant tau = 1 / k_p, s: the allocation's speed floor asks at
-    most (v_min - V) / tau (0: no floor in `one.limited`)."""
+    period_s: float = 0.0
+    """The control period dt, s: the allocation's speed floor asks at most (v_min - V) / dt
+    (0: no floor in `one.limited`)."""
     sin_path_max: float = 1.0
     """sin gamma_max: the steepest flight path the allocation flies, climbing or diving (the
     autopilot's pitch limit, [vehicle] flight_path_max; allocation.py); 1: none."""
@@ -47,7 +47,7 @@ class SafetyParams:
         n = max(1, math.ceil(horizon / step_max))
         return cls(float(min_separation_m), horizon, horizon / n, margin,
                    float(limits.v_min_mps), v_max, w, float(speed_loop.thrust_accel_mps2),
-                   float(speed_loop.drag_coeff_per_m), max(1.0 / speed_loop.kp_per_s, dt_s),
+                   float(speed_loop.drag_coeff_per_m), float(dt_s),
                    math.sin(math.radians(limits.flight_path_max_deg)))
 
     @property
