@@ -27,7 +27,7 @@ from companion.vehicle.params import REQUESTED_PARAMS
 from companion.vehicle.supervisor import Stage
 
 SCENARIO = Path("tests/companion/scenarios/single.toml")
-VEHICLE_PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7,
+VEHICLE_PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "FW_P_LIM_MAX": 30.0, "CT_OMEGA_MAX": 0.7,
                   "NAV_LOITER_RAD": 100.0, "FW_AIRSPD_TRIM": 16.0,
                   "CT_THR_ACC": 8.0, "CT_DRAG_K": 0.0128, "COM_OF_LOSS_T": 0.5}
 PEER = ("127.0.0.1", 45999)

@@ -39,7 +39,7 @@ class FromVehicle:
         return cls._stamp(M.MAVLink_command_ack_message(command, result, 0, 0, K, 191))
 
 
-VALUES = {"FW_AIRSPD_MIN": 11.0, "FW_AIRSPD_MAX": 24.0, "CT_OMEGA_MAX": 0.6,
+VALUES = {"FW_AIRSPD_MIN": 11.0, "FW_AIRSPD_MAX": 24.0, "FW_P_LIM_MAX": 25.0, "CT_OMEGA_MAX": 0.6,
           "NAV_LOITER_RAD": 90.0, "FW_AIRSPD_TRIM": 16.0,
           "CT_THR_ACC": 7.5, "CT_DRAG_K": 0.012, "COM_OF_LOSS_T": 0.4}
 
@@ -87,8 +87,9 @@ def test_waits_for_the_vehicles_heartbeat_then_asks_for_its_parameters_by_name()
         s.on_message(FromVehicle.param(name, value), 0.2)
     assert s.stage is Stage.STANDBY
     p = s.params
-    assert (p.v_min_mps, p.v_max_mps, p.omega_max_rps, p.thrust_accel_mps2, p.drag_coeff_per_m,
-            p.setpoint_timeout_s) == pytest.approx((11.0, 24.0, 0.6, 7.5, 0.012, 0.4), rel=1e-6)
+    assert (p.v_min_mps, p.v_max_mps, p.flight_path_max_deg, p.omega_max_rps, p.thrust_accel_mps2,
+            p.drag_coeff_per_m, p.setpoint_timeout_s) == pytest.approx(
+                (11.0, 24.0, 25.0, 0.6, 7.5, 0.012, 0.4), rel=1e-6)
     rates = commands(s.poll(0.3, False))
     assert sorted(r[1] for r in rates) == [M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                                            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,

@@ -87,7 +87,7 @@ def _params() -> ParamTable:
 
 def test_params_come_from_the_scenario_and_drive_the_vehicle_model():
     p = _params()
-    assert len(p) == len(NAMES) == 9
+    assert len(p) == len(NAMES) == 10
     assert p.set("CT_DRAG_K", 0.02) == 0.02
     vp = p.vehicle_params()
     assert (vp.drag_coeff_per_m, vp.v_min_mps, vp.omega_max_rps) == (0.02, 10.0, 0.7)
