@@ -5,14 +5,42 @@ u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is co
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
 (the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
 
+The flight path stays within +-gamma_max = flight_path_max (the autopilot's pitch limit,
+FW_P_LIM_MAX): after the scaling, q is limited to gamma_dot <= k (gamma_max - gamma) and
+gamma_dot >= k (-gamma_max - gamma) with k = omega_max / gamma_max, so that the pitch rate
+allowed falls from omega_max in level flight (where the bound cannot act) to 0 at the limit,
+which the path approaches without overshoot. Eq. (34) itself bounds
+only |[p, q, r]|, so a vertical acceleration held for a few seconds (the safety filter's escape
+over or under a holder's circle, kept tick after tick) is a loop: PX4's SIH plane, a searcher
+meeting a holder's circle, pitched to +84 deg in one flight and -84 deg (a 90 m dive) in the
+next, at 9-10 m/s.
+
+What the speed limits refuse is not flown by turning the path. Eq. (40) asks for the vector
+difference of velocities, so a UAV whose formation slot runs the other way (a searcher sent off
+on a new heading at a hand-off) is asked mostly to brake, far beyond what V >= v_min allows; Vdot
+is clipped, but in a velocity frame pitched by gamma that horizontal demand also has a z part
+sin(gamma) a_h, and Eq. (34) flies it as q: the path turns away from the horizontal to shed
+horizontal speed, which steepens it further, gamma_dot = |a_h| sin(gamma) / V, unstable with a
+time constant V / |a_h| (0.6 s). Flown on PX4's SIH plane (the daemon's command record): at
+V = v_min, a_nom 21 m/s^2 mostly backwards, filter idle, q grew from -0.17 to -0.48 rad/s in 2 s
+and the plane dived at -84 deg through 90 m; the sign of gamma picks a zoom or a dive (+84 deg
+in another flight). That z part is right only while the brake along the path is flown (it keeps
+the acceleration horizontal); so the brake a_x beyond the slowest dV/dt flown, the speed floor's
+(v_min - V) / dt or the airframe's own with the throttle closed, -k_D V^2 (drag_coeff), whichever
+is the less, is taken out of a along the heading h (x_v's horizontal part): a - e h with
+e cos(gamma) = a_x - that, whose z part no longer holds the horizontal brake. Vdot itself (the
+speed loop's command) is as before; in level flight (h = x_v) nothing changes. An excess the
+other way (more thrust than there is) turns the path back to level, gamma_dot = -a_h sin(gamma)
+/ V, and is left as it is.
+
 Below v_min the climb yields to speed (the underspeed priority of a total-energy controller, as
 PX4's and ArduPilot's TECS have it): Eq. (34) asks q = -a_z / V, which grows as V falls, while
 the throttle that should restore V is already saturated (a real plane in a turn at full throttle
 bleeds speed: PX4's SIH plane, flown at 11.5 m/s with v_min 10, fell to 8 m/s in a hard turn
 where a searcher met a holder's circle). There gravity must supply the speed loop's own
 correction: the loop asks Vdot = (v_min - V) / tau with tau = 1 / k_p (speed_loop.py), and
--g sin(gamma_u) = (v_min - V) / tau gives the flight path gamma_u it takes; q is limited to bring
-gamma there within the same tau, q <= (gamma_u - gamma) / tau. At or above v_min nothing changes.
+-g sin(gamma_u) = (v_min - V) / tau gives the flight path gamma_u it takes, the upper limit in
+place of gamma_max (gamma_dot <= k (gamma_u - gamma), gamma_u >= -gamma_max).
 
 V and R_v^n are the airspeed's (companion.control.tick.OwnState): the model of Eq. (27)-(33)
 is the motion through the air mass (Section 2.2), whose constant wind leaves the acceleration
@@ -118,24 +146,38 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
     ay = r01 * an + r11 * ae + r21 * ad
     az = r02 * an + r12 * ae + r22 * ad
+    lo, hi = (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s
+    vdot = min(max(ax, lo), hi)
+    slowest = max(lo, -limits.drag_coeff_per_m * speed * speed)  # module docstring
+    cos_g = math.sqrt(r00 * r00 + r10 * r10)  # |x_v's horizontal part|
+    if ax < slowest and cos_g > 1e-9:  # a brake the path cannot fly
+        e = (ax - slowest) / (cos_g * cos_g)  # along h = x_v's horizontal part / cos_g
+        ay -= e * (r00 * r01 + r10 * r11)
+        az -= e * (r00 * r02 + r10 * r12)
     q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
-    if speed < limits.v_min_mps and r22 > 0.0:  # underspeed (module docstring)
-        q = min(q, _underspeed_q(r20, r21, r22, r, speed, limits.v_min_mps, speed_tau_s))
     scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
-    vdot = min(max(ax, (limits.v_min_mps - speed) / dt_s), (limits.v_max_mps - speed) / dt_s)
-    return vdot, q * scale, r * scale
+    q, r = q * scale, r * scale
+    if r22 > 0.0:  # the flight path's limits (module docstring; an inverted frame is Eq. 34's)
+        g_max = math.radians(limits.flight_path_max_deg)
+        rate = limits.omega_max_rps / g_max  # omega_max at level, 0 at the limit
+        top = g_max
+        if speed < limits.v_min_mps:  # underspeed: the climb yields to speed
+            sin_u = min(1.0, (limits.v_min_mps - speed) / (GRAVITY_MPS2 * speed_tau_s))
+            top = max(-g_max, -math.asin(sin_u))
+        q = min(max(q, _q_to_path(r20, r21, r22, r, -g_max, rate)),
+                _q_to_path(r20, r21, r22, r, top, rate))
+    return vdot, q, r
 
 
-def _underspeed_q(r20: float, r21: float, r22: float, r: float, speed: float, v_min: float,
-                  tau_s: float) -> float:
-    """The largest q that brings the flight path gamma to gamma_u within tau (module docstring).
+def _q_to_path(r20: float, r21: float, r22: float, r: float, gamma_target: float,
+               rate_per_s: float) -> float:
+    """The q with gamma_dot = k (gamma_target - gamma), k = rate_per_s (module docstring).
     x_v turns as [0, r, -q] in its frame, so d(sin gamma)/dt = q R_22 - r R_21 (R_v^n's bottom
-    row; a velocity frame rolled about x, as the kinematic model's, has R_21 != 0):
-    cos(gamma) gamma_dot <= cos(gamma) (gamma_u - gamma) / tau for R_22 > 0."""
+    row; a velocity frame rolled about x, as the kinematic model's, has R_21 != 0), for
+    R_22 > 0."""
     sin_g = min(1.0, max(-1.0, -r20))  # x_v's down component is -sin(gamma)
     gamma, cos_g = math.asin(sin_g), math.sqrt(1.0 - sin_g * sin_g)
-    gamma_u = -math.asin(min(1.0, (v_min - speed) / (GRAVITY_MPS2 * tau_s)))
-    return (cos_g * (gamma_u - gamma) / tau_s + r * r21) / r22
+    return (cos_g * rate_per_s * (gamma_target - gamma) + r * r21) / r22
 
 
 def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
