@@ -248,12 +248,16 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     if window is None:
         raise ValueError("measured gradients need a sample window")
     fit = params.group_fit(group.members)
-    mine = fit.samples(window.uav_id)
-    pos = window.pos_w_m[mine]
-    raw = window.value[mine]
+    recent = _recent(window, leader.t_s, params.fit.max_window_s
+                     if params.weave is None or weave_since_s(group, fit) is None
+                     else max(params.fit.max_window_s, params.weave.window_s))
+    ids = window.uav_id[recent]
+    mine = fit.samples(ids)
+    pos = window.pos_w_m[recent][mine]
+    raw = window.value[recent][mine]
     var = params.sensor.variance(raw)
     values = raw + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches
-    own = SampleWindow(window.t_s[mine], pos, values, window.uav_id[mine],
+    own = SampleWindow(window.t_s[recent][mine], pos, values, ids[mine],
                        window.max_age_s, window.capacity)
     few = len(group.members) < FREE_FIT_MIN_UAVS
     sigma = _patch_width_prior(group)
@@ -281,6 +285,14 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
             est = patch
     return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
                                group, cancel, leader.pos_w_m, params)
+
+
+def _recent(window: SampleWindow, t_s: float, max_age_s: float) -> slice:
+    """The window's samples no older than max_age_s at t_s, the only ones a group's fits and
+    lock-in read (the window, oldest first, keeps the longest of them for every UAV): its last
+    ones, by the test the fits apply (estimation._recent, weave.lockin), so that they see the
+    same samples."""
+    return slice(window.n_samples - int(np.count_nonzero((t_s - window.t_s) <= max_age_s)), None)
 
 
 def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
