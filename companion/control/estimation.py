@@ -529,18 +529,24 @@ def estimate_gradient_patch_adaptive(window: SampleWindow, query_w: np.ndarray, 
     that patch at half r_d without converging (robustness seed 3, worlds 4 and 6;
     tests/control/test_estimation.py)."""
     width_z = settings.target_snr
+    longest_est = None
     if len(levels) > 1:
         longest = levels[-1]
-        _, fitted_m = _patch_observer(window, query_w, t_s, sigma_m, longest.window_s,
-                                      longest.bandwidth_m, settings.min_extent_m,
-                                      settings.rcond, sample_var, width_z)
+        longest_est, fitted_m = _patch_observer(window, query_w, t_s, sigma_m, longest.window_s,
+                                                longest.bandwidth_m, settings.min_extent_m,
+                                                settings.rcond, sample_var, width_z)
         if fitted_m is not None:
             sigma_m = fitted_m
     best = None
-    for level in levels:
-        est, _ = _patch_observer(window, query_w, t_s, sigma_m, level.window_s,
-                                 level.bandwidth_m, settings.min_extent_m, settings.rcond,
-                                 sample_var, width_z)
+    for i, level in enumerate(levels):
+        if longest_est is not None and i == len(levels) - 1:
+            # the longest window's estimate again: with the width it fitted it fits it again
+            # (the same samples), with none it took sigma_m, unchanged; so it is the first one
+            est = longest_est
+        else:
+            est, _ = _patch_observer(window, query_w, t_s, sigma_m, level.window_s,
+                                     level.bandwidth_m, settings.min_extent_m, settings.rcond,
+                                     sample_var, width_z)
         if est.snr >= settings.target_snr:
             return est
         if best is None or est.snr > best.snr:

@@ -41,6 +41,11 @@ class SpeedLoopParams:
     reset_mps: float = 3.0
     """|v_ref - V| beyond which v_ref is reset to the measured speed."""
 
+    @cached_property
+    def tau_s(self) -> float:
+        """The loop's time constant 1 / k_p, s: the underspeed priority's (allocation.py)."""
+        return 1.0 / self.kp_per_s
+
     @classmethod
     def from_config(cls, vehicle: VehicleConfig, **gains: float) -> "SpeedLoopParams":
         """The longitudinal model of `vehicle` (the scenario's, or as read from the vehicle);

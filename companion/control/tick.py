@@ -603,7 +603,7 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
         filtered = filter_acceleration(own.pos_ned_m, air, own.R_vn, own.speed_mps,
                                        a, obstacles_air, params.safety, rings_air, params.dt_s)
         a = filtered.acc_ned_mps2
-    tau = 1.0 / params.speed_loop.kp_per_s  # the speed loop's time constant (underspeed priority)
+    tau = params.speed_loop.tau_s
     if own.speed_mps.shape == (1,):  # one follower (a daemon): plain floats, allocation's docstring
         vdot, q, r = body_rate_command_one(own.R_vn[0], own.speed_mps[0], a[0], params.limits,
                                            params.dt_s, tau)
