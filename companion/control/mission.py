@@ -36,8 +36,9 @@ The leg's heading is `search_heading_deg[k]` for the k-th release (k = 0, 1, ...
 when the list has one, else the heading of approach: the bearing from where the group acquired
 the gradient to the found centre, so the searchers carry on in the direction they came. The next
 maximum is then the one whose basin the leg ends in (or the nearest one the gradient and the
-expanding-square search lead to: a square about the found patch, its tracks 2 sigma + W apart,
-mission_params.search_spacing_m), independent of the release phase.
+expanding-square search lead to: a square about the found patch, its tracks 2 sigma + W apart
+for the narrowest sigma expected or found, MissionParams.search_leg_for), independent of the
+release phase.
 `search_heading_deg` thus decides the order of the maxima; without it the searchers keep going.
 
 Everything here is pure: no I/O, no clock (time is `obs.t_s`), immutable states in and out.
@@ -390,8 +391,9 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
                   origin_w_m: np.ndarray | None = None,
                   heading_rad: float | None = None) -> SearchState:
     """An expanding square about `origin_w_m` (default the leader), its first leg on
-    `heading_rad` (default the leader's), its tracks spaced for the patch width found so far
-    and the group's own width (MissionParams.search_leg_for); a group of one weaves.
+    `heading_rad` (default the leader's), its tracks spaced for the narrowest patch width
+    expected or found so far and the group's own width (MissionParams.search_leg_for); a group
+    of one weaves.
 
     After a release the square is centred on the found patch, not on where the forced leg
     ends: the next patch lies some sigma from the found one in a direction nobody knows, and
@@ -400,8 +402,7 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
     found patch one ring later. The leader starts on the first leg's line (the leg's progress
     is measured from the origin), so nothing turns back to the centre first."""
     weave = math.radians(params.lone_weave_deg) if len(group.members) == 1 else 0.0
-    sigmas = [p.sigma_m for p in group.cancelled]
-    leg = params.search_leg_for(group.members, float(np.mean(sigmas)) if sigmas else None)
+    leg = params.search_leg_for(group.members, [p.sigma_m for p in group.cancelled])
     origin = obs.leader.pos_w_m if origin_w_m is None else origin_w_m
     heading = obs.leader.chi if heading_rad is None else heading_rad
     return start_search(origin, heading, leg, obs.t_s, weave, params.weave_wavelength_m)

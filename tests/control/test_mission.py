@@ -476,19 +476,24 @@ def test_released_searchers_leave_a_maximum_estimated_1m_off_and_reach_the_next(
     assert kinds(events)[-2:] == ["converged", "hold"]
 
 
-@pytest.mark.parametrize("members, sigma_m, leg_m", [((1, 2, 3), None, 2 * 150.0 + 40.0),
-                                                     ((1, 2), 120.0, 2 * 120.0 + 20.0),
-                                                     ((1,), 120.0, 2 * 120.0)])
-def test_the_search_spaces_its_tracks_by_the_patch_width_and_the_groups_swath(members, sigma_m, leg_m):
+@pytest.mark.parametrize("members, sigmas_m, leg_m", [((1, 2, 3), (), 2 * 150.0 + 40.0),
+                                                      ((1, 2), (120.0,), 2 * 120.0 + 20.0),
+                                                      ((1,), (120.0,), 2 * 120.0),
+                                                      ((1, 2), (250.0,), 2 * 150.0 + 20.0),
+                                                      ((1,), (130.0, 250.0), 2 * 130.0)])
+def test_the_search_spaces_its_tracks_by_the_narrowest_patch_width_and_the_groups_swath(
+        members, sigmas_m, leg_m):
     """The expanding square's tracks lie L apart; L = 2 sigma + W (mission_params.search_spacing_m):
-    the patch width found so far (before any, the scenario's narrowest) and the cross-track
-    width of the group's slots (the paper's triangle: 40 m; its pair 20 m; one UAV 0)."""
+    sigma the narrowest patch width the search must not miss, of the scenario's narrowest and
+    those found so far (not their mean: spaced for wide found patches the square passed a
+    narrow one in its flat tail), and W the cross-track width of the group's slots (the
+    paper's triangle: 40 m; its pair 20 m; one UAV 0)."""
     # Given a scenario whose narrowest patch is 150 m wide, flown by the paper's triangle, and
-    # a group of some of its UAVs that has handed off patches sigma_m wide (or none)
+    # a group of some of its UAVs that has handed off patches sigmas_m wide (or none)
     sc = load_scenario("scripts/scenarios/paper.toml")
     p = MissionParams.from_config(sc.mission, sc.guidance, sigma_m=150.0,
                                   offsets_l_m=sc.formation.offsets_l_m)
-    found = () if sigma_m is None else (FoundPatch(CENTER, 120.0, sigma_m, 3, 0.0),)
+    found = tuple(FoundPatch(CENTER, 120.0, s, 3, 0.0) for s in sigmas_m)
     group = replace(initial_groups(3)[0], members=members, cancelled=found)
     # When it searches where the gradient is insignificant
     obs = insignificant_obs(0.0, np.array([900.0, 900.0, -100.0]), 0.0)
