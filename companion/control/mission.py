@@ -37,7 +37,7 @@ when the list has one, else the heading of approach: the bearing from where the 
 the gradient to the found centre, so the searchers carry on in the direction they came. The next
 maximum is then the one whose basin the leg ends in (or the nearest one the gradient and the
 expanding-square search lead to: a square about the found patch, its tracks 2 sigma + W apart
-for the narrowest sigma expected or found, MissionParams.search_leg_for), independent of the
+for the narrowest sigma the scenario expects, MissionParams.search_leg_for), independent of the
 release phase.
 `search_heading_deg` thus decides the order of the maxima; without it the searchers keep going.
 
@@ -392,7 +392,7 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
                   heading_rad: float | None = None) -> SearchState:
     """An expanding square about `origin_w_m` (default the leader), its first leg on
     `heading_rad` (default the leader's), its tracks spaced for the narrowest patch width
-    expected or found so far and the group's own width (MissionParams.search_leg_for); a group
+    the scenario expects and the group's own width (MissionParams.search_leg_for); a group
     of one weaves.
 
     After a release the square is centred on the found patch, not on where the forced leg
@@ -402,7 +402,7 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
     found patch one ring later. The leader starts on the first leg's line (the leg's progress
     is measured from the origin), so nothing turns back to the centre first."""
     weave = math.radians(params.lone_weave_deg) if len(group.members) == 1 else 0.0
-    leg = params.search_leg_for(group.members, [p.sigma_m for p in group.cancelled])
+    leg = params.search_leg_for(group.members)
     origin = obs.leader.pos_w_m if origin_w_m is None else origin_w_m
     heading = obs.leader.chi if heading_rad is None else heading_rad
     return start_search(origin, heading, leg, obs.t_s, weave, params.weave_wavelength_m)

@@ -105,8 +105,8 @@ class MissionParams:
     """Forced-leg heading after the k-th release, wind frame, degrees."""
     search_leg_m: float | None
     """First leg L of the expanding-square search (search.py); None: derived per group,
-    `search_spacing_m` of the narrowest patch width (of the scenario's, `search_sigma_m`, and
-    the found patches' sigma) and the group's cross-track width (`search_leg_for`)."""
+    `search_spacing_m` of the scenario's narrowest patch width, `search_sigma_m`, and the
+    group's cross-track width (`search_leg_for`)."""
     significance: float
     """z: the gradient is used when |grad| exceeds z standard errors."""
     holding_radius_m: float
@@ -151,25 +151,24 @@ class MissionParams:
         object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
         object.__setattr__(self, "slot_cross_m", tuple(float(y) for y in self.slot_cross_m))
 
-    def search_leg_for(self, members: tuple[int, ...], found_sigmas_m: Sequence[float] = ()) -> float:
+    def search_leg_for(self, members: tuple[int, ...]) -> float:
         """The search leg of a group of these UAVs: the scenario's, else `search_spacing_m` of
-        the narrowest width the search must not miss and the members' cross-track width.
+        the narrowest width the search must not miss, the scenario's (search_sigma_m), and the
+        members' cross-track width.
 
-        That width is the narrowest of the scenario's expected one (search_sigma_m) and of the
-        patches found so far (found_sigmas_m), not their mean: S = 2 sigma + W passes every
-        patch of width sigma *or more* within sigma of a swath (`search_spacing_m`), so the
-        spacing must come from the narrowest patch still to be found, and the found ones only
-        tell that patches can be that narrow. Spaced for the found mean instead, a square after
-        releases from patches of 218 and 245 m (tracks 500-530 m apart) passed a 101 m patch
-        293 m off, in its flat tail (README, the seed-3 sample)."""
+        S = 2 sigma + W passes every patch of width sigma *or more* within sigma of a swath
+        (`search_spacing_m`), so the spacing must come from the narrowest patch still to be
+        found, not from those found: spaced for their mean, a square after releases from
+        patches of 218 and 245 m (tracks 500-530 m apart) passed a 101 m patch 293 m off, in
+        its flat tail (README, the seed-3 sample). Nor from the narrowest found: the found
+        widths are estimates, 10-15 % narrow for a stacked group, and spaced for the narrowest
+        of them the stacked layered cloud's lone searcher flew a square too slow to reach the
+        third layer's patch in its 700 s (README, the seed-5 sample)."""
         if self.search_leg_m is not None:
             return self.search_leg_m
         y = [self.slot_cross_m[m - 1] for m in members if 0 < m <= len(self.slot_cross_m)]
         width = max(y) - min(y) if y else 0.0
-        widths = [float(s) for s in found_sigmas_m]
-        if self.search_sigma_m is not None:
-            widths.append(self.search_sigma_m)
-        return search_spacing_m(min(widths), width)
+        return search_spacing_m(self.search_sigma_m, width)
 
     @classmethod
     def from_config(cls, mission_cfg: MissionConfig, guidance_cfg: GuidanceConfig, *,

@@ -477,17 +477,17 @@ def test_released_searchers_leave_a_maximum_estimated_1m_off_and_reach_the_next(
 
 
 @pytest.mark.parametrize("members, sigmas_m, leg_m", [((1, 2, 3), (), 2 * 150.0 + 40.0),
-                                                      ((1, 2), (120.0,), 2 * 120.0 + 20.0),
-                                                      ((1,), (120.0,), 2 * 120.0),
+                                                      ((1, 2), (140.0,), 2 * 150.0 + 20.0),
+                                                      ((1,), (140.0,), 2 * 150.0),
                                                       ((1, 2), (250.0,), 2 * 150.0 + 20.0),
-                                                      ((1,), (130.0, 250.0), 2 * 130.0)])
+                                                      ((1,), (130.0, 250.0), 2 * 150.0)])
 def test_the_search_spaces_its_tracks_by_the_narrowest_patch_width_and_the_groups_swath(
         members, sigmas_m, leg_m):
     """The expanding square's tracks lie L apart; L = 2 sigma + W (mission_params.search_spacing_m):
-    sigma the narrowest patch width the search must not miss, of the scenario's narrowest and
-    those found so far (not their mean: spaced for wide found patches the square passed a
-    narrow one in its flat tail), and W the cross-track width of the group's slots (the
-    paper's triangle: 40 m; its pair 20 m; one UAV 0)."""
+    sigma the narrowest patch width the search must not miss, the scenario's, whatever the
+    widths found so far (spaced for wide found patches the square passed a narrow one in its
+    flat tail; for estimates narrower than the scenario's it crawled), and W the cross-track
+    width of the group's slots (the paper's triangle: 40 m; its pair 20 m; one UAV 0)."""
     # Given a scenario whose narrowest patch is 150 m wide, flown by the paper's triangle, and
     # a group of some of its UAVs that has handed off patches sigmas_m wide (or none)
     sc = load_scenario("scripts/scenarios/paper.toml")
