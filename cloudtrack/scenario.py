@@ -226,8 +226,8 @@ class MissionConfig(Section):
         "release, in release order; past its end the searchers keep their heading", ())
     search_leg_m: float = number("search_leg", "m", "First leg of the expanding-square search; "
                                  "legs grow by this every two turns. 0: derived, 2 sigma plus "
-                                 "the group's cross-track width (sigma the narrowest of the "
-                                 "maxima's and the found patches')", 0.0, ge=0)
+                                 "the group's cross-track width (sigma the narrowest "
+                                 "maximum's)", 0.0, ge=0)
 
 
 @dataclass(frozen=True)
