@@ -105,8 +105,8 @@ class MissionParams:
     """Forced-leg heading after the k-th release, wind frame, degrees."""
     search_leg_m: float | None
     """First leg L of the expanding-square search (search.py); None: derived per group,
-    `search_spacing_m` of the patch width (the found patches' mean sigma, before any the
-    scenario's narrowest, `search_sigma_m`) and the group's cross-track width."""
+    `search_spacing_m` of the scenario's narrowest patch width, `search_sigma_m`, and the
+    group's cross-track width (`search_leg_for`)."""
     significance: float
     """z: the gradient is used when |grad| exceeds z standard errors."""
     holding_radius_m: float
@@ -151,14 +151,24 @@ class MissionParams:
         object.__setattr__(self, "search_heading_deg", tuple(float(h) for h in self.search_heading_deg))
         object.__setattr__(self, "slot_cross_m", tuple(float(y) for y in self.slot_cross_m))
 
-    def search_leg_for(self, members: tuple[int, ...], sigma_m: float | None) -> float:
+    def search_leg_for(self, members: tuple[int, ...]) -> float:
         """The search leg of a group of these UAVs: the scenario's, else `search_spacing_m` of
-        sigma_m (None: search_sigma_m) and the members' cross-track width."""
+        the narrowest width the search must not miss, the scenario's (search_sigma_m), and the
+        members' cross-track width.
+
+        S = 2 sigma + W passes every patch of width sigma *or more* within sigma of a swath
+        (`search_spacing_m`), so the spacing must come from the narrowest patch still to be
+        found, not from those found: spaced for their mean, a square after releases from
+        patches of 218 and 245 m (tracks 500-530 m apart) passed a 101 m patch 293 m off, in
+        its flat tail (README, the seed-3 sample). Nor from the narrowest found: the found
+        widths are estimates, 10-15 % narrow for a stacked group, and spaced for the narrowest
+        of them the stacked layered cloud's lone searcher flew a square too slow to reach the
+        third layer's patch in its 700 s (README, the seed-5 sample)."""
         if self.search_leg_m is not None:
             return self.search_leg_m
         y = [self.slot_cross_m[m - 1] for m in members if 0 < m <= len(self.slot_cross_m)]
         width = max(y) - min(y) if y else 0.0
-        return search_spacing_m(self.search_sigma_m if sigma_m is None else sigma_m, width)
+        return search_spacing_m(self.search_sigma_m, width)
 
     @classmethod
     def from_config(cls, mission_cfg: MissionConfig, guidance_cfg: GuidanceConfig, *,
