@@ -59,6 +59,7 @@ import numpy as np  # noqa: E402
 from ground.offline.simulation import simulate  # noqa: E402
 from cloudtrack.scenario import FormationConfig, Scenario, load_scenario  # noqa: E402
 from companion.control import mission  # noqa: E402
+from companion.control.allocation import body_rate_command_one  # noqa: E402
 from companion.control.avoidance import MIN_DISTANCE_M, neighbours_all_pairs  # noqa: E402
 from companion.control.estimation import SampleWindow, add_samples, empty_window  # noqa: E402
 from companion.control.field import GaussianField  # noqa: E402
@@ -342,12 +343,8 @@ def loop_step(case: Case) -> StepResult:
         a = [ad[c] - rep[c] - xi * (Vel[i][c] - vd[c]) - pull * e[c] for c in range(3)]  # Eq. (40)
         acc.append(a)
 
-        R, V = Rv[i], Spd[i]  # Eq. (34): u = B^-1 R_n^v a, then the Section 4 limits
-        av = [R[0][c] * a[0] + R[1][c] * a[1] + R[2][c] * a[2] for c in range(3)]
-        q, rr = -av[2] / V, av[1] / V
-        s = min(1.0, lim.omega_max_rps / max(math.hypot(q, rr), 1e-300))
-        q, rr = q * s, rr * s
-        vdot = min(max(av[0], (lim.v_min_mps - V) / dt), (lim.v_max_mps - V) / dt)
+        R, V = Rv[i], Spd[i]  # Eq. (34) within the envelope: the daemon's own per-UAV path
+        vdot, q, rr = body_rate_command_one(own.R_vn[i], V, np.array(a), lim, dt, sl.tau_s)
         rates.append([0.0, q, rr])
         vdots.append(vdot)
         achieved.append(_rotate(R, [vdot, V * rr, -V * q]))  # R_v^n B u (Eq. 32)
@@ -397,7 +394,7 @@ def encounters(d: DaemonInputs) -> dict[str, Obstacles]:
 
 def predicted(own: OwnState, obs: Obstacles, a_nom: np.ndarray, prm, dt_s: float) -> int:
     """How many of UAV 1's pairs the filter predicts (not cleared by the cheap bound)."""
-    a_own = [one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), prm)]
+    a_own = [one.own_accel_bound(a_nom[0].tolist(), float(own.speed_mps[0]), prm, own.R_vn[0].tolist())]
     sc = one.screen(own.pos_ned_m, own.vel_ned_mps, own.speed_mps, a_own, obs.pos_ned_m,
                     obs.vel_ned_mps, obs.acc_ned_mps2, obs.valid, np.zeros(obs.valid.shape), prm, dt_s)
     return int(sc.check.sum())
