@@ -227,18 +227,21 @@ def test_a_holder_node_starts_its_own_leader_from_its_own_state_when_its_group_c
         {3: 0.0}, sample.t_s, swarm.params, None).remaining.leader.pos_w_m)
 
 
+def head_on_trio():
+    """TRIO with UAVs 2 and 3 nose to nose 34 m apart (3 due north of 2, facing it)."""
+    from dataclasses import replace
+    u2, u3 = TRIO.uavs[1], TRIO.uavs[2]
+    return replace(TRIO, uavs=(TRIO.uavs[0],
+                               replace(u2, start_heading_deg=0.0),
+                               replace(u3, start_position_ned_m=u2.start_position_ned_m + [34.0, 0.0, 0.0],
+                                       start_heading_deg=180.0)))
+
+
 def test_a_node_that_cannot_keep_d_s_flies_the_least_bad_command_and_says_so_once():
     # Given UAVs 2 and 3 nose to nose 34 m apart at 16 m/s: once the nodes fly (after a short
     # leader time-out) no turn within omega_max opens 10 m before they meet
-    from dataclasses import replace
-
     from cloudtrack.wire import parse_unsafe
-    u2, u3 = TRIO.uavs[1], TRIO.uavs[2]
-    head_on = replace(TRIO, uavs=(TRIO.uavs[0],
-                                  replace(u2, start_heading_deg=0.0),
-                                  replace(u3, start_position_ned_m=u2.start_position_ned_m + [34.0, 0.0, 0.0],
-                                          start_heading_deg=180.0)))
-    swarm = Swarm(head_on, leader_timeout_s=0.1)
+    swarm = Swarm(head_on_trio(), leader_timeout_s=0.1)
     # When they fly two seconds
     swarm.run_until(2.0)
     # Then each of them took the least-bad command, counted it once and told the ground station
@@ -257,17 +260,10 @@ def test_a_node_that_cannot_keep_d_s_flies_the_least_bad_command_and_says_so_onc
 
 def test_a_node_asked_for_its_record_says_per_tick_which_term_made_its_command():
     # Given UAVs 2 and 3 nose to nose 34 m apart (the filter must act), nodes keeping records
-    from dataclasses import replace
-
     from companion.command_record import CommandRecord
     from companion.control.allocation import commanded_acceleration_one
     from companion.control.frames import flight_path_angle
-    u2, u3 = TRIO.uavs[1], TRIO.uavs[2]
-    head_on = replace(TRIO, uavs=(TRIO.uavs[0],
-                                  replace(u2, start_heading_deg=0.0),
-                                  replace(u3, start_position_ned_m=u2.start_position_ned_m + [34.0, 0.0, 0.0],
-                                          start_heading_deg=180.0)))
-    swarm = Swarm(head_on, leader_timeout_s=0.1, record=True)
+    swarm = Swarm(head_on_trio(), leader_timeout_s=0.1, record=True)
     samples = {k: [] for k in (1, 2, 3)}
     while swarm.t_s < 2.0:
         for k in samples:
