@@ -53,7 +53,7 @@ from cloudtrack.wire import COMPANION_COMPONENT, UNSAFE_TAG, VEHICLE_COMPONENT
 from companion.commands import CommandHandler
 from companion.config import DaemonConfig
 from companion.control.speed_loop import SpeedLoopParams
-from companion.control.tick import ControlParams
+from companion.control.params import ControlParams
 from companion.counters import BusSendCounters, CoreCounters, LinkCounters
 from companion.finite_setpoint import FiniteSetpoints
 from companion.node import UavNode, neutral_throttle

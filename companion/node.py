@@ -38,9 +38,10 @@ from companion.control.estimation import SampleWindow, add_samples
 from companion.control.formation import FormationTarget, desired_state_one
 from companion.control.leader import LeaderState
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
+from companion.control.group_gradient import sample_window
+from companion.control.params import ControlParams
 from companion.control.tick import (
-    ControlParams, FollowerCommand, Obstacles, follower_command,
-    holding_rings, leader_from_vehicle, sample_window,
+    FollowerCommand, Obstacles, follower_command, holding_rings, leader_from_vehicle,
 )
 from companion.swarm.groups import Decision, GroupBook, Leadership
 from companion.swarm.neighbours import NeighbourLimits, NeighbourObstacles, NeighbourTable

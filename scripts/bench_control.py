@@ -69,9 +69,9 @@ from companion.control.frames import rot_y, rot_z  # noqa: E402
 from companion.control.leader import LeaderState  # noqa: E402
 from companion.control.speed_loop import SpeedLoopState  # noqa: E402
 from companion.control.safety import filter_acceleration, one  # noqa: E402
+from companion.control.params import ControlParams  # noqa: E402
 from companion.control.tick import (  # noqa: E402
-    ControlParams, FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick,
-    formation_targets, group_tick,
+    FollowerCommand, GroupTick, Obstacles, OwnState, follower_tick, formation_targets, group_tick,
 )
 
 SCENARIOS = ROOT / "scripts" / "scenarios"

@@ -578,7 +578,7 @@ def estimate_gradient_patch(
     unknown. Only positive samples no older than max_age_s enter.
 
     width_z: fit the width too where the samples tell it, sigma_m only where they do not. The
-    known width is a prior, the mean of the patches found so far (tick._patch_width_prior); the
+    known width is a prior, the mean of the patches found so far (group_gradient._patch_width_prior); the
     next patch may be wider or narrower. A wrong curvature k_p = 1 / sigma_m^2 for the true
     k = 1 / sigma^2 leaves (k_p - k) |d|^2 in the plane fitted, and the samples lie behind the
     query along the track, where |d|^2 correlates with the along-track offset: the plane tilts

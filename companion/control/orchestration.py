@@ -37,7 +37,8 @@ import numpy as np
 from companion.control import mission
 from companion.control.estimation import SampleWindow
 from companion.control.leader import LeaderState
-from companion.control.tick import ControlParams, group_tick, leader_from_vehicle
+from companion.control.params import ControlParams
+from companion.control.tick import group_tick, leader_from_vehicle
 
 VehicleStates = Mapping[int, tuple[np.ndarray, np.ndarray]]
 """UAV id -> (pos_ned_m (3,), vel_ned_mps (3,)) at the tick's time."""

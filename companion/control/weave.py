@@ -9,7 +9,7 @@ above or below is circled 50 m off. Over time it can see more: the leader weaves
 at omega (`VerticalWeave.gamma_rad`) and the density at every sample carries g_z times the
 altitude deviation.
 
-Who weaves (companion.control.tick): the holder, alone on its circle, from its hand-off on;
+Who weaves (companion.control.group_gradient): the holder, alone on its circle, from its hand-off on;
 the lock-in takes its samples since then and replaces its own fit's g_z. A searching or
 tracking group follows its own fit (the horizontal gradient; g_z only where its followers'
 altitude errors let the fit see it) and hands off on it, the found centre at about its

@@ -30,14 +30,14 @@ from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
 from companion.control.orchestration import advance_group, first_leader
 from companion.control.speed_loop import SpeedLoopState
+from companion.control.group_gradient import sample_window
+from companion.control.params import ControlParams
 from companion.control.tick import (
-    ControlParams,
     Obstacles,
     OwnState,
     follower_tick,
     formation_targets,
     holding_rings,
-    sample_window,
 )
 from ground.report.record import HolderRecord, RunRecord
 from sitl import vehicle_model

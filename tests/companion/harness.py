@@ -9,7 +9,7 @@ from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialects import load
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
-from companion.control.tick import ControlParams
+from companion.control.params import ControlParams
 from companion.node import UavNode
 from companion.swarm.wire import BusDecoder, encode_group, encode_member
 from companion.vehicle.telemetry import VehicleSample

@@ -17,7 +17,7 @@ from companion.control.estimation import GradientEstimate, oracle_gradient
 from companion.control.field import GaussianField
 from companion.control.guidance import fly_heading, initial_leader, track_gradient
 from companion.control.leader import LeaderState
-from companion.control.tick import ControlParams
+from companion.control.params import ControlParams
 from companion.control.mission import (
     FlyHeading,
     ForcedLeg,

@@ -10,7 +10,8 @@ import pytest
 from cloudtrack.scenario import load_scenario
 from companion.control import mission
 from companion.control.orchestration import advance_group, first_leader, formed, group_error
-from companion.control.tick import ControlParams, formation_targets, leader_from_vehicle
+from companion.control.params import ControlParams
+from companion.control.tick import formation_targets, leader_from_vehicle
 
 TRIO = load_scenario("tests/companion/scenarios/trio.toml")
 PARAMS = ControlParams.from_scenario(TRIO)

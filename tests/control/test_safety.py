@@ -15,7 +15,8 @@ from companion.control.avoidance import min_pairwise_distance, neighbours_all_pa
 from companion.control.formation import FormationTarget
 from companion.control.safety import Rings, filter_acceleration
 from companion.control.speed_loop import SpeedLoopState
-from companion.control.tick import ControlParams, Obstacles, OwnState, follower_tick
+from companion.control.params import ControlParams
+from companion.control.tick import Obstacles, OwnState, follower_tick
 from sitl import vehicle_model
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"

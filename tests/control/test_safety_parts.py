@@ -12,7 +12,8 @@ from companion.control.safety import Rings
 from companion.control.safety import one
 from companion.control.safety.prediction import chord_min_distance, horizon_times, motion
 from companion.control.safety.roundabout import route_around_rings
-from companion.control.tick import ControlParams, Obstacles
+from companion.control.params import ControlParams
+from companion.control.tick import Obstacles
 from sitl import vehicle_model
 
 SCENARIO = load_scenario(Path(__file__).resolve().parents[2] / "scripts" / "scenarios" / "paper.toml")

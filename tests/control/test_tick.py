@@ -1,4 +1,4 @@
-"""The tick's gradient (companion/control/tick.py): measured and oracle agree on the field a
+"""The tick's gradient (companion/control/group_gradient.py): measured and oracle agree on the field a
 group follows, which is the cloud minus the patches it has handed off (Section 3.1)."""
 
 from dataclasses import replace
@@ -14,7 +14,9 @@ from companion.control.encoders import PaperRates
 from companion.control.estimation import add_samples, empty_window, estimate_gradient_adaptive
 from companion.control.field import GaussianField
 from companion.control.guidance import initial_leader, track_gradient
-from companion.control.tick import ControlParams, OwnState, group_gradient, group_tick
+from companion.control.group_gradient import group_gradient
+from companion.control.params import ControlParams
+from companion.control.tick import OwnState, group_tick
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"
 FIRST = np.array([0.0, -200.0, -100.0])
