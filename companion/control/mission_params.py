@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Sequence
 from cloudtrack.scenario import HOLDER_POLICIES, GuidanceConfig, MissionConfig
 
 if TYPE_CHECKING:
-    from companion.control.estimation import FitSettings
+    from companion.control.fit_settings import FitSettings
 
 PAPER_SIGMA_M = 120.0
 """The paper's patch width: the search's sigma for a MissionParams read without the field."""
@@ -28,7 +28,7 @@ def lone_weave(min_extent_m: float, lone_window_s: float, speed_mps: float,
     chi = leg + w cos(2 pi s / lambda) swings the UAV A = w lambda / 2 pi to either side, and
     over a whole period its samples spread A / sqrt 2 across the leg. The lone observer sees a
     direction once its window's samples spread twice the fit's floor e there
-    (estimation.FitSettings), so A = 2 sqrt 2 e and one period per lone window, lambda = V T_L;
+    (fit_settings.FitSettings), so A = 2 sqrt 2 e and one period per lone window, lambda = V T_L;
     the weave's peak turn rate (2 pi)^2 V A / lambda^2 must stay within half of Eq. (12)'s
     2 V / L1, so lambda >= 2 pi sqrt(A L1).
 
@@ -176,7 +176,7 @@ class MissionParams:
                     sigma_m: float | None = None,
                     offsets_l_m: Sequence[Sequence[float]] = ()) -> "MissionParams":
         """The scenario's [mission] and [guidance]; dt_s (the control period) derives the
-        release tolerance, fit (estimation.FitSettings) the weave, sigma_m (the narrowest
+        release tolerance, fit (fit_settings.FitSettings) the weave, sigma_m (the narrowest
         patch) and offsets_l_m (the formation's slots) the search spacing when
         `mission.search_leg` is 0; without them, the paper world's; the rest keep their
         defaults."""

@@ -14,7 +14,7 @@ import numpy as np
 from cloudtrack.scenario import AvoidanceConfig, GuidanceConfig, Scenario, VehicleConfig
 from cloudtrack.sensor import SensorNoise
 from companion.control import mission
-from companion.control.estimation import FitLevel, FitSettings
+from companion.control.fit_settings import FitLevel, FitSettings
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
 from companion.control.safety import SafetyParams
@@ -50,7 +50,7 @@ class ControlParams:
     sensor: SensorNoise
     """The density sensor's noise model: each sample's variance in the fit."""
     fit: FitSettings
-    """Windows and bandwidths of the measured gradient (estimation.FitSettings.derive)."""
+    """Windows and bandwidths of the measured gradient (fit_settings.FitSettings.derive)."""
     safety: SafetyParams | None = None
     """The safety filter's constants; None: Eq. (40) alone."""
     weave: VerticalWeave | None = None

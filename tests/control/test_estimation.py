@@ -7,10 +7,6 @@ import numpy as np
 import pytest
 
 from companion.control.estimation import (
-    DEFAULT_FORMATION_WINDOW_S,
-    PAPER_FIT,
-    FitLevel,
-    FitSettings,
     add_samples,
     empty_window,
     estimate_gradient,
@@ -18,6 +14,7 @@ from companion.control.estimation import (
     estimate_gradient_patch,
     oracle_gradient,
 )
+from companion.control.fit_settings import DEFAULT_FORMATION_WINDOW_S, PAPER_FIT, FitLevel, FitSettings
 from cloudtrack.scenario import GuidanceConfig
 from companion.control.field import GaussianField
 from companion.control.formation import desired_states

@@ -9,12 +9,12 @@ import pytest
 
 from cloudtrack.scenario import GuidanceConfig, load_scenario
 from companion.control.estimation import (
-    DEFAULT_FORMATION_WINDOW_S,
     add_samples,
     empty_window,
     estimate_gradient,
     oracle_gradient,
 )
+from companion.control.fit_settings import DEFAULT_FORMATION_WINDOW_S
 from companion.control.field import GaussianField
 from companion.control.formation import desired_states
 from companion.control.frames import WindFrame

@@ -1,0 +1,138 @@
+"""The measured gradient's windows and bandwidths, derived from the world (`FitSettings.derive`:
+the narrowest patch width, r_d, V, the formation's slots, the significance), and those of the
+paper's world (`PAPER_FIT`, the defaults of companion.control.estimation's functions). Pure."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+DEFAULT_RCOND = 1e-9
+"""Relative singular value below which a combination of fit coefficients counts as unobservable."""
+LADDER_STEPS = 4
+"""A formation fit tries windows T0, 2 T0, 4 T0, 8 T0 (FitSettings)."""
+
+
+@dataclass(frozen=True)
+class FitLevel:
+    window_s: float
+    """Samples no older than this enter."""
+    bandwidth_m: float
+    """h of the locality weight exp(-|d|^2 / 2 h^2) around the query."""
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """The fit's windows, bandwidths and spread floor, derived from the scenario (`derive`).
+
+    - Bandwidth h0 = max(sigma / 3, R_f), R_f the distance from the leader of the third
+      nearest slot (the leader's own counts): a Gaussian of width sigma departs from its local
+      quadratic by its cubic Taylor term, of relative size |d| / sigma, so within sigma / 3 the
+      model holds to about a third and the fit's bias (DESIGN.md: 0.2 deg at the paper's
+      circle) stays small; and the three slots nearest the leader, which alone span a plane
+      through it, keep a weight of exp(-1/2) or more. The paper's world: max(40, 28.3) = 40 m.
+    - Fitted slots (`fitted_slots`): only the slots within h0 of the leader (at least the three
+      nearest). Farther ones sample where the quadratic no longer holds: the sweep's eight-UAV
+      column reaches 105 m behind its leader, and even at h0 = 40 m its far rows bent the
+      gradient on the paper's circle by 8 deg (17 deg with h0 widened to the column's length;
+      the triangle alone: 0.4 deg), and such a formation circled 17 % wide of r_d.
+    - Spread floor e = h0 / 10: a direction whose samples spread less gives a directional
+      slope with more than 10x the standard error of one spread over h0 (the slope's error
+      scales as 1 / spread): it carries no information worth the model's extra terms.
+    - Formation windows T_k = T0 2^k, k < LADDER_STEPS, T0 = h0 / 2V (the leader moves h0 / 2
+      in it, so the oldest samples keep a weight of exp(-1/8) = 0.88), each with bandwidth
+      max(h0, V T_k / 2) capped at sigma. The fit takes the shortest that makes the gradient
+      stand `target_snr` standard errors clear of zero, else the one that stands clearest
+      (`estimate_gradient_adaptive`): near a maximum a short window, the least bias; far out,
+      or with more noise, more samples over a wider patch of the cloud.
+    - target_snr = the mission's significance z: the shortest window in which the gradient is
+      significant, because every longer one carries more of the quadratic's bias over a turning
+      path (with r_d / converge_tol = 16 instead, 1.5 % noise picked 2.5-5 s windows on the
+      circle, which flew it at ~92 m for 80 and never converged).
+    - Lone window (Remark 5): one UAV on its holding circle spreads its samples across its
+      track only by the circle's bend. Over an arc of half-angle theta of a circle of radius r
+      the cross-chord spread is r sqrt(1/2 + sin 2 theta / 4 theta - (sin theta / theta)^2);
+      the window is the arc 2 theta r / V whose spread is twice the floor e (the locality
+      weight and the fit's extra column take about half), with bandwidth the arc's length.
+      Paper: 8.4 s, 134 m of its 80 m circle; r_d = 300 m with sigma = 450 m: 31 s.
+    """
+
+    levels: tuple[FitLevel, ...]
+    lone: FitLevel
+    min_extent_m: float
+    target_snr: float
+    rcond: float = DEFAULT_RCOND
+
+    def patch_levels(self, offsets_l_m: np.ndarray) -> tuple[FitLevel, ...]:
+        """The windows of Remark 5's observer for a group flying these slots: the lone window
+        when the slots spread less than twice the floor across the track (one UAV: its path
+        must bend first), else the formation's own (two tracks 20 m apart spread at once, and a
+        short window keeps the bias of a wrong patch width, which grows with the samples'
+        distance from the query, small)."""
+        y = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 1]
+        return self.levels if float(np.std(y)) >= 2.0 * self.min_extent_m else (self.lone,)
+
+    def fitted_slots(self, offsets_l_m: np.ndarray) -> np.ndarray:
+        """(K,) bool: which of these slots (a group's, leader frame) enter the fit: those
+        within h0 of the leader, and the three nearest whatever their distance (class doc)."""
+        dist = np.linalg.norm(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3), axis=1)
+        return dist <= max(self.levels[0].bandwidth_m, _third_nearest_m(offsets_l_m)) * (1.0 + 1e-9)
+
+    @property
+    def max_window_s(self) -> float:
+        return max([lv.window_s for lv in self.levels] + [self.lone.window_s])
+
+    @classmethod
+    def derive(cls, sigma_m: float, holding_radius_m: float, speed_mps: float,
+               offsets_l_m: np.ndarray, significance: float) -> "FitSettings":
+        """sigma_m: the narrowest patch width expected (the scenario's); significance: z."""
+        if not (sigma_m > 0 and holding_radius_m > 0 and speed_mps > 0 and significance > 0):
+            raise ValueError("sigma, r_d, V and significance must be > 0")
+        off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
+        h0 = max(sigma_m / 3.0, _third_nearest_m(off))
+        e = h0 / 10.0
+        T0 = h0 / (2.0 * speed_mps)
+        levels = tuple(FitLevel(T0 * 2**k, min(sigma_m, max(h0, speed_mps * T0 * 2**k / 2.0)))
+                       for k in range(LADDER_STEPS))
+        theta = _arc_half_angle(holding_radius_m, 2.0 * e)
+        arc_m = 2.0 * theta * holding_radius_m
+        lone = FitLevel(arc_m / speed_mps, max(h0, arc_m))
+        return cls(levels, lone, e, float(significance))
+
+
+def _third_nearest_m(offsets_l_m: np.ndarray) -> float:
+    """Distance from the leader of the third nearest slot (the nearest, if fewer)."""
+    dist = np.sort(np.linalg.norm(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3), axis=1))
+    return float(dist[min(2, dist.size - 1)])
+
+
+def _arc_spread_m(r: float, theta: float) -> float:
+    """Cross-chord standard deviation of points spread evenly over an arc of half-angle theta."""
+    if theta < 1e-4:
+        return r * theta**2 / (3.0 * math.sqrt(5.0))
+    var = 0.5 + math.sin(2 * theta) / (4 * theta) - (math.sin(theta) / theta) ** 2
+    return r * math.sqrt(max(var, 0.0))
+
+
+def _arc_half_angle(r: float, spread_m: float) -> float:
+    """The half-angle whose arc of radius r spreads by spread_m across its chord (bisection;
+    pi when even the whole circle does not)."""
+    lo, hi = 0.0, math.pi
+    if _arc_spread_m(r, hi) < spread_m:
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _arc_spread_m(r, mid) < spread_m else (lo, mid)
+    return hi
+
+
+PAPER_FIT = FitSettings.derive(120.0, 80.0, 16.0, np.array([[0, 0, 0], [-20, -20, 0], [-20, 20, 0]]), 4.0)
+"""The paper's world (paper.toml): the defaults of a fit called without settings."""
+DEFAULT_BANDWIDTH_M = PAPER_FIT.levels[0].bandwidth_m
+DEFAULT_MIN_EXTENT_M = PAPER_FIT.min_extent_m
+DEFAULT_FORMATION_WINDOW_S = PAPER_FIT.levels[0].window_s
+DEFAULT_LONE_WINDOW_S = PAPER_FIT.lone.window_s
+DEFAULT_LONE_BANDWIDTH_M = PAPER_FIT.lone.bandwidth_m
