@@ -26,8 +26,8 @@ from companion.control.tick import FollowerCommand
 from companion.vehicle.telemetry import VehicleSample
 
 
-def _vec(a: np.ndarray | None) -> tuple[float, float, float] | None:
-    return None if a is None else tuple(float(x) for x in np.asarray(a, dtype=float).reshape(3))
+def _vec(a: np.ndarray) -> tuple[float, float, float]:
+    return tuple(float(x) for x in np.asarray(a, dtype=float).reshape(3))
 
 
 @dataclass(frozen=True)
@@ -69,13 +69,12 @@ class CommandRecord:
         roll, pitch, _ = euler_rpy_from_R(sample.R_vn).tolist()
         safety = cmd.safety
         _, q, r = cmd.body.rates_rps[0].tolist()
-        nominal = cmd.acc_ned_mps2 if cmd.acc_nominal_ned_mps2 is None else cmd.acc_nominal_ned_mps2
-        routed = nominal if cmd.acc_routed_ned_mps2 is None else cmd.acc_routed_ned_mps2
         return cls(
             t_s=sample.t_s, pos_ned_m=_vec(sample.pos_ned_m),
             airspeed_mps=float(cmd.own.speed_mps[0]), gamma_rad=float(flight_path_angle(R_v)),
             roll_rad=roll, pitch_rad=pitch,
-            a_nominal_ned_mps2=_vec(nominal[0]), a_routed_ned_mps2=_vec(routed[0]),
+            a_nominal_ned_mps2=_vec(cmd.acc_nominal_ned_mps2[0]),
+            a_routed_ned_mps2=_vec(cmd.acc_routed_ned_mps2[0]),
             a_filtered_ned_mps2=_vec(cmd.acc_ned_mps2[0]),
             filter_active=safety is not None and bool(safety.active[0]),
             unsafe=safety is not None and bool(safety.unsafe[0]),

@@ -164,12 +164,12 @@ class FollowerCommand:
     """The speed loop's throttle, and its next state when asked."""
     own: OwnState
     """The states the command was computed for."""
-    safety: SafetyResult | None = None
+    safety: SafetyResult | None
     """What the safety filter did (None: no filter); `acc_ned_mps2` is its output."""
-    acc_nominal_ned_mps2: np.ndarray | None = None
+    acc_nominal_ned_mps2: np.ndarray
     """Eq. (40)'s a_i itself, before the roundabout and the filter, (N, 3) (what a command's
     record shows beside the terms that changed it)."""
-    acc_routed_ned_mps2: np.ndarray | None = None
+    acc_routed_ned_mps2: np.ndarray
     """a_i after the roundabout rule (safety.roundabout), before the filter, (N, 3); the very
     array of `acc_nominal_ned_mps2` where the rule does not apply or there is no filter."""
 
