@@ -149,11 +149,7 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     lo, hi = (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s
     vdot = min(max(ax, lo), hi)
     slowest = max(lo, -limits.drag_coeff_per_m * speed * speed)  # module docstring
-    cos_g = math.sqrt(r00 * r00 + r10 * r10)  # |x_v's horizontal part|
-    if ax < slowest and cos_g > 1e-9:  # a brake the path cannot fly
-        e = (ax - slowest) / (cos_g * cos_g)  # along h = x_v's horizontal part / cos_g
-        ay -= e * (r00 * r01 + r10 * r11)
-        az -= e * (r00 * r02 + r10 * r12)
+    ay, az, _ = without_refused_brake(r00, r01, r02, r10, r11, r12, ax, ay, az, slowest)
     q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
     scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
     q, r = q * scale, r * scale
@@ -167,6 +163,19 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
         q = min(max(q, _q_to_path(r20, r21, r22, r, -g_max, rate)),
                 _q_to_path(r20, r21, r22, r, top, rate))
     return vdot, q, r
+
+
+def without_refused_brake(r00: float, r01: float, r02: float, r10: float, r11: float, r12: float,
+                          ax: float, ay: float, az: float,
+                          slowest: float) -> tuple[float, float, bool]:
+    """a^v's y and z parts with the brake a_x beyond `slowest` (the slowest dV/dt flown) taken
+    out of a along the heading h = x_v's horizontal part / cos(gamma) (module docstring), and
+    whether there was one; R_v^n's top two rows given. Shared by the safety filter's model."""
+    cos_g = math.sqrt(r00 * r00 + r10 * r10)  # |x_v's horizontal part|
+    if ax < slowest and cos_g > 1e-9:  # a brake the path cannot fly
+        e = (ax - slowest) / (cos_g * cos_g)
+        return ay - e * (r00 * r01 + r10 * r11), az - e * (r00 * r02 + r10 * r12), True
+    return ay, az, False
 
 
 def _q_to_path(r20: float, r21: float, r22: float, r: float, gamma_target: float,

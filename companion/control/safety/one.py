@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cloudtrack.jit import njit, pow
+from companion.control.allocation import without_refused_brake
 from companion.control.safety.params import SafetyParams
 
 
@@ -206,12 +207,8 @@ def _limited_frame(R_vn: list, speed: float, a: list,
     a_v2 = r02 * ax + r12 * ay + r22 * az
     brake = prm.drag_coeff_per_m * speed * speed
     slowest = -brake if prm.period_s <= 0.0 else max((prm.v_min_mps - speed) / prm.period_s, -brake)
-    cos_g = math.sqrt(r00 * r00 + r10 * r10)
-    braked = a_v0 < slowest and cos_g > 1e-9
-    if braked:  # the brake the path cannot fly is not flown as a turn (allocation.py)
-        e = (a_v0 - slowest) / (cos_g * cos_g)
-        a_v1 -= e * (r00 * r01 + r10 * r11)
-        a_v2 -= e * (r00 * r02 + r10 * r12)
+    # the brake the path cannot fly is not flown as a turn (allocation.py)
+    a_v1, a_v2, braked = without_refused_brake(r00, r01, r02, r10, r11, r12, a_v0, a_v1, a_v2, slowest)
     scale = min(1.0, prm.omega_max_rps * speed / max(math.hypot(a_v1, a_v2), 1e-300))
     vdot = min(max(a_v0, -brake), prm.thrust_accel_mps2 - brake)
     y, z = a_v1 * scale, a_v2 * scale
