@@ -94,6 +94,12 @@ class SampleWindow:
     def n_samples(self) -> int:
         return int(self.t_s.shape[0])
 
+    def recent(self, t_s: float, max_age_s: float) -> slice:
+        """The samples no older than max_age_s (nor the window's own max_age_s) at t_s: its last
+        ones (oldest first), as a slice."""
+        return slice(self.n_samples - int(np.count_nonzero(
+            (t_s - self.t_s) <= min(max_age_s, self.max_age_s))), None)
+
 
 def empty_window(max_age_s: float, capacity: int) -> SampleWindow:
     if not (max_age_s > 0.0 and capacity > 0):
@@ -324,8 +330,7 @@ def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: fl
     samples no older than max_age_s (nor the window's own max_age_s) at t_s: the window is
     oldest first, so they are its last ones, taken as a slice."""
     q = np.asarray(query_w, dtype=float).reshape(3)
-    keep = slice(window.n_samples - int(np.count_nonzero(
-        (t_s - window.t_s) <= min(max_age_s, window.max_age_s))), None)
+    keep = window.recent(t_s, max_age_s)
     d = window.pos_w_m[keep] - q
     w = np.exp(-0.5 * np.einsum("ij,ij->i", d, d) / bandwidth_m**2)
     var = None if sample_var is None else np.asarray(sample_var, dtype=float)[keep]

@@ -63,9 +63,11 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     if window is None:
         raise ValueError("measured gradients need a sample window")
     fit = params.group_fit(group.members)
-    recent = _recent(window, leader.t_s, params.fit.max_window_s
-                     if params.weave is None or weave_since_s(group, fit) is None
-                     else max(params.fit.max_window_s, params.weave.window_s))
+    # only the samples its fits and lock-in read (the window keeps the longest of them for
+    # every UAV), by the fits' own test, so that they see the same samples
+    recent = window.recent(leader.t_s, params.fit.max_window_s
+                           if params.weave is None or weave_since_s(group, fit) is None
+                           else max(params.fit.max_window_s, params.weave.window_s))
     ids = window.uav_id[recent]
     mine = fit.samples(ids)
     pos = window.pos_w_m[recent][mine]
@@ -100,14 +102,6 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
             est = patch
     return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
                                group, cancel, leader.pos_w_m, params)
-
-
-def _recent(window: SampleWindow, t_s: float, max_age_s: float) -> slice:
-    """The window's samples no older than max_age_s at t_s, the only ones a group's fits and
-    lock-in read (the window, oldest first, keeps the longest of them for every UAV): its last
-    ones, by the test the fits apply (estimation._recent, weave.lockin), so that they see the
-    same samples."""
-    return slice(window.n_samples - int(np.count_nonzero((t_s - window.t_s) <= max_age_s)), None)
 
 
 def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
