@@ -44,14 +44,19 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as ml  # noqa: E402
 
+from cloudtrack.scenario import SensorConfig, VehicleConfig  # noqa: E402
+from sitl.params import ParamTable  # noqa: E402
+
 RATE_HZ = 50.0
 WARMUP_S = 3.0
 """Played before measuring, once every daemon answers (the laws start after 1 s of listening)."""
 STARTUP_S = 60.0
 HOST = "127.0.0.1"
 LOG_LEVEL = "WARNING"
-PARAMS = {"FW_AIRSPD_MIN": 10.0, "FW_AIRSPD_MAX": 25.0, "CT_OMEGA_MAX": 0.7, "CT_THR_ACC": 8.0,
-          "CT_DRAG_K": 0.0128, "COM_OF_LOSS_T": 0.5}
+PARAMS = dict(ParamTable.from_config(VehicleConfig(), SensorConfig(noise_std=0.0),
+                                trim_speed_mps=16.0).items())
+"""What the benchmark's vehicles answer: the built-in SITL's table for the default airframe
+(every name a daemon asks for, so that none waits for its fallback)."""
 
 
 def scenario_text(n: int) -> str:
