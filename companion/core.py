@@ -224,7 +224,10 @@ class CompanionCore:
             self._send_heartbeat()
         if now_s >= self._poll_at:
             self._poll_at = now_s + POLL_PERIOD_S
-            msgs = self.supervisor.poll(now_s, self.node is not None and self._flying)
+            if self._time_rate == 0.0:  # lockstep: the stages advance on the ticks (_tick)
+                msgs = self.supervisor.watch(now_s)
+            else:
+                msgs = self.supervisor.poll(now_s, self._ready)
             if msgs:  # in one datagram: the tick telemetry's rate requests take effect together
                 self._to_vehicle(*msgs)
         if now_s >= self._status_at:
@@ -311,9 +314,20 @@ class CompanionCore:
             self.sensor.add(self.sensor.source.on_device(value, now_s, self._tick_wall,
                                                          self._time_rate))
 
+    @property
+    def _ready(self) -> bool:
+        """The laws have what they need to fly (the supervisor may hand them the vehicle)."""
+        return self.node is not None and self._flying
+
     def _tick(self, sample: VehicleSample, now_s: float) -> None:
         self._finish_tick(now_s)
         self.supervisor.note_telemetry(now_s)
+        if self._time_rate == 0.0:
+            # lockstep: the supervisor's requests on the vehicle's clock, before this tick's
+            # setpoint, so the vehicle takes them at the same tick in every run
+            msgs = self.supervisor.advance(now_s, self._ready)
+            if msgs:
+                self._to_vehicle(*msgs)
         self._hear_at = math.inf  # the tick hears the bus itself
         feed = self.feed
         if not feed.frame.known:  # no shared frame yet: level, the speed held

@@ -3,8 +3,10 @@ rates, then hand it to the setpoints (arm if configured, OFFBOARD) and notice wh
 
 A pure state machine on wall time (the link is a wall-time thing; the laws run on the vehicle's
 time): `on_message(msg, now_s)` for what the vehicle sends, `poll(now_s, ready)` for the messages
-to send now. Setpoints themselves are streamed by the daemon on every telemetry tick, before
-and during offboard (PX4 accepts OFFBOARD only while they stream).
+to send now (`watch`, the link's watch, and `advance`, the stages' progress; a lockstep daemon
+calls `advance` on the vehicle's ticks instead, so that a run repeats). Setpoints themselves
+are streamed by the daemon on every telemetry tick, before and during offboard (PX4 accepts
+OFFBOARD only while they stream).
 
 Stages: WAIT_VEHICLE (no heartbeat yet, or the link was lost) -> PARAMS -> STANDBY (parameters
 known; streaming; waiting for the vehicle to be airborne (companion.vehicle.launch; with
@@ -221,7 +223,14 @@ class Supervisor:
     # ------------------------------------------------------------------ output
 
     def poll(self, now_s: float, ready: bool) -> list:
-        """The messages to send now; `ready`: the laws have what they need to fly."""
+        """The messages to send now: `watch` and `advance` together (a vehicle on the wall
+        clock); `ready`: the laws have what they need to fly."""
+        out = self.watch(now_s)
+        return out + self.advance(now_s, ready)
+
+    def watch(self, now_s: float) -> list:
+        """The link's own watch, on the wall clock whatever the vehicle's: a link lost, the
+        telemetry silent, rate requests unacknowledged."""
         self._now_s = now_s
         if self.stage is Stage.WAIT_VEHICLE or self.stage is Stage.HOLD:
             return []
@@ -229,13 +238,24 @@ class Supervisor:
             self._enter(Stage.WAIT_VEHICLE, f"vehicle link lost: nothing for "
                                             f"{now_s - self._last_rx_s:.1f} s; setpoints stopped")
             return []
+        if self.stage in (Stage.PARAMS, Stage.OVERRIDDEN):
+            return []
+        out = self._telemetry_watch(now_s)
+        if (self._interval_sent_s is not None and self._interval_acks < len(self.telemetry_ids)
+                and now_s - self._interval_sent_s >= COMMAND_RETRY_S
+                and now_s - self._telemetry_s < TELEMETRY_SILENCE_S):  # else asked for above
+            out += self._interval_requests()
+        return out
+
+    def advance(self, now_s: float, ready: bool) -> list:
+        """The stages' progress: the parameter requests, arming, OFFBOARD, the sensor's hold.
+        A lockstep daemon calls it on each tick, before the tick's setpoint, so that a vehicle
+        that steps only when every setpoint is in takes each request at the same tick of every
+        run (the SITL answers a request at once, before it steps); otherwise `poll` does."""
+        self._now_s = now_s
+        if self.stage is Stage.WAIT_VEHICLE or self.stage is Stage.HOLD:
+            return []
         out, self._outbox = self._outbox, []
-        if self.stage not in (Stage.PARAMS, Stage.OVERRIDDEN):
-            out += self._telemetry_watch(now_s)
-            if (self._interval_sent_s is not None and self._interval_acks < len(self.telemetry_ids)
-                    and now_s - self._interval_sent_s >= COMMAND_RETRY_S
-                    and now_s - self._telemetry_s < TELEMETRY_SILENCE_S):  # else asked for above
-                out += self._interval_requests()
         if self.sensor_stale and self.stage in (Stage.ENGAGING, Stage.OFFBOARD):
             self._enter(Stage.NO_SENSOR, "the particle sensor is stale and no other UAV's samples "
                                          "reach this one: handing the vehicle to its own hold")

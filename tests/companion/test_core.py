@@ -108,10 +108,13 @@ class Bench:
         return [m for m in self.got if m.get_type() == kind and where(m)]
 
     def up(self, params=VEHICLE_PARAMS):
-        """The vehicle heard and its parameters answered."""
+        """The vehicle heard and its parameters answered (in lockstep the requests go out on
+        the vehicle's ticks: one at time 0 before the test's own)."""
         self.send(vehicle_heartbeat())
         while self.core.supervisor.params is None:
             self.run_until(self.now - T0 + POLL_PERIOD_S)
+            if self.config.scenario.run.clock == "lockstep":
+                self.send(*tick(0))
             for req in self.of("PARAM_REQUEST_READ"):
                 self.send(mavlink.MAVLink_param_value_message(
                     req.param_id.encode(), params[req.param_id],
@@ -124,7 +127,8 @@ def bus_states(bench: Bench):
     return [m for d in bench.bus for m in decoder.decode(codec.decode(d.data))[0]]
 
 
-def test_heartbeats_once_a_second_as_an_onboard_controller_and_asks_for_the_parameters_by_name():
+def test_heartbeats_once_a_second_as_an_onboard_controller_and_asks_for_the_parameters_by_name(
+        tmp_path):
     b = Bench()
     b.run_until(3.5)
     hbs = b.of("HEARTBEAT")
@@ -136,9 +140,15 @@ def test_heartbeats_once_a_second_as_an_onboard_controller_and_asks_for_the_para
     b.send(vehicle_heartbeat())
     assert b.of("HEARTBEAT"), "the vehicle learns of its companion at once"
     b.run_until(3.5 + POLL_PERIOD_S)
+    assert not b.of("PARAM_REQUEST_READ"), "in lockstep they go out on the vehicle's ticks"
+    b.send(*tick(20))
     names = {m.param_id for m in b.of("PARAM_REQUEST_READ")}
     assert names == set(REQUESTED_PARAMS)
     assert all((m.target_system, m.target_component) == (1, 1) for m in b.of("PARAM_REQUEST_READ"))
+    rt = Bench(scenario=realtime_scenario(tmp_path))  # on a real-time vehicle, at the poll
+    rt.send(vehicle_heartbeat())
+    rt.run_until(POLL_PERIOD_S)
+    assert {m.param_id for m in rt.of("PARAM_REQUEST_READ")} == set(REQUESTED_PARAMS)
 
 
 def test_the_poll_runs_every_period_and_the_status_line_every_status_period(caplog):
@@ -329,8 +339,8 @@ def test_in_lockstep_a_ticks_bus_state_goes_out_before_its_setpoint():
     b.up()
     out = b.send(*tick(20))
     kinds = [type(d) for d in out]
-    assert ToBus in kinds and kinds[-1] is ToVehicle, kinds
-    assert kinds.index(ToVehicle) > max(i for i, k in enumerate(kinds) if k is ToBus)
+    assert ToBus in kinds and kinds[-1] is ToVehicle, kinds  # the setpoint, last
+    assert len(kinds) - 1 > max(i for i, k in enumerate(kinds) if k is ToBus)
     assert b.of("SET_ATTITUDE_TARGET")[-1].time_boot_ms == 20
     assert [m.time_boot_ms for m in bus_states(b)] == [20]
     assert b.core.counters.ticks == 1 and b.core.counters.overruns == 0
@@ -480,3 +490,43 @@ def test_with_a_record_file_each_flown_tick_hands_out_its_command_record_after_i
             wind = b.config.scenario.wind.velocity_ned_mps  # airspeed |v - w|, v = 16 m/s north
             assert r.airspeed_mps == pytest.approx(math.hypot(16.0 - wind[0], wind[1]), abs=1e-4)
             assert r.pos_ned_m[2] == -100.0
+
+
+def _engaged_at_tick(wall_gap_s: float) -> list[tuple[int, str]]:
+    """A lockstep core whose vehicle answers at once, as the SITL does before it steps: the
+    tick (time_boot_ms) at which each request went out, with `wall_gap_s` of wall time
+    between ticks."""
+    b = Bench(arm=True)
+    b.send(vehicle_heartbeat())
+    sent: list[tuple[int, str]] = []
+    armed = offboard = False
+    for t_ms in range(20, 4000, 20):
+        b.got.clear()
+        b.send(*tick(t_ms))
+        b.run_until(b.now - T0 + wall_gap_s)
+        for m in list(b.got):
+            if m.get_type() == "PARAM_REQUEST_READ":
+                sent.append((t_ms, m.param_id))
+                b.send(mavlink.MAVLink_param_value_message(
+                    m.param_id.encode(), VEHICLE_PARAMS[m.param_id], mavlink.MAV_PARAM_TYPE_REAL32,
+                    len(VEHICLE_PARAMS), 0))
+            elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                sent.append((t_ms, "arm"))
+                armed = True
+            elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE:
+                sent.append((t_ms, "offboard"))
+                offboard = True
+        if armed:
+            b.send(vehicle_heartbeat(mode=px4.OFFBOARD if offboard else px4.AUTO_LOITER, armed=True))
+        if b.core.supervisor.stage is Stage.OFFBOARD:
+            return sent
+    raise AssertionError(f"never in offboard: {sent}")
+
+
+def test_in_lockstep_the_vehicle_is_asked_for_its_parameters_arming_and_offboard_at_the_same_ticks_whatever_the_wall_time():
+    # A lockstep SITL steps only once every daemon has answered, so what the daemon asks on a
+    # tick the vehicle takes before its next one; asked on the wall clock, the tick would
+    # depend on how fast the machine runs, and two runs would differ from the start
+    fast, slow = _engaged_at_tick(0.0005), _engaged_at_tick(0.3)
+    assert fast == slow
+    assert [what for _, what in fast][-2:] == ["arm", "offboard"]
