@@ -41,10 +41,10 @@ class RunConfig(Section):
     TABLE = "run"
     duration_s: float = number("duration_s", "s", "Sim time at which the mission stops", gt=0)
     seed: int = integer("seed", "Seed of every random draw (sensor noise); same seed, same run "
-                        "offline")
+                        "(offline, and over MAVLink in lockstep)")
     clock: str = choice("clock", ("lockstep", "realtime"),
                         "lockstep: every vehicle steps once all daemons answered, as fast as the "
-                        "machine allows (README: what still differs between two runs)")
+                        "machine allows; two runs are the same, bit for bit")
     rate_hz: float = number("rate_hz", "Hz", "Control and telemetry rate of each UAV", gt=0)
     speedup: float = number("speedup", "", "Real-time clock only: sim seconds per wall second",
                             1.0, gt=0)
