@@ -54,6 +54,7 @@ from functools import cached_property
 
 import numpy as np
 
+from companion.control import fit_kernels
 from companion.control.fit_settings import (
     DEFAULT_BANDWIDTH_M,
     DEFAULT_FORMATION_WINDOW_S,
@@ -198,11 +199,12 @@ def oracle_gradient(field, query_w: np.ndarray) -> GradientEstimate:
 
 
 _QUAD_PAIRS = {
-    1: (np.array([0]), np.array([0])),
-    2: (np.array([0, 0, 1]), np.array([0, 1, 1])),
-    3: (np.array([0, 0, 1, 2]), np.array([0, 1, 1, 2])),
+    1: ((0, 0),),
+    2: ((0, 0), (0, 1), (1, 1)),
+    3: ((0, 0), (0, 1), (1, 1), (2, 2)),
 }
-"""Hessian entries (i, j) of the local model for k spanned axes. In 3-D (world axes) H_xz and
+"""Hessian entries (i, j) of the local model for k spanned axes (fit_kernels.quadratic_fit's
+design: columns [1, u_1..u_k, u_i u_j, halved on the diagonal]). In 3-D (world axes) H_xz and
 H_yz are left out. A formation samples the vertical with slots at some along-track offset D
 from the leader, and over a window T it moves V T; H_xz is seen only as the change of the
 vertical difference along the track, so including it leaves g_z at the leader with a variance
@@ -211,21 +213,6 @@ at best, and far worse where the slots' own motion adds no along-track spread). 
 biases g_z by H_xz D, which vanishes at the maximum's altitude (H_xz = (2 P / sigma^2)
 2 d_x d_z / sigma^2 is proportional to d_z), where the leader settles: the bias costs no final
 accuracy, while the variance would scatter the climb command all the way."""
-
-
-_QUAD_SCALE = {k: np.where(iu == ju, 0.5, 1.0) for k, (iu, ju) in _QUAD_PAIRS.items()}
-"""The factor of each of _QUAD_PAIRS' columns: 1/2 on the diagonal."""
-
-
-def _quadratic_design(u: np.ndarray) -> np.ndarray:
-    """Columns [1, u_1..u_k, u_i u_j (halved on the diagonal)]: c, g and H of the local model."""
-    k = u.shape[1]
-    iu, ju = _QUAD_PAIRS[k]
-    Phi = np.empty((u.shape[0], 1 + k + iu.shape[0]))
-    Phi[:, 0] = 1.0
-    Phi[:, 1:1 + k] = u
-    np.multiply(u[:, iu] * u[:, ju], _QUAD_SCALE[k], out=Phi[:, 1 + k:])
-    return Phi
 
 
 def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,
@@ -237,33 +224,17 @@ def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.n
     theta, its covariance (inf when s^2 cannot be told) and the rows of V^T spanning the
     coefficient combinations the data cannot separate.
     """
-    sw = np.sqrt(w)
-    M = Phi * sw[:, None]
-    U, s, Vt = np.linalg.svd(M, full_matrices=False)
-    ok = s > rcond * s[0]
-    U, s, Vt, Vt_null = U[:, ok], s[ok], Vt[ok], Vt[~ok]
-    theta = Vt.T @ ((U.T @ (sw * y)) / s)
-    resid = y - Phi @ theta
-    d = w * var_scale  # pinv(M) diag(d) pinv(M)^T is Cov(theta) / s^2
-    leverage = np.einsum("ij,ij->i", U, U)
-    dof = float(np.sum(d * (1.0 - leverage)))  # E[sum w r^2] = s^2 dof
-    chi2 = float(np.sum(w * resid**2))
-    if known_variance:
-        s2 = max(1.0, chi2 / dof) if dof > 1e-9 else 1.0
-    else:
-        s2 = chi2 / dof if dof > 1e-9 else math.inf
-    Minv = Vt.T / s
-    cov = Minv @ ((U * d[:, None]).T @ U) @ Minv.T
-    return theta, (cov * s2 if math.isfinite(s2) else np.full_like(cov, math.inf)), Vt_null
+    p = Phi.shape[1]
+    theta, cov, null = np.empty(p), np.empty((p, p)), np.empty((p, p))
+    m = fit_kernels.wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null)
+    return theta, cov, null[:m]
 
 
 def _local_frame(d: np.ndarray, w: np.ndarray, min_extent_m: float):
-    """Principal axes of the weighted sample scatter spread by min_extent_m or more, (3, k)."""
-    wn = w / w.sum()
-    centred = d - wn @ d
-    evals, evecs = np.linalg.eigh((centred * wn[:, None]).T @ centred)
-    spanned = np.sqrt(np.maximum(evals, 0.0)) >= min_extent_m
-    return evecs[:, spanned]
+    """Principal axes of the weighted sample scatter spread by min_extent_m or more, (3, k)
+    (fit_kernels.local_frame)."""
+    E = np.empty((3, 3))
+    return E[:, :fit_kernels.local_frame(d, w, min_extent_m, E)]
 
 
 def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
@@ -368,20 +339,22 @@ def estimate_gradient(
     variance of each of the window's samples (cloudtrack.sensor), None: unknown, from the
     residuals. Cost about 0.15 ms for 300 samples.
     """
-    d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
-    E = _spanned(d, w, min_extent_m)
-    if E is None:
-        return _unknown(int(y.shape[0]))
-    k = E.shape[1]
-    if k == 3:
-        E = np.eye(3)  # world axes, so that _QUAD_PAIRS can single out the vertical
-    u = (d @ E) / bandwidth_m  # scaled so that c, g and H coefficients are alike in size
-    known = var is not None
-    theta, cov, Vt_null = _weighted_fit(_quadratic_design(u), y, w / var if known else w,
-                                        var if known else np.ones_like(y), rcond, known)
+    known = sample_var is not None
+    E, info = np.empty((3, 3)), np.empty(3, dtype=np.int64)
+    theta, cov, null = (np.empty(fit_kernels.MAX_COLUMNS),
+                        np.empty((fit_kernels.MAX_COLUMNS, fit_kernels.MAX_COLUMNS)),
+                        np.empty((fit_kernels.MAX_COLUMNS, fit_kernels.MAX_COLUMNS)))
+    fit_kernels.quadratic_fit(window.t_s, window.pos_w_m, window.value,
+                              np.asarray(sample_var, dtype=float) if known else window.value,
+                              known, float(t_s), min(max_age_s, window.max_age_s),
+                              np.asarray(query_w, dtype=float).reshape(3), float(bandwidth_m),
+                              float(min_extent_m), float(rcond), E, theta, cov, null, info)
+    k, m, n = (int(x) for x in info)
+    if k == 0:
+        return _unknown(n)
     g = slice(1, 1 + k)
-    return _estimate(theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E, Vt_null[:, g],
-                     int(y.shape[0]), float(theta[0]))
+    return _estimate(theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E[:, :k],
+                     null[:m, g], n, float(theta[0]))
 
 
 def estimate_gradient_adaptive(window: SampleWindow, query_w: np.ndarray, t_s: float,
