@@ -98,8 +98,8 @@ class SampleWindow:
     def recent(self, t_s: float, max_age_s: float) -> slice:
         """The samples no older than max_age_s (nor the window's own max_age_s) at t_s: its last
         ones (oldest first), as a slice."""
-        return slice(self.n_samples - int(np.count_nonzero(
-            (t_s - self.t_s) <= min(max_age_s, self.max_age_s))), None)
+        return slice(self.n_samples - fit_kernels.recent_count(
+            self.t_s, float(t_s), min(float(max_age_s), self.max_age_s)), None)
 
 
 def empty_window(max_age_s: float, capacity: int) -> SampleWindow:

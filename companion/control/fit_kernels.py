@@ -65,6 +65,24 @@ def _svd_upper(A, V):  # pragma: no cover (compiled)
             return
 
 
+@njit("f8(f8[::1], f8[::1], i8, i8)")
+def _dot(a, b, start, stop):  # pragma: no cover (compiled)
+    """sum a_i b_i over [start, stop) in four interleaved partial sums (the additions' latency,
+    not their count, bounds a single sum)."""
+    s0 = s1 = s2 = s3 = 0.0
+    i = start
+    while i + 4 <= stop:
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+        i += 4
+    while i < stop:
+        s0 += a[i] * b[i]
+        i += 1
+    return (s0 + s1) + (s2 + s3)
+
+
 @njit("i8(f8[:, :], f8[:], f8[:], f8[:], f8, b1, f8[::1], f8[:, ::1], f8[:, ::1])")
 def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragma: no cover
     """estimation's weighted fit: theta (p,), cov (p, p) (inf where s^2 cannot be told) and the
@@ -72,18 +90,14 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
     rows; returns their number. Var(y_i) = s^2 var_scale_i, s^2 = max(1, chi^2 / dof) when
     known_variance (var_scale the samples' variance), else chi^2 / dof."""
     K, p = Phi.shape
-    M = np.empty((p, K))  # M^T: the weighted design's columns as rows
-    for i in range(K):
+    A = np.empty((p, K))  # Householder QR of M = sqrt(w) Phi, as A = M^T: R into R's upper
+    for i in range(K):  # triangle
         sw = math.sqrt(w[i])
-        for j in range(p):
-            M[j, i] = Phi[i, j] * sw
-    A = M.copy()  # Householder QR of M (as A^T): R into R's upper triangle
+        for c in range(p):
+            A[c, i] = Phi[i, c] * sw
     R = np.zeros((p, p))
     for j in range(min(p, K)):
-        norm = 0.0
-        for i in range(j, K):
-            norm += A[j, i] * A[j, i]
-        norm = math.sqrt(norm)
+        norm = math.sqrt(_dot(A[j], A[j], j, K))
         if norm == 0.0:
             for c in range(j + 1, p):
                 R[j, c] = A[c, j]
@@ -94,10 +108,7 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
         vv = 2.0 * norm * (norm + abs(x0))
         R[j, j] = alpha
         for c in range(j + 1, p):
-            dot = 0.0
-            for i in range(j, K):
-                dot += A[j, i] * A[c, i]
-            f = 2.0 * dot / vv
+            f = 2.0 * _dot(A[j], A[c], j, K) / vv
             for i in range(j, K):
                 A[c, i] -= f * A[j, i]
             R[j, c] = A[c, j]
@@ -123,42 +134,45 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
             for c in range(p):
                 null[n_null, c] = V[c, j]
             n_null += 1
-    # U's kept columns row by row: U_ij = (M V_j)_i / s_j
-    U = np.empty((K, r_ok))
+    Vs = np.empty((p, r_ok))  # the kept columns of V / s
+    for jj in range(r_ok):
+        for c in range(p):
+            Vs[c, jj] = V[c, ok[jj]] / s[ok[jj]]
+    # U = M V / s row by row (not kept): U^T sqrt(w) y, the leverages' sum and U^T D U
+    Uty = np.zeros(r_ok)
+    UDU = np.zeros((r_ok, r_ok))
+    Ui = np.empty(r_ok)
+    dof = 0.0
     for i in range(K):
-        for jj in range(r_ok):
-            j = ok[jj]
+        sw = math.sqrt(w[i])
+        for a in range(r_ok):
             acc = 0.0
             for c in range(p):
-                acc += M[c, i] * V[c, j]
-            U[i, jj] = acc / s[j]
-    Uty = np.zeros(r_ok)
-    for i in range(K):
-        swy = math.sqrt(w[i]) * y[i]
-        for jj in range(r_ok):
-            Uty[jj] += U[i, jj] * swy
+                acc += (Phi[i, c] * sw) * Vs[c, a]
+            Ui[a] = acc
+        swy = sw * y[i]
+        d = w[i] * var_scale[i]
+        lev = 0.0
+        for a in range(r_ok):
+            ua = Ui[a]
+            Uty[a] += ua * swy
+            lev += ua * ua
+            dua = d * ua
+            for b in range(a, r_ok):
+                UDU[a, b] += dua * Ui[b]
+        dof += d * (1.0 - lev)
     for c in range(p):
         acc = 0.0
-        for jj in range(r_ok):
-            j = ok[jj]
-            acc += V[c, j] * (Uty[jj] / s[j])
+        for a in range(r_ok):
+            acc += Vs[c, a] * Uty[a]
         theta[c] = acc
-    dof = 0.0
     chi2 = 0.0
-    UDU = np.zeros((r_ok, r_ok))
     for i in range(K):
         fit = 0.0
         for c in range(p):
             fit += Phi[i, c] * theta[c]
         r = y[i] - fit
         chi2 += w[i] * (r * r)
-        d = w[i] * var_scale[i]
-        lev = 0.0
-        for a in range(r_ok):
-            lev += U[i, a] * U[i, a]
-            for b in range(a, r_ok):
-                UDU[a, b] += U[i, a] * d * U[i, b]
-        dof += d * (1.0 - lev)
     if known_variance:
         s2 = max(1.0, chi2 / dof) if dof > 1e-9 else 1.0
     else:
@@ -166,14 +180,15 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
     for a in range(r_ok):
         for b in range(a):
             UDU[a, b] = UDU[b, a]
+    finite = math.isfinite(s2)
     for c1 in range(p):
         for c2 in range(p):
             acc = 0.0
             for a in range(r_ok):
-                va = V[c1, ok[a]] / s[ok[a]]
+                va = Vs[c1, a]
                 for b in range(r_ok):
-                    acc += va * UDU[a, b] * (V[c2, ok[b]] / s[ok[b]])
-            cov[c1, c2] = acc * s2 if math.isfinite(s2) else math.inf
+                    acc += va * UDU[a, b] * Vs[c2, b]
+            cov[c1, c2] = acc * s2 if finite else math.inf
     return n_null
 
 
@@ -249,6 +264,45 @@ def local_frame(d, w, min_extent_m, E):  # pragma: no cover (compiled)
 
 
 
+@njit("i8(f8[::1], f8, f8)")
+def recent_count(t, t_s, max_age_s):  # pragma: no cover (compiled)
+    """How many of the samples taken at times t (non-decreasing) are no older than max_age_s at
+    t_s: its last ones (t_s - t is non-increasing along t, rounding included), counted from
+    the newest until the first older one."""
+    n = 0
+    for i in range(t.shape[0] - 1, -1, -1):
+        if not (t_s - t[i]) <= max_age_s:
+            break
+        n += 1
+    return n
+
+
+@njit("Tuple((f8[::1], f8[:, ::1], f8[::1], i8[::1]))(f8[::1], f8[:, ::1], f8[::1], i8[::1], "
+      "i8, i8[::1])")
+def members_samples(t, pos, value, uav_id, start, ids):  # pragma: no cover (compiled)
+    """The samples from start on taken by the UAVs ids, in order: their times, positions,
+    values and UAV ids (one pass, where indexing by a mask copied each array twice)."""
+    K = t.shape[0]
+    n = 0
+    for i in range(start, K):
+        for u in ids:
+            if uav_id[i] == u:
+                n += 1
+                break
+    t_o, pos_o, val_o, id_o = np.empty(n), np.empty((n, 3)), np.empty(n), np.empty(n, np.int64)
+    j = 0
+    for i in range(start, K):
+        for u in ids:
+            if uav_id[i] == u:
+                t_o[j] = t[i]
+                pos_o[j, 0], pos_o[j, 1], pos_o[j, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+                val_o[j] = value[i]
+                id_o[j] = uav_id[i]
+                j += 1
+                break
+    return t_o, pos_o, val_o, id_o
+
+
 @njit("void(f8[::1], f8[:, ::1], f8[::1], f8[::1], b1, f8, f8, f8[::1], f8, f8, f8, "
       "f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1])")
 def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min_extent_m,
@@ -257,12 +311,8 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
     last ones: the window is oldest first): E (3, k) the spanned axes (world axes when all
     three are), theta, cov and the null rows of the design's coefficients; info = (k, null
     rows, samples), k = 0 where the samples carry no direction."""
-    K = t.shape[0]
-    n = 0
-    for i in range(K):
-        if (t_s - t[i]) <= max_age_s:
-            n += 1
-    start = K - n
+    n = recent_count(t, t_s, max_age_s)
+    start = t.shape[0] - n
     info[0], info[1], info[2] = 0, 0, n
     if n == 0:
         return

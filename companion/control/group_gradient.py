@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.control import mission
+from companion.control import fit_kernels, mission
 from companion.control.estimation import (
     GradientEstimate,
     SampleWindow,
@@ -68,14 +68,11 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
     recent = window.recent(leader.t_s, params.fit.max_window_s
                            if params.weave is None or weave_since_s(group, fit) is None
                            else max(params.fit.max_window_s, params.weave.window_s))
-    ids = window.uav_id[recent]
-    mine = fit.samples(ids)
-    pos = window.pos_w_m[recent][mine]
-    raw = window.value[recent][mine]
+    t, pos, raw, ids = fit_kernels.members_samples(window.t_s, window.pos_w_m, window.value,
+                                                   window.uav_id, recent.start, fit.fitted_ids)
     var = params.sensor.variance(raw)
     values = raw + (cancel.density(pos) if group.cancelled else 0.0)  # negative patches
-    own = SampleWindow(window.t_s[recent][mine], pos, values, ids[mine],
-                       window.max_age_s, window.capacity)
+    own = SampleWindow(t, pos, values, ids, window.max_age_s, window.capacity)
     few = len(group.members) < FREE_FIT_MIN_UAVS
     sigma = _patch_width_prior(group)
     if few and sigma is not None:

@@ -156,14 +156,6 @@ class GroupFit:
     """The fitted slots' cross-track offsets lie on a line (weave.weaves): as a holder the
     leader weaves its altitude and the lock-in, not its own fit, gives g_z."""
 
-    def samples(self, uav_id: np.ndarray) -> np.ndarray:
-        """(K,) bool: which of a window's samples (their UAV ids) are the fitted UAVs'."""
-        ids = self.fitted_ids.tolist()
-        mine = uav_id == ids[0]
-        for u in ids[1:]:
-            mine |= uav_id == u
-        return mine
-
 
 def cancelled_field(group: mission.GroupState) -> GaussianField:
     """The repulsive patches of Section 3.1 the group subtracts: -cancel_scale x each found one."""
