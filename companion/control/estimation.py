@@ -246,53 +246,11 @@ def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
     horizontal gradient from B_h^T g_h = b (B_h the horizontal rows of B), each horizontal
     direction the solve reaches with a gain below HORIZONTAL_MIN_GAIN unknown (module doc).
     """
-    if not np.isfinite(cov_k).all():
+    g, se = np.empty(3), np.empty(3)
+    seen = fit_kernels.estimate(grad_k, cov_k, E, g_null, HORIZONTAL_MIN_GAIN, g, se)
+    if seen == 0:
         return _unknown(n, density)
-    if g_null.size:
-        _, sn, Vn = np.linalg.svd(g_null, full_matrices=True)
-        Q = Vn[int(np.sum(sn > 1e-6)):]
-        if Q.shape[0] == 0:
-            return _unknown(n, density)
-        b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
-    else:  # Q = I: every direction of k-space observed
-        b, C, B = grad_k, cov_k, E
-    if B.shape[1] == 3:
-        g, cov = B @ b, B @ C @ B.T
-        return GradientEstimate(g, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, True, density)
-    g_h, se_h = _horizontal(b.tolist(), C.tolist(), B[:2].tolist())
-    return GradientEstimate(np.array([g_h[0], g_h[1], 0.0]),
-                            np.array([se_h[0], se_h[1], math.inf]), n, False, density)
-
-
-def _horizontal(b: list[float], C: list[list[float]], Bh: list[list[float]]):
-    """g_h from B_h^T g_h = b and its standard errors, in plain floats (q <= 2 observed
-    directions: numpy's call overhead is all of the cost). B_h (2, q) = V diag(sh) U^T, V's
-    columns and sh^2 the eigenvectors and eigenvalues of the 2 x 2 G = B_h B_h^T (closed
-    form); g_h = P b with P = V_r diag(1 / sh_r^2) V_r^T B_h over the r directions of gain
-    sh >= HORIZONTAL_MIN_GAIN (G^-1 B_h when both are), the others' components unknown."""
-    q = len(b)
-    g00 = sum(x * x for x in Bh[0])
-    g01 = sum(x * y for x, y in zip(Bh[0], Bh[1]))
-    g11 = sum(y * y for y in Bh[1])
-    mid, half = 0.5 * (g00 + g11), math.hypot(0.5 * (g00 - g11), g01)
-    theta = 0.5 * math.atan2(2.0 * g01, g00 - g11)
-    c, s = math.cos(theta), math.sin(theta)
-    eig = ((mid + half, (c, s)), (mid - half, (-s, c)))  # largest first
-    fixed = [(lam, v) for lam, v in eig if math.sqrt(max(lam, 0.0)) >= HORIZONTAL_MIN_GAIN]
-    if len(fixed) == 2:
-        det = g00 * g11 - g01 * g01
-        inv = ((g11 / det, -g01 / det), (-g01 / det, g00 / det))
-    else:
-        inv = tuple(tuple(sum(v[i] * v[j] / lam for lam, v in fixed) for j in range(2))
-                    for i in range(2))
-    P = [[inv[i][0] * Bh[0][m] + inv[i][1] * Bh[1][m] for m in range(q)] for i in range(2)]
-    g_h = [sum(P[i][m] * b[m] for m in range(q)) for i in range(2)]
-    var_h = [sum(P[i][m] * C[m][l] * P[i][l] for m in range(q) for l in range(q))
-             for i in range(2)]
-    se_h = [math.sqrt(max(v, 0.0)) for v in var_h]
-    for _, v in eig[len(fixed):]:  # a direction the solve does not reach: its components unknown
-        se_h = [math.inf if abs(v[i]) > 1e-6 else se_h[i] for i in range(2)]
-    return g_h, se_h
+    return GradientEstimate(g, se, n, seen == 1, density)
 
 
 def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,

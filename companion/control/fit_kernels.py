@@ -365,3 +365,174 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
             vs[i] = 1.0
     n_null = wls(Phi, y, wf, vs, rcond, known, theta, cov, null)
     info[0], info[1] = k, n_null
+
+
+@njit("void(f8[:, ::1], f8[:, ::1])")
+def _svd_columns(A, V):  # pragma: no cover (compiled)
+    """One-sided Jacobi on the k columns of A (m x k) in place: A V = U S (A's columns become
+    U S, mutually orthogonal; their norms the singular values), V (k x k) the rotations."""
+    m, k = A.shape
+    for i in range(k):
+        for j in range(k):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _ in range(80):
+        rotated = False
+        for i in range(k - 1):
+            for j in range(i + 1, k):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for r in range(m):
+                    alpha += A[r, i] * A[r, i]
+                    beta += A[r, j] * A[r, j]
+                    gamma += A[r, i] * A[r, j]
+                if gamma == 0.0 or abs(gamma) <= _EPS * math.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for r in range(m):
+                    ai, aj = A[r, i], A[r, j]
+                    A[r, i] = c * ai - s * aj
+                    A[r, j] = s * ai + c * aj
+                for r in range(k):
+                    vi, vj = V[r, i], V[r, j]
+                    V[r, i] = c * vi - s * vj
+                    V[r, j] = s * vi + c * vj
+        if not rotated:
+            return
+
+
+@njit("void(f8[::1], f8[:, ::1], f8[:, ::1], f8, f8[::1], f8[::1])")
+def horizontal(b, C, Bh, min_gain, g_h, se_h):  # pragma: no cover (compiled)
+    """estimation's g_z = 0 solve: g_h from B_h^T g_h = b and its standard errors se_h, q <= 2
+    observed directions. B_h (2, q) = V diag(sh) U^T, V's columns and sh^2 the eigenvectors and
+    eigenvalues of the 2 x 2 G = B_h B_h^T (closed form); g_h = P b with P = V_r diag(1 / sh_r^2)
+    V_r^T B_h over the r directions of gain sh >= min_gain (G^-1 B_h when both are), the
+    others' components unknown (inf)."""
+    q = b.shape[0]
+    g00 = 0.0
+    g01 = 0.0
+    g11 = 0.0
+    for m in range(q):
+        g00 += Bh[0, m] * Bh[0, m]
+        g01 += Bh[0, m] * Bh[1, m]
+        g11 += Bh[1, m] * Bh[1, m]
+    mid, half = 0.5 * (g00 + g11), math.hypot(0.5 * (g00 - g11), g01)
+    theta = 0.5 * math.atan2(2.0 * g01, g00 - g11)
+    c, s = math.cos(theta), math.sin(theta)
+    lam = (mid + half, mid - half)  # largest first
+    vec = ((c, s), (-s, c))
+    fixed0 = math.sqrt(max(lam[0], 0.0)) >= min_gain
+    fixed1 = math.sqrt(max(lam[1], 0.0)) >= min_gain
+    n_fixed = (1 if fixed0 else 0) + (1 if fixed1 else 0)
+    inv = np.zeros((2, 2))
+    if fixed0 and fixed1:
+        det = g00 * g11 - g01 * g01
+        inv[0, 0], inv[0, 1], inv[1, 0], inv[1, 1] = g11 / det, -g01 / det, -g01 / det, g00 / det
+    else:
+        for e in range(2):
+            if (fixed0 if e == 0 else fixed1):
+                for i in range(2):
+                    for j in range(2):
+                        inv[i, j] += vec[e][i] * vec[e][j] / lam[e]
+    P = np.empty((2, q))
+    for i in range(2):
+        for m in range(q):
+            P[i, m] = inv[i, 0] * Bh[0, m] + inv[i, 1] * Bh[1, m]
+    for i in range(2):
+        acc = 0.0
+        for m in range(q):
+            acc += P[i, m] * b[m]
+        g_h[i] = acc
+        var = 0.0
+        for m in range(q):
+            for l in range(q):
+                var += P[i, m] * C[m, l] * P[i, l]
+        se_h[i] = math.sqrt(max(var, 0.0))
+    for e in range(2):  # a direction the solve does not reach (largest first: the fixed lead)
+        if e >= n_fixed:
+            for i in range(2):
+                if abs(vec[e][i]) > 1e-6:
+                    se_h[i] = math.inf
+
+
+@njit("i8(f8[:], f8[:, :], f8[:, :], f8[:, :], f8, f8[::1], f8[::1])")
+def estimate(grad_k, cov_k, E, g_null, min_gain, g, se):  # pragma: no cover (compiled)
+    """estimation._estimate's arithmetic: the 3-D gradient g and its standard errors se from the
+    gradient along the spanned axes E (3, k), its covariance and g_null (m, k); returns 0 where
+    nothing is observed (g, se untouched), 1 where all three components are, 2 where g_z is not
+    (g_z = 0, se_z = inf, the horizontal solve)."""
+    k = grad_k.shape[0]
+    for a in range(k):
+        for c in range(k):
+            if not math.isfinite(cov_k[a, c]):
+                return 0
+    m = g_null.shape[0]
+    if m > 0:
+        A = g_null.copy()
+        V = np.empty((k, k))
+        _svd_columns(A, V)
+        q = 0
+        for j in range(k):
+            acc = 0.0
+            for r in range(m):
+                acc += A[r, j] * A[r, j]
+            if not math.sqrt(acc) > 1e-6:
+                q += 1
+        if q == 0:
+            return 0
+        Q = np.empty((q, k))  # the directions of k-space clear of g_null
+        row = 0
+        for j in range(k):
+            acc = 0.0
+            for r in range(m):
+                acc += A[r, j] * A[r, j]
+            if not math.sqrt(acc) > 1e-6:
+                for c in range(k):
+                    Q[row, c] = V[c, j]
+                row += 1
+    else:
+        q = k
+        Q = np.eye(k)
+    b = np.empty(q)
+    for i in range(q):
+        acc = 0.0
+        for c in range(k):
+            acc += Q[i, c] * grad_k[c]
+        b[i] = acc
+    C = np.empty((q, q))
+    for i in range(q):
+        for j in range(q):
+            acc = 0.0
+            for a in range(k):
+                for c in range(k):
+                    acc += Q[i, a] * cov_k[a, c] * Q[j, c]
+            C[i, j] = acc
+    B = np.empty((3, q))
+    for r in range(3):
+        for i in range(q):
+            acc = 0.0
+            for c in range(k):
+                acc += E[r, c] * Q[i, c]
+            B[r, i] = acc
+    if q == 3:
+        for r in range(3):
+            acc = 0.0
+            for i in range(3):
+                acc += B[r, i] * b[i]
+            g[r] = acc
+            var = 0.0
+            for i in range(3):
+                for j in range(3):
+                    var += B[r, i] * C[i, j] * B[r, j]
+            se[r] = math.sqrt(max(var, 0.0))
+        return 1
+    g_h = np.empty(2)
+    se_h = np.empty(2)
+    horizontal(b, C, B[:2].copy(), min_gain, g_h, se_h)
+    g[0], g[1], g[2] = g_h[0], g_h[1], 0.0
+    se[0], se[1], se[2] = se_h[0], se_h[1], math.inf
+    return 2

@@ -1,4 +1,4 @@
-"""The measured gradient's small problems in plain floats give what the vectorised numpy code
+"""The measured gradient's small problems in plain floats (compiled: fit_kernels) give what the vectorised numpy code
 they replaced gave (issue 9: the same results, to 1e-12 where the order of the arithmetic changed).
 
 The reference is that numpy code, kept here as the specification it was."""
@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.control.estimation import HORIZONTAL_MIN_GAIN, _horizontal
+from companion.control.estimation import HORIZONTAL_MIN_GAIN
+from companion.control.fit_kernels import horizontal
 
 
 def horizontal_by_svd(b: np.ndarray, C: np.ndarray, Bh: np.ndarray):
@@ -49,7 +50,8 @@ def test_horizontal_solve_as_numpy_svd(q):
         C = A @ A.T * 10.0 ** rng.uniform(-8, 0)
         g_ref, se_ref, r = horizontal_by_svd(b, C, Bh)
         seen_ranks.add(r)
-        g, se = _horizontal(b.tolist(), C.tolist(), Bh.tolist())
+        g, se = np.empty(2), np.empty(2)
+        horizontal(b, np.ascontiguousarray(C), np.ascontiguousarray(Bh), HORIZONTAL_MIN_GAIN, g, se)
         scale = max(np.max(np.abs(g_ref)), 1e-300)
         np.testing.assert_allclose(g, g_ref, rtol=0.0, atol=1e-12 * scale)
         np.testing.assert_array_equal(np.isinf(se), np.isinf(se_ref))

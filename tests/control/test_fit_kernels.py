@@ -1,6 +1,6 @@
 """The compiled fits (companion/control/fit_kernels.py) compute what estimation.py's numpy fits
 computed before them (the code of 5a24c31, kept below as the reference): the weighted least
-squares, the local frame and the whole free quadratic fit agree to 1e-9 relative (they agree to
+squares, the local frame, the 3-D estimate from the fit and the whole free quadratic fit agree to 1e-9 relative (they agree to
 rounding: the SVD is Householder + Jacobi in the kernel, LAPACK's in numpy), with the same
 rank, the same spanned axes and the same samples."""
 
@@ -59,6 +59,51 @@ def _old_local_frame(d, w, min_extent_m):
     return evecs[:, np.sqrt(np.maximum(evals, 0.0)) >= min_extent_m]
 
 
+def _old_estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
+    if not np.isfinite(cov_k).all():
+        return estimation._unknown(n, density)
+    if g_null.size:
+        _, sn, Vn = np.linalg.svd(g_null, full_matrices=True)
+        Q = Vn[int(np.sum(sn > 1e-6)):]
+        if Q.shape[0] == 0:
+            return estimation._unknown(n, density)
+        b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
+    else:  # Q = I: every direction of k-space observed
+        b, C, B = grad_k, cov_k, E
+    if B.shape[1] == 3:
+        g, cov = B @ b, B @ C @ B.T
+        return estimation.GradientEstimate(g, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, True, density)
+    g_h, se_h = _old_horizontal(b.tolist(), C.tolist(), B[:2].tolist())
+    return estimation.GradientEstimate(np.array([g_h[0], g_h[1], 0.0]),
+                            np.array([se_h[0], se_h[1], math.inf]), n, False, density)
+
+
+def _old_horizontal(b: list[float], C: list[list[float]], Bh: list[list[float]]):
+    q = len(b)
+    g00 = sum(x * x for x in Bh[0])
+    g01 = sum(x * y for x, y in zip(Bh[0], Bh[1]))
+    g11 = sum(y * y for y in Bh[1])
+    mid, half = 0.5 * (g00 + g11), math.hypot(0.5 * (g00 - g11), g01)
+    theta = 0.5 * math.atan2(2.0 * g01, g00 - g11)
+    c, s = math.cos(theta), math.sin(theta)
+    eig = ((mid + half, (c, s)), (mid - half, (-s, c)))  # largest first
+    fixed = [(lam, v) for lam, v in eig if math.sqrt(max(lam, 0.0)) >= estimation.HORIZONTAL_MIN_GAIN]
+    if len(fixed) == 2:
+        det = g00 * g11 - g01 * g01
+        inv = ((g11 / det, -g01 / det), (-g01 / det, g00 / det))
+    else:
+        inv = tuple(tuple(sum(v[i] * v[j] / lam for lam, v in fixed) for j in range(2))
+                    for i in range(2))
+    P = [[inv[i][0] * Bh[0][m] + inv[i][1] * Bh[1][m] for m in range(q)] for i in range(2)]
+    g_h = [sum(P[i][m] * b[m] for m in range(q)) for i in range(2)]
+    var_h = [sum(P[i][m] * C[m][l] * P[i][l] for m in range(q) for l in range(q))
+             for i in range(2)]
+    se_h = [math.sqrt(max(v, 0.0)) for v in var_h]
+    for _, v in eig[len(fixed):]:  # a direction the solve does not reach: its components unknown
+        se_h = [math.inf if abs(v[i]) > 1e-6 else se_h[i] for i in range(2)]
+    return g_h, se_h
+
+
 def _old_estimate_gradient(window, query_w, t_s, max_age_s, bandwidth_m, min_extent_m, rcond,
                            sample_var):
     q = np.asarray(query_w, dtype=float).reshape(3)
@@ -81,8 +126,8 @@ def _old_estimate_gradient(window, query_w, t_s, max_age_s, bandwidth_m, min_ext
                                             w / var if known else w,
                                             var if known else np.ones_like(y), rcond, known)
     g = slice(1, 1 + k)
-    return estimation._estimate(theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E,
-                                Vt_null[:, g], int(y.shape[0]), float(theta[0]))
+    return _old_estimate(theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E,
+                         Vt_null[:, g], int(y.shape[0]), float(theta[0]))
 
 
 # --------------------------------------------------------------------------- the worlds
@@ -182,3 +227,30 @@ def test_the_compiled_local_frame_spans_the_numpy_frame(seed, n, extent):
     # Then the same number of axes spanning the same directions
     assert got.shape == old.shape
     np.testing.assert_allclose(got @ got.T, old @ old.T, rtol=0.0, atol=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), k=st.integers(1, 3), m=st.integers(0, 3),
+       world_axes=st.booleans(), flat=st.booleans())
+def test_the_compiled_3d_estimate_is_the_numpy_one(seed, k, m, world_axes, flat):
+    # Given a fit's gradient along k spanned axes (world axes, or random ones, level where flat),
+    # its covariance and m combinations the fit cannot separate
+    rng = np.random.default_rng(seed)
+    if world_axes:
+        E = np.eye(3)[:, :k]
+    else:
+        a = rng.uniform(-np.pi, np.pi)
+        axes = (np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
+                if flat else np.linalg.qr(rng.normal(size=(3, 3)))[0])
+        E = axes[:, :k]
+    grad_k = rng.normal(size=k) * 10.0 ** rng.uniform(-3, 1)
+    L = rng.normal(size=(k, k))
+    cov_k = L @ L.T * 10.0 ** rng.uniform(-6, 0)
+    g_null = rng.normal(size=(m, k))
+    # When the 3-D estimate is taken by both
+    got = estimation._estimate(grad_k, cov_k, E, g_null, 100, 1.5)
+    old = _old_estimate(grad_k, cov_k, E, g_null, 100, 1.5)
+    # Then the same observability, gradient and standard errors
+    assert got.vertical_observable == old.vertical_observable
+    _close(got.grad_w, old.grad_w)
+    _close(got.stderr_w, old.stderr_w)
