@@ -12,7 +12,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.control import estimation, fit_kernels
+from companion.control import estimation
 
 REL = 1e-9
 
@@ -59,7 +59,7 @@ def _old_local_frame(d, w, min_extent_m):
     return evecs[:, np.sqrt(np.maximum(evals, 0.0)) >= min_extent_m]
 
 
-def _old_estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
+def _old_estimate(grad_k, cov_k, E, g_null, n, density) -> estimation.GradientEstimate:
     if not np.isfinite(cov_k).all():
         return estimation._unknown(n, density)
     if g_null.size:
