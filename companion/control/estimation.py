@@ -49,7 +49,7 @@ and a prior where they do not.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -90,6 +90,10 @@ class SampleWindow:
     """Samples older than this (relative to the newest time given) are dropped."""
     capacity: int
     """At most this many samples are kept (the newest)."""
+    store: "_Store | None" = field(default=None, repr=False, compare=False)
+    """The buffer the arrays are views of (add_samples), or None."""
+    store_end: int = field(default=0, repr=False, compare=False)
+    """Where in the store the arrays end."""
 
     @property
     def n_samples(self) -> int:
@@ -135,16 +139,49 @@ def add_samples(
         raise ValueError(f"{n} positions, {val.shape[0]} values and {ids.shape[0]} uav ids")
     if window.n_samples and t_s < window.t_s[-1]:
         raise ValueError(f"sample time {t_s} is older than the newest sample {window.t_s[-1]}")
-    t = np.concatenate([window.t_s, np.full(n, float(t_s))])
-    first = max(int(np.searchsorted(t, t_s - window.max_age_s)), t.shape[0] - window.capacity)
+    store, k = window.store, window.n_samples
+    if store is None or window.store_end != store.end or store.end + n > store.t.shape[0]:
+        store = _Store.holding(window, 2 * (k + n) + 64)
+    lo, end = store.end - k, store.end + n
+    store.t[store.end:end] = float(t_s)
+    store.pos[store.end:end] = pos
+    store.value[store.end:end] = val
+    store.uav_id[store.end:end] = ids
+    store.end = end
+    t = store.t[lo:end]
+    first = lo + max(int(np.searchsorted(t, t_s - window.max_age_s)), t.shape[0] - window.capacity)
     return SampleWindow(
-        t_s=t[first:],
-        pos_w_m=np.concatenate([window.pos_w_m, pos])[first:],
-        value=np.concatenate([window.value, val])[first:],
-        uav_id=np.concatenate([window.uav_id, ids])[first:],
+        t_s=store.t[first:end],
+        pos_w_m=store.pos[first:end],
+        value=store.value[first:end],
+        uav_id=store.uav_id[first:end],
         max_age_s=window.max_age_s,
         capacity=window.capacity,
+        store=store,
+        store_end=end,
     )
+
+
+class _Store:
+    """The arrays successive windows are views of: a window that ends where the store's filled
+    part ends gets its new samples written after it (no other window sees past that end, so none
+    changes); any other window, or a full store, starts a new one holding the window's samples
+    (copied once per about capacity samples, where each add copied the whole window)."""
+
+    __slots__ = ("t", "pos", "value", "uav_id", "end")
+
+    def __init__(self, size: int) -> None:
+        self.t, self.pos = np.empty(size), np.empty((size, 3))
+        self.value, self.uav_id = np.empty(size), np.empty(size, dtype=np.int64)
+        self.end = 0
+
+    @classmethod
+    def holding(cls, window: SampleWindow, size: int) -> "_Store":
+        store, k = cls(size), window.n_samples
+        store.t[:k], store.pos[:k] = window.t_s, window.pos_w_m
+        store.value[:k], store.uav_id[:k] = window.value, window.uav_id
+        store.end = k
+        return store
 
 
 # --------------------------------------------------------------------------- the estimate

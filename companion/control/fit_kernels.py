@@ -280,28 +280,28 @@ def recent_count(t, t_s, max_age_s):  # pragma: no cover (compiled)
 @njit("Tuple((f8[::1], f8[:, ::1], f8[::1], i8[::1]))(f8[::1], f8[:, ::1], f8[::1], i8[::1], "
       "i8, i8[::1])")
 def members_samples(t, pos, value, uav_id, start, ids):  # pragma: no cover (compiled)
-    """The samples from start on taken by the UAVs ids, in order: their times, positions,
-    values and UAV ids (one pass, where indexing by a mask copied each array twice)."""
+    """The samples from start on taken by the UAVs ids (ids >= 0), in order: their times,
+    positions, values and UAV ids (one pass, where indexing by a mask copied each array twice)."""
     K = t.shape[0]
+    top = 0
+    for u in ids:
+        top = max(top, u)
+    member = np.zeros(top + 1, dtype=np.bool_)
+    for u in ids:
+        member[u] = True
+    room = K - start
+    t_o, pos_o, val_o, id_o = (np.empty(room), np.empty((room, 3)), np.empty(room),
+                               np.empty(room, np.int64))
     n = 0
     for i in range(start, K):
-        for u in ids:
-            if uav_id[i] == u:
-                n += 1
-                break
-    t_o, pos_o, val_o, id_o = np.empty(n), np.empty((n, 3)), np.empty(n), np.empty(n, np.int64)
-    j = 0
-    for i in range(start, K):
-        for u in ids:
-            if uav_id[i] == u:
-                t_o[j] = t[i]
-                pos_o[j, 0], pos_o[j, 1], pos_o[j, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
-                val_o[j] = value[i]
-                id_o[j] = uav_id[i]
-                j += 1
-                break
-    return t_o, pos_o, val_o, id_o
-
+        u = uav_id[i]
+        if 0 <= u <= top and member[u]:
+            t_o[n] = t[i]
+            pos_o[n, 0], pos_o[n, 1], pos_o[n, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+            val_o[n] = value[i]
+            id_o[n] = u
+            n += 1
+    return t_o[:n], pos_o[:n], val_o[:n], id_o[:n]
 
 @njit("void(f8[::1], f8[:, ::1], f8[::1], f8[::1], b1, f8, f8, f8[::1], f8, f8, f8, "
       "f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1])")

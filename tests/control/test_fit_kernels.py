@@ -254,3 +254,39 @@ def test_the_compiled_3d_estimate_is_the_numpy_one(seed, k, m, world_axes, flat)
     assert got.vertical_observable == old.vertical_observable
     _close(got.grad_w, old.grad_w)
     _close(got.stderr_w, old.stderr_w)
+
+
+def _old_add_samples(window, t_s, pos, val, ids):
+    t = np.concatenate([window.t_s, np.full(pos.shape[0], float(t_s))])
+    first = max(int(np.searchsorted(t, t_s - window.max_age_s)), t.shape[0] - window.capacity)
+    return estimation.SampleWindow(t[first:], np.concatenate([window.pos_w_m, pos])[first:],
+                                   np.concatenate([window.value, val])[first:],
+                                   np.concatenate([window.uav_id, ids])[first:],
+                                   window.max_age_s, window.capacity)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), capacity=st.integers(1, 400),
+       max_age_s=st.floats(0.05, 5.0), branch_every=st.integers(2, 40))
+def test_windows_in_a_shared_store_hold_what_copied_windows_held(seed, capacity, max_age_s,
+                                                                  branch_every):
+    # Given a window fed a few samples a tick at 25 Hz, and now and then fed again from an older
+    # window than its newest (a branch: the store must not change what any window holds)
+    rng = np.random.default_rng(seed)
+    window = old = estimation.empty_window(max_age_s, capacity)
+    kept = []
+    for tick in range(300):
+        n = int(rng.integers(0, 6))
+        pos, val = rng.normal(size=(n, 3)), rng.normal(size=n)
+        ids = rng.integers(1, 10, n)
+        if tick % branch_every == 0 and kept:
+            window, old = kept[int(rng.integers(len(kept)))]
+        # When both the store's add and the copying add append the same samples
+        window = estimation.add_samples(window, tick * 0.04, pos, val, ids)
+        old = _old_add_samples(old, tick * 0.04, pos, val, ids)
+        kept.append((window, old))
+    # Then every window ever made holds, bit for bit, what the copying add made
+    for w, o in kept:
+        for a, b in ((w.t_s, o.t_s), (w.pos_w_m, o.pos_w_m), (w.value, o.value),
+                     (w.uav_id, o.uav_id)):
+            assert a.shape == b.shape and np.array_equal(a, b)
