@@ -21,66 +21,11 @@ import math
 import numpy as np
 
 from cloudtrack.jit import njit
+from companion.control.linalg_kernels import dot, eigh, svd_columns
 
 MAX_COLUMNS = 8
 """The widest design: 1 + 3 + 4 columns of the 3-D quadratic (estimation._QUAD_PAIRS)."""
 
-_EPS = 2.220446049250313e-16
-
-
-@njit("void(f8[:, ::1], f8[:, ::1])")
-def _svd_upper(A, V):  # pragma: no cover (compiled)
-    """One-sided Jacobi on the columns of A (p x p) in place: A V = U S, A's columns become
-    U S (mutually orthogonal), V (p x p) the accumulated rotations."""
-    p = A.shape[0]
-    for i in range(p):
-        for j in range(p):
-            V[i, j] = 1.0 if i == j else 0.0
-    for _ in range(80):
-        rotated = False
-        for i in range(p - 1):
-            for j in range(i + 1, p):
-                alpha = 0.0
-                beta = 0.0
-                gamma = 0.0
-                for r in range(p):
-                    alpha += A[r, i] * A[r, i]
-                    beta += A[r, j] * A[r, j]
-                    gamma += A[r, i] * A[r, j]
-                if gamma == 0.0 or abs(gamma) <= _EPS * math.sqrt(alpha * beta):
-                    continue
-                rotated = True
-                zeta = (beta - alpha) / (2.0 * gamma)
-                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                s = c * t
-                for r in range(p):
-                    ai, aj = A[r, i], A[r, j]
-                    A[r, i] = c * ai - s * aj
-                    A[r, j] = s * ai + c * aj
-                    vi, vj = V[r, i], V[r, j]
-                    V[r, i] = c * vi - s * vj
-                    V[r, j] = s * vi + c * vj
-        if not rotated:
-            return
-
-
-@njit("f8(f8[::1], f8[::1], i8, i8)")
-def _dot(a, b, start, stop):  # pragma: no cover (compiled)
-    """sum a_i b_i over [start, stop) in four interleaved partial sums (the additions' latency,
-    not their count, bounds a single sum)."""
-    s0 = s1 = s2 = s3 = 0.0
-    i = start
-    while i + 4 <= stop:
-        s0 += a[i] * b[i]
-        s1 += a[i + 1] * b[i + 1]
-        s2 += a[i + 2] * b[i + 2]
-        s3 += a[i + 3] * b[i + 3]
-        i += 4
-    while i < stop:
-        s0 += a[i] * b[i]
-        i += 1
-    return (s0 + s1) + (s2 + s3)
 
 
 @njit("i8(f8[:, :], f8[:], f8[:], f8[:], f8, b1, f8[::1], f8[:, ::1], f8[:, ::1])")
@@ -97,7 +42,7 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
             A[c, i] = Phi[i, c] * sw
     R = np.zeros((p, p))
     for j in range(min(p, K)):
-        norm = math.sqrt(_dot(A[j], A[j], j, K))
+        norm = math.sqrt(dot(A[j], A[j], j, K))
         if norm == 0.0:
             for c in range(j + 1, p):
                 R[j, c] = A[c, j]
@@ -108,12 +53,12 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
         vv = 2.0 * norm * (norm + abs(x0))
         R[j, j] = alpha
         for c in range(j + 1, p):
-            f = 2.0 * _dot(A[j], A[c], j, K) / vv
+            f = 2.0 * dot(A[j], A[c], j, K) / vv
             for i in range(j, K):
                 A[c, i] -= f * A[j, i]
             R[j, c] = A[c, j]
     V = np.empty((p, p))
-    _svd_upper(R, V)
+    svd_columns(R, V)
     s = np.empty(p)
     for j in range(p):
         acc = 0.0
@@ -192,45 +137,6 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
     return n_null
 
 
-@njit("void(f8[:, ::1], f8[::1], f8[:, ::1])")
-def _eigh3(C, evals, evecs):  # pragma: no cover (compiled)
-    """Eigenvalues (ascending) and eigenvectors (columns) of a symmetric 3 x 3, cyclic Jacobi."""
-    A = C.copy()
-    Q = np.eye(3)
-    for _ in range(50):
-        off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
-        scale = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
-        if off == 0.0 or off <= _EPS * _EPS * scale * 1e-4:
-            break
-        for pq in range(3):
-            p_, q_ = (0, 1) if pq == 0 else ((0, 2) if pq == 1 else (1, 2))
-            apq = A[p_, q_]
-            if apq == 0.0:
-                continue
-            tau = (A[q_, q_] - A[p_, p_]) / (2.0 * apq)
-            t = (1.0 if tau >= 0.0 else -1.0) / (abs(tau) + math.sqrt(1.0 + tau * tau))
-            c = 1.0 / math.sqrt(1.0 + t * t)
-            s = t * c
-            for r in range(3):  # A <- A J
-                arp, arq = A[r, p_], A[r, q_]
-                A[r, p_] = c * arp - s * arq
-                A[r, q_] = s * arp + c * arq
-            for r in range(3):  # A <- J^T A
-                apr, aqr = A[p_, r], A[q_, r]
-                A[p_, r] = c * apr - s * aqr
-                A[q_, r] = s * apr + c * aqr
-            for r in range(3):
-                qrp, qrq = Q[r, p_], Q[r, q_]
-                Q[r, p_] = c * qrp - s * qrq
-                Q[r, q_] = s * qrp + c * qrq
-    diag = np.array([A[0, 0], A[1, 1], A[2, 2]])
-    order = np.argsort(diag, kind="mergesort")
-    for jj in range(3):
-        evals[jj] = diag[order[jj]]
-        for r in range(3):
-            evecs[r, jj] = Q[r, order[jj]]
-
-
 @njit("i8(f8[:, :], f8[:], f8, f8[:, ::1])")
 def local_frame(d, w, min_extent_m, E):  # pragma: no cover (compiled)
     """The principal axes of the weighted scatter of d (n, 3) spread by min_extent_m or more
@@ -253,7 +159,7 @@ def local_frame(d, w, min_extent_m, E):  # pragma: no cover (compiled)
     C[1, 0], C[2, 0], C[2, 1] = C[0, 1], C[0, 2], C[1, 2]
     evals = np.empty(3)
     evecs = np.empty((3, 3))
-    _eigh3(C, evals, evecs)
+    eigh(C, evals, evecs)
     k = 0
     for a in range(3):
         if math.sqrt(max(evals[a], 0.0)) >= min_extent_m:
@@ -367,44 +273,6 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
     info[0], info[1] = k, n_null
 
 
-@njit("void(f8[:, ::1], f8[:, ::1])")
-def _svd_columns(A, V):  # pragma: no cover (compiled)
-    """One-sided Jacobi on the k columns of A (m x k) in place: A V = U S (A's columns become
-    U S, mutually orthogonal; their norms the singular values), V (k x k) the rotations."""
-    m, k = A.shape
-    for i in range(k):
-        for j in range(k):
-            V[i, j] = 1.0 if i == j else 0.0
-    for _ in range(80):
-        rotated = False
-        for i in range(k - 1):
-            for j in range(i + 1, k):
-                alpha = 0.0
-                beta = 0.0
-                gamma = 0.0
-                for r in range(m):
-                    alpha += A[r, i] * A[r, i]
-                    beta += A[r, j] * A[r, j]
-                    gamma += A[r, i] * A[r, j]
-                if gamma == 0.0 or abs(gamma) <= _EPS * math.sqrt(alpha * beta):
-                    continue
-                rotated = True
-                zeta = (beta - alpha) / (2.0 * gamma)
-                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                s = c * t
-                for r in range(m):
-                    ai, aj = A[r, i], A[r, j]
-                    A[r, i] = c * ai - s * aj
-                    A[r, j] = s * ai + c * aj
-                for r in range(k):
-                    vi, vj = V[r, i], V[r, j]
-                    V[r, i] = c * vi - s * vj
-                    V[r, j] = s * vi + c * vj
-        if not rotated:
-            return
-
-
 @njit("void(f8[::1], f8[:, ::1], f8[:, ::1], f8, f8[::1], f8[::1])")
 def horizontal(b, C, Bh, min_gain, g_h, se_h):  # pragma: no cover (compiled)
     """estimation's g_z = 0 solve: g_h from B_h^T g_h = b and its standard errors se_h, q <= 2
@@ -474,7 +342,7 @@ def estimate(grad_k, cov_k, E, g_null, min_gain, g, se):  # pragma: no cover (co
     if m > 0:
         A = g_null.copy()
         V = np.empty((k, k))
-        _svd_columns(A, V)
+        svd_columns(A, V)
         q = 0
         for j in range(k):
             acc = 0.0
