@@ -72,9 +72,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from cloudtrack.jit import njit
 from companion.control.estimation import GradientEstimate, SampleWindow
-from companion.control.linalg_kernels import eigh
 
 WEAVE_OVER_CIRCLE = 1.5
 """omega / omega_c: the weave's angular frequency over the holding circle's V / r_d (module doc)."""
@@ -187,12 +185,47 @@ def lockin(window: SampleWindow, query_w: np.ndarray, t_s: float, weave: Vertica
     circle, the misfit is smooth and not white: over the paper's approach it passed as slopes
     of 2-3 at 0.06 standard errors)."""
     q = np.asarray(query_w, dtype=float).reshape(3)
-    out = np.empty(6)
-    _lockin(window.t_s, window.pos_w_m, window.value, np.asarray(sample_var, dtype=float), q,
-            float(t_s), float(weave.window_s), float(since_s), float(weave.reach_m),
-            float(weave.omega_rps), out)
-    return VerticalSlope(float(out[0]), float(out[1]), float(out[2]), float(out[3]), int(out[4]),
-                         float(out[5]))
+    window_s = weave.window_s
+    age = t_s - window.t_s
+    keep = slice(window.n_samples - int(np.count_nonzero((age <= window_s)
+                                                         & (window.t_s >= since_s))), None)
+    d = window.pos_w_m[keep] - q
+    r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+    y = window.value[keep]
+    n = int(y.shape[0])
+    if n < 2 * _COLUMNS or float(np.max(r2)) > weave.reach_m**2 \
+            or t_s - float(window.t_s[keep][0]) < (1.0 - _WINDOW_SLACK) * window_s:
+        return VerticalSlope(0.0, math.inf, float(q[2]), math.nan, n)
+    t = window.t_s[keep]
+    w = 1.0 / np.asarray(sample_var, dtype=float)[keep]
+    dx, dy = d[:, 0], d[:, 1]
+    z_bar = float(np.sum(w * d[:, 2]) / np.sum(w))
+    scale = max(math.sqrt(float(np.max(r2))), 1.0)
+    X = np.empty((_COLUMNS, n))  # the design's columns as rows: each written and read contiguously
+    X[0] = 1.0
+    np.multiply(dx, 1.0 / scale, out=X[1])
+    np.multiply(dy, 1.0 / scale, out=X[2])
+    np.multiply(X[1], X[1], out=X[3])
+    X[3] *= 0.5
+    np.multiply(X[1], X[2], out=X[4])
+    np.multiply(X[2], X[2], out=X[5])
+    X[5] *= 0.5
+    np.subtract(t, t_s - 0.5 * window_s, out=X[6])
+    X[6] *= 2.0 / window_s
+    np.multiply(X[6], X[6], out=X[7])
+    phase = weave.omega_rps * t
+    np.sin(phase, out=X[8])
+    np.cos(phase, out=X[9])
+    fit = _fit(X, w, y, d[:, 2])
+    if fit is None:
+        return VerticalSlope(0.0, math.inf, z_bar + float(q[2]), math.nan, n)
+    (a, cov_a, c, ratio), b = fit
+    bb = float(b @ b)
+    if not bb > 0.0:
+        return VerticalSlope(0.0, math.inf, z_bar + float(q[2]), c, n, ratio)
+    g_z = float(a @ b) / bb
+    se = math.sqrt(max(float(b @ cov_a @ b), 0.0)) / bb
+    return VerticalSlope(g_z, se, z_bar + float(q[2]), c, n, ratio)
 
 
 _WINDOW_SLACK = 0.02
@@ -203,134 +236,33 @@ _COLUMNS = 10
 weave's reference sin, cos (omega t)."""
 
 
-@njit("void(f8, f8, f8, f8, f8, f8, f8, f8[:])")
-def _row(dx, dy, t, inv_scale, t_mid, t_gain, omega_rps, x):  # pragma: no cover (compiled)
-    """The lock-in design's row of a sample (`_lockin`)."""
-    x[0] = 1.0
-    x[1] = dx * inv_scale
-    x[2] = dy * inv_scale
-    x[3] = x[1] * x[1] * 0.5
-    x[4] = x[1] * x[2]
-    x[5] = x[2] * x[2] * 0.5
-    x[6] = (t - t_mid) * t_gain
-    x[7] = x[6] * x[6]
-    x[8] = math.sin(omega_rps * t)
-    x[9] = math.cos(omega_rps * t)
-
-
-@njit("void(f8[::1], f8[:, ::1], f8[::1], f8[::1], f8[::1], f8, f8, f8, f8, f8, f8[::1])")
-def _lockin(t, pos, value, var, q, t_s, window_s, since_s, reach_m, omega_rps,
-            out):  # pragma: no cover (compiled)
-    """`lockin`'s arithmetic: out = (g_z, stderr, z_bar, density, n, chi^2 / dof).
-
-    The samples no older than window_s and taken no earlier than since_s (the window's last
-    ones), each weighted w = 1 / Var(y); the design's columns 1, the horizontal quadratic in
-    d / scale (5), the slow trend in time (2) and the weave's reference sin, cos (omega t), its
-    weighted normal matrix X W X^T (p x p: an SVD of the thousands of rows cost 12 ms a tick),
-    column-normalised, solved by its eigendecomposition with the combinations below _RCOND of
-    the largest eigenvalue cut; unobserved where a cut combination touches the reference
-    columns. Cov = (X W X^T)^-1 s^2, s^2 = max(1, chi^2 / (n - rank)): the residuals only
-    inflate the known variances, where the model misfits. The same fit of the samples'
-    altitude z gives the reference's altitude coefficients b; g_z = a . b / b . b."""
-    p = _COLUMNS
-    K = t.shape[0]
-    n = 0
-    for i in range(K - 1, -1, -1):  # times non-decreasing: both tests hold for the last ones
-        if not ((t_s - t[i]) <= window_s and t[i] >= since_s):
-            break
-        n += 1
-    first = K - n
-    out[0], out[1], out[2], out[3], out[4], out[5] = 0.0, math.inf, q[2], math.nan, n, math.nan
-    if n < 2 * p:
-        return
-    r2_max = 0.0
-    for i in range(first, K):
-        dx, dy = pos[i, 0] - q[0], pos[i, 1] - q[1]
-        r2_max = max(r2_max, dx * dx + dy * dy)
-    if r2_max > reach_m * reach_m or t_s - t[first] < (1.0 - _WINDOW_SLACK) * window_s:
-        return
-    sw = 0.0
-    swz = 0.0
-    for i in range(first, K):
-        w = 1.0 / var[i]
-        sw += w
-        swz += w * (pos[i, 2] - q[2])
-    z_bar = swz / sw
-    out[2] = z_bar + q[2]
-    inv_scale = 1.0 / max(math.sqrt(r2_max), 1.0)
-    t_mid, t_gain = t_s - 0.5 * window_s, 2.0 / window_s
-    X = np.empty((n, p))
-    for i in range(n):
-        _row(pos[first + i, 0] - q[0], pos[first + i, 1] - q[1], t[first + i], inv_scale, t_mid,
-             t_gain, omega_rps, X[i])
-    A = np.zeros((p, p))
-    Xwy = np.zeros(p)
-    Xwz = np.zeros(p)
-    for i in range(n):
-        w = 1.0 / var[first + i]
-        wy, wz = w * value[first + i], w * (pos[first + i, 2] - q[2])
-        for a in range(p):
-            xa = X[i, a]
-            wa = w * xa
-            Xwy[a] += xa * wy
-            Xwz[a] += xa * wz
-            for b in range(a, p):
-                A[a, b] += wa * X[i, b]
-    norm = np.empty(p)
-    for a in range(p):
-        if not A[a, a] > 0.0:
-            return
-        norm[a] = math.sqrt(A[a, a])
-    An = np.empty((p, p))
-    for a in range(p):
-        for b in range(a, p):
-            An[a, b] = An[b, a] = A[a, b] / (norm[a] * norm[b])
-    evals = np.empty(p)
-    evecs = np.empty((p, p))
-    eigh(An, evals, evecs)
-    rank = 0
-    inv = np.zeros((p, p))
-    for j in range(p):
-        if evals[j] > _RCOND * evals[p - 1]:
-            rank += 1
-            for a in range(p):
-                va = evecs[a, j] / evals[j]
-                for b in range(p):
-                    inv[a, b] += va * evecs[b, j]
-        elif abs(evecs[p - 2, j]) > 1e-6 or abs(evecs[p - 1, j]) > 1e-6:
-            return
-    for a in range(p):
-        for b in range(p):
-            inv[a, b] /= norm[a] * norm[b]
-    theta = np.zeros(p)
-    for a in range(p):
-        for c in range(p):
-            theta[a] += inv[a, c] * Xwy[c]
-    dof = n - rank
+def _fit(X: np.ndarray, w: np.ndarray, y: np.ndarray, z: np.ndarray):
+    """Weighted least squares (w = 1 / Var(y)) of the density y and of the samples' altitude z
+    on the design X (p, n; the columns as rows, each written and read contiguously), through
+    the normal equations (X W X^T is p x p: an SVD of the thousands of rows cost 12 ms a tick).
+    Returns ((the density's two reference coefficients, their 2 x 2 covariance, its first
+    coefficient, chi^2 / dof), the altitude's two reference coefficients), or None when the
+    reference columns are not separable from the others. Cov = (X W X^T)^-1 s^2,
+    s^2 = max(1, chi^2 / (n - rank)): the residuals only inflate the known variances, where the
+    model misfits."""
+    Xw = X * w
+    A = Xw @ X.T
+    norm = np.sqrt(np.diag(A))
+    if not np.all(norm > 0.0):
+        return None
+    evals, evecs = np.linalg.eigh(A / np.outer(norm, norm))
+    ok = evals > _RCOND * evals[-1]
+    if np.any(np.abs(evecs[-2:, ~ok]) > 1e-6):
+        return None
+    inv = (evecs[:, ok] / evals[ok]) @ evecs[:, ok].T / np.outer(norm, norm)
+    theta = inv @ (Xw @ y)
+    resid = y - theta @ X
+    dof = y.shape[0] - int(np.count_nonzero(ok))
     if dof < 1:
-        return
-    chi2 = 0.0
-    for i in range(n):
-        fit = 0.0
-        for a in range(p):
-            fit += theta[a] * X[i, a]
-        r = value[first + i] - fit
-        chi2 += (1.0 / var[first + i]) * r * r
-    ratio = chi2 / dof
-    out[3], out[5] = theta[0], ratio
-    b8, b9 = 0.0, 0.0
-    for c in range(p):
-        b8 += inv[p - 2, c] * Xwz[c]
-        b9 += inv[p - 1, c] * Xwz[c]
-    bb = b8 * b8 + b9 * b9
-    if not bb > 0.0:
-        return
-    s2 = max(1.0, ratio)
-    a8, a9 = theta[p - 2], theta[p - 1]
-    var_ab = (b8 * (inv[p - 2, p - 2] * s2) * b8 + b8 * (inv[p - 2, p - 1] * s2) * b9
-              + b9 * (inv[p - 1, p - 2] * s2) * b8 + b9 * (inv[p - 1, p - 1] * s2) * b9)
-    out[0] = (a8 * b8 + a9 * b9) / bb
-    out[1] = math.sqrt(max(var_ab, 0.0)) / bb
+        return None
+    ratio = float(np.sum(w * resid * resid)) / dof
+    b = (inv @ (Xw @ z))[-2:]
+    return (theta[-2:], inv[-2:, -2:] * max(1.0, ratio), float(theta[0]), ratio), b
 
 
 def shrunk(g_z: float, stderr: float) -> float:
