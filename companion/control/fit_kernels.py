@@ -90,11 +90,12 @@ def wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null):  # pragm
     dof = 0.0
     for i in range(K):
         sw = math.sqrt(w[i])
-        for a in range(r_ok):
-            acc = 0.0
-            for c in range(p):
-                acc += (Phi[i, c] * sw) * Vs[c, a]
-            Ui[a] = acc
+        for a in range(r_ok):  # the row's r_ok sums side by side (each alone waits on its adds)
+            Ui[a] = 0.0
+        for c in range(p):
+            m = Phi[i, c] * sw
+            for a in range(r_ok):
+                Ui[a] += m * Vs[c, a]
         swy = sw * y[i]
         d = w[i] * var_scale[i]
         lev = 0.0
