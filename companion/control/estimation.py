@@ -49,11 +49,12 @@ and a prior where they do not.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
+from companion.control import fit_kernels
 from companion.control.fit_settings import (
     DEFAULT_BANDWIDTH_M,
     DEFAULT_FORMATION_WINDOW_S,
@@ -89,6 +90,10 @@ class SampleWindow:
     """Samples older than this (relative to the newest time given) are dropped."""
     capacity: int
     """At most this many samples are kept (the newest)."""
+    store: "_Store | None" = field(default=None, repr=False, compare=False)
+    """The buffer the arrays are views of (add_samples), or None."""
+    store_end: int = field(default=0, repr=False, compare=False)
+    """Where in the store the arrays end."""
 
     @property
     def n_samples(self) -> int:
@@ -97,8 +102,8 @@ class SampleWindow:
     def recent(self, t_s: float, max_age_s: float) -> slice:
         """The samples no older than max_age_s (nor the window's own max_age_s) at t_s: its last
         ones (oldest first), as a slice."""
-        return slice(self.n_samples - int(np.count_nonzero(
-            (t_s - self.t_s) <= min(max_age_s, self.max_age_s))), None)
+        return slice(self.n_samples - fit_kernels.recent_count(
+            self.t_s, float(t_s), min(float(max_age_s), self.max_age_s)), None)
 
 
 def empty_window(max_age_s: float, capacity: int) -> SampleWindow:
@@ -134,16 +139,49 @@ def add_samples(
         raise ValueError(f"{n} positions, {val.shape[0]} values and {ids.shape[0]} uav ids")
     if window.n_samples and t_s < window.t_s[-1]:
         raise ValueError(f"sample time {t_s} is older than the newest sample {window.t_s[-1]}")
-    t = np.concatenate([window.t_s, np.full(n, float(t_s))])
-    first = max(int(np.searchsorted(t, t_s - window.max_age_s)), t.shape[0] - window.capacity)
+    store, k = window.store, window.n_samples
+    if store is None or window.store_end != store.end or store.end + n > store.t.shape[0]:
+        store = _Store.holding(window, 2 * (k + n) + 64)
+    lo, end = store.end - k, store.end + n
+    store.t[store.end:end] = float(t_s)
+    store.pos[store.end:end] = pos
+    store.value[store.end:end] = val
+    store.uav_id[store.end:end] = ids
+    store.end = end
+    t = store.t[lo:end]
+    first = lo + max(int(np.searchsorted(t, t_s - window.max_age_s)), t.shape[0] - window.capacity)
     return SampleWindow(
-        t_s=t[first:],
-        pos_w_m=np.concatenate([window.pos_w_m, pos])[first:],
-        value=np.concatenate([window.value, val])[first:],
-        uav_id=np.concatenate([window.uav_id, ids])[first:],
+        t_s=store.t[first:end],
+        pos_w_m=store.pos[first:end],
+        value=store.value[first:end],
+        uav_id=store.uav_id[first:end],
         max_age_s=window.max_age_s,
         capacity=window.capacity,
+        store=store,
+        store_end=end,
     )
+
+
+class _Store:
+    """The arrays successive windows are views of: a window that ends where the store's filled
+    part ends gets its new samples written after it (no other window sees past that end, so none
+    changes); any other window, or a full store, starts a new one holding the window's samples
+    (copied once per about capacity samples, where each add copied the whole window)."""
+
+    __slots__ = ("t", "pos", "value", "uav_id", "end")
+
+    def __init__(self, size: int) -> None:
+        self.t, self.pos = np.empty(size), np.empty((size, 3))
+        self.value, self.uav_id = np.empty(size), np.empty(size, dtype=np.int64)
+        self.end = 0
+
+    @classmethod
+    def holding(cls, window: SampleWindow, size: int) -> "_Store":
+        store, k = cls(size), window.n_samples
+        store.t[:k], store.pos[:k] = window.t_s, window.pos_w_m
+        store.value[:k], store.uav_id[:k] = window.value, window.uav_id
+        store.end = k
+        return store
 
 
 # --------------------------------------------------------------------------- the estimate
@@ -198,11 +236,12 @@ def oracle_gradient(field, query_w: np.ndarray) -> GradientEstimate:
 
 
 _QUAD_PAIRS = {
-    1: (np.array([0]), np.array([0])),
-    2: (np.array([0, 0, 1]), np.array([0, 1, 1])),
-    3: (np.array([0, 0, 1, 2]), np.array([0, 1, 1, 2])),
+    1: ((0, 0),),
+    2: ((0, 0), (0, 1), (1, 1)),
+    3: ((0, 0), (0, 1), (1, 1), (2, 2)),
 }
-"""Hessian entries (i, j) of the local model for k spanned axes. In 3-D (world axes) H_xz and
+"""Hessian entries (i, j) of the local model for k spanned axes (fit_kernels.quadratic_fit's
+design: columns [1, u_1..u_k, u_i u_j, halved on the diagonal]). In 3-D (world axes) H_xz and
 H_yz are left out. A formation samples the vertical with slots at some along-track offset D
 from the leader, and over a window T it moves V T; H_xz is seen only as the change of the
 vertical difference along the track, so including it leaves g_z at the leader with a variance
@@ -211,21 +250,6 @@ at best, and far worse where the slots' own motion adds no along-track spread). 
 biases g_z by H_xz D, which vanishes at the maximum's altitude (H_xz = (2 P / sigma^2)
 2 d_x d_z / sigma^2 is proportional to d_z), where the leader settles: the bias costs no final
 accuracy, while the variance would scatter the climb command all the way."""
-
-
-_QUAD_SCALE = {k: np.where(iu == ju, 0.5, 1.0) for k, (iu, ju) in _QUAD_PAIRS.items()}
-"""The factor of each of _QUAD_PAIRS' columns: 1/2 on the diagonal."""
-
-
-def _quadratic_design(u: np.ndarray) -> np.ndarray:
-    """Columns [1, u_1..u_k, u_i u_j (halved on the diagonal)]: c, g and H of the local model."""
-    k = u.shape[1]
-    iu, ju = _QUAD_PAIRS[k]
-    Phi = np.empty((u.shape[0], 1 + k + iu.shape[0]))
-    Phi[:, 0] = 1.0
-    Phi[:, 1:1 + k] = u
-    np.multiply(u[:, iu] * u[:, ju], _QUAD_SCALE[k], out=Phi[:, 1 + k:])
-    return Phi
 
 
 def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,
@@ -237,33 +261,17 @@ def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.n
     theta, its covariance (inf when s^2 cannot be told) and the rows of V^T spanning the
     coefficient combinations the data cannot separate.
     """
-    sw = np.sqrt(w)
-    M = Phi * sw[:, None]
-    U, s, Vt = np.linalg.svd(M, full_matrices=False)
-    ok = s > rcond * s[0]
-    U, s, Vt, Vt_null = U[:, ok], s[ok], Vt[ok], Vt[~ok]
-    theta = Vt.T @ ((U.T @ (sw * y)) / s)
-    resid = y - Phi @ theta
-    d = w * var_scale  # pinv(M) diag(d) pinv(M)^T is Cov(theta) / s^2
-    leverage = np.einsum("ij,ij->i", U, U)
-    dof = float(np.sum(d * (1.0 - leverage)))  # E[sum w r^2] = s^2 dof
-    chi2 = float(np.sum(w * resid**2))
-    if known_variance:
-        s2 = max(1.0, chi2 / dof) if dof > 1e-9 else 1.0
-    else:
-        s2 = chi2 / dof if dof > 1e-9 else math.inf
-    Minv = Vt.T / s
-    cov = Minv @ ((U * d[:, None]).T @ U) @ Minv.T
-    return theta, (cov * s2 if math.isfinite(s2) else np.full_like(cov, math.inf)), Vt_null
+    p = Phi.shape[1]
+    theta, cov, null = np.empty(p), np.empty((p, p)), np.empty((p, p))
+    m = fit_kernels.wls(Phi, y, w, var_scale, rcond, known_variance, theta, cov, null)
+    return theta, cov, null[:m]
 
 
 def _local_frame(d: np.ndarray, w: np.ndarray, min_extent_m: float):
-    """Principal axes of the weighted sample scatter spread by min_extent_m or more, (3, k)."""
-    wn = w / w.sum()
-    centred = d - wn @ d
-    evals, evecs = np.linalg.eigh((centred * wn[:, None]).T @ centred)
-    spanned = np.sqrt(np.maximum(evals, 0.0)) >= min_extent_m
-    return evecs[:, spanned]
+    """Principal axes of the weighted sample scatter spread by min_extent_m or more, (3, k)
+    (fit_kernels.local_frame)."""
+    E = np.empty((3, 3))
+    return E[:, :fit_kernels.local_frame(d, w, min_extent_m, E)]
 
 
 def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
@@ -275,53 +283,11 @@ def _estimate(grad_k, cov_k, E, g_null, n, density) -> GradientEstimate:
     horizontal gradient from B_h^T g_h = b (B_h the horizontal rows of B), each horizontal
     direction the solve reaches with a gain below HORIZONTAL_MIN_GAIN unknown (module doc).
     """
-    if not np.isfinite(cov_k).all():
+    g, se = np.empty(3), np.empty(3)
+    seen = fit_kernels.estimate(grad_k, cov_k, E, g_null, HORIZONTAL_MIN_GAIN, g, se)
+    if seen == 0:
         return _unknown(n, density)
-    if g_null.size:
-        _, sn, Vn = np.linalg.svd(g_null, full_matrices=True)
-        Q = Vn[int(np.sum(sn > 1e-6)):]
-        if Q.shape[0] == 0:
-            return _unknown(n, density)
-        b, C, B = Q @ grad_k, Q @ cov_k @ Q.T, E @ Q.T
-    else:  # Q = I: every direction of k-space observed
-        b, C, B = grad_k, cov_k, E
-    if B.shape[1] == 3:
-        g, cov = B @ b, B @ C @ B.T
-        return GradientEstimate(g, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, True, density)
-    g_h, se_h = _horizontal(b.tolist(), C.tolist(), B[:2].tolist())
-    return GradientEstimate(np.array([g_h[0], g_h[1], 0.0]),
-                            np.array([se_h[0], se_h[1], math.inf]), n, False, density)
-
-
-def _horizontal(b: list[float], C: list[list[float]], Bh: list[list[float]]):
-    """g_h from B_h^T g_h = b and its standard errors, in plain floats (q <= 2 observed
-    directions: numpy's call overhead is all of the cost). B_h (2, q) = V diag(sh) U^T, V's
-    columns and sh^2 the eigenvectors and eigenvalues of the 2 x 2 G = B_h B_h^T (closed
-    form); g_h = P b with P = V_r diag(1 / sh_r^2) V_r^T B_h over the r directions of gain
-    sh >= HORIZONTAL_MIN_GAIN (G^-1 B_h when both are), the others' components unknown."""
-    q = len(b)
-    g00 = sum(x * x for x in Bh[0])
-    g01 = sum(x * y for x, y in zip(Bh[0], Bh[1]))
-    g11 = sum(y * y for y in Bh[1])
-    mid, half = 0.5 * (g00 + g11), math.hypot(0.5 * (g00 - g11), g01)
-    theta = 0.5 * math.atan2(2.0 * g01, g00 - g11)
-    c, s = math.cos(theta), math.sin(theta)
-    eig = ((mid + half, (c, s)), (mid - half, (-s, c)))  # largest first
-    fixed = [(lam, v) for lam, v in eig if math.sqrt(max(lam, 0.0)) >= HORIZONTAL_MIN_GAIN]
-    if len(fixed) == 2:
-        det = g00 * g11 - g01 * g01
-        inv = ((g11 / det, -g01 / det), (-g01 / det, g00 / det))
-    else:
-        inv = tuple(tuple(sum(v[i] * v[j] / lam for lam, v in fixed) for j in range(2))
-                    for i in range(2))
-    P = [[inv[i][0] * Bh[0][m] + inv[i][1] * Bh[1][m] for m in range(q)] for i in range(2)]
-    g_h = [sum(P[i][m] * b[m] for m in range(q)) for i in range(2)]
-    var_h = [sum(P[i][m] * C[m][l] * P[i][l] for m in range(q) for l in range(q))
-             for i in range(2)]
-    se_h = [math.sqrt(max(v, 0.0)) for v in var_h]
-    for _, v in eig[len(fixed):]:  # a direction the solve does not reach: its components unknown
-        se_h = [math.inf if abs(v[i]) > 1e-6 else se_h[i] for i in range(2)]
-    return g_h, se_h
+    return GradientEstimate(g, se, n, seen == 1, density)
 
 
 def _recent(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
@@ -368,20 +334,22 @@ def estimate_gradient(
     variance of each of the window's samples (cloudtrack.sensor), None: unknown, from the
     residuals. Cost about 0.15 ms for 300 samples.
     """
-    d, y, w, var = _recent(window, query_w, t_s, max_age_s, bandwidth_m, sample_var)
-    E = _spanned(d, w, min_extent_m)
-    if E is None:
-        return _unknown(int(y.shape[0]))
-    k = E.shape[1]
-    if k == 3:
-        E = np.eye(3)  # world axes, so that _QUAD_PAIRS can single out the vertical
-    u = (d @ E) / bandwidth_m  # scaled so that c, g and H coefficients are alike in size
-    known = var is not None
-    theta, cov, Vt_null = _weighted_fit(_quadratic_design(u), y, w / var if known else w,
-                                        var if known else np.ones_like(y), rcond, known)
+    known = sample_var is not None
+    E, info = np.empty((3, 3)), np.empty(3, dtype=np.int64)
+    theta, cov, null = (np.empty(fit_kernels.MAX_COLUMNS),
+                        np.empty((fit_kernels.MAX_COLUMNS, fit_kernels.MAX_COLUMNS)),
+                        np.empty((fit_kernels.MAX_COLUMNS, fit_kernels.MAX_COLUMNS)))
+    fit_kernels.quadratic_fit(window.t_s, window.pos_w_m, window.value,
+                              np.asarray(sample_var, dtype=float) if known else window.value,
+                              known, float(t_s), min(max_age_s, window.max_age_s),
+                              np.asarray(query_w, dtype=float).reshape(3), float(bandwidth_m),
+                              float(min_extent_m), float(rcond), E, theta, cov, null, info)
+    k, m, n = (int(x) for x in info)
+    if k == 0:
+        return _unknown(n)
     g = slice(1, 1 + k)
-    return _estimate(theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E, Vt_null[:, g],
-                     int(y.shape[0]), float(theta[0]))
+    return _estimate(theta[g] / bandwidth_m, cov[g, g] / bandwidth_m**2, E[:, :k],
+                     null[:m, g], n, float(theta[0]))
 
 
 def estimate_gradient_adaptive(window: SampleWindow, query_w: np.ndarray, t_s: float,
