@@ -130,8 +130,10 @@ def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
                       vertical_observable=False)
     slope = lockin(own, leader.pos_w_m, leader.t_s, params.weave, var, since)
     sigma = _patch_width_prior(group)
+    held = group.holding
     return with_vertical(est, slope, float(leader.pos_w_m[2]),
-                         params.weave.sigma_m if sigma is None else sigma)
+                         params.weave.sigma_m if sigma is None else sigma,
+                         float(held.center_w_m[2]), float(held.altitude_se_m))
 
 
 def weave_since_s(group: mission.GroupState, fit: "GroupFit") -> float | None:

@@ -83,6 +83,9 @@ class FoundPatch:
     """UAV id of the UAV that stays at this maximum."""
     t_found_s: float
     """Sim time of the hand-off."""
+    altitude_se_m: float = math.inf
+    """Standard error of center_w_m[2]: inf where the group's fit did not observe g_z (a flat
+    formation, whose maximum estimates lie at its leader's altitude; `altitude_se_m`)."""
 
 
 @dataclass(frozen=True)
@@ -332,6 +335,21 @@ def estimate_tolerance_m(grad: GradientEstimate, params: MissionParams) -> float
     return max(params.converge_tol_m, ESTIMATE_AGREEMENT_SE * spread)
 
 
+def altitude_se_m(grad: GradientEstimate, r_d_m: float) -> float:
+    """Standard error of the altitude of one maximum estimate p_m = p_l + r_d grad / |grad|
+    (Section 3.1): r_d se(g_z) / |grad| (the error of g_z / |grad| to first order, the
+    horizontal components' share being second order on the circle, where g_z is small); inf
+    where the fit does not observe g_z (its p_m then lies at the leader's altitude, which says
+    nothing of the maximum's). The found centre is the mean of many such estimates, so this
+    overstates its error: a holder weighs that altitude no more than one estimate
+    (companion.control.weave.with_vertical)."""
+    g = float(np.linalg.norm(grad.grad_w))
+    se = float(grad.stderr_w[2])
+    if not (grad.vertical_observable and math.isfinite(se) and g > 0.0):
+        return math.inf
+    return r_d_m * se / g
+
+
 ESTIMATE_AGREEMENT_SE = 2.0
 """Estimates within this many of their standard errors of each other are not told apart."""
 
@@ -340,7 +358,8 @@ def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
                events: list[MissionEvent]) -> tuple[GroupState, ...]:
     t, w = obs.t_s, group.window
     patch = FoundPatch(_frozen(w.center_w_m()), float(w.amplitude.mean()),
-                       float(w.sigma_m.mean()), _holder(group, obs, params), float(t))
+                       float(w.sigma_m.mean()), _holder(group, obs, params), float(t),
+                       altitude_se_m(obs.grad, params.holding_radius_m))
     _event(events, "converged", t, group.group_id, patch=patch,
            text=f"group {group.group_id} converged on a maximum at {_fmt(patch.center_w_m)} "
                 f"(A {patch.amplitude:.1f}, sigma {patch.sigma_m:.1f} m)")

@@ -273,14 +273,45 @@ def shrunk(g_z: float, stderr: float) -> float:
 
 
 def with_vertical(est: GradientEstimate, slope: VerticalSlope, query_z_m: float,
-                  sigma_m: float) -> GradientEstimate:
+                  sigma_m: float, found_z_m: float = math.nan,
+                  found_se_m: float = math.inf) -> GradientEstimate:
     """The horizontal estimate with the lock-in's g_z carried to the query's altitude (module
     doc) and its standard error; unchanged when the slope is not observed or the horizontal
-    gradient is unknown."""
-    if not (math.isfinite(slope.stderr) and np.all(np.isfinite(est.stderr_w[:2]))):
+    gradient is unknown.
+
+    found_z_m, found_se_m: the held patch's centre altitude and its standard error, where the
+    group that found it observed g_z (mission.FoundPatch.altitude_se_m; inf: not observed, and
+    then the lock-in alone, as above). A stacked formation measures that altitude, but its
+    holder is the last slot, which flies its slot's altitude offset below or above it (28.6 m
+    on a six-UAV stacked world of the sweep: the holder circled 15.7 m below its maximum on
+    average over the rest of the run, its lock-in unobserved for the first window and its
+    first windows' slopes at 2 standard errors). That altitude is a second estimate of g_z at
+    the query, independent of the lock-in's: the Gaussian patch's slope (Eq. 23) at the query,
+    g_p = -(2 P / sigma^2) (z_q - z_c), standard error (2 P / sigma^2) se(z_c), P the fitted
+    density at the query. The two are combined by their variances (the lock-in's carried to z_q
+    as above), and the sum shrunk as the lock-in's alone (`shrunk`): before the lock-in has a
+    window the holder climbs or descends to the found altitude on Eq. (26), and after it the
+    lock-in takes over as its standard error falls below that of the found altitude."""
+    if not np.all(np.isfinite(est.stderr_w[:2])):
         return est
+    density = est.density if math.isfinite(est.density) and est.density > 0.0 else 0.0
+    curvature = 2.0 * density / sigma_m**2
+    prior = math.isfinite(found_se_m) and math.isfinite(found_z_m) and curvature * found_se_m > 0.0
+    if not math.isfinite(slope.stderr):
+        if not prior:
+            return est
+        g_z, se = -curvature * (query_z_m - found_z_m), curvature * found_se_m
+        return replace(est, grad_w=np.array([est.grad_w[0], est.grad_w[1], shrunk(g_z, se)]),
+                       stderr_w=np.array([est.stderr_w[0], est.stderr_w[1], se]))
     density = slope.density if slope.density > 0.0 else 0.0
-    g_z = shrunk(slope.g_z, slope.stderr) - 2.0 * density / sigma_m**2 * (query_z_m - slope.z_mean_m)
+    if not prior:
+        g_z = shrunk(slope.g_z, slope.stderr) - 2.0 * density / sigma_m**2 * (query_z_m - slope.z_mean_m)
+        stderr_z = slope.stderr
+    else:
+        g_l = slope.g_z - 2.0 * density / sigma_m**2 * (query_z_m - slope.z_mean_m)
+        w_l, w_p = slope.stderr**-2, (curvature * found_se_m) ** -2
+        stderr_z = (w_l + w_p) ** -0.5
+        g_z = shrunk((w_l * g_l - w_p * curvature * (query_z_m - found_z_m)) / (w_l + w_p), stderr_z)
     grad = np.array([est.grad_w[0], est.grad_w[1], g_z])
-    stderr = np.array([est.stderr_w[0], est.stderr_w[1], slope.stderr])
+    stderr = np.array([est.stderr_w[0], est.stderr_w[1], stderr_z])
     return replace(est, grad_w=grad, stderr_w=stderr)

@@ -127,7 +127,8 @@ def encode_group(m: Any, b: GroupBroadcast) -> list:
         list(g.members) + [0] * (MAX_MEMBERS - len(g.members)))]
     for i, (p, kind) in enumerate(patches):
         out.append(m.MAVLink_ct_patch_message(ms, _vec(p.center_w_m), p.amplitude, p.sigma_m,
-                                              p.t_found_s, g.group_id, i, kind, p.holder))
+                                              p.t_found_s, p.altitude_se_m, g.group_id, i, kind,
+                                              p.holder))
     if g.search is not None:
         s = g.search
         out.append(m.MAVLink_ct_search_message(ms, _vec(s.origin_w_m), _vec(s.leg_start_w_m),
@@ -224,7 +225,10 @@ def _member(msg: Any) -> MemberState:
 
 
 def _patch(p: Any) -> FoundPatch:
-    return FoundPatch(_arr(p.center_w), p.amplitude, p.sigma, p.holder, p.t_found)
+    # an altitude error that is no number >= 0 (NaN too) says nothing: unobserved, as a flat
+    # formation's, so a holder relies on its own lock-in
+    se = p.altitude_se if p.altitude_se >= 0.0 else math.inf
+    return FoundPatch(_arr(p.center_w), p.amplitude, p.sigma, p.holder, p.t_found, se)
 
 
 def _group(p: _Pending) -> GroupBroadcast:

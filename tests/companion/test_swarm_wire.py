@@ -6,6 +6,7 @@ import math
 import re
 
 import numpy as np
+import pytest
 
 from cloudtrack.mavio.codec import MavCodec
 from cloudtrack.mavio.dialects import XML_DIR, load
@@ -46,7 +47,7 @@ def test_member_state_round_trip():
 
 
 def a_group():
-    patch = FoundPatch(np.array([0.1, -200.3, -100.0]), 120.0, 118.5, 3, 301.02)
+    patch = FoundPatch(np.array([0.1, -200.3, -100.0]), 120.0, 118.5, 3, 301.02, 4.25)
     window = add_estimate(None, 300.0, np.array([0.1, -200.3, -100.0]), 100.0, 120.0, 5.0, 40.0)
     return GroupState(
         group_id=0, members=(1, 2), phase=Phase.SEARCH, cancelled=(patch,),
@@ -80,7 +81,8 @@ def test_group_state_round_trip_is_exact_but_for_the_convergence_window():
     assert g.window is None, "the convergence window stays with the node that measured it"
     (p,) = g.cancelled
     np.testing.assert_array_equal(p.center_w_m, e.cancelled[0].center_w_m)
-    assert (p.amplitude, p.sigma_m, p.holder, p.t_found_s) == (120.0, 118.5, 3, 301.02)
+    assert (p.amplitude, p.sigma_m, p.holder, p.t_found_s, p.altitude_se_m) == \
+           (120.0, 118.5, 3, 301.02, 4.25)
     for name in ("heading0_rad", "leg_index", "leg_length_m", "t_start_s"):
         assert getattr(g.search, name) == getattr(e.search, name)
     np.testing.assert_array_equal(g.search.origin_w_m, e.search.origin_w_m)
@@ -107,6 +109,15 @@ def test_a_holders_new_group_travels_without_a_leader():
     _, (got,) = BusDecoder().decode(through_the_wire(encode_group(M, sent)))
     assert got.leader is None and got.group.phase is Phase.HOLD and got.formed
     assert got.group.holding.holder == 3 and got.group.cancelled == ()
+    assert math.isinf(got.group.holding.altitude_se_m), "a flat formation's altitude: unobserved"
+
+
+@pytest.mark.parametrize("bad", [math.nan, -1.0])
+def test_a_found_altitude_error_that_is_no_standard_error_comes_off_the_bus_as_unobserved(bad):
+    patch = FoundPatch(np.array([0.0, -200.0, -100.0]), 100.0, 120.0, 3, 300.0, bad)
+    hold = GroupState(group_id=3, members=(3,), phase=Phase.HOLD, holding=patch)
+    _, (got,) = BusDecoder().decode(through_the_wire(encode_group(M, GroupBroadcast(1, hold, None, 300.02))))
+    assert math.isinf(got.group.holding.altitude_se_m)
 
 
 def test_a_group_state_missing_a_part_is_not_delivered_and_is_counted():

@@ -9,9 +9,9 @@ import pytest
 
 from cloudtrack.scenario import GuidanceConfig
 from companion.control import guidance
-from companion.control.estimation import SampleWindow
+from companion.control.estimation import GradientEstimate, SampleWindow
 from companion.control.field import GaussianField
-from companion.control.weave import VerticalWeave, lockin, shrunk, weaves
+from companion.control.weave import VerticalWeave, lockin, shrunk, weaves, with_vertical
 
 V, R_D, SIGMA, NOISE = 16.0, 80.0, 120.0, 0.5
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 0.0], [-20.0, 20.0, 0.0]])
@@ -156,3 +156,35 @@ def test_a_holders_lockin_takes_only_its_samples_since_the_hand_off():
     assert math.isinf(early.stderr) and early.g_z == 0.0
     s = lockin(win, centre, float(t[-1]), WEAVE, var, handoff)
     assert abs(s.g_z - G_TRUE[2]) < 3.0 * s.stderr
+
+
+def test_a_holder_below_its_measured_maximum_climbs_to_it_before_its_lockin_has_a_window():
+    """Given a holder that leaves a stacked formation from its slot 28 m below the maximum, the
+    found centre's altitude measured to 3 m by its group (mission.FoundPatch.altitude_se_m),
+    and its own gradient horizontal only (g_z unobserved, the lock-in's window not yet
+    filled), when it circles on that gradient, then it climbs to the maximum's altitude within
+    one lap (to one standard error of the found altitude); without the found altitude, as
+    before, it keeps its slot's altitude (the cause: 15.7 m below on average on the sweep's
+    world 0 of seed 1)."""
+    cfg = GuidanceConfig(holding_radius_m=R_D, L1_m=80.0, L2_m=80.0, T_chi_s=0.5,
+                         T_gamma_s=0.5, speed_mps=V)
+    field = GaussianField.empty().with_patches(np.array([[0.0, 0.0, -100.0]]),
+                                               np.array([100.0]), np.array([SIGMA]))
+    unobserved = lockin(window_of(np.zeros(0), np.zeros((0, 3)), np.zeros(0)), np.zeros(3),
+                        0.0, WEAVE, np.zeros(0))
+    se_found = 3.0
+
+    def fly(found_se_m: float) -> float:
+        leader = guidance.initial_leader(np.array([0.0, -R_D, -72.0]), 0.0, 0.0, V, 0.0)
+        dt = 0.04
+        for _ in range(int(2.0 * math.pi * R_D / V / dt)):
+            p, g = field.density_and_gradient(leader.pos_w_m)
+            g = np.asarray(g).reshape(3)
+            est = GradientEstimate(np.array([g[0], g[1], 0.0]), np.array([1e-3, 1e-3, math.inf]),
+                                   100, False, float(p))
+            est = with_vertical(est, unobserved, float(leader.pos_w_m[2]), SIGMA, -100.0, found_se_m)
+            leader = guidance.track_gradient(leader, est.grad_w, cfg, dt)
+        return float(leader.pos_w_m[2])
+
+    assert abs(fly(se_found) + 100.0) < se_found
+    assert fly(math.inf) == pytest.approx(-72.0, abs=0.5)

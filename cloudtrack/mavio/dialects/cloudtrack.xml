@@ -76,6 +76,7 @@
       <field type="double" name="amplitude">A of Eq. (23).</field>
       <field type="double" name="sigma" units="m">sigma of Eq. (23).</field>
       <field type="double" name="t_found" units="s">Time of the hand-off.</field>
+      <field type="double" name="altitude_se" units="m">Standard error of center_w's altitude; inf where the finding group did not observe the vertical gradient.</field>
       <field type="uint8_t" name="group_id">Group id.</field>
       <field type="uint8_t" name="index">0-based, in the group's order.</field>
       <field type="uint8_t" name="kind" enum="CT_PATCH_KIND">Cancelled or held.</field>
