@@ -27,6 +27,7 @@ from companion.control.mission import (
     MissionParamsError,
     Phase,
     TrackGradient,
+    altitude_se_m,
     initial_groups,
     leader_command,
     step_group,
@@ -535,3 +536,15 @@ def test_after_the_forced_leg_the_searchers_square_is_centred_on_the_found_patch
     assert first_ring[:, 0].min() == pytest.approx(-S, abs=0.05 * S)
     turned = np.unwrap(np.arctan2(path[:, 1], path[:, 0]))
     assert abs(turned[-1] - turned[0]) > 1.9 * math.pi
+
+
+def test_a_found_centres_altitude_is_known_only_where_the_fit_observed_g_z():
+    """Given a maximum estimate p_m = p_l + r_d grad / |grad| on the circle, when the fit
+    observed g_z (a stacked formation), then the altitude's standard error is r_d se(g_z) /
+    |grad| (the error of the vertical direction cosine); when it did not (a flat formation,
+    whose p_m lies at its leader's altitude), it is unknown, so a holder does not take its
+    leader's altitude for the maximum's."""
+    stacked = GradientEstimate(np.array([0.15, 0.0, 0.01]), np.array([0.01, 0.01, 0.011]), 300, True)
+    flat = GradientEstimate(np.array([0.15, 0.0, 0.0]), np.array([0.01, 0.01, math.inf]), 300, False)
+    assert altitude_se_m(stacked, 117.0) == pytest.approx(117.0 * 0.011 / math.hypot(0.15, 0.01))
+    assert math.isinf(altitude_se_m(flat, 117.0))
