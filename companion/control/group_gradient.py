@@ -89,6 +89,8 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
                                        group, cancel, leader.pos_w_m, params)
         # the log-density model holds only well above the noise; below it the density model
         # does, as far as the samples' spread (a weaving searcher's) lets it see
+        if not _free_fit_sees(group):
+            return GradientEstimate(np.zeros(3), np.full(3, math.inf), 0, False)
     est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
     expected = params.mission.search_sigma_m
     if few and sigma is None and expected is not None and not est.significant(params.mission.significance):
@@ -102,6 +104,20 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
             est = patch
     return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
                                group, cancel, leader.pos_w_m, params)
+
+
+def _free_fit_sees(group: mission.GroupState) -> bool:
+    """Whether a group of fewer than FREE_FIT_MIN_UAVS can follow the free quadratic fit:
+    only a lone searcher, whose weave (MissionParams.lone_weave_deg) spreads its one track
+    across the path. A pair flies two straight tracks, on which the cross-track slope and
+    curvature are one coefficient; only the square's turns bend them apart, and there the
+    quadratic's cross-track terms extrapolate from 20 m of spread: on the sweep's world 192
+    (seed 1) the pair searching for its second patch acquired slopes of 5-77 density units
+    per m (the steepest slope of its patches, 0.86 A / sigma, is 0.8) at snr 4.1 three times
+    in 130 s, followed each 10 s and started its square again, and held the patch 7 s before
+    the run's end. Where the density is below the patch observer's floor, a pair's gradient
+    is unknown and it searches on."""
+    return len(group.members) == 1
 
 
 def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,

@@ -170,3 +170,34 @@ def test_eq_34_limits_airspeed_not_ground_speed():
     body = body_rate_commands(own.R_vn, own.speed_mps, np.array([[0.0, 2.0, 0.0]]), limits, 0.04,
                               1.0)
     assert body.rates_rps[0, 2] == pytest.approx(2.0 / v_min)
+
+
+def test_a_searching_pair_below_the_patch_observers_floor_follows_no_free_fit():
+    """A pair flies two tracks, on which the free quadratic cannot tell the cross-track slope
+    from the curvature; in the square's turns the tracks bend apart and the fit extrapolates:
+    on the sweep's world 192 (seed 1) the pair searching for its second patch acquired slopes
+    of 5-77 density units per m (its patches' steepest is 0.8) three times in 130 s. Where the
+    density is below the patch observer's floor, a pair's gradient is unknown: it searches on.
+    A lone searcher, whose weave spreads its track, keeps the free fit."""
+    # Given a pair of paper-measured's triangle (the leader and its (-20, -20) slot) searching
+    # 600 m from the patch it handed off, in a 90 deg turn of its square through sensor noise
+    params = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper-measured.toml"))
+    held = mission.FoundPatch(FIRST, 1.2 * 100.0, 120.0, 3, 0.0)
+    group = mission.GroupState(0, (1, 2), mission.Phase.SEARCH, cancelled=(held,))
+    rng = np.random.default_rng(3)
+    centre, radius, V = FIRST + np.array([600.0, 0.0, 0.0]), 80.0, 16.0
+    window, dt = empty_window(params.fit.max_window_s, 4000), params.dt_s
+    for k in range(int(6.0 / dt) + 1):
+        t = k * dt
+        b = V / radius * t
+        lead = centre + radius * np.array([np.cos(b), np.sin(b), 0.0])
+        fwd = np.array([-np.sin(b), np.cos(b), 0.0])
+        right = np.array([np.cos(b), np.sin(b), 0.0])
+        pos = np.stack([lead, lead - 20.0 * fwd - 20.0 * right])
+        noise = rng.normal(0.0, float(params.sensor.variance(0.0)) ** 0.5, 2)
+        window = add_samples(window, t, pos, noise, np.array([1, 2]))  # the cloud is 0 there
+    leader = initial_leader(lead, b + np.pi / 2, 0.0, V, t)
+    # When it estimates the gradient it follows
+    est = group_gradient(group, leader, params, window)
+    # Then the gradient is unknown
+    assert np.all(np.isinf(est.stderr_w)) and not est.significant(params.mission.significance)
