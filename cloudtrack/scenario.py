@@ -196,6 +196,11 @@ class VehicleConfig(Section):
                                         "Steepest flight path commanded, climbing or diving "
                                         "(the autopilot's pitch limit: PX4 FW_P_LIM_MAX, "
                                         "ArduPlane PTCH_LIM_MAX_DEG)", 30.0, ge=1, le=89)
+    speed_lag_s: float = number("speed_lag", "s",
+                                "Delay from a throttle command to the airspeed's answer (autopilot, "
+                                "motor and airspeed filter); the speed floor's time constant is "
+                                "e times it (0: V may reach v_min in one control period)", 0.0,
+                                ge=0, le=10)
     setpoint_timeout_s: float = number("setpoint_timeout", "s",
                                        "Without a fresh setpoint for this long the vehicle leaves "
                                        "offboard for its failsafe", 0.5, ge=0.05, le=60)

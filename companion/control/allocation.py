@@ -3,7 +3,19 @@
 The follower's acceleration is a^n = R_v^n B u^v with u^v = [Vdot, q, r] (Eq. 32-33), so
 u^v = B^-1 R_n^v a^n (Eq. 34). The roll rate p does not enter Eq. (31) and is commanded 0.
 The limits of Section 4 are then applied: |[p, q, r]| <= omega_max by scaling (q, r) together
-(the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays in [v_min, v_max].
+(the turn keeps its axis), and Vdot clipped so that V + Vdot dt stays below v_max and V comes
+to v_min no faster than the airframe's speed answers: Vdot >= (v_min - V) / tau
+(`speed_floor_mps2`), tau = e L for the delay L from a throttle command to the airspeed's answer
+(`[vehicle] speed_lag`; `speed_floor_tau_s`), at least the control period dt. The floor is a
+feedback on V of gain 1 / tau, and a first-order loop delayed by L follows it without overshoot
+for L / tau <= 1 / e. With a gain of 1 / dt (25 /s) PX4's SIH plane, whose airspeed answers a
+throttle step about 0.5 s later (the daemons' command records: dV/dt + k_D V^2 + g sin(gamma)
+best matches the throttle 0.48-0.56 s before), asked Vdot = -24 m/s^2 by Eq. (40) after a
+hand-off, cut its throttle, fell through v_min 10 to 6.3 m/s, got Vdot >= +90 and full
+throttle, and swung between 6.3 and 14.4 m/s. The built-in SITL's vehicle model answers in the
+same step (L = 0), where the floor is one period as before. The safety filter predicts the same
+law (safety.one.limited, prediction.motion), or it would predict a brake the plane does not
+fly.
 
 The flight path stays within +-gamma_max = flight_path_max (the autopilot's pitch limit,
 FW_P_LIM_MAX): after the scaling, q is limited to gamma_dot <= k (gamma_max - gamma) and
@@ -26,7 +38,7 @@ V = v_min, a_nom 21 m/s^2 mostly backwards, filter idle, q grew from -0.17 to -0
 and the plane dived at -84 deg through 90 m; the sign of gamma picks a zoom or a dive (+84 deg
 in another flight). That z part is right only while the brake along the path is flown (it keeps
 the acceleration horizontal); so the brake a_x beyond the slowest dV/dt flown, the speed floor's
-(v_min - V) / dt or the airframe's own with the throttle closed, -k_D V^2 (drag_coeff), whichever
+(v_min - V) / tau or the airframe's own with the throttle closed, -k_D V^2 (drag_coeff), whichever
 is the less, is taken out of a along the heading h (x_v's horizontal part): a - e h with
 e cos(gamma) = a_x - that, whose z part no longer holds the horizontal brake. Vdot itself (the
 speed loop's command) is as before; in level flight (h = x_v) nothing changes. An excess the
@@ -38,7 +50,7 @@ PX4's and ArduPilot's TECS have it): Eq. (34) asks q = -a_z / V, which grows as 
 the throttle that should restore V is already saturated (a real plane in a turn at full throttle
 bleeds speed: PX4's SIH plane, flown at 11.5 m/s with v_min 10, fell to 8 m/s in a hard turn
 where a searcher met a holder's circle). There gravity must supply the speed loop's own
-correction: the loop asks Vdot = (v_min - V) / tau with tau = 1 / k_p (speed_loop.py), and
+correction: the floor asks Vdot = (v_min - V) / tau with tau = 1 / k_p (speed_loop.py), and
 -g sin(gamma_u) = (v_min - V) / tau gives the flight path gamma_u it takes, the upper limit in
 place of gamma_max (gamma_dot <= k (gamma_u - gamma), gamma_u >= -gamma_max).
 
@@ -98,8 +110,9 @@ def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray,
 
     R_vn (N, 3, 3) velocity frame -> NED, speed (N,) m/s, a_ned (N, 3) m/s^2; dt_s is the step
     over which the command is held (for the speed clip); `limits`: the vehicle's v_min, v_max and
-    omega_max; speed_tau_s the speed loop's time constant 1 / k_p (the underspeed priority,
-    module docstring). Follower by follower in plain floats (`_body_rate`).
+    omega_max (and the speed floor's lag, `speed_floor_tau_s`); speed_tau_s the speed loop's
+    time constant 1 / k_p (the underspeed priority, module docstring). Follower by follower in
+    plain floats (`_body_rate`).
     """
     R = np.asarray(R_vn, dtype=float)
     n = R.shape[0]
@@ -146,7 +159,8 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
     ay = r01 * an + r11 * ae + r21 * ad
     az = r02 * an + r12 * ae + r22 * ad
-    lo, hi = (limits.v_min_mps - speed) / dt_s, (limits.v_max_mps - speed) / dt_s
+    lo = speed_floor_mps2(limits.v_min_mps, speed, speed_floor_tau_s(limits, dt_s))
+    hi = (limits.v_max_mps - speed) / dt_s
     vdot = min(max(ax, lo), hi)
     slowest = max(lo, -limits.drag_coeff_per_m * speed * speed)  # module docstring
     ay, az, _ = without_refused_brake(r00, r01, r02, r10, r11, r12, ax, ay, az, slowest)
@@ -163,6 +177,22 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
         q = min(max(q, _q_to_path(r20, r21, r22, r, -g_max, rate)),
                 _q_to_path(r20, r21, r22, r, top, rate))
     return vdot, q, r
+
+
+def speed_floor_tau_s(limits: VehicleConfig, dt_s: float) -> float:
+    """The speed floor's time constant tau (module docstring): e times the airframe's speed lag
+    L (`[vehicle] speed_lag`), the fastest first-order approach a loop delayed by L follows
+    without overshoot (L / tau <= 1 / e); never less than the control period dt_s (a lag of 0:
+    V may reach v_min in one period)."""
+    return max(math.e * float(limits.speed_lag_s), dt_s)
+
+
+def speed_floor_mps2(v_min_mps: float, speed_mps: float, tau_s: float) -> float:
+    """The slowest dV/dt asked of a plane at V: (v_min - V) / tau (`speed_floor_tau_s`),
+    V coming down to v_min, or up to it from below, as exp(-t / tau). The one rule of the
+    allocation and of the safety filter's model of it (safety.one.limited; the paths it
+    predicts, prediction.motion and one.path, are this law's solution)."""
+    return (v_min_mps - speed_mps) / tau_s
 
 
 def without_refused_brake(r00: float, r01: float, r02: float, r10: float, r11: float, r12: float,

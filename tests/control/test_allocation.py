@@ -1,5 +1,7 @@
 """Control allocation, Eq. (32)-(34), with the limits of Section 4."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -8,7 +10,7 @@ from hypothesis import strategies as st
 from cloudtrack.scenario import VehicleConfig
 from companion.control.allocation import (
     B, B_inv, body_rate_command_one, body_rate_commands, commanded_acceleration,
-    commanded_acceleration_one,
+    commanded_acceleration_one, speed_floor_tau_s,
 )
 from companion.control.frames import rot_y, rot_z
 
@@ -81,6 +83,23 @@ def test_vdot_keeps_the_speed_within_v_min_v_max():
     a = np.array([[5.0, 0, 0], [-5.0, 0, 0], [-5.0, 0, 0]])
     cmd = body_rate_commands(R, V, a, LIMITS, DT, TAU)
     np.testing.assert_allclose(cmd.vdot_mps2, [0.0, -0.5, -5.0])
+
+
+def test_with_a_speed_lag_v_comes_to_v_min_at_e_times_the_lag_never_in_one_period():
+    # Given an airframe whose airspeed answers the throttle 0.5 s late, asked to brake by
+    # 5 m/s^2 just above v_min, 2 m/s above it and well above it, and below v_min
+    lagged = replace(LIMITS, speed_lag_s=0.5)
+    tau = np.e * 0.5
+    assert speed_floor_tau_s(lagged, DT) == pytest.approx(tau)
+    v_min = LIMITS.v_min_mps
+    V = np.array([v_min + 0.01, v_min + 2.0, 24.0, v_min - 1.0])
+    a = np.array([[-5.0, 0, 0]] * 4)
+    cmd = body_rate_commands(rot_z(np.zeros(4)), V, a, lagged, DT, TAU)
+    # Then V - v_min falls as exp(-t / (e L)) (no overshoot behind the lag), the brake flown
+    # where it is gentler, and below v_min V comes back up at the same rate
+    np.testing.assert_allclose(cmd.vdot_mps2, [-0.01 / tau, -2.0 / tau, -5.0, 1.0 / tau])
+    # and without a lag (the built-in SITL's model) the floor is one period, as it was
+    assert speed_floor_tau_s(LIMITS, DT) == DT
 
 
 def test_eq34_for_one_follower_in_plain_floats_equals_the_vectorised_law():

@@ -2,16 +2,18 @@
 skips one the prediction would find at risk, and the roundabout rule binds only a searcher
 whose way enters a holder's circle at its altitude."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cloudtrack.scenario import load_scenario
-from companion.control.safety import Rings
+from companion.control.safety import Rings, SafetyParams
 from companion.control.safety import one
-from companion.control.safety.prediction import chord_min_distance, horizon_times, motion
+from companion.control.safety.prediction import Grid, chord_min_distance, horizon_times, motion
 from companion.control.safety.roundabout import route_around_rings
+from companion.control.allocation import body_rate_command_one
 from companion.control.params import ControlParams
 from companion.control.tick import Obstacles
 from sitl import vehicle_model
@@ -91,6 +93,39 @@ def test_the_compiled_check_predicts_the_paths_of_the_vectorised_one():
         np.testing.assert_allclose(np.array([mine] + theirs), paths, rtol=0, atol=KM_1E_12)
         np.testing.assert_allclose([one.chord_min(mine, q) for q in theirs],
                                    chord_min_distance(paths[1:] - paths[:1]), rtol=0, atol=KM_1E_12)
+
+
+LAGGED = replace(SCENARIO.vehicle, speed_lag_s=0.5)
+"""The paper's airframe with PX4's SIH plane's speed lag: the speed floor's tau e L = 1.36 s."""
+PRM_LAGGED = SafetyParams.derive(SCENARIO.safety.min_separation_m, LAGGED, PARAMS.speed_loop, DT)
+
+
+@pytest.mark.parametrize("speed", [PRM.v_min_mps - 2.0, PRM.v_min_mps - 0.3, PRM.v_min_mps,
+                                   PRM.v_min_mps + 0.4, PRM.v_min_mps + 3.0, PRM.v_max_mps - 1.0])
+def test_the_predicted_speed_is_the_speed_the_allocation_flies(speed):
+    # Given a follower of an airframe with a speed lag flying straight at a speed below, at and
+    # above v_min, asked along its path for brakes and pushes gentler and harder than the
+    # allocation's speed floor
+    prm = PRM_LAGGED
+    assert prm.floor_tau_s > DT
+    grid = Grid.of(np.linspace(0.0, prm.horizon_s, 401))  # fine: the trapezoid's error is nil
+    for a_t in (-1.2, -0.5, -0.1, 0.0, 0.2, 0.8):
+        # When its path is predicted (vectorised and compiled) under that acceleration held
+        p0, v0, a = np.zeros(3), np.array([speed, 0.0, 0.0]), np.array([a_t, 0.0, 0.0])
+        ahead = motion(p0, v0, a, grid, prm)[:, 0]
+        compiled = one.path(p0, v0, a, grid.times_s, prm)[:, 0]
+        # Then it is where the allocation's own dV/dt (Eq. 34 with its speed floor, the speed
+        # loop's tau) takes it, integrated finely: the filter predicts the speed that is flown
+        V, x, flown = speed, 0.0, [0.0]
+        R = np.eye(3)
+        for t0, t1 in zip(grid.times_s[:-1], grid.times_s[1:]):
+            h = (t1 - t0) / 8.0
+            for _ in range(8):
+                vdot, _, _ = body_rate_command_one(R, V, a, LAGGED, h, PARAMS.speed_loop.tau_s)
+                x, V = x + h * (V + 0.5 * h * vdot), V + h * vdot
+            flown.append(x)
+        np.testing.assert_allclose(ahead, flown, rtol=0, atol=1e-3)
+        np.testing.assert_allclose(compiled, ahead, rtol=0, atol=KM_1E_12)
 
 
 # --------------------------------------------------------------------------- the roundabout

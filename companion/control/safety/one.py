@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cloudtrack.jit import njit, pow
-from companion.control.allocation import without_refused_brake
+from companion.control.allocation import speed_floor_mps2, without_refused_brake
 from companion.control.safety.params import SafetyParams
 
 
@@ -69,7 +69,9 @@ def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, n
     nominal command (own acceleration of magnitude at most a_own for dt_s, then held; the
     neighbour on its reported acceleration; over dt_s + T), so that predicting it is not
     needed. A path under a constant velocity-frame acceleration a (speed held within
-    [v_min, v_max], turn rate |a_perp| / V) has |dv/dt| <= |a| max(1, v_max / V), so its
+    [v_min, v_max], turn rate |a_perp| / V, the speed floor's dV/dt >= (v_min - V) / tau) has
+    |dv/dt| <= (|a| + max((v_min - V) / tau, 0)) max(1, v_max / V) (the own a is limited: its
+    dV/dt is already at or above the floor), so its
     sampled (trapezoid) positions and the chords between them stay within A t^2 / 2 of the
     straight line p + v t; the pair's chords then stay within (A_i + A_j) t_end^2 / 2 of the
     straight relative line r0 + u t, whose smallest |.| over [0, t_end] is closed-form. A pair
@@ -82,8 +84,9 @@ def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, n
     near, check = np.zeros((n, m), dtype=np.bool_), np.zeros((n, m), dtype=np.bool_)
     dist, thr = np.empty((n, m)), np.empty((n, m))
     _screen(_f64(p), _f64(v), _f64(speed), _f64(a_own), _f64(nb_p), _f64(nb_v), _f64(nb_a), valid,
-            _f64(reach), prm.reach_gate_m, prm.min_separation_m + prm.margin_m, prm.v_max_mps,
-            dt_s, dt_s + prm.horizon_s, flags, near, check, dist, thr)
+            _f64(reach), prm.reach_gate_m, prm.min_separation_m + prm.margin_m, prm.v_min_mps,
+            prm.v_max_mps, prm.floor_tau_s, dt_s, dt_s + prm.horizon_s, flags, near, check, dist,
+            thr)
     return Screen(flags[0], flags[1].tolist(), near, check, dist, thr)
 
 
@@ -100,10 +103,10 @@ def _max(a: float, b: float) -> float:
 
 
 @njit("void(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
-      "b1[:, ::1], f8[:, ::1], f8, f8, f8, f8, f8, b1[:, ::1], b1[:, ::1], b1[:, ::1], f8[:, ::1], "
-      "f8[:, ::1])")
-def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max, dt_s, t_end,
-            flags, near, check, dist, thr):  # pragma: no cover (compiled)
+      "b1[:, ::1], f8[:, ::1], f8, f8, f8, f8, f8, f8, f8, b1[:, ::1], b1[:, ::1], b1[:, ::1], "
+      "f8[:, ::1], f8[:, ::1])")
+def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_min, v_max, tau,
+            dt_s, t_end, flags, near, check, dist, thr):  # pragma: no cover (compiled)
     n, m = VALID.shape
     bend = 0.5 * t_end * t_end
     for i in range(n):
@@ -141,7 +144,8 @@ def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_max
             dx, dy, dz = rx + t * ux, ry + t * uy, rz + t * uz
             Vj = math.sqrt(wx * wx + wy * wy + wz * wz)
             bx, by, bz = NBA[i, j, 0], NBA[i, j, 1], NBA[i, j, 2]
-            nb = (math.sqrt(bx * bx + by * by + bz * bz) * _max(1.0, v_max / Vj)
+            floor = _max((v_min - Vj) / tau, 0.0) if tau > 0.0 else 0.0  # below v_min
+            nb = ((math.sqrt(bx * bx + by * by + bz * bz) + floor) * _max(1.0, v_max / Vj)
                   if Vj > 1e-9 else 0.0)  # at rest: stays put
             slack = math.sqrt(dx * dx + dy * dy + dz * dz) - (own + nb) * bend - REACH[i, j] - thr[i, j]
             check[i, j] = not slack > 1e-6  # NaN: not cleared
@@ -152,7 +156,7 @@ def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams, R_vn: list) ->
     """A bound on |a| of what Eq. (34)'s limits make of a_nom at the speed (`limited`): at
     most the rate limit's V omega_max across the path and the airframe's dV/dt along it; at
     most |a_nom| plus how far the dV/dt interval lies from 0 (above its top speed full
-    throttle still decelerates); where the brake's correction or the flight path's room changes
+    throttle still decelerates, below v_min the floor accelerates); where the brake's correction or the flight path's room changes
     the perpendicular part (`path_room`: it may move it away from 0, the path at or beyond its
     limit), |limited| itself (the velocity frame is orthonormal)."""
     drag = prm.drag_coeff_per_m * speed * speed
@@ -161,7 +165,8 @@ def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams, R_vn: list) ->
     vdot, y, z, moved = _limited_frame(R_vn, speed, a_nom, prm)
     if moved:
         return math.sqrt(vdot * vdot + y * y + z * z) * (1.0 + 1e-12)  # its rounding in NED
-    return min(math.sqrt(a_nom[0] ** 2 + a_nom[1] ** 2 + a_nom[2] ** 2) + max(-push, 0.0), cap)
+    off = max(-push, _slowest(speed, prm) if prm.floor_tau_s > 0.0 else 0.0, 0.0)
+    return min(math.sqrt(a_nom[0] ** 2 + a_nom[1] ** 2 + a_nom[2] ** 2) + off, cap)
 
 
 def path_room(R_vn: list, speed: float, a_y: float, prm: SafetyParams) -> tuple[float, float]:
@@ -196,6 +201,15 @@ def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]
             r20 * vdot + r21 * y + r22 * z]
 
 
+def _slowest(speed: float, prm: SafetyParams) -> float:
+    """The slowest dV/dt the allocation flies at this speed: its floor (allocation.
+    speed_floor_mps2) or the drag's with the throttle closed, whichever is the faster."""
+    brake = -prm.drag_coeff_per_m * speed * speed
+    if prm.speed_tau_s <= 0.0:
+        return brake
+    return max(speed_floor_mps2(prm.v_min_mps, speed, prm.speed_tau_s), brake)
+
+
 def _limited_frame(R_vn: list, speed: float, a: list,
                    prm: SafetyParams) -> tuple[float, float, float, bool]:
     """`limited` in the velocity frame: (dV/dt, a_y, a_z, whether the brake's correction or the
@@ -206,11 +220,12 @@ def _limited_frame(R_vn: list, speed: float, a: list,
     a_v1 = r01 * ax + r11 * ay + r21 * az
     a_v2 = r02 * ax + r12 * ay + r22 * az
     brake = prm.drag_coeff_per_m * speed * speed
-    slowest = -brake if prm.period_s <= 0.0 else max((prm.v_min_mps - speed) / prm.period_s, -brake)
+    slowest = _slowest(speed, prm)
     # the brake the path cannot fly is not flown as a turn (allocation.py)
     a_v1, a_v2, braked = without_refused_brake(r00, r01, r02, r10, r11, r12, a_v0, a_v1, a_v2, slowest)
     scale = min(1.0, prm.omega_max_rps * speed / max(math.hypot(a_v1, a_v2), 1e-300))
-    vdot = min(max(a_v0, -brake), prm.thrust_accel_mps2 - brake)
+    vdot = min(max(a_v0, slowest if prm.floor_tau_s > 0.0 else -brake),
+               prm.thrust_accel_mps2 - brake)
     y, z = a_v1 * scale, a_v2 * scale
     lo, hi = path_room(R_vn, speed, y, prm)
     if lo <= z <= hi:  # unchanged, bit for bit, where the path has room
@@ -223,12 +238,27 @@ def path(p: np.ndarray, v: np.ndarray, a: np.ndarray, times_s: np.ndarray,
          prm: SafetyParams) -> np.ndarray:
     """prediction.motion for one path, compiled: the positions (T, 3) at the times (T,)."""
     out = np.empty((len(times_s), 3))
-    _path(_f64(p), _f64(v), _f64(a), _f64(times_s), prm.v_min_mps, prm.v_max_mps, out)
+    _path(_f64(p), _f64(v), _f64(a), _f64(times_s), prm.v_min_mps, prm.v_max_mps,
+          prm.floor_tau_s, out)
     return out
 
 
-@njit("void(f8[:], f8[:], f8[:], f8[::1], f8, f8, f8[:, :])")
-def _path(p, v, a, times, v_min, v_max, out):  # pragma: no cover (compiled)
+@njit("f8(f8, f8, f8, f8, f8)")
+def _speed(V, a, t, v_min, tau):  # pragma: no cover (compiled)
+    """prediction._floored_speed at one time: the speed floor's law in closed form."""
+    linear = V + a * t
+    if tau <= 0.0 or V <= 1e-9:
+        return linear
+    c = a * tau  # v_min - u
+    if V >= v_min - c:
+        t1 = (V - v_min + c) / -a if a < 0.0 else math.inf
+        return linear if t <= t1 else v_min - c * math.exp(-(t - t1) / tau)
+    t1 = tau * math.log((v_min - V) / c) if a > 0.0 else math.inf
+    return v_min + (V - v_min) * math.exp(-t / tau) if t <= t1 else v_min - c + a * (t - t1)
+
+
+@njit("void(f8[:], f8[:], f8[:], f8[::1], f8, f8, f8, f8[:, :])")
+def _path(p, v, a, times, v_min, v_max, tau, out):  # pragma: no cover (compiled)
     vx, vy, vz = v[0], v[1], v[2]
     Vn = math.sqrt(vx * vx + vy * vy + vz * vz)
     Vs = _max(Vn, 1e-9)
@@ -245,7 +275,7 @@ def _path(p, v, a, times, v_min, v_max, out):  # pragma: no cover (compiled)
     t_prev = ux = uy = uz = 0.0
     for k in range(len(times)):
         t = times[k]
-        s = _min(_max(Vn + a_t * t, lo), hi)
+        s = _min(_max(_speed(Vn, a_t, t, v_min, tau), lo), hi)
         c, sn = s * math.cos(rate * t), s * math.sin(rate * t)
         wx, wy, wz = c * ex + sn * qx, c * ey + sn * qy, c * ez + sn * qz
         if k > 0:
@@ -285,25 +315,25 @@ def held(rows: list[int], p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb_p: np
     ok = np.empty(len(rows), dtype=np.bool_)
     _held(np.array(rows, dtype=np.int64), _f64(p), _f64(v), _f64(a0), _f64(nb_p), _f64(nb_v),
           _f64(nb_a), _f64(reach), sc.check, sc.threshold_m, _f64(times_s), prm.v_min_mps,
-          prm.v_max_mps, ok, closest_m, closest_nb)
+          prm.v_max_mps, prm.floor_tau_s, ok, closest_m, closest_nb)
     return ok.tolist()
 
 
 @njit("void(i8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
-      "f8[:, ::1], b1[:, ::1], f8[:, ::1], f8[::1], f8, f8, b1[::1], f8[::1], i8[::1])")
-def _held(rows, P, V, A0, NBP, NBV, NBA, REACH, CHECK, THR, times, v_min, v_max,
+      "f8[:, ::1], b1[:, ::1], f8[:, ::1], f8[::1], f8, f8, f8, b1[::1], f8[::1], i8[::1])")
+def _held(rows, P, V, A0, NBP, NBV, NBA, REACH, CHECK, THR, times, v_min, v_max, tau,
           ok, closest, closest_nb):  # pragma: no cover (compiled)
     T = len(times)
     mine, theirs = np.empty((T, 3)), np.empty((T, 3))
     for r in range(len(rows)):
         i = rows[r]
-        _path(P[i], V[i], A0[r], times, v_min, v_max, mine)
+        _path(P[i], V[i], A0[r], times, v_min, v_max, tau, mine)
         good = True
         best, best_j = math.inf, 0
         for j in range(CHECK.shape[1]):
             sep = math.inf
             if CHECK[i, j]:
-                _path(NBP[i, j], NBV[i, j], NBA[i, j], times, v_min, v_max, theirs)
+                _path(NBP[i, j], NBV[i, j], NBA[i, j], times, v_min, v_max, tau, theirs)
                 sep = _chord_min(mine[1:], theirs[1:]) - REACH[i, j]
                 good = good and sep >= THR[i, j]
             if j == 0 or sep < best:  # min(range(M), key=sep.__getitem__)

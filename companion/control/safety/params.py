@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cloudtrack.scenario import VehicleConfig
+from companion.control.allocation import speed_floor_tau_s
 from companion.control.speed_loop import SpeedLoopParams
 
 
@@ -29,8 +30,11 @@ class SafetyParams:
     drag_coeff_per_m: float
     """Drag deceleration = drag_coeff V^2, 1/m."""
     period_s: float = 0.0
-    """The control period dt, s: the allocation's speed floor asks at most (v_min - V) / dt
-    (0: no floor in `one.limited`)."""
+    """The control period dt, s."""
+    speed_tau_s: float = 0.0
+    """The time constant of the allocation's speed floor, s: it asks dV/dt >= (v_min - V) / tau
+    (allocation.speed_floor_mps2, tau = allocation.speed_floor_tau_s, at least dt); 0: no floor
+    in `one.limited`."""
     sin_path_max: float = 1.0
     """sin gamma_max: the steepest flight path the allocation flies, climbing or diving (the
     autopilot's pitch limit, [vehicle] flight_path_max; allocation.py); 1: none."""
@@ -48,7 +52,15 @@ class SafetyParams:
         return cls(float(min_separation_m), horizon, horizon / n, margin,
                    float(limits.v_min_mps), v_max, w, float(speed_loop.thrust_accel_mps2),
                    float(speed_loop.drag_coeff_per_m), float(dt_s),
+                   speed_floor_tau_s(limits, float(dt_s)),
                    math.sin(math.radians(limits.flight_path_max_deg)))
+
+    @property
+    def floor_tau_s(self) -> float:
+        """The speed floor's tau where the predicted speed follows it (one.limited's dV/dt and
+        the paths, prediction.motion): where it is longer than a control period; 0 where it is
+        one period, the speed at v_min within a period, which the paths' clamp at v_min is."""
+        return self.speed_tau_s if self.speed_tau_s > self.period_s else 0.0
 
     @property
     def n_steps(self) -> int:

@@ -26,8 +26,9 @@ def norm(x: np.ndarray) -> np.ndarray:
 def motion(p: np.ndarray, v: np.ndarray, a: np.ndarray, grid: Grid,
            prm: SafetyParams) -> np.ndarray:
     """Positions at the grid's times (from 0, increasing; (T,)) under a constant velocity-frame
-    acceleration a: along-track dV/dt with the speed held in [v_min, v_max] (or where it is if
-    outside), and a constant turn at |a_perp| / V in the plane of v and a_perp. (..., 3) each
+    acceleration a: along-track dV/dt = max(a_t, (v_min - V) / tau) (the allocation's speed
+    floor, `_floored_speed`) with the speed held in [v_min, v_max] (or where it is if outside),
+    and a constant turn at |a_perp| / V in the plane of v and a_perp. (..., 3) each
     -> (..., T, 3). A vehicle at rest (a stale neighbour) stays where it is (its a_t is 0, so
     its speed stays 0). Positions by the trapezoid rule over the grid.
 
@@ -42,12 +43,41 @@ def motion(p: np.ndarray, v: np.ndarray, a: np.ndarray, grid: Grid,
     lat = norm(a_perp)
     e_y = a_perp / np.maximum(lat, 1e-12)[..., None]
     th = (lat / Vs)[..., None] * t
-    speed = np.minimum(np.maximum(V[..., None] + a_t[..., None] * t,
+    speed = np.minimum(np.maximum(_floored_speed(V, a_t, t, prm),
                                   np.minimum(V, prm.v_min_mps)[..., None]),
                        np.maximum(V, prm.v_max_mps)[..., None])
     vel = speed[..., None] * (np.cos(th)[..., None] * e_v[..., None, :]
                               + np.sin(th)[..., None] * e_y[..., None, :])
     return p[..., None, :] + grid.trapezoid @ vel
+
+
+def _floored_speed(V: np.ndarray, a_t: np.ndarray, t: np.ndarray, prm: SafetyParams) -> np.ndarray:
+    """The speed (..., T) at the times t (T,) from V (...) under dV/dt = max(a_t, (v_min - V) /
+    tau), the allocation's floor (allocation.speed_floor_mps2, tau = prm.floor_tau_s), in closed
+    form; V + a_t t where there is no floor (tau 0) or no speed (a vehicle at rest stays so).
+
+    The floor binds below u = v_min - a_t tau, where it equals a_t. From V >= u the speed runs
+    at a_t, down to u when a_t < 0 (at t1 = (V - u) / -a_t), then comes to v_min as
+    v_min + (u - v_min) exp(-(t - t1) / tau); from V < u it comes to v_min as
+    v_min + (V - v_min) exp(-t / tau), up to u when a_t > 0 (at t1 = tau ln((v_min - V) /
+    (v_min - u))), then runs at a_t. `one._speed` is the same, compiled."""
+    V, a, tt = V[..., None], a_t[..., None], t
+    linear = V + a * tt
+    tau = prm.floor_tau_s
+    if tau <= 0.0:
+        return linear
+    v_min = prm.v_min_mps
+    c = a * tau  # v_min - u
+    above = V >= v_min - c
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        t1_down = np.where(a < 0.0, (V - v_min + c) / np.where(a < 0.0, -a, 1.0), np.inf)
+        up = (a > 0.0) & ~above
+        t1_up = np.where(up, tau * np.log(np.where(up, (v_min - V) / np.where(up, c, 1.0), 1.0)),
+                         np.inf)
+        down = np.where(tt <= t1_down, linear, v_min - c * np.exp(-(tt - t1_down) / tau))
+        rise = np.where(tt <= t1_up, v_min + (V - v_min) * np.exp(-tt / tau),
+                        v_min - c + a * (tt - t1_up))
+    return np.where(V <= 1e-9, linear, np.where(above, down, rise))
 
 
 @dataclass(frozen=True, eq=False)
