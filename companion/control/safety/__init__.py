@@ -10,7 +10,8 @@ constant turn:
 
 - every path (own candidates and neighbours alike) is the motion under a constant
   acceleration *in the velocity frame*: along-track dV/dt (the speed held in [v_min, v_max]:
-  no stopping, the speed floor) and a constant turn rate omega = |a_perp| / V in the plane of v
+  no stopping, the speed floor; with an airframe's speed lag, the allocation's floor law
+  dV/dt >= (v_min - V) / tau, allocation.speed_floor_mps2) and a constant turn rate omega = |a_perp| / V in the plane of v
   and a_perp (a neighbour's a is the acceleration it reports, the one its limited command
   produces; a circling holder is predicted on its circle, a straight flyer on its line);
 - h_j(a) = min over t in [0, T] of |p(t) - p_j(t)| - reach_j - d_s, where the paths are
