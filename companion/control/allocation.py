@@ -10,7 +10,7 @@ to v_min no faster than the airframe's speed answers: Vdot >= (v_min - V) / tau
 feedback on V of gain 1 / tau, and a first-order loop delayed by L follows it without overshoot
 for L / tau <= 1 / e. With a gain of 1 / dt (25 /s) PX4's SIH plane, whose airspeed answers a
 throttle step about 0.5 s later (the daemons' command records: dV/dt + k_D V^2 + g sin(gamma)
-best matches the throttle 0.48-0.56 s before), asked Vdot = -24 m/s^2 by Eq. (40) after a
+best matches the throttle 0.36-0.60 s before), asked Vdot = -24 m/s^2 by Eq. (40) after a
 hand-off, cut its throttle, fell through v_min 10 to 6.3 m/s, got Vdot >= +90 and full
 throttle, and swung between 6.3 and 14.4 m/s. The built-in SITL's vehicle model answers in the
 same step (L = 0), where the floor is one period as before. The safety filter predicts the same
