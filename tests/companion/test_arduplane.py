@@ -18,7 +18,7 @@ from companion.vehicle.flavour import (ARDUPLANE_GUIDED, ARDUPLANE_LOITER, ARDUP
                                        ArduPlaneGuided, Rz_Ry_Rx)
 from companion.vehicle.params import ARDUPLANE_PARAMS
 from companion.vehicle.supervisor import Stage
-from tests.companion.test_core import T0, Bench
+from tests.companion.test_core import T0, Bench, realtime_scenario
 
 ARDUPLANE_VALUES = {"AIRSPEED_MIN": 10.0, "AIRSPEED_MAX": 25.0,
                     "WP_LOITER_RAD": 60.0, "AIRSPEED_CRUISE": 16.0}
@@ -145,8 +145,9 @@ def test_in_guided_the_altitude_holds_on_a_plane_that_flies_off_its_pitch_target
     assert math.isclose(c0 + c2 * math.sin(bank) ** 2 / SIN2_BANK_MAX, ALPHA - BIAS, abs_tol=math.radians(0.1))
 
 
-def test_an_arduplane_is_asked_for_its_own_parameters_switched_to_guided_and_fed_attitude_targets():
-    b = Bench(encoder="coordinated")
+def test_an_arduplane_is_asked_for_its_own_parameters_switched_to_guided_and_fed_attitude_targets(
+        tmp_path):
+    b = Bench(scenario=realtime_scenario(tmp_path), encoder="coordinated")  # ArduPlane: real time
     b.send(arduplane_heartbeat())
     asked = set()
     while b.core.supervisor.params is None:

@@ -23,7 +23,8 @@ from companion.vehicle.mission_clock import MissionClock
 from companion.vehicle.supervisor import Stage
 from companion.vehicle.telemetry import VehicleSample
 from companion.core import STATUS_PERIOD_S
-from tests.companion.test_core import SCENARIO, T0, VEHICLE_PARAMS, Bench, bus_states, vehicle_heartbeat
+from tests.companion.test_core import (SCENARIO, T0, VEHICLE_PARAMS, Bench, bus_states, realtime_scenario,
+                                       vehicle_heartbeat)
 
 SCENARIO_TEXT = SCENARIO.read_text()
 
@@ -104,8 +105,9 @@ def px4_streams(t0_ms: int, t1_ms: int):
     return out
 
 
-def test_a_px4_like_vehicle_without_pdens_ticks_on_each_position_with_the_synthetic_sensor():
-    b = Bench(sensor="synthetic", mission_epoch=1_800_000_000.0)
+def test_a_px4_like_vehicle_without_pdens_ticks_on_each_position_with_the_synthetic_sensor(tmp_path):
+    # PX4 flies in real time (a lockstep daemon would ask for its parameters on its ticks)
+    b = Bench(scenario=realtime_scenario(tmp_path), sensor="synthetic", mission_epoch=1_800_000_000.0)
     b.up()
     asked = {m.param1 for m in b.of("COMMAND_LONG") if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
     boot_ms = 48_000  # the vehicle booted 48 s before the epoch
@@ -179,8 +181,9 @@ def up_as_px4(b: Bench, heartbeat_type=mavlink.MAV_TYPE_FIXED_WING):
 
 @pytest.mark.parametrize("options, refused", [({}, True), ({"force_encoder": True}, False),
                                               ({"encoder": "coordinated"}, False)])
-def test_the_paper_encoder_is_refused_on_a_real_fixed_wing_unless_forced(options, refused, caplog):
-    b = Bench(**options)
+def test_the_paper_encoder_is_refused_on_a_real_fixed_wing_unless_forced(options, refused, caplog,
+                                                                          tmp_path):
+    b = Bench(scenario=realtime_scenario(tmp_path), **options)  # PX4 flies in real time
     up_as_px4(b)
     for t in range(20, 400, 40):
         b.send(*tick_without_density(t))
