@@ -201,3 +201,64 @@ def test_a_searching_pair_below_the_patch_observers_floor_follows_no_free_fit():
     est = group_gradient(group, leader, params, window)
     # Then the gradient is unknown
     assert np.all(np.isinf(est.stderr_w)) and not est.significant(params.mission.significance)
+
+
+
+def stacked_track_samples(cloud, lead0, seconds, rng, noise_std):
+    """A stacked triangle (slots 23.7 m above and below the cross-track line, as on the sweep's
+    world 8) flying north at 21.6 m/s to lead0, its followers off their slots' altitude by up
+    to 12 m at 0.5 rad/s (their errors are all that lets the fit see g_z): noisy samples at
+    25 Hz and the leader at the end."""
+    slots = np.array([[0.0, 0.0, 0.0], [-20.0, -20.0, 23.7], [-20.0, 20.0, -23.7]])
+    phase = rng.uniform(0.0, 2.0 * np.pi, 3)
+    window = empty_window(20.0, 4000)
+    for k in range(int(seconds * 25) + 1):
+        t = k * 0.04
+        lead = lead0 + np.array([21.6 * (t - seconds), 0.0, 0.0])
+        pos = lead + slots + np.outer(12.0 * np.sin(0.5 * t + phase), [0.0, 0.0, 1.0])
+        value = cloud.density(pos) + rng.normal(0.0, noise_std, 3)
+        window = add_samples(window, t, pos, value, np.array([1, 2, 3]))
+    return window, initial_leader(lead, 0.0, 0.0, 21.6, t)
+
+
+def test_a_tracking_stacked_group_climbs_on_its_own_g_z_only_as_far_as_its_standard_error():
+    """The sweep's world 8 (seed 1): a stacked triangle nearly in the plane of its track sees
+    g_z only through its followers' altitude errors, with standard errors as large as the
+    slope, and Eq. (26) took it unshrunk (the leader swung 15-80 m about the maximum's
+    altitude). Given such a group tracking a patch 60 m off its centre line, when it estimates
+    the gradient it steers by, then g_z is its fit's shrunk by the positive-part factor
+    (weave.shrunk): 0 where the fit sees less than one standard error, never larger, never
+    of the other sign, the horizontal gradient and every standard error the fit's own; at
+    the maximum's altitude (true g_z 0) the climb it commands on noise falls (mean |g_z| / se
+    1.35 for the fit, 0.78 steered: the fit's se understates its scatter here, 0.80 if it
+    did not), and 40 m below the maximum the slope passes upwards where the fit sees it."""
+    params = ControlParams.from_scenario(load_scenario(SCENARIOS / "paper-measured.toml"))
+    centre = np.array([0.0, 0.0, -100.0])
+    cloud = GaussianField.empty().with_patches(centre[None], np.array([100.0]), np.array([217.0]))
+    group = mission.GroupState(0, (1, 2, 3), mission.Phase.TRACK)
+    noise = float(np.sqrt(params.sensor.variance(100.0)))
+    rng = np.random.default_rng(8)
+
+    def draws(z_m, n):
+        out = []
+        for _ in range(n):
+            window, leader = stacked_track_samples(cloud, np.array([-100.0, 60.0, z_m]), 4.0, rng, noise)
+            est = group_gradient(group, leader, params, window)
+            raw = estimate_gradient_adaptive(window, leader.pos_w_m, leader.t_s, params.fit,
+                                             params.sensor.variance(window.value))
+            np.testing.assert_array_equal(est.grad_w[:2], raw.grad_w[:2])
+            np.testing.assert_array_equal(est.stderr_w, raw.stderr_w)
+            if raw.vertical_observable:
+                g, r, se = float(est.grad_w[2]), float(raw.grad_w[2]), float(raw.stderr_w[2])
+                assert (g == 0.0) if abs(r) <= se else (0.0 < g / r < 1.0)
+                out.append((g / se, r / se))
+        return np.array(out).reshape(-1, 2)
+
+    at_max = draws(-100.0, 40)
+    assert at_max.shape[0] >= 8 and np.any(at_max[:, 0] == 0.0)
+    steer, fit = np.abs(at_max).mean(axis=0)
+    assert steer < fit
+    # 40 m below, the slope (-2 P 40 / sigma^2, about 2 of its standard errors) passes upwards
+    # wherever the fit sees it beyond one standard error (NED: up is -z)
+    below = draws(-60.0, 10)
+    assert below.shape[0] >= 5 and np.all(below[:, 0] <= 0.0) and np.mean(below[:, 0] < 0.0) >= 0.5
