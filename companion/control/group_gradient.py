@@ -21,7 +21,7 @@ from companion.control.estimation import (
 )
 from companion.control.field import GaussianField
 from companion.control.leader import LeaderState
-from companion.control.weave import lockin, shrunk, with_vertical
+from companion.control.weave import lockin, with_vertical
 from companion.control.params import ControlParams, GroupFit
 
 
@@ -122,7 +122,7 @@ def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
               params: ControlParams) -> GradientEstimate:
     """A weaving group's estimate (`weave_since_s`) with g_z from its lock-in (weave.py),
     carried to the leader's altitude with the patch width prior's curvature; every other
-    group's own fit with its g_z shrunk by its standard error (`_own_vertical_shrunk`).
+    group's unchanged.
 
     Only a holder weaves. Its lock-in takes the samples since its hand-off: its window then
     holds one circle, the holder's own, where the lock-in's model holds; its own fit's g_z is
@@ -136,7 +136,7 @@ def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
     g_z in 169 ticks of their first 160 s, handed off 28 s later."""
     since = weave_since_s(group, fit)
     if since is None or params.weave is None:
-        return _own_vertical_shrunk(est)
+        return est
     if est.vertical_observable:
         est = replace(est, grad_w=np.array([est.grad_w[0], est.grad_w[1], 0.0]),
                       stderr_w=np.array([est.stderr_w[0], est.stderr_w[1], math.inf]),
@@ -147,30 +147,6 @@ def _vertical(est: GradientEstimate, own: SampleWindow, var: np.ndarray,
     return with_vertical(est, slope, float(leader.pos_w_m[2]),
                          params.weave.sigma_m if sigma is None else sigma,
                          float(held.center_w_m[2]), float(held.altitude_se_m))
-
-
-def _own_vertical_shrunk(est: GradientEstimate) -> GradientEstimate:
-    """A group's own fit with its observed g_z shrunk as the lock-in's (weave.shrunk: to 0 below
-    one standard error, above it by the positive-part James-Stein factor 1 - se^2 / g_z^2);
-    unchanged where the fit does not observe g_z (g_z 0, se inf).
-
-    Why. Eq. (26) climbs the leader on g_z / |g|. A stacked formation whose triangle lies
-    nearly in the plane of its track sees g_z only through its slots' small cross-track
-    spread: on the sweep's world 8 (seed 1: three stacked, slots +-23.7 m, maxima up to 58 m
-    off the start altitude, 4.9 % noise, r_d 148 m) the tracking group's g_z came and went with
-    standard errors 0.04-0.4 against |g_h| 0.1-0.3, so a slope of noise alone tilted its
-    climb by up to arctan(se / |g_h|); taken unshrunk, it swung the leader 15-80 m about the
-    maximum's altitude and lost the gradient every 20-45 s (11 losses by 560 s; none of the
-    three patches held in 766 s). Shrunk, a slope of noise alone (g_z ~ N(0, se^2)) is 0 on
-    68 % of the ticks and its mean magnitude falls from 0.80 se to 0.26 se (E (|x| - 1 / |x|)+
-    for x ~ N(0, 1)), while a clear slope passes almost unchanged (2 se: 1.5 se; 5 se: 4 %
-    less): the climb Eq. (26) takes on it is bounded by its standard error. The standard error is
-    kept: the significance test and the found centre's altitude error (mission.altitude_se_m)
-    read it as before, so the formation is not made more confident than its samples are."""
-    if not est.vertical_observable:
-        return est
-    g_z = shrunk(float(est.grad_w[2]), float(est.stderr_w[2]))
-    return replace(est, grad_w=np.array([est.grad_w[0], est.grad_w[1], g_z]))
 
 
 def weave_since_s(group: mission.GroupState, fit: "GroupFit") -> float | None:

@@ -12,7 +12,7 @@ altitude deviation.
 Who weaves (companion.control.group_gradient): the holder, alone on its circle, from its hand-off on;
 the lock-in takes its samples since then and replaces its own fit's g_z. A searching or
 tracking group follows its own fit (the horizontal gradient; g_z only where its followers'
-altitude errors let the fit see it, shrunk as the lock-in's: `shrunk`) and hands off on it, the found centre at about its
+altitude errors let the fit see it) and hands off on it, the found centre at about its
 altitude: the holder then climbs or descends to the maximum on its circle. (A tracking group
 that wove had nothing hold its altitude while g_z was unknown, and its lock-in's first windows,
 over the approach and the turn onto the circle, read 9-20 standard errors off.)
