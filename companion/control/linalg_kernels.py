@@ -18,6 +18,34 @@ EPS = 2.220446049250313e-16
 """The double's machine epsilon: the rotations stop where they change nothing beyond it."""
 
 
+@njit
+def _rotation(zeta):  # pragma: no cover (compiled)
+    """Jacobi's rotation (c, s) that zeroes the off-diagonal term of a symmetric 2 x 2
+    [[a, g], [g, b]], zeta = (b - a) / (2 g): t = tan(theta), the smaller root of
+    t^2 + 2 zeta t - 1 = 0 (the rotation of at most 45 deg), c = cos, s = sin."""
+    t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+    c = 1.0 / math.sqrt(1.0 + t * t)
+    return c, c * t
+
+
+@njit
+def _rotate_columns(M, i, j, c, s):  # pragma: no cover (compiled)
+    """M <- M J, J the rotation (c, s) in the plane of columns i and j."""
+    for r in range(M.shape[0]):
+        mi, mj = M[r, i], M[r, j]
+        M[r, i] = c * mi - s * mj
+        M[r, j] = s * mi + c * mj
+
+
+@njit
+def _rotate_rows(M, i, j, c, s):  # pragma: no cover (compiled)
+    """M <- J^T M, J the rotation (c, s) in the plane of rows i and j."""
+    for r in range(M.shape[1]):
+        mi, mj = M[i, r], M[j, r]
+        M[i, r] = c * mi - s * mj
+        M[j, r] = s * mi + c * mj
+
+
 @njit("void(f8[:, ::1], f8[:, ::1])")
 def svd_columns(A, V):  # pragma: no cover (compiled)
     """One-sided Jacobi on the k columns of A (m x k) in place: A V = U S (A's columns become
@@ -40,18 +68,9 @@ def svd_columns(A, V):  # pragma: no cover (compiled)
                 if gamma == 0.0 or abs(gamma) <= EPS * math.sqrt(alpha * beta):
                     continue
                 rotated = True
-                zeta = (beta - alpha) / (2.0 * gamma)
-                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                s = c * t
-                for r in range(m):
-                    ai, aj = A[r, i], A[r, j]
-                    A[r, i] = c * ai - s * aj
-                    A[r, j] = s * ai + c * aj
-                for r in range(k):
-                    vi, vj = V[r, i], V[r, j]
-                    V[r, i] = c * vi - s * vj
-                    V[r, j] = s * vi + c * vj
+                c, s = _rotation((beta - alpha) / (2.0 * gamma))
+                _rotate_columns(A, i, j, c, s)
+                _rotate_columns(V, i, j, c, s)
         if not rotated:
             return
 
@@ -95,22 +114,10 @@ def eigh(C, evals, evecs):  # pragma: no cover (compiled)
                 apq = A[p, q]
                 if apq == 0.0:
                     continue
-                tau = (A[q, q] - A[p, p]) / (2.0 * apq)
-                t = (1.0 if tau >= 0.0 else -1.0) / (abs(tau) + math.sqrt(1.0 + tau * tau))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                s = t * c
-                for r in range(n):  # A <- A J
-                    arp, arq = A[r, p], A[r, q]
-                    A[r, p] = c * arp - s * arq
-                    A[r, q] = s * arp + c * arq
-                for r in range(n):  # A <- J^T A
-                    apr, aqr = A[p, r], A[q, r]
-                    A[p, r] = c * apr - s * aqr
-                    A[q, r] = s * apr + c * aqr
-                for r in range(n):
-                    qrp, qrq = Q[r, p], Q[r, q]
-                    Q[r, p] = c * qrp - s * qrq
-                    Q[r, q] = s * qrp + c * qrq
+                c, s = _rotation((A[q, q] - A[p, p]) / (2.0 * apq))
+                _rotate_columns(A, p, q, c, s)  # A <- A J
+                _rotate_rows(A, p, q, c, s)  # A <- J^T A
+                _rotate_columns(Q, p, q, c, s)
     diag = np.empty(n)
     for p in range(n):
         diag[p] = A[p, p]
