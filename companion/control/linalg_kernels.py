@@ -30,20 +30,12 @@ def _rotation(zeta):  # pragma: no cover (compiled)
 
 @njit
 def _rotate_columns(M, i, j, c, s):  # pragma: no cover (compiled)
-    """M <- M J, J the rotation (c, s) in the plane of columns i and j."""
+    """M <- M J, J the rotation (c, s) in the plane of columns i and j (of M.T: M <- J^T M, in
+    the plane of rows i and j)."""
     for r in range(M.shape[0]):
         mi, mj = M[r, i], M[r, j]
         M[r, i] = c * mi - s * mj
         M[r, j] = s * mi + c * mj
-
-
-@njit
-def _rotate_rows(M, i, j, c, s):  # pragma: no cover (compiled)
-    """M <- J^T M, J the rotation (c, s) in the plane of rows i and j."""
-    for r in range(M.shape[1]):
-        mi, mj = M[i, r], M[j, r]
-        M[i, r] = c * mi - s * mj
-        M[j, r] = s * mi + c * mj
 
 
 @njit("void(f8[:, ::1], f8[:, ::1])")
@@ -116,7 +108,7 @@ def eigh(C, evals, evecs):  # pragma: no cover (compiled)
                     continue
                 c, s = _rotation((A[q, q] - A[p, p]) / (2.0 * apq))
                 _rotate_columns(A, p, q, c, s)  # A <- A J
-                _rotate_rows(A, p, q, c, s)  # A <- J^T A
+                _rotate_columns(A.T, p, q, c, s)  # A <- J^T A
                 _rotate_columns(Q, p, q, c, s)
     diag = np.empty(n)
     for p in range(n):
