@@ -45,7 +45,7 @@ class CommandRecord:
     a_nominal_ned_mps2: tuple[float, float, float]
     """Eq. (40)."""
     a_routed_ned_mps2: tuple[float, float, float]
-    """After the roundabout rule (equal to Eq. 40's where it does not apply)."""
+    """After the wider turn and the roundabout rule (equal to Eq. 40's where neither applies)."""
     a_filtered_ned_mps2: tuple[float, float, float]
     """After the safety filter: what Eq. (34) was given."""
     filter_active: bool

@@ -27,7 +27,8 @@ over or under a holder's circle, kept tick after tick) is a loop: PX4's SIH plan
 meeting a holder's circle, pitched to +84 deg in one flight and -84 deg (a 90 m dive) in the
 next, at 9-10 m/s.
 
-What the speed limits refuse is not flown by turning the path. Eq. (40) asks for the vector
+What the speed limits refuse is not flown by pitching the path (its intent on a turn is flown
+before the filter as a wider turn: companion.control.wider_turn). Eq. (40) asks for the vector
 difference of velocities, so a UAV whose formation slot runs the other way (a searcher sent off
 on a new heading at a hand-off) is asked mostly to brake, far beyond what V >= v_min allows; Vdot
 is clipped, but in a velocity frame pitched by gamma that horizontal demand also has a z part
@@ -162,7 +163,7 @@ def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConf
     lo = speed_floor_mps2(limits.v_min_mps, speed, speed_floor_tau_s(limits, dt_s))
     hi = (limits.v_max_mps - speed) / dt_s
     vdot = min(max(ax, lo), hi)
-    slowest = max(lo, -limits.drag_coeff_per_m * speed * speed)  # module docstring
+    slowest = slowest_vdot_mps2(limits, speed, dt_s)  # module docstring
     ay, az, _ = without_refused_brake(r00, r01, r02, r10, r11, r12, ax, ay, az, slowest)
     q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
     scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
@@ -185,6 +186,15 @@ def speed_floor_tau_s(limits: VehicleConfig, dt_s: float) -> float:
     without overshoot (L / tau <= 1 / e); never less than the control period dt_s (a lag of 0:
     V may reach v_min in one period)."""
     return max(math.e * float(limits.speed_lag_s), dt_s)
+
+
+def slowest_vdot_mps2(limits: VehicleConfig, speed_mps: float, dt_s: float) -> float:
+    """The slowest dV/dt flown at V (module docstring): the speed floor (`speed_floor_mps2`)
+    or the airframe's own deceleration with the throttle closed, -k_D V^2, whichever is the
+    less. What Eq. (40) asks below it is refused (its part along the path is taken out here,
+    its intent flown as a wider turn by companion.control.wider_turn)."""
+    lo = speed_floor_mps2(limits.v_min_mps, speed_mps, speed_floor_tau_s(limits, dt_s))
+    return max(lo, -limits.drag_coeff_per_m * speed_mps * speed_mps)
 
 
 def speed_floor_mps2(v_min_mps: float, speed_mps: float, tau_s: float) -> float:

@@ -40,6 +40,7 @@ from companion.control.leader import LeaderState
 from companion.control.safety import Rings, SafetyResult, filter_acceleration
 from companion.control.safety.roundabout import route_around_rings
 from companion.control.speed_loop import SpeedLoopState, SpeedLoopStep, speed_loop_throttle
+from companion.control.wider_turn import widen_turns
 from companion.control.group_gradient import group_gradient, weave_gamma_rad
 from companion.control.params import ControlParams
 
@@ -167,11 +168,12 @@ class FollowerCommand:
     safety: SafetyResult | None
     """What the safety filter did (None: no filter); `acc_ned_mps2` is its output."""
     acc_nominal_ned_mps2: np.ndarray
-    """Eq. (40)'s a_i itself, before the roundabout and the filter, (N, 3) (what a command's
-    record shows beside the terms that changed it)."""
+    """Eq. (40)'s a_i itself, before the wider turn, the roundabout and the filter, (N, 3)
+    (what a command's record shows beside the terms that changed it)."""
     acc_routed_ned_mps2: np.ndarray
-    """a_i after the roundabout rule (safety.roundabout), before the filter, (N, 3); the very
-    array of `acc_nominal_ned_mps2` where the rule does not apply or there is no filter."""
+    """a_i after the wider turn (companion.control.wider_turn) and the roundabout rule
+    (safety.roundabout), before the filter, (N, 3); the very array of `acc_nominal_ned_mps2`
+    where neither applies."""
 
     @property
     def throttle(self) -> np.ndarray:
@@ -242,20 +244,24 @@ def holding_rings(uav_ids: Sequence[int], groups: Sequence[mission.GroupState],
 def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacles,
                      speed_state: SpeedLoopState, params: ControlParams,
                      rings: Rings | None = None) -> FollowerCommand:
-    """Eq. (40) -> safety filter -> Eq. (34) -> speed loop for N followers at once; the loop's
+    """Eq. (40) -> wider turn -> safety filter -> Eq. (34) -> speed loop for N followers at
+    once (companion.control.wider_turn flies a brake the speed floor refuses); the loop's
     next state is computed when asked (`speed_loop.next_state`: a daemon asks after its
     setpoint is out). `rings`: the holders' circles the followers keep clear of."""
     a = avoidance.control(own.pos_ned_m, own.vel_ned_mps, target, obstacles.pos_ned_m,
                           obstacles.vel_ned_mps, obstacles.acc_ned_mps2, obstacles.valid,
                           params.gains)
-    nominal = routed = a
+    nominal = a
+    # the wider turn, the roundabout and the filter see the motion through the air mass
+    # (velocities minus the wind; positions now and accelerations are the same), where the
+    # holders' circles stand still and every pair's distance is the NED one; the filter
+    # predicts paths at airspeeds within [v_min, v_max]
+    w = own.wind_ned_mps
+    air, target_air = own.air_vel_ned_mps, target.vel_ned_mps - w
+    a = routed = widen_turns(own.R_vn, own.speed_mps, air, target_air, a, params.limits,
+                             params.dt_s)
     filtered = None
     if params.safety is not None:
-        # the roundabout and the filter predict paths at airspeeds within [v_min, v_max]: in the
-        # air mass (velocities minus the wind; positions now and accelerations are the same),
-        # where the holders' circles stand still and every pair's distance is the NED one
-        w = own.wind_ned_mps
-        air, target_air = own.air_vel_ned_mps, target.vel_ned_mps - w
         obstacles_air, rings_air = _in_air_mass(obstacles, rings, w)
         a = routed = route_around_rings(own.pos_ned_m, air, own.speed_mps, target.pos_ned_m,
                                         target_air, a, rings_air, params.safety)

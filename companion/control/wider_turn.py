@@ -1,0 +1,66 @@
+"""A brake the speed floor refuses, flown as a wider turn.
+
+Eq. (40) steers a follower onto its slot as a double integrator that may decelerate at will; a
+plane flies no slower than v_min, and the allocation clips dV/dt at the slowest it flies
+(`allocation.slowest_vdot_mps2`: the floor (v_min - V) / tau, or the airframe's own drag with
+the throttle closed). On a straight track that loses nothing: a follower ahead of its slot at
+v_min falls back at |v_d| - v_min >= 0, the slot's airspeed being V there. On a turn it can lose
+everything. The rigid formation turns at omega about its centre, and a follower at radius rho
+flying V turns at V / rho about it, so at v_min it falls back on its slot only where
+rho > v_min / omega. A follower inside that radius gains on its slot at its slowest, is refused
+Eq. (40)'s brake tick after tick, and nothing else in the laws lengthens its path. Seed 1's world
+11 of the robustness sweep (ten UAVs, r_d 80.5 m, V 15 m/s, v_min 9.4 m/s): the follower of the
+inner slot (-40, 40), 10.6 m/s on its 57 m circle, overshot it while forming up and came to rest
+beside its neighbour of slot (-20, 20), 18 m inside that one's track and at the edge of its
+obstacle radius: 9.4 m/s on a 46 m radius turns at 0.204 rad/s against the formation's 0.187, the
+way back (a wider path) runs into the neighbour's repulsion, and the group never converged.
+
+So the part of the brake that is refused, delta = slowest - a_x > 0 (a_x the command along the
+velocity x_v), is taken off the horizontal acceleration across the track a_n (n the horizontal
+normal to the heading), never beyond it: a <- a - sign(a_n) min(delta, |a_n|) n. At the same V
+the turn's rate |a_n| / V falls by delta / V and its radius V^2 / |a_n| grows: the brake's intent,
+to lose ground on the slot, flown by the only means left, and never a turn the other way. It
+applies only where the slot runs the same way as the follower (v . v_d > 0 in the air mass): a
+slot running the other way (a searcher sent off at a hand-off) is reached by turning round, which
+a wider turn would only delay (the refused brake's vertical part is the allocation's business,
+its docstring). The safety filter sees the result as its command to keep d_s with.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cloudtrack.scenario import VehicleConfig
+from companion.control.allocation import slowest_vdot_mps2
+
+
+def widen_turns(R_vn: np.ndarray, speed_mps: np.ndarray, air_vel_ned_mps: np.ndarray,
+                slot_air_vel_ned_mps: np.ndarray, a_ned: np.ndarray, limits: VehicleConfig,
+                dt_s: float) -> np.ndarray:
+    """Eq. (40)'s command a_ned (N, 3) with each refused brake flown as a wider turn (module
+    docstring); the very array where there is none. R_vn (N, 3, 3) velocity frame -> NED,
+    speed (N,) m/s; the follower's and its slot's velocities in the air mass (N, 3); `limits`
+    and the control period dt_s as the allocation takes them. Plain floats per follower."""
+    n = len(speed_mps)
+    R = np.asarray(R_vn, dtype=float).reshape(n, 9).tolist()
+    a = np.asarray(a_ned, dtype=float).reshape(n, 3).tolist()
+    v = np.asarray(air_vel_ned_mps, dtype=float).reshape(n, 3).tolist()
+    vd = np.asarray(slot_air_vel_ned_mps, dtype=float).reshape(n, 3).tolist()
+    speeds = np.asarray(speed_mps, dtype=float).reshape(n).tolist()
+    out = None
+    for i in range(n):
+        (xn, _, _, xe, _, _, xd, _, _), (an, ae, ad) = R[i], a[i]
+        refused = slowest_vdot_mps2(limits, speeds[i], dt_s) - (xn * an + xe * ae + xd * ad)
+        h = math.hypot(xn, xe)
+        if refused <= 0.0 or h < 1e-9 or sum(p * q for p, q in zip(v[i], vd[i])) <= 0.0:
+            continue
+        nn, ne = -xe / h, xn / h  # the heading's horizontal normal, to the right
+        across = nn * an + ne * ae
+        cut = math.copysign(min(refused, abs(across)), across)
+        if out is None:
+            out = np.array(a_ned, dtype=float)
+        out[i, 0] -= cut * nn
+        out[i, 1] -= cut * ne
+    return a_ned if out is None else out
