@@ -60,6 +60,7 @@ from ground.offline.simulation import simulate  # noqa: E402
 from cloudtrack.scenario import FormationConfig, Scenario, load_scenario  # noqa: E402
 from companion.control import mission  # noqa: E402
 from companion.control.allocation import body_rate_command_one  # noqa: E402
+from companion.control.wider_turn import widen_turn_one  # noqa: E402
 from companion.control.avoidance import MIN_DISTANCE_M, neighbours_all_pairs  # noqa: E402
 from companion.control.estimation import SampleWindow, add_samples, empty_window  # noqa: E402
 from companion.control.field import GaussianField  # noqa: E402
@@ -287,7 +288,7 @@ def loop_step(case: Case) -> StepResult:
     prm, own, ld = case.params, case.own, case.leader
     wind, g, lim, sl, dt = prm.wind, prm.gains, prm.limits, prm.speed_loop, prm.dt_s
     P, Vel, Rv = own.pos_ned_m.tolist(), own.vel_ned_mps.tolist(), own.R_vn.tolist()
-    Spd, Aprev = own.speed_mps.tolist(), case.acc_prev_ned_mps2.tolist()
+    Spd, Aprev, W = own.speed_mps.tolist(), case.acc_prev_ned_mps2.tolist(), own.wind_ned_mps.tolist()
     Vref, Bias = case.speed_state.v_ref_mps.tolist(), case.speed_state.bias_mps2.tolist()
     n = len(P)
     # the leader's frame, rates and motion: once per leader (Eq. 18-22)
@@ -341,9 +342,12 @@ def loop_step(case: Case) -> StepResult:
         pull = g.k_a * (1.0 if en <= g.r_a else g.r_a / en)  # Eq. (36), bounded cone
         xi = 0.0 if in_omega else g.xi
         a = [ad[c] - rep[c] - xi * (Vel[i][c] - vd[c]) - pull * e[c] for c in range(3)]  # Eq. (40)
+        R, V = Rv[i], Spd[i]
+        a = widen_turn_one(R[0] + R[1] + R[2], V, [x - y for x, y in zip(Vel[i], W[i])],
+                           [x - y for x, y in zip(vd, W[i])], a, lim, dt) or a
         acc.append(a)
 
-        R, V = Rv[i], Spd[i]  # Eq. (34) within the envelope: the daemon's own per-UAV path
+        # Eq. (34) within the envelope: the daemon's own per-UAV path
         vdot, q, rr = body_rate_command_one(own.R_vn[i], V, np.array(a), lim, dt, sl.tau_s)
         rates.append([0.0, q, rr])
         vdots.append(vdot)

@@ -42,7 +42,8 @@ def widen_turns(R_vn: np.ndarray, speed_mps: np.ndarray, air_vel_ned_mps: np.nda
     """Eq. (40)'s command a_ned (N, 3) with each refused brake flown as a wider turn (module
     docstring); the very array where there is none. R_vn (N, 3, 3) velocity frame -> NED,
     speed (N,) m/s; the follower's and its slot's velocities in the air mass (N, 3); `limits`
-    and the control period dt_s as the allocation takes them. Plain floats per follower."""
+    and the control period dt_s as the allocation takes them. Follower by follower in plain
+    floats (`widen_turn_one`)."""
     n = len(speed_mps)
     R = np.asarray(R_vn, dtype=float).reshape(n, 9).tolist()
     a = np.asarray(a_ned, dtype=float).reshape(n, 3).tolist()
@@ -51,16 +52,26 @@ def widen_turns(R_vn: np.ndarray, speed_mps: np.ndarray, air_vel_ned_mps: np.nda
     speeds = np.asarray(speed_mps, dtype=float).reshape(n).tolist()
     out = None
     for i in range(n):
-        (xn, _, _, xe, _, _, xd, _, _), (an, ae, ad) = R[i], a[i]
-        refused = slowest_vdot_mps2(limits, speeds[i], dt_s) - (xn * an + xe * ae + xd * ad)
-        h = math.hypot(xn, xe)
-        if refused <= 0.0 or h < 1e-9 or sum(p * q for p, q in zip(v[i], vd[i])) <= 0.0:
-            continue
-        nn, ne = -xe / h, xn / h  # the heading's horizontal normal, to the right
-        across = nn * an + ne * ae
-        cut = math.copysign(min(refused, abs(across)), across)
-        if out is None:
-            out = np.array(a_ned, dtype=float)
-        out[i, 0] -= cut * nn
-        out[i, 1] -= cut * ne
+        wider = widen_turn_one(R[i], speeds[i], v[i], vd[i], a[i], limits, dt_s)
+        if wider is not None:
+            if out is None:
+                out = np.array(a_ned, dtype=float)
+            out[i] = wider
     return a_ned if out is None else out
+
+
+def widen_turn_one(R: list[float], speed_mps: float, v: list[float], vd: list[float],
+                   a: list[float], limits: VehicleConfig, dt_s: float) -> list[float] | None:
+    """The wider turn for one follower in plain floats: R_v^n's 9 entries row by row, V, the
+    air-mass velocities of the follower and of its slot and Eq. (40)'s a (3 each) -> the new a,
+    or None where the brake is flown or the slot runs the other way (module docstring)."""
+    xn, xe, xd = R[0], R[3], R[6]  # x_v in NED
+    an, ae, ad = a
+    refused = slowest_vdot_mps2(limits, speed_mps, dt_s) - (xn * an + xe * ae + xd * ad)
+    h = math.hypot(xn, xe)
+    if refused <= 0.0 or h < 1e-9 or v[0] * vd[0] + v[1] * vd[1] + v[2] * vd[2] <= 0.0:
+        return None
+    nn, ne = -xe / h, xn / h  # the heading's horizontal normal, to the right
+    across = nn * an + ne * ae
+    cut = math.copysign(min(refused, abs(across)), across)
+    return [an - cut * nn, ae - cut * ne, ad]

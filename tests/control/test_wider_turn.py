@@ -7,7 +7,8 @@ obstacle radius r_o, gains on its slot even at v_min (it turns tighter than the 
 Eq. (40)'s brake is refused by the speed floor tick after tick: seed 1's world 11 of the
 robustness sweep, ten UAVs, never converged. Closed around the SITL's vehicle model here, with
 the formation's motion written out analytically, the follower must reach its slot within the
-mission's converge_tol in three orbits, and the pair never come below d_s."""
+mission's converge_tol in three orbits, and the pair never come below d_s; and whatever the
+state, the wider turn (companion.control.wider_turn) only ever turns less."""
 
 import math
 from dataclasses import replace
@@ -15,13 +16,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cloudtrack.scenario import load_scenario
 from companion.control.avoidance import min_pairwise_distance, neighbours_all_pairs
 from companion.control.formation import FormationTarget
 from companion.control.params import ControlParams
 from companion.control.speed_loop import SpeedLoopState
+from companion.control.allocation import slowest_vdot_mps2
 from companion.control.tick import Obstacles, OwnState, follower_tick
+from companion.control.wider_turn import widen_turns
 from sitl import vehicle_model
 
 PAPER = load_scenario(Path(__file__).resolve().parents[2] / "scripts" / "scenarios" / "paper.toml")
@@ -104,3 +109,42 @@ def test_an_inner_follower_beside_its_neighbour_at_v_min_falls_back_onto_its_slo
           f"(neighbour {last_orbit[0]:.2f} m); closest {closest:.2f} m")
     assert last_orbit.max() < scenario.mission.converge_tol_m
     assert closest >= scenario.safety.min_separation_m
+
+
+def _frame(chi: float, gamma: float) -> np.ndarray:
+    """R_v^n of a velocity frame at heading chi and flight path gamma (no roll)."""
+    c, s, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
+    return np.array([[c * cg, -s, c * sg], [s * cg, c, s * sg], [-sg, 0.0, cg]])
+
+
+angles = st.floats(-math.pi, math.pi)
+accel = st.floats(-30.0, 30.0)
+
+
+@settings(max_examples=300, deadline=None)
+@given(chi=angles, gamma=st.floats(-0.5, 0.5), speed=st.floats(5.0, 40.0), slot_chi=angles,
+       a=st.tuples(accel, accel, accel))
+def test_the_wider_turn_only_ever_turns_less_and_leaves_speed_and_climb_alone(chi, gamma, speed,
+                                                                              slot_chi, a):
+    """Whatever the state: the command along the path and the vertical are kept, the turn
+    across the track shrinks by at most the refused brake and never changes side, and nothing
+    changes where the brake is flown or the slot runs the other way."""
+    limits = PAPER.vehicle
+    dt = 1.0 / PAPER.run.rate_hz
+    R = _frame(chi, gamma)
+    v = speed * R[:, 0]
+    vd = 12.0 * np.array([math.cos(slot_chi), math.sin(slot_chi), 0.0])
+    a = np.array([a], dtype=float)
+    out = widen_turns(R[None], np.array([speed]), v[None], vd[None], a, limits, dt)[0]
+    h = np.array([R[0, 0], R[1, 0], 0.0]) / math.hypot(R[0, 0], R[1, 0])
+    n = np.array([-h[1], h[0], 0.0])
+    refused = slowest_vdot_mps2(limits, speed, dt) - float(a[0] @ R[:, 0])
+    assert out[2] == a[0, 2]
+    assert float(out @ h) == pytest.approx(float(a[0] @ h), abs=1e-9)
+    before, after = float(a[0] @ n), float(out @ n)
+    assert before * after >= -1e-12 and abs(after) <= abs(before) + 1e-12  # to rounding
+    assert abs(before) - abs(after) <= max(refused, 0.0) + 1e-9
+    if refused <= 0.0 or float(v @ vd) <= 0.0:
+        assert np.array_equal(out, a[0])
+    else:
+        assert abs(after) == pytest.approx(max(0.0, abs(before) - refused), abs=1e-9)
