@@ -380,8 +380,7 @@ def _split(group: GroupState, obs: GroupObservation, params: MissionParams,
     patch = replace(group.pending.patch, holder=holder, t_found_s=float(t))
     hold = GroupState(group_id=holder, members=(holder,), phase=Phase.HOLD,
                       cancelled=group.cancelled, holding=patch)
-    margin = (params.holding_radius_m + patch.sigma_m if params.leave_margin_m is None
-              else params.leave_margin_m)
+    margin = params.leave_margin_for(patch.sigma_m)
     remaining = replace(
         group,
         members=tuple(m for m in group.members if m != holder),
@@ -445,7 +444,7 @@ def _holder(group: GroupState, obs: GroupObservation, params: MissionParams) -> 
     members = [m for m in group.members if present is None or m in present] or list(group.members)
     if group.requested_holder in members:
         return group.requested_holder
-    return members[-1] if params.holder_policy == "last" else members[0]
+    return params.policy_holder(tuple(members))
 
 
 def _release_heading(group: GroupState, patch: FoundPatch, obs: GroupObservation,

@@ -170,6 +170,15 @@ class MissionParams:
         width = max(y) - min(y) if y else 0.0
         return search_spacing_m(self.search_sigma_m, width)
 
+    def policy_holder(self, members: tuple[int, ...]) -> int:
+        """The UAV of `members` (formation order) that holder_policy leaves at a maximum."""
+        return members[-1] if self.holder_policy == "last" else members[0]
+
+    def leave_margin_for(self, sigma_m: float) -> float:
+        """How far past a found centre of width `sigma_m` the forced leg ends: leave_margin_m,
+        else r_d + sigma (companion.control.mission, release policy)."""
+        return self.holding_radius_m + sigma_m if self.leave_margin_m is None else self.leave_margin_m
+
     @classmethod
     def from_config(cls, mission_cfg: MissionConfig, guidance_cfg: GuidanceConfig, *,
                     dt_s: float | None = None, fit: FitSettings | None = None,
