@@ -146,8 +146,9 @@ class GuidanceSpec:
 @dataclass(frozen=True)
 class DurationSpec:
     travel_factor: float
-    """Flown path over the straight tour start -> nearest maximum -> nearest next one ...: the
-    allowance for searching and forming up."""
+    """Flown path over the straight line to the first maximum (forming up and turning in), and
+    the least flown path over the straight tour start -> nearest maximum -> nearest next one
+    ...; the way to each later maximum is the expanding square's (worlds.py, coverage.py)."""
     orbits_per_maximum: float
     """Holding orbits allowed per maximum beyond mission.converge_time (converging on the circle
     and the orbit the summary measures the holding radius on)."""

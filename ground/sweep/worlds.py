@@ -18,14 +18,27 @@ What is derived rather than drawn, and why:
   the highest peak with the same standard deviation f P (a lower peak P' reads with f P / P'
   relative Gaussian noise, f sqrt(P / P') counting noise). A counter has no noise only with an
   infinite volume: a draw of f = 0 with "counts" is drawn again.
-- The duration: the straight tour from the centre of the starts to the nearest maximum, then
-  on to the nearest maximum not yet visited, and so on, flown at V, times travel_factor
-  (searching), plus the time to form up (below), plus per
-  maximum mission.converge_time and orbits_per_maximum orbits (converging on the circle, then
-  the full orbit after the hand-off from which the summary measures the holding radius, and one
-  to spare), capped at max_s, rounded up to a whole second. In the paper's world (N = 3, a
-  patch 93 m from the starts) forming took 47 s and the hold came at 110 s: one orbit after it
-  needs 141 s, this rule gives 143 s.
+- The duration: the way the mission flies through the maxima (ground.sweep.coverage), at V,
+  plus the time to form up (below), plus per maximum mission.converge_time and
+  orbits_per_maximum orbits (converging on the circle, then the full orbit after the hand-off
+  from which the summary measures the holding radius, and one to spare), capped at max_s,
+  rounded up to a whole second. The way: to the nearest maximum straight, times
+  travel_factor (the starts lie 0.5-2.5 sigma from it and see its gradient; the factor allows
+  for forming up and turning in); to each later one what the searchers fly after the
+  hand-off, which does not know where it is: the forced leg, then the expanding square about
+  the found patch (tracks S = mission_params.search_spacing_m apart for the group left, legs
+  turning clockwise in the wind frame, the leader's turns pi L1 / 4 wide) until it passes
+  within the patch's visibility radius (where its density stands 5 readings' noise clear),
+  and the way in to the circle; the next one is the one the square passes first. Never less
+  than travel_factor times the straight tour from the centre of the starts to the nearest
+  maximum, then on to the nearest not yet visited (`tour_m`; the rule before). A square of
+  half-side R takes a path of about (2 R)^2 / S, so a patch at Chebyshev distance c from the
+  found one (in the square's axes) is passed after about (2 c)^2 / S (0.5-1.6 times that, by
+  where on its ring it lies and how far it is seen), (2 c)^2 / (S V) seconds. In seed 1's
+  world 2 (S = 217 m, V = 24.9 m/s) this way passed the next patch 30 s and 6 s after the
+  searchers first acquired it; the straight tour allowed 1205 s, and the fourth maximum was
+  held at 1221 s. In the paper's world (N = 3, a patch 93 m from the starts) forming took
+  47 s and the hold came at 110 s: one orbit after it needs 141 s, this rule gives 143 s.
 - Forming up: the larger of forming_orbits orbits and the way a follower may have to close
   (the starts' diameter plus the formation's largest slot distance) at the speed Eq. (40)
   closes it with: far from its slot the cone pulls with k_a r_a and the velocity feedback
@@ -39,15 +52,19 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 import tomli_w
 
 from cloudtrack.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from cloudtrack.sensor import SensorNoise
+from companion.control.frames import WindFrame
+from companion.control.params import ControlParams
+from ground.sweep.coverage import mission_path, turn_overshoot_m, visibility_radius_m
 from ground.sweep.formations import FORMATIONS
-from ground.sweep.spec import SweepSpec, SweepSpecError, smallest
+from ground.sweep.spec import DurationSpec, SweepSpec, SweepSpecError, smallest
 
 MAX_REDRAWS = 200
 """A spec whose worlds the scenario check refuses this many times in a row is an error."""
@@ -95,6 +112,9 @@ class WorldParams:
     start_distance_m: float
     """Centre of the starts to the first maximum, horizontal."""
     tour_m: float
+    """The straight nearest-neighbour tour from the centre of the starts through every maximum."""
+    path_m: float
+    """The way the duration allows for (module doc): travel_factor tour_m at least."""
     duration_s: float
 
 
@@ -119,11 +139,12 @@ class WorldDrawer:
         last_error: Exception | None = None
         for redraws in range(MAX_REDRAWS):
             try:
-                data, params = self._draw_once(rng, index, redraws)
-                parse_scenario(data)
+                data, params, centre_ned = self._draw_once(rng, index, redraws)
+                scenario = parse_scenario(data)
             except (ScenarioError, _Unplaceable) as exc:
                 last_error = exc
                 continue
+            data, params = self._with_duration(data, params, scenario, centre_ned)
             header = (f"# World {index} of sweep {self.spec.path.name} (seed "
                       f"{self.spec.seed if seed is None else seed}), drawn by ground.sweep from "
                       f"{self.spec.base.name}.\n")
@@ -133,7 +154,9 @@ class WorldDrawer:
                              f"refused, the last because {last_error}")
 
     def _draw_once(self, rng: np.random.Generator, index: int,
-                   redraws: int) -> tuple[dict, WorldParams]:
+                   redraws: int) -> tuple[dict, WorldParams, np.ndarray]:
+        """The world's scenario (its duration the base's until `_with_duration`), what was
+        drawn, and the centre of the starts (NED)."""
         s, base = self.spec, self.base
         n = int(s.uavs.n.draw(rng))
         formation = s.uavs.formation.draw(rng)
@@ -179,12 +202,10 @@ class WorldDrawer:
         seed = int(rng.integers(2**31 - 1))
 
         start_ned = np.column_stack([starts, np.full(n, -start_alt)])
-        tour = _tour_m(np.append(centre, -start_alt), maxima_ned)
-        closing_m = spread + float(np.linalg.norm(offsets, axis=1).max())
-        duration = self._duration_s(tour, m, V, r_d, closing_m)
+        centre_ned = np.append(centre, -start_alt)
 
         data = copy.deepcopy(self.base_data)
-        data["run"].update(duration_s=duration, seed=seed)
+        data["run"].update(seed=seed)
         data["wind"]["velocity_ned"] = _floats(wind)
         data["field"] = {"maximum": [
             {"position": _floats(p), "amplitude": _r(a), "sigma": _r(sg)}
@@ -207,9 +228,9 @@ class WorldDrawer:
             sample_volume=float(sensor.get("sample_volume", 0.0)),
             noise_fraction_of_peak=_fraction(noise_frac), holding_radius_m=_r(r_d), speed_mps=_r(V),
             v_min_mps=_r(v_min), v_max_mps=_r(v_max), L1_m=_r(L1), start_spread_m=_r(spread),
-            start_distance_m=_r(start_dist), tour_m=_r(tour), duration_s=duration,
+            start_distance_m=_r(start_dist), tour_m=math.nan, path_m=math.nan, duration_s=math.nan,
         )
-        return data, params
+        return data, params, centre_ned
 
     def _draw_n_maxima(self, rng: np.random.Generator, n_uav: int) -> int:
         for _ in range(PLACEMENT_TRIES):
@@ -250,20 +271,46 @@ class WorldDrawer:
                     return np.array(pts)
         raise _Unplaceable(f"{n} starts {min_apart_m:g} m apart do not fit in {2 * radius_m:g} m")
 
-    def _duration_s(self, tour_m: float, m: int, V: float, r_d: float, closing_m: float) -> float:
-        d = self.spec.duration
-        orbit_s = 2.0 * math.pi * r_d / V
-        t = (d.travel_factor * tour_m / V + forming_s(self.base, closing_m, d.forming_orbits * orbit_s)
-             + m * (self.base.mission.converge_time_s + d.orbits_per_maximum * orbit_s))
-        if d.max_s is not None:
-            t = min(t, d.max_s)
-        return float(math.ceil(t))
+    def _with_duration(self, data: dict, params: WorldParams, scenario: Scenario,
+                       centre_ned: np.ndarray) -> tuple[dict, WorldParams]:
+        """The world with its duration (module doc) and the way it allows for."""
+        closing_m = params.start_spread_m + float(
+            np.linalg.norm(scenario.formation.offsets_l_m, axis=1).max())
+        duration, tour_m, path_m = derive_duration(self.spec.duration, scenario, centre_ned,
+                                                   closing_m)
+        data["run"]["duration_s"] = duration
+        return data, replace(params, tour_m=_r(tour_m), path_m=_r(path_m), duration_s=duration)
 
 
-def forming_s(base: Scenario, closing_m: float, orbits_s: float) -> float:
+def derive_duration(d: DurationSpec, scenario: Scenario, centre_ned: np.ndarray,
+                    closing_m: float) -> tuple[float, float, float]:
+    """(duration s, straight tour m, path m) of a world (module doc) whose UAVs start about
+    `centre_ned` and close up to `closing_m` to form."""
+    wind = WindFrame.from_config(scenario.wind)
+    maxima, sensor = scenario.field.maxima, SensorNoise.from_config(scenario.sensor)
+    maxima_ned = np.array([mx.position_ned_m for mx in maxima], dtype=float)
+    ways = mission_path(
+        wind.pos_from_ned(centre_ned, 0.0), wind.pos_from_ned(maxima_ned, 0.0),
+        np.array([mx.sigma_m for mx in maxima], dtype=float),
+        np.array([visibility_radius_m(mx.amplitude, mx.sigma_m, sensor) for mx in maxima]),
+        ControlParams.from_scenario(scenario).mission, scenario.n_uav,
+        turn_overshoot_m(scenario.guidance.L1_m))
+    searched_m = d.travel_factor * ways[0].path_m + sum(w.path_m for w in ways[1:])
+    tour_m = _tour_m(centre_ned, maxima_ned)
+    path_m = max(d.travel_factor * tour_m, searched_m)
+    V, r_d = scenario.guidance.speed_mps, scenario.guidance.holding_radius_m
+    orbit_s = 2.0 * math.pi * r_d / V
+    t = (path_m / V + forming_s(scenario, closing_m, d.forming_orbits * orbit_s)
+         + len(maxima) * (scenario.mission.converge_time_s + d.orbits_per_maximum * orbit_s))
+    if d.max_s is not None:
+        t = min(t, d.max_s)
+    return float(math.ceil(t)), tour_m, path_m
+
+
+def forming_s(scenario: Scenario, closing_m: float, orbits_s: float) -> float:
     """Time allowed to form up (module doc): the larger of `orbits_s` and `closing_m` at
     Eq. (40)'s closing speed k_a r_a / xi."""
-    av = base.avoidance
+    av = scenario.avoidance
     return max(orbits_s, closing_m * av.xi / (av.k_a * av.r_a))
 
 

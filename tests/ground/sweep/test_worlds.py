@@ -107,7 +107,7 @@ def test_maxima_are_distinct_patches_spaced_by_their_width(worlds):
             assert d >= 2.5 * max(a.sigma_m, b.sigma_m) - 1e-2
 
 
-def test_the_duration_is_the_tour_at_V_plus_forming_convergence_and_orbits_per_maximum(worlds):
+def test_the_duration_is_the_missions_way_at_V_plus_forming_convergence_and_orbits_per_maximum(worlds):
     for w, sc in worlds:
         p = w.params
         orbit_s = 2.0 * math.pi * p.holding_radius_m / p.speed_mps
@@ -115,13 +115,20 @@ def test_the_duration_is_the_tour_at_V_plus_forming_convergence_and_orbits_per_m
         extent = max(np.linalg.norm(o) for o in sc.formation.offsets_l_m)
         av = sc.avoidance
         forming = max(1.0 * orbit_s, (p.start_spread_m + extent) * av.xi / (av.k_a * av.r_a))
-        expected = (1.5 * p.tour_m / p.speed_mps + forming
+        expected = (p.path_m / p.speed_mps + forming
                     + p.n_maxima * (sc.mission.converge_time_s + 3.0 * orbit_s))
         assert sc.run.duration_s == pytest.approx(math.ceil(expected), abs=1.0)
+        # never less than the straight tour x 1.5; just that with one maximum (no search)
+        assert p.path_m >= 1.5 * p.tour_m - 2e-3  # each rounded to the mm
+        if p.n_maxima == 1:
+            assert p.path_m == pytest.approx(1.5 * p.tour_m, abs=2e-3)
         # the tour is at least the way to the nearest maximum from the starts' centre
         centre = np.mean([u.start_position_ned_m for u in sc.uavs], axis=0)
         nearest = min(np.linalg.norm(m.position_ned_m - centre) for m in sc.field.maxima)
         assert p.tour_m >= nearest - 150.0
+    # the search after a hand-off is what sets most worlds of several maxima
+    several = [w.params for w, _ in worlds if w.params.n_maxima > 1]
+    assert sum(p.path_m > 1.5 * p.tour_m + 1.0 for p in several) > len(several) / 2
 
 
 def test_a_world_the_scenario_check_refuses_is_drawn_again_and_counted(tmp_path):
