@@ -12,8 +12,10 @@ where it began, the first from the centre, so a forced leg longer than L ends it
 turn `turn_overshoot_m` past its leg's end, and returns the path until the leader first passes
 within the patch's reach, `visibility_radius_m`: where its density stands
 group_gradient.PATCH_MIN_DENSITY_SNR = 5 standard deviations of a reading clear, the floor of
-the patch observer, which the free fit of three or more UAVs beats (seed 1's world 2, six and
-seven UAVs: acquired 186-264 m out where this gives 140-204 m).
+the patch observer. A pair follows that observer and acquired seed 1's world 3's last patch
+260 m out, where this gives 253 m; the free fit of three or more UAVs sees farther (worlds 2
+and 3 flown for 2500 s, groups of 3-7: acquired 151-316 m out where this gives 111-283 m, 1.1-1.4
+times as far), so the way is longer than theirs and the duration errs on the long side.
 
 In the square's axes (a along its first leg, b 90 deg clockwise) ring k's legs lie about k L
 from the centre, so the ring that passes a patch is the one at its Chebyshev distance
