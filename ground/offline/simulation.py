@@ -71,10 +71,14 @@ Progress = Callable[[float, tuple[mission.GroupState, ...], int], None]
 """progress(t_s, groups, n_found): called about once per sim-time percent."""
 
 
-def simulate(scenario: Any, progress: Progress | None = None, encoder: str | None = None) -> OfflineRun:
+def simulate(scenario: Any, progress: Progress | None = None, encoder: str | None = None,
+             end_after_last_hold_s: float | None = None) -> OfflineRun:
     """Fly `scenario` (cloudtrack.scenario.Scenario) for its run.duration_s. `encoder`: the rate
     encoder (one of companion.control.encoders.ENCODERS, the daemon's `--encoder`); default
-    the one the daemon picks for the scenario's airframe."""
+    the one the daemon picks for the scenario's airframe. `end_after_last_hold_s`: end the run
+    this long after the mission's M-th hold, M the scenario's number of maxima (the mission is
+    done; a sweep's worlds, ground.sweep.outcome), else at run.duration_s; what was flown until
+    then is exactly what the whole run flies until then."""
     params = ControlParams.from_scenario(scenario)
     model = airframe_model(scenario.vehicle.airframe, scenario.vehicle)
     rate_encoder = encoder_for(encoder or ENCODER_OF_AIRFRAME[scenario.vehicle.airframe],
@@ -118,8 +122,13 @@ def simulate(scenario: Any, progress: Progress | None = None, encoder: str | Non
     wall0 = time.perf_counter()
     report_every = max(1, n_steps // 100)
 
+    n_maxima = len(scenario.field.maxima)
     for k in range(n_steps):
         t = k * dt
+        if (end_after_last_hold_s is not None and 0 < n_maxima <= len(holders)
+                and t >= holders[n_maxima - 1].t_found_s + end_after_last_hold_s):
+            t_rec, pos_rec = t_rec[:k + 1], pos_rec[:k + 1]
+            break
         own = _own(state, rate_encoder)
         if window is not None:
             pos_w = wind.pos_from_ned(own.pos_ned_m, t)

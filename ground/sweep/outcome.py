@@ -7,6 +7,12 @@ result columns and a Fig. 4 record thinned to about 1 Hz for the worst runs' thu
 
 Success (issue 9): every maximum held by a distinct UAV (so M <= N) with the mean holding radius
 within RADIUS_TOLERANCE of r_d.
+
+A world's run ends MEASURED_ORBITS orbits after the hold of its M-th maximum (the mission is
+done), or at its duration: the summary measures a holder's radius from one full orbit after its
+hand-off, so the last holder settles for one orbit and is measured over the next. What was flown
+until then is what the whole duration flies until then (ground.offline.simulation.simulate);
+the separations, the filter's counts and the real-time factor are over the time flown.
 """
 
 from __future__ import annotations
@@ -29,6 +35,9 @@ if TYPE_CHECKING:  # the simulation is imported on the worker only
 
 RADIUS_TOLERANCE = 0.05
 """|mean holding radius - r_d| / r_d of a held maximum for the run to succeed."""
+MEASURED_ORBITS = 2
+"""Orbits of the holding circle (2 pi r_d / V) flown after the last hold before a run ends: the
+one the summary lets the holder settle in, and the one it measures."""
 THUMBNAIL_RATE_HZ = 1.0
 """Sample rate of the record kept for the thumbnails."""
 
@@ -91,7 +100,9 @@ def fly_world(world: int, toml_text: str, path: str) -> Outcome:
     wall0 = time.perf_counter()
     try:
         scenario = parse_scenario(tomllib.loads(toml_text), Path(path))
-        run = simulate(scenario)
+        g = scenario.guidance
+        run = simulate(scenario, end_after_last_hold_s=MEASURED_ORBITS * 2.0 * math.pi
+                       * g.holding_radius_m / g.speed_mps)
     except Exception as exc:  # a run that raises is a result of the sweep, not its end
         return failed_outcome(world, f"{type(exc).__name__}: {exc}", time.perf_counter() - wall0)
     return judge(world, run.record, time.perf_counter() - wall0, run)
