@@ -12,6 +12,7 @@ multiply-add), and Python's own float power.
   last bit for about one square in a thousand; glibc exports pow also as `powf64` (its
   _Float64 name), which LLVM does not know, so the call stays a call.
 - `fma`, `matmul3`: numpy's matmul of 3 x 3 matrices, bit for bit, inside a kernel.
+- `f64`: an array as a kernel's signature takes it.
 
 No I/O of its own (numba's cache aside), no clock.
 """
@@ -22,6 +23,7 @@ import ctypes.util
 
 import llvmlite.binding
 import numba
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
@@ -47,6 +49,13 @@ def _compiled(fn, signatures: tuple):
         return numba.njit(*signatures, cache=True)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
         return numba.njit(*signatures)(fn)
+
+
+def f64(x, dtype=np.float64) -> np.ndarray:
+    """x as a kernel's signature takes it: C-contiguous, writeable (a read-only array is
+    another type to numba), of dtype (float64 unless told)."""
+    a = np.ascontiguousarray(x, dtype=dtype)
+    return a if a.flags.writeable else a.copy()
 
 
 pow = types.ExternalFunction("powf64", types.float64(types.float64, types.float64))  # noqa: A001

@@ -3,8 +3,9 @@
 Every follower i is pulled to its desired trajectory by an attractive potential and pushed away
 from each other UAV j (an obstacle p_{o,j}) inside the obstacle's radius r_o. The controller of
 Eq. (40) returns the NED acceleration a_i of N followers with M obstacles each (arrays (N, M, 3)
-with a validity mask (N, M)): the pairs and the attraction in plain floats per follower, the
-repulsive sums of the close pairs vectorised.
+with a validity mask (N, M)), compiled (cloudtrack.jit: numpy's cost per call on (N, 3) arrays
+was most of its time) with the arithmetic of the vectorised potentials below, operation for
+operation, so that it computes the same doubles.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import math
 
 import numpy as np
 
+from cloudtrack.jit import f64, njit
 from cloudtrack.scenario import AvoidanceConfig
 from companion.control.formation import FormationTarget
 
@@ -89,12 +91,6 @@ def repulsive_hessian(d: np.ndarray, k_r: float, r_o: float) -> np.ndarray:
     return alpha[..., None, None] * d[..., :, None] * d[..., None, :] - beta[..., None, None] * np.eye(3)
 
 
-def _hessian_times(d: np.ndarray, w: np.ndarray, k_r: float, r_o: float) -> np.ndarray:
-    """nabla^2 P_r(d) w without forming the matrices; (..., 3), (..., 3) -> (..., 3)."""
-    alpha, beta = _hessian_coefficients(d, k_r, r_o)
-    return (alpha * np.einsum("...i,...i->...", d, w))[..., None] * d - beta[..., None] * w
-
-
 # --------------------------------------------------------------------------- controller
 
 
@@ -109,64 +105,99 @@ def control(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.nda
     (self, stale, unknown; their values may be anything, NaN included).
     xi_i = gains.xi outside every valid obstacle's r_o and 0 inside Omega_o (Eq. 42).
 
-    Plain floats follower by follower (numpy's cost per call on (N, 3) arrays was most of the
-    time), in the order of the vectorised form's contractions; the repulsive sums of the (few)
-    close pairs stay vectorised (`_repulsion`).
+    Compiled, follower by follower and pair by pair: Omega_o (`_omega_o`), the repulsive sums
+    of the (few) pairs within r_o (`_repulsion`), the attraction (`_eq40`).
     """
     g = gains
-    p, v = np.asarray(p, dtype=float), np.asarray(v, dtype=float)
+    p, v = f64(p), f64(v)
+    obs = f64(obs_p)
     n = p.shape[0]
-    pf, vf = p.reshape(n * 3).tolist(), v.reshape(n * 3).tolist()
-    pd, vd, ad = (np.asarray(x, dtype=float).reshape(n * 3).tolist()
-                  for x in (target.pos_ned_m, target.vel_ned_mps, target.acc_ned_mps2))
-    obs = np.asarray(obs_p, dtype=float)
-    m = obs.shape[1]
-    of, valid = obs.reshape(n * m * 3).tolist(), np.asarray(obs_valid, dtype=bool).reshape(n * m).tolist()
-    r_o2 = g.r_o**2
-    xi = [g.xi] * n
+    xi = np.empty(n)
+    valid = f64(obs_valid, np.bool_)
+    close = _omega_o(p, obs, valid, g.r_o**2, g.xi, xi)
+    a_d = f64(target.acc_ned_mps2)
+    v_d = f64(target.vel_ned_mps)
+    acc = a_d
+    if close:
+        repulsion = np.zeros((n, 3))
+        _repulsion(p, v, v_d, a_d, obs, f64(obs_v), f64(obs_a), valid, g.k, g.k_r, g.r_o,
+                   repulsion)
+        acc = a_d - repulsion
+    out = np.empty((n, 3))
+    _eq40(p, v, f64(target.pos_ned_m), v_d, acc, xi, g.k_a, g.r_a, out)
+    return out
+
+
+@njit("b1(f8[:, ::1], f8[:, :, ::1], b1[:, ::1], f8, f8, f8[::1])")
+def _omega_o(P, OBS, VALID, r_o2, xi_gain, xi):  # pragma: no cover (compiled)
+    """Eq. (42): xi[i] = 0 for a follower within r_o of a valid obstacle (|d| <= r_o: in
+    Omega_o), else xi_gain; whether any valid pair is strictly inside r_o (where the repulsive
+    terms are not 0). |d|^2 in the order of the contraction of `_norm`."""
     close = False
-    for i in range(n):
-        x, y, z = pf[3 * i:3 * i + 3]
-        for k in range(3 * m * i, 3 * m * (i + 1), 3):
-            if valid[k // 3]:
-                dx, dy, dz = x - of[k], y - of[k + 1], z - of[k + 2]
-                d2 = (dx * dx + dz * dz) + dy * dy  # the order of the contraction
-                if d2 <= r_o2:  # in Omega_o: Eq. (42)
+    for i in range(P.shape[0]):
+        xi[i] = xi_gain
+        x, y, z = P[i, 0], P[i, 1], P[i, 2]
+        for j in range(OBS.shape[1]):
+            if VALID[i, j]:
+                dx, dy, dz = x - OBS[i, j, 0], y - OBS[i, j, 1], z - OBS[i, j, 2]
+                d2 = (dx * dx + dz * dz) + dy * dy
+                if d2 <= r_o2:
                     xi[i] = 0.0
                     close = close or d2 < r_o2
-    acc = ad
-    if close:
-        d_all = p[:, None, :] - obs  # p_i - p_o,j, (N, M, 3)
-        dist2 = np.einsum("nmi,nmi->nm", d_all, d_all)
-        pairs = np.asarray(obs_valid, dtype=bool) & (dist2 < r_o2)
-        a_d = np.asarray(target.acc_ned_mps2, dtype=float)
-        acc = (a_d - _repulsion(pairs, d_all, v, np.asarray(target.vel_ned_mps, dtype=float), a_d,
-                                obs_v, obs_a, g)).reshape(n * 3).tolist()
-    out = []
-    for i in range(n):  # Eq. (40) with the attractive gradient of Eq. (36), as generalised above
-        e0, e1, e2 = pf[3 * i] - pd[3 * i], pf[3 * i + 1] - pd[3 * i + 1], pf[3 * i + 2] - pd[3 * i + 2]
+    return close
+
+
+@njit("void(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1], f8, f8, f8[:, ::1])")
+def _eq40(P, V, PD, VD, ACC, XI, k_a, r_a, out):  # pragma: no cover (compiled)
+    """Eq. (40) with the attractive gradient of Eq. (36), as generalised above: a_d (less the
+    repulsive sums: ACC) - xi (v - v_d) - k_a e min(1, r_a / |e|)."""
+    for i in range(P.shape[0]):
+        e0, e1, e2 = P[i, 0] - PD[i, 0], P[i, 1] - PD[i, 1], P[i, 2] - PD[i, 2]
         norm = math.sqrt((e0 * e0 + e2 * e2) + e1 * e1)
-        pull = g.r_a / (norm if not g.r_a > norm else g.r_a)  # r_a / r_a = 1 inside
-        for c, e in zip(range(3 * i, 3 * i + 3), (e0, e1, e2)):
-            out.append((acc[c] - xi[i] * (vf[c] - vd[c])) - g.k_a * e * pull)
-    return np.array(out, dtype=float).reshape(n, 3)
+        pull = r_a / (norm if not r_a > norm else r_a)  # r_a / r_a = 1 inside
+        out[i, 0] = (ACC[i, 0] - XI[i] * (V[i, 0] - VD[i, 0])) - k_a * e0 * pull
+        out[i, 1] = (ACC[i, 1] - XI[i] * (V[i, 1] - VD[i, 1])) - k_a * e1 * pull
+        out[i, 2] = (ACC[i, 2] - XI[i] * (V[i, 2] - VD[i, 2])) - k_a * e2 * pull
 
 
-def _repulsion(close: np.ndarray, d_all: np.ndarray, v: np.ndarray, v_d: np.ndarray,
-               a_d: np.ndarray, obs_v: np.ndarray, obs_a: np.ndarray,
-               g: AvoidanceConfig) -> np.ndarray:
-    """The sums over j of Eq. (40)'s repulsive terms, (N, 3). Only the (few) close pairs are
-    evaluated: every repulsive term is zero outside r_o."""
-    i, j = np.nonzero(close)
-    d = d_all[i, j]
-    o_v, o_a = np.asarray(obs_v, dtype=float)[i, j], np.asarray(obs_a, dtype=float)[i, j]
-    grad_r = repulsive_gradient(d, g.k_r, g.r_o)
-    dv_d = v_d[i] - o_v  # v_d,i - v_o,j
-    hess_term = _hessian_times(d, v[i] - o_v, g.k_r, g.r_o) * np.einsum("ki,ki->k", dv_d, dv_d)[:, None]
-    coupling = grad_r * np.einsum("ki,ki->k", dv_d, a_d[i] - o_a)[:, None]
-    repulsion = np.zeros_like(v)
-    np.add.at(repulsion, i, g.k * hess_term + 2.0 * g.k * coupling + grad_r)
-    return repulsion
+@njit("void(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], "
+      "f8[:, :, ::1], b1[:, ::1], f8, f8, f8, f8[:, ::1])")
+def _repulsion(P, V, VD, AD, OBS, OV, OA, VALID, k, k_r, r_o, out):  # pragma: no cover (compiled)
+    """Into out (zeros, (N, 3)): the sums over j of Eq. (40)'s repulsive terms,
+    k nabla^2 P_r (v_i - v_o,j) |v_d,i - v_o,j|^2 + 2 k nabla P_r (v_d,i - v_o,j) . (a_d,i - a_o,j)
+    + nabla P_r, with d = p_i - p_o,j, over the valid pairs within r_o (every term is zero
+    outside). Eq. (37)'s gradient and (A.1)'s Hessian times a vector as `repulsive_gradient`
+    and `_hessian_coefficients` compute them, operation for operation (|d| clamped to
+    MIN_DISTANCE_M, x ** 3, 5, 6 as libm's pow, the 3-vectors' dot products in the order of
+    `_norm`'s contraction)."""
+    r_o2 = r_o * r_o
+    for i in range(P.shape[0]):
+        for j in range(OBS.shape[1]):
+            if not VALID[i, j]:
+                continue
+            d0, d1, d2 = P[i, 0] - OBS[i, j, 0], P[i, 1] - OBS[i, j, 1], P[i, 2] - OBS[i, j, 2]
+            dd = (d0 * d0 + d2 * d2) + d1 * d1
+            if not dd < r_o2:
+                continue
+            norm = math.sqrt(dd)
+            norm = norm if not norm < MIN_DISTANCE_M else MIN_DISTANCE_M
+            inside = norm < r_o
+            f = 1.0 / norm - 1.0 / r_o if inside else 0.0
+            n3 = pow(norm, 3.0)
+            grad = -k_r * f / n3  # nabla P_r = grad d (Eq. 37)
+            alpha = k_r * (1.0 / pow(norm, 6.0) + 3.0 * f / pow(norm, 5.0)) if inside else 0.0
+            beta = k_r * f / n3  # (A.1): alpha d d^T - beta I
+            w0, w1, w2 = V[i, 0] - OV[i, j, 0], V[i, 1] - OV[i, j, 1], V[i, 2] - OV[i, j, 2]
+            u0, u1, u2 = VD[i, 0] - OV[i, j, 0], VD[i, 1] - OV[i, j, 1], VD[i, 2] - OV[i, j, 2]
+            b0, b1, b2 = AD[i, 0] - OA[i, j, 0], AD[i, 1] - OA[i, j, 1], AD[i, 2] - OA[i, j, 2]
+            dw = alpha * ((d0 * w0 + d2 * w2) + d1 * w1)
+            uu = (u0 * u0 + u2 * u2) + u1 * u1
+            ub = (u0 * b0 + u2 * b2) + u1 * b1
+            h0, h1, h2 = (dw * d0 - beta * w0) * uu, (dw * d1 - beta * w1) * uu, (dw * d2 - beta * w2) * uu
+            g0, g1, g2 = grad * d0, grad * d1, grad * d2
+            out[i, 0] += k * h0 + 2.0 * k * (g0 * ub) + g0
+            out[i, 1] += k * h1 + 2.0 * k * (g1 * ub) + g1
+            out[i, 2] += k * h2 + 2.0 * k * (g2 * ub) + g2
 
 
 def neighbours_all_pairs(p: np.ndarray, v: np.ndarray,
@@ -198,17 +229,24 @@ def min_pairwise_distance(p: np.ndarray) -> float:
 
 def closest_pair(p: np.ndarray) -> tuple[float, int, int]:
     """The smallest distance between any two of the positions p (N, 3), m, and their rows
-    i < j (the first such pair; inf, -1, -1 for N < 2; NaN if a position is). Plain floats:
-    the simulation asks at every physics step, for a few UAVs."""
-    rows = np.asarray(p, dtype=float).reshape(-1, 3).tolist()
+    i < j (the first such pair; inf, -1, -1 for N < 2; NaN if a position is). Compiled
+    (`_closest_pair`): the simulation asks at every physics step, for a few UAVs."""
+    d2, i, j = _closest_pair(f64(np.asarray(p, dtype=float).reshape(-1, 3)))
+    return math.sqrt(d2), i, j
+
+
+@njit("Tuple((f8, i8, i8))(f8[:, ::1])")
+def _closest_pair(P):  # pragma: no cover (compiled)
+    """`closest_pair`'s squared distance and rows, |d|^2 in the order of `_norm`'s contraction;
+    at the first NaN distance, NaN and that pair."""
     best, bi, bj = math.inf, -1, -1
-    for i, (x, y, z) in enumerate(rows):
-        for j in range(i + 1, len(rows)):
-            u, v, w = rows[j]
-            dx, dy, dz = x - u, y - v, z - w
-            d2 = (dx * dx + dz * dz) + dy * dy  # the order of _norm's contraction
+    for i in range(P.shape[0]):
+        x, y, z = P[i, 0], P[i, 1], P[i, 2]
+        for j in range(i + 1, P.shape[0]):
+            dx, dy, dz = x - P[j, 0], y - P[j, 1], z - P[j, 2]
+            d2 = (dx * dx + dz * dz) + dy * dy
             if d2 < best:
                 best, bi, bj = d2, i, j
             elif d2 != d2:
                 return math.nan, i, j
-    return math.sqrt(best), bi, bj
+    return best, bi, bj

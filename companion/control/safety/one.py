@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cloudtrack.jit import njit, pow
+from cloudtrack.jit import f64, njit, pow
 from companion.control.allocation import speed_floor_mps2, without_refused_brake
 from companion.control.safety.params import SafetyParams
 
@@ -52,13 +52,6 @@ class Screen:
     """The pair's threshold (filter._threshold) from its distance less its reach, m."""
 
 
-def _f64(x, dtype=np.float64) -> np.ndarray:
-    """x as the kernels' signatures take it: C-contiguous, writeable (a read-only array is
-    another type to numba), of dtype."""
-    a = np.ascontiguousarray(x, dtype=dtype)
-    return a if a.flags.writeable else a.copy()
-
-
 def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, nb_p: np.ndarray,
            nb_v: np.ndarray, nb_a: np.ndarray, valid: np.ndarray, reach: np.ndarray,
            prm: SafetyParams, dt_s: float) -> Screen:
@@ -78,13 +71,13 @@ def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, n
     whose line minus that minus its reach clears the threshold (by more than a micron) is
     cleared: exactly, not only in the limit (the own path's first period at constant a0 is
     within |a0| dt^2 / 2 of the line, which the same bound covers)."""
-    valid = _f64(valid, np.bool_)
+    valid = f64(valid, np.bool_)
     n, m = valid.shape
     flags = np.zeros((2, n), dtype=np.bool_)  # any_near, any_check
     near, check = np.zeros((n, m), dtype=np.bool_), np.zeros((n, m), dtype=np.bool_)
     dist, thr = np.empty((n, m)), np.empty((n, m))
-    _screen(_f64(p), _f64(v), _f64(speed), _f64(a_own), _f64(nb_p), _f64(nb_v), _f64(nb_a), valid,
-            _f64(reach), prm.reach_gate_m, prm.min_separation_m + prm.margin_m, prm.v_min_mps,
+    _screen(f64(p), f64(v), f64(speed), f64(a_own), f64(nb_p), f64(nb_v), f64(nb_a), valid,
+            f64(reach), prm.reach_gate_m, prm.min_separation_m + prm.margin_m, prm.v_min_mps,
             prm.v_max_mps, prm.floor_tau_s, dt_s, dt_s + prm.horizon_s, flags, near, check, dist,
             thr)
     return Screen(flags[0], flags[1].tolist(), near, check, dist, thr)
@@ -238,7 +231,7 @@ def path(p: np.ndarray, v: np.ndarray, a: np.ndarray, times_s: np.ndarray,
          prm: SafetyParams) -> np.ndarray:
     """prediction.motion for one path, compiled: the positions (T, 3) at the times (T,)."""
     out = np.empty((len(times_s), 3))
-    _path(_f64(p), _f64(v), _f64(a), _f64(times_s), prm.v_min_mps, prm.v_max_mps,
+    _path(f64(p), f64(v), f64(a), f64(times_s), prm.v_min_mps, prm.v_max_mps,
           prm.floor_tau_s, out)
     return out
 
@@ -287,7 +280,7 @@ def _path(p, v, a, times, v_min, v_max, tau, out):  # pragma: no cover (compiled
 
 def chord_min(a: np.ndarray, b: np.ndarray) -> float:
     """prediction.chord_min_distance of the relative path b - a (same samples, (K + 1, 3))."""
-    return _chord_min(_f64(a), _f64(b))
+    return _chord_min(f64(a), f64(b))
 
 
 @njit("f8(f8[:, :], f8[:, :])")
@@ -313,8 +306,8 @@ def held(rows: list[int], p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb_p: np
     closest_m and closest_nb (N,) at the rows: the smallest predicted separation less reach
     and its neighbour's index."""
     ok = np.empty(len(rows), dtype=np.bool_)
-    _held(np.array(rows, dtype=np.int64), _f64(p), _f64(v), _f64(a0), _f64(nb_p), _f64(nb_v),
-          _f64(nb_a), _f64(reach), sc.check, sc.threshold_m, _f64(times_s), prm.v_min_mps,
+    _held(np.array(rows, dtype=np.int64), f64(p), f64(v), f64(a0), f64(nb_p), f64(nb_v),
+          f64(nb_a), f64(reach), sc.check, sc.threshold_m, f64(times_s), prm.v_min_mps,
           prm.v_max_mps, prm.floor_tau_s, ok, closest_m, closest_nb)
     return ok.tolist()
 
