@@ -13,6 +13,8 @@ multiply-add), and Python's own float power.
   _Float64 name), which LLVM does not know, so the call stays a call.
 - `fma`, `matmul3`: numpy's matmul of 3 x 3 matrices, bit for bit, inside a kernel.
 - `f64`: an array as a kernel's signature takes it.
+- `py_min`, `py_max`: Python's min / max of two floats; `hypot`: Python's math.hypot of two
+  (CPython's own vector_norm, not libm's hypot, which differs in the last bit).
 
 No I/O of its own (numba's cache aside), no clock.
 """
@@ -20,6 +22,7 @@ No I/O of its own (numba's cache aside), no clock.
 from __future__ import annotations
 
 import ctypes.util
+import math
 
 import llvmlite.binding
 import numba
@@ -62,6 +65,18 @@ pow = types.ExternalFunction("powf64", types.float64(types.float64, types.float6
 """libm's pow(x, y) inside a kernel: Python's float x ** y, bit for bit (module docstring)."""
 
 
+@njit("f8(f8, f8)")
+def py_min(a, b):  # pragma: no cover (compiled)
+    """Python's min(a, b): a unless b compares smaller (so NaN stays where Python left it)."""
+    return b if b < a else a
+
+
+@njit("f8(f8, f8)")
+def py_max(a, b):  # pragma: no cover (compiled)
+    """Python's max(a, b): a unless b compares larger."""
+    return b if b > a else a
+
+
 @intrinsic
 def fma(typingctx, x, y, z):
     """x * y + z rounded once (LLVM's fma: the FMA instruction where the CPU has one, else
@@ -76,6 +91,59 @@ def fma(typingctx, x, y, z):
                                  for a, t in zip(args, signature.args)])
 
     return sig, codegen
+
+
+_TWO_TO_MINUS_1024 = 2.0**-1024
+
+
+@njit("f8(f8, f8)")
+def hypot(x, y):  # pragma: no cover (compiled)
+    """Python's math.hypot(x, y), bit for bit: CPython 3.11's vector_norm (Modules/mathmodule.c)
+    for two coordinates. Scaled by a power of two to the largest's exponent (lossless),
+    the squares and their sum are carried as double-length numbers (dl_mul: the product and its
+    exact error, fma(x, x, -x * x); dl_fast_sum: Dekker's), the square root of their rounded
+    sum then corrected by one Newton step on the residual csum - h^2 (tests/test_jit.py checks
+    it against math.hypot)."""
+    a, b = abs(x), abs(y)
+    big = 0.0
+    if a > big:
+        big = a
+    if b > big:
+        big = b
+    if math.isinf(big):
+        return big
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    if big == 0.0:
+        return big
+    if big < _TWO_TO_MINUS_1024:  # frexp's exponent < -1023: ldexp(1, -e) would overflow,
+        csum, frac = 1.0, 0.0  # so CPython 3.11 divides by the largest, summing lossily
+        for v in (a, b):
+            v = v / big
+            v = v * v
+            s = csum + v
+            frac += (csum - s) + v
+            csum = s
+        return big * math.sqrt(csum - 1.0 + frac)
+    scale = math.ldexp(1.0, -math.frexp(big)[1])
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for v in (a, b):
+        v = v * scale
+        hi = v * v
+        lo = fma(v, v, -hi)
+        s = csum + hi
+        frac1 += lo
+        frac2 += (csum - s) + hi
+        csum = s
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi = -h * h
+    lo = fma(-h, h, -hi)
+    s = csum + hi
+    frac1 += lo
+    frac2 += (csum - s) + hi
+    csum = s
+    h += (csum - 1.0 + (frac1 + frac2)) / (2.0 * h)
+    return h / scale
 
 
 @njit("void(f8[:, :], f8[:, :], f8[:, :])")

@@ -58,9 +58,10 @@ V and R_v^n are the airspeed's (companion.control.tick.OwnState): the model of E
 is the motion through the air mass (Section 2.2), whose constant wind leaves the acceleration
 a^n unchanged, and [v_min, v_max] are airspeed limits (FW_AIRSPD_MIN / FW_AIRSPD_MAX).
 
-Both laws take N followers in plain floats, follower by follower (numpy's per-call cost on
-(N, 3) arrays was most of the vectorised functions' time): `body_rate_commands` and, for one
-follower (a daemon's tick), `body_rate_command_one` share `_body_rate`. The commanded
+Eq. (34) takes N followers follower by follower, compiled (cloudtrack.jit, with the arithmetic
+of the plain floats it was written in; numpy's per-call cost on (N, 3) arrays was most of the
+vectorised functions' time): `body_rate_commands` and, for one follower (a daemon's tick),
+`body_rate_command_one` share `_body_rate`. The commanded
 acceleration is here twice, `commanded_acceleration` (N followers, in the order of the
 contraction the offline simulation's recorded runs were flown with) and
 `commanded_acceleration_one` (the daemon's); they differ by rounding only, and
@@ -75,6 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cloudtrack.geometry import GRAVITY_MPS2
+from cloudtrack.jit import f64, njit, py_max, py_min
 from cloudtrack.scenario import VehicleConfig
 
 
@@ -111,22 +113,29 @@ def body_rate_commands(R_vn: np.ndarray, speed: np.ndarray, a_ned: np.ndarray,
     R_vn (N, 3, 3) velocity frame -> NED, speed (N,) m/s, a_ned (N, 3) m/s^2; dt_s is the step
     over which the command is held (for the speed clip); `limits`: the vehicle's v_min, v_max and
     omega_max (and the speed floor's lag, `speed_floor_tau_s`); speed_tau_s the speed loop's
-    time constant 1 / k_p (the underspeed priority, module docstring). Follower by follower in
-    plain floats (`_body_rate`).
+    time constant 1 / k_p (the underspeed priority, module docstring). Follower by follower,
+    compiled (`_body_rate`).
     """
-    R = np.asarray(R_vn, dtype=float)
-    n = R.shape[0]
-    Rf = R.reshape(n * 9).tolist()
-    af = np.asarray(a_ned, dtype=float).reshape(n * 3).tolist()
-    Vf = np.asarray(speed, dtype=float).reshape(n).tolist()
-    vdot, rates = [], []
-    for i in range(n):
-        vd, q, r = _body_rate(Rf[9 * i:9 * i + 9], Vf[i], af[3 * i:3 * i + 3], limits, dt_s,
-                              speed_tau_s)
-        vdot.append(vd)
-        rates.extend((0.0, q, r))
-    return BodyRateCommand(vdot_mps2=np.array(vdot, dtype=float),
-                           rates_rps=np.array(rates, dtype=float).reshape(n, 3))
+    V = f64(speed).reshape(-1)
+    n = V.shape[0]
+    _positive(V)
+    vdot, rates = np.empty(n), np.zeros((n, 3))
+    c = _constants(limits, dt_s, speed_tau_s)
+    _body_rates(f64(R_vn).reshape(n, 3, 3), V, f64(a_ned).reshape(n, 3), c, vdot, rates)
+    return BodyRateCommand(vdot_mps2=vdot, rates_rps=rates)
+
+
+def _positive(speed: np.ndarray) -> None:
+    if np.any(speed <= 0.0):
+        raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {speed[speed <= 0.0][0]}")
+
+
+def _constants(limits: VehicleConfig, dt_s: float, speed_tau_s: float) -> tuple:
+    """What `_body_rate` reads, in its order: v_min, v_max, omega_max, k_D, the speed floor's
+    tau, dt, gamma_max (rad), the speed loop's tau."""
+    return (float(limits.v_min_mps), float(limits.v_max_mps), float(limits.omega_max_rps),
+            float(limits.drag_coeff_per_m), speed_floor_tau_s(limits, dt_s), float(dt_s),
+            math.radians(limits.flight_path_max_deg), float(speed_tau_s))
 
 
 def commanded_acceleration(R_vn: np.ndarray, speed: np.ndarray, command: BodyRateCommand) -> np.ndarray:
@@ -148,37 +157,6 @@ def commanded_acceleration(R_vn: np.ndarray, speed: np.ndarray, command: BodyRat
     return np.array(out, dtype=float).reshape(n, 3)
 
 
-def _body_rate(R: list[float], speed: float, a: list[float], limits: VehicleConfig,
-               dt_s: float, speed_tau_s: float) -> tuple[float, float, float]:
-    """Eq. (34) with Section 4's limits for one follower in plain floats: R_v^n's 9 entries row
-    by row, V m/s, a^n (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    an, ae, ad = a
-    if speed <= 0.0:
-        raise ValueError(f"B is singular unless V > 0 (Eq. 33), got V = {speed}")
-    ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
-    ay = r01 * an + r11 * ae + r21 * ad
-    az = r02 * an + r12 * ae + r22 * ad
-    lo = speed_floor_mps2(limits.v_min_mps, speed, speed_floor_tau_s(limits, dt_s))
-    hi = (limits.v_max_mps - speed) / dt_s
-    vdot = min(max(ax, lo), hi)
-    slowest = max(lo, -limits.drag_coeff_per_m * speed * speed)  # module docstring
-    ay, az, _ = without_refused_brake(r00, r01, r02, r10, r11, r12, ax, ay, az, slowest)
-    q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
-    scale = min(1.0, limits.omega_max_rps / max(math.sqrt(q * q + r * r), 1e-300))
-    q, r = q * scale, r * scale
-    if r22 > 0.0:  # the flight path's limits (module docstring; an inverted frame is Eq. 34's)
-        g_max = math.radians(limits.flight_path_max_deg)
-        rate = limits.omega_max_rps / g_max  # omega_max at level, 0 at the limit
-        top = g_max
-        if speed < limits.v_min_mps:  # underspeed: the climb yields to speed
-            sin_u = min(1.0, (limits.v_min_mps - speed) / (GRAVITY_MPS2 * speed_tau_s))
-            top = max(-g_max, -math.asin(sin_u))
-        q = min(max(q, _q_to_path(r20, r21, r22, r, -g_max, rate)),
-                _q_to_path(r20, r21, r22, r, top, rate))
-    return vdot, q, r
-
-
 def speed_floor_tau_s(limits: VehicleConfig, dt_s: float) -> float:
     """The speed floor's time constant tau (module docstring): e times the airframe's speed lag
     L (`[vehicle] speed_lag`), the fastest first-order approach a loop delayed by L follows
@@ -187,6 +165,7 @@ def speed_floor_tau_s(limits: VehicleConfig, dt_s: float) -> float:
     return max(math.e * float(limits.speed_lag_s), dt_s)
 
 
+@njit("f8(f8, f8, f8)")
 def speed_floor_mps2(v_min_mps: float, speed_mps: float, tau_s: float) -> float:
     """The slowest dV/dt asked of a plane at V: (v_min - V) / tau (`speed_floor_tau_s`),
     V coming down to v_min, or up to it from below, as exp(-t / tau). The one rule of the
@@ -195,6 +174,7 @@ def speed_floor_mps2(v_min_mps: float, speed_mps: float, tau_s: float) -> float:
     return (v_min_mps - speed_mps) / tau_s
 
 
+@njit("Tuple((f8, f8, b1))(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)")
 def without_refused_brake(r00: float, r01: float, r02: float, r10: float, r11: float, r12: float,
                           ax: float, ay: float, az: float,
                           slowest: float) -> tuple[float, float, bool]:
@@ -208,15 +188,52 @@ def without_refused_brake(r00: float, r01: float, r02: float, r10: float, r11: f
     return ay, az, False
 
 
+@njit("f8(f8, f8, f8, f8, f8, f8)")
 def _q_to_path(r20: float, r21: float, r22: float, r: float, gamma_target: float,
                rate_per_s: float) -> float:
     """The q with gamma_dot = k (gamma_target - gamma), k = rate_per_s (module docstring).
     x_v turns as [0, r, -q] in its frame, so d(sin gamma)/dt = q R_22 - r R_21 (R_v^n's bottom
     row; a velocity frame rolled about x, as the kinematic model's, has R_21 != 0), for
     R_22 > 0."""
-    sin_g = min(1.0, max(-1.0, -r20))  # x_v's down component is -sin(gamma)
+    sin_g = py_min(1.0, py_max(-1.0, -r20))  # x_v's down component is -sin(gamma)
     gamma, cos_g = math.asin(sin_g), math.sqrt(1.0 - sin_g * sin_g)
     return (cos_g * rate_per_s * (gamma_target - gamma) + r * r21) / r22
+
+
+@njit("Tuple((f8, f8, f8))(f8[:, ::1], f8, f8, f8, f8, UniTuple(f8, 8))")
+def _body_rate(R, speed, an, ae, ad, c):  # pragma: no cover (compiled)
+    """Eq. (34) with Section 4's limits for one follower: R_v^n (3, 3), V m/s > 0, a^n m/s^2,
+    c `_constants` -> (Vdot m/s^2, q, r rad/s), p = 0."""
+    v_min, v_max, omega_max, drag, floor_tau, dt_s, g_max, speed_tau_s = c
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
+    ax = r00 * an + r10 * ae + r20 * ad  # a^v = R_n^v a (Eq. 34)
+    ay = r01 * an + r11 * ae + r21 * ad
+    az = r02 * an + r12 * ae + r22 * ad
+    lo = speed_floor_mps2(v_min, speed, floor_tau)
+    hi = (v_max - speed) / dt_s
+    vdot = py_min(py_max(ax, lo), hi)
+    slowest = py_max(lo, -drag * speed * speed)  # module docstring
+    ay, az, _ = without_refused_brake(r00, r01, r02, r10, r11, r12, ax, ay, az, slowest)
+    q, r = -az / speed, ay / speed  # u^v = B^-1 a^v (Eq. 33-34)
+    scale = py_min(1.0, omega_max / py_max(math.sqrt(q * q + r * r), 1e-300))
+    q, r = q * scale, r * scale
+    if r22 > 0.0:  # the flight path's limits (module docstring; an inverted frame is Eq. 34's)
+        rate = omega_max / g_max  # omega_max at level, 0 at the limit
+        top = g_max
+        if speed < v_min:  # underspeed: the climb yields to speed
+            sin_u = py_min(1.0, (v_min - speed) / (GRAVITY_MPS2 * speed_tau_s))
+            top = py_max(-g_max, -math.asin(sin_u))
+        q = py_min(py_max(q, _q_to_path(r20, r21, r22, r, -g_max, rate)),
+                   _q_to_path(r20, r21, r22, r, top, rate))
+    return vdot, q, r
+
+
+@njit("void(f8[:, :, ::1], f8[::1], f8[:, ::1], UniTuple(f8, 8), f8[::1], f8[:, ::1])")
+def _body_rates(R, V, A, c, vdot, rates):  # pragma: no cover (compiled)
+    for i in range(V.shape[0]):
+        vdot[i], rates[i, 1], rates[i, 2] = _body_rate(R[i], V[i], A[i, 0], A[i, 1], A[i, 2], c)
 
 
 def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
@@ -224,8 +241,11 @@ def body_rate_command_one(R_vn: np.ndarray, speed_mps: float, a_ned: np.ndarray,
                           speed_tau_s: float) -> tuple[float, float, float]:
     """`body_rate_commands` for one follower (a daemon's tick): R_vn (3, 3), speed m/s,
     a_ned (3,) m/s^2 -> (Vdot m/s^2, q, r rad/s), p = 0."""
-    return _body_rate(R_vn.reshape(9).tolist(), float(speed_mps), a_ned.tolist(), limits, dt_s,
-                      speed_tau_s)
+    speed = float(speed_mps)
+    _positive(np.array([speed]))
+    an, ae, ad = np.asarray(a_ned, dtype=float).tolist()
+    return _body_rate(f64(R_vn).reshape(3, 3), speed, an, ae, ad,
+                      _constants(limits, dt_s, speed_tau_s))
 
 
 def commanded_acceleration_one(R_vn: np.ndarray, speed_mps: float, vdot_mps2: float, q_rps: float,

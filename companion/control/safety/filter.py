@@ -106,9 +106,7 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     # steps 1-2 per follower, compiled (companion.control.safety.one): the gate, the cheap
     # bound (pairs it clears cannot fail the check of the nominal command, so only the others
     # are predicted) and the nominal command held
-    sl, al = np.asarray(speed_mps, dtype=float).tolist(), np.asarray(a_nom, dtype=float).tolist()
-    Rl = np.asarray(R_vn, dtype=float).tolist()
-    a_own = [one.own_accel_bound(a, s, prm, R) for a, s, R in zip(al, sl, Rl)]
+    a_own, a_limited = one.limits(R_vn, speed_mps, a_nom, prm)
     sc = one.screen(p, v, speed_mps, a_own, obstacles.pos_ned_m, obstacles.vel_ned_mps,
                     obstacles.acc_ned_mps2, valid, reach, prm, dt_s)
     rows = [i for i in range(n) if ring_rows[i] or sc.any_check[i]]
@@ -116,7 +114,7 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     if not rows:
         none = np.zeros(n, dtype=bool)
         return SafetyResult(a_nom, none, none, closest, closest_nb)
-    a0_rows = np.array([one.limited(Rl[i], sl[i], al[i], prm) for i in rows])
+    a0_rows = a_limited[rows]
     pending = [k for k, i in enumerate(rows) if ring_rows[i]]
     unheld = [k for k, i in enumerate(rows) if not ring_rows[i]]
     if unheld:

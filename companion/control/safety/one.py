@@ -1,6 +1,7 @@
 """The safety filter's accept check of each follower, compiled (companion.control.safety,
-steps 1-2 up to the nominal command held): the gate, the cheap bound that clears a pair without
-predicting it, Eq. (34)'s limits on the nominal command, and the prediction of that command
+steps 1-2 up to the nominal command held): Eq. (34)'s limits on the nominal command and a
+bound on what they leave of it (`limits`), the gate, the cheap bound that clears a pair without
+predicting it (`screen`), and the prediction of that command
 held against the pairs the bound does not clear.
 
 Why compiled scalar loops. This runs at every tick of every daemon, for one follower and at
@@ -13,11 +14,10 @@ with numba (`cloudtrack.jit`), one call per step for all the followers. The cand
 
 The compiled code does the arithmetic of the plain-float Python it replaced, operation for
 operation (the offline reference runs stay bit-identical): Python's min / max of two floats
-(`_min`, `_max`: the first unless the second compares smaller / larger, so NaN stays where
+(jit.py_min, py_max: the first unless the second compares smaller / larger, so NaN stays where
 Python left it), `x ** 2` as libm's pow (jit.pow: Python's float power; LLVM would make
-x * x of it, which differs in the last bit about once in a thousand), no fused multiply-add
-(numba's default). What uses math.hypot (`own_accel_bound`, `limited`) stays in Python: its
-hypot is CPython's own, not libm's.
+x * x of it, which differs in the last bit about once in a thousand), math.hypot as CPython's
+own (jit.hypot, not libm's), no fused multiply-add (numba's default).
 
 No I/O, no clock.
 """
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cloudtrack.jit import f64, njit, pow
+from cloudtrack.jit import f64, hypot, njit, pow, py_max, py_min
 from companion.control.allocation import speed_floor_mps2, without_refused_brake
 from companion.control.safety.params import SafetyParams
 
@@ -83,18 +83,6 @@ def screen(p: np.ndarray, v: np.ndarray, speed: np.ndarray, a_own: np.ndarray, n
     return Screen(flags[0], flags[1].tolist(), near, check, dist, thr)
 
 
-@njit
-def _min(a: float, b: float) -> float:
-    """Python's min(a, b)."""
-    return b if b < a else a
-
-
-@njit
-def _max(a: float, b: float) -> float:
-    """Python's max(a, b)."""
-    return b if b > a else a
-
-
 @njit("void(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
       "b1[:, ::1], f8[:, ::1], f8, f8, f8, f8, f8, f8, f8, b1[:, ::1], b1[:, ::1], b1[:, ::1], "
       "f8[:, ::1], f8[:, ::1])")
@@ -120,12 +108,12 @@ def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_min
             continue
         flags[0, i] = True
         for j in range(m):
-            thr[i, j] = _min(d_s_margin, dist[i, j] - REACH[i, j])
+            thr[i, j] = py_min(d_s_margin, dist[i, j] - REACH[i, j])
         a_own = A_OWN[i]
         vx, vy, vz = V[i, 0], V[i, 1], V[i, 2]
         Vn = math.sqrt(vx * vx + vy * vy + vz * vz)
-        slowest = _max(_min(S[i], Vn) - a_own * dt_s, 1e-9)  # |v| over the period
-        own = a_own * _max(1.0, v_max / slowest)
+        slowest = py_max(py_min(S[i], Vn) - a_own * dt_s, 1e-9)  # |v| over the period
+        own = a_own * py_max(1.0, v_max / slowest)
         for j in range(m):
             if not near[i, j]:
                 continue
@@ -133,16 +121,26 @@ def _screen(P, V, S, A_OWN, NBP, NBV, NBA, VALID, REACH, gate, d_s_margin, v_min
             wx, wy, wz = NBV[i, j, 0], NBV[i, j, 1], NBV[i, j, 2]
             ux, uy, uz = wx - vx, wy - vy, wz - vz
             uu = ux * ux + uy * uy + uz * uz
-            t = _min(_max((rx * ux + ry * uy + rz * uz) / -_max(uu, 1e-300), 0.0), t_end)
+            t = py_min(py_max((rx * ux + ry * uy + rz * uz) / -py_max(uu, 1e-300), 0.0), t_end)
             dx, dy, dz = rx + t * ux, ry + t * uy, rz + t * uz
             Vj = math.sqrt(wx * wx + wy * wy + wz * wz)
             bx, by, bz = NBA[i, j, 0], NBA[i, j, 1], NBA[i, j, 2]
-            floor = _max((v_min - Vj) / tau, 0.0) if tau > 0.0 else 0.0  # below v_min
-            nb = ((math.sqrt(bx * bx + by * by + bz * bz) + floor) * _max(1.0, v_max / Vj)
+            floor = py_max((v_min - Vj) / tau, 0.0) if tau > 0.0 else 0.0  # below v_min
+            nb = ((math.sqrt(bx * bx + by * by + bz * bz) + floor) * py_max(1.0, v_max / Vj)
                   if Vj > 1e-9 else 0.0)  # at rest: stays put
             slack = math.sqrt(dx * dx + dy * dy + dz * dz) - (own + nb) * bend - REACH[i, j] - thr[i, j]
             check[i, j] = not slack > 1e-6  # NaN: not cleared
             flags[1, i] = flags[1, i] or check[i, j]
+
+
+def limits(R_vn: np.ndarray, speed: np.ndarray, a: np.ndarray,
+           prm: SafetyParams) -> tuple[np.ndarray, np.ndarray]:
+    """For N followers, R_vn (N, 3, 3), speed (N,), a (N, 3): (`own_accel_bound` (N,),
+    `limited` (N, 3)) of each, compiled (`_limits`)."""
+    n = len(speed)
+    bound, lim = np.empty(n), np.empty((n, 3))
+    _limits(f64(R_vn), f64(speed), f64(a), _constants(prm), bound, lim)
+    return bound, lim
 
 
 def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams, R_vn: list) -> float:
@@ -151,15 +149,17 @@ def own_accel_bound(a_nom: list, speed: float, prm: SafetyParams, R_vn: list) ->
     most |a_nom| plus how far the dV/dt interval lies from 0 (above its top speed full
     throttle still decelerates, below v_min the floor accelerates); where the brake's correction or the flight path's room changes
     the perpendicular part (`path_room`: it may move it away from 0, the path at or beyond its
-    limit), |limited| itself (the velocity frame is orthonormal)."""
-    drag = prm.drag_coeff_per_m * speed * speed
-    push = prm.thrust_accel_mps2 - drag
-    cap = math.hypot(max(drag, abs(push)), prm.omega_max_rps * speed)
-    vdot, y, z, moved = _limited_frame(R_vn, speed, a_nom, prm)
-    if moved:
-        return math.sqrt(vdot * vdot + y * y + z * z) * (1.0 + 1e-12)  # its rounding in NED
-    off = max(-push, _slowest(speed, prm) if prm.floor_tau_s > 0.0 else 0.0, 0.0)
-    return min(math.sqrt(a_nom[0] ** 2 + a_nom[1] ** 2 + a_nom[2] ** 2) + off, cap)
+    limit), |limited| itself (the velocity frame is orthonormal). One follower of `limits`."""
+    return float(limits(np.array([R_vn]), np.array([speed]), np.array([a_nom]), prm)[0][0])
+
+
+def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]:
+    """The acceleration Eq. (34) with the Section 4 limits makes of `a` (a brake beyond the
+    slowest dV/dt flown taken out along the heading, as the allocation does; rates scaled to
+    omega_max, dV/dt to what the airframe can do at its speed, the vertical part within the
+    flight path's room over the horizon, `path_room`, and the rate limit); R_vn the velocity
+    frame's 3 x 3 (rows: NED), a and the result NED 3-lists. One follower of `limits`."""
+    return limits(np.array([R_vn]), np.array([speed]), np.array([a]), prm)[1][0].tolist()
 
 
 def path_room(R_vn: list, speed: float, a_y: float, prm: SafetyParams) -> tuple[float, float]:
@@ -174,57 +174,84 @@ def path_room(R_vn: list, speed: float, a_y: float, prm: SafetyParams) -> tuple[
     -a_up <= V (sin gamma_max - max(-sin gamma_0, 0)) / T keep it inside. a_perp's down
     component is R_21 a_y + R_22 a_z (the x axis is along v)."""
     r20, r21, r22 = R_vn[2]
+    return _path_room(float(r20), float(r21), float(r22), float(speed), float(a_y),
+                      _constants(prm))
+
+
+def _constants(prm: SafetyParams) -> tuple:
+    """The limits' constants as the kernels take them (`_LIMITS`)."""
+    return tuple(float(getattr(prm, name)) for name in _LIMITS)
+
+
+_LIMITS = ("drag_coeff_per_m", "thrust_accel_mps2", "omega_max_rps", "v_min_mps", "speed_tau_s",
+           "floor_tau_s", "horizon_s", "sin_path_max")
+"""The SafetyParams the limits read, in the order the kernels unpack them."""
+
+
+@njit("UniTuple(f8, 2)(f8, f8, f8, f8, f8, UniTuple(f8, 8))")
+def _path_room(r20, r21, r22, speed, a_y, c):  # pragma: no cover (compiled)
+    """`path_room` from R_vn's bottom row."""
+    horizon, sin_path_max = c[6], c[7]
     if r22 <= 0.0:
         return -math.inf, math.inf
-    k = speed / prm.horizon_s
-    up = k * (prm.sin_path_max - max(-r20, 0.0))  # sin gamma_0 = -R_20
-    down = k * (prm.sin_path_max - max(r20, 0.0))
+    k = speed / horizon
+    up = k * (sin_path_max - py_max(-r20, 0.0))  # sin gamma_0 = -R_20
+    down = k * (sin_path_max - py_max(r20, 0.0))
     return (-up - r21 * a_y) / r22, (down - r21 * a_y) / r22
 
 
-def limited(R_vn: list, speed: float, a: list, prm: SafetyParams) -> list[float]:
-    """The acceleration Eq. (34) with the Section 4 limits makes of `a` (a brake beyond the
-    slowest dV/dt flown taken out along the heading, as the allocation does; rates scaled to
-    omega_max, dV/dt to what the airframe can do at its speed, the vertical part within the
-    flight path's room over the horizon, `path_room`, and the rate limit); R_vn the velocity
-    frame's 3 x 3 (rows: NED), a and the result NED 3-lists."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn
-    vdot, y, z, _ = _limited_frame(R_vn, speed, a, prm)
-    return [r00 * vdot + r01 * y + r02 * z, r10 * vdot + r11 * y + r12 * z,
-            r20 * vdot + r21 * y + r22 * z]
-
-
-def _slowest(speed: float, prm: SafetyParams) -> float:
+@njit("f8(f8, UniTuple(f8, 8))")
+def _slowest(speed, c):  # pragma: no cover (compiled)
     """The slowest dV/dt the allocation flies at this speed: its floor (allocation.
     speed_floor_mps2) or the drag's with the throttle closed, whichever is the faster."""
-    brake = -prm.drag_coeff_per_m * speed * speed
-    if prm.speed_tau_s <= 0.0:
+    drag_c, _, _, v_min, speed_tau, _, _, _ = c
+    brake = -drag_c * speed * speed
+    if speed_tau <= 0.0:
         return brake
-    return max(speed_floor_mps2(prm.v_min_mps, speed, prm.speed_tau_s), brake)
+    return py_max(speed_floor_mps2(v_min, speed, speed_tau), brake)
 
 
-def _limited_frame(R_vn: list, speed: float, a: list,
-                   prm: SafetyParams) -> tuple[float, float, float, bool]:
+@njit("Tuple((f8, f8, f8, b1))(f8[:, ::1], f8, f8, f8, f8, UniTuple(f8, 8))")
+def _limited_frame(R, speed, ax, ay, az, c):  # pragma: no cover (compiled)
     """`limited` in the velocity frame: (dV/dt, a_y, a_z, whether the brake's correction or the
     path's room changed a_y or a_z)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_vn
-    ax, ay, az = a
+    drag_c, thrust, omega, _, _, floor_tau, _, _ = c
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
     a_v0 = r00 * ax + r10 * ay + r20 * az  # R^T a
     a_v1 = r01 * ax + r11 * ay + r21 * az
     a_v2 = r02 * ax + r12 * ay + r22 * az
-    brake = prm.drag_coeff_per_m * speed * speed
-    slowest = _slowest(speed, prm)
+    brake = drag_c * speed * speed
+    slowest = _slowest(speed, c)
     # the brake the path cannot fly is not flown as a turn (allocation.py)
     a_v1, a_v2, braked = without_refused_brake(r00, r01, r02, r10, r11, r12, a_v0, a_v1, a_v2, slowest)
-    scale = min(1.0, prm.omega_max_rps * speed / max(math.hypot(a_v1, a_v2), 1e-300))
-    vdot = min(max(a_v0, slowest if prm.floor_tau_s > 0.0 else -brake),
-               prm.thrust_accel_mps2 - brake)
+    scale = py_min(1.0, omega * speed / py_max(hypot(a_v1, a_v2), 1e-300))
+    vdot = py_min(py_max(a_v0, slowest if floor_tau > 0.0 else -brake), thrust - brake)
     y, z = a_v1 * scale, a_v2 * scale
-    lo, hi = path_room(R_vn, speed, y, prm)
+    lo, hi = _path_room(r20, r21, r22, speed, y, c)
     if lo <= z <= hi:  # unchanged, bit for bit, where the path has room
         return vdot, y, z, braked
-    room = math.sqrt(max((prm.omega_max_rps * speed) ** 2 - y * y, 0.0))
-    return vdot, y, min(max(min(max(z, lo), hi), -room), room), True
+    room = math.sqrt(py_max(pow(omega * speed, 2.0) - y * y, 0.0))
+    return vdot, y, py_min(py_max(py_min(py_max(z, lo), hi), -room), room), True
+
+
+@njit("void(f8[:, :, ::1], f8[::1], f8[:, ::1], UniTuple(f8, 8), f8[::1], f8[:, ::1])")
+def _limits(R, S, A, c, bound, lim):  # pragma: no cover (compiled)
+    drag_c, thrust, omega, _, _, floor_tau, _, _ = c
+    for i in range(S.shape[0]):
+        speed, ax, ay, az = S[i], A[i, 0], A[i, 1], A[i, 2]
+        vdot, y, z, moved = _limited_frame(R[i], speed, ax, ay, az, c)
+        for row in range(3):  # `limited`: R_vn [vdot, y, z]
+            lim[i, row] = R[i, row, 0] * vdot + R[i, row, 1] * y + R[i, row, 2] * z
+        if moved:  # `own_accel_bound`
+            bound[i] = math.sqrt(vdot * vdot + y * y + z * z) * (1.0 + 1e-12)  # its rounding in NED
+            continue
+        drag = drag_c * speed * speed
+        push = thrust - drag
+        cap = hypot(py_max(drag, abs(push)), omega * speed)
+        off = py_max(py_max(-push, _slowest(speed, c) if floor_tau > 0.0 else 0.0), 0.0)
+        bound[i] = py_min(math.sqrt(pow(ax, 2.0) + pow(ay, 2.0) + pow(az, 2.0)) + off, cap)
 
 
 def path(p: np.ndarray, v: np.ndarray, a: np.ndarray, times_s: np.ndarray,
@@ -254,21 +281,21 @@ def _speed(V, a, t, v_min, tau):  # pragma: no cover (compiled)
 def _path(p, v, a, times, v_min, v_max, tau, out):  # pragma: no cover (compiled)
     vx, vy, vz = v[0], v[1], v[2]
     Vn = math.sqrt(vx * vx + vy * vy + vz * vz)
-    Vs = _max(Vn, 1e-9)
+    Vs = py_max(Vn, 1e-9)
     ex, ey, ez = vx / Vs, vy / Vs, vz / Vs
     a_t = a[0] * ex + a[1] * ey + a[2] * ez
     qx, qy, qz = a[0] - a_t * ex, a[1] - a_t * ey, a[2] - a_t * ez
     lat = math.sqrt(qx * qx + qy * qy + qz * qz)
-    ls = _max(lat, 1e-12)
+    ls = py_max(lat, 1e-12)
     qx, qy, qz = qx / ls, qy / ls, qz / ls
     rate = lat / Vs
-    lo, hi = _min(Vn, v_min), _max(Vn, v_max)
+    lo, hi = py_min(Vn, v_min), py_max(Vn, v_max)
     x, y, z = p[0], p[1], p[2]
     out[0, 0], out[0, 1], out[0, 2] = x, y, z
     t_prev = ux = uy = uz = 0.0
     for k in range(len(times)):
         t = times[k]
-        s = _min(_max(_speed(Vn, a_t, t, v_min, tau), lo), hi)
+        s = py_min(py_max(_speed(Vn, a_t, t, v_min, tau), lo), hi)
         c, sn = s * math.cos(rate * t), s * math.sin(rate * t)
         wx, wy, wz = c * ex + sn * qx, c * ey + sn * qy, c * ez + sn * qz
         if k > 0:
@@ -291,9 +318,9 @@ def _chord_min(a, b):  # pragma: no cover (compiled)
         q0, q1, q2 = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1], b[k, 2] - a[k, 2]
         ux, uy, uz = q0 - r0, q1 - r1, q2 - r2
         uu = ux * ux + uy * uy + uz * uz
-        s = _min(_max((r0 * ux + r1 * uy + r2 * uz) / -_max(uu, 1e-300), 0.0), 1.0)
+        s = py_min(py_max((r0 * ux + r1 * uy + r2 * uz) / -py_max(uu, 1e-300), 0.0), 1.0)
         dx, dy, dz = r0 + s * ux, r1 + s * uy, r2 + s * uz
-        best = _min(best, dx * dx + dy * dy + dz * dz)
+        best = py_min(best, dx * dx + dy * dy + dz * dz)
     return math.sqrt(best)
 
 
