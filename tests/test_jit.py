@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cloudtrack.jit import matmul3, njit, pow
+import math
+
+from cloudtrack.jit import hypot, matmul3, njit, pow
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,6 +56,26 @@ def test_matmul3_is_numpys_matmul_of_3x3_bit_for_bit():
         matmul3(a[i], b[i], got[i])
     # Then every entry is the same double (numpy's OpenBLAS rounds each k-step once, as fma)
     assert np.array_equal(got.view(np.int64), (a @ b).view(np.int64))
+
+
+def test_hypot_in_a_kernel_is_pythons_math_hypot_bit_for_bit():
+    # Given 200 000 seeded pairs of every magnitude an acceleration has, one of each pair up to
+    # 1e8 times the other, and some subnormal pairs, zeros, infinities and NaNs
+    rng = np.random.default_rng(6)
+    x = rng.normal(0.0, 1.0, 200_000) * rng.choice([1e-3, 1.0, 30.0, 1e3], 200_000)
+    y = x * rng.normal(0.0, 1.0, 200_000) * rng.choice([1e-8, 1e-2, 1.0, 1e2], 200_000)
+    x[:2000] *= 1e-308
+    y[:2000] *= 1e-308
+    edge = [(0.0, 0.0), (-0.0, 3.0), (math.inf, math.nan), (math.nan, 1.0), (-math.inf, 2.0),
+            (5e-324, 5e-324), (1e308, 1e308)]
+    pairs = list(zip(x.tolist(), y.tolist())) + edge
+    # When each is taken by jit.hypot and by math.hypot
+    got = np.array([hypot(a, b) for a, b in pairs])
+    python = np.array([math.hypot(a, b) for a, b in pairs])
+    # Then every result is the same double, which libm's hypot (numpy's) does not give: it
+    # rounds a few of them the other way (the reason jit.hypot exists)
+    assert np.array_equal(got.view(np.int64), python.view(np.int64))
+    assert np.count_nonzero(np.hypot(x, y) != python[:len(x)]) > 0
 
 
 def test_a_second_process_loads_the_kernels_from_the_cache():
