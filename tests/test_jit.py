@@ -79,12 +79,15 @@ def test_hypot_in_a_kernel_is_pythons_math_hypot_bit_for_bit():
 
 
 def test_a_second_process_loads_the_kernels_from_the_cache():
-    # Given a process that has imported the safety filter's and the vehicle model's kernels
+    # Given a process that has imported the safety filter's, the vehicle model's, Eq. (40)'s
+    # and Eq. (34)'s kernels
     # (compiled at import for their signatures: cloudtrack.jit.njit)
-    code = ("from companion.control.safety import one\n"
+    code = ("from companion.control import allocation, avoidance\n"
+            "from companion.control.safety import one\n"
             "from sitl import vehicle_model as vm\n"
-            "fs = (one._screen, one._held, one._path, one._chord_min, vm._step, vm._clip_one,\n"
-            "      vm._expm_one, vm._reorthonormalise_one)\n"
+            "fs = (one._screen, one._held, one._path, one._chord_min, one._limits, vm._step,\n"
+            "      vm._clip_one, vm._expm_one, vm._reorthonormalise_one, avoidance._repulsion,\n"
+            "      avoidance._eq40, allocation._body_rates)\n"
             "print(sum(sum(f.stats.cache_hits.values()) for f in fs),\n"
             "      sum(sum(f.stats.cache_misses.values()) for f in fs))\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -94,4 +97,4 @@ def test_a_second_process_loads_the_kernels_from_the_cache():
     # When a second process imports them
     hits, misses = map(int, run().stdout.split()[-2:])
     # Then every one comes from the disk cache, none from the compiler
-    assert (hits, misses) == (8, 0)
+    assert (hits, misses) == (12, 0)
