@@ -141,20 +141,23 @@ def _constants(limits: VehicleConfig, dt_s: float, speed_tau_s: float) -> tuple:
 def commanded_acceleration(R_vn: np.ndarray, speed: np.ndarray, command: BodyRateCommand) -> np.ndarray:
     """The NED acceleration the limited command asks of the vehicle, R_v^n B u^v (Eq. 32),
     (N, 3) m/s^2: what a follower should tell its neighbours it is doing (the raw Eq. (40)
-    output can be far beyond what the airframe delivers). Plain floats, in the order of
-    numpy's three-operand contraction sum_jk (R_ij B_jk) u_k that this was first written as."""
-    R = np.asarray(R_vn, dtype=float)
-    n = R.shape[0]
-    Rf = R.reshape(n * 9).tolist()
-    Vf = np.asarray(speed, dtype=float).reshape(n).tolist()
-    vdot = np.asarray(command.vdot_mps2, dtype=float).reshape(n).tolist()
-    rates = np.asarray(command.rates_rps, dtype=float).reshape(n * 3).tolist()
-    out = []
-    for i in range(n):
-        V, vd, q, r = Vf[i], vdot[i], rates[3 * i + 1], rates[3 * i + 2]
-        for row in range(9 * i, 9 * i + 9, 3):  # B u^v = [Vdot, V r, -V q] (Eq. 33)
-            out.append((0.0 + Rf[row] * vd + (Rf[row + 1] * V) * r) + (Rf[row + 2] * -V) * q)
-    return np.array(out, dtype=float).reshape(n, 3)
+    output can be far beyond what the airframe delivers). Compiled (`_commanded`), in the
+    order of numpy's three-operand contraction sum_jk (R_ij B_jk) u_k that this was first
+    written as."""
+    V = f64(speed).reshape(-1)
+    n = V.shape[0]
+    out = np.empty((n, 3))
+    _commanded(f64(R_vn).reshape(n, 3, 3), V, f64(command.vdot_mps2).reshape(n),
+               f64(command.rates_rps).reshape(n, 3), out)
+    return out
+
+
+@njit("void(f8[:, :, ::1], f8[::1], f8[::1], f8[:, ::1], f8[:, ::1])")
+def _commanded(R, V, VDOT, RATES, out):  # pragma: no cover (compiled)
+    for i in range(V.shape[0]):
+        v, vd, q, r = V[i], VDOT[i], RATES[i, 1], RATES[i, 2]
+        for row in range(3):  # B u^v = [Vdot, V r, -V q] (Eq. 33)
+            out[i, row] = (0.0 + R[i, row, 0] * vd + (R[i, row, 1] * v) * r) + (R[i, row, 2] * -v) * q
 
 
 def speed_floor_tau_s(limits: VehicleConfig, dt_s: float) -> float:
