@@ -25,7 +25,6 @@ from companion.control.safety.candidates import (
 )
 from companion.control.safety.params import Rings, SafetyParams, SafetyResult
 from companion.control.safety.prediction import (
-    chord_min_distance,
     horizon_times,
     motion,
     ring_distance,
@@ -62,7 +61,7 @@ def _slacks(p: np.ndarray, v: np.ndarray, acc: np.ndarray, world: _World,
     shape = acc.shape
     own = motion(np.broadcast_to(p[:, None], shape), np.broadcast_to(v[:, None], shape), acc,
                  horizon_times(prm), prm)  # (n, C, K+1, 3)
-    sep = chord_min_distance(own[:, :, None] - world.nb_paths) - world.reach  # (n, C, M)
+    sep = one.chord_min_pairs(own, world.nb_paths[:, 0]) - world.reach  # (n, C, M)
     pair = (sep - world.pair_thr).min(axis=-1, initial=np.inf)
     floor = np.minimum(world.pair_thr, prm.min_separation_m)  # -inf entries stay ignored
     hard = (sep - floor).min(axis=-1, initial=np.inf)

@@ -310,8 +310,20 @@ def chord_min(a: np.ndarray, b: np.ndarray) -> float:
     return _chord_min(f64(a), f64(b))
 
 
+def chord_min_pairs(own: np.ndarray, nb: np.ndarray) -> np.ndarray:
+    """prediction.chord_min_distance(own[:, :, None] - nb[:, None]) of own paths (n, C, K + 1, 3)
+    against the neighbours' (n, M, K + 1, 3), (n, C, M), the same doubles (`_chord_min` takes
+    the same differences in the same order), without the (n, C, M, K + 1, 3) array between."""
+    own, nb = f64(own), f64(nb)
+    out = np.empty(own.shape[:2] + nb.shape[1:2])
+    _chord_min_pairs(own, nb, out)
+    return out
+
+
 @njit("f8(f8[:, :], f8[:, :])")
 def _chord_min(a, b):  # pragma: no cover (compiled)
+    """The smallest |b - a| over the chords, as chord_min_distance computes it (its dot
+    products' order, numpy's maximum / minimum, NaN anywhere: NaN)."""
     best = math.inf
     for k in range(1, len(a)):
         r0, r1, r2 = b[k - 1, 0] - a[k - 1, 0], b[k - 1, 1] - a[k - 1, 1], b[k - 1, 2] - a[k - 1, 2]
@@ -320,8 +332,18 @@ def _chord_min(a, b):  # pragma: no cover (compiled)
         uu = ux * ux + uy * uy + uz * uz
         s = py_min(py_max((r0 * ux + r1 * uy + r2 * uz) / -py_max(uu, 1e-300), 0.0), 1.0)
         dx, dy, dz = r0 + s * ux, r1 + s * uy, r2 + s * uz
-        best = py_min(best, dx * dx + dy * dy + dz * dz)
+        dd = dx * dx + dy * dy + dz * dz
+        if dd < best or dd != dd:  # NaN stays
+            best = dd
     return math.sqrt(best)
+
+
+@njit("void(f8[:, :, :, ::1], f8[:, :, :, ::1], f8[:, :, ::1])")
+def _chord_min_pairs(own, nb, out):  # pragma: no cover (compiled)
+    for i in range(own.shape[0]):
+        for c in range(own.shape[1]):
+            for m in range(nb.shape[1]):
+                out[i, c, m] = _chord_min(nb[i, m], own[i, c])
 
 
 def held(rows: list[int], p: np.ndarray, v: np.ndarray, a0: np.ndarray, nb_p: np.ndarray,
