@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from cloudtrack.jit import f64, njit
+from cloudtrack.jit import f64, njit, pow
 from cloudtrack.scenario import AvoidanceConfig
 from companion.control.formation import FormationTarget
 
@@ -170,7 +170,7 @@ def _repulsion(P, V, VD, AD, OBS, OV, OA, VALID, k, k_r, r_o, out):  # pragma: n
     and `_hessian_coefficients` compute them, operation for operation (|d| clamped to
     MIN_DISTANCE_M, x ** 3, 5, 6 as libm's pow, the 3-vectors' dot products in the order of
     `_norm`'s contraction)."""
-    r_o2 = r_o * r_o
+    r_o2 = pow(r_o, 2.0)  # r_o ** 2, as the pairs were chosen (`control`)
     for i in range(P.shape[0]):
         for j in range(OBS.shape[1]):
             if not VALID[i, j]:
