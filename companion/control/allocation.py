@@ -134,7 +134,7 @@ def _constants(limits: VehicleConfig, dt_s: float, speed_tau_s: float) -> tuple:
     """What `_body_rate` reads, in its order: v_min, v_max, omega_max, k_D, the speed floor's
     tau, dt, gamma_max (rad), the speed loop's tau."""
     return (float(limits.v_min_mps), float(limits.v_max_mps), float(limits.omega_max_rps),
-            float(limits.drag_coeff_per_m), speed_floor_tau_s(limits, dt_s), float(dt_s),
+            float(limits.drag_coeff_per_m), float(speed_floor_tau_s(limits, dt_s)), float(dt_s),
             math.radians(limits.flight_path_max_deg), float(speed_tau_s))
 
 

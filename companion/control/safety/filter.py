@@ -102,9 +102,10 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
                      & (ring_distance(p[:, None], c_now, rings.radius_m)
                         < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
         ring_rows = ring_near.any(axis=1).tolist()
-    # steps 1-2 per follower, compiled (companion.control.safety.one): the gate, the cheap
-    # bound (pairs it clears cannot fail the check of the nominal command, so only the others
-    # are predicted) and the nominal command held
+    # steps 1-2 per follower, compiled (companion.control.safety.one): Eq. (34)'s limits on
+    # the nominal command and the bound on what they leave of it, the gate, the cheap bound
+    # (pairs it clears cannot fail the check of the nominal command, so only the others are
+    # predicted) and the nominal command held
     a_own, a_limited = one.limits(R_vn, speed_mps, a_nom, prm)
     sc = one.screen(p, v, speed_mps, a_own, obstacles.pos_ned_m, obstacles.vel_ned_mps,
                     obstacles.acc_ned_mps2, valid, reach, prm, dt_s)
