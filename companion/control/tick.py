@@ -224,13 +224,14 @@ def holding_rings(uav_ids: Sequence[int], groups: Sequence[mission.GroupState],
     centres = params.wind.pos_to_ned(np.array([g.holding.center_w_m for g in held]), t_s)
     group_of = {m: g for g in groups for m in g.members}
     tol_m = params.mission.converge_tol_m
+    # whether a group cancelled the patch a holder holds: once per group and holder, not per UAV
+    released = {(id(g), id(h)): any(
+        float(np.linalg.norm(np.asarray(p.center_w_m) - h.holding.center_w_m)) <= tol_m
+        for p in g.cancelled) for g in groups for h in held}
 
     def binds(u: int, h: mission.GroupState) -> bool:
         own = group_of.get(u)
-        released = own is not None and any(
-            float(np.linalg.norm(np.asarray(p.center_w_m) - h.holding.center_w_m)) <= tol_m
-            for p in own.cancelled)
-        return u not in h.members and not released
+        return u not in h.members and not (own is not None and released[(id(own), id(h))])
 
     valid = np.array([[binds(int(u), g) for g in held] for u in ids], dtype=bool)
     shape = (len(ids), len(held))
