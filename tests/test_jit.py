@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cloudtrack.jit import matmul3, njit, pow
+import math
+
+from cloudtrack.jit import hypot, matmul3, njit, pow
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,13 +58,36 @@ def test_matmul3_is_numpys_matmul_of_3x3_bit_for_bit():
     assert np.array_equal(got.view(np.int64), (a @ b).view(np.int64))
 
 
+def test_hypot_in_a_kernel_is_pythons_math_hypot_bit_for_bit():
+    # Given 200 000 seeded pairs of every magnitude an acceleration has, one of each pair up to
+    # 1e8 times the other, and some subnormal pairs, zeros, infinities and NaNs
+    rng = np.random.default_rng(6)
+    x = rng.normal(0.0, 1.0, 200_000) * rng.choice([1e-3, 1.0, 30.0, 1e3], 200_000)
+    y = x * rng.normal(0.0, 1.0, 200_000) * rng.choice([1e-8, 1e-2, 1.0, 1e2], 200_000)
+    x[:2000] *= 1e-308
+    y[:2000] *= 1e-308
+    edge = [(0.0, 0.0), (-0.0, 3.0), (math.inf, math.nan), (math.nan, 1.0), (-math.inf, 2.0),
+            (5e-324, 5e-324), (1e308, 1e308)]
+    pairs = list(zip(x.tolist(), y.tolist())) + edge
+    # When each is taken by jit.hypot and by math.hypot
+    got = np.array([hypot(a, b) for a, b in pairs])
+    python = np.array([math.hypot(a, b) for a, b in pairs])
+    # Then every result is the same double, which libm's hypot (numpy's) does not give: it
+    # rounds a few of them the other way (the reason jit.hypot exists)
+    assert np.array_equal(got.view(np.int64), python.view(np.int64))
+    assert np.count_nonzero(np.hypot(x, y) != python[:len(x)]) > 0
+
+
 def test_a_second_process_loads_the_kernels_from_the_cache():
-    # Given a process that has imported the safety filter's and the vehicle model's kernels
+    # Given a process that has imported the safety filter's, the vehicle model's, Eq. (40)'s
+    # and Eq. (34)'s kernels
     # (compiled at import for their signatures: cloudtrack.jit.njit)
-    code = ("from companion.control.safety import one\n"
+    code = ("from companion.control import allocation, avoidance\n"
+            "from companion.control.safety import one\n"
             "from sitl import vehicle_model as vm\n"
-            "fs = (one._screen, one._held, one._path, one._chord_min, vm._step, vm._clip_one,\n"
-            "      vm._expm_one, vm._reorthonormalise_one)\n"
+            "fs = (one._screen, one._held, one._path, one._chord_min, one._limits, vm._step,\n"
+            "      vm._clip_one, vm._expm_one, vm._reorthonormalise_one, avoidance._repulsion,\n"
+            "      avoidance._eq40, allocation._body_rates)\n"
             "print(sum(sum(f.stats.cache_hits.values()) for f in fs),\n"
             "      sum(sum(f.stats.cache_misses.values()) for f in fs))\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -72,4 +97,4 @@ def test_a_second_process_loads_the_kernels_from_the_cache():
     # When a second process imports them
     hits, misses = map(int, run().stdout.split()[-2:])
     # Then every one comes from the disk cache, none from the compiler
-    assert (hits, misses) == (8, 0)
+    assert (hits, misses) == (12, 0)

@@ -25,7 +25,6 @@ from companion.control.safety.candidates import (
 )
 from companion.control.safety.params import Rings, SafetyParams, SafetyResult
 from companion.control.safety.prediction import (
-    chord_min_distance,
     horizon_times,
     motion,
     ring_distance,
@@ -62,7 +61,7 @@ def _slacks(p: np.ndarray, v: np.ndarray, acc: np.ndarray, world: _World,
     shape = acc.shape
     own = motion(np.broadcast_to(p[:, None], shape), np.broadcast_to(v[:, None], shape), acc,
                  horizon_times(prm), prm)  # (n, C, K+1, 3)
-    sep = chord_min_distance(own[:, :, None] - world.nb_paths) - world.reach  # (n, C, M)
+    sep = one.chord_min_pairs(own, world.nb_paths[:, 0]) - world.reach  # (n, C, M)
     pair = (sep - world.pair_thr).min(axis=-1, initial=np.inf)
     floor = np.minimum(world.pair_thr, prm.min_separation_m)  # -inf entries stay ignored
     hard = (sep - floor).min(axis=-1, initial=np.inf)
@@ -103,12 +102,11 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
                      & (ring_distance(p[:, None], c_now, rings.radius_m)
                         < prm.min_separation_m + prm.margin_m + prm.v_max_mps * prm.horizon_s))
         ring_rows = ring_near.any(axis=1).tolist()
-    # steps 1-2 per follower, compiled (companion.control.safety.one): the gate, the cheap
-    # bound (pairs it clears cannot fail the check of the nominal command, so only the others
-    # are predicted) and the nominal command held
-    sl, al = np.asarray(speed_mps, dtype=float).tolist(), np.asarray(a_nom, dtype=float).tolist()
-    Rl = np.asarray(R_vn, dtype=float).tolist()
-    a_own = [one.own_accel_bound(a, s, prm, R) for a, s, R in zip(al, sl, Rl)]
+    # steps 1-2 per follower, compiled (companion.control.safety.one): Eq. (34)'s limits on
+    # the nominal command and the bound on what they leave of it, the gate, the cheap bound
+    # (pairs it clears cannot fail the check of the nominal command, so only the others are
+    # predicted) and the nominal command held
+    a_own, a_limited = one.limits(R_vn, speed_mps, a_nom, prm)
     sc = one.screen(p, v, speed_mps, a_own, obstacles.pos_ned_m, obstacles.vel_ned_mps,
                     obstacles.acc_ned_mps2, valid, reach, prm, dt_s)
     rows = [i for i in range(n) if ring_rows[i] or sc.any_check[i]]
@@ -116,7 +114,7 @@ def filter_acceleration(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, R_vn: np
     if not rows:
         none = np.zeros(n, dtype=bool)
         return SafetyResult(a_nom, none, none, closest, closest_nb)
-    a0_rows = np.array([one.limited(Rl[i], sl[i], al[i], prm) for i in rows])
+    a0_rows = a_limited[rows]
     pending = [k for k, i in enumerate(rows) if ring_rows[i]]
     unheld = [k for k, i in enumerate(rows) if not ring_rows[i]]
     if unheld:
