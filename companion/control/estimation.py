@@ -249,7 +249,24 @@ about (D / V T)^2 times that of the vertical difference itself (D = 20 m, V T = 
 at best, and far worse where the slots' own motion adds no along-track spread). Left out, it
 biases g_z by H_xz D, which vanishes at the maximum's altitude (H_xz = (2 P / sigma^2)
 2 d_x d_z / sigma^2 is proportional to d_z), where the leader settles: the bias costs no final
-accuracy, while the variance would scatter the climb command all the way."""
+accuracy, while the variance would scatter the climb command all the way.
+
+The tied model (`estimate_gradient`'s tie_w, for slots that fly too few tracks for the free
+one: fit_settings.ties_vertical): across the track the free 3-D model has five terms, c, g_y,
+g_z, H_yy and H_zz, and a formation whose slots fly four distinct tracks (y, z) (the sweep's
+stacked lattice of four or five UAVs: (0, 0), (-20, h), (20, -h), (0, -h)) leaves one
+combination of them, g along the normal of the plane of its slots 0, 1, 2 with the two
+curvatures, unobservable on a straight path and told on a circle only by the path's bend: the
+model's cubic misfit enters it, and on the sweep's world 13 (sigma 129 m on r_d 172 m, h
+23.3 m), noise-free, g_z came out +0.025 (|grad| 0.17) at the maximum's altitude, so p_m sat
+22-41 m off it and the leader drifted 30-60 m below. For a Gaussian, H = g g^T / P -
+(2 P / sigma^2) I: along a horizontal v across the gradient, H_vv = -2 P / sigma^2 exactly,
+and H_zz = H_vv + g_z^2 / P. The tied model takes H_zz = H_vv (one coefficient for
+(u_v^2 + u_z^2) / 2, in axes [v x z, v, z]), exact at the maximum's altitude, where g_z = 0
+and H_xz, H_yz (g_x g_z / P, g_y g_z / P) vanish too: the fit's own fixed point in height is
+the maximum's. v is found in two fits: the leader's track first (across the gradient on the
+circle), then the horizontal across that fit's gradient (on a radial approach the track lies
+along it, where H_rr - H_vv = g_h^2 / P is the curvature's whole size)."""
 
 
 def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,
@@ -325,6 +342,7 @@ def estimate_gradient(
     min_extent_m: float = DEFAULT_MIN_EXTENT_M,
     rcond: float = DEFAULT_RCOND,
     sample_var: np.ndarray | None = None,
+    tie_w: np.ndarray | None = None,
 ) -> GradientEstimate:
     """Local weighted quadratic fit of the window's samples, evaluated at query_w (wind frame).
 
@@ -332,8 +350,39 @@ def estimate_gradient(
     all three); only samples no older than max_age_s at t_s enter (the window may keep more,
     for other uses), each weighted by exp(-|d|^2 / 2 bandwidth^2) / variance. sample_var: the
     variance of each of the window's samples (cloudtrack.sensor), None: unknown, from the
-    residuals. Cost about 0.15 ms for 300 samples.
+    residuals. tie_w: a horizontal direction (the leader's track) to start the tied model from
+    where the samples span all three axes (`_QUAD_PAIRS`'s tied model); None: the free model. Cost about 0.15 ms
+    for 300 samples.
     """
+    args = (window, query_w, t_s, min(max_age_s, window.max_age_s), bandwidth_m, min_extent_m,
+            rcond, sample_var)
+    if tie_w is None:
+        return _quadratic(*args, _NO_TIE)
+    first = _quadratic(*args, _horizontal_unit(tie_w))
+    if not first.vertical_observable:
+        return first
+    g_h = first.grad_w[:2]
+    return _quadratic(*args, _horizontal_unit(np.array([-g_h[1], g_h[0], 0.0]), tie_w))
+
+
+_NO_TIE = np.zeros(3)
+
+
+def _horizontal_unit(v_w: np.ndarray, otherwise_w: np.ndarray | None = None) -> np.ndarray:
+    """v's horizontal part made a unit vector (otherwise_w's where v has none)."""
+    h = np.array([float(v_w[0]), float(v_w[1]), 0.0])
+    norm = math.hypot(h[0], h[1])
+    if not norm > 0.0:
+        if otherwise_w is None:
+            raise ValueError(f"no horizontal direction in {v_w!r}")
+        return _horizontal_unit(otherwise_w)
+    return h / norm
+
+
+def _quadratic(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
+               bandwidth_m: float, min_extent_m: float, rcond: float,
+               sample_var: np.ndarray | None, tie: np.ndarray) -> GradientEstimate:
+    """One compiled fit (fit_kernels.quadratic_fit), tie = 0 the free model."""
     known = sample_var is not None
     E, info = np.empty((3, 3)), np.empty(3, dtype=np.int64)
     theta, cov, null = (np.empty(fit_kernels.MAX_COLUMNS),
@@ -341,9 +390,9 @@ def estimate_gradient(
                         np.empty((fit_kernels.MAX_COLUMNS, fit_kernels.MAX_COLUMNS)))
     fit_kernels.quadratic_fit(window.t_s, window.pos_w_m, window.value,
                               np.asarray(sample_var, dtype=float) if known else window.value,
-                              known, float(t_s), min(max_age_s, window.max_age_s),
+                              known, float(t_s), float(max_age_s),
                               np.asarray(query_w, dtype=float).reshape(3), float(bandwidth_m),
-                              float(min_extent_m), float(rcond), E, theta, cov, null, info)
+                              float(min_extent_m), float(rcond), tie, E, theta, cov, null, info)
     k, m, n = (int(x) for x in info)
     if k == 0:
         return _unknown(n)
@@ -354,14 +403,15 @@ def estimate_gradient(
 
 def estimate_gradient_adaptive(window: SampleWindow, query_w: np.ndarray, t_s: float,
                                settings: FitSettings,
-                               sample_var: np.ndarray | None = None) -> GradientEstimate:
+                               sample_var: np.ndarray | None = None,
+                               tie_w: np.ndarray | None = None) -> GradientEstimate:
     """`estimate_gradient` over settings.levels: the shortest window whose estimate stands
     settings.target_snr clear of zero, else the one that stands clearest (FitSettings)."""
     best = None
     for level in settings.levels:
         est = estimate_gradient(window, query_w, t_s, max_age_s=level.window_s,
                                 bandwidth_m=level.bandwidth_m, min_extent_m=settings.min_extent_m,
-                                rcond=settings.rcond, sample_var=sample_var)
+                                rcond=settings.rcond, sample_var=sample_var, tie_w=tie_w)
         if est.snr >= settings.target_snr:
             return est
         if best is None or est.snr > best.snr:

@@ -210,14 +210,16 @@ def members_samples(t, pos, value, uav_id, start, ids):  # pragma: no cover (com
             n += 1
     return t_o[:n], pos_o[:n], val_o[:n], id_o[:n]
 
-@njit("void(f8[::1], f8[:, ::1], f8[::1], f8[::1], b1, f8, f8, f8[::1], f8, f8, f8, "
+@njit("void(f8[::1], f8[:, ::1], f8[::1], f8[::1], b1, f8, f8, f8[::1], f8, f8, f8, f8[::1], "
       "f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1])")
 def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min_extent_m,
-                  rcond, E, theta, cov, null, info):  # pragma: no cover (compiled)
+                  rcond, tie, E, theta, cov, null, info):  # pragma: no cover (compiled)
     """estimate_gradient's fit of the window's samples no older than max_age_s at t_s (the
     last ones: the window is oldest first): E (3, k) the spanned axes (world axes when all
-    three are), theta, cov and the null rows of the design's coefficients; info = (k, null
-    rows, samples), k = 0 where the samples carry no direction."""
+    three are, or with `tie` a horizontal unit vector v: E = [v x z, v, z], and the vertical
+    curvature the same as v's: estimation._QUAD_PAIRS's tied model), theta, cov and the null rows of the
+    design's coefficients; info = (k, null rows, samples), k = 0 where the samples carry no
+    direction. tie = 0: no tie."""
     n = recent_count(t, t_s, max_age_s)
     start = t.shape[0] - n
     info[0], info[1], info[2] = 0, 0, n
@@ -239,11 +241,14 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
     k = local_frame(d, w, min_extent_m, E)
     if k == 0:
         return
+    tied = k == 3 and tie[0] * tie[0] + tie[1] * tie[1] > 0.0
     if k == 3:
         for r in range(3):
             for c in range(3):
                 E[r, c] = 1.0 if r == c else 0.0
-    n_pairs = 1 if k == 1 else (3 if k == 2 else 4)
+        if tied:
+            E[0, 0], E[1, 0], E[0, 1], E[1, 1] = tie[1], -tie[0], tie[0], tie[1]
+    n_pairs = 1 if k == 1 else (3 if k == 2 or tied else 4)
     p = 1 + k + n_pairs
     Phi = np.empty((n, p))
     y = np.empty(n)
@@ -253,14 +258,17 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
         Phi[i, 0] = 1.0
         for c in range(k):
             Phi[i, 1 + c] = (d[i, 0] * E[0, c] + d[i, 1] * E[1, c] + d[i, 2] * E[2, c]) / bandwidth_m
-        # _QUAD_PAIRS: (0, 0); (0, 0), (0, 1), (1, 1); (0, 0), (0, 1), (1, 1), (2, 2)
+        # _QUAD_PAIRS: (0, 0); (0, 0), (0, 1), (1, 1); (0, 0), (0, 1), (1, 1), (2, 2);
+        # tied: (0, 0), (0, 1), (1, 1) + (2, 2)
         u0 = Phi[i, 1]
         Phi[i, 1 + k] = u0 * u0 * 0.5
         if k >= 2:
             u1 = Phi[i, 2]
             Phi[i, 2 + k] = u0 * u1
             Phi[i, 3 + k] = u1 * u1 * 0.5
-        if k == 3:
+        if tied:
+            Phi[i, 3 + k] += Phi[i, 3] * Phi[i, 3] * 0.5
+        elif k == 3:
             u2 = Phi[i, 3]
             Phi[i, 4 + k] = u2 * u2 * 0.5
         y[i] = value[start + i]

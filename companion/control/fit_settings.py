@@ -34,8 +34,10 @@ class FitSettings:
       model holds to about a third and the fit's bias (DESIGN.md: 0.2 deg at the paper's
       circle) stays small; and the three slots nearest the leader, which alone span a plane
       through it, keep a weight of exp(-1/2) or more. The paper's world: max(40, 28.3) = 40 m.
-    - Fitted slots (`fitted_slots`): only the slots within h0 of the leader (at least the three
-      nearest). Farther ones sample where the quadratic no longer holds: the sweep's eight-UAV
+      Slots that span three dimensions (a stacked formation) need a fourth off that plane to
+      see g_z (`_fit_radius_m`), and R_f reaches the nearest such slot.
+    - Fitted slots (`fitted_slots`): only the slots within h0 of the leader (at least the
+      nearest R_f takes). Farther ones sample where the quadratic no longer holds: the sweep's eight-UAV
       column reaches 105 m behind its leader, and even at h0 = 40 m its far rows bent the
       gradient on the paper's circle by 8 deg (17 deg with h0 widened to the column's length;
       the triangle alone: 0.4 deg), and such a formation circled 17 % wide of r_d.
@@ -79,7 +81,8 @@ class FitSettings:
         """(K,) bool: which of these slots (a group's, leader frame) enter the fit: those
         within h0 of the leader, and the three nearest whatever their distance (class doc)."""
         dist = np.linalg.norm(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3), axis=1)
-        return dist <= max(self.levels[0].bandwidth_m, _third_nearest_m(offsets_l_m)) * (1.0 + 1e-9)
+        return dist <= max(self.levels[0].bandwidth_m,
+                           _fit_radius_m(offsets_l_m, self.min_extent_m)) * (1.0 + 1e-9)
 
     @property
     def max_window_s(self) -> float:
@@ -92,7 +95,7 @@ class FitSettings:
         if not (sigma_m > 0 and holding_radius_m > 0 and speed_mps > 0 and significance > 0):
             raise ValueError("sigma, r_d, V and significance must be > 0")
         off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
-        h0 = max(sigma_m / 3.0, _third_nearest_m(off))
+        h0 = max(sigma_m / 3.0, _fit_radius_m(off, max(sigma_m / 3.0, _third_nearest_m(off)) / 10.0))
         e = h0 / 10.0
         T0 = h0 / (2.0 * speed_mps)
         levels = tuple(FitLevel(T0 * 2**k, min(sigma_m, max(h0, speed_mps * T0 * 2**k / 2.0)))
@@ -101,6 +104,56 @@ class FitSettings:
         arc_m = 2.0 * theta * holding_radius_m
         lone = FitLevel(arc_m / speed_mps, max(h0, arc_m))
         return cls(levels, lone, e, float(significance))
+
+
+def _fit_radius_m(offsets_l_m: np.ndarray, floor_m: float) -> float:
+    """R_f (FitSettings): the distance from the leader of the third nearest slot, or, for slots
+    that do not sweep a plane (`sweeps_plane`: a stacked formation), of the nearest slot that
+    with the nearer ones does not.
+
+    Three slots span a plane through the leader. Where that plane contains the track (the
+    sweep's stacked lattice: slots 1, 2 and 4 at +-h alternating across it, all on
+    z = -h y / 20 m) the samples leave it only by the path's bend: on a circle of radius r_d a
+    slot at x_s along the track is seen, an arc s behind, at nu = sin(phi) (x^2 - x_s^2) / 2 r_d
+    off that plane (phi its tilt, x = x_s - s the sample's along-track offset), a quadratic of
+    the in-plane offsets that the fit's curvature terms absorb; the slope across the plane is
+    then told only by the model's misfit and the followers' errors, and g_z and the cross-track
+    slope with it (the sweep's world 13: 0.14 density units per m rms off across that plane
+    where the fit claimed 0.03, |grad| 0.2). A fourth slot off the plane (slot 3, h below it)
+    sees that slope at once. floor_m: the fit's spread floor e."""
+    off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
+    third = _third_nearest_m(off)
+    if sweeps_plane(off, floor_m):
+        return third
+    dist = np.linalg.norm(off, axis=1)
+    order = np.argsort(dist, kind="stable")
+    k = next(k for k in range(1, off.shape[0] + 1) if not sweeps_plane(off[order[:k]], floor_m))
+    return max(third, float(dist[order[k - 1]]))
+
+
+def sweeps_plane(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:
+    """True when slots (K, 3) flying along x sweep a plane (level, or tilted about the track):
+    their offsets across the track (y, z) lie within min_extent_m of a line (the smaller
+    principal spread below it). Their fit sees the gradient only in that plane (estimation.py):
+    a flat formation, a group of one or two, the triangle with slots 10 m above and below."""
+    yz = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 1:]
+    centred = yz - yz.mean(axis=0)
+    spread = np.linalg.eigvalsh(centred.T @ centred / yz.shape[0])
+    return math.sqrt(max(float(spread[0]), 0.0)) < min_extent_m
+
+
+def ties_vertical(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:
+    """True when slots (K, 3) that do not sweep a plane fly too few distinct tracks across the
+    path for the free 3-D quadratic's across-track terms (c, g_y, g_z, H_yy, H_zz: the design
+    [1, y, z, y^2, z^2] over their (y, z) has rank below 5), so that their fit takes the tied
+    model (estimation._QUAD_PAIRS): the sweep's stacked lattice of four to five UAVs, and the
+    five slots of seven to ten that fall within h0."""
+    off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
+    if sweeps_plane(off, min_extent_m):
+        return False
+    yz = off[:, 1:] / max(float(np.max(np.abs(off[:, 1:]))), min_extent_m)
+    design = np.column_stack([np.ones(len(yz)), yz, yz * yz])
+    return int(np.linalg.matrix_rank(design)) < design.shape[1]
 
 
 def _third_nearest_m(offsets_l_m: np.ndarray) -> float:

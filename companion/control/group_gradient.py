@@ -88,7 +88,8 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         # does, as far as the samples' spread (a weaving searcher's) lets it see
         if not _free_fit_sees(group):
             return GradientEstimate(np.zeros(3), np.full(3, math.inf), 0, False)
-    est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var)
+    est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var,
+                                     _track_w(leader) if fit.ties_vertical else None)
     expected = params.mission.search_sigma_m
     if few and sigma is None and expected is not None and not est.significant(params.mission.significance):
         # no patch found yet, so no width measured: where the free fit cannot see (the level
@@ -101,6 +102,11 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
             est = patch
     return _with_cancel_stderr(_vertical(est, own, var, group, leader, fit, params),
                                group, cancel, leader.pos_w_m, params)
+
+
+def _track_w(leader: LeaderState) -> np.ndarray:
+    """The leader's horizontal track, where the tied model starts (estimation._QUAD_PAIRS)."""
+    return np.array([math.cos(leader.chi), math.sin(leader.chi), 0.0])
 
 
 def _free_fit_sees(group: mission.GroupState) -> bool:

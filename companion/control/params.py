@@ -14,7 +14,7 @@ import numpy as np
 from cloudtrack.scenario import AvoidanceConfig, GuidanceConfig, Scenario, VehicleConfig
 from cloudtrack.sensor import SensorNoise
 from companion.control import mission
-from companion.control.fit_settings import FitLevel, FitSettings
+from companion.control.fit_settings import FitLevel, FitSettings, ties_vertical
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
 from companion.control.safety import SafetyParams
@@ -109,7 +109,8 @@ class ControlParams:
             fitted = self.fit.fitted_slots(offsets)
             fit = cache[members] = GroupFit(ids[fitted], self.fit.patch_levels(offsets),
                                             self.weave is not None
-                                            and weaves(offsets[fitted], self.fit.min_extent_m))
+                                            and weaves(offsets[fitted], self.fit.min_extent_m),
+                                            ties_vertical(offsets[fitted], self.fit.min_extent_m))
         return fit
 
     @cached_property
@@ -155,6 +156,9 @@ class GroupFit:
     weaves: bool = False
     """The fitted slots' cross-track offsets lie on a line (weave.weaves): as a holder the
     leader weaves its altitude and the lock-in, not its own fit, gives g_z."""
+    ties_vertical: bool = False
+    """The fitted slots fly too few tracks for the free 3-D model (fit_settings.ties_vertical):
+    the fit takes the vertical curvature for the horizontal one across the gradient."""
 
 
 def cancelled_field(group: mission.GroupState) -> GaussianField:

@@ -73,6 +73,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from companion.control.estimation import GradientEstimate, SampleWindow
+from companion.control.fit_settings import sweeps_plane
 
 WEAVE_OVER_CIRCLE = 1.5
 """omega / omega_c: the weave's angular frequency over the holding circle's V / r_d (module doc)."""
@@ -145,16 +146,10 @@ def altitude_per_gamma_m(omega_rps: float, speed_mps: float, holding_radius_m: f
 
 
 def weaves(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:
-    """True when slots (K, 3) cannot see g_z in their own fit, so their leader weaves: their
-    offsets across the track (y, z) lie within min_extent_m of a line (the smaller principal
-    spread below it). Flying along x, such slots sweep a plane (level, or tilted about the
-    track) and the fit sees only the horizontal gradient (estimation.py): a flat formation, a
-    group of one or two, and the triangle with slots 10 m above and below (its three slots are
-    coplanar with the track)."""
-    yz = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)[:, 1:]
-    centred = yz - yz.mean(axis=0)
-    spread = np.linalg.eigvalsh(centred.T @ centred / yz.shape[0])
-    return math.sqrt(max(float(spread[0]), 0.0)) < min_extent_m
+    """True when slots (K, 3) cannot see g_z in their own fit, so their leader weaves: flying
+    along x they sweep a plane (`fit_settings.sweeps_plane`: a flat formation, a group of one
+    or two, the triangle with slots 10 m above and below)."""
+    return sweeps_plane(offsets_l_m, min_extent_m)
 
 
 @dataclass(frozen=True)
