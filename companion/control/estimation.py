@@ -266,7 +266,11 @@ and H_zz = H_vv + g_z^2 / P. The tied model takes H_zz = H_vv (one coefficient f
 and H_xz, H_yz (g_x g_z / P, g_y g_z / P) vanish too: the fit's own fixed point in height is
 the maximum's. v is found in two fits: the leader's track first (across the gradient on the
 circle), then the horizontal across that fit's gradient (on a radial approach the track lies
-along it, where H_rr - H_vv = g_h^2 / P is the curvature's whole size)."""
+along it, where H_rr - H_vv = g_h^2 / P is the curvature's whole size). Such slots span three
+dimensions by construction, so the tied fit takes all three axes even where the locality
+weights leave the samples' third spread below the floor e: fitted in the plane of the other
+two, the off-plane slot's samples bent the horizontal gradient by 3-9 deg on world 9's circle
+(five stacked, h 15.1 m), whose first hold came at 351 s instead of 129 s (137 s with three)."""
 
 
 def _weighted_fit(Phi: np.ndarray, y: np.ndarray, w: np.ndarray, var_scale: np.ndarray,

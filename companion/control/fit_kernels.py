@@ -241,6 +241,8 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
     k = local_frame(d, w, min_extent_m, E)
     if k == 0:
         return
+    if k == 2 and tie[0] * tie[0] + tie[1] * tie[1] > 0.0:
+        k = 3  # slots that span three dimensions (estimation's tied model): all three axes
     tied = k == 3 and tie[0] * tie[0] + tie[1] * tie[1] > 0.0
     if k == 3:
         for r in range(3):
