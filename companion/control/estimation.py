@@ -6,12 +6,13 @@ least squares over the recent samples of all the group's UAVs,
 
     P(x) ~ c + g . d + 1/2 d^T H d,    d = x - query,
 
-in the directions the samples span (in 3-D without the vertical cross terms H_xz, H_yz, see
-`_QUAD_PAIRS`), and reports g: the gradient AT THE QUERY (the leader), not at the samples'
-centroid. A plane through three simultaneous samples gives the gradient at their centroid,
-13 m behind the paper's leader, which then circles far outside r_d (108 m for 80 m in
-DESIGN.md, 94 m in tests/control/test_estimation.py); the quadratic term is what lets the fit
-carry the gradient from where the samples are to where the leader is.
+in the directions the samples span (in 3-D without the vertical cross terms H_xz, H_yz, and
+for slots that fly too few tracks across the path with H_zz tied to the horizontal curvature
+across the gradient: `_QUAD_PAIRS`), and reports g: the gradient AT THE QUERY (the leader),
+not at the samples' centroid. A plane through three simultaneous samples gives the gradient
+at their centroid, 13 m behind the paper's leader, which then circles far outside r_d (108 m
+for 80 m in DESIGN.md, 94 m in tests/control/test_estimation.py); the quadratic term is what
+lets the fit carry the gradient from where the samples are to where the leader is.
 
 What the samples cannot tell is not invented. The fit observes the gradient's components along
 the directions the samples span, minus any combination it cannot separate from the curvature
@@ -354,9 +355,9 @@ def estimate_gradient(
     all three); only samples no older than max_age_s at t_s enter (the window may keep more,
     for other uses), each weighted by exp(-|d|^2 / 2 bandwidth^2) / variance. sample_var: the
     variance of each of the window's samples (cloudtrack.sensor), None: unknown, from the
-    residuals. tie_w: a horizontal direction (the leader's track) to start the tied model from
-    where the samples span all three axes (`_QUAD_PAIRS`'s tied model); None: the free model. Cost about 0.15 ms
-    for 300 samples.
+    residuals. tie_w: a horizontal direction (the leader's track) to start `_QUAD_PAIRS`'s tied
+    model from, which takes all three axes; None: the free model. Cost about 0.15 ms for 300
+    samples (two fits tied).
     """
     args = (window, query_w, t_s, min(max_age_s, window.max_age_s), bandwidth_m, min_extent_m,
             rcond, sample_var)

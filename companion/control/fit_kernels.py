@@ -217,9 +217,9 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
     """estimate_gradient's fit of the window's samples no older than max_age_s at t_s (the
     last ones: the window is oldest first): E (3, k) the spanned axes (world axes when all
     three are, or with `tie` a horizontal unit vector v: E = [v x z, v, z], and the vertical
-    curvature the same as v's: estimation._QUAD_PAIRS's tied model), theta, cov and the null rows of the
-    design's coefficients; info = (k, null rows, samples), k = 0 where the samples carry no
-    direction. tie = 0: no tie."""
+    curvature the same as v's: estimation._QUAD_PAIRS's tied model, on all three axes), theta,
+    cov and the null rows of the design's coefficients; info = (k, null rows, samples), k = 0
+    where the samples carry no direction. tie = 0: no tie."""
     n = recent_count(t, t_s, max_age_s)
     start = t.shape[0] - n
     info[0], info[1], info[2] = 0, 0, n

@@ -37,8 +37,8 @@ class FitSettings:
       Slots that span three dimensions (a stacked formation) need a fourth off that plane to
       see g_z (`_fit_radius_m`), and R_f reaches the nearest such slot.
     - Fitted slots (`fitted_slots`): only the slots within h0 of the leader (at least the
-      nearest R_f takes). Farther ones sample where the quadratic no longer holds: the sweep's eight-UAV
-      column reaches 105 m behind its leader, and even at h0 = 40 m its far rows bent the
+      nearest R_f takes). Farther ones sample where the quadratic no longer holds: the sweep's
+      eight-UAV column reaches 105 m behind its leader, and even at h0 = 40 m its far rows bent the
       gradient on the paper's circle by 8 deg (17 deg with h0 widened to the column's length;
       the triangle alone: 0.4 deg), and such a formation circled 17 % wide of r_d.
     - Spread floor e = h0 / 10: a direction whose samples spread less gives a directional
@@ -79,7 +79,7 @@ class FitSettings:
 
     def fitted_slots(self, offsets_l_m: np.ndarray) -> np.ndarray:
         """(K,) bool: which of these slots (a group's, leader frame) enter the fit: those
-        within h0 of the leader, and the three nearest whatever their distance (class doc)."""
+        within h0 of the leader, and those within R_f whatever h0 (class doc)."""
         dist = np.linalg.norm(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3), axis=1)
         return dist <= max(self.levels[0].bandwidth_m,
                            _fit_radius_m(offsets_l_m, self.min_extent_m)) * (1.0 + 1e-9)
@@ -95,7 +95,8 @@ class FitSettings:
         if not (sigma_m > 0 and holding_radius_m > 0 and speed_mps > 0 and significance > 0):
             raise ValueError("sigma, r_d, V and significance must be > 0")
         off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
-        h0 = max(sigma_m / 3.0, _fit_radius_m(off, max(sigma_m / 3.0, _third_nearest_m(off)) / 10.0))
+        floor = max(sigma_m / 3.0, _third_nearest_m(off)) / 10.0  # e, were R_f the third's
+        h0 = max(sigma_m / 3.0, _fit_radius_m(off, floor))
         e = h0 / 10.0
         T0 = h0 / (2.0 * speed_mps)
         levels = tuple(FitLevel(T0 * 2**k, min(sigma_m, max(h0, speed_mps * T0 * 2**k / 2.0)))

@@ -56,8 +56,9 @@ def _p_m(sc, params: ControlParams, dz_m: float):
     window = sample_window(params, sc.n_uav)
     t_end = 60.0
     for t in np.arange(t_end - params.fit.max_window_s, t_end + params.dt_s / 2, params.dt_s):
-        ned = desired_states(_circling(params, centre, dz_m, t), params.offsets_l_m, params.wind).pos_ned_m
-        pos_w = params.wind.pos_from_ned(ned, t)
+        leader = _circling(params, centre, dz_m, t)
+        pos_w = params.wind.pos_from_ned(
+            desired_states(leader, params.offsets_l_m, params.wind).pos_ned_m, t)
         window = add_samples(window, t, pos_w, field.density(pos_w), ids)
     leader = _circling(params, centre, dz_m, t_end)
     group = mission.GroupState(mission.FIRST_GROUP_ID, tuple(ids.tolist()), mission.Phase.TRACK)
