@@ -86,8 +86,9 @@ def test_off_its_altitude_the_group_climbs_or_descends_towards_it(world, dz_m):
     leader's offset of the truth's: a leader that climbs or descends towards it (Eq. 26) halves
     its offset at least, so its altitude converges on the maximum's. The tied model leaves out
     g_z^2 / P of H_zz and H_xz, H_yz (g_x g_z / P, g_y g_z / P), all 0 at the maximum's
-    altitude and growing with the offset (measured: 0.7-4.6 m off at 20 m, 2.5-7.3 m at 40 m; main's
-    fit, its four fitted slots on one plane through the track, saw no gradient here at all)."""
+    altitude and growing with the offset (measured: 0.7-4.6 m off at 20 m, 2.5-7.3 m at
+    40 m; main's fit, its four fitted slots on one plane through the track, saw no gradient
+    here at all)."""
     sc, params = world
     est, p_m, truth, centre = _p_m(sc, params, dz_m)
     leader_z = centre[2] + dz_m
