@@ -344,7 +344,7 @@ def loop_step(case: Case) -> StepResult:
         a = [ad[c] - rep[c] - xi * (Vel[i][c] - vd[c]) - pull * e[c] for c in range(3)]  # Eq. (40)
         R, V = Rv[i], Spd[i]
         a = widen_turn_one(R[0] + R[1] + R[2], V, [x - y for x, y in zip(Vel[i], W[i])],
-                           [x - y for x, y in zip(vd, W[i])], a, lim, dt) or a
+                           [x - y for x, y in zip(vd, W[i])], a, rep, lim, dt) or a
         acc.append(a)
 
         # Eq. (34) within the envelope: the daemon's own per-UAV path

@@ -97,7 +97,17 @@ def repulsive_hessian(d: np.ndarray, k_r: float, r_o: float) -> np.ndarray:
 def control(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.ndarray,
             obs_v: np.ndarray, obs_a: np.ndarray, obs_valid: np.ndarray,
             gains: AvoidanceConfig) -> np.ndarray:
-    """The controller of Eq. (40): NED acceleration a_i of each follower, (N, 3), m/s^2.
+    """The controller of Eq. (40): NED acceleration a_i of each follower, (N, 3), m/s^2
+    (`control_parts`, its first part)."""
+    return control_parts(p, v, target, obs_p, obs_v, obs_a, obs_valid, gains)[0]
+
+
+def control_parts(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.ndarray,
+                  obs_v: np.ndarray, obs_a: np.ndarray, obs_valid: np.ndarray,
+                  gains: AvoidanceConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The controller of Eq. (40): NED acceleration a_i of each follower, (N, 3), m/s^2, and
+    the sum of its repulsive terms in it, (N, 3) (a_i plus it is the formation's own law:
+    a_d - xi (v - v_d) - the attraction).
 
     p, v: followers' NED position and velocity (N, 3). target: desired states with
     `.pos_ned_m`, `.vel_ned_mps`, `.acc_ned_mps2` (N, 3) (a FormationTarget). obs_p, obs_v,
@@ -118,14 +128,14 @@ def control(p: np.ndarray, v: np.ndarray, target: FormationTarget, obs_p: np.nda
     a_d = f64(target.acc_ned_mps2)
     v_d = f64(target.vel_ned_mps)
     acc = a_d
+    repulsion = np.zeros((n, 3))
     if close:
-        repulsion = np.zeros((n, 3))
         _repulsion(p, v, v_d, a_d, obs, f64(obs_v), f64(obs_a), valid, g.k, g.k_r, g.r_o,
                    repulsion)
         acc = a_d - repulsion
     out = np.empty((n, 3))
     _eq40(p, v, f64(target.pos_ned_m), v_d, acc, xi, g.k_a, g.r_a, out)
-    return out
+    return out, repulsion
 
 
 @njit("b1(f8[:, ::1], f8[:, :, ::1], b1[:, ::1], f8, f8, f8[::1])")

@@ -249,9 +249,9 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
     once (companion.control.wider_turn flies a brake the speed floor refuses); the loop's
     next state is computed when asked (`speed_loop.next_state`: a daemon asks after its
     setpoint is out). `rings`: the holders' circles the followers keep clear of."""
-    a = avoidance.control(own.pos_ned_m, own.vel_ned_mps, target, obstacles.pos_ned_m,
-                          obstacles.vel_ned_mps, obstacles.acc_ned_mps2, obstacles.valid,
-                          params.gains)
+    a, repulsion = avoidance.control_parts(own.pos_ned_m, own.vel_ned_mps, target,
+                                           obstacles.pos_ned_m, obstacles.vel_ned_mps,
+                                           obstacles.acc_ned_mps2, obstacles.valid, params.gains)
     nominal = a
     # the wider turn, the roundabout and the filter see the motion through the air mass
     # (velocities minus the wind; positions now and accelerations are the same), where the
@@ -259,8 +259,8 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
     # predicts paths at airspeeds within [v_min, v_max]
     w = own.wind_ned_mps
     air, target_air = own.air_vel_ned_mps, target.vel_ned_mps - w
-    a = routed = widen_turns(own.R_vn, own.speed_mps, air, target_air, a, params.limits,
-                             params.dt_s)
+    a = routed = widen_turns(own.R_vn, own.speed_mps, air, target_air, a, repulsion,
+                             params.limits, params.dt_s)
     filtered = None
     if params.safety is not None:
         obstacles_air, rings_air = _in_air_mass(obstacles, rings, w)

@@ -23,7 +23,11 @@ to lose ground on the slot, flown by the only means left, and never a turn the o
 applies only where the slot runs the same way as the follower (v . v_d > 0 in the air mass): a
 slot running the other way (a searcher sent off at a hand-off) is reached by turning round, which
 a wider turn would only delay (the refused brake's vertical part is the allocation's business,
-its docstring). The safety filter sees the result as its command to keep d_s with.
+its docstring). And it takes the formation's own law only: Eq. (40) without its repulsive terms
+(avoidance.control_parts), whose brake is the one measured against the slowest and whose turn
+is the one cut; the repulsion's brake and turn are left whole (two UAVs nose to nose are asked
+to brake hard and turn apart: the brake is refused, the turn away stays). The safety filter
+sees the result as its command to keep d_s with.
 """
 
 from __future__ import annotations
@@ -37,22 +41,24 @@ from companion.control.allocation import slowest_vdot_mps2
 
 
 def widen_turns(R_vn: np.ndarray, speed_mps: np.ndarray, air_vel_ned_mps: np.ndarray,
-                slot_air_vel_ned_mps: np.ndarray, a_ned: np.ndarray, limits: VehicleConfig,
-                dt_s: float) -> np.ndarray:
-    """Eq. (40)'s command a_ned (N, 3) with each refused brake flown as a wider turn (module
-    docstring); the very array where there is none. R_vn (N, 3, 3) velocity frame -> NED,
-    speed (N,) m/s; the follower's and its slot's velocities in the air mass (N, 3); `limits`
-    and the control period dt_s as the allocation takes them. Follower by follower in plain
-    floats (`widen_turn_one`)."""
+                slot_air_vel_ned_mps: np.ndarray, a_ned: np.ndarray, repulsion_ned_mps2: np.ndarray,
+                limits: VehicleConfig, dt_s: float) -> np.ndarray:
+    """Eq. (40)'s command a_ned (N, 3) with each refused brake of the formation's law flown as a
+    wider turn (module docstring); the very array where there is none. R_vn (N, 3, 3) velocity
+    frame -> NED, speed (N,) m/s; the follower's and its slot's velocities in the air mass
+    (N, 3); the sum of Eq. (40)'s repulsive terms in a_ned (N, 3; avoidance.control_parts);
+    `limits` and the control period dt_s as the allocation takes them. Follower by follower in
+    plain floats (`widen_turn_one`)."""
     n = len(speed_mps)
     R = np.asarray(R_vn, dtype=float).reshape(n, 9).tolist()
     a = np.asarray(a_ned, dtype=float).reshape(n, 3).tolist()
+    rep = np.asarray(repulsion_ned_mps2, dtype=float).reshape(n, 3).tolist()
     v = np.asarray(air_vel_ned_mps, dtype=float).reshape(n, 3).tolist()
     vd = np.asarray(slot_air_vel_ned_mps, dtype=float).reshape(n, 3).tolist()
     speeds = np.asarray(speed_mps, dtype=float).reshape(n).tolist()
     out = None
     for i in range(n):
-        wider = widen_turn_one(R[i], speeds[i], v[i], vd[i], a[i], limits, dt_s)
+        wider = widen_turn_one(R[i], speeds[i], v[i], vd[i], a[i], rep[i], limits, dt_s)
         if wider is not None:
             if out is None:
                 out = np.array(a_ned, dtype=float)
@@ -61,17 +67,19 @@ def widen_turns(R_vn: np.ndarray, speed_mps: np.ndarray, air_vel_ned_mps: np.nda
 
 
 def widen_turn_one(R: list[float], speed_mps: float, v: list[float], vd: list[float],
-                   a: list[float], limits: VehicleConfig, dt_s: float) -> list[float] | None:
+                   a: list[float], repulsion: list[float], limits: VehicleConfig,
+                   dt_s: float) -> list[float] | None:
     """The wider turn for one follower in plain floats: R_v^n's 9 entries row by row, V, the
-    air-mass velocities of the follower and of its slot and Eq. (40)'s a (3 each) -> the new a,
-    or None where the brake is flown or the slot runs the other way (module docstring)."""
+    air-mass velocities of the follower and of its slot, Eq. (40)'s a and its repulsive sum
+    (3 each) -> the new a, or None where the formation's brake is flown or the slot runs the
+    other way (module docstring)."""
     xn, xe, xd = R[0], R[3], R[6]  # x_v in NED
-    an, ae, ad = a
-    refused = slowest_vdot_mps2(limits, speed_mps, dt_s) - (xn * an + xe * ae + xd * ad)
+    fn, fe, fd = (x + y for x, y in zip(a, repulsion))  # the formation's own law
+    refused = slowest_vdot_mps2(limits, speed_mps, dt_s) - (xn * fn + xe * fe + xd * fd)
     h = math.hypot(xn, xe)
     if refused <= 0.0 or h < 1e-9 or v[0] * vd[0] + v[1] * vd[1] + v[2] * vd[2] <= 0.0:
         return None
     nn, ne = -xe / h, xn / h  # the heading's horizontal normal, to the right
-    across = nn * an + ne * ae
+    across = nn * fn + ne * fe
     cut = math.copysign(min(refused, abs(across)), across)
-    return [an - cut * nn, ae - cut * ne, ad]
+    return [a[0] - cut * nn, a[1] - cut * ne, a[2]]

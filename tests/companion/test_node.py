@@ -285,9 +285,11 @@ def test_a_node_asked_for_its_record_says_per_tick_which_term_made_its_command()
             assert (rec.q_v_rps, rec.r_v_rps) == rec.body_rates_rps[1:]
             np.testing.assert_allclose(rec.a_allocated_ned_mps2, commanded_acceleration_one(
                 s.R_vn, rec.airspeed_mps, rec.vdot_mps2, rec.q_v_rps, rec.r_v_rps), atol=1e-12)
-            # and the filter's output is Eq. (40)'s command (here no ring: nothing routed)
-            # exactly where the filter did not act, another where it did
-            assert rec.a_routed_ned_mps2 == rec.a_nominal_ned_mps2
+            # and the filter's output is the routed command exactly where the filter did not
+            # act, another where it did; with no ring here, routed is Eq. (40)'s command or its
+            # wider turn (companion.control.wider_turn), which only ever turns less
+            nom, routed = np.array(rec.a_nominal_ned_mps2), np.array(rec.a_routed_ned_mps2)
+            assert routed[2] == nom[2] and np.hypot(*routed[:2]) <= np.hypot(*nom[:2]) + 1e-12
             assert (rec.a_filtered_ned_mps2 != rec.a_routed_ned_mps2) == rec.filter_active
         assert sum(r.filter_active for r in records) == swarm.nodes[k].filter_ticks > 0
         assert any(r.unsafe for r in records)

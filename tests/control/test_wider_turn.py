@@ -135,7 +135,7 @@ def test_the_wider_turn_only_ever_turns_less_and_leaves_speed_and_climb_alone(ch
     v = speed * R[:, 0]
     vd = 12.0 * np.array([math.cos(slot_chi), math.sin(slot_chi), 0.0])
     a = np.array([a], dtype=float)
-    out = widen_turns(R[None], np.array([speed]), v[None], vd[None], a, limits, dt)[0]
+    out = widen_turns(R[None], np.array([speed]), v[None], vd[None], a, np.zeros((1, 3)), limits, dt)[0]
     h = np.array([R[0, 0], R[1, 0], 0.0]) / math.hypot(R[0, 0], R[1, 0])
     n = np.array([-h[1], h[0], 0.0])
     refused = slowest_vdot_mps2(limits, speed, dt) - float(a[0] @ R[:, 0])
