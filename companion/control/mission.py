@@ -8,11 +8,7 @@ UAV is in group 0. Each group is in one `Phase`:
   (companion.control.search). The group goes to TRACK as soon as the gradient is significant
   (`GradientEstimate.significant(z)`), except during the forced leg after a release (below).
 - TRACK: the leader follows the gradient into the holding circle (Eq. 11-26). If the gradient
-  stays insignificant for `lost_time_s` the group returns to SEARCH, to the square it was
-  flying when it acquired the gradient, where it left off (the group keeps it while it
-  tracks): a false lead (the residue of a cancelled patch) lost again does not send it back to
-  the first ring of a new square over the ground already covered (seed 1's world 2 of the
-  robustness sweep: eleven such restarts in 870 s, its last patch never found). The group has *converged*
+  stays insignificant for `lost_time_s` the group returns to SEARCH. The group has *converged*
   when its maximum estimates p_m = p_l + r_d grad / |grad| (Section 3.1) have stayed within
   `converge_tol_m` of their mean for `converge_time_s`, and every follower within
   `converge_tol_m` of its desired position all that time. Then one UAV stays (the *holder*) and
@@ -117,8 +113,6 @@ class GroupState:
     cancelled: tuple[FoundPatch, ...] = ()
     """Patches this group subtracts from what it measures, amplitudes already scaled."""
     search: SearchState | None = None
-    """SEARCH: the expanding square flown; TRACK: the one it interrupted, resumed if the gradient
-    is lost (module doc)."""
     releases: int = 0
     """Hand-offs this group has made so far."""
     holding: FoundPatch | None = None
@@ -292,8 +286,8 @@ def _step_search(group: GroupState, obs: GroupObservation, params: MissionParams
     if significant:
         _event(events, "gradient_acquired", t, group.group_id,
                text=f"group {group.group_id} acquired the gradient at {_fmt(pos)}")
-        return replace(group, phase=Phase.TRACK, acquired_w_m=_frozen(pos), lost_since_s=None,
-                       window=None, estimate_w_m=None)
+        return replace(group, phase=Phase.TRACK, search=None, acquired_w_m=_frozen(pos),
+                       lost_since_s=None, window=None, estimate_w_m=None)
     search, _ = search_heading(group.search or _start_search(group, obs, params), pos)
     return replace(group, search=search)
 
@@ -370,8 +364,7 @@ def _converged(group: GroupState, obs: GroupObservation, params: MissionParams,
            text=f"group {group.group_id} converged on a maximum at {_fmt(patch.center_w_m)} "
                 f"(A {patch.amplitude:.1f}, sigma {patch.sigma_m:.1f} m)")
     if len(group.members) == 1:
-        alone = replace(group, phase=Phase.HOLD, holding=patch, search=None, window=None,
-                        requested_holder=None)
+        alone = replace(group, phase=Phase.HOLD, holding=patch, window=None, requested_holder=None)
         _event(events, "hold", t, alone.group_id, uav=patch.holder, patch=patch,
                text=f"UAV {patch.holder} holds the maximum at {_fmt(patch.center_w_m)}")
         return (alone,)
@@ -434,13 +427,9 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
 
 
 def _search_after_loss(group: GroupState, obs: GroupObservation, params: MissionParams) -> SearchState:
-    """The search a tracking group goes back to when its gradient is lost: the square it was
-    flying when it acquired the gradient, where it left off (module doc); with none (it
-    tracked from the start), an expanding square from the leader before any release, after one
-    the square about the last found patch (`_start_search`), its first leg along the bearing
-    from that patch to the leader."""
-    if group.search is not None:
-        return group.search
+    """The search a tracking group goes back to when its gradient is lost: before any release
+    an expanding square from the leader; after one, the square about the last found patch
+    (`_start_search`), its first leg along the bearing from that patch to the leader."""
     if not group.cancelled:
         return _start_search(group, obs, params)
     centre = group.cancelled[-1].center_w_m

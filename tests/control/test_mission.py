@@ -359,33 +359,7 @@ def test_search_flies_the_expanding_square_until_the_gradient_is_significant():
     assert list(dict.fromkeys(headings)) == [0, 90, 180, 270]
     g = oracle_gradient(FIELD, CENTER + np.array([100.0, 0.0, 0.0]))
     step = step_group(group, GroupObservation(20.0, leader_at(20.0, pos, chi), g, g.density, 0.0), p)
-    assert step.groups[0].phase is Phase.TRACK and step.groups[0].search is group.search
-
-
-def test_a_false_lead_lost_again_resumes_the_square_where_it_left_off():
-    """A group that acquires a gradient while searching (a cancelled patch's residue, say) and
-    loses it again goes back to the square it was flying, on the same leg, not to the first
-    ring of a new one over the ground it covered."""
-    p = params(search_leg_m=50.0)
-    group = initial_groups(2)[0]
-    pos, chi = np.array([900.0, 900.0, -100.0]), 0.0
-    for k in range(200):  # four legs of the square, as above
-        obs = insignificant_obs(k * DT, pos, chi)
-        group = step_group(group, obs, p).groups[0]
-        chi = leader_command(group, obs, p).chi_d_rad
-        pos = pos + V * DT * np.array([math.cos(chi), math.sin(chi), 0.0])
-    square = group.search
-    assert square.leg_index >= 3
-    g = oracle_gradient(FIELD, CENTER + np.array([100.0, 0.0, 0.0]))
-    t = 200 * DT
-    group = step_group(group, GroupObservation(t, leader_at(t, pos, chi), g, g.density, 0.0), p).groups[0]
-    assert group.phase is Phase.TRACK
-    k = 0
-    while group.phase is Phase.TRACK:  # the lead fades: insignificant for lost_time_s
-        k += 1
-        group = step_group(group, insignificant_obs(t + k * DT, pos, chi), p).groups[0]
-        assert k * DT <= p.lost_time_s + 2 * DT
-    assert group.phase is Phase.SEARCH and group.search is square
+    assert step.groups[0].phase is Phase.TRACK and step.groups[0].search is None
 
 
 @pytest.mark.parametrize("n_uav, weaves", [(1, True), (3, False)])
