@@ -6,7 +6,8 @@ UAV is in group 0. Each group is in one `Phase`:
 - SEARCH: the gradient carries no usable direction (Section 3.1 assumes it always does; with
   sensor noise it does not beyond a few sigma): the leader flies an expanding square
   (companion.control.search). The group goes to TRACK as soon as the gradient is significant
-  (`GradientEstimate.significant(z)`), except during the forced leg after a release (below).
+  (`GradientEstimate.significant(z)`) where the field it follows is positive (`_may_hold_a_maximum`),
+  except during the forced leg after a release (below).
 - TRACK: the leader follows the gradient into the holding circle (Eq. 11-26). If the gradient
   stays insignificant for `lost_time_s` the group returns to SEARCH. The group has *converged*
   when its maximum estimates p_m = p_l + r_d grad / |grad| (Section 3.1) have stayed within
@@ -283,7 +284,7 @@ def _step_search(group: GroupState, obs: GroupObservation, params: MissionParams
                         search=_start_search(group, obs, params, leg.center_w_m, leg.heading_rad))
         _event(events, "released", t, group.group_id,
                text=f"group {group.group_id} past the found maximum at {_fmt(pos)}: searching")
-    if significant:
+    if significant and _may_hold_a_maximum(obs):
         _event(events, "gradient_acquired", t, group.group_id,
                text=f"group {group.group_id} acquired the gradient at {_fmt(pos)}")
         return replace(group, phase=Phase.TRACK, search=None, acquired_w_m=_frozen(pos),
@@ -308,8 +309,8 @@ def _step_track(group: GroupState, obs: GroupObservation, params: MissionParams,
                         lost_since_s=None, window=None, estimate_w_m=None),)
     r_d, grad_w = params.holding_radius_m, np.asarray(obs.grad.grad_w, dtype=float)
     group = replace(group, lost_since_s=None, estimate_w_m=_frozen(maximum_estimate(pos, grad_w, r_d)))
-    if obs.formation_error_m >= params.converge_tol_m or not obs.density > 0.0:
-        # formation not in place, or no maximum here (a cancelled patch's residual is negative)
+    if obs.formation_error_m >= params.converge_tol_m or not _may_hold_a_maximum(obs):
+        # formation not in place, or no maximum here
         return (replace(group, window=None),)
     with np.errstate(over="ignore"):
         amplitude, sigma = patch_estimate(obs.density, grad_w, r_d)  # Eq. (23)-(24)
@@ -424,6 +425,16 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
     origin = obs.leader.pos_w_m if origin_w_m is None else origin_w_m
     heading = obs.leader.chi if heading_rad is None else heading_rad
     return start_search(origin, heading, leg, obs.t_s, weave, params.weave_wavelength_m)
+
+
+def _may_hold_a_maximum(obs: GroupObservation) -> bool:
+    """Whether the field the group follows (measured minus its cancelled patches) can have a
+    maximum at the leader: only where it is positive. Where it is not, a held patch is
+    cancelled by more than it holds (its amplitude over-estimated, or times cancel_scale), and
+    that hole's gradient points away from the held centre, never to a maximum: a searcher that
+    took it as the next patch's would track outwards until the hole's slope fades, lose it,
+    start its square about the held patch again and be pushed out again, for good."""
+    return obs.density > 0.0
 
 
 def _search_after_loss(group: GroupState, obs: GroupObservation, params: MissionParams) -> SearchState:

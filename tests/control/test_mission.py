@@ -548,3 +548,63 @@ def test_a_found_centres_altitude_is_known_only_where_the_fit_observed_g_z():
     flat = GradientEstimate(np.array([0.15, 0.0, 0.0]), np.array([0.01, 0.01, math.inf]), 300, False)
     assert altitude_se_m(stacked, 117.0) == pytest.approx(117.0 * 0.011 / math.hypot(0.15, 0.01))
     assert math.isinf(altitude_se_m(flat, 117.0))
+
+
+FAR = np.array([-250.0, 550.0, -100.0])
+"""A second maximum 800 m from the first, outside the forced leg's line (north of it)."""
+
+
+def fly_past_a_hole(amplitude_scale: float, stderr: float, t_end_s: float = 900.0):
+    """A pair from 250 m south-west of CENTER, closed through the real guidance on the exact
+    gradient of the true field (CENTER and FAR) minus its cancelled patches, with a constant
+    standard error `stderr` (so that a slope fades into noise far from a patch, as a measured
+    one does). At the hand-off the cancelled patch's amplitude is scaled by `amplitude_scale`:
+    a held patch's amplitude over-estimated. Returns the events."""
+    field0 = GaussianField(np.stack([CENTER, FAR]), np.array([100.0, 100.0]), np.array([120.0, 120.0]))
+    p = params(search_leg_m=None, search_sigma_m=120.0, slot_cross_m=(0.0, 20.0))
+    leader = initial_leader(CENTER + 250.0 / math.sqrt(2) * np.array([-1.0, -1.0, 0.0]),
+                            math.radians(45.0), 0.0, V, 0.0)
+    group, events = initial_groups(2)[0], []
+    for k in range(int(t_end_s / DT)):
+        t = k * DT
+        c = group.cancelled
+        field = field0.with_patches(np.array([q.center_w_m for q in c]).reshape(-1, 3),
+                                    [-q.amplitude for q in c], [q.sigma_m for q in c])
+        g = replace(oracle_gradient(field, leader.pos_w_m), stderr_w=np.full(3, stderr))
+        obs = GroupObservation(t, leader, g, g.density, 0.0)
+        step = step_group(group, obs, p)
+        events += step.events
+        group = step.groups[0]
+        if len(step.groups) == 2:
+            held = group.cancelled[0]
+            group = replace(group, cancelled=(replace(held, amplitude=held.amplitude * amplitude_scale),))
+        if group.phase is Phase.HOLD:
+            break
+        cmd = leader_command(group, obs, p)
+        if isinstance(cmd, TrackGradient):
+            leader = track_gradient(leader, cmd.grad_w, GUIDANCE, DT)
+        else:
+            leader = fly_heading(leader, cmd.chi_d_rad, cmd.gamma_d_rad, GUIDANCE, DT)
+    return events
+
+
+@pytest.mark.parametrize("stderr", [0.002, 0.005])
+def test_a_searcher_is_not_trapped_by_the_hole_an_over_estimated_held_patch_leaves(stderr):
+    """A held patch cancelled by more than it holds (world 2 of the robustness sweep, seed 1:
+    amplitude estimated 181 for a true 119.5, times cancel_scale 1.2) leaves a hole in the field
+    the searchers follow, whose slope points away from the held centre. On the old rule the
+    searchers took it for the next patch's gradient wherever it stood out of the noise, tracked
+    outwards until it faded, lost it, began their square about the held patch again and were
+    pushed out again: 11 acquisitions and 10 losses in 900 s, the second maximum never held.
+    Where the followed field is not positive there is no maximum to find: the square goes on."""
+    # Given a pair that holds CENTER and cancels it at 1.5x the amplitude it estimated
+    events = fly_past_a_hole(1.5, stderr)
+    # Then the remaining UAV holds the second maximum, FAR, as when the amplitude is exact
+    converged = [e.patch for e in events if e.kind == "converged"]
+    assert len(converged) == 2, [e.text for e in events]
+    assert np.linalg.norm(converged[1].center_w_m - FAR) < 2.0
+    exact = [e for e in fly_past_a_hole(1.0, stderr) if e.kind == "converged"]
+    assert [e.t_s for e in events if e.kind == "converged"][1] == pytest.approx(exact[1].t_s)
+    # And the hole's slope was never taken for a patch's: the gradient was acquired twice, at
+    # the start and at FAR, and never lost
+    assert kinds(events).count("gradient_acquired") == 2 and "gradient_lost" not in kinds(events)
