@@ -94,6 +94,7 @@ def sweep_summary(rows: list[dict[str, Any]], requested: int, interrupted: bool,
         "redraws": sum(int(r["redraws"]) for r in rows),
         "maxima": sum(int(r["n_maxima"]) for r in rows),
         "maxima_held": sum(int(r["maxima_held"]) for r in rows),
+        "maxima_crossed": sum(_n_indices(r["maxima_crossed"]) for r in rows),
         "sim_time_s": _finite_sum(r["sim_time_s"] for r in rows),
         "run_wall_time_s": _finite_sum(r["wall_time_s"] for r in rows),
         "wall_time_s": wall_time_s,
@@ -107,6 +108,11 @@ def write_summary(summary: dict[str, Any], out: Path) -> Path:
     path = out / SUMMARY_FILE
     path.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return path
+
+
+def _n_indices(joined: str) -> int:
+    """How many indices a ';'-separated column lists ('' for none)."""
+    return len(str(joined).split(";")) if str(joined) else 0
 
 
 def _finite_sum(values) -> float:

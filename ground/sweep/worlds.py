@@ -39,6 +39,9 @@ What is derived rather than drawn, and why:
   searchers first acquired it; the straight tour allowed 1205 s, and the fourth maximum was
   held at 1221 s. In the paper's world (N = 3, a patch 93 m from the starts) forming took
   47 s and the hold came at 110 s: one orbit after it needs 141 s, this rule gives 143 s.
+- `maxima_crossed`: the maxima whose holding circle a neighbouring patch crosses
+  (ground.sweep.holdable), which the holding law cannot circle on their own; reported, the
+  world is not drawn again for it.
 - Forming up: the larger of forming_orbits orbits and the way a follower may have to close
   (the starts' diameter plus the formation's largest slot distance) at the speed Eq. (40)
   closes it with: far from its slot the cone pulls with k_a r_a and the velocity feedback
@@ -64,6 +67,7 @@ from companion.control.frames import WindFrame
 from companion.control.params import ControlParams
 from ground.sweep.coverage import mission_path, turn_overshoot_m, visibility_radius_m
 from ground.sweep.formations import FORMATIONS
+from ground.sweep.holdable import crossed_maxima
 from ground.sweep.spec import DurationSpec, SweepSpec, SweepSpecError, smallest
 
 MAX_REDRAWS = 200
@@ -87,6 +91,10 @@ class WorldParams:
     vertical_offset_m: float
     """0 for a flat formation."""
     n_maxima: int
+    maxima_crossed: str
+    """Indices of the maxima whose holding circle another patch crosses, ';'-separated ('' for
+    none): the holding law circles both patches there, whatever the gradient estimate
+    (ground.sweep.holdable)."""
     sigma_min_m: float
     sigma_mean_m: float
     sigma_max_m: float
@@ -145,6 +153,7 @@ class WorldDrawer:
                 last_error = exc
                 continue
             data, params = self._with_duration(data, params, scenario, centre_ned)
+            params = replace(params, maxima_crossed=";".join(map(str, crossed_maxima(scenario))))
             header = (f"# World {index} of sweep {self.spec.path.name} (seed "
                       f"{self.spec.seed if seed is None else seed}), drawn by ground.sweep from "
                       f"{self.spec.base.name}.\n")
@@ -221,6 +230,7 @@ class WorldDrawer:
         params = WorldParams(
             world=index, seed=seed, redraws=redraws, n_uav=n, formation=formation,
             slot_spacing_m=_r(spacing), vertical_offset_m=_r(vertical), n_maxima=m,
+            maxima_crossed="",  # once the scenario is read (draw)
             sigma_min_m=_r(sigmas.min()), sigma_mean_m=_r(sigmas.mean()), sigma_max_m=_r(sigmas.max()),
             amplitude_max=_r(amps.max()), altitude_offset_max_m=_r(np.abs(alt_off).max()),
             wind_speed_mps=_r(wind_frac * V), wind_fraction_of_V=_fraction(wind_frac),

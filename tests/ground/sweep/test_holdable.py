@@ -1,0 +1,58 @@
+"""Which maxima the holding law can circle on their own (ground.sweep.holdable): a maximum whose
+holding circle a neighbouring patch crosses is named, in the world's parameters, so that a
+sweep's reader can tell a miss the law cannot fly from one the code should not make."""
+
+import copy
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from cloudtrack.scenario import parse_scenario
+from ground.sweep.holdable import crossed_maxima
+from ground.sweep.spec import load_spec
+from ground.sweep.worlds import WorldDrawer
+
+ROOT = Path(__file__).resolve().parents[3]
+PAPER = tomllib.loads((ROOT / "scripts" / "scenarios" / "paper.toml").read_text())
+
+
+def _pair(separation_m: float, holding_radius_m: float, sigma_m: float):
+    """paper.toml with two equal patches `separation_m` apart on a north line."""
+    data = copy.deepcopy(PAPER)
+    data["field"] = {"maximum": [
+        {"position": [0.0, 0.0, -100.0], "amplitude": 100.0, "sigma": sigma_m},
+        {"position": [separation_m, 0.0, -100.0], "amplitude": 100.0, "sigma": sigma_m}]}
+    data["guidance"].update(holding_radius=holding_radius_m, L1=holding_radius_m,
+                            L2=holding_radius_m)
+    return parse_scenario(data)
+
+
+@pytest.mark.parametrize("sigma_m", [90.0, 120.0])
+def test_two_equal_patches_are_crossed_once_their_holding_circles_overlap(sigma_m):
+    # Given two equal patches (Eq. 23) and r_d = 150 m beyond the slope's steepest point
+    # (sigma / sqrt 2): their circles touching (D = 2 r_d), the gradient vanishes where they
+    # touch and turns towards the other patch beyond; overlapping, the maximum estimates round
+    # either circle leave its centre; a patch width clear of each other, each circle is its own
+    r_d = 150.0
+    assert crossed_maxima(_pair(0.97 * 2.0 * r_d, r_d, sigma_m)) == (0, 1)
+    assert crossed_maxima(_pair(2.0 * r_d + sigma_m, r_d, sigma_m)) == ()
+
+
+def test_a_neighbour_on_the_holding_circle_crosses_it():
+    # the neighbour's centre on the circle: its pull there is tangential, never outward, yet
+    # the estimates round the circle lie a third of r_d off on average
+    assert crossed_maxima(_pair(150.0, 150.0, 90.0)) == (0, 1)
+
+
+def test_the_paper_world_has_no_crossed_maximum():
+    assert crossed_maxima(parse_scenario(copy.deepcopy(PAPER))) == ()
+
+
+def test_the_sweeps_world_17_names_its_two_close_patches():
+    # Given seed 1's world 17: patches 0 and 1 249 m apart (sigma 88 and 84 m) and r_d 198 m,
+    # which even the exact gradient circled together for 1035 s without converging
+    # (docs/measurements.md); patches 2 and 3 lie 567-1339 m from every other
+    world = WorldDrawer(load_spec(ROOT / "scripts" / "sweeps" / "robustness.toml")).draw(17)
+    assert world.params.maxima_crossed == "0;1"
+    assert "# maxima_crossed = 0;1\n" in world.toml_text
