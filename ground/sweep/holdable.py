@@ -11,7 +11,7 @@ own, 2 r_d P_i / sigma_i^2 on its circle, the estimates taken round the circle l
 maximum, and the leader, turning about them, circles both patches (two equal patches: once
 their holding circles overlap, D < 2 r_d, the gradient vanishes where they touch). No gradient
 estimate helps, for the exact one does the same: seed 1's world 17 flown on the oracle, the
-seven UAVs left circled its two patches 249 m apart (sigma 84 and 88 m, r_d 198 m) 94-385 m
+seven UAVs left circled its two patches 249 m apart (sigma 84 and 88 m, r_d 198 m) 93-385 m
 from the first for the last 1035 s of the run and never converged.
 
 `crossed_maxima` names a maximum *crossed* where those estimates, round its circle at its
