@@ -70,6 +70,12 @@ def main(argv: list[str] | None = None) -> int:
           + ("" if rate is None else f" ({rate:.0%}, 95 % CI {lo:.0%}-{hi:.0%})")
           + f", {summary['fell_short'] - summary['raised']} fell short, {summary['raised']} raised; "
           f"{summary['redraws']} worlds redrawn")
+    h, h_ok = summary["holdable_runs"], summary["holdable_succeeded"]
+    if h != summary["runs"]:
+        h_lo, h_hi = summary["holdable_success_rate_95ci"]
+        print(f"{summary['runs'] - h} worlds have a maximum whose holding circle a neighbour crosses "
+              f"({summary['maxima_crossed']} maxima; ground/sweep/holdable.py); of the other {h}, "
+              f"{h_ok} succeeded" + (f" ({h_ok / h:.0%}, 95 % CI {h_lo:.0%}-{h_hi:.0%})" if h else ""))
     print(f"table: {args.out / 'runs.csv'}\nsummary: {args.out / 'summary.json'}")
     if summary["interrupted"]:
         print("interrupted: the table holds the runs that finished", file=sys.stderr)

@@ -72,11 +72,15 @@ def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float,
 
 def sweep_summary(rows: list[dict[str, Any]], requested: int, interrupted: bool,
                   wall_time_s: float, workers: int, spec: str, seed: int) -> dict[str, Any]:
-    """summary.json: success rate with its 95 % Wilson interval, counts, the failing worlds."""
+    """summary.json: success rate with its 95 % Wilson interval, counts, the failing worlds;
+    the same rate over the holdable worlds alone (no maximum crossed, ground.sweep.holdable),
+    beside it: the law's own domain. The verdict of a world is the same either way."""
     n = len(rows)
     ok = sum(bool(r["success"]) for r in rows)
     lo, hi = wilson_interval(ok, n)
     errors = [r for r in rows if r["error"]]
+    holdable = [r for r in rows if not _n_indices(r["maxima_crossed"])]
+    ok_holdable = sum(bool(r["success"]) for r in holdable)
     short = sorted((r for r in rows if not r["success"]), key=lambda r: r["world"])
     return {
         "spec": spec,
@@ -95,6 +99,10 @@ def sweep_summary(rows: list[dict[str, Any]], requested: int, interrupted: bool,
         "maxima": sum(int(r["n_maxima"]) for r in rows),
         "maxima_held": sum(int(r["maxima_held"]) for r in rows),
         "maxima_crossed": sum(_n_indices(r["maxima_crossed"]) for r in rows),
+        "holdable_runs": len(holdable),
+        "holdable_succeeded": ok_holdable,
+        "holdable_success_rate": ok_holdable / len(holdable) if holdable else None,
+        "holdable_success_rate_95ci": list(wilson_interval(ok_holdable, len(holdable))),
         "sim_time_s": _finite_sum(r["sim_time_s"] for r in rows),
         "run_wall_time_s": _finite_sum(r["wall_time_s"] for r in rows),
         "wall_time_s": wall_time_s,

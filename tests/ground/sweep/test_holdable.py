@@ -11,6 +11,7 @@ import pytest
 from cloudtrack.scenario import parse_scenario
 from ground.sweep.holdable import crossed_maxima
 from ground.sweep.spec import load_spec
+from ground.sweep.table import sweep_summary, wilson_interval
 from ground.sweep.worlds import WorldDrawer
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -56,3 +57,18 @@ def test_the_sweeps_world_17_names_its_two_close_patches():
     world = WorldDrawer(load_spec(ROOT / "scripts" / "sweeps" / "robustness.toml")).draw(17)
     assert world.params.maxima_crossed == "0;1"
     assert "# maxima_crossed = 0;1\n" in world.toml_text
+
+
+def test_the_summary_gives_the_success_rate_of_the_holdable_worlds_beside_that_of_all():
+    # Given four runs, two of them in worlds with a crossed maximum (one of those short)
+    def run(world, success, crossed):
+        return {"world": world, "success": success, "maxima_crossed": crossed, "error": "",
+                "scenario": f"w{world}.toml", "redraws": 0, "n_maxima": 2,
+                "maxima_held": 2 if success else 1, "sim_time_s": 1.0, "wall_time_s": 1.0}
+    rows = [run(0, True, ""), run(1, False, "0;1"), run(2, True, "1"), run(3, False, "")]
+    # When the sweep sums them up
+    s = sweep_summary(rows, 4, False, 1.0, 1, "spec.toml", 1)
+    # Then every world counts for the verdict, and the holdable ones are counted apart
+    assert (s["runs"], s["succeeded"], s["maxima_crossed"]) == (4, 2, 3)
+    assert (s["holdable_runs"], s["holdable_succeeded"], s["holdable_success_rate"]) == (2, 1, 0.5)
+    assert s["holdable_success_rate_95ci"] == list(wilson_interval(1, 2))
