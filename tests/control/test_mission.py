@@ -428,27 +428,29 @@ GUIDANCE = GuidanceConfig(holding_radius_m=R_D, L1_m=80.0, L2_m=80.0, T_chi_s=0.
 ORBIT_S = 2 * math.pi * R_D / V
 
 
-def fly_mission(p, error_w_m, t_end_s=300.0):
-    """A two-UAV group from 250 m south-west of the first patch, closed through the real
-    guidance on the oracle gradient of the true field minus the group's cancelled patches. At
-    the hand-off the cancelled patch's centre is set to the true maximum + `error_w_m`: a
-    maximum estimated that far off. Returns the searchers' cancelled patch and the events."""
+def fly_group(field0, p, at_handoff, t_end_s, stderr=None):
+    """A two-UAV group from 250 m south-west of CENTER, closed through the real guidance on the
+    oracle gradient of `field0` minus the group's cancelled patches (its standard error
+    `stderr` when given, so that a slope fades into noise far from a patch as a measured one
+    does). At the hand-off the searchers' group is replaced by `at_handoff(group)`. Returns the
+    events."""
     leader = initial_leader(CENTER + 250.0 / math.sqrt(2) * np.array([-1.0, -1.0, 0.0]),
                             math.radians(45.0), 0.0, V, 0.0)
     group, events = initial_groups(2)[0], []
     for k in range(int(t_end_s / DT)):
         t = k * DT
         c = group.cancelled
-        field = TWO_PATCHES.with_patches(np.array([q.center_w_m for q in c]).reshape(-1, 3),
-                                         [-q.amplitude for q in c], [q.sigma_m for q in c])
+        field = field0.with_patches(np.array([q.center_w_m for q in c]).reshape(-1, 3),
+                                    [-q.amplitude for q in c], [q.sigma_m for q in c])
         g = oracle_gradient(field, leader.pos_w_m)
+        if stderr is not None:
+            g = replace(g, stderr_w=np.full(3, stderr))
         obs = GroupObservation(t, leader, g, g.density, 0.0)
         step = step_group(group, obs, p)
         events += step.events
         group = step.groups[0]
         if len(step.groups) == 2:
-            off = replace(group.cancelled[0], center_w_m=CENTER + error_w_m)
-            group = replace(group, cancelled=(off,), forced_leg=replace(group.forced_leg, center_w_m=off.center_w_m))
+            group = at_handoff(group)
         if group.phase is Phase.HOLD:
             break
         cmd = leader_command(group, obs, p)
@@ -456,6 +458,17 @@ def fly_mission(p, error_w_m, t_end_s=300.0):
             leader = track_gradient(leader, cmd.grad_w, GUIDANCE, DT)
         else:
             leader = fly_heading(leader, cmd.chi_d_rad, cmd.gamma_d_rad, GUIDANCE, DT)
+    return events
+
+
+def fly_mission(p, error_w_m, t_end_s=300.0):
+    """fly_group on CENTER and C2, the cancelled patch's centre set at the hand-off to the true
+    maximum + `error_w_m`: a maximum estimated that far off. Returns the converged events and
+    all events."""
+    def off(group):
+        held = replace(group.cancelled[0], center_w_m=CENTER + error_w_m)
+        return replace(group, cancelled=(held,), forced_leg=replace(group.forced_leg, center_w_m=held.center_w_m))
+    events = fly_group(TWO_PATCHES, p, off, t_end_s)
     return [e for e in events if e.kind == "converged"], events
 
 
@@ -555,37 +568,16 @@ FAR = np.array([-250.0, 550.0, -100.0])
 
 
 def fly_past_a_hole(amplitude_scale: float, stderr: float, t_end_s: float = 900.0):
-    """A pair from 250 m south-west of CENTER, closed through the real guidance on the exact
-    gradient of the true field (CENTER and FAR) minus its cancelled patches, with a constant
-    standard error `stderr` (so that a slope fades into noise far from a patch, as a measured
-    one does). At the hand-off the cancelled patch's amplitude is scaled by `amplitude_scale`:
-    a held patch's amplitude over-estimated. Returns the events."""
+    """fly_group on CENTER and FAR with a constant standard error `stderr`, the cancelled
+    patch's amplitude scaled at the hand-off by `amplitude_scale`: a held patch's amplitude
+    over-estimated. Returns the events."""
     field0 = GaussianField(np.stack([CENTER, FAR]), np.array([100.0, 100.0]), np.array([120.0, 120.0]))
     p = params(search_leg_m=None, search_sigma_m=120.0, slot_cross_m=(0.0, 20.0))
-    leader = initial_leader(CENTER + 250.0 / math.sqrt(2) * np.array([-1.0, -1.0, 0.0]),
-                            math.radians(45.0), 0.0, V, 0.0)
-    group, events = initial_groups(2)[0], []
-    for k in range(int(t_end_s / DT)):
-        t = k * DT
-        c = group.cancelled
-        field = field0.with_patches(np.array([q.center_w_m for q in c]).reshape(-1, 3),
-                                    [-q.amplitude for q in c], [q.sigma_m for q in c])
-        g = replace(oracle_gradient(field, leader.pos_w_m), stderr_w=np.full(3, stderr))
-        obs = GroupObservation(t, leader, g, g.density, 0.0)
-        step = step_group(group, obs, p)
-        events += step.events
-        group = step.groups[0]
-        if len(step.groups) == 2:
-            held = group.cancelled[0]
-            group = replace(group, cancelled=(replace(held, amplitude=held.amplitude * amplitude_scale),))
-        if group.phase is Phase.HOLD:
-            break
-        cmd = leader_command(group, obs, p)
-        if isinstance(cmd, TrackGradient):
-            leader = track_gradient(leader, cmd.grad_w, GUIDANCE, DT)
-        else:
-            leader = fly_heading(leader, cmd.chi_d_rad, cmd.gamma_d_rad, GUIDANCE, DT)
-    return events
+
+    def over(group):
+        held = group.cancelled[0]
+        return replace(group, cancelled=(replace(held, amplitude=held.amplitude * amplitude_scale),))
+    return fly_group(field0, p, over, t_end_s, stderr)
 
 
 @pytest.mark.parametrize("stderr", [0.002, 0.005])
