@@ -36,6 +36,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     from ground.offline.simulation import simulate  # numpy-heavy import after the cheap checks
+    from ground.sweep.holdable import crossed_warning
+
+    if (crossed := crossed_warning(scenario)) is not None:
+        logging.getLogger("ground.offline").warning("scenario %s: %s", args.scenario, crossed)
 
     def progress(t_s, groups, n_found):
         phases = ", ".join(f"g{g.group_id}:{g.phase.value}({','.join(map(str, g.members))})" for g in groups)

@@ -31,6 +31,7 @@ from cloudtrack.wire import Ports
 from ground.run.processes import Child, ProcessFailed, entry_point, stop_all
 from ground.run import arduplane as arduplane_sitl
 from ground.run import px4 as px4_sitl
+from ground.sweep.holdable import crossed_warning
 from cloudtrack.errors import SettingError
 from cloudtrack.scenario import Scenario, ScenarioError, load_scenario
 
@@ -179,6 +180,8 @@ async def run_mission(scenario_path: Path, out: Path, *, clock: str | None = Non
     if autopilot != "sitl":
         _check_autopilot_run(sc, autopilot, px4 if autopilot == "px4" else ardupilot, port_offset,
                              faults, signing_key, clock)
+    if (crossed := crossed_warning(sc)) is not None:
+        log.warning("scenario %s: %s", scenario_path, crossed)
     order = faults.order(sc.n_uav)
     ports = Ports(port_offset)
     relays = faults.relay_ports(ports)

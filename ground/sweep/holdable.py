@@ -39,17 +39,40 @@ ARC_STEPS_PER_SIGMA = 10
 gradient over an arc about its own width, so every one is seen at ten points or more."""
 
 
-def crossed_maxima(scenario: Scenario) -> tuple[int, ...]:
-    """Indices (the scenario's order) of the maxima whose holding circle another patch
-    crosses (module doc)."""
+def crossed_maxima(scenario: Scenario, holding_radius_m: float | None = None) -> tuple[int, ...]:
+    """Indices (the scenario's order) of the maxima whose holding circle, of holding_radius_m
+    (default the scenario's r_d), another patch crosses (module doc)."""
     cloud = GaussianField.from_maxima(scenario.field.maxima, WindFrame.from_config(scenario.wind))
-    r_d = float(scenario.guidance.holding_radius_m)
+    r_d = float(scenario.guidance.holding_radius_m if holding_radius_m is None else holding_radius_m)
     n = max(8, math.ceil(2.0 * math.pi * r_d * ARC_STEPS_PER_SIGMA / float(np.min(cloud.sigmas_m))))
     theta = np.arange(n) * (2.0 * math.pi / n)
     outward = np.column_stack([np.cos(theta), np.sin(theta), np.zeros(n)])
     return tuple(i for i, centre in enumerate(cloud.centers_w_m)
                  if _estimate_scatter_m(cloud.gradient(centre + r_d * outward), outward, r_d)
                  > RADIUS_TOLERANCE * r_d)
+
+
+RADIUS_STEP = 0.05
+"""crossed_warning's search for an r_d that crosses nothing: down from the scenario's in steps
+of this fraction of it."""
+
+
+def crossed_warning(scenario: Scenario) -> str | None:
+    """What a user flying `scenario` should be told when one of its maxima is crossed (None
+    when none is): which, and the largest r_d, in RADIUS_STEP steps below the scenario's, at
+    which none would be (the scenario's other checks, the slots' airspeed on the circle and the
+    turn rate, still decide whether that radius can be flown)."""
+    crossed = crossed_maxima(scenario)
+    if not crossed:
+        return None
+    r_d = float(scenario.guidance.holding_radius_m)
+    radii = r_d * (1.0 - RADIUS_STEP * np.arange(1, round(1.0 / RADIUS_STEP)))
+    clear = next((float(r) for r in radii if not crossed_maxima(scenario, float(r))), None)
+    return (f"the holding circle (r_d {r_d:g} m) of maxima {', '.join(map(str, crossed))} (0-based, "
+            f"in the scenario's order) is crossed by a neighbouring patch: the gradient round it "
+            f"points elsewhere, so the holding law cannot circle them and the mission will not hold "
+            f"them (ground/sweep/holdable.py)"
+            + ("" if clear is None else f"; none is crossed at r_d {clear:.0f} m"))
 
 
 def _estimate_scatter_m(grad_w: np.ndarray, outward: np.ndarray, r_d: float) -> float:

@@ -3,13 +3,16 @@ holding circle a neighbouring patch crosses is named, in the world's parameters,
 sweep's reader can tell a miss the law cannot fly from one the code should not make."""
 
 import copy
+import re
 import tomllib
 from pathlib import Path
 
 import pytest
+import tomli_w
 
 from cloudtrack.scenario import parse_scenario
-from ground.sweep.holdable import crossed_maxima
+from ground.offline.__main__ import main as offline_main
+from ground.sweep.holdable import crossed_maxima, crossed_warning
 from ground.sweep.spec import load_spec
 from ground.sweep.table import sweep_summary, wilson_interval
 from ground.sweep.worlds import WorldDrawer
@@ -72,3 +75,25 @@ def test_the_summary_gives_the_success_rate_of_the_holdable_worlds_beside_that_o
     assert (s["runs"], s["succeeded"], s["maxima_crossed"]) == (4, 2, 3)
     assert (s["holdable_runs"], s["holdable_succeeded"], s["holdable_success_rate"]) == (2, 1, 0.5)
     assert s["holdable_success_rate_95ci"] == list(wilson_interval(1, 2))
+
+
+def test_a_user_flying_a_crossed_scenario_is_told_which_maxima_and_a_radius_that_crosses_none(
+        tmp_path, caplog):
+    # Given two equal patches 280 m apart (sigma 90 m) held at r_d 150 m: their circles overlap
+    sc = _pair(280.0, 150.0, 90.0)
+    # Then the warning names both and the largest radius, 5 % steps down, that crosses neither
+    text = crossed_warning(sc)
+    assert "maxima 0, 1" in text
+    clear = float(re.search(r"none is crossed at r_d (\d+) m", text).group(1))
+    assert crossed_maxima(sc, clear) == () and crossed_maxima(sc, clear / 0.95) != ()
+    assert crossed_warning(parse_scenario(copy.deepcopy(PAPER))) is None
+    # And flying it offline logs it as a warning, before anything flies
+    path = tmp_path / "pair.toml"
+    data = copy.deepcopy(PAPER)
+    data["field"] = {"maximum": [{"position": [0.0, 0.0, -100.0], "amplitude": 100.0, "sigma": 90.0},
+                                 {"position": [280.0, 0.0, -100.0], "amplitude": 100.0, "sigma": 90.0}]}
+    data["guidance"].update(holding_radius=150.0, L1=150.0, L2=150.0)
+    path.write_text(tomli_w.dumps(data))
+    assert offline_main([str(path), "--duration", "0.1", "--out", str(tmp_path / "run"), "-q"]) == 0
+    warned = [r for r in caplog.records if r.levelname == "WARNING" and r.name == "ground.offline"]
+    assert len(warned) == 1 and "maxima 0, 1 (0-based" in warned[0].getMessage()
