@@ -68,10 +68,13 @@ def crossed_warning(scenario: Scenario) -> str | None:
     r_d = float(scenario.guidance.holding_radius_m)
     radii = r_d * (1.0 - RADIUS_STEP * np.arange(1, round(1.0 / RADIUS_STEP)))
     clear = next((float(r) for r in radii if not crossed_maxima(scenario, float(r))), None)
-    return (f"the holding circle (r_d {r_d:g} m) of maxima {', '.join(map(str, crossed))} (0-based, "
-            f"in the scenario's order) is crossed by a neighbouring patch: the gradient round it "
-            f"points elsewhere, so the holding law cannot circle them and the mission will not hold "
-            f"them (ground/sweep/holdable.py)"
+    one = len(crossed) == 1
+    which = f"maximum {crossed[0]}" if one else f"maxima {', '.join(map(str, crossed))}"
+    them = "it" if one else "them"
+    return (f"the holding circle (r_d {r_d:g} m) of {which} (0-based, in the scenario's order) "
+            f"is crossed by a neighbouring patch: the gradient round it points elsewhere, so the "
+            f"holding law cannot circle {them} and the mission will not hold {them} "
+            f"(ground/sweep/holdable.py)"
             + ("" if clear is None else f"; none is crossed at r_d {clear:.0f} m"))
 
 
