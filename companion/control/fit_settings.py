@@ -40,7 +40,15 @@ class FitSettings:
       nearest R_f takes). Farther ones sample where the quadratic no longer holds: the sweep's
       eight-UAV column reaches 105 m behind its leader, and even at h0 = 40 m its far rows bent the
       gradient on the paper's circle by 8 deg (17 deg with h0 widened to the column's length;
-      the triangle alone: 0.4 deg), and such a formation circled 17 % wide of r_d.
+      the triangle alone: 0.4 deg), and such a formation circled 17 % wide of r_d. Of those,
+      a slot whose mirror across the track, (x, -y), is not fitted too is left out
+      (`mirror_paired`): the Gaussian's cubic terms at the circle are odd across the track
+      and over an asymmetric design turn the gradient (the sweep's five: 3.7-4.6 deg at
+      sigma 84 m, flown 16 % wide). The cost, noise-free at sigma 84 m on r_d 100 m, seed 1's
+      world 17 (0.84 % noise): the bearing's standard error at the first window 1.69 ->
+      2.51 deg stacked (five slots -> four), 2.07 -> 2.96 deg flat (four -> three), for a
+      bias of 4.61 -> 1.11 and 3.69 -> 0.34 deg; a cubic column x^2 y instead, with every
+      slot, left 1.30 and 0.32 deg at 2.38 and 3.00 deg: no better, and a column more.
     - Spread floor e = h0 / 10: a direction whose samples spread less gives a directional
       slope with more than 10x the standard error of one spread over h0 (the slope's error
       scales as 1 / spread): it carries no information worth the model's extra terms.
@@ -79,10 +87,13 @@ class FitSettings:
 
     def fitted_slots(self, offsets_l_m: np.ndarray) -> np.ndarray:
         """(K,) bool: which of these slots (a group's, leader frame) enter the fit: those
-        within h0 of the leader, and those within R_f whatever h0 (class doc)."""
-        dist = np.linalg.norm(np.asarray(offsets_l_m, dtype=float).reshape(-1, 3), axis=1)
-        return dist <= max(self.levels[0].bandwidth_m,
-                           _fit_radius_m(offsets_l_m, self.min_extent_m)) * (1.0 + 1e-9)
+        within h0 of the leader, and those within R_f whatever h0, less those without their
+        mirror across the track (`mirror_paired`; class doc)."""
+        off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
+        dist = np.linalg.norm(off, axis=1)
+        near = dist <= max(self.levels[0].bandwidth_m,
+                           _fit_radius_m(off, self.min_extent_m)) * (1.0 + 1e-9)
+        return mirror_paired(off, near, self.min_extent_m)
 
     @property
     def max_window_s(self) -> float:
@@ -105,6 +116,52 @@ class FitSettings:
         arc_m = 2.0 * theta * holding_radius_m
         lone = FitLevel(arc_m / speed_mps, max(h0, arc_m))
         return cls(levels, lone, e, float(significance))
+
+
+def mirror_paired(offsets_l_m: np.ndarray, near: np.ndarray, min_extent_m: float) -> np.ndarray:
+    """(K,) bool: the slots of `near` whose mirror across the track, (x, -y) in plan, is in
+    `near` too (a slot on the track is its own), where dropping the others leaves at least
+    three slots that see as many directions (`_dimensions`; a fourth slot off the plane of
+    three that see g_z is kept). Else `near` unchanged.
+
+    Why (issue 10): at the holding circle, at the maximum's altitude, the gradient is across
+    the track, a = grad log P = a_y e_y, and a Gaussian's third derivatives there,
+    T_ijk = P (a_i a_j a_k - (a_i d_jk + a_j d_ik + a_k d_ij) / sigma^2), are T_yyy =
+    P (a_y^3 - 3 a_y / sigma^2) and T_xxy = T_yzz = -P a_y / sigma^2: every cubic term the
+    quadratic model leaves out (y^3, x^2 y, y z^2) is odd in y. Least squares projects them
+    onto the model's columns; over samples symmetric in y (each slot's mirror flown, the
+    heights alike or opposite: the sweep's lattice) they reach only the columns odd in y (y,
+    x y), which bias |g| a little and turn nothing. A slot without its mirror projects them
+    onto x too: a gradient turned by delta ~ (d / sigma)^2 with d the slots' offsets, against
+    which Eq. (13) flies the circle at L1 / (2 sin(phi + delta)), sin phi = L1 / 2 r_d. The
+    sweep's five (slot (20, -20) without (20, 20)) turned it by -4.6 deg stacked, -3.7 deg
+    flat at sigma 84 m (noise-free, about as 1 / sigma^2) and circled at 1.16 r_d. Weights
+    cannot restore the symmetry (the odd moments sum w y x^m over the slots' tracks vanish
+    only at the unpaired slot's weight 0), and the cubic term x^2 y that carries the turn is
+    seen only by the along-track curvature of a track one slot flies: so the unpaired slot
+    is dropped. It flies a track an other fitted slot flies already ((20, -20) behind
+    (-20, -20)), so the fit keeps its tracks across the path, and loses that slot's samples
+    only."""
+    off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
+    near = np.asarray(near, dtype=bool)
+    tol = 1e-6 * max(float(np.max(np.abs(off[:, :2]))), 1.0)
+    plan = off[near, :2]
+    paired = near.copy()
+    for i in np.flatnonzero(near):
+        mirror = np.array([off[i, 0], -off[i, 1]])
+        paired[i] = bool(np.any(np.all(np.abs(plan - mirror) <= tol, axis=1)))
+    if paired.sum() < 3 or _dimensions(off[paired], min_extent_m) < _dimensions(off[near], min_extent_m):
+        return near
+    return paired
+
+
+def _dimensions(offsets_l_m: np.ndarray, min_extent_m: float) -> int:
+    """How many directions slots flying along x spread across: 1 for one track, 2 for tracks
+    on a line (`sweeps_plane`), 3 else."""
+    yz = offsets_l_m[:, 1:]
+    if float(np.max(np.linalg.norm(yz - yz.mean(axis=0), axis=1))) < min_extent_m:
+        return 1
+    return 2 if sweeps_plane(offsets_l_m, min_extent_m) else 3
 
 
 def _fit_radius_m(offsets_l_m: np.ndarray, floor_m: float) -> float:
