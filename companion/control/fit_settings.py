@@ -121,27 +121,30 @@ class FitSettings:
 def mirror_paired(offsets_l_m: np.ndarray, near: np.ndarray, min_extent_m: float) -> np.ndarray:
     """(K,) bool: the slots of `near` whose mirror across the track, (x, -y) in plan, is in
     `near` too (a slot on the track is its own), where dropping the others leaves at least
-    three slots that see as many directions (`_dimensions`; a fourth slot off the plane of
-    three that see g_z is kept). Else `near` unchanged.
+    three slots spread across as many directions (`_dimensions`: a stacked group's only slot
+    off the plane of the others stays, for g_z is worth more than the bias). Else `near`.
 
     Why (issue 10): at the holding circle, at the maximum's altitude, the gradient is across
     the track, a = grad log P = a_y e_y, and a Gaussian's third derivatives there,
     T_ijk = P (a_i a_j a_k - (a_i d_jk + a_j d_ik + a_k d_ij) / sigma^2), are T_yyy =
     P (a_y^3 - 3 a_y / sigma^2) and T_xxy = T_yzz = -P a_y / sigma^2: every cubic term the
     quadratic model leaves out (y^3, x^2 y, y z^2) is odd in y. Least squares projects them
-    onto the model's columns; over samples symmetric in y (each slot's mirror flown, the
-    heights alike or opposite: the sweep's lattice) they reach only the columns odd in y (y,
-    x y), which bias |g| a little and turn nothing. A slot without its mirror projects them
+    onto the model's columns; over samples symmetric in y (each slot's mirror flown at the
+    same height, or every one at the opposite height) they reach only the columns odd in y
+    (y, x y, and z when the heights are opposite), which bias |g| a little and turn nothing. A slot without its mirror projects them
     onto x too: a gradient turned by delta ~ (d / sigma)^2 with d the slots' offsets, against
     which Eq. (13) flies the circle at L1 / (2 sin(phi + delta)), sin phi = L1 / 2 r_d. The
     sweep's five (slot (20, -20) without (20, 20)) turned it by -4.6 deg stacked, -3.7 deg
     flat at sigma 84 m (noise-free, about as 1 / sigma^2) and circled at 1.16 r_d. Weights
     cannot restore the symmetry (the odd moments sum w y x^m over the slots' tracks vanish
-    only at the unpaired slot's weight 0), and the cubic term x^2 y that carries the turn is
-    seen only by the along-track curvature of a track one slot flies: so the unpaired slot
-    is dropped. It flies a track an other fitted slot flies already ((20, -20) behind
-    (-20, -20)), so the fit keeps its tracks across the path, and loses that slot's samples
-    only."""
+    only at the unpaired slot's weight 0), and a cubic column x^2 y fitted over every slot
+    is told by just the samples the unpaired slot adds (no smaller bias at the same
+    standard error: FitSettings), so the unpaired slot is dropped. It flies a track another
+    fitted slot flies ((20, -20) ahead of (-20, -20)), so the fit keeps its tracks across
+    the path and loses that slot's samples. The pairing is in plan: the stacked lattice's
+    four left, (0, 0, 0), (-20, -20, h), (-20, 20, -h), (-40, 0, -h), are symmetric with
+    neither heights kept nor flipped, and keep -1.1 deg at world 17's sigma 84 m on r_d
+    100 m (-1.7 deg in a world of five, whose slots set h0 41.6 m)."""
     off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
     near = np.asarray(near, dtype=bool)
     tol = 1e-6 * max(float(np.max(np.abs(off[:, :2]))), 1.0)

@@ -1,10 +1,11 @@
 """The robustness sweep's groups of five (issue 10: seed 1's world 17, eight stacked UAVs
-after three hand-offs) fit slot (20, -20) without its mirror (20, 20) across the track. The Gaussian's cubic terms at the holding circle are all odd across
-the track (fit_settings.mirror_paired), so that slot turns the fitted gradient (noise-free:
--4.6 deg stacked, -3.7 deg flat at sigma 84 m), and Eq. (13) flies the circle wide (1.16 r_d
-on world 17's patch 1 with r_d 100 m). Here the group of five, its slots exact, circles a lone
-patch at r_d through its own measured gradient (companion.control.group_gradient), and its
-gradient's bearing stays within what Eq. (13) turns into the sweep's radius tolerance."""
+after three hand-offs) fit slot (20, -20) without its mirror (20, 20) across the track. The
+Gaussian's cubic terms at the holding circle are all odd across the track
+(fit_settings.mirror_paired), so that slot turns the fitted gradient (noise-free: -4.6 deg
+stacked, -3.7 deg flat at sigma 84 m), and Eq. (13) flies the circle wide (1.16 r_d on world
+17's patch 1 with r_d 100 m). Here the group of five, its slots exact, circles a lone patch at
+r_d through its own measured gradient (companion.control.group_gradient), and its gradient's
+bearing stays within what Eq. (13) turns into the sweep's radius tolerance."""
 
 import copy
 import math
@@ -97,9 +98,9 @@ def _tolerated_turn_deg(L1: float, r_d: float) -> float:
 @pytest.mark.parametrize("sigma_m, r_d", [(84.0, 100.0), (84.0, 198.0), (120.0, 150.0)])
 def test_a_group_of_five_sees_its_gradients_bearing_within_the_radius_tolerance(drawn, shape,
                                                                                 sigma_m, r_d):
-    """Noise-free, the fit's bias alone: within _tolerated_turn_deg (1.56 deg), measured
-    -0.3 deg flat, -1.1 deg stacked at sigma 84 m; with slot (20, -20) fitted (main) -3.7 and
-    -4.6 deg there, -1.7 and -2.3 deg at sigma 120 m."""
+    """Noise-free, the fit's bias alone: within _tolerated_turn_deg (1.56 deg); measured
+    -0.28 to -0.57 deg flat, -0.63 to -1.28 deg stacked; with slot (20, -20) fitted (main)
+    -3.5 to -4.6 deg at sigma 84 m, -3.0 (flat) and -2.7 deg (stacked) at sigma 120 m."""
     sc, params = _five(drawn, shape, sigma_m, r_d)
     err = _bearing_error_deg(sc, params)
     print(shape, sigma_m, r_d, f"{err:+.2f}", f"{_tolerated_turn_deg(params.guidance.L1_m, r_d):.2f}")
