@@ -136,8 +136,11 @@ def mirror_paired(offsets_l_m: np.ndarray, near: np.ndarray, min_extent_m: float
     which Eq. (13) flies the circle at L1 / (2 sin(phi + delta)), sin phi = L1 / 2 r_d. The
     sweep's five (slot (20, -20) without (20, 20)) turned it by -4.6 deg stacked, -3.7 deg
     flat at sigma 84 m (noise-free, about as 1 / sigma^2) and circled at 1.16 r_d. Weights
-    cannot restore the symmetry (the odd moments sum w y x^m over the slots' tracks vanish
-    only at the unpaired slot's weight 0), and a cubic column x^2 y fitted over every slot
+    restore the symmetry only at a small weight: the odd moments sum w y x^m over the tracks
+    match only where the unpaired slot's samples, 40 m ahead of their track's other slot,
+    are offset by that slot's own, which spread V T along it (14 m at the first window), so
+    the unpaired slot keeps a weight of about V T / 80 m of its track's at most (an
+    estimate, not flown). A cubic column x^2 y fitted over every slot
     is told by just the samples the unpaired slot adds (no smaller bias at the same
     standard error: FitSettings), so the unpaired slot is dropped. It flies a track another
     fitted slot flies ((20, -20) ahead of (-20, -20)), so the fit keeps its tracks across
