@@ -1,11 +1,15 @@
 """The shipped PX4 and ArduPlane scenarios fit what ground.run.px4 and ground.run.arduplane
 need (no autopilot needed): an [origin], the synthetic sensor, real time, launch points apart,
-start altitudes above the safe height; and each ArduPlane instance's argv."""
+start altitudes above the safe height; the three-plane search plans send the searchers at the
+next patch and clear of the holders' circles; and each ArduPlane instance's argv."""
 
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
+
+import numpy as np
 
 import pytest
 
@@ -13,6 +17,7 @@ from cloudtrack.errors import SettingError
 from cloudtrack.mavio.units import GeoPoint, geo_to_ned
 from cloudtrack.scenario import load_scenario
 from cloudtrack.wire import COMPANION_PORT_BASE, GCS_PORT
+from companion.control.params import ControlParams
 from ground.run.arduplane import arduplane_children
 from ground.run.px4 import launch_points
 
@@ -36,6 +41,54 @@ def test_a_real_autopilot_scenario_launches_each_plane_from_its_own_runway(path)
         assert -u.start_position_ned_m[2] > sc.launch.min_height_m, "it climbs above the safe height"
     for a, b in itertools.combinations(ned, 2):
         assert ((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5 >= 2 * sc.safety.min_separation_m
+
+
+def _leg(centre: np.ndarray, heading_rad: float, r_d_m: float, length_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The forced leg after a release (companion.control.mission), horizontal (north, east):
+    the leader circles clockwise (guidance: chi = lambda + pi / 2 on the circle), so it heads
+    `heading_rad` at the point of bearing heading - 90 deg from the centre, and flies on until
+    `length_m` past the centre along the heading."""
+    h = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    bearing = heading_rad - math.pi / 2
+    start = centre + r_d_m * np.array([math.cos(bearing), math.sin(bearing)])
+    return start, start + length_m * h
+
+
+def _distance_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    s = float(np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + s * (b - a))))
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "arduplane"])
+def test_a_three_plane_search_plan_sends_the_searchers_at_the_next_patch_clear_of_the_holders(autopilot):
+    """The k-th release's leg (`search_heading_deg[k]`, wind frame = NED here: no wind) leaves the
+    k-th patch found within asin(sigma / d) of the bearing of a patch not yet held, d away, so it
+    passes within sigma of that patch, where its slope is steepest; and stays r_d + r_o clear of
+    every other held patch, outside its holder's circle and the avoidance's reach. The first patch
+    is the one nearest the launch points (the group climbs the gradient to the closest maximum).
+    Session 11's plan [45, 270] read 270 as west with x drawn east (Fig. 4): from the second patch
+    it ended 125 m from the first, inside its holder's circle, 90 deg off the third's bearing."""
+    sc = load_scenario(SCENARIO_DIR / autopilot / "three-planes.toml")
+    assert not np.any(sc.wind.velocity_ned_mps)
+    mission = ControlParams.from_scenario(sc).mission
+    r_d, r_o = sc.guidance.holding_radius_m, sc.avoidance.r_o
+    maxima = [(np.asarray(m.position_ned_m[:2], dtype=float), m.sigma_m) for m in sc.field.maxima]
+    launch = np.mean([u.start_position_ned_m[:2] for u in sc.uavs], axis=0)
+    held = [min(range(len(maxima)), key=lambda i: np.linalg.norm(maxima[i][0] - launch))]
+    for heading_deg in mission.search_heading_deg:
+        centre, sigma = maxima[held[-1]]
+        h = math.radians(heading_deg)
+        start, end = _leg(centre, h, r_d, mission.leave_margin_for(sigma))
+        for i in held[:-1]:
+            assert _distance_to_segment(maxima[i][0], start, end) >= r_d + r_o, (heading_deg, i)
+        def off(i):
+            d = maxima[i][0] - centre
+            return abs(math.remainder(math.atan2(d[1], d[0]) - h, math.tau))
+        nxt = min((i for i in range(len(maxima)) if i not in held), key=off)
+        d_m = float(np.linalg.norm(maxima[nxt][0] - centre))
+        assert off(nxt) <= math.asin(maxima[nxt][1] / d_m), (heading_deg, nxt, math.degrees(off(nxt)))
+        held.append(nxt)
+    assert sorted(held) == list(range(len(maxima))), "the plan leads to every patch"
 
 
 def test_a_scenario_without_origin_cannot_fly_px4():
