@@ -232,8 +232,9 @@ class MissionConfig(Section):
     cancel_scale: float = number("cancel_scale", "", "Hand-off: the searchers subtract this "
                                  "multiple of the estimated patch (Section 3.1)", 1.2, gt=0)
     search_heading_deg: tuple[float, ...] = numbers(
-        "search_heading_deg", "deg", "Heading (wind frame) of the first search leg after each "
-        "release, in release order; past its end the searchers keep their heading", ())
+        "search_heading_deg", "deg", "Compass heading (wind frame: 0 along x, north; 90 along y, "
+        "east) of the first search leg after each release, in release order; past its end the "
+        "searchers keep their heading", ())
     search_leg_m: float = number("search_leg", "m", "First leg of the expanding-square search; "
                                  "legs grow by this every two turns. 0: derived, 2 sigma plus "
                                  "the group's cross-track width (sigma the narrowest "
