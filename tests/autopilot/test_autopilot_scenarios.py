@@ -66,8 +66,9 @@ def test_a_three_plane_search_plan_sends_the_searchers_at_the_next_patch_clear_o
     passes within sigma of that patch, where its slope is steepest; and stays r_d + r_o clear of
     every other held patch, outside its holder's circle and the avoidance's reach. The first patch
     is the one nearest the launch points (the group climbs the gradient to the closest maximum).
-    Session 11's plan [45, 270] read 270 as west with x drawn east (Fig. 4): from the second patch
-    it ended 125 m from the first, inside its holder's circle, 90 deg off the third's bearing."""
+    The plan flown until session 12, [45, 270], read "west" with x drawn east (Fig. 4's plot): from
+    the second patch its leg ended 125 m from the first, inside its holder's circle (PX4), and
+    90 deg off the third's bearing (both)."""
     sc = load_scenario(SCENARIO_DIR / autopilot / "three-planes.toml")
     assert not np.any(sc.wind.velocity_ned_mps)
     mission = ControlParams.from_scenario(sc).mission
