@@ -2,7 +2,7 @@
 by one companion daemon with no relay: from a take-off it asks for itself (--takeoff), into
 OFFBOARD once airborne, onto the patch its synthetic sensor finds; the holding circle held
 to 5 % of r_d (its mean radius about the circle it flew; each sample within 10 %) and the
-altitude to +-5 m for 3 minutes; then kill -9 of the daemon and PX4's
+altitude to +-5 m for 3 minutes once its lock-in knows the altitude; then kill -9 of the daemon and PX4's
 own failsafe within COM_OF_LOSS_T + 0.5 s. The figures are written to DIR/figures.json."""
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import pytest
 
 from cloudtrack.mavio import px4
 from cloudtrack.scenario import load_scenario
+from companion.control.weave import WINDOW_LAPS
 from ground.run.px4 import px4_binary as checked_px4, px4_children
 from tests.autopilot.autopilot_run import Instances, Station
 from tests.companion.peers import free_udp_port
@@ -27,9 +28,13 @@ HOLD_S = 180.0
 """The acceptance's 3 minutes."""
 RADIUS_TOL = 0.05
 ALT_TOL_M = 5.0
-SETTLE_S = 30.0
-"""Wall time after the hold event before the 3 minutes are measured (the holder's leader
-moves its circle onto its converging estimate of the patch meanwhile)."""
+SETTLE_LAPS = WINDOW_LAPS + 1.0
+"""Laps of the holding circle after the hold event before the 3 minutes are measured: a lone
+holder learns its maximum's altitude from its own lock-in only once that has a window of
+WINDOW_LAPS laps of its circle (companion/control/weave.py), and then climbs or descends to
+it within about a lap; before, it circles at the altitude its search left it at (taken at
+90 m of its climb at some 23 deg, it levels off at about 112 m). Its leader moves its circle
+onto its converging estimate of the patch meanwhile."""
 
 
 @pytest.mark.e2e
@@ -40,6 +45,7 @@ def test_one_px4_plane_takes_off_finds_the_patch_holds_it_and_fails_safe_when_it
         px4_binary, tmp_path):
     sc = load_scenario(SCENARIO)
     r_d = sc.guidance.holding_radius_m
+    settle_s = SETTLE_LAPS * 2.0 * math.pi * r_d / sc.guidance.speed_mps
     centre = sc.field.maxima[0].position_ned_m  # the true patch (no wind: it stays there)
     station = Station(sc)
     vehicle = Instances(px4_children(checked_px4(px4_binary), sc, tmp_path))
@@ -63,11 +69,11 @@ def test_one_px4_plane_takes_off_finds_the_patch_holds_it_and_fails_safe_when_it
         _, _, north, east, down, _ = hold.split()
         held = np.array([float(north), float(east), float(down)])
         figures["hold_centre_error_m"] = math.dist(held[:2], centre[:2])
-        # the circle: the 3 minutes from SETTLE_S after the hold event
-        while time.monotonic() < t_hold + SETTLE_S + HOLD_S:
+        # the circle: the 3 minutes from settle_s after the hold event
+        while time.monotonic() < t_hold + settle_s + HOLD_S:
             station.pump()
             assert station.mode(1) == px4.MainMode.OFFBOARD, "the plane left OFFBOARD"
-        figures.update(station.circle_figures(1, t_hold + SETTLE_S, centre[:2]))
+        figures.update(station.circle_figures(1, t_hold + settle_s, centre[:2]))
         # kill -9: PX4's own failsafe after its offboard timeout
         timeout_s = float(re.search(r"setpoint timeout ([0-9.]+) s", daemon.log()).group(1))
         t_kill = time.monotonic()
