@@ -22,7 +22,7 @@ from cloudtrack.scenario import load_scenario
 from companion.vehicle.flavour import ARDUPLANE_GUIDED
 from ground.run.arduplane import ardupilot_binary, arduplane_children
 from tests.autopilot.autopilot_run import Instances, Station
-from tests.autopilot.test_px4_sih_one import ALT_TOL_M, HOLD_S, RADIUS_TOL, SETTLE_S
+from tests.autopilot.test_px4_sih_one import ALT_TOL_M, HOLD_S, RADIUS_TOL, settle_s
 from tests.companion.peers import free_udp_port
 from tests.companion.processes import LISTENING, BusListener, Process
 
@@ -76,13 +76,13 @@ def test_one_arduplane_takes_off_finds_the_patch_holds_it_and_flies_on_its_own_w
         figures["start_to_hold_s"] = t_hold - t0
         _, _, north, east, down, _ = hold.split()
         figures["hold_centre_error_m"] = math.dist((float(north), float(east)), centre[:2])
-        while time.monotonic() < t_hold + SETTLE_S + HOLD_S:
+        while time.monotonic() < t_hold + settle_s(sc) + HOLD_S:
             station.pump()
             bus.poll()
             assert station.flight_mode(1) == ARDUPLANE_GUIDED, "the plane left GUIDED"
-        figures.update(station.circle_figures(1, t_hold + SETTLE_S, centre[:2]))
+        figures.update(station.circle_figures(1, t_hold + settle_s(sc), centre[:2]))
         # kill -9: what ArduPlane does on its own
-        bank = float(np.degrees(np.mean([x for t, x in station.roll[1] if t >= t_hold + SETTLE_S])))
+        bank = float(np.degrees(np.mean([x for t, x in station.roll[1] if t >= t_hold + settle_s(sc)])))
         t_kill = time.monotonic()
         daemon.proc.kill()
         while time.monotonic() < t_kill + AFTER_KILL_S:

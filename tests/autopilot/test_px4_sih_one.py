@@ -37,6 +37,12 @@ it within about a lap; before, it circles at the altitude its search left it at 
 onto its converging estimate of the patch meanwhile."""
 
 
+
+def settle_s(sc) -> float:
+    """SETTLE_LAPS of the scenario's holding circle, s."""
+    return SETTLE_LAPS * 2.0 * math.pi * sc.guidance.holding_radius_m / sc.guidance.speed_mps
+
+
 @pytest.mark.e2e
 @pytest.mark.slow
 @pytest.mark.autopilot
@@ -45,7 +51,7 @@ def test_one_px4_plane_takes_off_finds_the_patch_holds_it_and_fails_safe_when_it
         px4_binary, tmp_path):
     sc = load_scenario(SCENARIO)
     r_d = sc.guidance.holding_radius_m
-    settle_s = SETTLE_LAPS * 2.0 * math.pi * r_d / sc.guidance.speed_mps
+    settle = settle_s(sc)
     centre = sc.field.maxima[0].position_ned_m  # the true patch (no wind: it stays there)
     station = Station(sc)
     vehicle = Instances(px4_children(checked_px4(px4_binary), sc, tmp_path))
@@ -69,11 +75,11 @@ def test_one_px4_plane_takes_off_finds_the_patch_holds_it_and_fails_safe_when_it
         _, _, north, east, down, _ = hold.split()
         held = np.array([float(north), float(east), float(down)])
         figures["hold_centre_error_m"] = math.dist(held[:2], centre[:2])
-        # the circle: the 3 minutes from settle_s after the hold event
-        while time.monotonic() < t_hold + settle_s + HOLD_S:
+        # the circle: the 3 minutes from settle_s(sc) after the hold event
+        while time.monotonic() < t_hold + settle + HOLD_S:
             station.pump()
             assert station.mode(1) == px4.MainMode.OFFBOARD, "the plane left OFFBOARD"
-        figures.update(station.circle_figures(1, t_hold + settle_s, centre[:2]))
+        figures.update(station.circle_figures(1, t_hold + settle, centre[:2]))
         # kill -9: PX4's own failsafe after its offboard timeout
         timeout_s = float(re.search(r"setpoint timeout ([0-9.]+) s", daemon.log()).group(1))
         t_kill = time.monotonic()
