@@ -75,7 +75,7 @@ def crossed_warning(scenario: Scenario) -> str | None:
             f"is crossed by a neighbouring patch: the gradient round it points elsewhere, so the "
             f"holding law cannot circle {them} and the mission will not hold {them} "
             f"(ground/sweep/holdable.py)"
-            + ("" if clear is None else f"; none is crossed at r_d {clear:.0f} m"))
+            + ("" if clear is None else f"; none is crossed at r_d {clear:.1f} m"))
 
 
 def _estimate_scatter_m(grad_w: np.ndarray, outward: np.ndarray, r_d: float) -> float:

@@ -12,7 +12,7 @@ import tomli_w
 
 from cloudtrack.scenario import parse_scenario
 from ground.offline.__main__ import main as offline_main
-from ground.sweep.holdable import crossed_maxima, crossed_warning
+from ground.sweep.holdable import RADIUS_STEP, crossed_maxima, crossed_warning
 from ground.sweep.spec import load_spec
 from ground.sweep.table import sweep_summary, wilson_interval
 from ground.sweep.worlds import WorldDrawer
@@ -23,13 +23,18 @@ PAPER = tomllib.loads((ROOT / "scripts" / "scenarios" / "paper.toml").read_text(
 
 def _pair(separation_m: float, holding_radius_m: float, sigma_m: float):
     """paper.toml with two equal patches `separation_m` apart on a north line."""
+    return parse_scenario(_pair_data(separation_m, holding_radius_m, sigma_m))
+
+
+def _pair_data(separation_m: float, holding_radius_m: float, sigma_m: float) -> dict:
+    """`_pair`'s scenario as the TOML tables it is read from."""
     data = copy.deepcopy(PAPER)
     data["field"] = {"maximum": [
         {"position": [0.0, 0.0, -100.0], "amplitude": 100.0, "sigma": sigma_m},
         {"position": [separation_m, 0.0, -100.0], "amplitude": 100.0, "sigma": sigma_m}]}
     data["guidance"].update(holding_radius=holding_radius_m, L1=holding_radius_m,
                             L2=holding_radius_m)
-    return parse_scenario(data)
+    return data
 
 
 @pytest.mark.parametrize("sigma_m", [90.0, 120.0])
@@ -84,16 +89,13 @@ def test_a_user_flying_a_crossed_scenario_is_told_which_maxima_and_a_radius_that
     # Then the warning names both and the largest radius, 5 % steps down, that crosses neither
     text = crossed_warning(sc)
     assert "maxima 0, 1" in text
-    clear = float(re.search(r"none is crossed at r_d (\d+) m", text).group(1))
-    assert crossed_maxima(sc, clear) == () and crossed_maxima(sc, clear / 0.95) != ()
+    clear = float(re.search(r"none is crossed at r_d ([0-9.]+) m", text).group(1))
+    assert crossed_maxima(sc, clear) == ()
+    assert crossed_maxima(sc, clear + RADIUS_STEP * 150.0) != ()  # the step before it
     assert crossed_warning(parse_scenario(copy.deepcopy(PAPER))) is None
     # And flying it offline logs it as a warning, before anything flies
     path = tmp_path / "pair.toml"
-    data = copy.deepcopy(PAPER)
-    data["field"] = {"maximum": [{"position": [0.0, 0.0, -100.0], "amplitude": 100.0, "sigma": 90.0},
-                                 {"position": [280.0, 0.0, -100.0], "amplitude": 100.0, "sigma": 90.0}]}
-    data["guidance"].update(holding_radius=150.0, L1=150.0, L2=150.0)
-    path.write_text(tomli_w.dumps(data))
+    path.write_text(tomli_w.dumps(_pair_data(280.0, 150.0, 90.0)))
     assert offline_main([str(path), "--duration", "0.1", "--out", str(tmp_path / "run"), "-q"]) == 0
     warned = [r for r in caplog.records if r.levelname == "WARNING" and r.name == "ground.offline"]
     assert len(warned) == 1 and "maxima 0, 1 (0-based" in warned[0].getMessage()
