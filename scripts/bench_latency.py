@@ -12,7 +12,11 @@ Beside each result, the floor measured in the same run over the same UDP path: N
 echo processes that decode the tick and answer it with one SET_ATTITUDE_TARGET, nothing else.
 `p99/floor` is the daemons' p99 over the floor's p99 (the target: within 2x for 10 daemons);
 `cpu` is the CPU time (user + system, from /proc) each process spends per tick while measured,
-the floor's and the daemons'. With ten daemons on two cores woken by the same tick, the last
+the floor's and the daemons'. `io/floor` is that of the I/O floor, N processes doing the I/O
+a daemon of a swarm must do and nothing else (`io_echo`: the telemetry decoded with the
+project's codec, one setpoint, its member state sent to each of the N-1 peers and theirs
+decoded), against the bare echo's: what no implementation of the laws can go below; `cpu/io`
+is the daemons' against it, what the laws and their bookkeeping cost on top. With ten daemons on two cores woken by the same tick, the last
 one's setpoint waits for the CPU the others spend before theirs: that column is the one to
 push down.
 
@@ -115,6 +119,40 @@ def echo(port: int) -> None:
                 sp = ml.MAVLink_set_attitude_target_message(msg.time_boot_ms, 1, 1, 128,
                                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5)
                 sock.sendto(sp.pack(mav), addr)
+
+
+def io_echo(vehicle_port: int, bus_port: int, peers: list[int]) -> None:
+    """The I/O floor: what a daemon of a swarm must do whatever its laws cost, and nothing
+    else. Each tick: decode the telemetry with the project's codec, answer with one setpoint,
+    send its member state (the wire's CT_MEMBER_STATE, as `encode_member` builds it) to every
+    peer, and decode every peer's state (codec and `BusDecoder`), on plain sockets. Runs until
+    killed."""
+    from cloudtrack.mavio.codec import MavCodec
+    from cloudtrack.mavio.dialects import load as load_dialect
+    from companion.swarm.wire import BusDecoder, MemberState, encode_member
+
+    m = load_dialect()
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind((HOST, vehicle_port))
+    bus = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    bus.bind((HOST, bus_port))
+    vehicle_codec, bus_codec, decoder = MavCodec(1, 191, dialect=m), MavCodec(1, 191, dialect=m), BusDecoder()
+    state = MemberState(1, 0, np.zeros(3), np.zeros(3), np.zeros(3), 10.0, 0.0, 0, False)
+    targets = [(HOST, p) for p in peers]
+    while True:
+        ready, _, _ = select.select([vehicle, bus], [], [])
+        if bus in ready:
+            decoder.decode(bus_codec.decode(bus.recv(65536)))
+        if vehicle in ready:
+            data, addr = vehicle.recvfrom(4096)
+            for msg in vehicle_codec.decode(data):
+                if msg.get_type() == "LOCAL_POSITION_NED":
+                    sp = m.MAVLink_set_attitude_target_message(msg.time_boot_ms, 1, 1, 128,
+                                                               [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5)
+                    vehicle.sendto(vehicle_codec.encode(sp), addr)
+                    own = vehicle_codec.encode(encode_member(m, state))
+                    for target in targets:
+                        bus.sendto(own, target)
 
 
 # --------------------------------------------------------------------------- the vehicles
@@ -259,6 +297,20 @@ def run_floor(n: int, seconds: float) -> Result:
             p.wait()
 
 
+def run_io_floor(n: int, seconds: float) -> Result:
+    ports = free_ports(2 * n)
+    vehicle_ports, bus_ports = ports[:n], ports[n:]
+    procs = [subprocess.Popen([sys.executable, __file__, "--io-echo", str(vehicle_ports[k]),
+                               str(bus_ports[k])] + [str(p) for j, p in enumerate(bus_ports) if j != k])
+             for k in range(n)]
+    try:
+        return measure(vehicle_ports, seconds, [p.pid for p in procs])
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
 def run_daemons(n: int, seconds: float, loop: str, workdir: Path, tree: Path = ROOT) -> Result:
     """n daemons of `tree`'s code (run in its root, with its venv's interpreter)."""
     scenario = workdir / f"bench{n}.toml"
@@ -302,23 +354,33 @@ def main() -> None:
                         "moves by tens of percent from run to run)")
     p.add_argument("--base", type=Path, help="also run this checkout's daemons (see above)")
     p.add_argument("--echo", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--io-echo", type=int, nargs="+", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.echo:
         echo(args.echo)
         return
+    if args.io_echo:
+        io_echo(args.io_echo[0], args.io_echo[1], args.io_echo[2:])
+        return
     print(f"telemetry-in to setpoint-out at {RATE_HZ:g} Hz, real time, {args.seconds:g} s each "
           "(ms; floor: bare pymavlink echo, same UDP path, same run)")
-    print("cpu: CPU time per process and tick (ms), floor's / daemons'")
+    print("cpu: CPU time per process and tick (ms), floor's / daemons'; io: the I/O floor's "
+          "(the daemons' telemetry, setpoint and bus exchange, no laws)")
     trees = [("this", ROOT)] + ([("base", args.base.resolve())] if args.base else [])
     print(f"{'daemons':>7} {'loop':>8} {'tree':>4} {'floor med':>9} {'floor p99':>9} {'med':>7} "
-          f"{'p99':>7} {'p99/floor':>9} {'cpu':>11} {'cpu/floor':>9} {'unanswered':>10}")
+          f"{'p99':>7} {'p99/floor':>9} {'cpu':>11} {'cpu/floor':>9} {'io/floor':>8} "
+          f"{'cpu/io':>6} {'unanswered':>10}")
     ratios: dict[tuple[int, str, str], list[float]] = {}
     cpu_ratios: dict[tuple[int, str, str], list[float]] = {}
+    io_ratios: dict[int, list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.daemons:
             for _ in range(args.repeat):
                 floor = run_floor(n, args.seconds)
                 floor_med, floor_p99 = stats(floor.latencies_s)
+                io = run_io_floor(n, args.seconds)
+                io_ratio = io.cpu_per_tick_ms / floor.cpu_per_tick_ms
+                io_ratios.setdefault(n, []).append(io_ratio)
                 for loop in args.loops:
                     for name, tree in trees:
                         r = run_daemons(n, args.seconds, loop, Path(tmp), tree)
@@ -329,14 +391,17 @@ def main() -> None:
                         cpu = f"{floor.cpu_per_tick_ms:.2f}/{r.cpu_per_tick_ms:.2f}"
                         print(f"{n:>7} {loop:>8} {name:>4} {floor_med:>9.3f} {floor_p99:>9.3f} "
                               f"{med:>7.3f} {p99:>7.3f} {p99 / floor_p99:>9.2f} {cpu:>11} "
-                              f"{cpu_ratio:>9.2f} {r.unanswered:>10}", flush=True)
+                              f"{cpu_ratio:>9.2f} {io_ratio:>8.2f} "
+                              f"{r.cpu_per_tick_ms / io.cpu_per_tick_ms:>6.2f} {r.unanswered:>10}",
+                              flush=True)
     if args.repeat > 1:
-        print("over the repeats: median (min..max) of p99/floor and of cpu/floor")
+        print("over the repeats: median (min..max) of p99/floor, of cpu/floor and of io/floor")
         for key, values in ratios.items():
             n, loop, name = key
-            c = cpu_ratios[key]
+            c, io = cpu_ratios[key], io_ratios[n]
             print(f"{n:>7} {loop:>8} {name:>4} {np.median(values):.2f} ({min(values):.2f}.."
-                  f"{max(values):.2f})  {np.median(c):.2f} ({min(c):.2f}..{max(c):.2f})")
+                  f"{max(values):.2f})  {np.median(c):.2f} ({min(c):.2f}..{max(c):.2f})  "
+                  f"{np.median(io):.2f} ({min(io):.2f}..{max(io):.2f})")
 
 
 if __name__ == "__main__":
