@@ -60,7 +60,7 @@ from ground.offline.simulation import simulate  # noqa: E402
 from cloudtrack.scenario import FormationConfig, Scenario, load_scenario  # noqa: E402
 from companion.control import mission  # noqa: E402
 from companion.control.allocation import body_rate_command_one  # noqa: E402
-from companion.control.wider_turn import widen_turn_one  # noqa: E402
+from companion.control.wider_turn import aligned_cosine, widen_turn_one  # noqa: E402
 from companion.control.avoidance import MIN_DISTANCE_M, neighbours_all_pairs  # noqa: E402
 from companion.control.estimation import SampleWindow, add_samples, empty_window  # noqa: E402
 from companion.control.field import GaussianField  # noqa: E402
@@ -344,7 +344,8 @@ def loop_step(case: Case) -> StepResult:
         a = [ad[c] - rep[c] - xi * (Vel[i][c] - vd[c]) - pull * e[c] for c in range(3)]  # Eq. (40)
         R, V = Rv[i], Spd[i]
         a = widen_turn_one(R[0] + R[1] + R[2], V, [x - y for x, y in zip(Vel[i], W[i])],
-                           [x - y for x, y in zip(vd, W[i])], a, rep, lim, dt) or a
+                           [x - y for x, y in zip(vd, W[i])], a, rep, lim, dt,
+                           aligned_cosine(lim, g.xi)) or a
         acc.append(a)
 
         # Eq. (34) within the envelope: the daemon's own per-UAV path

@@ -260,7 +260,7 @@ def follower_command(own: OwnState, target: FormationTarget, obstacles: Obstacle
     w = own.wind_ned_mps
     air, target_air = own.air_vel_ned_mps, target.vel_ned_mps - w
     a = routed = widen_turns(own.R_vn, own.speed_mps, air, target_air, a, repulsion,
-                             params.limits, params.dt_s)
+                             params.limits, params.dt_s, params.gains.xi)
     filtered = None
     if params.safety is not None:
         obstacles_air, rings_air = _in_air_mass(obstacles, rings, w)

@@ -111,6 +111,53 @@ def test_an_inner_follower_beside_its_neighbour_at_v_min_falls_back_onto_its_slo
     assert closest >= scenario.safety.min_separation_m
 
 
+def rejoin(r_d: float, V: float, off_m: float, orbits: float):
+    """One follower of the inner slot (-20, 20) (SLOTS[0]) `off_m` outside the circle from its
+    slot, flying at v_min across the slot's way (its heading the slot's - 90 deg); flown
+    `orbits` orbits. Returns (the scenario, |p - p_d| at each tick, ticks per orbit)."""
+    scenario = world(r_d, V)
+    params = ControlParams.from_scenario(scenario)
+    slot = formation_target(0.0, r_d, V)
+    p0, v0 = slot.pos_ned_m[:1], slot.vel_ned_mps[0]
+    outward = p0[0] / np.linalg.norm(p0[0])
+    heading = math.atan2(v0[1], v0[0]) - 0.5 * math.pi
+    state = vehicle_model.initial_state(p0 + off_m * outward, np.array([heading]),
+                                        np.array([scenario.vehicle.v_min_mps]))
+    speed_state = SpeedLoopState.initial(state.speed_mps)
+    dt = params.dt_s
+    orbit_s = 2.0 * math.pi * r_d / V
+    err = []
+    for k in range(int(round(orbits * orbit_s / dt))):
+        t = formation_target(k * dt, r_d, V)
+        target = FormationTarget(t.pos_ned_m[:1], t.vel_ned_mps[:1], t.acc_ned_mps2[:1])
+        own = OwnState(state.pos_ned_m, state.vel_ned_mps, state.R_vn, state.speed_mps,
+                       state.wind_ned_mps)
+        obs = Obstacles(*neighbours_all_pairs(own.pos_ned_m, own.vel_ned_mps, np.zeros((1, 3))))
+        cmd, speed_state = follower_tick(own, target, obs, speed_state, params)
+        command = vehicle_model.VehicleCommand(cmd.body.rates_rps, cmd.throttle)
+        for _ in range(SUBSTEPS):
+            state = vehicle_model.step(state, command, scenario.vehicle, dt / SUBSTEPS)
+        err.append(float(np.linalg.norm(state.pos_ned_m[0] - formation_target((k + 1) * dt, r_d, V).pos_ned_m[0])))
+    return scenario, np.array(err), int(round(orbit_s / dt))
+
+
+@pytest.mark.parametrize("r_d, V", [(61.3, 22.8), (60.0, 14.0), (80.0, 20.0), (120.0, 25.0),
+                                    (200.0, 20.0)])
+def test_a_follower_far_off_its_slot_on_the_circle_turns_onto_it(r_d, V):
+    """The sweep's seed 3 world 2: a follower thrown 150 m off its inner slot while the
+    formation circles r_d is on its slot within the time Eq. (40)'s pull closes the gap, plus
+    two orbits to settle (its bounded cone pulls at k_a r_a against the velocity loop's xi: it
+    closes at k_a r_a / xi, 2.5 m/s with the paper's gains), and stays there over the third.
+    With the wider turn cutting the turn that aligns it (heading errors past omega_max / xi),
+    it circled 140-260 m off its slot for good here, and 80-200 m for 700 s in that world."""
+    g = PAPER.avoidance
+    off_m = 150.0
+    closing_s = off_m * g.xi / (g.k_a * g.r_a)
+    scenario, err, per_orbit = rejoin(r_d, V, off_m, orbits=closing_s * V / (2.0 * math.pi * r_d) + 3.0)
+    print(f"\nr_d {r_d:g} m, V {V:g} m/s: |p - p_d| over the last orbit <= {err[-per_orbit:].max():.2f} m")
+    assert err[-per_orbit:].max() < scenario.mission.converge_tol_m
+
+
 def _frame(chi: float, gamma: float) -> np.ndarray:
     """R_v^n of a velocity frame at heading chi and flight path gamma (no roll)."""
     c, s, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
@@ -128,14 +175,17 @@ def test_the_wider_turn_only_ever_turns_less_and_leaves_speed_and_climb_alone(ch
                                                                               slot_chi, a):
     """Whatever the state: the command along the path and the vertical are kept, the turn
     across the track shrinks by at most the refused brake and never changes side, and nothing
-    changes where the brake is flown or the slot runs the other way."""
+    changes where the brake is flown or the follower's heading is off its slot's by
+    omega_max / xi or more (or 90 deg)."""
     limits = PAPER.vehicle
     dt = 1.0 / PAPER.run.rate_hz
     R = _frame(chi, gamma)
     v = speed * R[:, 0]
     vd = 12.0 * np.array([math.cos(slot_chi), math.sin(slot_chi), 0.0])
     a = np.array([a], dtype=float)
-    out = widen_turns(R[None], np.array([speed]), v[None], vd[None], a, np.zeros((1, 3)), limits, dt)[0]
+    xi = PAPER.avoidance.xi
+    out = widen_turns(R[None], np.array([speed]), v[None], vd[None], a, np.zeros((1, 3)), limits, dt,
+                      xi)[0]
     h = np.array([R[0, 0], R[1, 0], 0.0]) / math.hypot(R[0, 0], R[1, 0])
     n = np.array([-h[1], h[0], 0.0])
     refused = slowest_vdot_mps2(limits, speed, dt) - float(a[0] @ R[:, 0])
@@ -144,7 +194,8 @@ def test_the_wider_turn_only_ever_turns_less_and_leaves_speed_and_climb_alone(ch
     before, after = float(a[0] @ n), float(out @ n)
     assert before * after >= -1e-12 and abs(after) <= abs(before) + 1e-12  # to rounding
     assert abs(before) - abs(after) <= max(refused, 0.0) + 1e-9
-    if refused <= 0.0 or float(v @ vd) <= 0.0:
+    off = math.acos(max(-1.0, min(1.0, float(v @ vd) / (np.linalg.norm(v) * np.linalg.norm(vd)))))
+    if refused <= 0.0 or off >= min(0.5 * math.pi, limits.omega_max_rps / xi) + 1e-9:
         assert np.array_equal(out, a[0])
     else:
         assert abs(after) == pytest.approx(max(0.0, abs(before) - refused), abs=1e-9)
