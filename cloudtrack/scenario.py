@@ -248,6 +248,11 @@ class SafetyConfig(Section):
     TABLE = "safety"
     min_separation_m: float = number("min_separation", "m", "d_s: no two UAVs closer than this; "
                                      "0 turns the filter off (Eq. 40 alone)", 10.0, ge=0)
+    min_altitude_m: float = number("min_altitude", "m",
+                                   "The lowest altitude (above the frame's origin, -z) a UAV's "
+                                   "slot is led to: every virtual leader levels off above it by "
+                                   "its formation's depth below the leader (guidance.floor_gamma)",
+                                   10.0)
 
 
 @dataclass(frozen=True)

@@ -124,15 +124,38 @@ def leader_step(
     )
 
 
+def floor_gamma(leader: LeaderState, floor_m: float, params: GuidanceConfig) -> float:
+    """The steepest descent a leader may be asked for at its height above `floor_m` (the
+    lowest altitude, -z, it may reach): -dh / (4 V tau), climbing back where dh < 0.
+
+    Eq. (14) turns gamma towards gamma_d at the rate 2 V / L2 and Eq. (17) lags it by T_gamma,
+    so gamma follows gamma_d with tau = L2 / (2 V) + T_gamma; with dh' = V gamma and
+    gamma_d = -dh / (V T_a), dh obeys tau dh'' + dh' + dh / T_a = 0, critically damped for
+    T_a = 4 tau: a leader diving at gamma_max levels off onto the floor without passing it,
+    and within gamma_max (4 V tau) of it, 67 m on the paper's leader (L2 80 m, V 16 m/s,
+    T_gamma 0.5 s), it is not asked to dive any steeper than that. Above, the bound is past
+    -gamma_max and changes nothing."""
+    dh = -float(leader.pos_w_m[2]) - floor_m
+    return -dh / (2.0 * params.L2_m + 4.0 * leader.speed_mps * params.T_gamma_s)
+
+
+def _bounded_gamma_d(gamma_d: float, leader: LeaderState, params: GuidanceConfig,
+                     floor_m: float) -> float:
+    """gamma_d within +-gamma_max and above the floor's bound (`floor_gamma`)."""
+    g_max = params.gamma_max_rad
+    return min(max(gamma_d, -g_max, floor_gamma(leader, floor_m, params)), g_max)
+
+
 def track_gradient(
     leader: LeaderState, grad_w: np.ndarray, params: GuidanceConfig, dt_s: float,
-    gamma_bias_rad: float = 0.0,
+    gamma_bias_rad: float = 0.0, floor_m: float = -math.inf,
 ) -> LeaderState:
     """One step of gradient following into the holding circle: (25)-(26) -> (13), (14) -> (15).
     gamma_bias_rad: added to Eq. (26)'s gamma_d (a flat formation's altitude weave,
-    companion.control.weave)."""
+    companion.control.weave); floor_m: the lowest altitude the leader is led to
+    (`floor_gamma`)."""
     lam, gamma_d = los_angles(grad_w)
-    gamma_d = min(max(gamma_d + gamma_bias_rad, -params.gamma_max_rad), params.gamma_max_rad)
+    gamma_d = _bounded_gamma_d(gamma_d + gamma_bias_rad, leader, params, floor_m)
     a_chi = a_chi_circle(leader.chi, lam, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps
@@ -141,11 +164,11 @@ def track_gradient(
 
 def fly_heading(
     leader: LeaderState, chi_d: float, gamma_d: float, params: GuidanceConfig, dt_s: float,
-    gamma_bias_rad: float = 0.0,
+    gamma_bias_rad: float = 0.0, floor_m: float = -math.inf,
 ) -> LeaderState:
     """One step towards a commanded heading and flight-path angle: (12), (14) -> (15);
-    gamma_bias_rad as in `track_gradient`."""
-    gamma_d = min(max(float(gamma_d) + gamma_bias_rad, -params.gamma_max_rad), params.gamma_max_rad)
+    gamma_bias_rad and floor_m as in `track_gradient`."""
+    gamma_d = _bounded_gamma_d(float(gamma_d) + gamma_bias_rad, leader, params, floor_m)
     a_chi = a_chi_heading(leader.chi, chi_d, params)
     a_gam = a_gamma(leader.gamma, gamma_d, params)
     V = params.speed_mps

@@ -22,6 +22,14 @@ from companion.control.speed_loop import SpeedLoopParams
 from companion.control.weave import VerticalWeave, weaves
 
 
+def formation_depth_m(offsets_l_m: np.ndarray, gamma_max_rad: float) -> float:
+    """How far below its leader a slot of the formation can be: its offset down, plus its
+    distance along the track times sin gamma_max where the leader climbs or dives (a slot
+    ahead sits lower on a dive, one behind lower on a climb); 0 for slots all above."""
+    x, z = offsets_l_m[:, 0], offsets_l_m[:, 2]
+    return max(0.0, float(np.max(z + np.abs(x) * np.sin(gamma_max_rad))))
+
+
 CACHED_PATCH_SETS = 16
 """ControlParams keeps the fields of at most this many sets of cancelled patches (a mission
 has one per hand-off a group has seen)."""
@@ -56,6 +64,9 @@ class ControlParams:
     weave: VerticalWeave | None = None
     """The altitude weave and lock-in of groups whose slots cannot see g_z (weave.py); None:
     no weave (the oracle, which knows g_z)."""
+    leader_floor_m: float = -np.inf
+    """The lowest altitude (-z, NED) a virtual leader is led to: [safety] min_altitude plus
+    the formation's depth below its leader (`formation_depth_m`)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario,
@@ -89,6 +100,9 @@ class ControlParams:
             sensor=SensorNoise.from_config(scenario.sensor),
             fit=fit,
             safety=SafetyParams.derive(d_s, vehicle, speed_loop, dt_s) if d_s > 0 else None,
+            leader_floor_m=float(scenario.safety.min_altitude_m) + formation_depth_m(
+                np.asarray(scenario.formation.offsets_l_m, dtype=float),
+                scenario.guidance.gamma_max_rad),
             weave=None if oracle else VerticalWeave.derive(
                 float(scenario.guidance.speed_mps), float(scenario.guidance.holding_radius_m),
                 float(scenario.guidance.L2_m), float(scenario.guidance.T_gamma_s),
@@ -97,6 +111,11 @@ class ControlParams:
                 float(np.max(np.linalg.norm(np.asarray(scenario.formation.offsets_l_m, dtype=float),
                                             axis=1)))),
         )
+
+    def leader_floor_w_m(self, t_s: float) -> float:
+        """`leader_floor_m` as an altitude in the wind frame at t_s (-z_w: the two differ by
+        the frame's vertical drift, in a wind with a vertical part)."""
+        return self.leader_floor_m + float(self.wind.origin_ned(t_s)[2])
 
     def group_fit(self, members: tuple[int, ...]) -> "GroupFit":
         """What the measured gradient of a group of these members fits (FitSettings): worked

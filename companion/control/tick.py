@@ -70,11 +70,13 @@ def group_tick(group: mission.GroupState, leader: LeaderState, formation_error_m
     step = mission.step_group(group, obs, params.mission, handoff_request)
     command = mission.leader_command(step.groups[0], obs, params.mission)
     bias = weave_gamma_rad(step.groups[0], grad, leader.t_s, params)
+    floor = params.leader_floor_w_m(leader.t_s)
     if isinstance(command, mission.TrackGradient):
-        nxt = guidance.track_gradient(leader, command.grad_w, params.guidance, params.dt_s, bias)
+        nxt = guidance.track_gradient(leader, command.grad_w, params.guidance, params.dt_s, bias,
+                                      floor)
     else:
         nxt = guidance.fly_heading(leader, command.chi_d_rad, command.gamma_d_rad,
-                                   params.guidance, params.dt_s, bias)
+                                   params.guidance, params.dt_s, bias, floor)
     return GroupTick(step, nxt, grad)
 
 

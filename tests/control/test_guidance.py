@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cloudtrack.scenario import GuidanceConfig, load_scenario
 from companion.control.estimation import (
@@ -22,6 +24,7 @@ from companion.control.leader import LeaderState
 from companion.control.guidance import (
     UndefinedDirectionError,
     a_chi_circle,
+    floor_gamma,
     fly_heading,
     initial_leader,
     leader_step,
@@ -165,6 +168,48 @@ def test_leader_step_holds_gamma_at_its_bound_against_a_steeper_reference():
     assert leader.gamma_dot == 0.0 and leader.gamma_ddot == 0.0
 
 
+@settings(max_examples=60, deadline=None)
+@given(speed=st.floats(10.0, 35.0), L2=st.floats(40.0, 250.0), T_gamma=st.floats(0.2, 2.0),
+       gamma_max_deg=st.floats(10.0, 45.0), above=st.floats(0.0, 3.0), diving=st.booleans(),
+       track=st.booleans())
+def test_a_leader_led_down_levels_off_on_the_floor_and_never_passes_it(speed, L2, T_gamma,
+                                                                         gamma_max_deg, above,
+                                                                         diving, track):
+    """Asked to dive at gamma_max (a heading's gamma_d, or a gradient pointing straight down
+    at a maximum below the ground), from level flight at any height above the floor or from a
+    dive at gamma_max begun where the floor's bound does not yet act (`above` times that
+    height, 4 V tau gamma_max): the leader never goes below the floor, and settles on it
+    within 8 T_a (T_a = 4 tau, the approach's time constant: 1e-3 of the way left)."""
+    params = GuidanceConfig(holding_radius_m=max(80.0, L2 / 2.0), L1_m=80.0, L2_m=L2, T_chi_s=0.5,
+                            T_gamma_s=T_gamma, speed_mps=speed, gamma_max_deg=gamma_max_deg)
+    floor, dt = 50.0, 0.02
+    tau = L2 / (2.0 * speed) + T_gamma
+    reach = 4.0 * speed * tau * params.gamma_max_rad
+    height = floor + (1.0 + above) * reach if diving else floor + above * reach
+    leader = initial_leader(np.array([0.0, 0.0, -height]), 0.0,
+                            -params.gamma_max_rad if diving else 0.0, speed, 0.0)
+    down = np.array([0.0, 0.0, 1.0])
+    lowest = math.inf
+    settle_s = 8.0 * 4.0 * tau + (height - floor) / (speed * math.sin(params.gamma_max_rad))
+    for _ in range(int(settle_s / dt)):
+        leader = (track_gradient(leader, down, params, dt, 0.0, floor) if track else
+                  fly_heading(leader, 0.0, -params.gamma_max_rad, params, dt, 0.0, floor))
+        lowest = min(lowest, -float(leader.pos_w_m[2]))
+    assert lowest >= floor - 1e-9
+    assert -float(leader.pos_w_m[2]) - floor <= 1e-3 * max(height - floor, 1.0)
+
+
+def test_the_floor_changes_nothing_where_it_is_out_of_reach():
+    """Above 4 V tau gamma_max over the floor the bound is past -gamma_max: the same steps."""
+    leader = initial_leader(np.array([0.0, 0.0, -300.0]), 0.0, -PAPER.gamma_max_rad, 16.0, 0.0)
+    assert floor_gamma(leader, 100.0, PAPER) < -PAPER.gamma_max_rad
+    free = bounded = leader
+    for _ in range(100):
+        free = fly_heading(free, 0.3, -1.0, PAPER, 0.02)
+        bounded = fly_heading(bounded, 0.3, -1.0, PAPER, 0.02, 0.0, 100.0)
+    assert np.array_equal(free.pos_w_m, bounded.pos_w_m) and free.gamma == bounded.gamma
+
+
 @pytest.mark.parametrize("turn_deg", [90.0, -120.0, 180.0])
 def test_eq12_fly_heading_settles_on_the_commanded_heading_even_for_a_reversal(turn_deg):
     leader = initial_leader(np.zeros(3), 0.0, 0.0, 16.0, 0.0)
@@ -278,3 +323,21 @@ def test_closed_loop_formation_estimate_settles_on_r_d_from_300m(offsets, alt_of
         assert np.all(np.abs(flight.alt_err_m[last]) < 2.0)
     else:  # unobserved (flat, tilted, two levels): the leader keeps its altitude, here the maximum's
         assert np.all(np.abs(flight.alt_err_m) < 1.0)
+
+
+def test_the_leaders_floor_is_the_lowest_slot_kept_at_min_altitude():
+    """ControlParams' leader floor: [safety] min_altitude plus the formation's depth below its
+    leader, a slot's offset down plus its distance along the track times sin gamma_max (the
+    paper's triangle: 20 m behind, 10 + 20 sin 20 deg); and a scenario's own min_altitude."""
+    from dataclasses import replace
+
+    from companion.control.params import ControlParams
+
+    paper = load_scenario(PAPER_TOML)
+    g_max = paper.guidance.gamma_max_rad
+    params = ControlParams.from_scenario(paper)
+    assert params.leader_floor_m == pytest.approx(10.0 + 20.0 * math.sin(g_max), abs=1e-12)
+    stacked = replace(paper, formation=replace(paper.formation, offsets_l_m=TILTED),
+                      safety=replace(paper.safety, min_altitude_m=30.0))
+    assert ControlParams.from_scenario(stacked).leader_floor_m == pytest.approx(
+        30.0 + 2.0 + 20.0 * math.sin(g_max), abs=1e-12)
