@@ -28,6 +28,23 @@ the directions the samples span, minus any combination it cannot separate from t
   45 deg) counts as unknown;
 - a horizontal direction the samples do not fix (one UAV flying straight, one UAV on a level
   circle of the field) gets an infinite standard error, so the estimate is not `significant`.
+
+A formation tilted about its track (`tilted`: fit_settings.tilted, the sweep's stacked
+triangle) observes what a flat one observes, the slopes along its track and across it in its
+plane, and is fitted in two axes with each sample where the vertical through it meets the
+samples' plane, not where its perpendicular does: under g_z = 0 a sample's linear term is
+g_h . d_h wherever it lies. On a circle the samples leave the plane through the bend, each
+slot by its own (it flies a circle of radius r_d - y), so the perpendicular offset times the
+slope across the plane (|grad| sin tilt) is no quadratic of the in-plane offsets, and it
+leaked into the slope along the track: robustness seed 3's world 10 (tilt 30 deg, sigma
+123 m, r_d 75 m), noise-free, turned the gradient by -2.4 deg (-2.2 deg in a linear field
+with g_z = 0; the flat triangle in the same world: -0.4 deg), the group circled at 80 m and
+its maximum estimates circled 6 m round the maximum with the lap, so it never converged;
+along the vertical: -0.5 deg. What the vertical projection leaves is g_z times each slot's
+height, which lies on the plane's line across the track: the cross-track slope reads
+g_y + g_z tan(tilt) in length (1.2 |g_h| 21 m below that maximum), exact at the maximum's
+altitude, and the along-track slope is untouched. A plane steeper than 45 deg keeps the
+perpendicular projection: its horizontal direction across is unknown anyway.
 `snr` and `significant` use the observed components only: the horizontal ones when the
 vertical is unobserved (Eq. 26 then gives gamma_d = 0: the leader keeps its altitude).
 
@@ -348,6 +365,7 @@ def estimate_gradient(
     rcond: float = DEFAULT_RCOND,
     sample_var: np.ndarray | None = None,
     tie_w: np.ndarray | None = None,
+    tilted: bool = False,
 ) -> GradientEstimate:
     """Local weighted quadratic fit of the window's samples, evaluated at query_w (wind frame).
 
@@ -356,18 +374,20 @@ def estimate_gradient(
     for other uses), each weighted by exp(-|d|^2 / 2 bandwidth^2) / variance. sample_var: the
     variance of each of the window's samples (cloudtrack.sensor), None: unknown, from the
     residuals. tie_w: a horizontal direction (the leader's track) to start `_QUAD_PAIRS`'s tied
-    model from, which takes all three axes; None: the free model. Cost about 0.15 ms for 300
-    samples (two fits tied).
+    model from, which takes all three axes; None: the free model. tilted: the samples come
+    from slots that sweep a plane tilted about their track (fit_settings.tilted): a fit in two
+    axes takes each sample where the vertical through it meets their plane (module docstring).
+    Cost about 0.15 ms for 300 samples (two fits tied).
     """
     args = (window, query_w, t_s, min(max_age_s, window.max_age_s), bandwidth_m, min_extent_m,
             rcond, sample_var)
     if tie_w is None:
-        return _quadratic(*args, _NO_TIE)
-    first = _quadratic(*args, _horizontal_unit(tie_w))
+        return _quadratic(*args, _NO_TIE, tilted)
+    first = _quadratic(*args, _horizontal_unit(tie_w), tilted)
     if not first.vertical_observable:
         return first
     g_h = first.grad_w[:2]
-    return _quadratic(*args, _horizontal_unit(np.array([-g_h[1], g_h[0], 0.0]), tie_w))
+    return _quadratic(*args, _horizontal_unit(np.array([-g_h[1], g_h[0], 0.0]), tie_w), tilted)
 
 
 _NO_TIE = np.zeros(3)
@@ -386,8 +406,10 @@ def _horizontal_unit(v_w: np.ndarray, otherwise_w: np.ndarray | None = None) -> 
 
 def _quadratic(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s: float,
                bandwidth_m: float, min_extent_m: float, rcond: float,
-               sample_var: np.ndarray | None, tie: np.ndarray) -> GradientEstimate:
-    """One compiled fit (fit_kernels.quadratic_fit), tie = 0 the free model."""
+               sample_var: np.ndarray | None, tie: np.ndarray, tilted: bool) -> GradientEstimate:
+    """One compiled fit (fit_kernels.quadratic_fit), tie = 0 the free model; tilted: in two
+    axes along the vertical onto the samples' plane wherever the g_z = 0 solve takes both of
+    its horizontal directions (a plane within 45 deg of level: HORIZONTAL_MIN_GAIN)."""
     known = sample_var is not None
     E, info = np.empty((3, 3)), np.empty(3, dtype=np.int64)
     theta, cov, null = (np.empty(fit_kernels.MAX_COLUMNS),
@@ -397,7 +419,9 @@ def _quadratic(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s:
                               np.asarray(sample_var, dtype=float) if known else window.value,
                               known, float(t_s), float(max_age_s),
                               np.asarray(query_w, dtype=float).reshape(3), float(bandwidth_m),
-                              float(min_extent_m), float(rcond), tie, E, theta, cov, null, info)
+                              float(min_extent_m), float(rcond), tie,
+                              HORIZONTAL_MIN_GAIN if tilted else math.inf, E, theta, cov, null,
+                              info)
     k, m, n = (int(x) for x in info)
     if k == 0:
         return _unknown(n)
@@ -409,14 +433,16 @@ def _quadratic(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s:
 def estimate_gradient_adaptive(window: SampleWindow, query_w: np.ndarray, t_s: float,
                                settings: FitSettings,
                                sample_var: np.ndarray | None = None,
-                               tie_w: np.ndarray | None = None) -> GradientEstimate:
+                               tie_w: np.ndarray | None = None,
+                               tilted: bool = False) -> GradientEstimate:
     """`estimate_gradient` over settings.levels: the shortest window whose estimate stands
     settings.target_snr clear of zero, else the one that stands clearest (FitSettings)."""
     best = None
     for level in settings.levels:
         est = estimate_gradient(window, query_w, t_s, max_age_s=level.window_s,
                                 bandwidth_m=level.bandwidth_m, min_extent_m=settings.min_extent_m,
-                                rcond=settings.rcond, sample_var=sample_var, tie_w=tie_w)
+                                rcond=settings.rcond, sample_var=sample_var, tie_w=tie_w,
+                                tilted=tilted)
         if est.snr >= settings.target_snr:
             return est
         if best is None or est.snr > best.snr:

@@ -210,16 +210,30 @@ def members_samples(t, pos, value, uav_id, start, ids):  # pragma: no cover (com
             n += 1
     return t_o[:n], pos_o[:n], val_o[:n], id_o[:n]
 
+@njit("void(f8[::1], f8[:, ::1], f8, f8, f8[::1])")
+def _plane_coordinates(d, E, det, bandwidth_m, row):  # pragma: no cover (compiled)
+    """row[1:3] = u / bandwidth_m, u the coordinates along E's two columns of the point of
+    their plane straight above or below the offset d: E_h u = d_h (E_h = E's horizontal rows,
+    det its determinant), so that u . (E_h^T g_h) = g_h . d_h (estimation.py: a tilted
+    formation)."""
+    row[1] = (E[1, 1] * d[0] - E[0, 1] * d[1]) / (det * bandwidth_m)
+    row[2] = (E[0, 0] * d[1] - E[1, 0] * d[0]) / (det * bandwidth_m)
+
+
 @njit("void(f8[::1], f8[:, ::1], f8[::1], f8[::1], b1, f8, f8, f8[::1], f8, f8, f8, f8[::1], "
-      "f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1])")
+      "f8, f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1])")
 def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min_extent_m,
-                  rcond, tie, E, theta, cov, null, info):  # pragma: no cover (compiled)
+                  rcond, tie, vertical_min_gain, E, theta, cov, null,
+                  info):  # pragma: no cover (compiled)
     """estimate_gradient's fit of the window's samples no older than max_age_s at t_s (the
     last ones: the window is oldest first): E (3, k) the spanned axes (world axes when all
     three are, or with `tie` a horizontal unit vector v: E = [v x z, v, z], and the vertical
     curvature the same as v's: estimation._QUAD_PAIRS's tied model, on all three axes), theta,
     cov and the null rows of the design's coefficients; info = (k, null rows, samples), k = 0
-    where the samples carry no direction. tie = 0: no tie."""
+    where the samples carry no direction. tie = 0: no tie. vertical_min_gain: in two axes, a
+    sample's coordinates are those of its offset carried along the vertical onto their plane
+    (`_plane_coordinates`) where the plane's normal is within acos(vertical_min_gain) of the
+    vertical, else of its orthogonal projection (inf: always the latter)."""
     n = recent_count(t, t_s, max_age_s)
     start = t.shape[0] - n
     info[0], info[1], info[2] = 0, 0, n
@@ -256,10 +270,16 @@ def quadratic_fit(t, pos, value, var, known, t_s, max_age_s, q, bandwidth_m, min
     y = np.empty(n)
     wf = np.empty(n)
     vs = np.empty(n)
+    det = E[0, 0] * E[1, 1] - E[0, 1] * E[1, 0]  # the plane normal's z (E's columns orthonormal)
+    vertical = k == 2 and abs(det) >= vertical_min_gain
     for i in range(n):
         Phi[i, 0] = 1.0
-        for c in range(k):
-            Phi[i, 1 + c] = (d[i, 0] * E[0, c] + d[i, 1] * E[1, c] + d[i, 2] * E[2, c]) / bandwidth_m
+        if vertical:
+            _plane_coordinates(d[i], E, det, bandwidth_m, Phi[i])
+        else:
+            for c in range(k):
+                Phi[i, 1 + c] = ((d[i, 0] * E[0, c] + d[i, 1] * E[1, c] + d[i, 2] * E[2, c])
+                                 / bandwidth_m)
         # _QUAD_PAIRS: (0, 0); (0, 0), (0, 1), (1, 1); (0, 0), (0, 1), (1, 1), (2, 2);
         # tied: (0, 0), (0, 1), (1, 1) + (2, 2)
         u0 = Phi[i, 1]

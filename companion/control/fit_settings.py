@@ -179,12 +179,13 @@ def _fit_radius_m(offsets_l_m: np.ndarray, floor_m: float) -> float:
     sweep's stacked lattice: slots 1, 2 and 4 at +-h alternating across it, all on
     z = -h y / 20 m) the samples leave it only by the path's bend: on a circle of radius r_d a
     slot at x_s along the track is seen, an arc s behind, at nu = sin(phi) (x^2 - x_s^2) / 2 r_d
-    off that plane (phi its tilt, x = x_s - s the sample's along-track offset), a quadratic of
-    the in-plane offsets that the fit's curvature terms absorb; the slope across the plane is
-    then told only by the model's misfit and the followers' errors, and g_z and the cross-track
-    slope with it (the sweep's world 13: 0.14 density units per m rms off across that plane
-    where the fit claimed 0.03, |grad| 0.2). A fourth slot off the plane (slot 3, h below it)
-    sees that slope at once. floor_m: the fit's spread floor e."""
+    off that plane (phi its tilt, x = x_s - s the sample's along-track offset; r_d - y_s, not
+    r_d, for a slot y_s across: the part the in-plane curvature terms do not absorb is why a
+    tilted plane's samples are taken along the vertical, estimation.py); the slope across the
+    plane is then told only by the model's misfit and the followers' errors, and g_z and the
+    cross-track slope with it (the sweep's world 13: 0.14 density units per m rms off across
+    that plane where the fit claimed 0.03, |grad| 0.2). A fourth slot off the plane (slot 3,
+    h below it) sees that slope at once. floor_m: the fit's spread floor e."""
     off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
     third = _third_nearest_m(off)
     if sweeps_plane(off, floor_m):
@@ -204,6 +205,18 @@ def sweeps_plane(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:
     centred = yz - yz.mean(axis=0)
     spread = np.linalg.eigvalsh(centred.T @ centred / yz.shape[0])
     return math.sqrt(max(float(spread[0]), 0.0)) < min_extent_m
+
+
+def tilted(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:
+    """True when slots (K, 3) sweep a plane (`sweeps_plane`) that is not level: their heights
+    differ (the sweep's stacked triangle, slots +-h on either side of the track). Their
+    two-axis fit takes each sample where the vertical through it meets the samples' plane
+    (estimation.py): on a circle the plane's slots fly circles of radii r_d - y, and their
+    samples leave the plane by their own bend, a different one for each slot, which the
+    quadratic in the plane does not absorb (module docstring there). A level formation's
+    samples stay in its plane, and the two projections are one."""
+    off = np.asarray(offsets_l_m, dtype=float).reshape(-1, 3)
+    return sweeps_plane(off, min_extent_m) and bool(np.ptp(off[:, 2]) > 0.0)
 
 
 def ties_vertical(offsets_l_m: np.ndarray, min_extent_m: float) -> bool:

@@ -89,7 +89,8 @@ def group_gradient(group: mission.GroupState, leader: LeaderState, params: Contr
         if not _free_fit_sees(group):
             return GradientEstimate(np.zeros(3), np.full(3, math.inf), 0, False)
     est = estimate_gradient_adaptive(own, leader.pos_w_m, leader.t_s, params.fit, var,
-                                     _track_w(leader) if fit.ties_vertical else None)
+                                     _track_w(leader) if fit.ties_vertical else None,
+                                     fit.tilted)
     expected = params.mission.search_sigma_m
     if few and sigma is None and expected is not None and not est.significant(params.mission.significance):
         # no patch found yet, so no width measured: where the free fit cannot see (the level

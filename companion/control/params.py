@@ -14,7 +14,7 @@ import numpy as np
 from cloudtrack.scenario import AvoidanceConfig, GuidanceConfig, Scenario, VehicleConfig
 from cloudtrack.sensor import SensorNoise
 from companion.control import mission
-from companion.control.fit_settings import FitLevel, FitSettings, ties_vertical
+from companion.control.fit_settings import FitLevel, FitSettings, tilted, ties_vertical
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
 from companion.control.safety import SafetyParams
@@ -110,7 +110,8 @@ class ControlParams:
             fit = cache[members] = GroupFit(ids[fitted], self.fit.patch_levels(offsets),
                                             self.weave is not None
                                             and weaves(offsets[fitted], self.fit.min_extent_m),
-                                            ties_vertical(offsets[fitted], self.fit.min_extent_m))
+                                            ties_vertical(offsets[fitted], self.fit.min_extent_m),
+                                            tilted(offsets[fitted], self.fit.min_extent_m))
         return fit
 
     @cached_property
@@ -159,6 +160,9 @@ class GroupFit:
     ties_vertical: bool = False
     """The fitted slots fly too few tracks for the free 3-D model (fit_settings.ties_vertical):
     the fit takes the vertical curvature for the horizontal one across the gradient."""
+    tilted: bool = False
+    """The fitted slots sweep a plane tilted about their track (fit_settings.tilted): the fit
+    takes each sample where the vertical through it meets the samples' plane."""
 
 
 def cancelled_field(group: mission.GroupState) -> GaussianField:

@@ -226,6 +226,47 @@ def test_tilted_formation_gives_the_horizontal_gradient_not_the_one_inside_its_p
     assert est.significant(10.0)
 
 
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0, 40.0])
+def test_a_triangle_tilted_about_its_track_circles_a_maximum_above_it_as_a_flat_one(tilt_deg):
+    """Issue 10 (robustness seed 3, world 10): the sweep's stacked triangle, slots (-20, -20, h)
+    and (-20, 20, -h), sweeps a plane that contains its track, tilted by atan(h / 20 m). It
+    observes what the flat triangle observes, the slopes along the track and across it in
+    its plane, so circling 21 m below the maximum (g_z unobserved, the leader level) it must
+    circle r_d and point at the maximum as well as the flat one. On a circle its slots fly
+    circles of radii r_d - y, and their samples leave the plane by a bend of their own, which
+    the in-plane quadratic does not absorb: fitted across the plane, the 30 deg triangle's
+    gradient turned by -2.4 deg (flat: -0.4), Eq. (13) flew the circle at
+    L1 / 2 sin(phi + delta) = 86 m for 80, and its maximum estimates circled 7 m round the
+    maximum with the lap, wider than the mission's converge_tol: that world's group never
+    converged. Noise-free samples (their variance the paper's 1 % noise), fitted as the group
+    fits them (FitSettings.derive, estimate_gradient_adaptive), guidance closed (Eq. 13)."""
+    from companion.control.fit_settings import tilted
+    from companion.control.guidance import maximum_estimate
+
+    h = 20.0 * math.tan(math.radians(tilt_deg))
+    slots = TRIANGLE + [[0.0, 0.0, 0.0], [0.0, 0.0, h], [0.0, 0.0, -h]]
+    settings = FitSettings.derive(120.0, R_D, V, slots, 4.0)
+    centre = CENTRE + [0.0, 0.0, 21.0]  # the circle 21 m below the maximum (NED: down)
+    window, leader = _sampled(lambda t: _on_circle(t, centre=centre), slots, settings.max_window_s,
+                              window_s=settings.max_window_s)
+    converge_tol_m, lap_ticks = 5.0, int(2 * math.pi * R_D / V / DT)  # paper.toml's tolerance
+    radii, p_m = [], []
+    for _ in range(2 * lap_ticks):
+        leader = track_gradient(leader, est.grad_w, PAPER, DT) if radii else leader
+        pos_w = WIND.pos_from_ned(desired_states(leader, slots, WIND).pos_ned_m, leader.t_s)
+        window = add_samples(window, leader.t_s, pos_w, FIELD.density(pos_w))
+        est = estimate_gradient_adaptive(window, leader.pos_w_m, leader.t_s, settings,
+                                         np.full(window.n_samples, NOISE**2),
+                                         tilted=tilted(slots, settings.min_extent_m))
+        assert est.significant(4.0) and not est.vertical_observable
+        radii.append(np.linalg.norm(leader.pos_w_m[:2] - CENTRE[:2]))
+        p_m.append(maximum_estimate(leader.pos_w_m, est.grad_w, R_D))
+    last_lap = np.array(p_m[-lap_ticks:])[:, :2]
+    assert np.all(np.abs(np.array(radii[-lap_ticks:]) - R_D) < 0.05 * R_D), max(radii[-lap_ticks:])
+    spread = np.linalg.norm(last_lap - last_lap.mean(axis=0), axis=1)
+    assert np.all(spread < converge_tol_m), spread.max()
+
+
 def test_two_altitudes_leave_g_z_unobserved_and_the_horizontal_gradient_usable():
     """Defect 1 of issue 10: with one UAV above a flat triangle (two altitudes) g_z cannot be
     told from H_zz; the horizontal gradient still can, and it is what the leader follows."""
