@@ -28,6 +28,8 @@ the directions the samples span, minus any combination it cannot separate from t
   45 deg) counts as unknown;
 - a horizontal direction the samples do not fix (one UAV flying straight, one UAV on a level
   circle of the field) gets an infinite standard error, so the estimate is not `significant`.
+`snr` and `significant` use the observed components only: the horizontal ones when the
+vertical is unobserved (Eq. 26 then gives gamma_d = 0: the leader keeps its altitude).
 
 A formation tilted about its track (`tilted`: fit_settings.tilted, the sweep's stacked
 triangle) observes what a flat one observes, the slopes along its track and across it in its
@@ -42,11 +44,9 @@ with g_z = 0; the flat triangle in the same world: -0.4 deg), the group circled 
 its maximum estimates circled 6 m round the maximum with the lap, so it never converged;
 along the vertical: -0.5 deg. What the vertical projection leaves is g_z times each slot's
 height, which lies on the plane's line across the track: the cross-track slope reads
-g_y + g_z tan(tilt) in length (1.2 |g_h| 21 m below that maximum), exact at the maximum's
-altitude, and the along-track slope is untouched. A plane steeper than 45 deg keeps the
+g_y + g_z tan(tilt) in length (1.2 |g_h| 21 m below that maximum, where the bearings above
+were measured), exact at the maximum's altitude. A plane steeper than 45 deg keeps the
 perpendicular projection: its horizontal direction across is unknown anyway.
-`snr` and `significant` use the observed components only: the horizontal ones when the
-vertical is unobserved (Eq. 26 then gives gamma_d = 0: the leader keeps its altitude).
 
 The noise model is explicit: given each sample's variance (cloudtrack.sensor: noise_std^2, or
 the counting variance density / sample_volume), the fit weighs each sample by locality /

@@ -210,6 +210,7 @@ def members_samples(t, pos, value, uav_id, start, ids):  # pragma: no cover (com
             n += 1
     return t_o[:n], pos_o[:n], val_o[:n], id_o[:n]
 
+
 @njit("void(f8[::1], f8[:, ::1], f8, f8, f8[::1])")
 def _plane_coordinates(d, E, det, bandwidth_m, row):  # pragma: no cover (compiled)
     """row[1:3] = u / bandwidth_m, u the coordinates along E's two columns of the point of
