@@ -35,8 +35,9 @@ quadratic in x, y on a circle), the misfit (cubic terms, of relative size (r_d /
 periods), is orthogonal to every harmonic of the circle. Off the circle (the straight approach,
 the turn onto the circle) the misfit is smooth, not white, and on the paper's approach it passed
 as slopes of 2-3 at 0.06 standard errors: so the lock-in reports g_z unobserved until the
-window's samples all lie within reach of the leader (2 (r_d + R), R the slots' farthest
-offset: the group has circled a whole window). The paper's world: weave period 20.9 s, window
+window's samples all lie within reach of the leader (2 (r_d + R) + converge_tol, R the slots'
+farthest offset: the group has circled a whole window, each UAV within the mission's tolerance
+of its slot). The paper's world: weave period 20.9 s, window
 62.8 s, so a holder knows g_z about a minute after its hand-off.
 
 Delay. g_z is the slope at the samples' mean altitude z_bar, half a window back. A climb loop
@@ -103,8 +104,14 @@ class VerticalWeave:
     """Samples per UAV and second (the control rate)."""
     reach_m: float
     """The lock-in counts once its window's samples all lie within this of the leader
-    horizontally: 2 (r_d + R), R the slots' farthest offset, the diameter of the outermost slot's
-    circle, within which any two samples of a circling group lie (module doc)."""
+    horizontally: 2 (r_d + R) + converge_tol, R the slots' farthest offset (module doc). Slots
+    circling with the leader lie within 2 r_d + R of where it is (the diameter of its circle
+    and a slot's offset); a UAV of a formed group flies within converge_tol of its slot (the
+    mission's own test). Without that tolerance a lone holder (R = 0) had no margin at all: an
+    ArduPlane SITL holder flew its r_d = 100 m circle at 102.7 m, its samples across the circle
+    up to 203 m from its leader, and its lock-in stayed unobserved for the whole hold (it circled
+    at its hand-off altitude, 4 m below the maximum; replayed on that flight's track with
+    205 m, g_z came out at 1.1-2.7 standard errors, the true slope within them)."""
 
     @classmethod
     def derive(cls, speed_mps: float, holding_radius_m: float, L2_m: float, T_gamma_s: float,
@@ -118,7 +125,7 @@ class VerticalWeave:
         return cls(omega, window,
                    altitude_per_gamma_m(omega, speed_mps, holding_radius_m, L2_m, T_gamma_s),
                    converge_tol_m / significance, converge_tol_m, sigma_m, rate_hz,
-                   2.0 * (holding_radius_m + slot_reach_m))
+                   2.0 * (holding_radius_m + slot_reach_m) + converge_tol_m)
 
     def amplitude_m(self, density: float, noise_var: float, n_uav: int) -> float:
         """A for a group of n_uav fitted UAVs at this measured density (module doc)."""

@@ -158,6 +158,28 @@ def test_a_holders_lockin_takes_only_its_samples_since_the_hand_off():
     assert abs(s.g_z - G_TRUE[2]) < 3.0 * s.stderr
 
 
+def test_a_lone_holder_flying_its_circle_wide_within_the_mission_tolerance_sees_g_z():
+    """Given a lone holder (no slots: R = 0) whose plane flies its r_d circle 3 m wide, inside
+    converge_tol (5 m; ArduPlane SITL flew r_d = 100 m at 102.7 m), weaving, when the lock-in
+    runs at its leader on the r_d circle, then g_z is observed and within three of its
+    standard errors of the true slope: its samples across the circle lie 2 r_d + 3 m from the
+    leader, past 2 r_d. Flown wider than the tolerance (its group not formed), it waits."""
+    lone = VerticalWeave.derive(V, R_D, 80.0, 0.5, SIGMA, 25.0, 5.0, 4.0, 0.0)
+    t = np.arange(0.0, lone.window_s, 1.0 / 25.0)
+    th = V / R_D * t
+    leader = np.array([R_D * math.cos(th[-1]), R_D * math.sin(th[-1]), -100.0])
+    var = np.full(t.size, NOISE**2)
+    rng = np.random.default_rng(3)
+    for wide_m, seen in ((3.0, True), (8.0, False)):
+        r = R_D + wide_m
+        pos = np.stack([r * np.cos(th), r * np.sin(th), -100.0 - 2.0 * np.sin(lone.omega_rps * t)], axis=1)
+        value = quadratic(pos, np.array([0.0, 0.0, -100.0])) + rng.normal(0.0, NOISE, t.size)
+        s = lockin(window_of(t, pos, value), leader, float(t[-1]), lone, var)
+        assert math.isfinite(s.stderr) == seen, (wide_m, s)
+        if seen:
+            assert abs(s.g_z - G_TRUE[2]) < 3.0 * s.stderr, s
+
+
 def test_a_holder_below_its_measured_maximum_climbs_to_it_before_its_lockin_has_a_window():
     """Given a holder that leaves a stacked formation from its slot 28 m below the maximum, the
     found centre's altitude measured to 3 m by its group (mission.FoundPatch.altitude_se_m),
