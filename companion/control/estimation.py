@@ -24,8 +24,9 @@ the directions the samples span, minus any combination it cannot separate from t
   maximum's altitude, where the leader settles): a flat formation, a formation tilted about its
   track (slots at +-2 m), four UAVs on two altitudes (g_z inseparable from H_zz) all give the
   horizontal gradient, not the gradient inside their plane with an invented vertical component.
-  A horizontal direction the solve reaches with gain < 1 / cos 45 deg (a plane steeper than
-  45 deg) counts as unknown;
+  A horizontal direction the solve does not reach at all (a vertical plane's across-track
+  direction) counts as unknown; one it reaches with gain cos(tilt) has standard errors
+  1 / cos(tilt) larger, and the snr judges it (HORIZONTAL_MIN_GAIN);
 - a horizontal direction the samples do not fix (one UAV flying straight, one UAV on a level
   circle of the field) gets an infinite standard error, so the estimate is not `significant`.
 `snr` and `significant` use the observed components only: the horizontal ones when the
@@ -45,8 +46,9 @@ its maximum estimates circled 6 m round the maximum with the lap, so it never co
 along the vertical: -0.5 deg. What the vertical projection leaves is g_z times each slot's
 height, which lies on the plane's line across the track: the cross-track slope reads
 g_y + g_z tan(tilt) in length (1.2 |g_h| 21 m below that maximum, where the bearings above
-were measured), exact at the maximum's altitude. A plane steeper than 45 deg keeps the
-perpendicular projection: its horizontal direction across is unknown anyway.
+were measured), exact at the maximum's altitude (HORIZONTAL_MIN_GAIN: that bias at any tilt).
+Only a plane the solve does not reach across (a vertical one) keeps the perpendicular
+projection: its horizontal direction across is unknown anyway.
 
 The noise model is explicit: given each sample's variance (cloudtrack.sensor: noise_std^2, or
 the counting variance density / sample_volume), the fit weighs each sample by locality /
@@ -84,9 +86,28 @@ from companion.control.fit_settings import (
     FitSettings,
 )
 
-HORIZONTAL_MIN_GAIN = math.cos(math.radians(45.0))
-"""The g_z = 0 solve accepts a horizontal direction only where the observed directions reach it
-with a gain of at least cos 45 deg (a sample plane within 45 deg of level)."""
+HORIZONTAL_MIN_GAIN = math.sqrt(DEFAULT_RCOND)
+"""The g_z = 0 solve accepts a horizontal direction wherever the observed directions reach it at
+all: with a gain sh (a singular value of B_h, at most 1: B's columns are unit) whose square, an
+eigenvalue of B_h B_h^T, is at least DEFAULT_RCOND, the relative size below which the fit counts
+a combination unobservable; a smaller one is rounding.
+
+No tilt limit beyond that. A plane tilted theta about the track observes across it the slope
+cos(theta) g_c + sin(theta) g_z; solved under g_z = 0 that reads g_c + tan(theta) g_z:
+1. its noise is amplified by 1 / cos(theta), and the standard errors carry that (P's 1 / sh^2),
+   so `snr` and the ladder's significance gate already judge it, at every tilt;
+2. its bias tan(theta) g_z is 0 at the maximum's altitude; but a searching group keeps its own
+   (Eq. 26 with g_z unobserved) and hands off there, its holder alone climbing to the maximum
+   after (weave.py). Off it, for a Gaussian patch g_z / |g_h| = dz / d_h (dz the altitude
+   offset, d_h the horizontal distance to the maximum); on the holding circle the track is
+   tangent, so the bias is radial: it scales the inward gradient by 1 +- tan(theta) dz / r_d
+   and leaves its direction (all that Eq. 13 and p_m = p_l + r_d g / |g| take) while
+   tan(theta) dz / r_d < 1.
+   That bound is in dz / r_d, which the fit does not know, and a limit on theta alone does not
+   guard it: the former cos 45 deg stood for dz < r_d (a 30 deg plane is let through for
+   dz < 1.7 r_d, a 50 deg one refused at any dz), and a group it refused was blind on its
+   short windows and flew the longest window's noisy 3-D fit: robustness seed 1's world 8
+   (3 stacked, 49.8 deg) held 0 of its 3 maxima."""
 
 
 # --------------------------------------------------------------------------- the samples
@@ -409,7 +430,7 @@ def _quadratic(window: SampleWindow, query_w: np.ndarray, t_s: float, max_age_s:
                sample_var: np.ndarray | None, tie: np.ndarray, tilted: bool) -> GradientEstimate:
     """One compiled fit (fit_kernels.quadratic_fit), tie = 0 the free model; tilted: in two
     axes along the vertical onto the samples' plane wherever the g_z = 0 solve takes both of
-    its horizontal directions (a plane within 45 deg of level: HORIZONTAL_MIN_GAIN)."""
+    its horizontal directions (any plane but a vertical one: HORIZONTAL_MIN_GAIN)."""
     known = sample_var is not None
     E, info = np.empty((3, 3)), np.empty(3, dtype=np.int64)
     theta, cov, null = (np.empty(fit_kernels.MAX_COLUMNS),

@@ -226,7 +226,7 @@ def test_tilted_formation_gives_the_horizontal_gradient_not_the_one_inside_its_p
     assert est.significant(10.0)
 
 
-@pytest.mark.parametrize("tilt_deg", [0.0, 30.0, 40.0])
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0, 40.0, 50.0, 60.0])
 def test_a_triangle_tilted_about_its_track_circles_a_maximum_above_it_as_a_flat_one(tilt_deg):
     """Issue 10 (robustness seed 3, world 10): the sweep's stacked triangle, slots (-20, -20, h)
     and (-20, 20, -h), sweeps a plane that contains its track, tilted by atan(h / 20 m). It
@@ -238,8 +238,12 @@ def test_a_triangle_tilted_about_its_track_circles_a_maximum_above_it_as_a_flat_
     gradient turned by -2.4 deg (flat: -0.4), Eq. (13) flew the circle at
     L1 / 2 sin(phi + delta) = 86 m for 80, and its maximum estimates circled 7 m round the
     maximum with the lap, wider than the mission's converge_tol: that world's group never
-    converged. Noise-free samples (their variance the paper's 1 % noise), fitted as the group
-    fits them (FitSettings.derive, estimate_gradient_adaptive), guidance closed (Eq. 13)."""
+    converged. Steeper than 45 deg (robustness seed 1's world 8: 49.8 deg) the g_z = 0 solve
+    counted the direction across the track unknown, and the group was blind; its bias there,
+    tan(tilt) 21 m / r_d, is 0.45 of the inward gradient at 60 deg, which leaves its direction
+    (estimation.HORIZONTAL_MIN_GAIN). Noise-free samples (their variance the paper's 1 % noise),
+    fitted as the group fits them (FitSettings.derive, estimate_gradient_adaptive), guidance
+    closed (Eq. 13)."""
     from companion.control.fit_settings import tilted
     from companion.control.guidance import maximum_estimate
 

@@ -12,10 +12,10 @@ from companion.control.estimation import HORIZONTAL_MIN_GAIN
 from companion.control.fit_kernels import horizontal
 
 
-def horizontal_by_svd(b: np.ndarray, C: np.ndarray, Bh: np.ndarray):
+def horizontal_by_svd(b: np.ndarray, C: np.ndarray, Bh: np.ndarray, min_gain: float):
     """The g_z = 0 solve as estimation._estimate computed it before (numpy's SVD of B_h^T)."""
     U, sh, Vh_t = np.linalg.svd(Bh.T, full_matrices=True)
-    r = int(np.sum(sh >= HORIZONTAL_MIN_GAIN))
+    r = int(np.sum(sh >= min_gain))
     P = (Vh_t[:r].T / sh[:r]) @ U[:, :r].T
     g_h = P @ b
     se_h = np.sqrt(np.maximum(np.diag(P @ C @ P.T), 0.0))
@@ -39,8 +39,11 @@ def horizontal_rows(rng: np.random.Generator, q: int, tilt_rad: float) -> np.nda
     return np.column_stack([e1, e2][:q])[:2]
 
 
+# the solve's own gain, and one that the test's rows fall below in both directions (every rank)
+@pytest.mark.parametrize("min_gain, ranks", [(HORIZONTAL_MIN_GAIN, ({0, 1}, {1, 2})),
+                                             (math.cos(math.radians(45.0)), ({0, 1}, {0, 1, 2}))])
 @pytest.mark.parametrize("q", [1, 2])
-def test_horizontal_solve_as_numpy_svd(q):
+def test_horizontal_solve_as_numpy_svd(q, min_gain, ranks):
     rng = np.random.default_rng(9 + q)
     seen_ranks = set()
     for tilt in np.concatenate([np.zeros(20), rng.uniform(0.0, 1.5, 400), [math.pi / 2]]):
@@ -48,13 +51,13 @@ def test_horizontal_solve_as_numpy_svd(q):
         b = rng.normal(size=q) * 10.0 ** rng.uniform(-4, 1)
         A = rng.normal(size=(q, q))
         C = A @ A.T * 10.0 ** rng.uniform(-8, 0)
-        g_ref, se_ref, r = horizontal_by_svd(b, C, Bh)
+        g_ref, se_ref, r = horizontal_by_svd(b, C, Bh, min_gain)
         seen_ranks.add(r)
         g, se = np.empty(2), np.empty(2)
-        horizontal(b, np.ascontiguousarray(C), np.ascontiguousarray(Bh), HORIZONTAL_MIN_GAIN, g, se)
+        horizontal(b, np.ascontiguousarray(C), np.ascontiguousarray(Bh), min_gain, g, se)
         scale = max(np.max(np.abs(g_ref)), 1e-300)
         np.testing.assert_allclose(g, g_ref, rtol=0.0, atol=1e-12 * scale)
         np.testing.assert_array_equal(np.isinf(se), np.isinf(se_ref))
         fin = np.isfinite(se_ref)
         np.testing.assert_allclose(np.asarray(se)[fin], se_ref[fin], rtol=1e-12, atol=0.0)
-    assert seen_ranks == ({0, 1} if q == 1 else {0, 1, 2})
+    assert seen_ranks == ranks[q - 1]
