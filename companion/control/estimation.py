@@ -107,7 +107,16 @@ cos(theta) g_c + sin(theta) g_z; solved under g_z = 0 that reads g_c + tan(theta
    guard it: the former cos 45 deg stood for dz < r_d (a 30 deg plane is let through for
    dz < 1.7 r_d, a 50 deg one refused at any dz), and a group it refused was blind on its
    short windows and flew the longest window's noisy 3-D fit: robustness seed 1's world 8
-   (3 stacked, 49.8 deg) held 0 of its 3 maxima."""
+   (3 stacked, 49.8 deg) held 0 of its 3 maxima.
+What the standard errors do not carry either, and what bounds the tilt (measured, not yet a
+limit here): a slot's height is tan(theta) times its slot's y, not its sample's offset across
+the track, which on a circle is y plus the bend, so H_zz z^2 / 2 leaves a term in d_c u_a^2
+(u_a along the track) that the quadratic does not absorb. Noise-free at the maximum's altitude
+(tests/control/test_estimation.py's circle, r_d 80 m, rms u_a 24 m, slots +-20 m high) it
+scales the inward gradient by about 1 - tan^2(theta) <u_a^2> / r_d^2: 0.91 at 45 deg, 0.72 at
+60, 0.30 at 70; it turns it outward from about 75 deg (tan(theta) > r_d / rms u_a), and with
+slots 35 m high that estimate stands 8 standard errors clear at 80 deg.
+The sweep's stacked triangle tilts 51.3 deg at most (25 m over 20 m)."""
 
 
 # --------------------------------------------------------------------------- the samples
