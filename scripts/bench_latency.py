@@ -286,29 +286,29 @@ def free_ports(n: int) -> list[int]:
     return ports
 
 
-def run_floor(n: int, seconds: float) -> Result:
-    ports = free_ports(n)
-    procs = [subprocess.Popen([sys.executable, __file__, "--echo", str(p)]) for p in ports]
+def _measure_floor(targets: list[int], argvs: list[list[str]], seconds: float) -> Result:
+    """Start one floor process per argument list (this script's hidden modes), measure them on
+    `targets`, kill them."""
+    procs = [subprocess.Popen([sys.executable, __file__, *argv]) for argv in argvs]
     try:
-        return measure(ports, seconds, [p.pid for p in procs])
+        return measure(targets, seconds, [p.pid for p in procs])
     finally:
         for p in procs:
             p.kill()
             p.wait()
+
+
+def run_floor(n: int, seconds: float) -> Result:
+    ports = free_ports(n)
+    return _measure_floor(ports, [["--echo", str(p)] for p in ports], seconds)
 
 
 def run_io_floor(n: int, seconds: float) -> Result:
     ports = free_ports(2 * n)
     vehicle_ports, bus_ports = ports[:n], ports[n:]
-    procs = [subprocess.Popen([sys.executable, __file__, "--io-echo", str(vehicle_ports[k]),
-                               str(bus_ports[k])] + [str(p) for j, p in enumerate(bus_ports) if j != k])
-             for k in range(n)]
-    try:
-        return measure(vehicle_ports, seconds, [p.pid for p in procs])
-    finally:
-        for p in procs:
-            p.kill()
-            p.wait()
+    argvs = [["--io-echo", str(vehicle_ports[k]), str(bus_ports[k])]
+             + [str(p) for j, p in enumerate(bus_ports) if j != k] for k in range(n)]
+    return _measure_floor(vehicle_ports, argvs, seconds)
 
 
 def run_daemons(n: int, seconds: float, loop: str, workdir: Path, tree: Path = ROOT) -> Result:
