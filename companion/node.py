@@ -34,9 +34,9 @@ from cloudtrack.wire import format_formed, format_hold, format_unsafe
 from companion.command_record import CommandRecord
 from companion.control import guidance, mission, orchestration
 from companion.control.encoders import PaperRates
-from companion.control.estimation import SampleWindow, add_samples
 from companion.control.formation import FormationTarget, desired_state_one
 from companion.control.leader import LeaderState
+from companion.control.sample_window import SampleWindow, add_samples
 from companion.control.speed_loop import SpeedLoopParams, SpeedLoopState, throttle_feedforward
 from companion.control.group_gradient import sample_window
 from companion.control.params import ControlParams

@@ -62,8 +62,8 @@ from companion.control import mission  # noqa: E402
 from companion.control.allocation import body_rate_command_one  # noqa: E402
 from companion.control.wider_turn import aligned_cosine, widen_turn_one  # noqa: E402
 from companion.control.avoidance import MIN_DISTANCE_M, neighbours_all_pairs  # noqa: E402
-from companion.control.estimation import SampleWindow, add_samples, empty_window  # noqa: E402
 from companion.control.field import GaussianField  # noqa: E402
+from companion.control.sample_window import SampleWindow, add_samples, empty_window  # noqa: E402
 from companion.control.formation import desired_states  # noqa: E402
 from cloudtrack.geometry import GRAVITY_MPS2  # noqa: E402
 from companion.control.frames import rot_y, rot_z  # noqa: E402

@@ -13,14 +13,13 @@ import numpy as np
 from companion.control import fit_kernels, mission
 from companion.control.estimation import (
     GradientEstimate,
-    SampleWindow,
-    empty_window,
     estimate_gradient_adaptive,
     estimate_gradient_patch_adaptive,
     oracle_gradient,
 )
 from companion.control.field import GaussianField
 from companion.control.leader import LeaderState
+from companion.control.sample_window import SampleWindow, empty_window
 from companion.control.weave import lockin, with_vertical
 from companion.control.params import ControlParams, GroupFit
 

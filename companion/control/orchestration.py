@@ -35,9 +35,9 @@ from typing import Mapping
 import numpy as np
 
 from companion.control import mission
-from companion.control.estimation import SampleWindow
 from companion.control.leader import LeaderState
 from companion.control.params import ControlParams
+from companion.control.sample_window import SampleWindow
 from companion.control.tick import group_tick, leader_from_vehicle
 
 VehicleStates = Mapping[int, tuple[np.ndarray, np.ndarray]]

@@ -32,13 +32,14 @@ from companion.control.allocation import (
     commanded_acceleration,
     commanded_acceleration_one,
 )
-from companion.control.estimation import GradientEstimate, SampleWindow
+from companion.control.estimation import GradientEstimate
 from companion.control.encoders import RateEncoder
 from companion.control.formation import FormationTarget, desired_states
 from companion.control.frames import WindFrame, flight_path_angle
 from companion.control.leader import LeaderState
 from companion.control.safety import Rings, SafetyResult, filter_acceleration
 from companion.control.safety.roundabout import route_around_rings
+from companion.control.sample_window import SampleWindow
 from companion.control.speed_loop import SpeedLoopState, SpeedLoopStep, speed_loop_throttle
 from companion.control.wider_turn import widen_turns
 from companion.control.group_gradient import group_gradient, weave_gamma_rad

@@ -73,8 +73,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from companion.control.estimation import GradientEstimate, SampleWindow
+from companion.control.estimation import GradientEstimate
 from companion.control.fit_settings import sweeps_plane
+from companion.control.sample_window import SampleWindow
 
 WEAVE_OVER_CIRCLE = 1.5
 """omega / omega_c: the weave's angular frequency over the holding circle's V / r_d (module doc)."""

@@ -25,10 +25,10 @@ from cloudtrack.sensor import SensorNoise
 from companion.control import mission
 from companion.control.avoidance import closest_pair, neighbours_all_pairs
 from companion.control.encoders import ENCODER_OF_AIRFRAME, RateEncoder, encoder_for
-from companion.control.estimation import SampleWindow, add_samples
 from companion.control.field import GaussianField
 from companion.control.frames import WindFrame
 from companion.control.orchestration import advance_group, first_leader
+from companion.control.sample_window import SampleWindow, add_samples
 from companion.control.speed_loop import SpeedLoopState
 from companion.control.group_gradient import sample_window
 from companion.control.params import ControlParams

@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 
 from companion.control.estimation import (
-    add_samples,
-    empty_window,
     estimate_gradient,
     estimate_gradient_adaptive,
     estimate_gradient_patch,
@@ -21,6 +19,7 @@ from companion.control.formation import desired_states
 from companion.control.frames import WindFrame
 from companion.control.guidance import patch_estimate, track_gradient
 from companion.control.leader import LeaderState
+from companion.control.sample_window import add_samples, empty_window
 
 CENTRE = np.array([0.0, -200.0, -100.0])
 FIELD = GaussianField(CENTRE[None], np.array([100.0]), np.array([120.0]))  # paper.toml's first patch

@@ -12,7 +12,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.control import estimation
+from companion.control import estimation, sample_window
 
 REL = 1e-9
 
@@ -150,7 +150,7 @@ def _samples(seed: int, n_uav: int, n_ticks: int, spread: str):
     value = value + rng.normal(size=t.size) * rng.uniform(0.1, 3.0)
     var = rng.uniform(0.5, 3.0, t.size)
     query = pos[-n_uav:].mean(axis=0) + rng.normal(size=3) * 5.0
-    return estimation.SampleWindow(t, pos, value, np.tile(np.arange(n_uav), n_ticks), 20.0,
+    return sample_window.SampleWindow(t, pos, value, np.tile(np.arange(n_uav), n_ticks), 20.0,
                                    10**6), var, query
 
 
@@ -259,7 +259,7 @@ def test_the_compiled_3d_estimate_is_the_numpy_one(seed, k, m, world_axes, flat)
 def _old_add_samples(window, t_s, pos, val, ids):
     t = np.concatenate([window.t_s, np.full(pos.shape[0], float(t_s))])
     first = max(int(np.searchsorted(t, t_s - window.max_age_s)), t.shape[0] - window.capacity)
-    return estimation.SampleWindow(t[first:], np.concatenate([window.pos_w_m, pos])[first:],
+    return sample_window.SampleWindow(t[first:], np.concatenate([window.pos_w_m, pos])[first:],
                                    np.concatenate([window.value, val])[first:],
                                    np.concatenate([window.uav_id, ids])[first:],
                                    window.max_age_s, window.capacity)
@@ -273,7 +273,7 @@ def test_windows_in_a_shared_store_hold_what_copied_windows_held(seed, capacity,
     # Given a window fed a few samples a tick at 25 Hz, and now and then fed again from an older
     # window than its newest (a branch: the store must not change what any window holds)
     rng = np.random.default_rng(seed)
-    window = old = estimation.empty_window(max_age_s, capacity)
+    window = old = sample_window.empty_window(max_age_s, capacity)
     kept = []
     for tick in range(300):
         n = int(rng.integers(0, 6))
@@ -282,7 +282,7 @@ def test_windows_in_a_shared_store_hold_what_copied_windows_held(seed, capacity,
         if tick % branch_every == 0 and kept:
             window, old = kept[int(rng.integers(len(kept)))]
         # When both the store's add and the copying add append the same samples
-        window = estimation.add_samples(window, tick * 0.04, pos, val, ids)
+        window = sample_window.add_samples(window, tick * 0.04, pos, val, ids)
         old = _old_add_samples(old, tick * 0.04, pos, val, ids)
         kept.append((window, old))
     # Then every window ever made holds, bit for bit, what the copying add made

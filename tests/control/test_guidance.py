@@ -10,12 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cloudtrack.scenario import GuidanceConfig, load_scenario
-from companion.control.estimation import (
-    add_samples,
-    empty_window,
-    estimate_gradient,
-    oracle_gradient,
-)
+from companion.control.estimation import estimate_gradient, oracle_gradient
 from companion.control.fit_settings import DEFAULT_FORMATION_WINDOW_S
 from companion.control.field import GaussianField
 from companion.control.formation import desired_states
@@ -33,6 +28,7 @@ from companion.control.guidance import (
     patch_estimate,
     track_gradient,
 )
+from companion.control.sample_window import add_samples, empty_window
 
 PAPER_TOML = Path(__file__).parents[2] / "scripts" / "scenarios" / "paper.toml"
 PAPER = GuidanceConfig(holding_radius_m=80, L1_m=80, L2_m=80, T_chi_s=0.5, T_gamma_s=0.5, speed_mps=16)

@@ -11,11 +11,12 @@ from cloudtrack.scenario import load_scenario
 from companion.control import mission
 from companion.control.allocation import body_rate_commands
 from companion.control.encoders import PaperRates
-from companion.control.estimation import add_samples, empty_window, estimate_gradient_adaptive
+from companion.control.estimation import estimate_gradient_adaptive
 from companion.control.field import GaussianField
 from companion.control.guidance import initial_leader, track_gradient
 from companion.control.group_gradient import group_gradient
 from companion.control.params import ControlParams
+from companion.control.sample_window import add_samples, empty_window
 from companion.control.tick import OwnState, group_tick
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scripts" / "scenarios"

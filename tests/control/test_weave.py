@@ -9,8 +9,9 @@ import pytest
 
 from cloudtrack.scenario import GuidanceConfig
 from companion.control import guidance
-from companion.control.estimation import GradientEstimate, SampleWindow
+from companion.control.estimation import GradientEstimate
 from companion.control.field import GaussianField
+from companion.control.sample_window import SampleWindow
 from companion.control.weave import VerticalWeave, lockin, shrunk, weaves, with_vertical
 
 V, R_D, SIGMA, NOISE = 16.0, 80.0, 120.0, 0.5

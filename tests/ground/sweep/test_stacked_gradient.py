@@ -14,13 +14,13 @@ import pytest
 
 from cloudtrack.scenario import parse_scenario
 from companion.control import mission
-from companion.control.estimation import add_samples
 from companion.control.field import GaussianField
 from companion.control.formation import desired_states
 from companion.control.group_gradient import group_gradient, sample_window
 from companion.control.guidance import maximum_estimate
 from companion.control.leader import LeaderState
 from companion.control.params import ControlParams
+from companion.control.sample_window import add_samples
 from ground.sweep.spec import load_spec
 from ground.sweep.worlds import WorldDrawer
 
