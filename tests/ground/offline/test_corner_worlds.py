@@ -29,6 +29,7 @@ def test_each_corner_is_a_corner_of_the_robustness_sweep(name):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # ten-uavs: about 140 s of CPU; several times that on a loaded machine
 @pytest.mark.parametrize("name", CORNERS)
 def test_every_maximum_is_held_by_a_distinct_uav_on_its_circle_and_d_s_is_kept(name):
     sc = load_scenario(SCENARIOS / name)
