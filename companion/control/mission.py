@@ -60,7 +60,14 @@ from companion.control.guidance import maximum_estimate, patch_estimate
 from companion.control.leader import LeaderState
 from companion.control.mission_params import MissionParams, MissionParamsError  # mission.MissionParams
 from cloudtrack.geometry import wrap_pi
-from companion.control.search import SearchState, heading_at, search_heading, start_search
+from companion.control.search import (
+    SearchState,
+    heading_at,
+    leg_progress_m,
+    ring_search,
+    search_heading,
+    start_search,
+)
 
 FIRST_GROUP_ID = 0
 """The group of every UAV at the start; a holder's group takes the holder's UAV id (>= 1)."""
@@ -418,13 +425,19 @@ def _start_search(group: GroupState, obs: GroupObservation, params: MissionParam
     ends: the next patch lies some sigma from the found one in a direction nobody knows, and
     the square's rings about the found centre (S, 2S, ... out) reach every direction alike,
     where rings about the leg's end (r_d + sigma past the centre) reach the far side of the
-    found patch one ring later. The leader starts on the first leg's line (the leg's progress
-    is measured from the origin), so nothing turns back to the centre first."""
+    found patch one ring later. Where the leader is still on the first leg (its progress is
+    measured from the origin), it flies on, so nothing turns back to the centre first; where
+    it has already made that leg good (a forced leg r_d + sigma longer than S, a lead lost
+    far out), it joins the square about the origin at the ring it has reached
+    (search.ring_search): a new square begun there would ring the leader, not the patch."""
     weave = math.radians(params.lone_weave_deg) if len(group.members) == 1 else 0.0
     leg = params.search_leg_for(group.members)
     origin = obs.leader.pos_w_m if origin_w_m is None else origin_w_m
     heading = obs.leader.chi if heading_rad is None else heading_rad
-    return start_search(origin, heading, leg, obs.t_s, weave, params.weave_wavelength_m)
+    search = start_search(origin, heading, leg, obs.t_s, weave, params.weave_wavelength_m)
+    if leg_progress_m(search, obs.leader.pos_w_m) < leg:
+        return search
+    return ring_search(origin, obs.leader.pos_w_m, leg, obs.t_s, weave, params.weave_wavelength_m)
 
 
 def _may_hold_a_maximum(obs: GroupObservation) -> bool:
@@ -440,7 +453,11 @@ def _may_hold_a_maximum(obs: GroupObservation) -> bool:
 def _search_after_loss(group: GroupState, obs: GroupObservation, params: MissionParams) -> SearchState:
     """The search a tracking group goes back to when its gradient is lost: before any release
     an expanding square from the leader; after one, the square about the last found patch
-    (`_start_search`), its first leg along the bearing from that patch to the leader."""
+    (`_start_search`), its first leg along the bearing from that patch to the leader, joined
+    at the ring the leader has reached where that is past the first leg. Robustness seed 1's
+    world 9: a stacked pair tracked a lead round its third patch 720 m out and lost it four
+    times, and each time a square begun at the leader ringed that spot; in 2 600 s its rings
+    never reached the two patches 1.3-2 km on the far side of the third."""
     if not group.cancelled:
         return _start_search(group, obs, params)
     centre = group.cancelled[-1].center_w_m

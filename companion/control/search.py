@@ -89,6 +89,33 @@ def start_search(pos_w: np.ndarray, heading_rad: float, leg_m: float, t_s: float
     )
 
 
+def ring_search(centre_w: np.ndarray, pos_w: np.ndarray, leg_m: float, t_s: float,
+                weave_rad: float = 0.0, weave_wavelength_m: float = 1.0) -> SearchState:
+    """The expanding square about `centre_w`, joined at the ring through `pos_w` (wind frame).
+
+    Flown from the start, the square's leg 4k + 1 ends at (k + 1) L (e0 + e1) from its origin
+    (e0 the first leg's direction, e1 a quarter turn on), a corner of ring k + 1, which the
+    next four legs (2 (k + 1) L, 2 (k + 1) L, (2k + 3) L, (2k + 3) L) fly round the origin and
+    one track further out. So a leader at distance r from the centre is put on such a corner:
+    e0 at 45 deg short of its bearing from the centre, so that it lies at a (e0 + e1) with
+    a = r / sqrt(2); ring n = ceil(a / L), leg 4n - 2 beginning where it is. That ring's sides
+    lie a and 2 n L - a (less than a + 2L) from the centre, so the leader's own ring goes round
+    the centre, no nearer to it than the leader is, and the rings after grow a track at a time;
+    a new square begun at the leader would ring the leader instead, and reach the far side of
+    the centre only once its rings were as wide as the leader was far out. (A nearer ring,
+    n = round(a / L), puts the centre as little as L / 2 inside a side, which a turn's radius
+    may cross.)"""
+    c = np.array(centre_w, dtype=float).reshape(3)
+    p = np.array(pos_w, dtype=float).reshape(3)
+    state = start_search(c, 0.0, leg_m, t_s, weave_rad, weave_wavelength_m)
+    d = p[:2] - c[:2]
+    n = max(1, math.ceil(math.hypot(d[0], d[1]) / (math.sqrt(2.0) * leg_m) - 1e-9))
+    c.setflags(write=False)
+    p.setflags(write=False)
+    return replace(state, origin_w_m=c, heading0_rad=wrap_pi(math.atan2(d[1], d[0]) - math.pi / 4),
+                   leg_index=4 * n - 2, leg_start_w_m=p)
+
+
 def leg_progress_m(state: SearchState, pos_w: np.ndarray) -> float:
     """Distance made good along the current leg's direction since the leg began."""
     chi = state.heading_rad

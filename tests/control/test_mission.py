@@ -551,6 +551,44 @@ def test_after_the_forced_leg_the_searchers_square_is_centred_on_the_found_patch
     assert abs(turned[-1] - turned[0]) > 1.9 * math.pi
 
 
+@pytest.mark.parametrize("bearing_deg, out_m", [(90.0, 900.0), (200.0, 1500.0), (-30.0, 500.0)])
+def test_a_lead_lost_far_from_the_found_patch_leaves_the_square_ringing_that_patch(bearing_deg, out_m):
+    """A group that tracked a lead (a tail, a residue) away from the patch it last found and lost
+    it there joins the square about that patch at the ring it has reached (search.ring_search):
+    its next ring goes round the found centre. A square begun at the leader (its first leg,
+    along the bearing from the centre, already made good) rang the leader, and the far side of
+    the patch waited for rings as wide as the leader was far out (robustness seed 1's world 9:
+    two patches beyond its third never reached in 2 600 s)."""
+    # Given a pair released from a patch (sigma 120 m) found at CENTER, which lost its lead
+    # out_m from it
+    p = params(search_leg_m=None, search_sigma_m=120.0, slot_cross_m=(0.0, -20.0, 20.0),
+               lost_time_s=10.0)
+    patch = FoundPatch(CENTER, 1.2 * 100.0, 120.0, 3, 0.0)
+    group = replace(initial_groups(3)[0], members=(1, 2), cancelled=(patch,), releases=1,
+                    phase=Phase.TRACK)
+    b = math.radians(bearing_deg)
+    pos, chi, t = CENTER + out_m * np.array([math.cos(b), math.sin(b), 0.0]), b, 0.0
+    while group.phase is Phase.TRACK:
+        group = step_group(group, insignificant_obs(t, pos, chi), p).groups[0]
+        t += DT
+    # When it searches for one ring of the square
+    first, path = group.search.leg_index, []
+    while group.search.leg_index < first + 4:
+        obs = insignificant_obs(t, pos, chi)
+        group = step_group(group, obs, p).groups[0]
+        chi = leader_command(group, obs, p).chi_d_rad
+        pos, t = pos + V * DT * np.array([math.cos(chi), math.sin(chi), 0.0]), t + DT
+        path.append(pos - CENTER)
+    # Then that ring goes once round the found centre, no nearer to it than a track (S) inside
+    # the leader's r / sqrt(2) (the square's half-width, rounded to whole tracks: its centre
+    # S / 2 either way off the patch's in each of its axes)
+    S = 2 * 120.0 + 20.0
+    path = np.array(path)
+    turned = np.unwrap(np.arctan2(path[:, 1], path[:, 0]))
+    assert abs(turned[-1] - turned[0]) > 1.9 * math.pi
+    assert np.hypot(path[:, 0], path[:, 1]).min() > out_m / math.sqrt(2) - S
+
+
 def test_a_found_centres_altitude_is_known_only_where_the_fit_observed_g_z():
     """Given a maximum estimate p_m = p_l + r_d grad / |grad| on the circle, when the fit
     observed g_z (a stacked formation), then the altitude's standard error is r_d se(g_z) /
