@@ -98,18 +98,18 @@ def ring_search(centre_w: np.ndarray, pos_w: np.ndarray, leg_m: float, t_s: floa
     next four legs (2 (k + 1) L, 2 (k + 1) L, (2k + 3) L, (2k + 3) L) fly round the origin and
     one track further out. So a leader at distance r from the centre is put on such a corner:
     e0 at 45 deg short of its bearing from the centre, so that it lies at a (e0 + e1) with
-    a = r / sqrt(2); ring n = ceil(a / L), leg 4n - 2 beginning where it is. That ring's sides
-    lie a and 2 n L - a (less than a + 2L) from the centre, so the leader's own ring goes round
-    the centre, no nearer to it than the leader is, and the rings after grow a track at a time;
-    a new square begun at the leader would ring the leader instead, and reach the far side of
-    the centre only once its rings were as wide as the leader was far out. (A nearer ring,
-    n = round(a / L), puts the centre as little as L / 2 inside a side, which a turn's radius
-    may cross.)"""
+    a = r / sqrt(2); ring n = max(1, round(a / L)), leg 4n - 2 beginning where it is. That
+    ring's sides lie a and 2 n L - a from the centre, within L of the leader's a and at least
+    L / 2 clear of the centre, and the rings after grow a track at a time: the rings stay the
+    centre's, where a new square begun at the leader rings the leader and reaches the far side
+    of the centre only once its rings are as wide as the leader was far out. (The next ring
+    out, n = ceil(a / L), never comes nearer the centre than the leader, but it leaves up to a
+    track unflown inside: seed 3's world 2 held 2 of its 3 maxima with it, 3 of 3 with this.)"""
     c = np.array(centre_w, dtype=float).reshape(3)
     p = np.array(pos_w, dtype=float).reshape(3)
     state = start_search(c, 0.0, leg_m, t_s, weave_rad, weave_wavelength_m)
     d = p[:2] - c[:2]
-    n = max(1, math.ceil(math.hypot(d[0], d[1]) / (math.sqrt(2.0) * leg_m) - 1e-9))
+    n = max(1, round(math.hypot(d[0], d[1]) / (math.sqrt(2.0) * leg_m)))
     c.setflags(write=False)
     p.setflags(write=False)
     return replace(state, origin_w_m=c, heading0_rad=wrap_pi(math.atan2(d[1], d[0]) - math.pi / 4),

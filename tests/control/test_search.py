@@ -84,7 +84,7 @@ def test_covered_area_grows_with_every_pair_of_legs(turn_rate_max_rps):
 
 
 @settings(max_examples=30, deadline=None)
-@given(leg_m=st.floats(100.0, 400.0), rings=st.floats(0.7, 4.0), bearing=st.floats(-math.pi, math.pi),
+@given(leg_m=st.floats(200.0, 500.0), rings=st.floats(0.7, 4.0), bearing=st.floats(-math.pi, math.pi),
        turn_rate_max_rps=st.sampled_from([None, 0.2]))
 def test_a_square_joined_at_a_ring_goes_round_its_centre_from_there_outwards(leg_m, rings, bearing,
                                                                            turn_rate_max_rps):
@@ -95,19 +95,21 @@ def test_a_square_joined_at_a_ring_goes_round_its_centre_from_there_outwards(leg
     state = ring_search(centre, pos, leg_m, t_s=5.0)
     assert state.t_start_s == 5.0 and state.leg_length_m == leg_m
     # When the point flies two rings of it (turning at most 0.2 rad/s, or instantly)
-    first, ring = state.leg_index, max(1, math.ceil(rings))
+    first, ring = state.leg_index, max(1, round(rings))
     n = int(1.2 * (16 * ring + 12) * leg_m / (V_MPS * DT_S))  # its legs 2 ring L ... (2 ring + 3) L
     state, path, _ = fly(state, pos, n, turn_rate_max_rps, chi=bearing)
     assert state.leg_index >= first + 8
     d = path[:, :2] - centre[:2]
     dist = np.hypot(d[:, 0], d[:, 1])
-    # Then it goes twice round the centre, never nearer to it than it joined, less a turn's
-    # radius where it turns (a leg begins where the point is once it has made the last one
-    # good: a turn shifts the next leg's line by up to its radius)
+    # Then it goes twice round the centre, never nearer to it than a track inside where it
+    # joined, nor than half a track, less a turn's radius where it turns (a leg begins where
+    # the point is once it has made the last one good: a turn shifts the next leg's line by up
+    # to its radius; tracks here at least 2.5 turn radii apart)
     turned = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     assert abs(turned[-1] - turned[0]) > 3.8 * math.pi
     radius = 0.0 if turn_rate_max_rps is None else V_MPS / turn_rate_max_rps
-    assert dist.min() > r / math.sqrt(2.0) * (1.0 - 1e-9) - radius, (dist.min(), r / math.sqrt(2.0))
+    a = r / math.sqrt(2.0)
+    assert dist.min() > max(0.5 * leg_m, a - leg_m) - radius - 1e-6 * leg_m, (dist.min(), a)
     # And grows outwards: two rings on, its corner lies 2 sqrt(2) L beyond where it joined
     assert dist.max() > r + 2.0 * leg_m
 
