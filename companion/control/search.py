@@ -105,14 +105,12 @@ def ring_search(centre_w: np.ndarray, pos_w: np.ndarray, leg_m: float, t_s: floa
     of the centre only once its rings are as wide as the leader was far out. (The next ring
     out, n = ceil(a / L), never comes nearer the centre than the leader, but it leaves up to a
     track unflown inside: seed 3's world 2 held 2 of its 3 maxima with it, 3 of 3 with this.)"""
-    c = np.array(centre_w, dtype=float).reshape(3)
+    state = start_search(centre_w, 0.0, leg_m, t_s, weave_rad, weave_wavelength_m)
     p = np.array(pos_w, dtype=float).reshape(3)
-    state = start_search(c, 0.0, leg_m, t_s, weave_rad, weave_wavelength_m)
-    d = p[:2] - c[:2]
-    n = max(1, round(math.hypot(d[0], d[1]) / (math.sqrt(2.0) * leg_m)))
-    c.setflags(write=False)
     p.setflags(write=False)
-    return replace(state, origin_w_m=c, heading0_rad=wrap_pi(math.atan2(d[1], d[0]) - math.pi / 4),
+    d = p[:2] - state.origin_w_m[:2]
+    n = max(1, round(math.hypot(d[0], d[1]) / (math.sqrt(2.0) * leg_m)))
+    return replace(state, heading0_rad=wrap_pi(math.atan2(d[1], d[0]) - math.pi / 4),
                    leg_index=4 * n - 2, leg_start_w_m=p)
 
 
