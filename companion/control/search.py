@@ -89,6 +89,31 @@ def start_search(pos_w: np.ndarray, heading_rad: float, leg_m: float, t_s: float
     )
 
 
+def ring_search(centre_w: np.ndarray, pos_w: np.ndarray, leg_m: float, t_s: float,
+                weave_rad: float = 0.0, weave_wavelength_m: float = 1.0) -> SearchState:
+    """The expanding square about `centre_w`, joined at the ring through `pos_w` (wind frame).
+
+    Flown from the start, the square's leg 4k + 1 ends at (k + 1) L (e0 + e1) from its origin
+    (e0 the first leg's direction, e1 a quarter turn on), a corner of ring k + 1, which the
+    next four legs (2 (k + 1) L, 2 (k + 1) L, (2k + 3) L, (2k + 3) L) fly round the origin and
+    one track further out. So a leader at distance r from the centre is put on such a corner:
+    e0 at 45 deg short of its bearing from the centre, so that it lies at a (e0 + e1) with
+    a = r / sqrt(2); ring n = max(1, round(a / L)), leg 4n - 2 beginning where it is. That
+    ring's sides lie a and 2 n L - a from the centre, within L of the leader's a and at least
+    L / 2 clear of the centre, and the rings after grow a track at a time: the rings stay the
+    centre's, where a new square begun at the leader rings the leader and reaches the far side
+    of the centre only once its rings are as wide as the leader was far out. (The next ring
+    out, n = ceil(a / L), never comes nearer the centre than the leader, but it leaves up to a
+    track unflown inside: seed 3's world 2 held 2 of its 3 maxima with it, 3 of 3 with this.)"""
+    state = start_search(centre_w, 0.0, leg_m, t_s, weave_rad, weave_wavelength_m)
+    p = np.array(pos_w, dtype=float).reshape(3)
+    p.setflags(write=False)
+    d = p[:2] - state.origin_w_m[:2]
+    n = max(1, round(math.hypot(d[0], d[1]) / (math.sqrt(2.0) * leg_m)))
+    return replace(state, heading0_rad=wrap_pi(math.atan2(d[1], d[0]) - math.pi / 4),
+                   leg_index=4 * n - 2, leg_start_w_m=p)
+
+
 def leg_progress_m(state: SearchState, pos_w: np.ndarray) -> float:
     """Distance made good along the current leg's direction since the leg began."""
     chi = state.heading_rad
